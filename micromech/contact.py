@@ -1,0 +1,149 @@
+"""The contact law of one orientation: Chang & Hicher (2005) with grout adhesion.
+
+Everything here acts on **one** contact plane (normal ``n`` in a d-dimensional contact
+space, d = 3, or d = 2 on a meridian for axisymmetric scenes) and is lifted to all
+orientations with ``jax.vmap`` by the integrator. Forces in N, displacements in mm,
+compression positive (MODEL.md section 4).
+
+The law is stress-driven, as the static hypothesis makes it: the contact receives a
+force increment ``df`` (and the change ``dtau`` of tan(phi_p), which depends on the void
+ratio and p' of the whole packing) and returns the displacement increment
+
+    d(delta) = Ce df + m dDp,   dDp = (g . df + c_tau dtau) / H   (plastic loading),
+
+from the consistency condition dF = 0 of the yield function F = T - f^_n kappa (eq. 6).
+:func:`tangent` returns these pieces; the integrator solves the global system.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax.numpy as jnp
+
+from ._safe import safe_norm, safe_pow, safe_sqrt, safe_unit
+from .params import GroutParams, SandParams
+
+# Smallest stiffness force f_n* (N) used in the power law (eq. 14); forces that would go
+# below are held there so stiffness and its gradient stay finite (a contact carrying no
+# load is then very soft rather than singular).
+F_STAR_FLOOR = 1e-9
+# Relative floor on |H|, the plastic modulus, in units of k_p0.
+H_FLOOR = 1e-10
+
+
+class ContactState(NamedTuple):
+    """State of one contact plane. Bond fields are ``None`` for clean sand."""
+
+    slip: jnp.ndarray  # accumulated plastic sliding Delta^p (mm), ()
+    disp: jnp.ndarray | None = None  # relative displacement since bonding (mm), (d,)
+    path_t: jnp.ndarray | None = None  # tangential path length D_t (mm), ()
+    rho_max: jnp.ndarray | None = None  # largest equivalent displacement rho (mm), ()
+
+
+class Tangent(NamedTuple):
+    """Linearised contact response: d(delta) = Ce df + m dDp, dDp = (g.df + c_tau dtau)/H."""
+
+    Ce: jnp.ndarray  # elastic compliance (mm/N), (d, d)
+    m: jnp.ndarray  # plastic flow direction (tangential unit part + dilatancy), (d,)
+    g: jnp.ndarray  # gradient of F along df, damage coupling included, (d,)
+    c_tau: jnp.ndarray  # dF / d tan(phi_p) (N), ()
+    H: jnp.ndarray  # plastic modulus (N/mm), may be negative when bonds soften, ()
+    yield_f: jnp.ndarray  # F = T - f^_n kappa (N), ()
+    f_hat: jnp.ndarray  # cohesive normal force f_n + f_ad (N), ()
+    f_ad: jnp.ndarray  # adhesive force (N), ()
+
+
+def hardening(slip, f_hat, tan_p, k_p0):
+    """kappa(Dp) of eq. 7 and its partial derivatives.
+
+    kappa = k_p0 tan(phi_p) Dp / (|f^_n| tan(phi_p) + k_p0 Dp).
+
+    Returns (kappa, d kappa/d Dp, d kappa/d |f^_n|, d kappa/d tan(phi_p)).
+    """
+    a = jnp.abs(f_hat) * tan_p
+    kd = k_p0 * slip
+    den = a + kd
+    den = jnp.where(den > 0, den, 1.0)  # Dp = 0 and f^ = 0 together: kappa = 0
+    kappa = tan_p * kd / den
+    d_slip = k_p0 * tan_p * a / den**2
+    d_fhat = -kappa * tan_p / den
+    d_tan = (kd / den) ** 2
+    return kappa, d_slip, d_fhat, d_tan
+
+
+def adhesive_force(rho_max, grout: GroutParams):
+    """Eq. 16 with eta_b a decay length: f_ad0 until rho_max > delta_b, then
+    f_ad0 exp(-(rho_max - delta_b) / eta_b)."""
+    excess = jnp.maximum(rho_max - grout.delta_b, 0.0)
+    return grout.fad0 * jnp.exp(-excess / grout.eta_b)
+
+
+def equivalent_displacement(n, disp, path_t, grout: GroutParams):
+    """rho = sqrt((beta delta_n^t)^2 + D_t^2) of eq. 17; delta_n^t = max(0, -delta_n)."""
+    opening = jnp.maximum(-jnp.dot(n, disp), 0.0)
+    return safe_sqrt((grout.beta * opening) ** 2 + path_t**2)
+
+
+def stiffness(f_star, sand: SandParams):
+    """k_n, k_t of eqs. 3 and 14 with the stiffness force f_n* (N); (N/mm)."""
+    ratio = safe_pow(f_star / (sand.g_grain * sand.d50**2), sand.n_exp,
+                     F_STAR_FLOOR / (sand.g_grain * sand.d50**2))
+    return sand.k_n0 * ratio, sand.k_t0 * ratio
+
+
+def tangent(n, f, state: ContactState, tan_p, sand: SandParams, grout: GroutParams | None):
+    """Linearised response of one contact with normal ``n`` (d,) carrying force ``f`` (d,).
+
+    ``grout`` is None for clean sand: no bond arithmetic at all.
+    """
+    d = n.shape[0]
+    f_n = jnp.dot(n, f)
+    f_t = f - f_n * n
+    T = safe_norm(f_t)
+    t = safe_unit(f_t)
+
+    if grout is None:
+        f_ad = jnp.zeros_like(f_n)
+        f_star = f_n
+    else:
+        f_ad = adhesive_force(state.rho_max, grout)
+        f_star = f_n + grout.xi * f_ad
+    f_hat = f_n + f_ad
+    k_n, k_t = stiffness(f_star, sand)
+    nn = jnp.outer(n, n)
+    Ce = nn / k_n + (jnp.eye(d) - nn) / k_t
+
+    kappa, k_slip, k_fhat, k_tan = hardening(state.slip, f_hat, tan_p, sand.k_p0)
+    yield_f = T - f_hat * kappa
+    ratio = jnp.where(f_hat > 0, T / jnp.where(f_hat > 0, f_hat, 1.0), 0.0)
+    dil = jnp.tan(sand.phi_0) - ratio  # d(delta_n^p)/dDp, eq. 4, compression positive
+    m = t + dil * n
+    mu = kappa + f_hat * k_fhat  # d(f^_n kappa)/d f^_n
+    g = t - mu * n
+    H = f_hat * k_slip
+    if grout is not None:
+        # Bond damage inside the consistency condition: df_ad = -(f_ad/eta_b) d rho while
+        # rho = rho_max > delta_b; d rho = rho_d . d(delta) with d(delta) = Ce df + m dDp.
+        delta_n = jnp.dot(n, state.disp)
+        opening = jnp.maximum(-delta_n, 0.0)
+        rho = equivalent_displacement(n, state.disp, state.path_t, grout)
+        damaging = (rho >= state.rho_max) & (state.rho_max > grout.delta_b) & (rho > 0)
+        rho_safe = jnp.where(rho > 0, rho, 1.0)
+        rho_d = (-(grout.beta**2) * opening * n + state.path_t * t) / rho_safe
+        phi = jnp.where(damaging, f_ad / grout.eta_b, 0.0)
+        g = g + mu * phi * (Ce @ rho_d)
+        H = H - mu * phi * jnp.dot(rho_d, m)
+    h_min = H_FLOOR * sand.k_p0
+    H = jnp.where(jnp.abs(H) < h_min, jnp.where(H < 0, -h_min, h_min), H)
+    c_tau = -f_hat * k_tan
+    return Tangent(Ce, m, g, c_tau, H, yield_f, f_hat, f_ad)
+
+
+def slip_for_ratio(ratio, f_hat, tan_p, k_p0):
+    """Inverse of eq. 7: the Dp at which kappa equals ``ratio`` (< tan phi_p).
+
+    Used to start a test from an anisotropic stress state on the yield surface."""
+    a = jnp.abs(f_hat) * tan_p
+    gap = jnp.maximum(tan_p - ratio, 1e-12 * tan_p)
+    return jnp.maximum(a * ratio / (k_p0 * gap), 0.0)

@@ -1,0 +1,419 @@
+"""Time integration of a loading programme: one pure step, run in a ``lax.scan``.
+
+Each step solves the linearised mixed-control problem (MODEL.md section 5)
+
+    d eps = D d sigma + b d eps_v          (homogenised contact compliances)
+    A_s d sigma + A_e d eps = r            (k control rows: stress, strain or mixtures)
+
+for (d sigma, d eps), a 2k x 2k linear system, and updates every contact with the
+plastic slip its consistency condition gives. ``b`` carries the packing's dependence on
+the void ratio (contact density N_V(e) and interlocking tan(phi_p)(e, p')), which is
+what produces softening of dense sand. The loading/unloading state of each contact is
+found with a trial pass (every contact on its yield surface assumed loading) followed by
+the pass with the contacts whose trial slip was positive: two solves per step.
+
+Schemes: ``euler`` (explicit, first order) and ``heun`` (explicit trapezoidal
+predictor-corrector, second order on smooth paths); the measured orders are in
+docs/numerics.md.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import contact as cl
+from .homogenisation import AXISYM, VOIGT, Kinematics, shear_compliance_1313, traction_matrix
+from .orientations import Rule, get_rule
+from .packing import E_MAX_PACKING, contact_density, coordination_number, dlog_density_dvol
+from .packing import void_ratio as void_ratio_of
+from .params import Material
+
+P_FLOOR = 1e-3  # MPa: p' used by the critical state line is held above 1 kPa
+YIELD_TOL = 1e-6
+CORRECTION_CAP = 1.0  # relative tolerance of "on the yield surface"
+
+# status codes of a run (the first failure freezes the state)
+OK = 0
+SINGULAR = 1  # the control problem had no finite solution (e.g. stress control past a peak)
+CONTACT_LOST = 2  # a contact's cohesive normal force f_n + f_ad went to zero (tension)
+VOID_RATIO = 3  # the void ratio left the range where the packing relation holds
+STATUS_TEXT = {
+    OK: "completed",
+    SINGULAR: "no finite response to the requested loading (a stress-controlled path "
+    "beyond the peak strength, or a singular control)",
+    CONTACT_LOST: "a contact went into tension beyond its adhesive strength "
+    "(f_n + f_ad <= 0); the static hypothesis cannot carry it",
+    VOID_RATIO: "the void ratio left (0, 1.66), where the coordination number is positive",
+}
+
+
+@dataclass(frozen=True)
+class Config:
+    """Static (non-traced) settings of a simulation; one compile per distinct Config."""
+
+    rule: str = "axisym-12"
+    scheme: str = "heun"
+    bonded: bool = False  # False: clean sand, no bond arithmetic at all
+    bender: bool = True  # compute the bender-element G at every step
+    history: bool = False  # also return per-orientation histories
+    correct: bool = True  # consistency correction after each step (see below)
+    coordination: Callable = coordination_number
+
+    def __post_init__(self):
+        get_rule(self.rule)  # raises a clear ValueError for unknown rules
+        if self.scheme not in ("euler", "heun"):
+            raise ValueError(f"unknown scheme {self.scheme!r}; allowed: 'euler', 'heun'")
+
+    @property
+    def kinematics(self) -> Kinematics:
+        return AXISYM if get_rule(self.rule).axisymmetric else VOIGT
+
+
+class Controls(NamedTuple):
+    """Per-step control rows, leading axis = step. Row i reads
+    A_sigma[i] . d sigma + A_eps[i] . d eps = r_i, with
+    r_i = (target_i - value_i) * fraction if absolute[i] else target_i * share.
+
+    Absolute rows aim at the segment's end value from wherever the state is, so any
+    error of a step (for instance the consistency correction's extra strain) is taken
+    back by the following steps instead of accumulating."""
+
+    A_sigma: jnp.ndarray  # (N, k, k)
+    A_eps: jnp.ndarray  # (N, k, k)
+    target: jnp.ndarray  # (N, k), MPa or strain
+    absolute: jnp.ndarray  # (N, k) bool
+    share: jnp.ndarray  # (N,) this step's share of its segment
+    fraction: jnp.ndarray  # (N,) this step's share of what is left of its segment
+
+
+class State(NamedTuple):
+    sigma: jnp.ndarray  # effective stress, reduced coordinates (MPa), (k,)
+    eps: jnp.ndarray  # strain, compression positive, (k,)
+    contacts: cl.ContactState  # batched over orientations
+    w_plastic: jnp.ndarray  # plastic work per unit volume (MPa), ()
+    status: jnp.ndarray  # int32, see STATUS_TEXT
+
+
+class Frame(NamedTuple):
+    """What is recorded at each output state."""
+
+    sigma: jnp.ndarray
+    eps: jnp.ndarray
+    void_ratio: jnp.ndarray
+    w_plastic: jnp.ndarray
+    status: jnp.ndarray
+    G: jnp.ndarray | None  # bender-element shear modulus (MPa)
+    bond_ratio: jnp.ndarray | None  # mean f_ad / f_ad0
+    contacts: cl.ContactState | None  # per orientation, with history
+    force: jnp.ndarray | None  # per-orientation contact forces (N), with history
+    f_ad: jnp.ndarray | None  # per-orientation adhesive forces (N), with history
+
+
+class _Geometry(NamedTuple):
+    normals: jnp.ndarray  # (N, d)
+    weights: jnp.ndarray  # (N,)
+    T: jnp.ndarray  # (N, d, k) traction matrices
+    S: jnp.ndarray  # (N, k, d) strain matrices
+
+
+def geometry(rule: Rule, kin: Kinematics, dtype) -> _Geometry:
+    n = jnp.asarray(rule.normals, dtype)
+    T = jax.vmap(lambda x: traction_matrix(x, kin))(n)
+    S = jnp.swapaxes(T, 1, 2) / jnp.asarray(kin.W, dtype)[None, :, None]
+    return _Geometry(n, jnp.asarray(rule.weights, dtype), T, S)
+
+
+class _Packing(NamedTuple):
+    e: jnp.ndarray
+    N_V: jnp.ndarray
+    cf: jnp.ndarray
+    gamma: jnp.ndarray
+    tau: jnp.ndarray
+    q_sig: jnp.ndarray
+    q_v: jnp.ndarray
+    p: jnp.ndarray
+
+
+def packing_state(sigma, eps, e0, mat: Material, cfg: Config) -> _Packing:
+    kin = cfg.kinematics
+    sand = mat.sand
+    e = void_ratio_of(e0, jnp.dot(jnp.asarray(kin.vol, eps.dtype), eps))
+    e_ok = jnp.clip(e, 1e-6, E_MAX_PACKING - 1e-6)
+    N_V = contact_density(e_ok, sand.d50, cfg.coordination)
+    cf = 3.0 / (N_V * sand.d50)
+    gamma = dlog_density_dvol(e_ok, cfg.coordination)
+    p = jnp.dot(jnp.asarray(kin.mean, sigma.dtype), sigma)
+    above = p > P_FLOOR
+    p_safe = jnp.where(above, p, P_FLOOR)
+    e_c = sand.e_ref - sand.lambda_csl * jnp.log(p_safe / sand.p_ref)
+    e_c = jnp.maximum(e_c, 1e-3)
+    tau = (e_c / e_ok) ** sand.m * jnp.tan(sand.phi_mu)
+    mean = jnp.asarray(kin.mean, sigma.dtype)
+    q_sig = jnp.where(above, -tau * sand.m * sand.lambda_csl / (p_safe * e_c), 0.0) * mean
+    q_v = tau * sand.m * (1.0 + e_ok) / e_ok
+    return _Packing(e, N_V, cf, gamma, tau, q_sig, q_v, p)
+
+
+def _grout(mat, cfg):
+    return mat.grout if cfg.bonded else None
+
+
+def contact_forces(sigma, pk: _Packing, geo: _Geometry):
+    return pk.cf * jnp.einsum("adk,k->ad", geo.T, sigma)
+
+
+def _tangents(sigma, contacts, pk, geo, mat, cfg):
+    f = contact_forces(sigma, pk, geo)
+    tg = jax.vmap(cl.tangent, in_axes=(0, 0, 0, None, None, None))(
+        geo.normals, f, contacts, pk.tau, mat.sand, _grout(mat, cfg)
+    )
+    return f, tg
+
+
+class _Increment(NamedTuple):
+    dsigma: jnp.ndarray
+    deps: jnp.ndarray
+    dslip: jnp.ndarray
+    ddisp: jnp.ndarray | None
+    dpath: jnp.ndarray | None
+    dwp: jnp.ndarray
+
+
+def _increment(y: State, ctrl_row, e0, mat, geo, cfg) -> tuple[_Increment, tuple]:
+    kin = cfg.kinematics
+    k = kin.k
+    dtype = y.sigma.dtype
+    A_s, A_e, target, absolute, share, fraction = ctrl_row
+    pk = packing_state(y.sigma, y.eps, e0, mat, cfg)
+    f, tg = _tangents(y.sigma, y.contacts, pk, geo, mat, cfg)
+    vol = jnp.asarray(kin.vol, dtype)
+    value = A_s @ y.sigma + A_e @ y.eps
+    r = jnp.where(absolute, (target - value) * fraction, target * share)
+    l = mat.sand.d50
+    Cf = jnp.einsum("adk,ak->ad", jnp.swapaxes(tg.Ce, 1, 2), f)  # Ce symmetric: Ce @ f
+    CT = jnp.einsum("ade,aek->adk", tg.Ce, geo.T)
+    gT = jnp.einsum("ad,adk->ak", tg.g, geo.T)  # g . T
+    gf = jnp.einsum("ad,ad->a", tg.g, f)
+    wS = (3.0 / l) * geo.weights[:, None, None] * geo.S  # (N, k, d)
+
+    def solve(chi):
+        inv_h = jnp.where(chi, 1.0 / tg.H, 0.0)
+        # d(delta)_a = A_a d sigma + beta_a d eps_v (see module docstring)
+        A = pk.cf * CT + inv_h[:, None, None] * tg.m[:, :, None] * (
+            pk.cf * gT[:, None, :] + tg.c_tau[:, None, None] * pk.q_sig[None, None, :]
+        )
+        beta = -pk.gamma * Cf + inv_h[:, None] * tg.m * (
+            -pk.gamma * gf + tg.c_tau * pk.q_v
+        )[:, None]
+        D = jnp.einsum("akd,adj->kj", wS, A)
+        b = jnp.einsum("akd,ad->k", wS, beta)
+        top = jnp.concatenate([-D, jnp.eye(k, dtype=dtype) - jnp.outer(b, vol)], axis=1)
+        bot = jnp.concatenate([A_s, A_e], axis=1)
+        M = jnp.concatenate([top, bot], axis=0)
+        rhs = jnp.concatenate([jnp.zeros(k, dtype), r])
+        x = jnp.linalg.solve(M, rhs)
+        dsigma, deps = x[:k], x[k:]
+        deps_v = jnp.dot(vol, deps)
+        df = pk.cf * jnp.einsum("adk,k->ad", geo.T, dsigma) - pk.gamma * f * deps_v
+        dtau = jnp.dot(pk.q_sig, dsigma) + pk.q_v * deps_v
+        num = jnp.einsum("ad,ad->a", tg.g, df) + tg.c_tau * dtau
+        return dsigma, deps, df, num, inv_h * num
+
+    # Elastic predictor: a contact loads in this step if the elastic response would take
+    # it outside its yield surface (also from slightly inside: the explicit steps leave
+    # contacts a little off the surface either way).
+    trial = solve(jnp.zeros(tg.H.shape, bool))[3]
+    chi = (trial > 0) & (tg.yield_f + trial > -YIELD_TOL * (tg.f_hat * pk.tau + 1e-30))
+    dsigma, deps, df, _, dslip = solve(chi)
+    ddisp = jnp.einsum("ade,ae->ad", tg.Ce, df) + tg.m * dslip[:, None]
+    dwp = pk.N_V * jnp.sum(geo.weights * jnp.einsum("ad,ad->a", f, tg.m) * dslip)
+    if cfg.bonded:
+        dn = jnp.einsum("ad,ad->a", geo.normals, ddisp)
+        dpath = cl.safe_norm(ddisp - dn[:, None] * geo.normals)
+    else:
+        ddisp = dpath = None
+    bad = ~(jnp.all(jnp.isfinite(dsigma)) & jnp.all(jnp.isfinite(deps)))
+    return _Increment(dsigma, deps, dslip, ddisp, dpath, dwp), (pk, f, tg, bad)
+
+
+def _apply(y: State, inc: _Increment, scale, mat, geo, cfg) -> State:
+    c = y.contacts
+    slip = c.slip + scale * jnp.maximum(inc.dslip, 0.0)
+    if cfg.bonded:
+        disp = c.disp + scale * inc.ddisp
+        path = c.path_t + scale * inc.dpath
+        rho = jax.vmap(cl.equivalent_displacement, in_axes=(0, 0, 0, None))(
+            geo.normals, disp, path, mat.grout
+        )
+        contacts = cl.ContactState(slip, disp, path, jnp.maximum(c.rho_max, rho))
+    else:
+        contacts = cl.ContactState(slip)
+    return State(y.sigma + scale * inc.dsigma, y.eps + scale * inc.deps, contacts,
+                 y.w_plastic + scale * inc.dwp, y.status)
+
+
+def _average(a: _Increment, b: _Increment) -> _Increment:
+    return jax.tree_util.tree_map(lambda u, v: 0.5 * (u + v), a, b)
+
+
+def _frame(y: State, pk: _Packing, f, tg, mat, geo, cfg) -> Frame:
+    G = bond = None
+    if cfg.bender:
+        k_n = 1.0 / jnp.einsum("ad,ade,ae->a", geo.normals, tg.Ce, geo.normals)
+        t_dir = _any_tangent(geo.normals)
+        k_t = 1.0 / jnp.einsum("ad,ade,ae->a", t_dir, tg.Ce, t_dir)
+        c1313 = jax.vmap(shear_compliance_1313, in_axes=(0, 0, 0, None))(
+            geo.normals, k_n, k_t, cfg.kinematics
+        )
+        C = 9.0 / (pk.N_V * mat.sand.d50**2) * jnp.sum(geo.weights * c1313)
+        G = 1.0 / (4.0 * C)
+    if cfg.bonded:
+        bond = jnp.sum(geo.weights * tg.f_ad) / mat.grout.fad0
+    hist = force = fad = None
+    if cfg.history:
+        hist, force = y.contacts, f
+        fad = tg.f_ad
+    return Frame(y.sigma, y.eps, pk.e, y.w_plastic, y.status, G, bond, hist, force, fad)
+
+
+def _any_tangent(n):
+    """A unit vector orthogonal to each normal (for reading k_t back from Ce)."""
+    if n.shape[1] == 2:
+        return jnp.stack([-n[:, 1], n[:, 0]], axis=1)
+    ref = jnp.where(jnp.abs(n[:, :1]) < 0.9, jnp.array([[1.0, 0, 0]], n.dtype),
+                    jnp.array([[0.0, 1, 0]], n.dtype))
+    t = ref - jnp.sum(ref * n, axis=1, keepdims=True) * n
+    return t / jnp.linalg.norm(t, axis=1, keepdims=True)
+
+
+def _check(y: State, pk: _Packing, tg, bad) -> jnp.ndarray:
+    status = jnp.where(bad, SINGULAR, OK)
+    status = jnp.where(jnp.any(tg.f_hat <= 0.0), CONTACT_LOST, status)
+    status = jnp.where((pk.e <= 0.0) | (pk.e >= E_MAX_PACKING), VOID_RATIO, status)
+    return jnp.where(y.status != OK, y.status, status).astype(jnp.int32)
+
+
+def consistency_correction(y: State, slip_step, e0, mat: Material, geo: _Geometry,
+                           cfg: Config) -> State:
+    """Return every contact to its yield surface at the end of a step.
+
+    The explicit step linearises a hardening law that saturates (kappa -> tan phi_p),
+    so it under-estimates the slip a contact needs to carry its new force. Because the
+    forces follow from the stress (static hypothesis), the slip consistent with them is
+    known in closed form (:func:`contact.slip_for_ratio`); the missing slip is added,
+    with its plastic displacement along the flow direction and the strain it makes.
+    Strain-controlled rows aim at absolute targets, so the next step takes that strain
+    back: the scheme does not drift off the yield surface and does not accumulate error.
+
+    Close to saturation (T / f^_n -> tan phi_p) the consistent slip is infinitely
+    sensitive to the force, so the correction is capped at CORRECTION_CAP times the
+    slip the step itself predicted: it removes the drift of the hardening phase and
+    cannot turn a round-off in stress into a runaway strain at the critical state.
+    """
+    pk = packing_state(y.sigma, y.eps, e0, mat, cfg)
+    f = contact_forces(y.sigma, pk, geo)
+    n = geo.normals
+    f_n = jnp.einsum("ad,ad->a", n, f)
+    f_t = f - f_n[:, None] * n
+    T = cl.safe_norm(f_t)
+    t = cl.safe_unit(f_t)
+    c = y.contacts
+    f_ad = cl.adhesive_force(c.rho_max, mat.grout) if cfg.bonded else 0.0
+    f_hat = f_n + f_ad
+    pos = f_hat > 0
+    f_hat_safe = jnp.where(pos, f_hat, 1.0)
+    ratio = jnp.where(pos, T / f_hat_safe, 0.0)
+    reachable = pos & (ratio < pk.tau * (1.0 - 1e-9))
+    need = cl.slip_for_ratio(ratio, f_hat_safe, pk.tau, mat.sand.k_p0)
+    cap = CORRECTION_CAP * jnp.maximum(slip_step, 0.0)
+    extra = jnp.where(reachable, jnp.clip(need - c.slip, 0.0, cap), 0.0)
+    m = t + (jnp.tan(mat.sand.phi_0) - ratio)[:, None] * n
+    dd = extra[:, None] * m
+    deps = (3.0 / mat.sand.d50) * jnp.einsum("a,akd,ad->k", geo.weights, geo.S, dd)
+    dwp = pk.N_V * jnp.sum(geo.weights * jnp.einsum("ad,ad->a", f, dd))
+    if cfg.bonded:
+        disp = c.disp + dd
+        dn = jnp.einsum("ad,ad->a", n, dd)
+        path = c.path_t + cl.safe_norm(dd - dn[:, None] * n)
+        rho = jax.vmap(cl.equivalent_displacement, in_axes=(0, 0, 0, None))(
+            n, disp, path, mat.grout
+        )
+        contacts = cl.ContactState(c.slip + extra, disp, path, jnp.maximum(c.rho_max, rho))
+    else:
+        contacts = cl.ContactState(c.slip + extra)
+    return y._replace(eps=y.eps + deps, contacts=contacts, w_plastic=y.w_plastic + dwp)
+
+
+def step(y: State, ctrl_row, e0, mat: Material, geo: _Geometry, cfg: Config):
+    """One load step: returns (new state, frame of the state at the start of the step)."""
+    inc1, (pk, f, tg, bad) = _increment(y, ctrl_row, e0, mat, geo, cfg)
+    frame = _frame(y, pk, f, tg, mat, geo, cfg)
+    status = _check(y, pk, tg, bad)
+    if cfg.scheme == "heun":
+        y_pred = _apply(y, inc1, 1.0, mat, geo, cfg)
+        inc2, (pk2, _, tg2, bad2) = _increment(y_pred, ctrl_row, e0, mat, geo, cfg)
+        status = jnp.where(status != OK, status, _check(y_pred, pk2, tg2, bad2))
+        inc = _average(inc1, inc2)
+    else:
+        inc = inc1
+    new = _apply(y, inc, 1.0, mat, geo, cfg)
+    if cfg.correct:
+        new = consistency_correction(new, inc.dslip, e0, mat, geo, cfg)
+    ok = status == OK
+    new = jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), new, y)
+    return new._replace(status=status), frame
+
+
+def initial_state(sigma0, e0, mat: Material, cfg: Config, dtype=None) -> State:
+    """State at (sigma0, e0): bonds intact, contacts on their yield surfaces (for an
+    anisotropic sigma0 the slip is the one at which kappa equals T / f^_n)."""
+    kin = cfg.kinematics
+    dtype = dtype or jnp.result_type(float)
+    sigma0 = jnp.asarray(sigma0, dtype)
+    rule = get_rule(cfg.rule)
+    geo = geometry(rule, kin, dtype)
+    n_orient = geo.weights.shape[0]
+    eps0 = jnp.zeros(kin.k, dtype)
+    pk = packing_state(sigma0, eps0, e0, mat, cfg)
+    f = contact_forces(sigma0, pk, geo)
+    f_n = jnp.einsum("ad,ad->a", geo.normals, f)
+    T = cl.safe_norm(f - f_n[:, None] * geo.normals)
+    grout = _grout(mat, cfg)
+    f_hat = f_n + (grout.fad0 if grout is not None else 0.0)
+    f_hat_safe = jnp.where(f_hat > 0, f_hat, 1.0)
+    ratio = jnp.where(f_hat > 0, T / f_hat_safe, 0.0)
+    slip = cl.slip_for_ratio(ratio, f_hat_safe, pk.tau, mat.sand.k_p0).astype(dtype)
+    if cfg.bonded:
+        z = jnp.zeros(n_orient, dtype)
+        contacts = cl.ContactState(slip, jnp.zeros((n_orient, kin.d), dtype), z, z)
+    else:
+        contacts = cl.ContactState(slip)
+    return State(sigma0, eps0, contacts, jnp.zeros((), dtype), jnp.zeros((), jnp.int32))
+
+
+def integrate(y0: State, controls: Controls, e0, mat: Material, cfg: Config):
+    """Run the loading programme. Returns (final state, frames) where frames hold the
+    N + 1 states: the initial one and the state after each step."""
+    dtype = y0.sigma.dtype
+    geo = geometry(get_rule(cfg.rule), cfg.kinematics, dtype)
+
+    def body(y, row):
+        return step(y, row, e0, mat, geo, cfg)
+
+    y_end, frames = jax.lax.scan(body, y0, tuple(controls))
+    pk = packing_state(y_end.sigma, y_end.eps, e0, mat, cfg)
+    f, tg = _tangents(y_end.sigma, y_end.contacts, pk, geo, mat, cfg)
+    last = _frame(y_end, pk, f, tg, mat, geo, cfg)
+    frames = jax.tree_util.tree_map(
+        lambda a, b: jnp.concatenate([a, b[None]], axis=0), frames, last
+    )
+    return y_end, frames
+
+
+def n_orientations(cfg: Config) -> int:
+    return int(np.asarray(get_rule(cfg.rule).weights).shape[0])

@@ -1,0 +1,134 @@
+"""Quadrature rules over contact orientations.
+
+Every rule here is centrally symmetric and the model is even in the normal (a contact
+seen from either grain is the same contact), so a rule is stored as its **hemisphere**
+half: unit normals ``n`` of shape (N, 3) and weights ``w`` of shape (N,) summing to 1.
+The paper's 74-point rule is therefore 37 evaluations.
+
+Rules for axisymmetric scenes live on one meridian: ``n`` has shape (N, 2) holding
+(cos theta, sin theta), theta the angle to the symmetry (axial) axis; the azimuthal
+integral is done in closed form by the homogenisation.
+"""
+
+from __future__ import annotations
+
+import functools
+import itertools
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+
+class Rule(NamedTuple):
+    name: str
+    normals: np.ndarray  # (N, 3) hemisphere unit normals, or (N, 2) meridian (cos, sin)
+    weights: np.ndarray  # (N,), positive, sum 1
+    axisymmetric: bool
+    degree: int  # highest polynomial degree integrated exactly on the sphere
+
+
+# Bazant & Oh (1986) 37-point hemisphere rule (MODEL.md section 3): generators and weights.
+_BAZANT_OH_74 = [
+    ((1.0, 0.0, 0.0), 0.01072388573030),
+    ((1 / math.sqrt(2), 1 / math.sqrt(2), 0.0), 0.02114160951980),
+    ((0.951077869651, 0.308951267775, 0.0), 0.00535505590837),
+    ((0.335154591939, 0.335154591939, 0.880535518310), 0.01677709091560),
+    ((1 / math.sqrt(3), 1 / math.sqrt(3), 1 / math.sqrt(3)), 0.01884823095080),
+]
+
+
+def _orbit(v):
+    """All permutations and sign changes of v, unique, as an array."""
+    pts = set()
+    for perm in itertools.permutations(v):
+        for signs in itertools.product((1, -1), repeat=3):
+            pts.add(tuple(round(s * c, 12) for s, c in zip(signs, perm)))
+    return np.array(sorted(pts))
+
+
+def _hemisphere(normals, weights):
+    """Keep one of each antipodal pair (first nonzero component positive), weight doubled."""
+    keep = []
+    for i, p in enumerate(normals):
+        nz = p[np.abs(p) > 1e-12][0]
+        if nz > 0:
+            keep.append(i)
+    n = normals[keep]
+    w = 2.0 * weights[keep]
+    return n, w
+
+
+def bazant_oh_74() -> Rule:
+    pts, wts = [], []
+    for gen, w in _BAZANT_OH_74:
+        o = _orbit(gen)
+        pts.append(o)
+        wts.append(np.full(len(o), w))
+    n = np.concatenate(pts)
+    w = np.concatenate(wts)
+    n = n / np.linalg.norm(n, axis=1, keepdims=True)
+    n, w = _hemisphere(n, w)
+    # The table's weights sum to 1 on the full sphere up to the printed digits.
+    w = w / w.sum()
+    return Rule("bazant-oh-74", n, w, False, 11)
+
+
+def gauss_product(n_theta: int, n_phi: int | None = None) -> Rule:
+    """Product rule: Gauss-Legendre in z = cos(theta) on the hemisphere [0, 1] times the
+    trapezoidal rule in azimuth. Positive weights; exact on the sphere for polynomials of
+    degree min(4 n_theta - 1, n_phi - 1) that are even in n."""
+    n_phi = n_phi if n_phi is not None else 2 * n_theta
+    x, wx = np.polynomial.legendre.leggauss(2 * n_theta)
+    z, wz = x[x > 0], wx[x > 0]  # half of an even-order rule on [-1, 1]
+    phi = (np.arange(n_phi) + 0.5) * (math.pi / n_phi)  # half circle: n and -n identified
+    zz, pp = np.meshgrid(z, phi, indexing="ij")
+    s = np.sqrt(1 - zz**2)
+    n = np.stack([s * np.cos(pp), s * np.sin(pp), zz], axis=-1).reshape(-1, 3)
+    w = (np.repeat(wz[:, None], n_phi, axis=1) / n_phi).reshape(-1)
+    w = w / w.sum()
+    degree = min(4 * n_theta - 1, 2 * n_phi - 1)
+    return Rule(f"gauss-{n_theta}x{n_phi}", n, w, False, degree)
+
+
+def axisymmetric(n_theta: int) -> Rule:
+    """Meridian rule for axisymmetric states: Gauss-Legendre in cos(theta) on [0, 1]."""
+    x, wx = np.polynomial.legendre.leggauss(2 * n_theta)
+    c, wc = x[x > 0], wx[x > 0]
+    n = np.stack([c, np.sqrt(1 - c**2)], axis=-1)
+    w = wc / wc.sum()
+    return Rule(f"axisym-{n_theta}", n, w, True, 4 * n_theta - 1)
+
+
+def _parse(name: str) -> Rule:
+    if name in ("bazant-oh-74", "paper-74", "74"):
+        return bazant_oh_74()
+    try:
+        if name.startswith("gauss-"):
+            parts = name[len("gauss-"):].split("x")
+            nt = int(parts[0])
+            nphi = int(parts[1]) if len(parts) > 1 else None
+            if nt < 1 or (nphi is not None and nphi < 1):
+                raise ValueError
+            return gauss_product(nt, nphi)
+        if name.startswith("axisym-"):
+            nt = int(name[len("axisym-"):])
+            if nt < 1:
+                raise ValueError
+            return axisymmetric(nt)
+    except ValueError:
+        pass
+    raise ValueError(
+        f"unknown orientation rule {name!r}; allowed: 'bazant-oh-74' (the paper's), "
+        "'gauss-NxM' (positive product rule, e.g. gauss-8x16), 'axisym-N' (axisymmetric "
+        "scenes only, e.g. axisym-12)"
+    )
+
+
+@functools.lru_cache(maxsize=64)
+def get_rule(name: str) -> Rule:
+    """Look a rule up by name: 'bazant-oh-74', 'gauss-NxM', 'axisym-N'."""
+    return _parse(name)
+
+
+RULE_NAMES_HELP = "bazant-oh-74, gauss-NxM, axisym-N"

@@ -1,0 +1,241 @@
+"""Material parameters: the sand skeleton and the grout bonds, as JAX pytrees.
+
+Inside the model every quantity is in N, mm, MPa and radians (MODEL.md section 1). The
+user-facing names (CLI, calibration configs, result files) carry their unit in the name
+(``p_ref_kpa``, ``phi_mu_deg``); :func:`to_public` and :func:`from_public` convert at the
+boundary and nowhere else.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import jax.numpy as jnp
+import numpy as np
+
+
+class SandParams(NamedTuple):
+    """Contact-level constants of the clean granular skeleton (Chang & Hicher 2005)."""
+
+    d50: float  # branch length l = d50 (mm)
+    k_n0: float  # normal stiffness constant, eq. 3 (N/mm)
+    k_t0: float  # tangential stiffness constant, eq. 3 (N/mm)
+    k_p0: float  # initial plastic sliding stiffness, eq. 7 (N/mm)
+    n_exp: float  # stiffness exponent n, eq. 3 (-)
+    g_grain: float  # grain modulus G_g normalising the force, eq. 3 (MPa)
+    e_ref: float  # critical void ratio at p_ref, eq. 8 (-)
+    p_ref: float  # reference mean stress, eq. 8 (MPa)
+    lambda_csl: float  # slope of the critical state line in e - ln p', eq. 8 (-)
+    phi_mu: float  # inter-particle friction angle, eq. 9 (rad)
+    phi_0: float  # dilatancy angle of eq. 4 (rad)
+    m: float  # interlocking exponent, eq. 9 (-)
+
+
+class GroutParams(NamedTuple):
+    """Adhesive bond constants (paper eqs. 14-17); f_ad0 = 0 is clean sand."""
+
+    fad0: float  # initial adhesive force f_ad^0 (N)
+    xi: float  # weight of f_ad in the stiffness force f_n* = f_n + xi f_ad, eq. 15 (-)
+    eta_b: float  # damage decay length, eq. 16 read as exp(-(rho - delta_b)/eta_b) (mm)
+    delta_b: float  # damage onset displacement, eq. 16 (mm)
+    beta: float  # weight of contact opening in rho, eq. 17 (-)
+
+
+class Material(NamedTuple):
+    sand: SandParams
+    grout: GroutParams
+
+
+CLEAN = GroutParams(fad0=0.0, xi=0.0, eta_b=1.0, delta_b=0.0, beta=0.0)
+
+# Fontainebleau NE34. Table 1 of the paper fixes e_ref, p_ref, lambda, phi_mu, phi_0, m.
+# d50 is NE34's; n = 0.5 is the Hertz-like exponent. k_n0, k_t0, k_p0 and G_g are not in
+# the paper: they were chosen with `python -m micromech.presets_check` (docs/parameters.md)
+# so that dense sand (I_D 0.9, e0 0.547) at p' = 100 kPa has a bender-element G0 near
+# 100 MPa, a secant E50 of the order of 100 MPa and a peak friction angle near 40 degrees.
+FONTAINEBLEAU = SandParams(
+    d50=0.21,
+    k_n0=6.0e4,
+    k_t0=3.0e4,
+    k_p0=40.0,
+    n_exp=0.5,
+    g_grain=3.0e4,
+    e_ref=0.95,
+    p_ref=0.010,
+    lambda_csl=0.03,
+    phi_mu=math.radians(33.0),
+    phi_0=math.radians(29.0),
+    m=0.5,
+)
+
+# NE34 index void ratios (MODEL.md section 8), for density index <-> void ratio.
+FONTAINEBLEAU_E_MIN = 0.51
+FONTAINEBLEAU_E_MAX = 0.88
+
+# Intra-J micro-cement grout, paper Tables 2-3 (eta_b read as a decay length in mm).
+INTRA_J = {
+    "intra-j-0.175": GroutParams(fad0=0.01, xi=20.0, eta_b=0.003, delta_b=0.0001, beta=40.0),
+    "intra-j-0.23": GroutParams(fad0=0.015, xi=25.0, eta_b=0.003, delta_b=0.0001, beta=40.0),
+}
+
+SAND_PRESETS = {"fontainebleau": FONTAINEBLEAU}
+GROUT_PRESETS = {"clean": CLEAN, **INTRA_J}
+
+# public name -> (group, field, factor public->internal)
+_PUBLIC = {
+    "d50_mm": ("sand", "d50", 1.0),
+    "k_n0": ("sand", "k_n0", 1.0),
+    "k_t0": ("sand", "k_t0", 1.0),
+    "k_p0": ("sand", "k_p0", 1.0),
+    "n_exp": ("sand", "n_exp", 1.0),
+    "g_grain_mpa": ("sand", "g_grain", 1.0),
+    "e_ref": ("sand", "e_ref", 1.0),
+    "p_ref_kpa": ("sand", "p_ref", 1e-3),
+    "lambda_csl": ("sand", "lambda_csl", 1.0),
+    "phi_mu_deg": ("sand", "phi_mu", math.pi / 180.0),
+    "phi_0_deg": ("sand", "phi_0", math.pi / 180.0),
+    "m": ("sand", "m", 1.0),
+    "fad0_n": ("grout", "fad0", 1.0),
+    "xi": ("grout", "xi", 1.0),
+    "eta_b_mm": ("grout", "eta_b", 1.0),
+    "delta_b_mm": ("grout", "delta_b", 1.0),
+    "beta": ("grout", "beta", 1.0),
+}
+SAND_NAMES = tuple(k for k, v in _PUBLIC.items() if v[0] == "sand")
+GROUT_NAMES = tuple(k for k, v in _PUBLIC.items() if v[0] == "grout")
+PARAM_NAMES = SAND_NAMES + GROUT_NAMES
+
+# Admissible ranges (public units), used by validate() and by the fuzzing study.
+# (low, high, low_open, high_open)
+RANGES = {
+    "d50_mm": (0.0, 10.0, True, False),
+    "k_n0": (0.0, math.inf, True, True),
+    "k_t0": (0.0, math.inf, True, True),
+    "k_p0": (0.0, math.inf, True, True),
+    "n_exp": (0.0, 1.0, False, True),
+    "g_grain_mpa": (0.0, math.inf, True, True),
+    "e_ref": (0.0, 1.6, True, False),
+    "p_ref_kpa": (0.0, math.inf, True, True),
+    "lambda_csl": (0.0, 0.5, False, False),
+    "phi_mu_deg": (0.0, 90.0, True, True),
+    "phi_0_deg": (0.0, 90.0, True, True),
+    "m": (0.0, 5.0, False, False),
+    "fad0_n": (0.0, math.inf, False, True),
+    "xi": (0.0, math.inf, False, True),
+    "eta_b_mm": (0.0, math.inf, True, True),
+    "delta_b_mm": (0.0, math.inf, False, True),
+    "beta": (0.0, math.inf, False, True),
+}
+
+
+def _range_text(name):
+    lo, hi, lo_open, hi_open = RANGES[name]
+    left = "(" if lo_open else "["
+    right = ")" if hi_open else "]"
+    return f"{left}{lo:g}, {hi:g}{right}"
+
+
+def check_value(name: str, value) -> float:
+    """Check one public parameter against its admissible range; return it as float."""
+    if name not in RANGES:
+        raise ValueError(
+            f"unknown parameter {name!r}; allowed: {', '.join(PARAM_NAMES)}"
+        )
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"parameter {name}={value!r} is not a number") from None
+    lo, hi, lo_open, hi_open = RANGES[name]
+    bad = not math.isfinite(v) or v < lo or v > hi
+    bad = bad or (lo_open and v == lo) or (hi_open and v == hi)
+    if bad:
+        raise ValueError(f"parameter {name}={v:g} is outside its allowed range {_range_text(name)}")
+    return v
+
+
+def to_public(material: Material) -> dict[str, float]:
+    """Every parameter under its public name and unit, as plain floats."""
+    out = {}
+    for name, (group, field, factor) in _PUBLIC.items():
+        out[name] = float(np.asarray(getattr(getattr(material, group), field))) / factor
+    return out
+
+
+def from_public(values: dict, base: Material | None = None, *, check: bool = True) -> Material:
+    """Build a :class:`Material` from public names, starting from ``base`` (default clean
+    Fontainebleau). Unknown names and out-of-range values raise ``ValueError``."""
+    base = base if base is not None else Material(FONTAINEBLEAU, CLEAN)
+    sand = base.sand._asdict()
+    grout = base.grout._asdict()
+    for name, value in values.items():
+        if name not in _PUBLIC:
+            raise ValueError(f"unknown parameter {name!r}; allowed: {', '.join(PARAM_NAMES)}")
+        v = check_value(name, value) if check else value
+        group, field, factor = _PUBLIC[name]
+        (sand if group == "sand" else grout)[field] = v * factor
+    mat = Material(SandParams(**sand), GroutParams(**grout))
+    if check:
+        validate(mat)
+    return mat
+
+
+def public_to_internal(name: str, value):
+    """Convert one public value to internal units (differentiable, for calibration)."""
+    return value * _PUBLIC[name][2]
+
+
+def with_public(material: Material, values: dict) -> Material:
+    """Replace fields given by public name with (possibly traced) values; no checks.
+    This is the differentiable path used by calibration and sensitivity studies."""
+    sand = material.sand._asdict()
+    grout = material.grout._asdict()
+    for name, value in values.items():
+        group, field, factor = _PUBLIC[name]
+        (sand if group == "sand" else grout)[field] = value * factor
+    return Material(SandParams(**sand), GroutParams(**grout))
+
+
+def validate(material: Material) -> None:
+    """Check every field of a concrete material; raise ValueError naming the field."""
+    for name, value in to_public(material).items():
+        check_value(name, value)
+    pub = to_public(material)
+    if pub["phi_0_deg"] > 89.9:
+        raise ValueError(f"parameter phi_0_deg={pub['phi_0_deg']:g} must be below 90")
+
+
+def material(sand: str | SandParams = "fontainebleau", grout: str | GroutParams = "clean",
+             **overrides) -> Material:
+    """A preset material by name, with optional overrides by public name.
+
+    Examples
+    --------
+    >>> mat = material("fontainebleau", "intra-j-0.175", k_p0=50.0)
+    """
+    if isinstance(sand, str):
+        if sand not in SAND_PRESETS:
+            raise ValueError(
+                f"unknown material preset {sand!r}; allowed: {', '.join(SAND_PRESETS)}"
+            )
+        sand = SAND_PRESETS[sand]
+    if isinstance(grout, str):
+        if grout not in GROUT_PRESETS:
+            raise ValueError(
+                f"unknown grout preset {grout!r}; allowed: {', '.join(GROUT_PRESETS)}"
+            )
+        grout = GROUT_PRESETS[grout]
+    return from_public(overrides, Material(sand, grout))
+
+
+def fad0_from_cement_content(zeta):
+    """Paper eq. 18: initial adhesive force f_ad0 = 0.15 zeta (N), zeta = e0 - e_f."""
+    return 0.15 * jnp.asarray(zeta)
+
+
+def void_ratio_from_density_index(i_d: float, e_min: float = FONTAINEBLEAU_E_MIN,
+                                  e_max: float = FONTAINEBLEAU_E_MAX) -> float:
+    """e = e_max - I_D (e_max - e_min)."""
+    if not 0.0 <= i_d <= 1.0:
+        raise ValueError(f"density index I_D={i_d:g} is outside [0, 1]")
+    return e_max - i_d * (e_max - e_min)

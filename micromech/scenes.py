@@ -1,0 +1,401 @@
+"""Scenes: loading programmes of element tests (MODEL.md section 6).
+
+A scene is a list of segments; each segment has k control rows and a number of steps.
+Axisymmetric scenes (triaxial, oedometer, isotropic, ...) are written with two rows, an
+"axial" and a "radial" one, and run on the reduced axisymmetric kinematics when the rule
+allows it (the cheapest rule the symmetry allows); on a 3D rule they are translated to
+the six Voigt rows. General scenes (simple shear, mixed paths) are written in Voigt rows.
+
+Row names (stress in MPa, strain as a fraction, compression positive):
+  axisymmetric: 'eps_a', 'sig_a', 'eps_r', 'sig_r', 'vol' (eps_a + 2 eps_r),
+                'mean' (p'), 'q' (sig_a - sig_r)
+  general:      'sig_11' ... 'sig_12', 'eps_11' ... 'eps_12', 'vol', 'mean'
+A row either holds its increment at ``value`` per step (``absolute=False``, usually 0:
+"keep constant") or drives the quantity to the absolute ``value`` by the segment's end.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .homogenisation import Kinematics
+
+VOIGT_INDEX = {"11": 0, "22": 1, "33": 2, "23": 3, "13": 4, "12": 5}
+
+
+@dataclass(frozen=True)
+class Row:
+    name: str
+    value: float = 0.0  # MPa or strain
+    absolute: bool = False
+
+
+@dataclass(frozen=True)
+class Segment:
+    rows: tuple[Row, ...]
+    steps: int
+    grading: float = 1.0  # step j ends at (j / steps) ** grading of the segment
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A loading programme on one sample.
+
+    ``sigma0`` is the initial effective stress, (axial, radial) for axisymmetric scenes
+    or Voigt for general ones (MPa). ``drained`` False adds the pore pressure output
+    u = sigma_total - sigma' with the total radial stress held at its initial value.
+    """
+
+    name: str
+    axisymmetric: bool
+    sigma0: tuple[float, ...]
+    segments: tuple[Segment, ...]
+    drained: bool = True
+    needs_bonds: bool = False  # e.g. unconfined compression: meaningless without grout
+    info: dict = field(default_factory=dict, compare=False, hash=False)
+
+    @property
+    def steps(self) -> int:
+        return sum(s.steps for s in self.segments)
+
+    def with_steps(self, steps: int) -> Scene:
+        """Same programme with ``steps`` steps in total, shared in proportion."""
+        if steps < len(self.segments):
+            raise ValueError(
+                f"steps={steps} is too few for {len(self.segments)} segments (at least one each)"
+            )
+        total = self.steps
+        new = [max(1, round(s.steps * steps / total)) for s in self.segments]
+        new[-1] = max(1, steps - sum(new[:-1]))
+        segs = tuple(Segment(s.rows, n, s.grading) for s, n in zip(self.segments, new))
+        return Scene(self.name, self.axisymmetric, self.sigma0, segs, self.drained,
+                     self.needs_bonds, self.info)
+
+
+def _axisym_row(row: Row):
+    """(A_sigma, A_eps) of an axisymmetric row in reduced coordinates (axial, radial)."""
+    z = np.zeros(2)
+    table = {
+        "eps_a": (z, np.array([1.0, 0])), "eps_r": (z, np.array([0, 1.0])),
+        "sig_a": (np.array([1.0, 0]), z), "sig_r": (np.array([0, 1.0]), z),
+        "vol": (z, np.array([1.0, 2.0])), "mean": (np.array([1.0, 2.0]) / 3, z),
+        "q": (np.array([1.0, -1.0]), z),
+    }
+    if row.name not in table:
+        raise ValueError(f"unknown axisymmetric control {row.name!r}; allowed: {', '.join(table)}")
+    return table[row.name]
+
+
+def _voigt_vec(which: str):
+    v = np.zeros(6)
+    if which == "vol" or which == "mean":
+        v[:3] = 1.0 if which == "vol" else 1.0 / 3.0
+        return v
+    v[VOIGT_INDEX[which]] = 1.0
+    return v
+
+
+def _voigt_row(row: Row):
+    z = np.zeros(6)
+    if row.name == "vol":
+        return z, _voigt_vec("vol")
+    if row.name == "mean":
+        return _voigt_vec("mean"), z
+    kind, _, comp = row.name.partition("_")
+    if kind not in ("sig", "eps") or comp not in VOIGT_INDEX:
+        raise ValueError(
+            f"unknown control {row.name!r}; allowed: sig_IJ or eps_IJ with IJ in "
+            f"{', '.join(VOIGT_INDEX)}, 'vol', 'mean'"
+        )
+    v = _voigt_vec(comp)
+    return (v, z) if kind == "sig" else (z, v)
+
+
+def _axisym_to_voigt(axial: Row, radial: Row) -> list[tuple]:
+    """Six Voigt rows equivalent to an axisymmetric pair (axis 1, radial 2 and 3)."""
+    out = []
+    ax_map = {"eps_a": "eps_11", "sig_a": "sig_11"}
+    for row in (axial, radial):
+        if row.name in ax_map:
+            out.append((*_voigt_row(Row(ax_map[row.name])), row.value, row.absolute))
+        elif row.name in ("eps_r", "sig_r"):
+            kind = row.name[:3]
+            for comp in ("22", "33"):
+                out.append((*_voigt_row(Row(f"{kind}_{comp}")), row.value, row.absolute))
+        elif row.name in ("vol", "mean"):
+            out.append((*_voigt_row(row), row.value, row.absolute))
+        elif row.name == "q":
+            a = np.zeros(6)
+            a[0], a[1], a[2] = 1.0, -0.5, -0.5
+            out.append((a, np.zeros(6), row.value, row.absolute))
+        else:
+            raise ValueError(f"unknown axisymmetric control {row.name!r}")
+    if len(out) == 2:  # radial symmetry not yet imposed: sigma_22 - sigma_33 held
+        a = np.zeros(6)
+        a[1], a[2] = 1.0, -1.0
+        out.append((a, np.zeros(6), 0.0, False))
+    for comp in ("23", "13", "12"):
+        out.append((*_voigt_row(Row(f"sig_{comp}")), 0.0, False))
+    if len(out) != 6:
+        raise ValueError(f"controls {axial.name!r}, {radial.name!r} do not define a test")
+    return out
+
+
+def sigma0_reduced(scene: Scene, kin: Kinematics) -> np.ndarray:
+    s = np.asarray(scene.sigma0, float)
+    if kin.name == "axisym":
+        if not scene.axisymmetric:
+            raise ValueError(f"scene {scene.name!r} is not axisymmetric; use a 3D rule")
+        return s
+    if scene.axisymmetric:
+        return np.array([s[0], s[1], s[1], 0.0, 0.0, 0.0])
+    return s
+
+
+def build_controls(scene: Scene, kin: Kinematics):
+    """Per-step control arrays (numpy) for the integrator: A_sigma, A_eps, target,
+    absolute, share, fraction (see integrator.Controls)."""
+    A_s, A_e, tgt, ab, share, frac = [], [], [], [], [], []
+    for seg in scene.segments:
+        if seg.steps < 1:
+            raise ValueError(f"a segment of scene {scene.name!r} has steps={seg.steps}; need >= 1")
+        if scene.axisymmetric and kin.name == "axisym":
+            if len(seg.rows) != 2:
+                raise ValueError("an axisymmetric segment needs exactly 2 control rows")
+            rows = [(*_axisym_row(r), r.value, r.absolute) for r in seg.rows]
+        elif scene.axisymmetric:
+            rows = _axisym_to_voigt(*seg.rows)
+        else:
+            if len(seg.rows) != 6:
+                raise ValueError("a general segment needs exactly 6 control rows")
+            rows = [(*_voigt_row(r), r.value, r.absolute) for r in seg.rows]
+        a_s = np.stack([r[0] for r in rows])
+        a_e = np.stack([r[1] for r in rows])
+        if abs(np.linalg.det(np.concatenate([a_s, a_e], axis=1) @
+                             np.concatenate([a_s, a_e], axis=1).T)) < 1e-12:
+            raise ValueError(f"the control rows of scene {scene.name!r} are not independent")
+        t = np.array([r[2] for r in rows], float)
+        a = np.array([r[3] for r in rows], bool)
+        if not seg.grading >= 1.0:
+            raise ValueError(f"grading={seg.grading!r} must be >= 1")
+        ends = (np.arange(1, seg.steps + 1) / seg.steps) ** seg.grading
+        h = np.diff(np.concatenate([[0.0], ends]))
+        left = np.cumsum(h[::-1])[::-1]
+        for j in range(seg.steps):
+            A_s.append(a_s)
+            A_e.append(a_e)
+            tgt.append(t)
+            ab.append(a)
+            share.append(h[j])
+            frac.append(h[j] / left[j])
+    return (np.stack(A_s), np.stack(A_e), np.stack(tgt), np.stack(ab), np.array(share),
+            np.array(frac))
+
+
+# --------------------------------------------------------------------------- builders
+# Stresses in kPa and strains in percent at this boundary, as users give them.
+
+DEFAULT_STEPS = {
+    "drained-triaxial": 200,
+    "undrained-triaxial": 200,
+    "isotropic": 60,
+    "oedometer": 120,
+    "constant-p": 200,
+    "unconfined": 200,
+    "cyclic-triaxial": 400,
+    "simple-shear": 200,
+    "mixed": 200,
+}
+
+
+# Monotonic shearing from an isotropic state: stress rises fastest at the start, so steps
+# are graded, step j ending at (j / N) ** MONOTONIC_GRADING of the strain.
+MONOTONIC_GRADING = 2.0
+
+
+def _pos(name, value, *, allow_zero=False):
+    v = float(value)
+    if not np.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
+        allowed = ">= 0" if allow_zero else "> 0"
+        raise ValueError(f"{name}={value!r} is not allowed; it must be finite and {allowed}")
+    return v
+
+
+def _steps(name, steps):
+    n = DEFAULT_STEPS[name] if steps is None else int(steps)
+    if n < 1:
+        raise ValueError(f"steps={steps!r} is not allowed; it must be >= 1")
+    return n
+
+
+def drained_triaxial(p0_kpa=100.0, axial_strain_pct=20.0, steps=None) -> Scene:
+    """Drained triaxial compression (axial strain > 0) or extension (< 0) from an
+    isotropic state, radial stress held at p0."""
+    p0 = _pos("p0_kpa", p0_kpa) / 1000
+    ea = float(axial_strain_pct) / 100
+    if ea == 0 or not np.isfinite(ea):
+        raise ValueError(f"axial_strain_pct={axial_strain_pct!r} must be finite and nonzero")
+    n = _steps("drained-triaxial", steps)
+    seg = Segment((Row("eps_a", ea, True), Row("sig_r", 0.0)), n, MONOTONIC_GRADING)
+    return Scene("drained-triaxial", True, (p0, p0), (seg,))
+
+
+def undrained_triaxial(p0_kpa=100.0, axial_strain_pct=20.0, steps=None) -> Scene:
+    """Undrained (constant volume) triaxial compression or extension; total radial
+    stress constant, so u = p0 - sigma'_r."""
+    p0 = _pos("p0_kpa", p0_kpa) / 1000
+    ea = float(axial_strain_pct) / 100
+    if ea == 0 or not np.isfinite(ea):
+        raise ValueError(f"axial_strain_pct={axial_strain_pct!r} must be finite and nonzero")
+    n = _steps("undrained-triaxial", steps)
+    seg = Segment((Row("eps_a", ea, True), Row("vol", 0.0)), n, MONOTONIC_GRADING)
+    return Scene("undrained-triaxial", True, (p0, p0), (seg,), drained=False)
+
+
+def constant_p(p0_kpa=100.0, axial_strain_pct=20.0, steps=None) -> Scene:
+    """Drained shear at constant mean effective stress p'."""
+    p0 = _pos("p0_kpa", p0_kpa) / 1000
+    ea = float(axial_strain_pct) / 100
+    n = _steps("constant-p", steps)
+    seg = Segment((Row("eps_a", ea, True), Row("mean", 0.0)), n, MONOTONIC_GRADING)
+    return Scene("constant-p", True, (p0, p0), (seg,))
+
+
+def isotropic(p0_kpa=10.0, stress_end_kpa=1000.0, unload_to_kpa=None, steps=None) -> Scene:
+    """Isotropic compression from p0 to stress_end (and unloading to unload_to)."""
+    p0 = _pos("p0_kpa", p0_kpa) / 1000
+    p1 = _pos("stress_end_kpa", stress_end_kpa) / 1000
+    n = _steps("isotropic", steps)
+    segs = [Segment((Row("sig_a", p1, True), Row("sig_r", p1, True)), n)]
+    if unload_to_kpa is not None:
+        p2 = _pos("unload_to_kpa", unload_to_kpa) / 1000
+        segs.append(Segment((Row("sig_a", p2, True), Row("sig_r", p2, True)), n))
+    return Scene("isotropic", True, (p0, p0), tuple(segs))
+
+
+def oedometer(p0_kpa=10.0, stress_end_kpa=400.0, unload_to_kpa=None, steps=None) -> Scene:
+    """Oedometric (K0) loading in axial stress to stress_end, zero radial strain, and
+    optional unloading to unload_to."""
+    p0 = _pos("p0_kpa", p0_kpa) / 1000
+    s1 = _pos("stress_end_kpa", stress_end_kpa) / 1000
+    n = _steps("oedometer", steps)
+    segs = [Segment((Row("sig_a", s1, True), Row("eps_r", 0.0)), n)]
+    if unload_to_kpa is not None:
+        s2 = _pos("unload_to_kpa", unload_to_kpa) / 1000
+        segs.append(Segment((Row("sig_a", s2, True), Row("eps_r", 0.0)), n))
+    return Scene("oedometer", True, (p0, p0), tuple(segs))
+
+
+def unconfined(axial_strain_pct=2.0, steps=None, p0_kpa=0.0) -> Scene:
+    """Unconfined compression (sigma_3 = 0); meaningful only with adhesion."""
+    p0 = _pos("p0_kpa", p0_kpa, allow_zero=True) / 1000
+    ea = _pos("axial_strain_pct", axial_strain_pct) / 100
+    n = _steps("unconfined", steps)
+    seg = Segment((Row("eps_a", ea, True), Row("sig_r", 0.0)), n, MONOTONIC_GRADING)
+    return Scene("unconfined", True, (p0, p0), (seg,), needs_bonds=True)
+
+
+def cyclic_triaxial(p0_kpa=100.0, amplitude_pct=0.5, cycles=3, mean_pct=0.0,
+                    control="strain", q_amplitude_kpa=None, steps=None) -> Scene:
+    """Drained cyclic triaxial loading with reversals: axial strain between
+    mean +- amplitude (control='strain'), or deviator q between +- q_amplitude
+    (control='stress'), starting from the isotropic state."""
+    p0 = _pos("p0_kpa", p0_kpa) / 1000
+    cycles = int(cycles)
+    if cycles < 1:
+        raise ValueError(f"cycles={cycles} must be >= 1")
+    n = _steps("cyclic-triaxial", steps)
+    per = max(1, n // (4 * cycles))
+    segs = []
+    if control == "strain":
+        a = _pos("amplitude_pct", amplitude_pct) / 100
+        m = float(mean_pct) / 100
+        targets = [m + a] + [m - a, m + a] * cycles
+        first = Segment((Row("eps_a", targets[0], True), Row("sig_r", 0.0)), per)
+        segs.append(first)
+        for t in targets[1:]:
+            segs.append(Segment((Row("eps_a", t, True), Row("sig_r", 0.0)), 2 * per))
+    elif control == "stress":
+        if q_amplitude_kpa is None:
+            raise ValueError("control='stress' needs q_amplitude_kpa")
+        qa = _pos("q_amplitude_kpa", q_amplitude_kpa) / 1000
+        targets = [qa] + [-qa, qa] * cycles
+        segs.append(Segment((Row("q", targets[0], True), Row("sig_r", 0.0)), per))
+        for t in targets[1:]:
+            segs.append(Segment((Row("q", t, True), Row("sig_r", 0.0)), 2 * per))
+    else:
+        raise ValueError(f"control={control!r}; allowed: 'strain', 'stress'")
+    return Scene("cyclic-triaxial", True, (p0, p0), tuple(segs))
+
+
+def simple_shear(p0_kpa=100.0, shear_strain_pct=10.0, constant_volume=True, k0=1.0,
+                 steps=None) -> Scene:
+    """Simple shear in the 1-2 plane (shear strain gamma = 2 eps_12), normal direction 2.
+
+    constant_volume: all normal strains held (undrained-like, the normal stress varies);
+    otherwise the normal stress sigma_22 is held and eps_11 = eps_33 = 0. Starts from
+    sigma_22 = p0 and sigma_11 = sigma_33 = k0 p0 (k0 = 1: isotropic)."""
+    p0 = _pos("p0_kpa", p0_kpa) / 1000
+    g = _pos("shear_strain_pct", shear_strain_pct) / 100
+    k0 = _pos("k0", k0)
+    n = _steps("simple-shear", steps)
+    normal = Row("eps_22", 0.0) if constant_volume else Row("sig_22", 0.0)
+    rows = (Row("eps_11", 0.0), normal, Row("eps_33", 0.0), Row("sig_23", 0.0),
+            Row("sig_13", 0.0), Row("eps_12", g / 2, True))
+    sigma0 = (k0 * p0, p0, k0 * p0, 0.0, 0.0, 0.0)
+    name = "simple-shear"
+    return Scene(name, False, sigma0, (Segment(rows, n),),
+                 info={"constant_volume": constant_volume})
+
+
+def mixed_path(sigma0_kpa, segments) -> Scene:
+    """A general mixed path from a table.
+
+    ``sigma0_kpa``: initial stress, 6 Voigt components (11, 22, 33, 23, 13, 12) in kPa,
+    or one number for an isotropic start. ``segments``: a list of dicts, each with
+    ``steps`` and, for any of the six components, either ``sigma_IJ_kpa`` (absolute
+    target) or ``eps_IJ_pct`` (absolute target); components not named keep their stress.
+    """
+    s0 = np.atleast_1d(np.asarray(sigma0_kpa, float)) / 1000
+    if s0.size == 1:
+        s0 = np.array([s0[0]] * 3 + [0.0] * 3)
+    if s0.size != 6:
+        raise ValueError(f"sigma0_kpa must have 1 or 6 components, got {s0.size}")
+    segs = []
+    for i, seg in enumerate(segments):
+        seg = dict(seg)
+        steps = int(seg.pop("steps", DEFAULT_STEPS["mixed"]))
+        rows = []
+        for comp in ("11", "22", "33", "23", "13", "12"):
+            s_key, e_key = f"sigma_{comp}_kpa", f"eps_{comp}_pct"
+            if s_key in seg and e_key in seg:
+                raise ValueError(f"segment {i}: give {s_key} or {e_key}, not both")
+            if e_key in seg:
+                rows.append(Row(f"eps_{comp}", float(seg.pop(e_key)) / 100, True))
+            elif s_key in seg:
+                rows.append(Row(f"sig_{comp}", float(seg.pop(s_key)) / 1000, True))
+            else:
+                rows.append(Row(f"sig_{comp}", 0.0))
+        if seg:
+            raise ValueError(
+                f"segment {i}: unknown keys {sorted(seg)}; allowed: steps, sigma_IJ_kpa, "
+                "eps_IJ_pct with IJ in 11, 22, 33, 23, 13, 12"
+            )
+        segs.append(Segment(tuple(rows), steps))
+    if not segs:
+        raise ValueError("a mixed path needs at least one segment")
+    return Scene("mixed", False, tuple(s0), tuple(segs))
+
+
+SCENES = {
+    "drained-triaxial": drained_triaxial,
+    "undrained-triaxial": undrained_triaxial,
+    "isotropic": isotropic,
+    "oedometer": oedometer,
+    "constant-p": constant_p,
+    "unconfined": unconfined,
+    "cyclic-triaxial": cyclic_triaxial,
+    "simple-shear": simple_shear,
+}

@@ -1,0 +1,137 @@
+"""The simulation driver: one jitted entry point per configuration.
+
+``simulate`` is the convenient front (checks, defaults, user units); ``make_simulator``
+returns the pure, differentiable function ``(material, e0) -> observables`` behind it,
+for calibration, sensitivity studies and ``vmap`` over parameter sets.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import integrator as itg
+from .observables import Result, derive, user_columns
+from .orientations import get_rule
+from .packing import E_MAX_PACKING
+from .params import Material, to_public, validate
+from .scenes import Scene, build_controls, sigma0_reduced
+
+DEFAULT_AXISYM_RULE = "axisym-12"
+DEFAULT_GENERAL_RULE = "gauss-6x12"
+
+
+def default_rule(scene: Scene) -> str:
+    return DEFAULT_AXISYM_RULE if scene.axisymmetric else DEFAULT_GENERAL_RULE
+
+
+def config_for(scene: Scene, material: Material | None = None, *, rule=None, scheme="heun",
+               bonded=None, history=False, bender=True) -> itg.Config:
+    rule = rule or default_rule(scene)
+    if get_rule(rule).axisymmetric and not scene.axisymmetric:
+        raise ValueError(
+            f"rule {rule!r} is axisymmetric but scene {scene.name!r} is not; "
+            "use 'bazant-oh-74' or 'gauss-NxM'"
+        )
+    if bonded is None:
+        bonded = material is not None and float(np.asarray(material.grout.fad0)) > 0
+    return itg.Config(rule=rule, scheme=scheme, bonded=bool(bonded), bender=bender,
+                      history=history)
+
+
+@functools.partial(jax.jit, static_argnames=("cfg",))
+def _run(sigma0, controls, e0, material, cfg):
+    y0 = itg.initial_state(sigma0, e0, material, cfg, dtype=sigma0.dtype)
+    _, frames = itg.integrate(y0, itg.Controls(*controls), e0, material, cfg)
+    return frames
+
+
+def _arrays(scene: Scene, cfg: itg.Config, dtype):
+    kin = cfg.kinematics
+    ctrl = build_controls(scene, kin)
+    controls = tuple(jnp.asarray(c, dtype if c.dtype != bool else bool) for c in ctrl)
+    sigma0 = jnp.asarray(sigma0_reduced(scene, kin), dtype)
+    return sigma0, controls
+
+
+def make_simulator(scene: Scene, cfg: itg.Config, dtype=None):
+    """Pure function ``(material, e0) -> dict of observables`` (model units) for a fixed
+    scene and configuration. Differentiable; ``vmap`` it over materials or e0."""
+    dtype = dtype or jnp.result_type(float)
+    sigma0, controls = _arrays(scene, cfg, dtype)
+    kin = cfg.kinematics
+
+    def simulator(material: Material, e0):
+        frames = _run(sigma0, controls, jnp.asarray(e0, dtype), material, cfg)
+        obs = derive(frames, kin, sigma0, scene.drained)
+        obs["status"] = frames.status
+        return obs
+
+    return simulator
+
+
+def check_state(scene: Scene, material: Material, e0) -> None:
+    """Refuse initial states the model cannot take, naming the field."""
+    e0 = float(e0)
+    if not np.isfinite(e0) or e0 <= 0:
+        raise ValueError(f"e0={e0:g} is not allowed: the void ratio must be > 0")
+    if e0 >= E_MAX_PACKING:
+        raise ValueError(
+            f"e0={e0:g} is not allowed: the packing relation n_c = 13.28 - 8 e needs "
+            f"e < {E_MAX_PACKING:.3f}"
+        )
+    bonded = float(material.grout.fad0) > 0
+    s0 = np.asarray(scene.sigma0, float)
+    if scene.needs_bonds and not bonded:
+        raise ValueError(
+            f"scene {scene.name!r} needs adhesion (fad0_n > 0): clean sand has no "
+            "strength without confinement"
+        )
+    normal = s0[:2] if scene.axisymmetric else s0[:3]
+    if not bonded and np.min(normal) <= 0:
+        raise ValueError(
+            f"p0_kpa={1000 * float(np.min(normal)):g} is not allowed for clean sand: the "
+            "confining stress must be > 0 (contacts without force have no stiffness)"
+        )
+    if np.min(normal) < 0:
+        raise ValueError("the initial normal stresses must be >= 0 (compression positive)")
+
+
+def simulate(scene: Scene, material: Material, e0, *, rule=None, scheme="heun", steps=None,
+             history=False, dtype=None) -> Result:
+    """Run one scene on one sample and return a :class:`Result` in user units.
+
+    Examples
+    --------
+    >>> from micromech import material, simulate, scenes
+    >>> res = simulate(scenes.drained_triaxial(100.0, 20.0), material(), e0=0.57)
+    >>> res["q_kPa"].max()  # doctest: +SKIP
+    """
+    validate(material)
+    check_state(scene, material, e0)
+    if steps is not None:
+        scene = scene.with_steps(int(steps))
+    cfg = config_for(scene, material, rule=rule, scheme=scheme, history=history)
+    dtype = dtype or jnp.result_type(float)
+    sigma0, controls = _arrays(scene, cfg, dtype)
+    frames = _run(sigma0, controls, jnp.asarray(e0, dtype), material, cfg)
+    obs = derive(frames, cfg.kinematics, sigma0, scene.drained)
+    cols = user_columns(obs, bonded=cfg.bonded)
+    status = np.asarray(frames.status)
+    final = int(status[-1])
+    failed = int(np.argmax(status != 0)) if final != 0 else None
+    cols["step"] = np.arange(len(status), dtype=float)
+    msg = itg.STATUS_TEXT[final]
+    if failed is not None:
+        msg = f"stopped at step {failed}: {msg}"
+        for k in cols:
+            if k != "step":
+                cols[k] = cols[k][:failed + 1]
+        cols["step"] = cols["step"][:failed + 1]
+    settings = {"scene": scene.name, "e0": float(e0), "rule": cfg.rule, "scheme": scheme,
+                "steps": scene.steps}
+    return Result(scene.name, cols, final, msg, failed, to_public(material), settings,
+                  frames if history else None)
