@@ -56,9 +56,9 @@ CLEAN = GroutParams(fad0=0.0, xi=0.0, eta_b=1.0, delta_b=0.0, beta=0.0)
 # 100 MPa, a secant E50 of the order of 100 MPa and a peak friction angle near 40 degrees.
 FONTAINEBLEAU = SandParams(
     d50=0.21,
-    k_n0=6.0e4,
-    k_t0=3.0e4,
-    k_p0=40.0,
+    k_n0=2.7e4,
+    k_t0=1.35e4,
+    k_p0=10.0,
     n_exp=0.5,
     g_grain=3.0e4,
     e_ref=0.95,
