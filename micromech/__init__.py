@@ -21,9 +21,25 @@ from .params import (
 from .simulate import config_for, make_simulator, simulate
 
 __all__ = [
-    "CLEAN", "FONTAINEBLEAU", "INTRA_J", "Config", "GroutParams", "Material", "Result",
-    "Rule", "SandParams", "config_for", "fad0_from_cement_content", "from_public",
-    "get_rule", "make_simulator", "material", "scenes", "simulate", "to_public",
-    "void_ratio_from_density_index", "with_public",
+    "CLEAN",
+    "FONTAINEBLEAU",
+    "INTRA_J",
+    "Config",
+    "GroutParams",
+    "Material",
+    "Result",
+    "Rule",
+    "SandParams",
+    "config_for",
+    "fad0_from_cement_content",
+    "from_public",
+    "get_rule",
+    "make_simulator",
+    "material",
+    "scenes",
+    "simulate",
+    "to_public",
+    "void_ratio_from_density_index",
+    "with_public",
 ]
 __version__ = "0.1.0"

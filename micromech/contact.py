@@ -13,6 +13,14 @@ ratio and p' of the whole packing) and returns the displacement increment
 
 from the consistency condition dF = 0 of the yield function F = T - f^_n kappa (eq. 6).
 :func:`tangent` returns these pieces; the integrator solves the global system.
+
+Bond damage enters explicitly: within a step f_ad is the value reached at its start
+(from rho_max), and the integrator's end-of-step consistency correction returns each
+contact to its yield surface after the bond force has dropped. Putting d f_ad / d rho
+into the consistency condition instead makes the plastic modulus change sign as bonds
+soften, and the explicit tangent scheme then failed to converge with step size
+(measured: peak q of a grouted triaxial wandering by 40 % between 50 and 400 steps);
+the explicit treatment converges (0.3 % over the same range, docs/numerics.md).
 """
 
 from __future__ import annotations
@@ -46,9 +54,9 @@ class Tangent(NamedTuple):
 
     Ce: jnp.ndarray  # elastic compliance (mm/N), (d, d)
     m: jnp.ndarray  # plastic flow direction (tangential unit part + dilatancy), (d,)
-    g: jnp.ndarray  # gradient of F along df, damage coupling included, (d,)
+    g: jnp.ndarray  # gradient of F along df, (d,)
     c_tau: jnp.ndarray  # dF / d tan(phi_p) (N), ()
-    H: jnp.ndarray  # plastic modulus (N/mm), may be negative when bonds soften, ()
+    H: jnp.ndarray  # plastic modulus f^_n d kappa / d Dp (N/mm), > 0, ()
     yield_f: jnp.ndarray  # F = T - f^_n kappa (N), ()
     f_hat: jnp.ndarray  # cohesive normal force f_n + f_ad (N), ()
     f_ad: jnp.ndarray  # adhesive force (N), ()
@@ -87,8 +95,11 @@ def equivalent_displacement(n, disp, path_t, grout: GroutParams):
 
 def stiffness(f_star, sand: SandParams):
     """k_n, k_t of eqs. 3 and 14 with the stiffness force f_n* (N); (N/mm)."""
-    ratio = safe_pow(f_star / (sand.g_grain * sand.d50**2), sand.n_exp,
-                     F_STAR_FLOOR / (sand.g_grain * sand.d50**2))
+    ratio = safe_pow(
+        f_star / (sand.g_grain * sand.d50**2),
+        sand.n_exp,
+        F_STAR_FLOOR / (sand.g_grain * sand.d50**2),
+    )
     return sand.k_n0 * ratio, sand.k_t0 * ratio
 
 
@@ -112,7 +123,7 @@ def tangent(n, f, state: ContactState, tan_p, sand: SandParams, grout: GroutPara
     f_hat = f_n + f_ad
     k_n, k_t = stiffness(f_star, sand)
     nn = jnp.outer(n, n)
-    Ce = nn / k_n + (jnp.eye(d) - nn) / k_t
+    Ce = nn / k_n + (jnp.eye(d, dtype=n.dtype) - nn) / k_t
 
     kappa, k_slip, k_fhat, k_tan = hardening(state.slip, f_hat, tan_p, sand.k_p0)
     yield_f = T - f_hat * kappa
@@ -122,18 +133,6 @@ def tangent(n, f, state: ContactState, tan_p, sand: SandParams, grout: GroutPara
     mu = kappa + f_hat * k_fhat  # d(f^_n kappa)/d f^_n
     g = t - mu * n
     H = f_hat * k_slip
-    if grout is not None:
-        # Bond damage inside the consistency condition: df_ad = -(f_ad/eta_b) d rho while
-        # rho = rho_max > delta_b; d rho = rho_d . d(delta) with d(delta) = Ce df + m dDp.
-        delta_n = jnp.dot(n, state.disp)
-        opening = jnp.maximum(-delta_n, 0.0)
-        rho = equivalent_displacement(n, state.disp, state.path_t, grout)
-        damaging = (rho >= state.rho_max) & (state.rho_max > grout.delta_b) & (rho > 0)
-        rho_safe = jnp.where(rho > 0, rho, 1.0)
-        rho_d = (-(grout.beta**2) * opening * n + state.path_t * t) / rho_safe
-        phi = jnp.where(damaging, f_ad / grout.eta_b, 0.0)
-        g = g + mu * phi * (Ce @ rho_d)
-        H = H - mu * phi * jnp.dot(rho_d, m)
     h_min = H_FLOOR * sand.k_p0
     H = jnp.where(jnp.abs(H) < h_min, jnp.where(H < 0, -h_min, h_min), H)
     c_tau = -f_hat * k_tan

@@ -35,13 +35,17 @@ class Kinematics(NamedTuple):
 
 
 VOIGT = Kinematics(
-    "voigt", 6, 3,
+    "voigt",
+    6,
+    3,
     np.array([1.0, 1, 1, 2, 2, 2]),
     np.array([1.0, 1, 1, 0, 0, 0]),
     np.array([1.0, 1, 1, 0, 0, 0]) / 3.0,
 )
 AXISYM = Kinematics(
-    "axisym", 2, 2,
+    "axisym",
+    2,
+    2,
     np.array([1.0, 2.0]),
     np.array([1.0, 2.0]),
     np.array([1.0, 2.0]) / 3.0,
@@ -56,11 +60,13 @@ def traction_matrix(n, kin: Kinematics):
         return jnp.array([[c, z], [z, s]])
     n1, n2, n3 = n[0], n[1], n[2]
     z = jnp.zeros_like(n1)
-    return jnp.array([
-        [n1, z, z, z, n3, n2],
-        [z, n2, z, n3, z, n1],
-        [z, z, n3, n2, n1, z],
-    ])
+    return jnp.array(
+        [
+            [n1, z, z, z, n3, n2],
+            [z, n2, z, n3, z, n1],
+            [z, z, n3, n2, n1, z],
+        ]
+    )
 
 
 def strain_matrix(n, kin: Kinematics):
@@ -93,14 +99,22 @@ def to_tensor(x, kin: Kinematics):
     if kin.name == "axisym":
         a, r = x[..., 0], x[..., 1]
         z = jnp.zeros_like(a)
-        return jnp.stack([jnp.stack([a, z, z], -1), jnp.stack([z, r, z], -1),
-                          jnp.stack([z, z, r], -1)], -2)
+        return jnp.stack(
+            [jnp.stack([a, z, z], -1), jnp.stack([z, r, z], -1), jnp.stack([z, z, r], -1)], -2
+        )
     s11, s22, s33, s23, s13, s12 = (x[..., i] for i in range(6))
-    return jnp.stack([jnp.stack([s11, s12, s13], -1), jnp.stack([s12, s22, s23], -1),
-                      jnp.stack([s13, s23, s33], -1)], -2)
+    return jnp.stack(
+        [
+            jnp.stack([s11, s12, s13], -1),
+            jnp.stack([s12, s22, s23], -1),
+            jnp.stack([s13, s23, s33], -1),
+        ],
+        -2,
+    )
 
 
 def from_tensor(t):
     """3x3 symmetric tensor to Voigt order (11, 22, 33, 23, 13, 12)."""
-    return jnp.stack([t[..., 0, 0], t[..., 1, 1], t[..., 2, 2], t[..., 1, 2], t[..., 0, 2],
-                      t[..., 0, 1]], -1)
+    return jnp.stack(
+        [t[..., 0, 0], t[..., 1, 1], t[..., 2, 2], t[..., 1, 2], t[..., 0, 2], t[..., 0, 1]], -1
+    )

@@ -19,8 +19,9 @@ docs/numerics.md.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable, NamedTuple
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -207,9 +208,9 @@ def _increment(y: State, ctrl_row, e0, mat, geo, cfg) -> tuple[_Increment, tuple
         A = pk.cf * CT + inv_h[:, None, None] * tg.m[:, :, None] * (
             pk.cf * gT[:, None, :] + tg.c_tau[:, None, None] * pk.q_sig[None, None, :]
         )
-        beta = -pk.gamma * Cf + inv_h[:, None] * tg.m * (
-            -pk.gamma * gf + tg.c_tau * pk.q_v
-        )[:, None]
+        beta = (
+            -pk.gamma * Cf + inv_h[:, None] * tg.m * (-pk.gamma * gf + tg.c_tau * pk.q_v)[:, None]
+        )
         D = jnp.einsum("akd,adj->kj", wS, A)
         b = jnp.einsum("akd,ad->k", wS, beta)
         top = jnp.concatenate([-D, jnp.eye(k, dtype=dtype) - jnp.outer(b, vol)], axis=1)
@@ -222,14 +223,14 @@ def _increment(y: State, ctrl_row, e0, mat, geo, cfg) -> tuple[_Increment, tuple
         df = pk.cf * jnp.einsum("adk,k->ad", geo.T, dsigma) - pk.gamma * f * deps_v
         dtau = jnp.dot(pk.q_sig, dsigma) + pk.q_v * deps_v
         num = jnp.einsum("ad,ad->a", tg.g, df) + tg.c_tau * dtau
-        return dsigma, deps, df, num, inv_h * num
+        return dsigma, deps, df, num, inv_h * num, M
 
     # Elastic predictor: a contact loads in this step if the elastic response would take
     # it outside its yield surface (also from slightly inside: the explicit steps leave
     # contacts a little off the surface either way).
     trial = solve(jnp.zeros(tg.H.shape, bool))[3]
     chi = (trial > 0) & (tg.yield_f + trial > -YIELD_TOL * (tg.f_hat * pk.tau + 1e-30))
-    dsigma, deps, df, _, dslip = solve(chi)
+    dsigma, deps, df, _, dslip, M = solve(chi)
     ddisp = jnp.einsum("ade,ae->ad", tg.Ce, df) + tg.m * dslip[:, None]
     dwp = pk.N_V * jnp.sum(geo.weights * jnp.einsum("ad,ad->a", f, tg.m) * dslip)
     if cfg.bonded:
@@ -238,7 +239,7 @@ def _increment(y: State, ctrl_row, e0, mat, geo, cfg) -> tuple[_Increment, tuple
     else:
         ddisp = dpath = None
     bad = ~(jnp.all(jnp.isfinite(dsigma)) & jnp.all(jnp.isfinite(deps)))
-    return _Increment(dsigma, deps, dslip, ddisp, dpath, dwp), (pk, f, tg, bad)
+    return _Increment(dsigma, deps, dslip, ddisp, dpath, dwp), (pk, f, tg, bad, M)
 
 
 def _apply(y: State, inc: _Increment, scale, mat, geo, cfg) -> State:
@@ -253,8 +254,13 @@ def _apply(y: State, inc: _Increment, scale, mat, geo, cfg) -> State:
         contacts = cl.ContactState(slip, disp, path, jnp.maximum(c.rho_max, rho))
     else:
         contacts = cl.ContactState(slip)
-    return State(y.sigma + scale * inc.dsigma, y.eps + scale * inc.deps, contacts,
-                 y.w_plastic + scale * inc.dwp, y.status)
+    return State(
+        y.sigma + scale * inc.dsigma,
+        y.eps + scale * inc.deps,
+        contacts,
+        y.w_plastic + scale * inc.dwp,
+        y.status,
+    )
 
 
 def _average(a: _Increment, b: _Increment) -> _Increment:
@@ -285,8 +291,11 @@ def _any_tangent(n):
     """A unit vector orthogonal to each normal (for reading k_t back from Ce)."""
     if n.shape[1] == 2:
         return jnp.stack([-n[:, 1], n[:, 0]], axis=1)
-    ref = jnp.where(jnp.abs(n[:, :1]) < 0.9, jnp.array([[1.0, 0, 0]], n.dtype),
-                    jnp.array([[0.0, 1, 0]], n.dtype))
+    ref = jnp.where(
+        jnp.abs(n[:, :1]) < 0.9,
+        jnp.array([[1.0, 0, 0]], n.dtype),
+        jnp.array([[0.0, 1, 0]], n.dtype),
+    )
     t = ref - jnp.sum(ref * n, axis=1, keepdims=True) * n
     return t / jnp.linalg.norm(t, axis=1, keepdims=True)
 
@@ -298,8 +307,9 @@ def _check(y: State, pk: _Packing, tg, bad) -> jnp.ndarray:
     return jnp.where(y.status != OK, y.status, status).astype(jnp.int32)
 
 
-def consistency_correction(y: State, slip_step, e0, mat: Material, geo: _Geometry,
-                           cfg: Config) -> State:
+def consistency_correction(
+    y: State, slip_step, M, e0, mat: Material, geo: _Geometry, cfg: Config
+) -> State:
     """Return every contact to its yield surface at the end of a step.
 
     The explicit step linearises a hardening law that saturates (kappa -> tan phi_p),
@@ -307,8 +317,11 @@ def consistency_correction(y: State, slip_step, e0, mat: Material, geo: _Geometr
     forces follow from the stress (static hypothesis), the slip consistent with them is
     known in closed form (:func:`contact.slip_for_ratio`); the missing slip is added,
     with its plastic displacement along the flow direction and the strain it makes.
-    Strain-controlled rows aim at absolute targets, so the next step takes that strain
-    back: the scheme does not drift off the yield surface and does not accumulate error.
+    That strain is not simply added: it is taken as a residual and redistributed with
+    the step's tangent (``M``, the mixed-control matrix) so that every control row
+    still holds (an undrained test stays at constant volume, a held stress stays held):
+    one Newton correction of the implicit step. The scheme does not drift off the yield
+    surface and does not accumulate error.
 
     Close to saturation (T / f^_n -> tan phi_p) the consistent slip is infinitely
     sensitive to the force, so the correction is capped at CORRECTION_CAP times the
@@ -334,7 +347,10 @@ def consistency_correction(y: State, slip_step, e0, mat: Material, geo: _Geometr
     extra = jnp.where(reachable, jnp.clip(need - c.slip, 0.0, cap), 0.0)
     m = t + (jnp.tan(mat.sand.phi_0) - ratio)[:, None] * n
     dd = extra[:, None] * m
-    deps = (3.0 / mat.sand.d50) * jnp.einsum("a,akd,ad->k", geo.weights, geo.S, dd)
+    extra_eps = (3.0 / mat.sand.d50) * jnp.einsum("a,akd,ad->k", geo.weights, geo.S, dd)
+    k = extra_eps.shape[0]
+    x = jnp.linalg.solve(M, jnp.concatenate([extra_eps, jnp.zeros_like(extra_eps)]))
+    dsigma, deps = x[:k], x[k:]
     dwp = pk.N_V * jnp.sum(geo.weights * jnp.einsum("ad,ad->a", f, dd))
     if cfg.bonded:
         disp = c.disp + dd
@@ -346,24 +362,29 @@ def consistency_correction(y: State, slip_step, e0, mat: Material, geo: _Geometr
         contacts = cl.ContactState(c.slip + extra, disp, path, jnp.maximum(c.rho_max, rho))
     else:
         contacts = cl.ContactState(c.slip + extra)
-    return y._replace(eps=y.eps + deps, contacts=contacts, w_plastic=y.w_plastic + dwp)
+    ok = jnp.all(jnp.isfinite(x))
+    dsigma = jnp.where(ok, dsigma, 0.0)
+    deps = jnp.where(ok, deps, 0.0)
+    return y._replace(
+        sigma=y.sigma + dsigma, eps=y.eps + deps, contacts=contacts, w_plastic=y.w_plastic + dwp
+    )
 
 
 def step(y: State, ctrl_row, e0, mat: Material, geo: _Geometry, cfg: Config):
     """One load step: returns (new state, frame of the state at the start of the step)."""
-    inc1, (pk, f, tg, bad) = _increment(y, ctrl_row, e0, mat, geo, cfg)
+    inc1, (pk, f, tg, bad, M) = _increment(y, ctrl_row, e0, mat, geo, cfg)
     frame = _frame(y, pk, f, tg, mat, geo, cfg)
     status = _check(y, pk, tg, bad)
     if cfg.scheme == "heun":
         y_pred = _apply(y, inc1, 1.0, mat, geo, cfg)
-        inc2, (pk2, _, tg2, bad2) = _increment(y_pred, ctrl_row, e0, mat, geo, cfg)
+        inc2, (pk2, _, tg2, bad2, _) = _increment(y_pred, ctrl_row, e0, mat, geo, cfg)
         status = jnp.where(status != OK, status, _check(y_pred, pk2, tg2, bad2))
         inc = _average(inc1, inc2)
     else:
         inc = inc1
     new = _apply(y, inc, 1.0, mat, geo, cfg)
     if cfg.correct:
-        new = consistency_correction(new, inc.dslip, e0, mat, geo, cfg)
+        new = consistency_correction(new, inc.dslip, M, e0, mat, geo, cfg)
     ok = status == OK
     new = jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), new, y)
     return new._replace(status=status), frame

@@ -48,9 +48,21 @@ def derive(frames, kin: Kinematics, sigma0, drained: bool) -> dict:
     ok = jnp.abs(p) > 1e-12
     ratio = jnp.where(ok, q / jnp.where(ok, p, 1.0), 0.0)
     u = jnp.zeros_like(p) if drained else sr0 - sr
-    out = dict(eps_axial=ea, eps_radial=er, eps_vol=ev, eps_q=eq, sigma_axial=sa,
-               sigma_radial=sr, q=q, p=p, u=u, stress_ratio=ratio, phi_mob=phi,
-               void_ratio=frames.void_ratio, w_plastic=frames.w_plastic)
+    out = dict(
+        eps_axial=ea,
+        eps_radial=er,
+        eps_vol=ev,
+        eps_q=eq,
+        sigma_axial=sa,
+        sigma_radial=sr,
+        q=q,
+        p=p,
+        u=u,
+        stress_ratio=ratio,
+        phi_mob=phi,
+        void_ratio=frames.void_ratio,
+        w_plastic=frames.w_plastic,
+    )
     if frames.G is not None:
         out["G"] = frames.G
     if frames.bond_ratio is not None:
@@ -79,8 +91,16 @@ CSV_COLUMNS = {
     "phi_mob": ("phi_mob_deg", 180.0 / np.pi),
     "w_plastic": ("w_plastic_kPa", 1000.0),
 }
-REQUIRED_CSV = ("eps_axial_pct", "eps_vol_pct", "q_kPa", "p_kPa", "u_kPa", "void_ratio",
-                "G_MPa", "bond_ratio")
+REQUIRED_CSV = (
+    "eps_axial_pct",
+    "eps_vol_pct",
+    "q_kPa",
+    "p_kPa",
+    "u_kPa",
+    "void_ratio",
+    "G_MPa",
+    "bond_ratio",
+)
 VOIGT_NAMES = ("11", "22", "33", "23", "13", "12")
 
 

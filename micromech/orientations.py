@@ -43,7 +43,7 @@ def _orbit(v):
     pts = set()
     for perm in itertools.permutations(v):
         for signs in itertools.product((1, -1), repeat=3):
-            pts.add(tuple(round(s * c, 12) for s, c in zip(signs, perm)))
+            pts.add(tuple(round(s * c, 12) for s, c in zip(signs, perm, strict=True)))
     return np.array(sorted(pts))
 
 
@@ -105,14 +105,14 @@ def _parse(name: str) -> Rule:
         return bazant_oh_74()
     try:
         if name.startswith("gauss-"):
-            parts = name[len("gauss-"):].split("x")
+            parts = name[len("gauss-") :].split("x")
             nt = int(parts[0])
             nphi = int(parts[1]) if len(parts) > 1 else None
             if nt < 1 or (nphi is not None and nphi < 1):
                 raise ValueError
             return gauss_product(nt, nphi)
         if name.startswith("axisym-"):
-            nt = int(name[len("axisym-"):])
+            nt = int(name[len("axisym-") :])
             if nt < 1:
                 raise ValueError
             return axisymmetric(nt)

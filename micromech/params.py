@@ -139,9 +139,7 @@ def _range_text(name):
 def check_value(name: str, value) -> float:
     """Check one public parameter against its admissible range; return it as float."""
     if name not in RANGES:
-        raise ValueError(
-            f"unknown parameter {name!r}; allowed: {', '.join(PARAM_NAMES)}"
-        )
+        raise ValueError(f"unknown parameter {name!r}; allowed: {', '.join(PARAM_NAMES)}")
     try:
         v = float(value)
     except (TypeError, ValueError):
@@ -205,8 +203,9 @@ def validate(material: Material) -> None:
         raise ValueError(f"parameter phi_0_deg={pub['phi_0_deg']:g} must be below 90")
 
 
-def material(sand: str | SandParams = "fontainebleau", grout: str | GroutParams = "clean",
-             **overrides) -> Material:
+def material(
+    sand: str | SandParams = "fontainebleau", grout: str | GroutParams = "clean", **overrides
+) -> Material:
     """A preset material by name, with optional overrides by public name.
 
     Examples
@@ -221,9 +220,7 @@ def material(sand: str | SandParams = "fontainebleau", grout: str | GroutParams 
         sand = SAND_PRESETS[sand]
     if isinstance(grout, str):
         if grout not in GROUT_PRESETS:
-            raise ValueError(
-                f"unknown grout preset {grout!r}; allowed: {', '.join(GROUT_PRESETS)}"
-            )
+            raise ValueError(f"unknown grout preset {grout!r}; allowed: {', '.join(GROUT_PRESETS)}")
         grout = GROUT_PRESETS[grout]
     return from_public(overrides, Material(sand, grout))
 
@@ -233,8 +230,9 @@ def fad0_from_cement_content(zeta):
     return 0.15 * jnp.asarray(zeta)
 
 
-def void_ratio_from_density_index(i_d: float, e_min: float = FONTAINEBLEAU_E_MIN,
-                                  e_max: float = FONTAINEBLEAU_E_MAX) -> float:
+def void_ratio_from_density_index(
+    i_d: float, e_min: float = FONTAINEBLEAU_E_MIN, e_max: float = FONTAINEBLEAU_E_MAX
+) -> float:
     """e = e_max - I_D (e_max - e_min)."""
     if not 0.0 <= i_d <= 1.0:
         raise ValueError(f"density index I_D={i_d:g} is outside [0, 1]")

@@ -69,18 +69,28 @@ class Scene:
         total = self.steps
         new = [max(1, round(s.steps * steps / total)) for s in self.segments]
         new[-1] = max(1, steps - sum(new[:-1]))
-        segs = tuple(Segment(s.rows, n, s.grading) for s, n in zip(self.segments, new))
-        return Scene(self.name, self.axisymmetric, self.sigma0, segs, self.drained,
-                     self.needs_bonds, self.info)
+        segs = tuple(Segment(s.rows, n, s.grading) for s, n in zip(self.segments, new, strict=True))
+        return Scene(
+            self.name,
+            self.axisymmetric,
+            self.sigma0,
+            segs,
+            self.drained,
+            self.needs_bonds,
+            self.info,
+        )
 
 
 def _axisym_row(row: Row):
     """(A_sigma, A_eps) of an axisymmetric row in reduced coordinates (axial, radial)."""
     z = np.zeros(2)
     table = {
-        "eps_a": (z, np.array([1.0, 0])), "eps_r": (z, np.array([0, 1.0])),
-        "sig_a": (np.array([1.0, 0]), z), "sig_r": (np.array([0, 1.0]), z),
-        "vol": (z, np.array([1.0, 2.0])), "mean": (np.array([1.0, 2.0]) / 3, z),
+        "eps_a": (z, np.array([1.0, 0])),
+        "eps_r": (z, np.array([0, 1.0])),
+        "sig_a": (np.array([1.0, 0]), z),
+        "sig_r": (np.array([0, 1.0]), z),
+        "vol": (z, np.array([1.0, 2.0])),
+        "mean": (np.array([1.0, 2.0]) / 3, z),
         "q": (np.array([1.0, -1.0]), z),
     }
     if row.name not in table:
@@ -173,8 +183,14 @@ def build_controls(scene: Scene, kin: Kinematics):
             rows = [(*_voigt_row(r), r.value, r.absolute) for r in seg.rows]
         a_s = np.stack([r[0] for r in rows])
         a_e = np.stack([r[1] for r in rows])
-        if abs(np.linalg.det(np.concatenate([a_s, a_e], axis=1) @
-                             np.concatenate([a_s, a_e], axis=1).T)) < 1e-12:
+        if (
+            abs(
+                np.linalg.det(
+                    np.concatenate([a_s, a_e], axis=1) @ np.concatenate([a_s, a_e], axis=1).T
+                )
+            )
+            < 1e-12
+        ):
             raise ValueError(f"the control rows of scene {scene.name!r} are not independent")
         t = np.array([r[2] for r in rows], float)
         a = np.array([r[3] for r in rows], bool)
@@ -190,8 +206,14 @@ def build_controls(scene: Scene, kin: Kinematics):
             ab.append(a)
             share.append(h[j])
             frac.append(h[j] / left[j])
-    return (np.stack(A_s), np.stack(A_e), np.stack(tgt), np.stack(ab), np.array(share),
-            np.array(frac))
+    return (
+        np.stack(A_s),
+        np.stack(A_e),
+        np.stack(tgt),
+        np.stack(ab),
+        np.array(share),
+        np.array(frac),
+    )
 
 
 # --------------------------------------------------------------------------- builders
@@ -297,8 +319,15 @@ def unconfined(axial_strain_pct=2.0, steps=None, p0_kpa=0.0) -> Scene:
     return Scene("unconfined", True, (p0, p0), (seg,), needs_bonds=True)
 
 
-def cyclic_triaxial(p0_kpa=100.0, amplitude_pct=0.5, cycles=3, mean_pct=0.0,
-                    control="strain", q_amplitude_kpa=None, steps=None) -> Scene:
+def cyclic_triaxial(
+    p0_kpa=100.0,
+    amplitude_pct=0.5,
+    cycles=3,
+    mean_pct=0.0,
+    control="strain",
+    q_amplitude_kpa=None,
+    steps=None,
+) -> Scene:
     """Drained cyclic triaxial loading with reversals: axial strain between
     mean +- amplitude (control='strain'), or deviator q between +- q_amplitude
     (control='stress'), starting from the isotropic state."""
@@ -330,8 +359,9 @@ def cyclic_triaxial(p0_kpa=100.0, amplitude_pct=0.5, cycles=3, mean_pct=0.0,
     return Scene("cyclic-triaxial", True, (p0, p0), tuple(segs))
 
 
-def simple_shear(p0_kpa=100.0, shear_strain_pct=10.0, constant_volume=True, k0=1.0,
-                 steps=None) -> Scene:
+def simple_shear(
+    p0_kpa=100.0, shear_strain_pct=10.0, constant_volume=True, k0=1.0, steps=None
+) -> Scene:
     """Simple shear in the 1-2 plane (shear strain gamma = 2 eps_12), normal direction 2.
 
     constant_volume: all normal strains held (undrained-like, the normal stress varies);
@@ -342,12 +372,23 @@ def simple_shear(p0_kpa=100.0, shear_strain_pct=10.0, constant_volume=True, k0=1
     k0 = _pos("k0", k0)
     n = _steps("simple-shear", steps)
     normal = Row("eps_22", 0.0) if constant_volume else Row("sig_22", 0.0)
-    rows = (Row("eps_11", 0.0), normal, Row("eps_33", 0.0), Row("sig_23", 0.0),
-            Row("sig_13", 0.0), Row("eps_12", g / 2, True))
+    rows = (
+        Row("eps_11", 0.0),
+        normal,
+        Row("eps_33", 0.0),
+        Row("sig_23", 0.0),
+        Row("sig_13", 0.0),
+        Row("eps_12", g / 2, True),
+    )
     sigma0 = (k0 * p0, p0, k0 * p0, 0.0, 0.0, 0.0)
     name = "simple-shear"
-    return Scene(name, False, sigma0, (Segment(rows, n),),
-                 info={"constant_volume": constant_volume})
+    return Scene(
+        name,
+        False,
+        sigma0,
+        (Segment(rows, n, MONOTONIC_GRADING),),
+        info={"constant_volume": constant_volume},
+    )
 
 
 def mixed_path(sigma0_kpa, segments) -> Scene:

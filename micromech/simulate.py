@@ -28,8 +28,16 @@ def default_rule(scene: Scene) -> str:
     return DEFAULT_AXISYM_RULE if scene.axisymmetric else DEFAULT_GENERAL_RULE
 
 
-def config_for(scene: Scene, material: Material | None = None, *, rule=None, scheme="heun",
-               bonded=None, history=False, bender=True) -> itg.Config:
+def config_for(
+    scene: Scene,
+    material: Material | None = None,
+    *,
+    rule=None,
+    scheme="heun",
+    bonded=None,
+    history=False,
+    bender=True,
+) -> itg.Config:
     rule = rule or default_rule(scene)
     if get_rule(rule).axisymmetric and not scene.axisymmetric:
         raise ValueError(
@@ -38,12 +46,17 @@ def config_for(scene: Scene, material: Material | None = None, *, rule=None, sch
         )
     if bonded is None:
         bonded = material is not None and float(np.asarray(material.grout.fad0)) > 0
-    return itg.Config(rule=rule, scheme=scheme, bonded=bool(bonded), bender=bender,
-                      history=history)
+    return itg.Config(rule=rule, scheme=scheme, bonded=bool(bonded), bender=bender, history=history)
+
+
+def cast_material(material: Material, dtype) -> Material:
+    """Every parameter as an array of ``dtype`` (float32 runs must not promote)."""
+    return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), material)
 
 
 @functools.partial(jax.jit, static_argnames=("cfg",))
 def _run(sigma0, controls, e0, material, cfg):
+    material = cast_material(material, sigma0.dtype)
     y0 = itg.initial_state(sigma0, e0, material, cfg, dtype=sigma0.dtype)
     _, frames = itg.integrate(y0, itg.Controls(*controls), e0, material, cfg)
     return frames
@@ -100,8 +113,17 @@ def check_state(scene: Scene, material: Material, e0) -> None:
         raise ValueError("the initial normal stresses must be >= 0 (compression positive)")
 
 
-def simulate(scene: Scene, material: Material, e0, *, rule=None, scheme="heun", steps=None,
-             history=False, dtype=None) -> Result:
+def simulate(
+    scene: Scene,
+    material: Material,
+    e0,
+    *,
+    rule=None,
+    scheme="heun",
+    steps=None,
+    history=False,
+    dtype=None,
+) -> Result:
     """Run one scene on one sample and return a :class:`Result` in user units.
 
     Examples
@@ -129,9 +151,22 @@ def simulate(scene: Scene, material: Material, e0, *, rule=None, scheme="heun", 
         msg = f"stopped at step {failed}: {msg}"
         for k in cols:
             if k != "step":
-                cols[k] = cols[k][:failed + 1]
-        cols["step"] = cols["step"][:failed + 1]
-    settings = {"scene": scene.name, "e0": float(e0), "rule": cfg.rule, "scheme": scheme,
-                "steps": scene.steps}
-    return Result(scene.name, cols, final, msg, failed, to_public(material), settings,
-                  frames if history else None)
+                cols[k] = cols[k][: failed + 1]
+        cols["step"] = cols["step"][: failed + 1]
+    settings = {
+        "scene": scene.name,
+        "e0": float(e0),
+        "rule": cfg.rule,
+        "scheme": scheme,
+        "steps": scene.steps,
+    }
+    return Result(
+        scene.name,
+        cols,
+        final,
+        msg,
+        failed,
+        to_public(material),
+        settings,
+        frames if history else None,
+    )
