@@ -1,0 +1,5 @@
+"""``python -m micromech``: the same command line as the ``micromech`` script."""
+
+from .cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,573 @@
+"""The ``micromech`` command line: simulate element tests, list what exists, and hand
+over to the paper reproduction and the calibration.
+
+Units at this boundary are the user's: stresses in kPa, strains in percent, compression
+positive; every parameter carries its unit in its name (``micromech info`` lists them).
+
+Exit codes: 0 success; 2 bad input (a message ``micromech: error: ...`` names the field
+and what is allowed, no traceback); 3 the simulation stopped early (the rows computed
+so far are written, the reason is printed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import inspect
+import json
+import math
+import os
+import sys
+import tempfile
+import time
+
+import jax
+
+EXIT_OK = 0
+EXIT_BAD_INPUT = 2
+EXIT_STOPPED = 3
+
+# Grout flags: public name -> CLI flag. Without a grout preset, fad0_n is required and the
+# others default to the values of the preset below.
+GROUT_FLAGS = {
+    "fad0_n": "--fad0-n",
+    "xi": "--xi",
+    "eta_b_mm": "--eta-b-mm",
+    "delta_b_mm": "--delta-b-mm",
+    "beta": "--beta",
+}
+GROUT_FLAG_DEFAULTS = "intra-j-0.175"
+
+# Scene flags: builder keyword -> CLI flag. A flag is accepted for a scene whose builder
+# in micromech.scenes takes the keyword.
+SCENE_FLAGS = {
+    "p0_kpa": "--p0-kpa",
+    "axial_strain_pct": "--axial-strain-pct",
+    "stress_end_kpa": "--stress-end-kpa",
+    "unload_to_kpa": "--unload-to-kpa",
+    "shear_strain_pct": "--shear-strain-pct",
+    "cycles": "--cycles",
+    "amplitude_pct": "--amplitude-pct",
+}
+
+# Public parameter -> (unit, meaning), for `micromech info`.
+PARAM_INFO = {
+    "d50_mm": ("mm", "mean grain size, the branch length l (eq. 3)"),
+    "k_n0": ("N/mm", "normal contact stiffness constant (eq. 3)"),
+    "k_t0": ("N/mm", "tangential contact stiffness constant (eq. 3)"),
+    "k_p0": ("N/mm", "initial plastic sliding stiffness (eq. 7)"),
+    "n_exp": ("-", "stiffness exponent n (eq. 3)"),
+    "g_grain_mpa": ("MPa", "grain modulus normalising the contact force (eq. 3)"),
+    "e_ref": ("-", "critical void ratio at p_ref (eq. 8)"),
+    "p_ref_kpa": ("kPa", "reference mean stress of the critical state line (eq. 8)"),
+    "lambda_csl": ("-", "slope of the critical state line in e - ln p' (eq. 8)"),
+    "phi_mu_deg": ("deg", "inter-particle friction angle (eq. 9)"),
+    "phi_0_deg": ("deg", "dilatancy angle (eq. 4)"),
+    "m": ("-", "interlocking exponent (eq. 9)"),
+    "fad0_n": ("N", "initial adhesive force of a grout bond (eq. 16); 0 is clean sand"),
+    "xi": ("-", "weight of the adhesion in the stiffness force (eq. 15)"),
+    "eta_b_mm": ("mm", "bond damage decay length (eq. 16)"),
+    "delta_b_mm": ("mm", "bond damage onset displacement (eq. 16)"),
+    "beta": ("-", "weight of contact opening in the damage measure (eq. 17)"),
+}
+
+MIXED = "mixed"
+
+
+class UsageError(ValueError):
+    """Bad command-line input; main() prints it without a traceback."""
+
+
+# --------------------------------------------------------------------------- parsing
+
+
+def _finite_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"{text!r} is not allowed; it must be finite")
+    return v
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"{v} is not allowed; it must be >= 1")
+    return v
+
+
+def _scene_names() -> list[str]:
+    from .scenes import SCENES
+
+    return [*SCENES, MIXED]
+
+
+def _add_simulate(sub) -> None:
+    from .params import GROUT_PRESETS, SAND_PRESETS
+
+    p = sub.add_parser(
+        "simulate",
+        help="run one element test and write its CSV",
+        description="Run one element test (stresses kPa, strains %, compression positive) "
+        "and write one CSV row per output step. Material parameters are layered: the "
+        "--material and --grout presets, then --params FILE, then the individual grout "
+        "flags, then --set.",
+    )
+    p.add_argument(
+        "--scene",
+        required=True,
+        choices=_scene_names(),
+        help="the loading programme ('micromech info' lists them)",
+    )
+    p.add_argument(
+        "--out",
+        required=True,
+        metavar="FILE.csv",
+        help="output CSV (its directory must exist and be writable)",
+    )
+    p.add_argument(
+        "--path",
+        metavar="PATH.toml",
+        help="--scene mixed only: TOML file with sigma0_kpa (one number or 6 "
+        "Voigt components 11,22,33,23,13,12) and [[segments]] tables with steps "
+        "and sigma_IJ_kpa or eps_IJ_pct targets",
+    )
+    state = p.add_mutually_exclusive_group(required=True)
+    state.add_argument("--e0", type=_finite_float, help="initial void ratio (-)")
+    state.add_argument(
+        "--density-index",
+        type=_finite_float,
+        metavar="ID",
+        help="initial density index I_D in [0, 1], converted with the NE34 "
+        "index void ratios e_min 0.51, e_max 0.88",
+    )
+    p.add_argument(
+        "--material",
+        metavar="NAME",
+        help=f"sand preset: {', '.join(SAND_PRESETS)} (default fontainebleau)",
+    )
+    p.add_argument(
+        "--grout", metavar="NAME", help=f"grout preset: {', '.join(GROUT_PRESETS)} (default clean)"
+    )
+    g = p.add_argument_group(
+        "grout parameters",
+        "override the --grout preset (or the --params file). Without either, --fad0-n is "
+        f"required and the others default to the {GROUT_FLAG_DEFAULTS} values.",
+    )
+    for name, flag in GROUT_FLAGS.items():
+        unit = PARAM_INFO[name][0]
+        g.add_argument(
+            flag,
+            dest=f"g_{name}",
+            type=_finite_float,
+            metavar=name.upper(),
+            help=f"{PARAM_INFO[name][1]} ({unit})",
+        )
+    p.add_argument(
+        "--params",
+        metavar="FILE.json",
+        help='calibration result JSON: every key of its "params" object '
+        "(public names) replaces the preset value",
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="override one public parameter, repeatable ('micromech info')",
+    )
+    s = p.add_argument_group("loading", "each flag applies to the scenes that take it")
+    s.add_argument("--p0-kpa", type=_finite_float, help="initial isotropic stress p0' (kPa)")
+    s.add_argument(
+        "--axial-strain-pct",
+        type=_finite_float,
+        help="final axial strain (%%); negative for extension",
+    )
+    s.add_argument(
+        "--stress-end-kpa",
+        type=_finite_float,
+        help="end of loading: mean stress (isotropic) or axial stress (oedometer) (kPa)",
+    )
+    s.add_argument(
+        "--unload-to-kpa",
+        type=_finite_float,
+        help="unload to this stress after --stress-end-kpa (kPa)",
+    )
+    s.add_argument(
+        "--shear-strain-pct",
+        type=_finite_float,
+        help="simple shear: final engineering shear strain (%%)",
+    )
+    s.add_argument("--cycles", type=_positive_int, help="cyclic-triaxial: number of cycles")
+    s.add_argument(
+        "--amplitude-pct", type=_finite_float, help="cyclic-triaxial: axial strain amplitude (%%)"
+    )
+    n = p.add_argument_group("numerics")
+    n.add_argument(
+        "--steps",
+        type=_positive_int,
+        help="total number of steps (default: the scene's, see 'micromech info')",
+    )
+    n.add_argument(
+        "--rule",
+        metavar="NAME",
+        help="orientation rule: axisym-N, bazant-oh-74, gauss-NxM (default "
+        "axisym-12 for axisymmetric scenes, gauss-6x12 otherwise)",
+    )
+    n.add_argument(
+        "--scheme",
+        choices=("heun", "euler"),
+        default="heun",
+        help="time integration scheme (default heun)",
+    )
+    p.set_defaults(handler=_cmd_simulate)
+
+
+def _parser() -> argparse.ArgumentParser:
+    from . import __version__
+
+    parser = argparse.ArgumentParser(
+        prog="micromech",
+        description="Chang-Hicher microstructural model of sand and cement-grouted sand.",
+    )
+    parser.add_argument("--version", action="version", version=f"micromech {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    _add_simulate(sub)
+
+    p = sub.add_parser("info", help="list presets, scenes, rules and parameters")
+    p.set_defaults(handler=_cmd_info)
+
+    p = sub.add_parser(
+        "reproduce-paper", help="rerun the paper's figures and tables on the bundled data"
+    )
+    p.add_argument(
+        "--out", required=True, metavar="DIR", help="output directory (created if missing)"
+    )
+    p.add_argument("--quick", action="store_true", help="fewer steps, for a smoke run")
+    p.set_defaults(handler=_cmd_reproduce_paper)
+
+    p = sub.add_parser("calibrate", help="fit parameters to laboratory tests")
+    p.add_argument("config", metavar="CONFIG.toml", help="calibration configuration")
+    p.add_argument("--out", required=True, metavar="FILE.json", help="result JSON")
+    p.add_argument("--plots", metavar="DIR", help="write fit plots here (created if missing)")
+    p.add_argument("--max-iter", type=_positive_int, help="iteration limit")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+    p.set_defaults(handler=_cmd_calibrate)
+    return parser
+
+
+# --------------------------------------------------------------------------- checks
+
+
+def check_output_file(path: str, flag: str = "--out") -> None:
+    """Refuse an output file whose directory is missing or not writable (tried by
+    creating and removing a temporary file there), before any work is done."""
+    if os.path.isdir(path):
+        raise UsageError(f"{flag} {path!r} is a directory; it must name a file")
+    directory = os.path.dirname(os.path.abspath(path))
+    _check_writable_dir(directory, f"{flag} {path!r}: the directory {directory!r}")
+
+
+def check_output_dir(path: str, flag: str = "--out") -> None:
+    """Refuse an output directory that cannot be created or written; the nearest
+    existing ancestor must be a writable directory. Nothing is created here."""
+    here = os.path.abspath(path)
+    if os.path.exists(here) and not os.path.isdir(here):
+        raise UsageError(f"{flag} {path!r} exists and is not a directory")
+    while not os.path.exists(here):
+        parent = os.path.dirname(here)
+        if parent == here:
+            break
+        here = parent
+    _check_writable_dir(here, f"{flag} {path!r}: {here!r}")
+
+
+def _check_writable_dir(directory: str, what: str) -> None:
+    if not os.path.isdir(directory):
+        raise UsageError(f"{what} does not exist or is not a directory")
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".micromech-probe-", dir=directory)
+    except OSError as exc:
+        raise UsageError(f"{what} is not writable ({exc.strerror})") from None
+    os.close(fd)
+    os.unlink(probe)
+
+
+def parse_set(items: list[str]) -> dict[str, float]:
+    """``NAME=VALUE`` strings to {public name: float}; names and values are checked."""
+    from .params import PARAM_NAMES, check_value
+
+    out = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        name, value = name.strip(), value.strip()
+        if not sep or not name or not value:
+            raise UsageError(
+                f"--set {item!r} is malformed; expected NAME=VALUE with NAME one of "
+                f"{', '.join(PARAM_NAMES)}"
+            )
+        out[name] = check_value(name, value)
+    return out
+
+
+def read_params_file(path: str) -> dict[str, float]:
+    """The ``"params"`` object of a calibration result JSON, checked by name and range."""
+    from .params import check_value
+
+    try:
+        with open(path, encoding="utf-8") as fh:
+            doc = json.load(fh)
+    except OSError as exc:
+        raise UsageError(f"--params {path!r}: cannot read the file ({exc.strerror})") from None
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise UsageError(f"--params {path!r}: not valid JSON ({exc})") from None
+    if not isinstance(doc, dict) or not isinstance(doc.get("params"), dict):
+        raise UsageError(
+            f'--params {path!r}: expected a JSON object with a "params" object '
+            "{public_name: value}"
+        )
+    try:
+        return {name: check_value(name, v) for name, v in doc["params"].items()}
+    except ValueError as exc:
+        raise UsageError(f"--params {path!r}: {exc}") from None
+
+
+def read_path_file(path: str):
+    """A mixed loading path from TOML: ``sigma0_kpa`` and ``[[segments]]``."""
+    if sys.version_info >= (3, 11):
+        import tomllib
+    else:  # pragma: no cover - exercised on Python 3.10 only
+        import tomli as tomllib
+    from .scenes import mixed_path
+
+    try:
+        with open(path, "rb") as fh:
+            doc = tomllib.load(fh)
+    except OSError as exc:
+        raise UsageError(f"--path {path!r}: cannot read the file ({exc.strerror})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise UsageError(f"--path {path!r}: not valid TOML ({exc})") from None
+    unknown = sorted(set(doc) - {"sigma0_kpa", "segments", "description"})
+    if unknown:
+        raise UsageError(
+            f"--path {path!r}: unknown keys {unknown}; allowed: sigma0_kpa, segments, description"
+        )
+    if "sigma0_kpa" not in doc:
+        raise UsageError(f"--path {path!r}: sigma0_kpa is required (kPa)")
+    segments = doc.get("segments")
+    if not isinstance(segments, list) or not all(isinstance(s, dict) for s in segments):
+        raise UsageError(f"--path {path!r}: needs [[segments]] tables")
+    try:
+        return mixed_path(doc["sigma0_kpa"], segments)
+    except (ValueError, TypeError) as exc:
+        raise UsageError(f"--path {path!r}: {exc}") from None
+
+
+def build_material(args):
+    """Presets, then --params, then grout flags, then --set (later layers win)."""
+    from .params import check_value, from_public, material, to_public
+
+    base = material(args.material or "fontainebleau", args.grout or "clean")
+    values = {}
+    if args.params:
+        values.update(read_params_file(args.params))
+    flags = {n: getattr(args, f"g_{n}") for n in GROUT_FLAGS}
+    flags = {n: v for n, v in flags.items() if v is not None}
+    if flags and not args.grout and not args.params:
+        if "fad0_n" not in flags:
+            raise UsageError(
+                f"{', '.join(GROUT_FLAGS[n] for n in flags)} without --grout or --params "
+                "needs --fad0-n (initial adhesive force, N, >= 0)"
+            )
+        defaults = to_public(material("fontainebleau", GROUT_FLAG_DEFAULTS))
+        values.update({n: defaults[n] for n in GROUT_FLAGS})
+    for name, v in flags.items():
+        try:
+            values[name] = check_value(name, v)
+        except ValueError as exc:
+            raise UsageError(f"{GROUT_FLAGS[name]}: {exc}") from None
+    values.update(parse_set(args.set))
+    return from_public(values, base)
+
+
+def build_scene(args):
+    from .scenes import SCENES
+
+    given = {k: getattr(args, k) for k in SCENE_FLAGS if getattr(args, k) is not None}
+    if args.scene == MIXED:
+        if args.path is None:
+            raise UsageError("--scene mixed needs --path PATH.toml")
+        if given:
+            flags = ", ".join(SCENE_FLAGS[k] for k in given)
+            raise UsageError(
+                f"{flags}: not allowed with --scene mixed (the path file sets the loading)"
+            )
+        return read_path_file(args.path)
+    if args.path is not None:
+        raise UsageError(f"--path applies to --scene mixed only, not {args.scene}")
+    builder = SCENES[args.scene]
+    takes = set(inspect.signature(builder).parameters)
+    wrong = [k for k in given if k not in takes]
+    if wrong:
+        allowed = ", ".join(f for k, f in SCENE_FLAGS.items() if k in takes)
+        raise UsageError(
+            f"{', '.join(SCENE_FLAGS[k] for k in wrong)} does not apply to scene "
+            f"{args.scene}; it takes {allowed}"
+        )
+    if args.unload_to_kpa is not None and args.stress_end_kpa is None:
+        raise UsageError("--unload-to-kpa needs --stress-end-kpa (the end of loading)")
+    return builder(**given)
+
+
+# --------------------------------------------------------------------------- commands
+
+
+def range_text(name: str) -> str:
+    """The admissible range of a public parameter as an interval, e.g. ``(0, 90)``."""
+    from .params import RANGES
+
+    lo, hi, lo_open, hi_open = RANGES[name]
+    return f"{'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"
+
+
+def _cmd_simulate(args) -> int:
+    from .params import void_ratio_from_density_index
+    from .simulate import simulate
+
+    check_output_file(args.out)
+    mat = build_material(args)
+    scene = build_scene(args)
+    e0 = args.e0 if args.e0 is not None else void_ratio_from_density_index(args.density_index)
+    t0 = time.perf_counter()
+    res = simulate(scene, mat, e0, rule=args.rule, scheme=args.scheme, steps=args.steps)
+    wall = time.perf_counter() - t0
+    res.to_csv(args.out)
+    pk = res.peak()
+    print(
+        f"{res.scene}: status {res.status} ({res.message}); {len(res['q_kPa'])} rows; "
+        f"peak q {pk['q_kPa']:.4g} kPa at eps_axial {pk['eps_axial_pct']:.4g} %; "
+        f"final eps_vol {res['eps_vol_pct'][-1]:.4g} %; wall {wall:.1f} s; wrote {args.out}"
+    )
+    if res.status != 0:
+        print(
+            f"micromech: simulation {res.message}; the CSV holds the rows computed", file=sys.stderr
+        )
+        return EXIT_STOPPED
+    return EXIT_OK
+
+
+def _cmd_info(args) -> int:
+    from . import __version__
+    from .orientations import RULE_NAMES_HELP
+    from .params import (
+        GROUT_NAMES,
+        GROUT_PRESETS,
+        PARAM_NAMES,
+        SAND_NAMES,
+        SAND_PRESETS,
+        Material,
+        material,
+        to_public,
+    )
+    from .scenes import DEFAULT_STEPS, SCENES
+    from .simulate import DEFAULT_AXISYM_RULE, DEFAULT_GENERAL_RULE
+
+    print(f"micromech {__version__}: stresses kPa, strains %, compression positive\n")
+    print("Sand presets (--material):")
+    for name, sand in SAND_PRESETS.items():
+        pub = to_public(Material(sand, GROUT_PRESETS["clean"]))
+        print(f"  {name}: " + ", ".join(f"{k}={pub[k]:g}" for k in SAND_NAMES))
+    print("Grout presets (--grout):")
+    for name in GROUT_PRESETS:
+        pub = to_public(material("fontainebleau", name))
+        print(f"  {name}: " + ", ".join(f"{k}={pub[k]:g}" for k in GROUT_NAMES))
+    print("\nScenes (--scene): default steps; loading flags")
+    for name, builder in SCENES.items():
+        takes = inspect.signature(builder).parameters
+        flags = [f for k, f in SCENE_FLAGS.items() if k in takes]
+        print(f"  {name:<19} {DEFAULT_STEPS[name]:>4}  {' '.join(flags)}")
+    print(f"  {MIXED:<19} {DEFAULT_STEPS[MIXED]:>4}  --path PATH.toml")
+    print(
+        f"\nOrientation rules (--rule): {RULE_NAMES_HELP}; default {DEFAULT_AXISYM_RULE} "
+        f"(axisymmetric scenes), {DEFAULT_GENERAL_RULE} (others)"
+    )
+    print("Schemes (--scheme): heun (default), euler")
+    print("\nParameters (--set NAME=VALUE, --params FILE): unit, allowed range, meaning")
+    for name in PARAM_NAMES:
+        unit, meaning = PARAM_INFO[name]
+        print(f"  {name:<12} {unit:<5} {range_text(name):<14} {meaning}")
+    return EXIT_OK
+
+
+def _missing_module(exc: ModuleNotFoundError, modules: tuple[str, ...], command: str) -> None:
+    if exc.name not in modules:
+        raise exc
+    raise UsageError(
+        f"{command} is not available: the module {exc.name} is missing from this installation"
+    ) from None
+
+
+def _cmd_reproduce_paper(args) -> int:
+    check_output_dir(args.out)
+    try:
+        from .paper import reproduce_paper
+    except ModuleNotFoundError as exc:
+        _missing_module(exc, ("micromech.paper",), "reproduce-paper")
+    os.makedirs(args.out, exist_ok=True)
+    reproduce_paper(args.out, quick=args.quick, progress=print)
+    print(f"micromech reproduce-paper: results in {args.out}")
+    return EXIT_OK
+
+
+def _cmd_calibrate(args) -> int:
+    if not os.path.isfile(args.config):
+        raise UsageError(f"CONFIG {args.config!r} does not exist or is not a file")
+    check_output_file(args.out)
+    if args.plots:
+        check_output_dir(args.plots, "--plots")
+    try:
+        from calibrate.cli import run
+    except ModuleNotFoundError as exc:
+        _missing_module(exc, ("calibrate", "calibrate.cli"), "calibrate")
+    if args.plots:
+        os.makedirs(args.plots, exist_ok=True)
+    progress = (lambda *a, **k: None) if args.quiet else print
+    run(args.config, args.out, args.plots, args.max_iter, progress=progress)
+    print(f"micromech calibrate: wrote {args.out}")
+    return EXIT_OK
+
+
+# --------------------------------------------------------------------------- entry
+
+
+def _message(exc: BaseException) -> str:
+    if isinstance(exc, KeyError) and exc.args:
+        return f"unknown name {exc.args[0]!r}"
+    if isinstance(exc, OSError) and exc.strerror:
+        where = f" {exc.filename!r}" if exc.filename else ""
+        return f"{exc.strerror}{where}"
+    return str(exc)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the command line; returns the exit code (argparse exits 2 on usage errors)."""
+    # The CLI owns the process, so it may choose float64; the library never does.
+    jax.config.update("jax_enable_x64", True)
+    parser = _parser()
+    args = parser.parse_args(argv)
+    if getattr(args, "handler", None) is None:
+        parser.print_help(sys.stderr)
+        return EXIT_BAD_INPUT
+    try:
+        return args.handler(args)
+    except (ValueError, OSError, KeyError) as exc:  # DataError is a ValueError
+        print(f"micromech: error: {_message(exc)}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

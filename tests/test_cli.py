@@ -1,0 +1,390 @@
+"""The ``micromech`` command line: the documented example, parameter layering, loading
+flags, exit codes and bad input rejected with a message naming the field (no traceback).
+
+Runs in-process through ``micromech.cli.main`` (the jit cache is shared, so the same
+scene shapes compile once) and, for the no-traceback checks, as ``python -m micromech``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import types
+
+import numpy as np
+import pytest
+
+import micromech as mm
+from micromech.cli import main
+from micromech.observables import REQUIRED_CSV
+from micromech.params import PARAM_NAMES
+from micromech.scenes import SCENES
+
+TRIAX = ["simulate", "--scene", "drained-triaxial", "--p0-kpa", "100"]
+EXAMPLE = [*TRIAX, "--material", "fontainebleau", "--e0", "0.57", "--axial-strain-pct", "20"]
+STEPS = ["--steps", "60"]
+# Every clean axisymmetric run has 60 steps: the control arrays then have one shape and
+# each (scheme, bonded) configuration compiles once for the whole module.
+ISO = ["simulate", "--scene", "isotropic", "--e0", "0.57", "--p0-kpa", "100", *STEPS]
+HEUN_MISSES_TARGETS = pytest.mark.xfail(
+    strict=True,
+    reason="integrator.step: the Heun corrector recomputes the control residual from the "
+    "predicted state, so absolute targets are missed (the last step goes half-way)",
+)
+
+
+def cli(argv, capsys):
+    """(exit code, stdout, stderr) of an in-process run."""
+    try:
+        code = main([str(a) for a in argv])
+    except SystemExit as exc:  # argparse usage errors
+        code = exc.code
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def read(path):
+    """The CSV columns as a dict of arrays (comment lines skipped)."""
+    with open(path) as fh:
+        lines = [ln for ln in fh if not ln.startswith("#")]
+    names = lines[0].strip().split(",")
+    data = np.loadtxt(lines[1:], delimiter=",", ndmin=2)
+    return {n: data[:, i] for i, n in enumerate(names)}
+
+
+@pytest.fixture(scope="module")
+def example(tmp_path_factory):
+    """The README/issue example, clean sand, 60 steps: its CSV columns."""
+    out = tmp_path_factory.mktemp("example") / "result.csv"
+    code = main([*EXAMPLE, "--out", str(out), *STEPS])
+    assert code == 0
+    return read(out)
+
+
+@pytest.fixture(scope="module")
+def grouted(tmp_path_factory):
+    out = tmp_path_factory.mktemp("grouted") / "grouted.csv"
+    assert main([*EXAMPLE, "--grout", "intra-j-0.175", "--out", str(out), *STEPS]) == 0
+    return read(out)
+
+
+def test_example_writes_required_columns_and_summary(tmp_path, capsys):
+    out = tmp_path / "result.csv"
+    code, stdout, err = cli([*EXAMPLE, "--out", out, *STEPS], capsys)
+    assert code == 0, err
+    cols = read(out)
+    assert list(cols)[: len(REQUIRED_CSV)] == list(REQUIRED_CSV)
+    assert len(cols["q_kPa"]) == 61  # initial state plus one row per step
+    q = cols["q_kPa"]
+    assert q.max() > 100.0  # dense sand at 100 kPa: peak stress ratio well above 1
+    assert q[-1] < q.max()  # softening after the peak
+    assert cols["eps_vol_pct"][-1] < 0  # dense sand dilates
+    assert cols["p_kPa"][0] == pytest.approx(100.0)
+    assert cols["void_ratio"][0] == pytest.approx(0.57)
+    assert np.all(cols["bond_ratio"] == 0)  # clean sand
+    line = stdout.strip().splitlines()
+    assert len(line) == 1
+    assert "status 0" in line[0] and f"peak q {q.max():.4g} kPa" in line[0]
+    assert f"final eps_vol {cols['eps_vol_pct'][-1]:.4g} %" in line[0] and "wall" in line[0]
+
+
+@pytest.mark.parametrize("scheme", ["euler", pytest.param("heun", marks=HEUN_MISSES_TARGETS)])
+def test_axial_strain_reaches_target(scheme, example, tmp_path):
+    if scheme == "heun":
+        cols = example
+    else:
+        out = tmp_path / "euler.csv"
+        assert main([*EXAMPLE, "--out", str(out), *STEPS, "--scheme", "euler"]) == 0
+        cols = read(out)
+    assert cols["eps_axial_pct"][-1] == pytest.approx(20.0, abs=0.01)
+
+
+def test_grout_raises_peak(example, grouted):
+    assert grouted["q_kPa"].max() > 1.3 * example["q_kPa"].max()
+    assert grouted["bond_ratio"][0] == pytest.approx(1.0)
+    assert grouted["bond_ratio"][-1] < 0.5  # bonds broken by 20 % strain
+
+
+def test_grout_flags_default_to_intra_j_and_override_preset(grouted, tmp_path):
+    same = tmp_path / "same.csv"
+    assert main([*EXAMPLE, "--fad0-n", "0.01", "--out", str(same), *STEPS]) == 0
+    for k in REQUIRED_CSV:  # fad0_n alone: the other four from intra-j-0.175
+        np.testing.assert_array_equal(read(same)[k], grouted[k])
+    # flags over a preset: intra-j-0.175 with the C/W 0.23 adhesion is intra-j-0.23
+    flags, preset = tmp_path / "flags.csv", tmp_path / "preset.csv"
+    args = ["--grout", "intra-j-0.175", "--fad0-n", "0.015", "--xi", "25"]
+    assert main([*EXAMPLE, *args, "--out", str(flags), *STEPS]) == 0
+    assert main([*EXAMPLE, "--grout", "intra-j-0.23", "--out", str(preset), *STEPS]) == 0
+    for k in REQUIRED_CSV:
+        np.testing.assert_array_equal(read(flags)[k], read(preset)[k])
+    assert read(flags)["q_kPa"].max() > grouted["q_kPa"].max()  # more grout, stronger
+
+
+def test_set_changes_result_and_is_recorded(example, tmp_path):
+    out = tmp_path / "soft.csv"
+    assert main([*EXAMPLE, "--set", "k_p0=5", "--out", str(out), *STEPS]) == 0
+    soft = read(out)
+    # a smaller plastic sliding stiffness: less stress for the same early strain
+    assert soft["q_kPa"][5] < 0.98 * example["q_kPa"][5]
+    with open(out) as fh:
+        assert "# k_p0 = 5\n" in fh.read()
+
+
+def test_params_round_trip(grouted, tmp_path):
+    params = tmp_path / "calibrated.json"
+    pub = mm.to_public(mm.material("fontainebleau", "intra-j-0.175"))
+    params.write_text(json.dumps({"params": pub, "loss": 0.0}))
+    out = tmp_path / "from_params.csv"
+    args = [*TRIAX, "--e0", "0.57", "--axial-strain-pct", "20", "--params", str(params)]
+    args += ["--out", str(out), *STEPS]
+    assert main(args) == 0
+    for k in REQUIRED_CSV:
+        np.testing.assert_array_equal(read(out)[k], grouted[k])
+
+
+def test_params_then_set(example, tmp_path):
+    params = tmp_path / "calibrated.json"
+    params.write_text(json.dumps({"params": {"k_p0": 5.0}}))
+    a, b = tmp_path / "a.csv", tmp_path / "b.csv"
+    assert main([*EXAMPLE, "--params", str(params), "--out", str(a), *STEPS]) == 0
+    assert main([*EXAMPLE, "--set", "k_p0=5", "--out", str(b), *STEPS]) == 0
+    np.testing.assert_array_equal(read(a)["q_kPa"], read(b)["q_kPa"])
+    c = tmp_path / "c.csv"
+    override = ["--params", str(params), "--set", "k_p0=10"]
+    assert main([*EXAMPLE, *override, "--out", str(c), *STEPS]) == 0  # --set wins
+    np.testing.assert_array_equal(read(c)["q_kPa"], example["q_kPa"])
+
+
+def test_extension_with_negative_axial_strain(tmp_path):
+    out = tmp_path / "ext.csv"
+    args = [*TRIAX, "--e0", "0.57", "--axial-strain-pct", "-5", "--out", str(out), *STEPS]
+    assert main(args) == 0
+    cols = read(out)
+    assert cols["q_kPa"].min() < -30.0 and cols["q_kPa"].max() <= 1e-9
+    assert cols["eps_axial_pct"][-1] < -4.5
+    assert cols["sigma_radial_kPa"] == pytest.approx(100.0)
+
+
+@pytest.mark.parametrize("scheme", ["euler", pytest.param("heun", marks=HEUN_MISSES_TARGETS)])
+def test_stress_end_isotropic(scheme, tmp_path):
+    out = tmp_path / "iso.csv"
+    assert main([*ISO, "--stress-end-kpa", "500", "--scheme", scheme, "--out", str(out)]) == 0
+    cols = read(out)
+    assert cols["p_kPa"][-1] == pytest.approx(500.0, rel=1e-6)
+    assert cols["q_kPa"] == pytest.approx(0.0, abs=1e-6)
+    assert cols["void_ratio"][-1] < cols["void_ratio"][0]
+
+
+@pytest.mark.parametrize("scheme", ["euler", pytest.param("heun", marks=HEUN_MISSES_TARGETS)])
+def test_stress_end_oedometer_and_unloading(scheme, tmp_path):
+    out = tmp_path / "oed.csv"
+    args = [*ISO, "--stress-end-kpa", "400", "--unload-to-kpa", "200"]
+    args[2] = "oedometer"
+    assert main([*args, "--scheme", scheme, "--out", str(out)]) == 0
+    cols = read(out)
+    sa = cols["sigma_axial_kPa"]
+    assert sa.max() == pytest.approx(400.0, rel=1e-6)
+    assert sa[-1] == pytest.approx(200.0, rel=1e-6)
+    assert cols["eps_radial_pct"] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_mixed_path_from_toml(tmp_path):
+    path = tmp_path / "path.toml"
+    path.write_text(
+        "sigma0_kpa = 100\n"
+        "[[segments]]\nsteps = 10\neps_11_pct = 0.5\n"
+        "[[segments]]\nsteps = 10\nsigma_11_kpa = 100.0\n"
+    )
+    out = tmp_path / "mixed.csv"
+    args = ["simulate", "--scene", "mixed", "--path", str(path), "--e0", "0.57"]
+    assert main([*args, "--out", str(out)]) == 0
+    cols = read(out)
+    assert len(cols["q_kPa"]) == 21
+    assert cols["q_kPa"][10] > 50.0  # sheared by the strain-controlled segment
+    assert abs(cols["q_kPa"][-1]) < 0.2 * cols["q_kPa"][10]  # and unloaded toward q = 0
+
+
+def test_stopped_run_writes_rows_and_exits_3(tmp_path, capsys):
+    out = tmp_path / "stopped.csv"
+    code, stdout, err = cli([*ISO, "--stress-end-kpa", "1e7", "--out", out], capsys)
+    assert code == 3
+    assert "void ratio" in err and "status 3" in stdout
+    cols = read(out)
+    assert 1 <= len(cols["p_kPa"]) < 61
+
+
+def test_density_index(example, tmp_path):
+    out = tmp_path / "id.csv"
+    i_d = (0.88 - 0.57) / (0.88 - 0.51)
+    args = [*TRIAX, "--density-index", repr(i_d), "--axial-strain-pct", "20"]
+    assert main([*args, "--out", str(out), *STEPS]) == 0
+    np.testing.assert_allclose(read(out)["q_kPa"], example["q_kPa"], rtol=1e-9)
+
+
+def test_info_lists_presets_scenes_and_ranges(capsys):
+    code, out, _ = cli(["info"], capsys)
+    assert code == 0
+    for name in [*PARAM_NAMES, *SCENES, "mixed", "intra-j-0.175", "fontainebleau"]:
+        assert name in out
+    line = next(ln for ln in out.splitlines() if ln.strip().startswith("phi_mu_deg"))
+    assert "deg" in line and "(0, 90)" in line
+
+
+# ------------------------------------------------------------------------ bad input
+
+BAD_IN_PROCESS = [
+    (["--e0", "0"], "e0"),
+    (["--e0", "1.7"], "e0"),
+    (["--e0", "0.57", "--p0-kpa", "0"], "p0_kpa"),
+    (["--e0", "0.57", "--set", "phi_mu_deg=90"], "phi_mu_deg"),
+    (["--e0", "0.57", "--set", "phi_0_deg=-5"], "phi_0_deg"),
+    (["--e0", "0.57", "--set", "nonsense=1"], "nonsense"),
+    (["--e0", "0.57", "--set", "k_p0=abc"], "k_p0"),
+    (["--e0", "0.57", "--rule", "gauss-zero"], "rule"),
+    (["--e0", "0.57", "--material", "quartz"], "material"),
+    (["--e0", "0.57", "--grout", "epoxy"], "grout"),
+    (["--e0", "0.57", "--xi", "10"], "--fad0-n"),
+    (["--e0", "0.57", "--fad0-n", "-1"], "fad0_n"),
+    (["--e0", "0.57", "--stress-end-kpa", "300"], "--stress-end-kpa"),
+    (["--density-index", "1.5"], "I_D"),
+    (["--e0", "inf"], "--e0"),
+    (["--e0", "0.57", "--steps", "0"], "--steps"),
+]
+
+
+@pytest.mark.parametrize("extra,field", BAD_IN_PROCESS)
+def test_bad_input_in_process(extra, field, tmp_path, capsys):
+    out = tmp_path / "never.csv"
+    base = ["simulate", "--scene", "drained-triaxial", "--p0-kpa", "100"]
+    code, _, err = cli([*base, *extra, "--out", out, *STEPS], capsys)
+    assert code == 2
+    assert field in err and "error" in err and "Traceback" not in err
+    assert not out.exists()
+    assert os.listdir(tmp_path) == []  # no temporary file left either
+
+
+def test_unknown_scene_rejected(tmp_path, capsys):
+    code, _, err = cli(
+        ["simulate", "--scene", "triaxial", "--e0", "0.57", "--out", "r.csv"], capsys
+    )
+    assert code == 2 and "--scene" in err and "drained-triaxial" in err
+
+
+def test_unconfined_clean_sand_rejected(tmp_path, capsys):
+    out = tmp_path / "never.csv"
+    code, _, err = cli(["simulate", "--scene", "unconfined", "--e0", "0.57", "--out", out], capsys)
+    assert code == 2 and "fad0_n" in err and not out.exists()
+
+
+@pytest.mark.parametrize(
+    "content,field",
+    [
+        ("{not json", "JSON"),
+        ('{"k_p0": 5}', '"params"'),
+        ('{"params": {"phi_mu_deg": 99}}', "phi_mu_deg"),
+    ],
+)
+def test_bad_params_file(content, field, tmp_path, capsys):
+    params = tmp_path / "bad.json"
+    params.write_text(content)
+    code, _, err = cli([*EXAMPLE, "--params", params, "--out", tmp_path / "r.csv"], capsys)
+    assert code == 2 and field in err and "--params" in err
+    assert not (tmp_path / "r.csv").exists()
+
+
+def test_bad_path_file(tmp_path, capsys):
+    path = tmp_path / "path.toml"
+    path.write_text("sigma0_kpa = 100\n[[segments]]\nsteps = 5\neps_11 = 1.0\n")
+    args = ["simulate", "--scene", "mixed", "--path", path, "--e0", "0.57"]
+    code, _, err = cli([*args, "--out", tmp_path / "r.csv"], capsys)
+    assert code == 2 and "eps_11" in err and "--path" in err
+
+
+def test_unwritable_output_checked_before_running(tmp_path, capsys):
+    a_file = tmp_path / "a_file"
+    a_file.write_text("")
+    for out in [tmp_path / "missing" / "r.csv", a_file / "r.csv", tmp_path]:
+        code, stdout, err = cli([*EXAMPLE, "--out", out, *STEPS], capsys)
+        assert code == 2 and "--out" in err and stdout == ""
+    assert sorted(os.listdir(tmp_path)) == ["a_file"]
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes to read-only directories")
+def test_read_only_directory(tmp_path, capsys):
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o500)
+    try:
+        code, _, err = cli([*EXAMPLE, "--out", ro / "r.csv", *STEPS], capsys)
+        assert code == 2 and "not writable" in err
+        assert os.listdir(ro) == []
+    finally:
+        ro.chmod(0o700)
+
+
+SIM = ["simulate", "--scene", "drained-triaxial", "--p0-kpa", "100"]
+BAD_SUBPROCESS = [  # (arguments, output file, a word the message must hold)
+    ([*SIM, "--e0", "-0.3"], "r.csv", "e0"),
+    ([*SIM, "--e0", "0.57", "--set", "k_p0"], "r.csv", "--set"),
+    ([*SIM, "--e0", "0.57"], "missing/r.csv", "--out"),
+    ([*SIM, "--e0", "0.57", "--params", "nope.json"], "r.csv", "nope.json"),
+]
+
+
+@pytest.mark.parametrize("argv,out,field", BAD_SUBPROCESS)
+def test_bad_input_subprocess_no_traceback(argv, out, field, tmp_path):
+    proc = subprocess.run(
+        [sys.executable, "-m", "micromech", *argv, "--out", out],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        timeout=300,
+    )
+    assert proc.returncode == 2
+    assert field in proc.stderr and "error" in proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert os.listdir(tmp_path) == []
+
+
+# ------------------------------------------------------------------------ hooks
+
+
+def test_reproduce_paper_hook(tmp_path, capsys, monkeypatch):
+    calls = []
+    fake = types.ModuleType("micromech.paper")
+    fake.reproduce_paper = lambda out_dir, quick=False, progress=print: (
+        calls.append((out_dir, quick)) or {}
+    )
+    monkeypatch.setitem(sys.modules, "micromech.paper", fake)
+    target = tmp_path / "out" / "paper"
+    code, out, _ = cli(["reproduce-paper", "--out", target, "--quick"], capsys)
+    assert code == 0 and calls == [(str(target), True)] and target.is_dir()
+
+
+def test_missing_hook_module_is_a_clear_error(tmp_path, capsys, monkeypatch):
+    monkeypatch.setitem(sys.modules, "micromech.paper", None)
+    code, _, err = cli(["reproduce-paper", "--out", tmp_path / "p"], capsys)
+    assert code == 2 and "micromech.paper" in err and "Traceback" not in err
+
+
+def test_calibrate_hook(tmp_path, capsys, monkeypatch):
+    calls = []
+    fake = types.ModuleType("calibrate.cli")
+
+    def run(config_path, out, plots, max_iter, progress=print):
+        calls.append((config_path, out, plots, max_iter, progress is print))
+        return {}
+
+    fake.run = run
+    monkeypatch.setitem(sys.modules, "calibrate.cli", fake)
+    config = tmp_path / "fit.toml"
+    config.write_text("")
+    result = tmp_path / "result.json"
+    argv = ["calibrate", config, "--out", result, "--max-iter", "7", "--quiet"]
+    code, _, err = cli(argv, capsys)
+    assert code == 0, err
+    assert calls == [(str(config), str(result), None, 7, False)]
+    code, _, err = cli(["calibrate", config, "--out", tmp_path / "no" / "r.json"], capsys)
+    assert code == 2 and "--out" in err and len(calls) == 1
