@@ -1,0 +1,501 @@
+"""Fuzzing: random materials, initial states and loading programmes, run with gradients.
+
+Every case is one scene on one sample: a material drawn from the *documented sampling
+ranges* below (inside the hard bounds of :data:`micromech.params.RANGES`), an initial
+void ratio and confining stress, a scene with random loading parameters, a step count
+and a floating-point precision. A case is run through the differentiable path
+(:func:`micromech.with_public` and the simulator of :func:`micromech.make_simulator`)
+and ``jax.grad`` of a scalar summary of *all* observables is taken with respect to every
+public parameter and e0. Its outcome is one of
+
+``ok``
+    status 0, every output finite at every step and every gradient finite;
+``refused``
+    the run stopped with a documented status (``integrator.STATUS_TEXT``: no finite
+    response to a stress-controlled path beyond the peak, a contact in tension beyond
+    its adhesion, the void ratio out of the packing range) and its outputs up to the
+    failing step are finite;
+``invalid``
+    the library's input checks refused the case with a ``ValueError`` (never expected
+    inside the sampling ranges; counted so that it would show);
+``nan_output``, ``nan_gradient``, ``nan_before_refusal``
+    defects: a non-finite value where the model promised a finite one.
+
+Batching: the scene's control arrays are *arguments* of the compiled function, so one
+compile serves every scene of a configuration (kinematics, steps, dtype, bonded); cases
+are run ``batch`` at a time with ``vmap`` (the last batch padded by repetition).
+float32 cases run inside ``jax.enable_x64(False)``, as a float32 user runs them;
+float64 cases inside ``jax.enable_x64(True)``. Global JAX configuration is not touched.
+
+The long study (resumable: finished cases are kept in the output file, which is
+rewritten atomically after every batch)::
+
+    python -m micromech.fuzzing --cases 2000 --out out/fuzz.json
+
+The tests call :func:`run_cases` on a small sample (:func:`sample_cases`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import tempfile
+import time
+from collections import Counter, defaultdict
+from dataclasses import asdict, dataclass, field
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import integrator as itg
+from . import scenes as sc
+from .observables import derive
+from .params import (
+    GROUT_NAMES,
+    PARAM_NAMES,
+    SAND_NAMES,
+    Material,
+    from_public,
+    material,
+    to_public,
+    with_public,
+)
+from .simulate import _arrays, _run, check_state, config_for
+
+# ------------------------------------------------------------------ sampling ranges
+# Documented sampling range of every public parameter: (low, high, scale). "log" draws
+# log-uniformly, "lin" uniformly. All lie inside params.RANGES. k_t0 is drawn as the
+# ratio k_t0 / k_n0 in K_T_RATIO. Grout parameters are drawn for bonded cases only;
+# clean cases keep fad0_n = 0 (the clean preset).
+SAMPLING = {
+    "d50_mm": (0.1, 2.0, "log"),
+    "k_n0": (1e3, 1e6, "log"),  # N/mm
+    "k_p0": (1.0, 1000.0, "log"),  # N/mm
+    "n_exp": (0.3, 0.7, "lin"),
+    "g_grain_mpa": (5e3, 1e5, "log"),
+    "e_ref": (0.7, 1.2, "lin"),
+    "p_ref_kpa": (1.0, 100.0, "log"),
+    "lambda_csl": (0.005, 0.1, "lin"),
+    "phi_mu_deg": (20.0, 45.0, "lin"),
+    "phi_0_deg": (15.0, 40.0, "lin"),
+    "m": (0.1, 1.0, "lin"),
+    "fad0_n": (1e-4, 0.05, "log"),  # N
+    "xi": (0.0, 50.0, "lin"),
+    "eta_b_mm": (3e-4, 3e-2, "log"),
+    "delta_b_mm": (0.0, 1e-3, "lin"),
+    "beta": (0.0, 100.0, "lin"),
+}
+K_T_RATIO = (0.2, 1.0)  # k_t0 = ratio * k_n0
+E0_RANGE = (0.5, 0.95)  # initial void ratio, loose to dense
+P0_KPA_RANGE = (10.0, 2000.0)  # initial isotropic effective stress (log-uniform), kPa
+# Step counts: each distinct count is one compile per (dtype, bonded), so the levels are
+# few; the 3D scenes (simple shear, mixed; 72 orientations) get three.
+STEP_LEVELS = {"axisym": (10, 40, 200, 800), "general": (10, 100, 800)}
+DTYPES = ("float64", "float32")
+AXISYM_SCENES = (
+    "drained-triaxial",
+    "undrained-triaxial",
+    "constant-p",
+    "isotropic",
+    "oedometer",
+    "unconfined",
+    "cyclic-triaxial",
+)
+GENERAL_SCENES = ("simple-shear", "mixed")
+ALL_SCENES = AXISYM_SCENES + GENERAL_SCENES
+BONDED_ONLY = ("unconfined",)
+
+OK_OUTCOMES = ("ok", "refused", "invalid")
+BAD_OUTCOMES = ("nan_output", "nan_gradient", "nan_before_refusal")
+
+
+@dataclass(frozen=True)
+class Case:
+    """One fuzz case. ``params`` are public parameters (overrides of the base preset),
+    ``scene_args`` the builder's keyword arguments in user units (kPa, %)."""
+
+    index: int
+    scene: str
+    scene_args: dict
+    steps: int
+    dtype: str
+    bonded: bool
+    e0: float
+    params: dict = field(default_factory=dict)
+
+    @property
+    def axisymmetric(self) -> bool:
+        return self.scene in AXISYM_SCENES
+
+    @property
+    def key(self) -> tuple:
+        """Configuration sharing one compile: (axisymmetric, steps, dtype, bonded)."""
+        return (self.axisymmetric, self.steps, self.dtype, self.bonded)
+
+
+def _draw(rng, lo, hi, scale):
+    if scale == "log":
+        return float(math.exp(rng.uniform(math.log(lo), math.log(hi))))
+    return float(rng.uniform(lo, hi))
+
+
+def sample_material(rng, bonded: bool) -> dict:
+    """Public parameters drawn from :data:`SAMPLING` (all sand names; grout if bonded)."""
+    out = {}
+    for name in SAND_NAMES:
+        if name == "k_t0":
+            continue
+        out[name] = _draw(rng, *SAMPLING[name])
+    out["k_t0"] = out["k_n0"] * _draw(rng, *K_T_RATIO, "lin")
+    if bonded:
+        for name in GROUT_NAMES:
+            out[name] = _draw(rng, *SAMPLING[name])
+    return {k: out[k] for k in PARAM_NAMES if k in out}
+
+
+def sample_scene_args(rng, scene: str, steps: int) -> dict:
+    """Loading parameters of ``scene`` in user units (kPa, %)."""
+    p0 = _draw(rng, *P0_KPA_RANGE, "log")
+    compression = rng.uniform() < 0.75
+    if scene in ("drained-triaxial", "undrained-triaxial", "constant-p"):
+        top = 25.0 if scene == "drained-triaxial" else 20.0
+        strain = _draw(rng, 1.0, top, "lin") if compression else -_draw(rng, 1.0, 10.0, "lin")
+        return {"p0_kpa": p0, "axial_strain_pct": strain}
+    if scene in ("isotropic", "oedometer"):
+        p0 = _draw(rng, 10.0, 500.0, "log")
+        args = {"p0_kpa": p0, "stress_end_kpa": p0 * _draw(rng, 2.0, 20.0, "log")}
+        if rng.uniform() < 0.5:
+            args["unload_to_kpa"] = p0 * _draw(rng, 0.2, 1.0, "lin")
+        return args
+    if scene == "unconfined":
+        return {"axial_strain_pct": _draw(rng, 0.5, 5.0, "lin")}
+    if scene == "cyclic-triaxial":
+        cycles = int(rng.integers(1, max(1, min(5, (steps - 1) // 4)) + 1))
+        if rng.uniform() < 0.7:
+            return {
+                "p0_kpa": p0,
+                "control": "strain",
+                "cycles": cycles,
+                "amplitude_pct": _draw(rng, 0.01, 1.0, "log"),
+            }
+        return {
+            "p0_kpa": p0,
+            "control": "stress",
+            "cycles": cycles,
+            "q_amplitude_kpa": p0 * _draw(rng, 0.1, 1.5, "lin"),
+        }
+    if scene == "simple-shear":
+        return {
+            "p0_kpa": p0,
+            "shear_strain_pct": _draw(rng, 1.0, 20.0, "lin"),
+            "constant_volume": bool(rng.uniform() < 0.5),
+            "k0": _draw(rng, 0.5, 1.0, "lin"),
+        }
+    if scene == "mixed":
+        e11 = _draw(rng, 0.5, 5.0, "lin")
+        first = {"steps": steps // 2, "eps_11_pct": e11, "eps_12_pct": _draw(rng, 0.0, 2.0, "lin")}
+        second = {
+            "steps": steps - steps // 2,
+            "eps_11_pct": e11 * _draw(rng, -0.2, 0.8, "lin"),
+            "sigma_33_kpa": p0 * _draw(rng, 0.5, 2.0, "lin"),
+        }
+        return {"sigma0_kpa": p0, "segments": [first, second]}
+    raise ValueError(f"unknown scene {scene!r}; allowed: {', '.join(ALL_SCENES)}")
+
+
+def sample_case(
+    seed: int, index: int, *, scenes=ALL_SCENES, steps=None, dtypes=DTYPES, bonded=(False, True)
+) -> Case:
+    """Case ``index`` of the study with ``seed``: deterministic, independent of the
+    other cases (so a study can be resumed or extended)."""
+    rng = np.random.default_rng([seed, index])
+    b = bool(bonded[int(rng.integers(len(bonded)))])
+    allowed = [s for s in scenes if b or s not in BONDED_ONLY]
+    scene = allowed[int(rng.integers(len(allowed)))]
+    levels = steps or STEP_LEVELS["axisym" if scene in AXISYM_SCENES else "general"]
+    n = int(levels[int(rng.integers(len(levels)))])
+    dtype = dtypes[int(rng.integers(len(dtypes)))]
+    e0 = _draw(rng, *E0_RANGE, "lin")
+    params = sample_material(rng, b)
+    args = sample_scene_args(rng, scene, n)
+    return Case(index, scene, args, n, dtype, b, e0, params)
+
+
+def sample_cases(n: int, seed: int = 0, **kwargs) -> list[Case]:
+    """Cases 0 .. n-1 of the study with ``seed`` (see :func:`sample_case`)."""
+    return [sample_case(seed, i, **kwargs) for i in range(n)]
+
+
+def build_scene(case: Case) -> sc.Scene:
+    """The case's scene with exactly ``case.steps`` steps."""
+    if case.scene == "mixed":
+        scene = sc.mixed_path(**case.scene_args)
+    else:
+        scene = sc.SCENES[case.scene](**case.scene_args)
+    return scene.with_steps(case.steps)
+
+
+def build_material(case: Case) -> Material:
+    """The case's material, checked (ValueError outside params.RANGES)."""
+    grout = "intra-j-0.175" if case.bonded else "clean"
+    return from_public(case.params, material("fontainebleau", grout))
+
+
+# ------------------------------------------------------------------ running
+SUMMARY_KEYS = (
+    "eps_axial",
+    "eps_radial",
+    "eps_vol",
+    "eps_q",
+    "sigma_axial",
+    "sigma_radial",
+    "q",
+    "p",
+    "u",
+    "stress_ratio",
+    "phi_mob",
+    "void_ratio",
+    "w_plastic",
+    "G",
+    "bond_ratio",
+)
+
+
+def _names(bonded: bool) -> tuple[str, ...]:
+    return PARAM_NAMES if bonded else SAND_NAMES
+
+
+_COMPILED: dict = {}
+
+
+def _batched(axisymmetric: bool, steps: int, dtype: str, bonded: bool):
+    """Jitted ``(V, E0, sigma0, controls, undrained) -> (summary, obs, (dS/dV, dS/de0))``
+    over a batch; one compile per configuration (cached)."""
+    key = (axisymmetric, steps, dtype, bonded)
+    if key in _COMPILED:
+        return _COMPILED[key]
+    probe = sc.drained_triaxial(100.0, 1.0) if axisymmetric else sc.simple_shear(100.0, 1.0)
+    base = material("fontainebleau", "intra-j-0.175" if bonded else "clean")
+    cfg = config_for(probe, base, bonded=bonded)
+    kin = cfg.kinematics
+    names = _names(bonded)
+
+    def summary(v, e0, sigma0, controls, undrained):
+        mat = with_public(base, dict(zip(names, v, strict=True)))
+        frames = _run(sigma0, controls, e0, mat, cfg)  # the body of make_simulator
+        obs = derive(frames, kin, sigma0, drained=False)
+        obs["u"] = undrained * obs["u"]
+        obs["status"] = frames.status
+        s = sum(jnp.mean(obs[k]) for k in SUMMARY_KEYS if k in obs)
+        return s, obs
+
+    grad = jax.value_and_grad(summary, argnums=(0, 1), has_aux=True)
+    fn = jax.jit(jax.vmap(grad, in_axes=(0, 0, 0, 0, 0)))
+    _COMPILED[key] = (fn, cfg)
+    return fn, cfg
+
+
+def _finite_rows(obs: dict, i: int, upto: int) -> bool:
+    return all(
+        np.all(np.isfinite(np.asarray(v[i])[: upto + 1])) for k, v in obs.items() if k != "status"
+    )
+
+
+def _run_group(cases: list[Case], batch: int) -> list[dict]:
+    """Run cases of one configuration key in batches; returns outcome records."""
+    axisym, steps, dtype, bonded = cases[0].key
+    out = []
+    ready = []
+    for case in cases:
+        try:
+            mat = build_material(case)
+            scene = build_scene(case)
+            check_state(scene, mat, case.e0)
+        except ValueError as exc:
+            out.append(_record(case, "invalid", None, str(exc), None))
+            continue
+        ready.append((case, scene))
+    if not ready:
+        return out
+    jdt = jnp.float32 if dtype == "float32" else jnp.float64
+    with jax.enable_x64(dtype == "float64"):
+        fn, cfg = _batched(axisym, steps, dtype, bonded)
+        names = _names(bonded)
+        for start in range(0, len(ready), batch):
+            chunk = ready[start : start + batch]
+            padded = chunk + [chunk[0]] * (batch - len(chunk))
+            arrays = [_arrays(scene, cfg, jdt) for _, scene in padded]
+            sigma0 = jnp.stack([a[0] for a in arrays])
+            controls = tuple(jnp.stack([a[1][j] for a in arrays]) for j in range(6))
+            base = material("fontainebleau", "intra-j-0.175" if bonded else "clean")
+            V = jnp.asarray(
+                [[{**to_public(base), **c.params}[n] for n in names] for c, _ in padded], jdt
+            )
+            E0 = jnp.asarray([c.e0 for c, _ in padded], jdt)
+            und = jnp.asarray([0.0 if s.drained else 1.0 for _, s in padded], jdt)
+            (_, obs), (gv, ge) = fn(V, E0, sigma0, controls, und)
+            obs = {k: np.asarray(v) for k, v in obs.items()}
+            gv, ge = np.asarray(gv), np.asarray(ge)
+            for i, (case, _) in enumerate(chunk):
+                out.append(_classify(case, obs, gv[i], ge[i], i))
+    return out
+
+
+def _classify(case: Case, obs: dict, gv, ge, i: int) -> dict:
+    status = obs["status"][i]
+    final = int(status[-1])
+    grad_ok = bool(np.all(np.isfinite(gv)) and np.isfinite(ge))
+    if final == itg.OK:
+        if not _finite_rows(obs, i, len(status)):
+            return _record(case, "nan_output", final, itg.STATUS_TEXT[final], None, grad_ok)
+        if not grad_ok:
+            return _record(case, "nan_gradient", final, itg.STATUS_TEXT[final], None, grad_ok)
+        return _record(case, "ok", final, itg.STATUS_TEXT[final], None, grad_ok)
+    failed = int(np.argmax(status != itg.OK))
+    text = f"stopped at step {failed}: {itg.STATUS_TEXT[final]}"
+    outcome = "refused" if _finite_rows(obs, i, failed) else "nan_before_refusal"
+    return _record(case, outcome, final, text, failed, grad_ok)
+
+
+def _record(case, outcome, status, message, failed, grad_ok=None) -> dict:
+    rec = asdict(case)
+    rec.update(
+        outcome=outcome, status=status, message=message, failed_step=failed, grad_finite=grad_ok
+    )
+    return rec
+
+
+def run_cases(cases: list[Case], *, batch: int = 8, progress=None) -> list[dict]:
+    """Run ``cases`` grouped by configuration (one compile each); returns one record
+    per case (the case's fields plus ``outcome``, ``status``, ``message``,
+    ``failed_step``, ``grad_finite``), in the order of ``cases``.
+
+    ``progress``, if given, is called with the records of each finished group."""
+    groups = defaultdict(list)
+    for case in cases:
+        groups[case.key].append(case)
+    records = {}
+    for key in sorted(groups, key=lambda k: (k[1], not k[0], k[2], k[3])):
+        recs = _run_group(groups[key], batch)
+        for r in recs:
+            records[r["index"]] = r
+        if progress is not None:
+            progress(key, recs)
+    return [records[c.index] for c in cases]
+
+
+def summarise(records: list[dict]) -> dict:
+    """Counts of outcomes, of refusal messages and of outcomes per scene and dtype."""
+    outcomes = Counter(r["outcome"] for r in records)
+    messages = Counter(
+        r["message"].split(": ", 1)[-1] for r in records if r["outcome"] in ("refused", "invalid")
+    )
+    per_scene = defaultdict(Counter)
+    per_dtype = defaultdict(Counter)
+    per_steps = defaultdict(Counter)
+    for r in records:
+        per_scene[r["scene"]][r["outcome"]] += 1
+        per_dtype[r["dtype"]][r["outcome"]] += 1
+        per_steps[str(r["steps"])][r["outcome"]] += 1
+    return {
+        "cases": len(records),
+        "outcomes": dict(outcomes),
+        "defects": sum(outcomes[k] for k in BAD_OUTCOMES),
+        "refusal_messages": dict(messages),
+        "per_scene": {k: dict(v) for k, v in sorted(per_scene.items())},
+        "per_dtype": {k: dict(v) for k, v in sorted(per_dtype.items())},
+        "per_steps": {k: dict(v) for k, v in sorted(per_steps.items(), key=lambda x: int(x[0]))},
+    }
+
+
+# ------------------------------------------------------------------ the long job
+def _write_json_atomic(path: str, payload: dict) -> None:
+    directory = os.path.dirname(os.path.abspath(path))
+    os.makedirs(directory, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".json", dir=directory)
+    try:
+        with os.fdopen(fd, "w") as fh:
+            json.dump(payload, fh, indent=1)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _load_done(path: str, seed: int) -> dict[int, dict]:
+    if not os.path.exists(path):
+        return {}
+    with open(path) as fh:
+        old = json.load(fh)
+    if old.get("settings", {}).get("seed") != seed:
+        raise SystemExit(f"{path} holds a study with another seed; use another --out")
+    return {int(r["index"]): r for r in old.get("records", [])}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(
+        prog="python -m micromech.fuzzing", description=__doc__.split("\n\n")[0]
+    )
+    ap.add_argument("--cases", type=int, default=2000, help="number of cases (default 2000)")
+    ap.add_argument("--seed", type=int, default=0, help="study seed (default 0)")
+    ap.add_argument("--out", default="out/fuzz.json", help="output JSON (resumed if present)")
+    ap.add_argument("--batch", type=int, default=8, help="cases per vmapped batch")
+    ap.add_argument(
+        "--chunk", type=int, default=64, help="cases per saved chunk within a configuration"
+    )
+    args = ap.parse_args(argv)
+    if args.cases < 1 or args.batch < 1 or args.chunk < 1:
+        ap.error("--cases, --batch and --chunk must be >= 1")
+    done = _load_done(args.out, args.seed)
+    todo = [c for c in sample_cases(args.cases, args.seed) if c.index not in done]
+    settings = {
+        "seed": args.seed,
+        "cases": args.cases,
+        "batch": args.batch,
+        "command": "python -m micromech.fuzzing "
+        + " ".join(sys.argv[1:] if argv is None else argv),
+        "sampling": {k: list(v) for k, v in SAMPLING.items()},
+        "k_t_ratio": list(K_T_RATIO),
+        "e0": list(E0_RANGE),
+        "p0_kpa": list(P0_KPA_RANGE),
+        "steps": STEP_LEVELS,
+        "dtypes": list(DTYPES),
+        "scenes": list(ALL_SCENES),
+    }
+    print(f"fuzz: {len(done)} cases done, {len(todo)} to run", flush=True)
+    t0 = time.time()
+    groups = defaultdict(list)
+    for case in todo:
+        groups[case.key].append(case)
+    order = sorted(groups, key=lambda k: (k[1], not k[0], k[2], k[3]))
+    for g, key in enumerate(order):
+        cases = groups[key]
+        for start in range(0, len(cases), args.chunk):
+            recs = run_cases(cases[start : start + args.chunk], batch=args.batch)
+            for r in recs:
+                done[r["index"]] = r
+            records = [done[i] for i in sorted(done) if i < args.cases]
+            _write_json_atomic(
+                args.out, {"settings": settings, "summary": summarise(records), "records": records}
+            )
+            counts = Counter(r["outcome"] for r in records)
+            kin = "axisym" if key[0] else "3D"
+            print(
+                f"[{g + 1}/{len(order)} {kin} steps={key[1]} {key[2]} "
+                f"{'bonded' if key[3] else 'clean'}] {len(records)}/{args.cases} done "
+                f"{dict(counts)} {time.time() - t0:.0f} s",
+                flush=True,
+            )
+    records = [done[i] for i in sorted(done) if i < args.cases]
+    summary = summarise(records)
+    print(json.dumps(summary, indent=1))
+    return 1 if summary["defects"] else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

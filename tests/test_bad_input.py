@@ -1,0 +1,523 @@
+"""Bad input is refused with a message naming the field, the value and what is allowed.
+
+Four boundaries: the library (parameters, scenes, initial states, numerical settings),
+the laboratory-data readers (calibrate.data: DataError), the command line (`micromech
+simulate`: exit 2 and 'error: ...', nothing written) and the output files (written whole
+or not at all). Each table row is (field, value, expected message fragment); none of
+these cases compiles a simulation, so the file runs in seconds.
+"""
+
+import json
+import math
+import os
+
+import numpy as np
+import pytest
+
+import micromech as mm
+from calibrate import data as data_mod
+from calibrate.data import DataError, LabTest, read_csv, write_csv
+from micromech import fuzzing, observables
+from micromech import scenes as S
+from micromech.observables import Result
+
+NAN, INF = float("nan"), float("inf")
+
+# ------------------------------------------------------------------ parameters
+# (field, value, expected message fragment)
+PARAMETER_CASES = [
+    ("k_n0", -1.0, "k_n0=-1 is outside its allowed range (0, inf)"),
+    ("k_n0", 0.0, "k_n0=0 is outside its allowed range (0, inf)"),
+    ("k_n0", NAN, "k_n0=nan is outside its allowed range"),
+    ("k_t0", INF, "k_t0=inf is outside its allowed range"),
+    ("k_p0", "abc", "k_p0='abc' is not a number"),
+    ("k_p0", None, "k_p0=None is not a number"),
+    ("n_exp", 1.0, "n_exp=1 is outside its allowed range [0, 1)"),
+    ("n_exp", -0.1, "n_exp=-0.1 is outside its allowed range [0, 1)"),
+    ("d50_mm", 0.0, "d50_mm=0 is outside its allowed range (0, 10]"),
+    ("d50_mm", 11.0, "d50_mm=11 is outside its allowed range (0, 10]"),
+    ("g_grain_mpa", -5.0, "g_grain_mpa=-5 is outside its allowed range (0, inf)"),
+    ("e_ref", 2.0, "e_ref=2 is outside its allowed range (0, 1.6]"),
+    ("p_ref_kpa", 0.0, "p_ref_kpa=0 is outside its allowed range (0, inf)"),
+    ("lambda_csl", 0.6, "lambda_csl=0.6 is outside its allowed range [0, 0.5]"),
+    ("phi_mu_deg", 90.0, "phi_mu_deg=90 is outside its allowed range (0, 90)"),
+    ("phi_mu_deg", 0.0, "phi_mu_deg=0 is outside its allowed range (0, 90)"),
+    ("phi_0_deg", 89.95, "phi_0_deg=89.95 must be below 90"),
+    ("m", 6.0, "m=6 is outside its allowed range [0, 5]"),
+    ("fad0_n", -0.01, "fad0_n=-0.01 is outside its allowed range [0, inf)"),
+    ("xi", -1.0, "xi=-1 is outside its allowed range [0, inf)"),
+    ("eta_b_mm", 0.0, "eta_b_mm=0 is outside its allowed range (0, inf)"),
+    ("delta_b_mm", -1e-4, "delta_b_mm=-0.0001 is outside its allowed range [0, inf)"),
+    ("beta", -1.0, "beta=-1 is outside its allowed range [0, inf)"),
+    ("k_n", 1.0, "unknown parameter 'k_n'; allowed: d50_mm, k_n0"),
+]
+
+
+@pytest.mark.parametrize(("field", "value", "fragment"), PARAMETER_CASES)
+def test_parameter_out_of_range(field, value, fragment):
+    with pytest.raises(ValueError) as info:
+        mm.material("fontainebleau", "intra-j-0.175", **{field: value})
+    assert fragment in str(info.value)
+    with pytest.raises(ValueError) as info:
+        mm.from_public({field: value})
+    assert fragment in str(info.value)
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "fragment"),
+    [
+        ("sand", "granite", "unknown material preset 'granite'; allowed: fontainebleau"),
+        ("grout", "epoxy", "unknown grout preset 'epoxy'; allowed: clean, intra-j-0.175"),
+    ],
+)
+def test_unknown_preset(field, value, fragment):
+    with pytest.raises(ValueError, match="allowed") as info:
+        mm.material(**{field: value})
+    assert fragment in str(info.value)
+
+
+def test_validate_catches_a_material_built_around_the_checks():
+    """A Material edited field by field (bypassing from_public) is still refused by
+    simulate, naming the public field."""
+    scene = S.drained_triaxial(100.0, 5.0, steps=20)
+    clean = mm.material()
+    for field, value, fragment in [("k_n0", -1.0, "k_n0=-1"), ("phi_mu", NAN, "phi_mu_deg=nan")]:
+        bad = clean._replace(sand=clean.sand._replace(**{field: value}))
+        with pytest.raises(ValueError) as info:
+            mm.simulate(scene, bad, 0.6)
+        assert fragment in str(info.value) and "allowed range" in str(info.value)
+
+
+def test_density_index_out_of_range():
+    with pytest.raises(ValueError, match=r"density index I_D=1.5 is outside \[0, 1\]"):
+        mm.void_ratio_from_density_index(1.5)
+
+
+# ------------------------------------------------------------------ scenes
+# (builder, keyword arguments, field, expected message fragment)
+SCENE_CASES = [
+    (
+        S.drained_triaxial,
+        {"p0_kpa": -1.0},
+        "p0_kpa",
+        "p0_kpa=-1.0 is not allowed; it must be finite and > 0",
+    ),
+    (S.drained_triaxial, {"p0_kpa": 0.0}, "p0_kpa", "must be finite and > 0"),
+    (S.drained_triaxial, {"p0_kpa": NAN}, "p0_kpa", "p0_kpa=nan is not allowed"),
+    (
+        S.drained_triaxial,
+        {"axial_strain_pct": 0.0},
+        "axial_strain_pct",
+        "must be finite and nonzero",
+    ),
+    (
+        S.drained_triaxial,
+        {"axial_strain_pct": INF},
+        "axial_strain_pct",
+        "must be finite and nonzero",
+    ),
+    (S.drained_triaxial, {"steps": 0}, "steps", "steps=0 is not allowed; it must be >= 1"),
+    (S.undrained_triaxial, {"axial_strain_pct": 0.0}, "axial_strain_pct", "nonzero"),
+    (S.constant_p, {"p0_kpa": -5.0}, "p0_kpa", "p0_kpa=-5.0 is not allowed"),
+    (S.isotropic, {"stress_end_kpa": -5.0}, "stress_end_kpa", "stress_end_kpa=-5.0 is not allowed"),
+    (S.isotropic, {"unload_to_kpa": 0.0}, "unload_to_kpa", "unload_to_kpa=0.0 is not allowed"),
+    (S.oedometer, {"stress_end_kpa": 0.0}, "stress_end_kpa", "must be finite and > 0"),
+    (
+        S.unconfined,
+        {"axial_strain_pct": -1.0},
+        "axial_strain_pct",
+        "axial_strain_pct=-1.0 is not allowed",
+    ),
+    (S.unconfined, {"p0_kpa": -1.0}, "p0_kpa", "it must be finite and >= 0"),
+    (S.cyclic_triaxial, {"cycles": 0}, "cycles", "cycles=0 must be >= 1"),
+    (S.cyclic_triaxial, {"control": "mixed"}, "control", "allowed: 'strain', 'stress'"),
+    (
+        S.cyclic_triaxial,
+        {"control": "stress"},
+        "q_amplitude_kpa",
+        "control='stress' needs q_amplitude_kpa",
+    ),
+    (
+        S.cyclic_triaxial,
+        {"amplitude_pct": 0.0},
+        "amplitude_pct",
+        "amplitude_pct=0.0 is not allowed",
+    ),
+    (
+        S.cyclic_triaxial,
+        {"control": "stress", "q_amplitude_kpa": -1.0},
+        "q_amplitude_kpa",
+        "q_amplitude_kpa=-1.0 is not allowed",
+    ),
+    (S.simple_shear, {"k0": 0.0}, "k0", "k0=0.0 is not allowed"),
+    (
+        S.simple_shear,
+        {"shear_strain_pct": 0.0},
+        "shear_strain_pct",
+        "shear_strain_pct=0.0 is not allowed",
+    ),
+    (
+        S.mixed_path,
+        {"sigma0_kpa": [1, 2, 3], "segments": [{"steps": 10, "eps_11_pct": 1}]},
+        "sigma0_kpa",
+        "must have 1 or 6 components, got 3",
+    ),
+    (
+        S.mixed_path,
+        {"sigma0_kpa": 100, "segments": [{"steps": 10, "eps_11": 1}]},
+        "segments",
+        "unknown keys ['eps_11']; allowed: steps, sigma_IJ_kpa, eps_IJ_pct",
+    ),
+    (
+        S.mixed_path,
+        {"sigma0_kpa": 100, "segments": [{"steps": 10, "eps_11_pct": 1, "sigma_11_kpa": 5}]},
+        "segments",
+        "give sigma_11_kpa or eps_11_pct, not both",
+    ),
+    (S.mixed_path, {"sigma0_kpa": 100, "segments": []}, "segments", "needs at least one segment"),
+]
+
+
+@pytest.mark.parametrize(
+    ("builder", "kwargs", "field", "fragment"),
+    SCENE_CASES,
+    ids=[f"{c[0].__name__}-{c[2]}-{i}" for i, c in enumerate(SCENE_CASES)],
+)
+def test_scene_builder_refuses(builder, kwargs, field, fragment):
+    with pytest.raises(ValueError) as info:
+        builder(**kwargs)
+    assert fragment in str(info.value)
+    assert field in str(info.value) or field == "segments"
+
+
+# Builders that accept a non-finite or zero loading today; each would run a NaN or
+# empty programme. Reported; the marker goes when the builder checks its input.
+UNCHECKED_SCENE_CASES = [
+    (S.constant_p, {"axial_strain_pct": NAN}, "axial_strain_pct"),
+    (S.constant_p, {"axial_strain_pct": 0.0}, "axial_strain_pct"),
+    (S.cyclic_triaxial, {"mean_pct": NAN}, "mean_pct"),
+    (
+        S.mixed_path,
+        {"sigma0_kpa": 100, "segments": [{"steps": 5, "eps_11_pct": NAN}]},
+        "eps_11_pct",
+    ),
+    (S.mixed_path, {"sigma0_kpa": NAN, "segments": [{"steps": 5, "eps_11_pct": 1}]}, "sigma0_kpa"),
+]
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="scenes.constant_p, cyclic_triaxial(mean_pct) and "
+    "mixed_path do not check that their loading values are finite (and "
+    "constant_p that the strain is nonzero); reported to the model owner",
+)
+@pytest.mark.parametrize(("builder", "kwargs", "field"), UNCHECKED_SCENE_CASES)
+def test_scene_builder_refuses_non_finite_loading(builder, kwargs, field):
+    with pytest.raises(ValueError, match=field):
+        builder(**kwargs)
+
+
+# ------------------------------------------------------------------ initial state, settings
+SCENE = S.drained_triaxial(100.0, 5.0, steps=20)
+
+# (field, value, expected message fragment)
+STATE_CASES = [
+    ("e0", 0.0, "e0=0 is not allowed: the void ratio must be > 0"),
+    ("e0", -0.1, "e0=-0.1 is not allowed"),
+    ("e0", NAN, "e0=nan is not allowed"),
+    ("e0", INF, "e0=inf is not allowed"),
+    ("e0", 1.7, "needs e < 1.660"),
+    ("rule", "lebedev-74", "unknown orientation rule 'lebedev-74'; allowed:"),
+    ("rule", "gauss-0x3", "unknown orientation rule 'gauss-0x3'"),
+    ("scheme", "rk4", "unknown scheme 'rk4'; allowed: 'euler', 'heun'"),
+    ("steps", 0, "steps=0 is too few"),
+    ("steps", -3, "steps=-3 is too few"),
+]
+
+
+@pytest.mark.parametrize(("field", "value", "fragment"), STATE_CASES)
+def test_simulate_refuses(field, value, fragment):
+    kwargs = {"e0": 0.6, field: value}
+    with pytest.raises(ValueError) as info:
+        mm.simulate(SCENE, mm.material(), **kwargs)
+    assert fragment in str(info.value)
+
+
+@pytest.mark.parametrize(
+    ("scene", "grout", "fragment"),
+    [
+        (S.unconfined(2.0), "clean", "scene 'unconfined' needs adhesion (fad0_n > 0)"),
+        (
+            S.simple_shear(100.0, 5.0),
+            "clean",
+            "rule 'axisym-12' is axisymmetric but scene 'simple-shear'",
+        ),
+        (
+            S.mixed_path([-100, 100, 100, 0, 0, 0], [{"steps": 5, "eps_11_pct": 1}]),
+            "clean",
+            "p0_kpa=-100 is not allowed for clean sand",
+        ),
+        (
+            S.mixed_path([-100, 100, 100, 0, 0, 0], [{"steps": 5, "eps_11_pct": 1}]),
+            "intra-j-0.175",
+            "the initial normal stresses must be >= 0",
+        ),
+        (S.mixed_path(100, [{"steps": 0, "eps_11_pct": 1}]), "clean", "has steps=0; need >= 1"),
+        (
+            S.Scene(
+                "x",
+                True,
+                (0.1, 0.1),
+                (S.Segment((S.Row("eps_a", 0.01, True), S.Row("sig_r")), 5, 0.5),),
+            ),
+            "clean",
+            "grading=0.5 must be >= 1",
+        ),
+        (
+            S.Scene(
+                "x", True, (0.1, 0.1), (S.Segment((S.Row("eps_a", 0.01, True), S.Row("eps_a")), 5),)
+            ),
+            "clean",
+            "the control rows of scene 'x' are not independent",
+        ),
+        (
+            S.Scene(
+                "x", True, (0.1, 0.1), (S.Segment((S.Row("eps_z", 0.01, True), S.Row("sig_r")), 5),)
+            ),
+            "clean",
+            "unknown axisymmetric control 'eps_z'; allowed: eps_a",
+        ),
+    ],
+    ids=[
+        "unconfined-clean",
+        "axisym-rule-3d",
+        "tension-clean",
+        "tension-grout",
+        "zero-steps",
+        "grading",
+        "dependent-rows",
+        "unknown-row",
+    ],
+)
+def test_simulate_refuses_scene(scene, grout, fragment):
+    rule = "axisym-12" if scene.name == "simple-shear" else None
+    with pytest.raises(ValueError) as info:
+        mm.simulate(scene, mm.material("fontainebleau", grout), 0.6, rule=rule)
+    assert fragment in str(info.value)
+
+
+def test_too_few_steps_for_the_segments():
+    with pytest.raises(ValueError, match="steps=5 is too few for 7 segments"):
+        S.cyclic_triaxial(100.0, 0.5, cycles=3).with_steps(5)
+
+
+# ------------------------------------------------------------------ data readers
+HEADER = "eps_axial_pct,q_kPa,eps_vol_pct\n"
+
+# (what is wrong, file content, expected message fragment)
+READER_CASES = [
+    (
+        "wrong case",
+        "eps_axial_pct,q_kpa\n0,1\n",
+        "unknown column 'q_kpa' (wrong case: use 'q_kPa')",
+    ),
+    ("missing unit", "eps_axial_pct,q\n0,1\n", "unknown column 'q' (missing unit: use 'q_kPa'"),
+    ("unknown column", "eps_axial_pct,strength\n0,1\n", "unknown column 'strength'"),
+    ("no strain", "q_kPa,eps_vol_pct\n1,2\n", "missing column 'eps_axial_pct'"),
+    ("duplicated", "eps_axial_pct,q_kPa,q_kPa\n0,1,2\n", "duplicated column 'q_kPa'"),
+    ("nan", HEADER + "0,1,0\n1,nan,0.1\n", "value nan is not allowed; values must be finite"),
+    ("inf", HEADER + "0,1,0\n1,2,inf\n", "value inf is not allowed"),
+    ("text", HEADER + "0,1,0\n1,abc,0.1\n", "'abc' is not a number"),
+    ("empty field", HEADER + "0,,0\n", "an empty field is not a number"),
+    ("ragged", HEADER + "0,1\n", "ragged row with 2 values"),
+    ("not increasing", HEADER + "0,1,0\n1,2,0\n1,3,0\n", "must be strictly increasing"),
+    ("reversal", HEADER + "0,1,0\n2,2,0\n1,3,0\n", "must be strictly increasing"),
+    ("empty file", "", "empty file (no header line)"),
+    ("header only", HEADER, "no data rows after the header"),
+    ("meta twice", "# e0 = 0.6\n# e0 = 0.7\n" + HEADER + "0,1,0\n", "meta key 'e0' already given"),
+]
+
+
+@pytest.mark.parametrize(
+    ("what", "content", "fragment"), READER_CASES, ids=[c[0] for c in READER_CASES]
+)
+def test_read_csv_refuses(tmp_path, what, content, fragment):
+    path = tmp_path / "test.csv"
+    path.write_text(content, encoding="utf-8")
+    with pytest.raises(DataError) as info:
+        read_csv(path)
+    assert fragment in str(info.value)
+    assert str(path) in str(info.value)  # the message names the file
+
+
+def test_read_csv_unreadable(tmp_path):
+    with pytest.raises(DataError, match="file not found"):
+        read_csv(tmp_path / "missing.csv")
+    path = tmp_path / "binary.csv"
+    path.write_bytes(b"\xff\xfe\x00\x81garbage")
+    with pytest.raises(DataError, match="cannot read file"):
+        read_csv(path)
+
+
+def test_labtest_refuses_non_numeric_column():
+    with pytest.raises(DataError, match="column 'q_kPa' is not numeric"):
+        LabTest("t", {"eps_axial_pct": [0.0, 1.0], "q_kPa": ["a", "b"]})
+
+
+# ------------------------------------------------------------------ command line
+# (flags, expected message fragment); every case fails before any simulation runs.
+CLI_USAGE_CASES = [  # argparse: exits 2 with "micromech simulate: error: ..."
+    (["--e0", "abc"], "argument --e0: 'abc' is not a number"),
+    (["--e0", "nan"], "'nan' is not allowed; it must be finite"),
+    (["--steps", "0"], "argument --steps: 0 is not allowed; it must be >= 1"),
+    (["--steps", "2.5"], "'2.5' is not an integer"),
+    (["--scene", "nope"], "argument --scene: invalid choice: 'nope'"),
+    (["--scheme", "rk4"], "argument --scheme: invalid choice: 'rk4'"),
+]
+CLI_CHECK_CASES = [  # the command's checks: exit 2 with "micromech: error: ..."
+    (["--set", "k_n0=-1"], "parameter k_n0=-1 is outside its allowed range (0, inf)"),
+    (["--set", "foo=1"], "unknown parameter 'foo'"),
+    (["--set", "k_n0"], "--set 'k_n0' is malformed; expected NAME=VALUE"),
+    (["--set", "phi_mu_deg=abc"], "phi_mu_deg='abc' is not a number"),
+    (["--p0-kpa", "-5"], "p0_kpa=-5.0 is not allowed; it must be finite and > 0"),
+    (["--axial-strain-pct", "0"], "axial_strain_pct=0.0 must be finite and nonzero"),
+    (["--e0", "0"], "e0=0 is not allowed: the void ratio must be > 0"),
+    (["--e0", "1.7"], "needs e < 1.660"),
+    (["--material", "granite"], "unknown material preset 'granite'"),
+    (["--grout", "epoxy"], "unknown grout preset 'epoxy'"),
+    (["--xi", "5"], "--xi without --grout or --params needs --fad0-n"),
+    (["--grout", "intra-j-0.175", "--eta-b-mm", "0"], "eta_b_mm=0 is outside its allowed range"),
+    (["--stress-end-kpa", "100"], "--stress-end-kpa does not apply to scene drained-triaxial"),
+    (["--rule", "lebedev-74"], "unknown orientation rule 'lebedev-74'"),
+    (["--scene", "unconfined"], "needs adhesion (fad0_n > 0)"),
+    (["--scene", "mixed"], "--scene mixed needs --path PATH.toml"),
+    (["--params", "{missing}"], "cannot read the file"),
+    (["--params", "{bad_json}"], "not valid JSON"),
+    (["--params", "{bad_value}"], "k_p0=-3 is outside its allowed range"),
+    (["--out", "{no_dir}"], "does not exist or is not a directory"),
+]
+
+
+def _cli_args(tmp_path, flags):
+    (tmp_path / "bad.json").write_text("{not json", encoding="utf-8")
+    (tmp_path / "bad_value.json").write_text(json.dumps({"params": {"k_p0": -3}}))
+    subs = {
+        "{missing}": str(tmp_path / "missing.json"),
+        "{bad_json}": str(tmp_path / "bad.json"),
+        "{bad_value}": str(tmp_path / "bad_value.json"),
+        "{no_dir}": str(tmp_path / "no" / "such" / "dir" / "out.csv"),
+    }
+    flags = [subs.get(f, f) for f in flags]
+    base = {"--scene": "drained-triaxial", "--out": str(tmp_path / "out.csv"), "--e0": "0.6"}
+    for i in range(0, len(flags) - 1):
+        if flags[i] in base:
+            base.pop(flags[i])
+    argv = ["simulate"]
+    for k, v in base.items():
+        argv += [k, v]
+    return argv + flags
+
+
+@pytest.mark.parametrize(
+    ("flags", "fragment"),
+    CLI_USAGE_CASES + CLI_CHECK_CASES,
+    ids=[" ".join(c[0]) for c in CLI_USAGE_CASES + CLI_CHECK_CASES],
+)
+def test_cli_simulate_bad_input(tmp_path, capsys, flags, fragment):
+    cli = pytest.importorskip("micromech.cli", reason="the command line is not written yet")
+    argv = _cli_args(tmp_path, flags)
+    try:
+        code = cli.main(argv)
+    except SystemExit as exc:  # argparse usage errors
+        code = exc.code
+    err = capsys.readouterr().err
+    assert code == 2
+    assert fragment in err
+    assert "Traceback" not in err
+    usage = (flags, fragment) in CLI_USAGE_CASES
+    assert ("micromech simulate: error:" if usage else "micromech: error:") in err
+    assert not (tmp_path / "out.csv").exists()
+
+
+# ------------------------------------------------------------------ nothing lost
+def _result(n=5):
+    cols = {name: np.linspace(0.0, 1.0, n) for name in observables.REQUIRED_CSV}
+    cols["step"] = np.arange(n, dtype=float)
+    return Result("drained-triaxial", cols, 0, "completed", None, {"k_n0": 2.7e4}, {"steps": n - 1})
+
+
+def _partial_savetxt(fh, data, **kwargs):
+    fh.write("0.1,0.2\n")  # part of the rows reached the file, then the disk filled up
+    raise OSError(28, "No space left on device")
+
+
+def _failing_replace(src, dst):
+    raise OSError(13, "Permission denied")
+
+
+def _leftovers(directory, keep):
+    return sorted(p.name for p in directory.iterdir() if p.name not in keep)
+
+
+@pytest.mark.parametrize("failure", ["write", "replace"])
+def test_result_to_csv_is_atomic(tmp_path, monkeypatch, failure):
+    path = tmp_path / "res.csv"
+    _result().to_csv(path)
+    old = path.read_bytes()
+    assert old.count(b"\n") == 5 + 1 + 3  # rows, header, comments (message, steps, k_n0)
+    if failure == "write":
+        monkeypatch.setattr(observables.np, "savetxt", _partial_savetxt)
+    else:
+        monkeypatch.setattr(observables.os, "replace", _failing_replace)
+    with pytest.raises(OSError):
+        _result(9).to_csv(path)
+    with pytest.raises(OSError):
+        _result(9).to_csv(tmp_path / "new.csv")
+    monkeypatch.undo()
+    assert path.read_bytes() == old  # the old file is intact
+    assert _leftovers(tmp_path, {"res.csv"}) == []  # no partial new file, no temp file
+
+
+def test_result_to_csv_missing_directory(tmp_path):
+    with pytest.raises(OSError):
+        _result().to_csv(tmp_path / "absent" / "res.csv")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_result_to_csv_unwritable_value_leaves_old_file(tmp_path):
+    path = tmp_path / "res.csv"
+    _result().to_csv(path)
+    old = path.read_bytes()
+    bad = _result()
+    bad.columns["q_kPa"] = np.array(["x"] * 5, dtype=object)
+    with pytest.raises((ValueError, TypeError)):
+        bad.to_csv(path)
+    assert path.read_bytes() == old
+    assert _leftovers(tmp_path, {"res.csv"}) == []
+
+
+def test_labtest_write_csv_is_atomic(tmp_path, monkeypatch):
+    path = tmp_path / "lab.csv"
+    test = LabTest("t", {"eps_axial_pct": [0.0, 1.0, 2.0], "q_kPa": [0.0, 5.0, 7.0]}, {"e0": 0.6})
+    write_csv(path, test)
+    old = path.read_bytes()
+    monkeypatch.setattr(data_mod.os, "replace", _failing_replace)
+    with pytest.raises(OSError):
+        write_csv(path, LabTest("t", {"eps_axial_pct": [0.0, 3.0], "q_kPa": [0.0, 1.0]}))
+    monkeypatch.undo()
+    assert path.read_bytes() == old
+    assert _leftovers(tmp_path, {"lab.csv"}) == []
+    assert read_csv(path).columns["q_kPa"].tolist() == [0.0, 5.0, 7.0]
+
+
+def test_fuzz_report_is_atomic(tmp_path, monkeypatch):
+    path = tmp_path / "fuzz.json"
+    fuzzing._write_json_atomic(str(path), {"records": [1, 2]})
+    old = path.read_bytes()
+    monkeypatch.setattr(fuzzing.os, "replace", _failing_replace)
+    with pytest.raises(OSError):
+        fuzzing._write_json_atomic(str(path), {"records": [math.pi] * 100})
+    monkeypatch.undo()
+    assert path.read_bytes() == old
+    assert _leftovers(tmp_path, {"fuzz.json"}) == []
+    assert os.path.getsize(path) == len(old)
