@@ -1,0 +1,182 @@
+"""The paper's qualitative results (MODEL.md section 9) on the quick programme.
+
+One quick run of ``reproduce_paper`` (module fixture) feeds every test; each test reads
+the numbers it judges from the returned summary or from the CSV files the run wrote.
+"""
+
+import json
+import os
+
+import numpy as np
+import pytest
+
+import micromech as mm
+from micromech import paper, scenes
+
+P = paper.PRESSURES_KPA
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("paper")
+    lines = []
+    summary = paper.reproduce_paper(str(out), quick=True, progress=lines.append)
+    return out, summary, lines
+
+
+def load_csv(out, name):
+    with open(os.path.join(out, "tests", f"{name}.csv")) as fh:
+        rows = [ln for ln in fh.read().splitlines() if not ln.startswith("#")]
+    names = rows[0].split(",")
+    data = np.array([[float(x) for x in r.split(",")] for r in rows[1:]])
+    return {k: data[:, i] for i, k in enumerate(names)}
+
+
+def peak_q(summary, group, p):
+    return summary["tests"][f"{group}-p{p:.0f}"]["peak"]["q_kPa"]
+
+
+def test_outputs_written(run):
+    out, summary, lines = run
+    tests = paper.programme()
+    assert len([ln for ln in lines if ln.startswith("[")]) == len(tests)
+    with open(os.path.join(out, "summary.json")) as fh:
+        on_disk = json.load(fh)
+    for m, env in summary["envelopes"].items():
+        assert on_disk["envelopes"][m]["c_kPa"] == pytest.approx(env["c_kPa"], rel=1e-12)
+    for name in summary["figures"]:
+        with open(os.path.join(out, name), "rb") as fh:
+            assert fh.read(8) == b"\x89PNG\r\n\x1a\n"
+    assert {t["name"] for t in tests} == set(summary["tests"])
+    assert all(t["status"] == 0 for t in summary["tests"].values())
+
+
+# ---------------------------------------------------------------- section 9, point 1
+
+
+@pytest.mark.parametrize("p", P)
+def test_1_grout_and_more_cement_raise_strength(run, p):
+    s = run[1]
+    clean, weak, strong = (peak_q(s, g, p) for g in ("clean", "intra-j-0.175", "intra-j-0.23"))
+    assert weak > 1.01 * clean
+    assert strong > 1.01 * weak
+
+
+def test_1_fig5_strength_grows_with_cement_content(run):
+    q = run[1]["cement_content"]["peak_q_kPa"]  # zeta from 0.22 down to 0.075
+    assert all(a > b for a, b in zip(q, q[1:], strict=False))
+    assert q[-1] > peak_q(run[1], "clean", paper.ZETA_PRESSURE_KPA)
+
+
+# ---------------------------------------------------------------- point 2
+
+
+def test_2_cohesion_about_zero_for_clean_sand_and_grows_with_cw(run):
+    c = {m: e["c_kPa"] for m, e in run[1]["envelopes"].items()}
+    assert 0 < c["intra-j-0.175"] < c["intra-j-0.23"]
+    assert abs(c["clean"]) < 0.1 * c["intra-j-0.175"]
+    for env in run[1]["envelopes"].values():
+        assert env["r2"] > 0.99  # straight envelopes over 0.1-0.8 MPa
+
+
+def test_2_friction_angles_of_sensible_size(run):
+    phi = {m: e["phi_deg"] for m, e in run[1]["envelopes"].items()}
+    assert 35.0 < phi["clean"] < 40.0
+    assert all(25.0 < v < 40.0 for v in phi.values())
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason=(
+        "known difference from the paper (docs/paper.md, point 2): the bonds of the sliding "
+        "contacts break before the peak at 0.8 MPa but not at 0.1 MPa, so the grouted "
+        "envelopes are flatter (phi 31 and 28 deg against 37 deg for clean sand)"
+    ),
+)
+def test_2_envelopes_nearly_parallel(run):
+    phi = [e["phi_deg"] for e in run[1]["envelopes"].values()]
+    assert max(phi) - min(phi) <= 3.0
+
+
+# ---------------------------------------------------------------- point 3
+
+
+@pytest.mark.parametrize("group", ["intra-j-0.175", "intra-j-0.23"])
+@pytest.mark.parametrize("p", P)
+def test_3_G_constant_until_bonds_break_then_decreasing(run, group, p):
+    out, s, _ = run
+    name = f"{group}-p{p:.0f}"
+    d = s["tests"][name]
+    cols = load_csv(out, name)
+    eps, G, br = cols["eps_axial_pct"], cols["G_MPa"], cols["bond_ratio"]
+    ratio = G / G[0]
+    onset = d["bond_onset_pct"]
+    assert 0.0 < onset < 0.5
+    intact = eps < onset
+    assert intact.sum() >= 5
+    assert np.all(br[intact] == pytest.approx(1.0, abs=1e-12))
+    assert np.all(np.abs(ratio[intact] - 1.0) < 0.01)  # constant while bonds are intact
+    assert d["G_onset_pct"] >= onset
+    # then continuously decreasing while the bonds break (up to 1 % strain) ...
+    window = (eps > d["G_onset_pct"]) & (eps < 1.0)
+    assert np.all(np.diff(G[window]) <= 1e-3 * G[0])
+    # ... to well below G0
+    assert ratio[-1] < 0.75
+    assert br[-1] < 0.7
+
+
+def test_3_bond_ratio_never_recovers(run):
+    out, s, _ = run
+    for name, d in s["tests"].items():
+        if "bond_onset_pct" in d:
+            br = load_csv(out, name)["bond_ratio"]
+            assert np.all(np.diff(br) <= 1e-12), name  # damage is irreversible
+
+
+# ---------------------------------------------------------------- point 4
+
+
+def test_4_cohesion_about_linear_in_cement_content(run):
+    cc = run[1]["cement_content"]
+    assert cc["fit_c"]["r2"] > 0.9
+    assert cc["fit_c"]["slope"] > 0
+    c = cc["c_kPa"]  # zeta from 0.22 down to 0.075
+    assert all(a > b for a, b in zip(c, c[1:], strict=False))
+    assert cc["fad0_N"] == pytest.approx([0.15 * z for z in cc["zeta"]])
+
+
+# ---------------------------------------------------------------- point 5
+
+
+def test_5_dense_sand_peaks_softens_and_dilates_toward_e_c(run):
+    for p in P:
+        d = run[1]["tests"][f"clean-p{p:.0f}"]
+        assert d["end"]["q_kPa"] < 0.95 * d["peak"]["q_kPa"]  # softening after the peak
+        assert d["end"]["eps_vol_pct"] < -2.0  # net dilation
+        gap_start = d["e_c_start"] - d["e0"]
+        gap_end = d["end"]["e_c"] - d["end"]["void_ratio"]
+        assert 0 < gap_end < gap_start - 0.05  # moving toward e_c, not yet there
+
+
+def test_5_loose_sand_contracts_and_loses_p_undrained(run):
+    t = run[1]["tests"]
+    loose = t["loose-drained-p800"]
+    assert loose["e0"] > loose["e_c_start"]  # looser than critical
+    assert loose["max_eps_vol_pct"] > 0.3  # contracts
+    und = t["loose-undrained-p800"]
+    assert und["min_p_kPa"] < 0.8 * und["p0_kPa"]  # undrained: p' falls
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason=(
+        "known difference (docs/paper.md, point 5): with phi_0 = 29 < phi_mu = 33 deg "
+        "(Table 1) the model's stationary void ratio is about e_c (tan phi_mu / tan phi_0)^(1/m)"
+        " = 1.37 e_c, so a sample looser than e_c but denser than that still dilates"
+    ),
+)
+def test_5_loose_sand_at_100_kpa_contracts(run):
+    e0 = 0.95  # e_c(100 kPa) = 0.881
+    scene = scenes.drained_triaxial(100.0, paper.AXIAL_STRAIN_PCT, steps=paper.QUICK_STEPS)
+    res = mm.simulate(scene, mm.material(), e0, rule=paper.RULE)
+    assert res["eps_vol_pct"][-1] > 0
