@@ -54,11 +54,14 @@ CLEAN = GroutParams(fad0=0.0, xi=0.0, eta_b=1.0, delta_b=0.0, beta=0.0)
 # the paper: they were chosen with `python -m micromech.presets_check` (docs/parameters.md)
 # so that dense sand (I_D 0.9, e0 0.547) at p' = 100 kPa has a bender-element G0 near
 # 100 MPa, a secant E50 of the order of 100 MPa and a peak friction angle near 40 degrees.
+# k_p0 = 40 (not 10) makes the contacts mobilise friction before the grout bonds of
+# Tables 2-3 are broken, so grouting still raises the strength at 0.8 MPa (paper Figs.
+# 2, 3, 5); the price is an earlier peak of clean sand (1 % instead of 2.4 % at 100 kPa).
 FONTAINEBLEAU = SandParams(
     d50=0.21,
     k_n0=2.7e4,
     k_t0=1.35e4,
-    k_p0=10.0,
+    k_p0=40.0,
     n_exp=0.5,
     g_grain=3.0e4,
     e_ref=0.95,
