@@ -185,16 +185,20 @@ class _Increment(NamedTuple):
     dwp: jnp.ndarray
 
 
-def _increment(y: State, ctrl_row, e0, mat, geo, cfg) -> tuple[_Increment, tuple]:
+def control_increment(y: State, ctrl_row):
+    """The right-hand side r of the control rows for the step that starts at ``y``."""
+    A_s, A_e, target, absolute, share, fraction = ctrl_row
+    value = A_s @ y.sigma + A_e @ y.eps
+    return jnp.where(absolute, (target - value) * fraction, target * share)
+
+
+def _increment(y: State, A_s, A_e, r, e0, mat, geo, cfg) -> tuple[_Increment, tuple]:
     kin = cfg.kinematics
     k = kin.k
     dtype = y.sigma.dtype
-    A_s, A_e, target, absolute, share, fraction = ctrl_row
     pk = packing_state(y.sigma, y.eps, e0, mat, cfg)
     f, tg = _tangents(y.sigma, y.contacts, pk, geo, mat, cfg)
     vol = jnp.asarray(kin.vol, dtype)
-    value = A_s @ y.sigma + A_e @ y.eps
-    r = jnp.where(absolute, (target - value) * fraction, target * share)
     l = mat.sand.d50
     Cf = jnp.einsum("adk,ak->ad", jnp.swapaxes(tg.Ce, 1, 2), f)  # Ce symmetric: Ce @ f
     CT = jnp.einsum("ade,aek->adk", tg.Ce, geo.T)
@@ -372,12 +376,15 @@ def consistency_correction(
 
 def step(y: State, ctrl_row, e0, mat: Material, geo: _Geometry, cfg: Config):
     """One load step: returns (new state, frame of the state at the start of the step)."""
-    inc1, (pk, f, tg, bad, M) = _increment(y, ctrl_row, e0, mat, geo, cfg)
+    # r is fixed at the start of the step: both stages of Heun's scheme aim at it
+    A_s, A_e = ctrl_row[0], ctrl_row[1]
+    r = control_increment(y, ctrl_row)
+    inc1, (pk, f, tg, bad, M) = _increment(y, A_s, A_e, r, e0, mat, geo, cfg)
     frame = _frame(y, pk, f, tg, mat, geo, cfg)
     status = _check(y, pk, tg, bad)
     if cfg.scheme == "heun":
         y_pred = _apply(y, inc1, 1.0, mat, geo, cfg)
-        inc2, (pk2, _, tg2, bad2, _) = _increment(y_pred, ctrl_row, e0, mat, geo, cfg)
+        inc2, (pk2, _, tg2, bad2, _) = _increment(y_pred, A_s, A_e, r, e0, mat, geo, cfg)
         status = jnp.where(status != OK, status, _check(y_pred, pk2, tg2, bad2))
         inc = _average(inc1, inc2)
     else:
