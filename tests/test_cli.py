@@ -28,11 +28,6 @@ STEPS = ["--steps", "60"]
 # Every clean axisymmetric run has 60 steps: the control arrays then have one shape and
 # each (scheme, bonded) configuration compiles once for the whole module.
 ISO = ["simulate", "--scene", "isotropic", "--e0", "0.57", "--p0-kpa", "100", *STEPS]
-HEUN_MISSES_TARGETS = pytest.mark.xfail(
-    strict=True,
-    reason="integrator.step: the Heun corrector recomputes the control residual from the "
-    "predicted state, so absolute targets are missed (the last step goes half-way)",
-)
 
 
 def cli(argv, capsys):
@@ -90,7 +85,7 @@ def test_example_writes_required_columns_and_summary(tmp_path, capsys):
     assert f"final eps_vol {cols['eps_vol_pct'][-1]:.4g} %" in line[0] and "wall" in line[0]
 
 
-@pytest.mark.parametrize("scheme", ["euler", pytest.param("heun", marks=HEUN_MISSES_TARGETS)])
+@pytest.mark.parametrize("scheme", ["euler", "heun"])
 def test_axial_strain_reaches_target(scheme, example, tmp_path):
     if scheme == "heun":
         cols = example
@@ -167,7 +162,7 @@ def test_extension_with_negative_axial_strain(tmp_path):
     assert cols["sigma_radial_kPa"] == pytest.approx(100.0)
 
 
-@pytest.mark.parametrize("scheme", ["euler", pytest.param("heun", marks=HEUN_MISSES_TARGETS)])
+@pytest.mark.parametrize("scheme", ["euler", "heun"])
 def test_stress_end_isotropic(scheme, tmp_path):
     out = tmp_path / "iso.csv"
     assert main([*ISO, "--stress-end-kpa", "500", "--scheme", scheme, "--out", str(out)]) == 0
@@ -177,7 +172,7 @@ def test_stress_end_isotropic(scheme, tmp_path):
     assert cols["void_ratio"][-1] < cols["void_ratio"][0]
 
 
-@pytest.mark.parametrize("scheme", ["euler", pytest.param("heun", marks=HEUN_MISSES_TARGETS)])
+@pytest.mark.parametrize("scheme", ["euler", "heun"])
 def test_stress_end_oedometer_and_unloading(scheme, tmp_path):
     out = tmp_path / "oed.csv"
     args = [*ISO, "--stress-end-kpa", "400", "--unload-to-kpa", "200"]
