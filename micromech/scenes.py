@@ -245,6 +245,13 @@ def _pos(name, value, *, allow_zero=False):
     return v
 
 
+def _nonzero_strain(axial_strain_pct):
+    ea = float(axial_strain_pct) / 100
+    if ea == 0 or not np.isfinite(ea):
+        raise ValueError(f"axial_strain_pct={axial_strain_pct!r} must be finite and nonzero")
+    return ea
+
+
 def _steps(name, steps):
     n = DEFAULT_STEPS[name] if steps is None else int(steps)
     if n < 1:
@@ -256,9 +263,7 @@ def drained_triaxial(p0_kpa=100.0, axial_strain_pct=20.0, steps=None) -> Scene:
     """Drained triaxial compression (axial strain > 0) or extension (< 0) from an
     isotropic state, radial stress held at p0."""
     p0 = _pos("p0_kpa", p0_kpa) / 1000
-    ea = float(axial_strain_pct) / 100
-    if ea == 0 or not np.isfinite(ea):
-        raise ValueError(f"axial_strain_pct={axial_strain_pct!r} must be finite and nonzero")
+    ea = _nonzero_strain(axial_strain_pct)
     n = _steps("drained-triaxial", steps)
     seg = Segment((Row("eps_a", ea, True), Row("sig_r", 0.0)), n, MONOTONIC_GRADING)
     return Scene("drained-triaxial", True, (p0, p0), (seg,))
@@ -268,9 +273,7 @@ def undrained_triaxial(p0_kpa=100.0, axial_strain_pct=20.0, steps=None) -> Scene
     """Undrained (constant volume) triaxial compression or extension; total radial
     stress constant, so u = p0 - sigma'_r."""
     p0 = _pos("p0_kpa", p0_kpa) / 1000
-    ea = float(axial_strain_pct) / 100
-    if ea == 0 or not np.isfinite(ea):
-        raise ValueError(f"axial_strain_pct={axial_strain_pct!r} must be finite and nonzero")
+    ea = _nonzero_strain(axial_strain_pct)
     n = _steps("undrained-triaxial", steps)
     seg = Segment((Row("eps_a", ea, True), Row("vol", 0.0)), n, MONOTONIC_GRADING)
     return Scene("undrained-triaxial", True, (p0, p0), (seg,), drained=False)
@@ -279,7 +282,7 @@ def undrained_triaxial(p0_kpa=100.0, axial_strain_pct=20.0, steps=None) -> Scene
 def constant_p(p0_kpa=100.0, axial_strain_pct=20.0, steps=None) -> Scene:
     """Drained shear at constant mean effective stress p'."""
     p0 = _pos("p0_kpa", p0_kpa) / 1000
-    ea = float(axial_strain_pct) / 100
+    ea = _nonzero_strain(axial_strain_pct)
     n = _steps("constant-p", steps)
     seg = Segment((Row("eps_a", ea, True), Row("mean", 0.0)), n, MONOTONIC_GRADING)
     return Scene("constant-p", True, (p0, p0), (seg,))
