@@ -330,7 +330,7 @@ def reproduce_paper(out_dir: str, quick: bool = False, progress=print) -> dict:
         "settings": {
             "quick": quick,
             "steps": steps,
-            "rule": RULE,
+            "rule": next(iter(results.values())).settings["rule"],
             "scheme": "heun",
             "axial_strain_pct": AXIAL_STRAIN_PCT,
             "pressures_kPa": list(PRESSURES_KPA),
