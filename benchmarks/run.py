@@ -1,0 +1,950 @@
+"""Speed against accuracy: the benchmark suite of micromech (issue 5).
+
+    python benchmarks/run.py            # full suite (about 30 min on 2 cores)
+    python benchmarks/run.py --quick    # shorter studies (a few minutes)
+    python benchmarks/run.py --tiny     # smoke run of every benchmark (the test suite's)
+    python benchmarks/run.py --out DIR  # where summary.json and the plots go
+                                        # (default out/benchmarks)
+
+Each benchmark prints one JSON line ``{"name": ..., "ms": ..., "error": ..., ...}``;
+``summary.json`` in the output directory collects them with the machine and settings,
+and the PNG plots show run time against error (Pareto fronts).
+
+Timing: one warm-up call (which compiles), then the median of ``repeats`` calls, each
+ended with ``jax.block_until_ready``. ``ms`` is that median wall time, ``ms_min`` the
+fastest call, ``cpu_ms`` the median CPU time of the process (all threads): on a shared,
+busy machine CPU time is the steadier number. Ratios (speed-ups, gradient cost) are
+taken within one run.
+
+Error (against a converged reference of the same scene, all paths compared on a common
+grid of 1001 axial strains by linear interpolation):
+
+* ``error_q``: RMS of q - q_ref over the path, divided by the reference peak |q|;
+* ``error_v``: RMS of eps_v - eps_v_ref divided by the range of eps_v_ref (drained), or,
+  for undrained tests (eps_v = 0), of u - u_ref divided by the range of u_ref;
+* ``error_peak``: |max q - max q_ref| divided by the reference peak;
+* ``error``: the largest of the three (a fraction: 0.005 is 0.5 %).
+
+The reference is the finest setting measured: ``axisym-256`` with 1600 Heun steps in the
+full suite (its own convergence is reported as ``reference-*`` lines).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
+import jax
+
+jax.config.update("jax_enable_x64", True)  # a command, like the CLI: float64 numbers
+
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+import micromech as mm  # noqa: E402
+from micromech import batch, scenes  # noqa: E402
+
+HERE = Path(__file__).resolve().parent
+REPO = HERE.parent
+sys.path.insert(0, str(HERE))
+import numpy_baseline  # noqa: E402
+
+# The seven names the project's checks read (each always gets a line).
+REQUIRED = (
+    "forward-drained-default",
+    "forward-numpy-baseline",
+    "grad-reverse-3x5",
+    "first-call",
+    "batch-1024",
+    "calibration-grout",
+    "calibration-grainlearning",
+)
+GRID_POINTS = 1001
+DEFAULT_RULE = "axisym-12"  # micromech.simulate.DEFAULT_AXISYM_RULE at the time of writing
+
+
+# --------------------------------------------------------------------------- settings
+@dataclass(frozen=True)
+class Settings:
+    """What a mode of the suite measures."""
+
+    mode: str
+    axial_strain_pct: float = 20.0
+    ref_rule: str = "axisym-256"
+    ref_steps: int = 1600
+    ref_scheme: str = "heun"
+    check_rule: str = "axisym-128"  # the reference's own convergence: against this ...
+    check_steps: int = 800  # ... and this
+    default_steps: int | None = None  # None: micromech.scenes.DEFAULT_STEPS
+    rules: tuple = (
+        "axisym-4",
+        "axisym-6",
+        "axisym-8",
+        "axisym-12",
+        "axisym-16",
+        "axisym-24",
+        "axisym-32",
+        "axisym-48",
+        "axisym-64",
+        "bazant-oh-74",
+        "gauss-4x8",
+        "gauss-6x12",
+        "gauss-8x16",
+        "gauss-12x24",
+    )
+    steps: tuple = (25, 50, 100, 200, 400, 800, 1600)
+    study_scenes: tuple = ("drained-clean", "undrained-clean", "drained-grouted")
+    baseline_steps: tuple = (100, 200, 400)
+    repeats: int = 15
+    baseline_repeats: int = 3
+    batch: int = 1024
+    grad_strain_pct: float = 10.0
+    grad_steps: int = 100
+    grad_scheme: str = "heun"  # as calibration uses
+    calib_steps: int = 100
+    calib_points: int = 100
+    calib_max_iter: int = 30
+    scipy_max_nfev: int = 400
+    gl_iterations: int = 6
+    gl_samples: int = 60
+    forward_cases: tuple = (
+        "drained-clean",
+        "undrained-clean",
+        "drained-grouted",
+        "undrained-grouted",
+    )
+    check_reference: bool = True  # also run the reference's own convergence check
+    baseline_same: bool = True  # also time JAX on the baseline's settings
+    forward_mode: bool = True  # also time jax.jacfwd of the misfit
+    groups: tuple = (
+        "forward",
+        "baseline",
+        "first-call",
+        "gradients",
+        "batch",
+        "calibration",
+        "rules",
+        "steps",
+        "float32",
+    )
+
+
+MODES = {
+    "full": Settings("full"),
+    "quick": Settings(
+        "quick",
+        ref_rule="axisym-128",
+        ref_steps=800,
+        check_rule="axisym-96",
+        check_steps=400,
+        rules=(
+            "axisym-4",
+            "axisym-8",
+            "axisym-12",
+            "axisym-24",
+            "axisym-32",
+            "axisym-64",
+            "bazant-oh-74",
+            "gauss-6x12",
+        ),
+        steps=(50, 100, 200, 400, 800),
+        study_scenes=("drained-clean", "undrained-clean"),
+        baseline_steps=(200,),
+        repeats=7,
+        baseline_repeats=2,
+        scipy_max_nfev=200,
+        gl_iterations=4,
+        gl_samples=40,
+    ),
+    "tiny": Settings(
+        "tiny",
+        axial_strain_pct=5.0,
+        ref_rule="axisym-4",
+        ref_steps=40,
+        ref_scheme="euler",
+        default_steps=20,
+        rules=("axisym-4", "bazant-oh-74"),
+        steps=(10, 20),
+        study_scenes=("drained-clean",),
+        baseline_steps=(20,),
+        repeats=2,
+        baseline_repeats=1,
+        batch=8,
+        grad_strain_pct=2.0,
+        grad_steps=10,
+        grad_scheme="euler",
+        calib_steps=10,
+        calib_points=10,
+        calib_max_iter=2,
+        scipy_max_nfev=8,
+        gl_iterations=1,
+        gl_samples=6,
+        forward_cases=("drained-clean",),
+        check_reference=False,
+        baseline_same=False,
+        forward_mode=False,
+        groups=("forward", "baseline", "first-call", "gradients", "batch", "calibration"),
+    ),
+}
+
+
+@dataclass(frozen=True)
+class Case:
+    """A benchmark scene: a triaxial test on one material."""
+
+    key: str
+    drained: bool
+    grout: str
+    e0: float
+    p0_kpa: float = 100.0
+
+    def material(self):
+        return mm.material("fontainebleau", self.grout)
+
+    def scene(self, settings: Settings, steps=None):
+        build = scenes.drained_triaxial if self.drained else scenes.undrained_triaxial
+        steps = steps if steps is not None else settings.default_steps
+        return build(self.p0_kpa, settings.axial_strain_pct, steps=steps)
+
+
+E0_CLEAN = mm.void_ratio_from_density_index(0.9)  # MODEL.md: clean sand at I_D 0.9
+E0_GROUTED = mm.void_ratio_from_density_index(0.95)  # grouted samples at I_D 0.95
+CASES = {
+    "drained-clean": Case("drained-clean", True, "clean", E0_CLEAN),
+    "undrained-clean": Case("undrained-clean", False, "clean", E0_CLEAN),
+    "drained-grouted": Case("drained-grouted", True, "intra-j-0.175", E0_GROUTED),
+    "undrained-grouted": Case("undrained-grouted", False, "intra-j-0.175", E0_GROUTED),
+}
+FORWARD_NAMES = {
+    "drained-clean": "forward-drained-default",
+    "undrained-clean": "forward-undrained-default",
+    "drained-grouted": "forward-drained-grouted-default",
+    "undrained-grouted": "forward-undrained-grouted-default",
+}
+
+
+# --------------------------------------------------------------------------- output
+class Report:
+    """Prints one JSON line per benchmark and keeps them for the summary."""
+
+    def __init__(self):
+        self.records: list[dict] = []
+
+    def emit(self, record: dict) -> dict:
+        record = _clean(record)
+        self.records.append(record)
+        print(json.dumps(record, allow_nan=False), flush=True)
+        return record
+
+    def get(self, name: str) -> dict | None:
+        for r in self.records:
+            if r.get("name") == name:
+                return r
+        return None
+
+
+def _clean(x):
+    """JSON-safe: numpy scalars to Python, non-finite floats to None."""
+    if isinstance(x, dict):
+        return {str(k): _clean(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_clean(v) for v in x]
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    if isinstance(x, (float, np.floating)):
+        x = float(x)
+        return x if math.isfinite(x) else None
+    if isinstance(x, np.ndarray):
+        return _clean(x.tolist())
+    return x
+
+
+def write_json_atomic(path: Path, doc) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".json", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as fh:
+            json.dump(_clean(doc), fh, indent=1, allow_nan=False)
+            fh.write("\n")
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def machine() -> dict:
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    return {
+        "cpu": cpu,
+        "cores": os.cpu_count(),
+        "devices": [str(d) for d in jax.devices()],
+        "backend": jax.default_backend(),
+        "jax": jax.__version__,
+        "numpy": np.__version__,
+        "python": platform.python_version(),
+        "load_average": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
+    }
+
+
+# --------------------------------------------------------------------------- timing
+def timed(fn, repeats: int, warmup: int = 1) -> dict:
+    """Median wall and CPU time (ms) of ``fn()`` after ``warmup`` calls; the first warm-up
+    call's time is returned as ``first_ms`` (compile included when fn is fresh)."""
+    first_ms = None
+    out = None
+    for i in range(warmup):
+        t0 = time.perf_counter()
+        out = jax.block_until_ready(fn())
+        if i == 0:
+            first_ms = 1e3 * (time.perf_counter() - t0)
+    walls, cpus = [], []
+    for _ in range(repeats):
+        t0, c0 = time.perf_counter(), time.process_time()
+        out = jax.block_until_ready(fn())
+        walls.append(1e3 * (time.perf_counter() - t0))
+        cpus.append(1e3 * (time.process_time() - c0))
+    if not walls:
+        return {"ms": None, "first_ms": first_ms, "repeats": 0, "out": out}
+    return {
+        "ms": statistics.median(walls),
+        "ms_min": min(walls),
+        "cpu_ms": statistics.median(cpus),
+        "first_ms": first_ms,
+        "repeats": repeats,
+        "out": out,
+    }
+
+
+# --------------------------------------------------------------------------- error
+def path_of(obs, drained: bool) -> dict:
+    """The arrays the error measure compares, as numpy (model units)."""
+    status = np.asarray(obs["status"])
+    out = {k: np.asarray(obs[k], float) for k in ("eps_axial", "q", "eps_vol", "u")}
+    out["status"] = int(status[-1])
+    out["drained"] = drained
+    return out
+
+
+def path_error(path: dict, ref: dict) -> dict:
+    """RMS errors of q and eps_v (or u) over the path and the error of the peak q, each
+    relative as described in the module docstring; all None if the run failed."""
+    if path["status"] != 0:
+        return {"error": None, "error_q": None, "error_v": None, "error_peak": None}
+    end = ref["eps_axial"][-1]
+    grid = np.linspace(0.0, end, GRID_POINTS)
+    vol = "eps_vol" if ref["drained"] else "u"
+
+    def on_grid(p, key):
+        return np.interp(grid, p["eps_axial"], p[key])
+
+    q_ref, q = on_grid(ref, "q"), on_grid(path, "q")
+    v_ref, v = on_grid(ref, vol), on_grid(path, vol)
+    peak_ref = float(np.max(np.abs(ref["q"])))
+    v_range = float(np.max(v_ref) - np.min(v_ref)) or 1.0
+    e_q = float(np.sqrt(np.mean((q - q_ref) ** 2)) / peak_ref)
+    e_v = float(np.sqrt(np.mean((v - v_ref) ** 2)) / v_range)
+    e_peak = abs(float(np.max(path["q"])) - float(np.max(ref["q"]))) / peak_ref
+    return {"error": max(e_q, e_v, e_peak), "error_q": e_q, "error_v": e_v, "error_peak": e_peak}
+
+
+# --------------------------------------------------------------------------- forward
+class Forward:
+    """Compiled simulators and converged references, shared by the benchmarks."""
+
+    def __init__(self, settings: Settings, report: Report):
+        self.s = settings
+        self.report = report
+        self.refs: dict = {}
+        self.same_rule_refs: dict = {}
+
+    def simulate(
+        self, case: Case, *, rule=None, scheme="heun", steps=None, repeats=None, dtype=None
+    ):
+        """Time a forward run; return (timing without 'out', path)."""
+        scene = case.scene(self.s, steps)
+        mat = case.material()
+        cfg = mm.config_for(scene, mat, rule=rule, scheme=scheme)
+        sim = mm.make_simulator(scene, cfg, dtype)
+        if dtype is not None:
+            mat = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), mat)
+        t = timed(lambda: sim(mat, case.e0), self.s.repeats if repeats is None else repeats)
+        path = path_of(t.pop("out"), case.drained)
+        if t["ms"] is not None:
+            t["compile_ms"] = t["first_ms"] - t["ms"]
+        t.update(rule=cfg.rule, scheme=scheme, steps=scene.steps, status=path["status"])
+        return t, path
+
+    def reference(self, case: Case) -> dict:
+        if case.key not in self.refs:
+            t, ref = self.simulate(
+                case,
+                rule=self.s.ref_rule,
+                steps=self.s.ref_steps,
+                scheme=self.s.ref_scheme,
+                repeats=0,
+            )
+            self.refs[case.key] = ref
+            rec = {
+                "name": f"reference-{case.key}",
+                "rule": self.s.ref_rule,
+                "steps": self.s.ref_steps,
+                "scheme": self.s.ref_scheme,
+                "status": ref["status"],
+                "first_ms": t["first_ms"],
+                "peak_q_kpa": 1e3 * float(np.max(ref["q"])),
+            }
+            if self.s.check_reference:
+                # how far a setting half as fine is: the reference's own error, roughly
+                _, chk = self.simulate(
+                    case, rule=self.s.check_rule, steps=self.s.check_steps, repeats=0
+                )
+                rec["check"] = f"{self.s.check_rule} with {self.s.check_steps} steps"
+                rec.update(path_error(chk, ref) if ref["status"] == 0 else {"error": None})
+            self.report.emit(rec)
+        return self.refs[case.key]
+
+    def same_rule_reference(self, case: Case, rule: str) -> dict:
+        key = (case.key, rule)
+        if key not in self.same_rule_refs:
+            _, ref = self.simulate(case, rule=rule, steps=self.s.ref_steps, repeats=0)
+            self.same_rule_refs[key] = ref
+        return self.same_rule_refs[key]
+
+    def measure(self, name: str, case: Case, **kw) -> dict:
+        t, path = self.simulate(case, **kw)
+        ref = self.reference(case)
+        rec = {"name": name, "scene": case.key, **t, **path_error(path, ref)}
+        if rec["status"] != 0:
+            rec["message"] = mm.integrator.STATUS_TEXT.get(rec["status"], "failed")
+        return self.report.emit(rec)
+
+
+def bench_forward(fw: Forward) -> None:
+    """Every benchmark scene at its default settings."""
+    for key in fw.s.forward_cases:
+        fw.measure(FORWARD_NAMES[key], CASES[key])
+
+
+def bench_float32(fw: Forward) -> None:
+    """The default drained triaxial in float32 (speed of single precision)."""
+    case = CASES["drained-clean"]
+    with jax.enable_x64(False):
+        t, path = fw.simulate(case, dtype=jnp.float32)
+    rec = {
+        "name": "forward-drained-float32",
+        "scene": case.key,
+        **t,
+        **path_error(path, fw.reference(case)),
+    }
+    fw.report.emit(rec)
+
+
+def bench_rules(fw: Forward) -> None:
+    """Orientation rules at the default steps: axisym-N, the paper's 74, gauss-NxM."""
+    for key in fw.s.study_scenes:
+        case = CASES[key]
+        for rule in fw.s.rules:
+            fw.measure(f"rule-{key}-{rule}", case, rule=rule)
+
+
+def bench_steps(fw: Forward) -> None:
+    """Number of steps and scheme at the default rule; ``error_time`` is the error
+    against the same rule with the reference's steps (the time-discretisation part)."""
+    for key in fw.s.study_scenes:
+        case = CASES[key]
+        same = fw.same_rule_reference(case, DEFAULT_RULE)
+        for scheme in ("euler", "heun"):
+            for n in fw.s.steps:
+                t, path = fw.simulate(case, rule=DEFAULT_RULE, scheme=scheme, steps=n)
+                rec = {
+                    "name": f"steps-{key}-{scheme}-{n}",
+                    "scene": key,
+                    **t,
+                    **path_error(path, fw.reference(case)),
+                }
+                rec["error_time"] = path_error(path, same)["error"]
+                fw.report.emit(rec)
+
+
+def bench_baseline(fw: Forward) -> None:
+    """The plain NumPy loop (74-point rule, Euler) against JAX on the same settings and
+    against JAX at its defaults."""
+    case = CASES["drained-clean"]
+    ref = fw.reference(case)
+    default = fw.report.get("forward-drained-default") or fw.measure(
+        "forward-drained-default", case
+    )
+    mat = case.material()
+    for n in fw.s.baseline_steps:
+        base = numpy_baseline.Baseline(mat)
+        args = (case.e0, case.p0_kpa / 1e3, fw.s.axial_strain_pct / 100.0, n, case.drained)
+        t = timed(lambda b=base, a=args: b.run(*a), fw.s.baseline_repeats, warmup=0)
+        path = path_of(t.pop("out"), case.drained)
+        name = (
+            "forward-numpy-baseline"
+            if n == _baseline_main(fw.s)
+            else (f"forward-numpy-baseline-{n}")
+        )
+        rec = {
+            "name": name,
+            "scene": case.key,
+            "rule": "bazant-oh-74 (numpy)",
+            "scheme": "euler",
+            "steps": n,
+            **t,
+            "status": path["status"],
+            **path_error(path, ref),
+            "speedup_jax_default": t["ms"] / default["ms"],
+            "speedup_jax_default_min": t["ms_min"] / default["ms_min"],
+            "speedup_jax_default_cpu": t["cpu_ms"] / default["cpu_ms"],
+            "jax_default_ms": default["ms"],
+            "jax_default_error": default["error"],
+        }
+        if fw.s.baseline_same:
+            same = fw.measure(
+                f"forward-jax-74-euler-{n}", case, rule="bazant-oh-74", scheme="euler", steps=n
+            )
+            rec["speedup_jax_same_settings"] = t["ms"] / same["ms"]
+            rec["jax_same_settings_ms"] = same["ms"]
+        fw.report.emit(rec)
+
+
+def _baseline_main(s: Settings) -> int:
+    """The baseline's headline steps: the default number of steps if measured."""
+    n = s.default_steps or scenes.DEFAULT_STEPS["drained-triaxial"]
+    return n if n in s.baseline_steps else s.baseline_steps[0]
+
+
+# --------------------------------------------------------------------------- first call
+FIRST_CALL = r"""
+import json, sys, time
+t0 = time.perf_counter()
+import jax
+jax.config.update("jax_enable_x64", True)
+import micromech as mm
+from micromech import scenes
+t1 = time.perf_counter()
+steps = None if sys.argv[1] == "default" else int(sys.argv[1])
+res = mm.simulate(scenes.drained_triaxial(100.0, float(sys.argv[2]), steps=steps),
+                  mm.material(), mm.void_ratio_from_density_index(0.9))
+t2 = time.perf_counter()
+res2 = mm.simulate(scenes.drained_triaxial(100.0, float(sys.argv[2]), steps=steps),
+                   mm.material(), mm.void_ratio_from_density_index(0.9))
+t3 = time.perf_counter()
+print(json.dumps({"import_ms": 1e3 * (t1 - t0), "first_ms": 1e3 * (t2 - t1),
+                  "second_ms": 1e3 * (t3 - t2), "status": res.status}))
+"""
+
+
+def bench_first_call(fw: Forward) -> None:
+    """A fresh interpreter: import, then the first ``simulate`` (compile included)."""
+    steps = "default" if fw.s.default_steps is None else str(fw.s.default_steps)
+    t0 = time.perf_counter()
+    proc = subprocess.run(
+        [sys.executable, "-c", FIRST_CALL, steps, str(fw.s.axial_strain_pct)],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        timeout=900,
+    )
+    total = 1e3 * (time.perf_counter() - t0)
+    if proc.returncode != 0:
+        raise RuntimeError(f"first-call subprocess failed:\n{proc.stderr[-2000:]}")
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    fw.report.emit(
+        {
+            "name": "first-call",
+            "ms": out["first_ms"],
+            "import_ms": out["import_ms"],
+            "second_ms": out["second_ms"],
+            "process_ms": total,
+            "status": out["status"],
+            "what": "mm.simulate of the default drained "
+            "triaxial in a fresh process, compile included, import excluded",
+        }
+    )
+
+
+# --------------------------------------------------------------------------- gradients
+GRAD_NAMES = ("fad0_n", "xi", "eta_b_mm", "delta_b_mm", "beta")
+GRAD_P0 = (100.0, 300.0, 800.0)
+
+
+def bench_gradients(fw: Forward) -> None:
+    """Misfit of three drained triaxial tests of grouted sand (100, 300, 800 kPa, one
+    vectorised simulation as in calibration) w.r.t. the five grout parameters (log
+    coordinates): forward, reverse mode (jax.value_and_grad) and forward mode
+    (jax.jacfwd), each one jitted program, timed in the same run."""
+    from calibrate.model import BatchedModel, TestSpec
+
+    s = fw.s
+    case = CASES["drained-grouted"]
+    base = case.material()
+    specs = [
+        TestSpec(
+            f"tx{p:g}", scenes.drained_triaxial(p, s.grad_strain_pct, steps=s.grad_steps), case.e0
+        )
+        for p in GRAD_P0
+    ]
+    model = BatchedModel(specs, base, GRAD_NAMES, scheme=s.grad_scheme)
+    arrays = jax.tree_util.tree_map(jnp.asarray, model.arrays())
+    pub = mm.to_public(base)
+    theta_true = np.array([pub[n] for n in GRAD_NAMES])
+    truth = model.observe(jnp.asarray(theta_true), arrays)
+    targets = [(np.asarray(o["q"]), np.asarray(o["eps_vol"])) for o in truth]
+    scales = [(float(np.max(np.abs(q))), float(np.max(np.abs(v))) or 1.0) for q, v in targets]
+    z0 = jnp.log(jnp.asarray(theta_true * np.array([1.3, 0.8, 1.2, 0.9, 1.1])))
+
+    def misfit(z):
+        obs = model.observe(jnp.exp(z), arrays)
+        total = 0.0
+        for o, (q_t, v_t), (sq, sv) in zip(obs, targets, scales, strict=True):
+            total = total + jnp.mean(((o["q"] - q_t) / sq) ** 2)
+            total = total + jnp.mean(((o["eps_vol"] - v_t) / sv) ** 2)
+        return 0.5 * total
+
+    fwd = jax.jit(misfit)
+    rev = jax.jit(jax.value_and_grad(misfit))
+    tf = timed(lambda: fwd(z0), s.repeats)
+    tr = timed(lambda: rev(z0), s.repeats)
+    tf.pop("out")
+    g_rev = np.asarray(tr.pop("out")[1])
+    common = {
+        "tests": 3,
+        "parameters": len(GRAD_NAMES),
+        "steps": s.grad_steps,
+        "scheme": s.grad_scheme,
+        "axial_strain_pct": s.grad_strain_pct,
+        "forward_ms": tf["ms"],
+        "forward_ms_min": tf["ms_min"],
+        "forward_cpu_ms": tf["cpu_ms"],
+        "forward_compile_ms": tf["first_ms"] - tf["ms"],
+    }
+    rec = {
+        "name": "grad-reverse-3x5",
+        "ms": tr["ms"],
+        "ms_min": tr["ms_min"],
+        "cpu_ms": tr["cpu_ms"],
+        "ratio": tr["ms"] / tf["ms"],
+        "ratio_min": tr["ms_min"] / tf["ms_min"],
+        "ratio_cpu": tr["cpu_ms"] / tf["cpu_ms"],
+        "compile_ms": tr["first_ms"] - tr["ms"],
+        "finite": bool(np.all(np.isfinite(g_rev))),
+        **common,
+    }
+    if s.forward_mode:
+        jfw = jax.jit(jax.jacfwd(misfit))
+        tj = timed(lambda: jfw(z0), s.repeats)
+        g_fwd = np.asarray(tj.pop("out"))
+        scale = max(float(np.max(np.abs(g_fwd))), 1e-300)
+        rec["reverse_vs_forward_mode"] = float(np.max(np.abs(g_rev - g_fwd)) / scale)
+        fw.report.emit(rec)
+        fw.report.emit(
+            {
+                "name": "grad-forward-3x5",
+                "ms": tj["ms"],
+                "ms_min": tj["ms_min"],
+                "cpu_ms": tj["cpu_ms"],
+                "ratio": tj["ms"] / tf["ms"],
+                "ratio_min": tj["ms_min"] / tf["ms_min"],
+                "ratio_cpu": tj["cpu_ms"] / tf["cpu_ms"],
+                "compile_ms": tj["first_ms"] - tj["ms"],
+                "finite": bool(np.all(np.isfinite(g_fwd))),
+                **common,
+            }
+        )
+    else:
+        fw.report.emit(rec)
+
+
+# --------------------------------------------------------------------------- batch
+def bench_batch(fw: Forward) -> None:
+    """B parameter sets (k_p0, phi_mu, phi_0 and e0 drawn at random) in one call."""
+    s = fw.s
+    case = CASES["drained-clean"]
+    scene = case.scene(s)
+    rng = np.random.default_rng(0)
+    B = s.batch
+    base = case.material()
+    mats = batch.stack(
+        [
+            mm.with_public(base, {"k_p0": k, "phi_mu_deg": mu, "phi_0_deg": p0})
+            for k, mu, p0 in zip(
+                rng.uniform(5, 20, B), rng.uniform(30, 36, B), rng.uniform(26, 30, B), strict=True
+            )
+        ]
+    )
+    e0s = rng.uniform(0.53, 0.70, B)
+    cfg = mm.config_for(scene, base)
+    t = timed(lambda: batch.simulate_batch(scene, mats, e0s, cfg), max(2, s.repeats // 5))
+    out = t.pop("out")
+    ok = int(np.sum(np.asarray(out["status"])[:, -1] == 0))
+    single = fw.report.get("forward-drained-default")
+    rec = {
+        "name": "batch-1024",
+        "batch": B,
+        **t,
+        "compile_ms": t["first_ms"] - t["ms"],
+        "ms_per_member": t["ms"] / B,
+        "completed": ok,
+        "steps": scene.steps,
+        "rule": cfg.rule,
+        "devices": len(jax.devices()),
+    }
+    if single:
+        rec["speedup_vs_loop"] = B * single["ms"] / t["ms"]
+    fw.report.emit(rec)
+
+
+# --------------------------------------------------------------------------- calibration
+def bench_calibration(fw: Forward) -> None:
+    """The grout twin experiment: LM (calibrate), scipy least_squares with finite
+    differences, and GrainLearning's Bayesian filter (when installed)."""
+    import peers
+
+    s = fw.s
+    problem = peers.TwinProblem(steps=s.calib_steps, points=s.calib_points, scheme=s.grad_scheme)
+    lm = peers.run_lm(problem, max_iter=s.calib_max_iter)
+    fw.report.emit({"name": "calibration-grout", **lm})
+    try:
+        sp = peers.run_scipy(problem, max_nfev=s.scipy_max_nfev)
+        fw.report.emit({"name": "calibration-scipy-fd", **sp})
+    except ImportError as exc:
+        fw.report.emit({"name": "calibration-scipy-fd", "skipped": f"scipy not installed ({exc})"})
+    gl = peers.run_grainlearning(problem, iterations=s.gl_iterations, samples=s.gl_samples)
+    if "skipped" not in gl and lm.get("evaluations"):
+        gl["evaluations_ratio_to_lm"] = gl["evaluations"] / lm["evaluations"]
+    fw.report.emit({"name": "calibration-grainlearning", **gl})
+
+
+# --------------------------------------------------------------------------- plots
+def pareto(points):
+    """Indices of the non-dominated (time, error) points, by increasing time."""
+    order = sorted(range(len(points)), key=lambda i: (points[i][0], points[i][1]))
+    front, best = [], math.inf
+    for i in order:
+        if points[i][1] < best:
+            front.append(i)
+            best = points[i][1]
+    return front
+
+
+def plot_all(records: list[dict], out: Path) -> list[str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    written = []
+    by_name = {r["name"]: r for r in records}
+    scenes_seen = sorted(
+        {
+            r["scene"]
+            for r in records
+            if r.get("scene") and (r["name"].startswith("rule-") or r["name"].startswith("steps-"))
+        }
+    )
+    for key in scenes_seen:
+        fig, ax = plt.subplots(figsize=(7.5, 5.2))
+        pts, labels = [], []
+        rules = [r for r in records if r["name"].startswith(f"rule-{key}-") and r.get("error")]
+        for r in rules:
+            three_d = not r["rule"].startswith("axisym")
+            ax.scatter(
+                r["ms"],
+                100 * r["error"],
+                marker="s" if three_d else "o",
+                color="tab:purple" if three_d else "tab:blue",
+                zorder=3,
+            )
+            ax.annotate(
+                r["rule"],
+                (r["ms"], 100 * r["error"]),
+                fontsize=7,
+                xytext=(3, 3),
+                textcoords="offset points",
+            )
+            pts.append((r["ms"], r["error"]))
+            labels.append(r["rule"])
+        for scheme, color in (("euler", "tab:orange"), ("heun", "tab:green")):
+            st = [
+                r
+                for r in records
+                if r["name"].startswith(f"steps-{key}-{scheme}-") and r.get("error")
+            ]
+            if st:
+                st.sort(key=lambda r: r["steps"])
+                ax.plot(
+                    [r["ms"] for r in st],
+                    [100 * r["error"] for r in st],
+                    "-^",
+                    color=color,
+                    label=f"{DEFAULT_RULE}, {scheme}, steps {st[0]['steps']}-{st[-1]['steps']}",
+                )
+                pts += [(r["ms"], r["error"]) for r in st]
+        extra = [by_name.get(FORWARD_NAMES.get(key, "")), None]
+        if key == "drained-clean":
+            extra[1] = by_name.get("forward-numpy-baseline")
+        for r, style, lab in (
+            (extra[0], "k*", "JAX default"),
+            (extra[1], "rX", "NumPy baseline (74, Euler)"),
+        ):
+            if r and r.get("error"):
+                ax.plot(r["ms"], 100 * r["error"], style, markersize=13, label=lab, zorder=4)
+                pts.append((r["ms"], r["error"]))
+        if pts:
+            front = pareto(pts)
+            ax.step(
+                [pts[i][0] for i in front],
+                [100 * pts[i][1] for i in front],
+                "k:",
+                where="post",
+                alpha=0.6,
+                label="Pareto front",
+            )
+        ax.axhline(0.5, color="gray", lw=0.8, ls="--")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("warm run time (ms, median)")
+        ax.set_ylabel("error (% , max of RMS q, RMS eps_v or u, peak q)")
+        ax.set_title(f"{key} triaxial: run time against error")
+        ax.legend(fontsize=8)
+        ax.grid(True, which="both", alpha=0.3)
+        path = out / f"pareto-{key}.png"
+        _save(fig, path)
+        plt.close(fig)
+        written.append(path.name)
+    cal = [
+        by_name.get(n)
+        for n in ("calibration-grout", "calibration-scipy-fd", "calibration-grainlearning")
+    ]
+    cal = [r for r in cal if r and r.get("evaluations") and r.get("error") is not None]
+    if cal:
+        fig, ax = plt.subplots(figsize=(6.5, 4.5))
+        for r in cal:
+            ax.scatter(r["evaluations"], 100 * max(r["error"], 1e-6), s=60, zorder=3)
+            ax.annotate(
+                f"{r['name']} ({r['ms'] / 1e3:.1f} s)",
+                (r["evaluations"], 100 * max(r["error"], 1e-6)),
+                fontsize=8,
+                xytext=(4, 4),
+                textcoords="offset points",
+            )
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("model evaluations")
+        ax.set_ylabel("parameter error (%, RMS relative)")
+        ax.set_title("grout twin calibration: cost against parameter error")
+        ax.grid(True, which="both", alpha=0.3)
+        path = out / "pareto-calibration.png"
+        _save(fig, path)
+        plt.close(fig)
+        written.append(path.name)
+    return written
+
+
+def _save(fig, path: Path) -> None:
+    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".png", dir=path.parent)
+    os.close(fd)
+    try:
+        fig.savefig(tmp, dpi=110, bbox_inches="tight", format="png")
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+# --------------------------------------------------------------------------- main
+BENCHMARKS = {
+    "forward": bench_forward,
+    "baseline": bench_baseline,
+    "first-call": bench_first_call,
+    "gradients": bench_gradients,
+    "batch": bench_batch,
+    "calibration": bench_calibration,
+    "rules": bench_rules,
+    "steps": bench_steps,
+    "float32": bench_float32,
+}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    mode = ap.add_mutually_exclusive_group()
+    mode.add_argument("--quick", action="store_true", help="shorter studies")
+    mode.add_argument("--tiny", action="store_true", help="smoke run of every benchmark")
+    ap.add_argument("--out", default="out/benchmarks", help="output directory")
+    ap.add_argument(
+        "--only", default=None, help=f"comma-separated groups, of: {', '.join(BENCHMARKS)}"
+    )
+    ap.add_argument("--repeats", type=int, default=None, help="timed repeats per benchmark")
+    args = ap.parse_args(argv)
+    settings = MODES["tiny" if args.tiny else "quick" if args.quick else "full"]
+    if args.repeats is not None:
+        if args.repeats < 1:
+            ap.error(f"--repeats={args.repeats} must be >= 1")
+        settings = replace(settings, repeats=args.repeats)
+    groups = list(settings.groups)
+    if args.only:
+        groups = [g.strip() for g in args.only.split(",") if g.strip()]
+        unknown = [g for g in groups if g not in BENCHMARKS]
+        if unknown:
+            ap.error(f"--only: unknown group(s) {unknown}; allowed: {', '.join(BENCHMARKS)}")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    report = Report()
+    fw = Forward(settings, report)
+    t0 = time.perf_counter()
+    failures = {}
+    for g in groups:
+        try:
+            BENCHMARKS[g](fw)
+        except Exception as exc:  # one broken benchmark must not hide the others
+            failures[g] = f"{type(exc).__name__}: {exc}"
+            print(f"# benchmark group {g!r} failed: {failures[g]}", file=sys.stderr, flush=True)
+    missing = [n for n in REQUIRED if report.get(n) is None]
+    if not args.only:
+        for n in missing:
+            report.emit(
+                {
+                    "name": n,
+                    "skipped": "its benchmark group failed: " + "; ".join(failures.values()),
+                }
+            )
+    plots = plot_all(report.records, out)
+    summary = {
+        "mode": settings.mode,
+        "settings": asdict(settings),
+        "machine": machine(),
+        "wall_s": time.perf_counter() - t0,
+        "failures": failures,
+        "command": "python benchmarks/run.py " + " ".join(argv or sys.argv[1:]),
+        "plots": plots,
+        "benchmarks": report.records,
+    }
+    write_json_atomic(out / "summary.json", summary)
+    return 1 if failures else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,163 @@
+"""Many parameter sets at once: ``vmap`` over materials and initial void ratios, and the
+batch split across devices with ``jax.sharding``.
+
+One scene and one :class:`~micromech.integrator.Config` give one compiled program; a
+batch of B parameter sets (a :class:`~micromech.params.Material` whose leaves carry a
+leading axis of length B, and B initial void ratios) runs through it in one call. With
+several devices (``jax.devices()``: GPUs, or CPU host devices made with
+``XLA_FLAGS=--xla_force_host_platform_device_count=N``) and ``shard=True``, the batch is
+padded to a multiple of the device count and split along its leading axis, each device
+running the vectorised simulator on its share (``shard_map`` over a one-axis mesh).
+
+Examples
+--------
+>>> import micromech as mm
+>>> from micromech import batch, scenes
+>>> scene = scenes.drained_triaxial(100.0, 20.0, steps=80)
+>>> mats = batch.stack([mm.material(k_p0=k) for k in (5.0, 10.0, 20.0)])
+>>> cfg = mm.config_for(scene, mm.material())
+>>> obs = batch.simulate_batch(scene, mats, [0.55, 0.55, 0.6], cfg)  # doctest: +SKIP
+>>> obs["q"].shape  # doctest: +SKIP
+(3, 81)
+"""
+
+from __future__ import annotations
+
+import functools
+import inspect
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+from . import integrator as itg
+from .params import Material
+from .scenes import Scene
+from .simulate import config_for, make_simulator
+
+try:  # jax >= 0.6 exports it at the top level
+    from jax import shard_map as _shard_map
+except ImportError:  # pragma: no cover - older jax
+    from jax.experimental.shard_map import shard_map as _shard_map
+
+AXIS = "batch"
+_NO_CHECK = (
+    {"check_vma": False}
+    if "check_vma" in inspect.signature(_shard_map).parameters
+    else {"check_rep": False}
+)
+
+
+def stack(materials) -> Material:
+    """Stack a sequence of :class:`Material` into one whose leaves have a leading axis."""
+    materials = list(materials)
+    if not materials:
+        raise ValueError("materials is empty: give at least one Material to stack")
+    return jax.tree_util.tree_map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *materials)
+
+
+def batch_size(materials: Material) -> int:
+    """Length B of the leading axis of a stacked material (0-d leaves broadcast)."""
+    sizes = {int(np.shape(x)[0]) for x in jax.tree_util.tree_leaves(materials) if np.ndim(x) > 0}
+    if len(sizes) > 1:
+        raise ValueError(
+            f"materials_stacked has leaves of different batch sizes {sorted(sizes)}; every "
+            "leaf must have the same leading length B (or be a scalar, shared by all)"
+        )
+    if any(np.ndim(x) > 1 for x in jax.tree_util.tree_leaves(materials)):
+        raise ValueError("materials_stacked leaves must be scalars or 1-d arrays of length B")
+    return sizes.pop() if sizes else 1
+
+
+def _broadcast(materials: Material, e0s, dtype):
+    B = batch_size(materials)
+    e0s = np.asarray(e0s, float)
+    if e0s.ndim > 1:
+        raise ValueError(f"e0s must be a number or a 1-d array, got shape {e0s.shape}")
+    if e0s.ndim == 1:
+        if B == 1 and not any(np.ndim(x) for x in jax.tree_util.tree_leaves(materials)):
+            B = e0s.shape[0]
+        elif e0s.shape[0] != B:
+            raise ValueError(
+                f"e0s has {e0s.shape[0]} values but materials_stacked has batch size {B}; "
+                "give one initial void ratio per parameter set (or one for all)"
+            )
+    if not np.all(np.isfinite(e0s)) or np.any(e0s <= 0):
+        raise ValueError(f"e0s={e0s!r} is not allowed: every void ratio must be finite and > 0")
+    mats = jax.tree_util.tree_map(
+        lambda x: jnp.broadcast_to(jnp.asarray(x, dtype), (B,)), materials
+    )
+    return mats, jnp.broadcast_to(jnp.asarray(e0s, dtype), (B,)), B
+
+
+@functools.lru_cache(maxsize=32)
+def _batched(scene: Scene, cfg: itg.Config, dtype, n_dev: int):
+    """The jitted batched simulator of (scene, cfg) over ``n_dev`` devices (cached, so
+    repeated calls do not recompile)."""
+    sim = jax.vmap(make_simulator(scene, cfg, dtype))
+    if n_dev <= 1:
+        return jax.jit(sim), None
+    mesh = Mesh(np.asarray(jax.devices()[:n_dev]), (AXIS,))
+    spec = PartitionSpec(AXIS)
+    # The integrator's scan starts from constants (zero strain, zero plastic work) that
+    # are the same on every device; the varying-manual-axes check would reject them.
+    fn = _shard_map(sim, mesh=mesh, in_specs=(spec, spec), out_specs=spec, **_NO_CHECK)
+    return jax.jit(fn), NamedSharding(mesh, spec)
+
+
+def simulate_batch(
+    scene: Scene,
+    materials_stacked: Material,
+    e0s,
+    cfg: itg.Config | None = None,
+    shard: bool = True,
+    dtype=None,
+) -> dict:
+    """Run ``scene`` for a batch of parameter sets; return the observables in model units.
+
+    Parameters
+    ----------
+    scene : Scene
+        The loading programme, the same for every member of the batch.
+    materials_stacked : Material
+        Parameters with a leading batch axis of length B on each leaf (see :func:`stack`);
+        scalar leaves are shared by the whole batch. Internal units (N, mm, MPa, rad).
+    e0s : float or array (B,)
+        Initial void ratios.
+    cfg : Config, optional
+        Static settings; default ``config_for(scene, first material)``. Give
+        ``bonded=True`` when the batch mixes clean and grouted parameter sets.
+    shard : bool
+        Split the batch across ``jax.devices()`` when there are several (padding it to a
+        multiple of the device count); the result does not depend on it.
+    dtype : optional
+        Floating dtype of the computation (default: JAX's default float).
+
+    Returns
+    -------
+    dict of arrays (B, steps + 1)
+        As :func:`micromech.make_simulator` returns for one sample (MPa, strain as a
+        fraction), with the batch as the leading axis; ``status`` (B, steps + 1) holds each
+        run's status codes (0: ok).
+    """
+    dtype = dtype or jnp.result_type(float)
+    mats, e0, B = _broadcast(materials_stacked, e0s, dtype)
+    if cfg is None:
+        first = jax.tree_util.tree_map(lambda x: x[0], mats)
+        cfg = config_for(scene, first)
+    n_dev = len(jax.devices()) if shard else 1
+    n_dev = max(1, min(n_dev, B))
+    fn, sharding = _batched(scene, cfg, jnp.dtype(dtype), n_dev)
+    if sharding is None:
+        return fn(mats, e0)
+    pad = (-B) % n_dev
+    if pad:  # repeat the last member; its copies are dropped below
+        mats, e0 = jax.tree_util.tree_map(
+            lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], pad, axis=0)]), (mats, e0)
+        )
+    mats, e0 = jax.device_put((mats, e0), sharding)
+    out = fn(mats, e0)
+    if pad:
+        out = jax.tree_util.tree_map(lambda x: x[:B], out)
+    return out
