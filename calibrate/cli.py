@@ -1,0 +1,353 @@
+"""Run a calibration from a TOML file: ``micromech calibrate CONFIG.toml --out result.json``.
+
+:func:`run` is what the command line calls. It reads and validates the configuration
+(:mod:`calibrate.config`), builds the objective (tests with the same shape share one
+compiled, vectorised simulation), fits in float64, and writes the result
+(:mod:`calibrate.result`) atomically to ``out``: after every improving iteration as a
+checkpoint, and at the end. On Ctrl-C (KeyboardInterrupt) or an error during the fit the
+best result so far is written (``converged`` false, ``message`` saying why) before the
+exception propagates, so the file on disk is always a whole, usable result.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from micromech.params import to_public
+
+from .config import CalibrationConfig, ConfigError, load_config
+from .model import BatchedModel, TestSpec
+from .objective import Objective, Series
+from .optimise import OptimiseOptions, Tracker, optimise
+from .profile import profile
+from .result import build_result, read_json, write_json
+from .transforms import Transform
+from .uncertainty import analyse
+
+__all__ = ["Problem", "build_problem", "run", "run_config"]
+
+
+@dataclass
+class Problem:
+    """Everything a calibration needs, built from a configuration."""
+
+    config: CalibrationConfig
+    objective: Objective
+    transform: Transform
+    z0: np.ndarray
+    start: dict[str, float]
+
+
+def build_problem(cfg: CalibrationConfig, *, start: dict | None = None) -> Problem:
+    """Objective, coordinates and start point of a configuration.
+
+    Call it (and evaluate the objective) with 64-bit floats enabled, e.g. inside
+    ``with jax.enable_x64(True):``; :func:`run` does.
+    """
+    mat = cfg.material()
+    pub = to_public(mat)
+    if start:
+        pub.update(start)
+    values = {n: pub[n] for n in cfg.fit}
+    specs = [TestSpec(t.name, t.build_scene(), t.e0) for t in cfg.tests]
+    needs_g = any("G_MPa" in t.columns for t in cfg.tests)
+    model = BatchedModel(
+        specs,
+        mat,
+        cfg.fit,
+        rule=cfg.options["rule"],
+        scheme=cfg.options["scheme"],
+        bender=needs_g,
+        ties=cfg.ties,
+    )
+    n_mean = np.mean([len(t.data) for t in cfg.tests for _ in t.columns])
+    balance = cfg.options["balance"] == "points"
+    series = [
+        Series(
+            i,
+            col,
+            t.data.strain,
+            t.data.columns[col],
+            sigma=t.noise.get(col),
+            weight=t.weight * (n_mean / len(t.data) if balance else 1.0),
+            label=t.name,
+        )
+        for i, t in enumerate(cfg.tests)
+        for col in t.columns
+    ]
+    tr = Transform.for_names(cfg.fit, cfg.bounds)
+    obj = Objective(
+        model,
+        series,
+        tr,
+        robust=cfg.options["robust"],
+        robust_scale=cfg.options["robust_scale"],
+        fast_compile=cfg.options["fast_compile"],
+    )
+    return Problem(cfg, obj, tr, tr.to_z([values[n] for n in cfg.fit]), values)
+
+
+def _extra(problem: Problem, config_path: Path, out: Path, method: str) -> dict:
+    cfg = problem.config
+    tests = []
+    for t in cfg.tests:
+        try:
+            data = os.path.relpath(t.data_path, out.resolve().parent)
+        except ValueError:  # another drive on Windows
+            data = str(t.data_path)
+        tests.append(
+            {
+                "scene": t.scene,
+                "scene_args": t.scene_args,
+                "e0": t.e0,
+                "steps": t.steps,
+                "weight": t.weight,
+                "columns": t.columns,
+                "data": data,
+                "strain_range_pct": t.strain_range_pct,
+            }
+        )
+    o = cfg.options
+    return {
+        "tests": tests,
+        "start": problem.start,
+        "optimiser": method,
+        "settings": {
+            "rule": o["rule"] or "default (axisym-12 for axisymmetric scenes)",
+            "scheme": o["scheme"],
+            "material_preset": cfg.material_preset,
+            "grout_preset": cfg.grout_preset,
+            "bounds": cfg.bounds,
+            "ties": cfg.ties,
+            "balance": o["balance"],
+            "robust_scale": o["robust_scale"],
+        },
+        "config": str(config_path),
+    }
+
+
+def _profiles(obj, best, cfg, say, tracker) -> list[dict]:
+    """Profiles of the parameters the linearised analysis finds unidentifiable."""
+    o = cfg.options
+    r, J = best.weighted(obj.robust, obj.robust_scale)
+    unc = analyse(
+        J, r, obj.transform, best.z, weak=o["weak_std"], unidentifiable=o["unidentifiable_std"]
+    )
+    out = []
+    for i, name in enumerate(cfg.fit):
+        if unc["status"][name] != "unidentifiable":
+            continue
+        say(
+            f"profiling {name} (unidentifiable at the optimum): refitting the others with "
+            f"{name} moved by factors of e**{o['profile_step']:g}"
+        )
+        out.append(
+            profile(
+                obj,
+                best,
+                i,
+                unc["residual_variance"],
+                step=o["profile_step"],
+                max_steps=o["profile_steps"],
+                tracker=tracker,
+                progress=say,
+            )
+        )
+    return out
+
+
+def run(
+    config_path: str,
+    out: str,
+    plots: str | None = None,
+    max_iter: int | None = None,
+    progress: Callable[[str], None] | None = print,
+    *,
+    resume: bool = False,
+) -> dict:
+    """Calibrate as ``config_path`` says and write the result to ``out``.
+
+    Parameters
+    ----------
+    config_path : str
+        The TOML configuration (see :mod:`calibrate.config`).
+    out : str
+        Result JSON path (written atomically; also the checkpoint).
+    plots : str, optional
+        Directory for figures (fit per test, correlation, singular values).
+    max_iter : int, optional
+        Overrides ``options.max_iter``.
+    progress : callable, optional
+        Receives progress lines (default ``print``); None for silence.
+    resume : bool
+        Start from the parameters in ``out`` if it exists and fits the same names.
+
+    Returns
+    -------
+    dict
+        The result document (as written to ``out``).
+
+    Raises
+    ------
+    ConfigError
+        If the configuration is invalid (nothing is written).
+    ValueError
+        If the starting point cannot be simulated.
+    KeyboardInterrupt
+        Re-raised after the best result so far has been written.
+    """
+    return run_config(load_config(config_path), out, plots, max_iter, progress, resume=resume)
+
+
+def run_config(
+    cfg: CalibrationConfig,
+    out: str,
+    plots: str | None = None,
+    max_iter: int | None = None,
+    progress: Callable[[str], None] | None = print,
+    *,
+    resume: bool = False,
+) -> dict:
+    """:func:`run` on an already loaded (and possibly edited) configuration."""
+    t0 = time.perf_counter()
+    c0 = time.process_time()
+    config_path = cfg.path
+    out_path = Path(out)
+    say = progress or (lambda line: None)
+    if max_iter is not None:
+        if not isinstance(max_iter, int) or isinstance(max_iter, bool) or max_iter < 1:
+            raise ConfigError(f"max_iter={max_iter!r} is not allowed; it must be an integer >= 1")
+        cfg.options["max_iter"] = max_iter
+    o = cfg.options
+    options = OptimiseOptions(
+        o["optimiser"],
+        o["max_iter"],
+        o["ftol"],
+        o["xtol"],
+        o["gtol"],
+        o["max_step"],
+        o["learning_rate"],
+        o["multistart"],
+        o["spread"],
+        o["seed"],
+    )
+    start = None
+    if resume and out_path.exists():
+        old = read_json(out_path)
+        if old.get("fitted") == cfg.fit:
+            start = {n: old["params"][n] for n in cfg.fit}
+            say(f"resuming from {out_path} (loss {old.get('loss')})")
+        else:
+            say(f"not resuming: {out_path} fits {old.get('fitted')}, not {cfg.fit}")
+    with jax.enable_x64(True):
+        problem = build_problem(cfg, start=start)
+        obj = problem.objective
+        extra = _extra(problem, config_path, out_path, options.method)
+        n_groups = obj.model.n_compiled_groups()
+        say(
+            f"compiling residuals and Jacobian: {len(cfg.tests)} tests in {n_groups} "
+            f"vectorised simulation(s), {obj.n_residuals} residuals, {obj.n_params} parameters"
+        )
+        first = obj.evaluate(problem.z0)
+        say(f"compiled in {obj.compile_s:.1f} s")
+        if not first.finite:
+            failed = [problem.config.tests[i].name for i, s in enumerate(first.status) if s != 0]
+            why = f"simulation stopped early in {', '.join(failed)}" if failed else "NaN"
+            raise ValueError(
+                f"the starting point cannot be simulated ({why}); change the "
+                "starting values in the configuration"
+            )
+        obj.check_coverage(first)
+        state = {"it": 0}
+
+        def document(ev, converged, message, iterations, profiles=None):
+            return build_result(
+                obj,
+                ev,
+                converged=converged,
+                message=message,
+                iterations=iterations,
+                evaluations=obj.evaluations,
+                wall_s=time.perf_counter() - t0,
+                extra={**extra, "cpu_s": time.process_time() - c0},
+                weak=o["weak_std"],
+                unidentifiable=o["unidentifiable_std"],
+                profiles=profiles,
+            )
+
+        def checkpoint(ev, iteration, start_index):
+            state["it"] = iteration
+            write_json(
+                out_path,
+                document(
+                    ev,
+                    False,
+                    f"checkpoint: best so far (start {start_index}, iteration "
+                    f"{iteration}); the fit is still running or was stopped",
+                    iteration,
+                ),
+            )
+
+        tracker = Tracker(on_improve=checkpoint)
+        tracker.offer(first, 0, 0)
+        counted = {"n": 0}
+
+        def progress_line(line):
+            counted["n"] += 1
+            say(line)
+
+        profiles: list[dict] = []
+        try:
+            res = optimise(obj, problem.z0, options, progress=progress_line, tracker=tracker)
+            best, message = res.best, res.message
+            if o["profile"]:
+                profiles = _profiles(obj, best, cfg, say, tracker)
+                if tracker.best.loss < best.loss * (1.0 - 1e-9):
+                    best = tracker.best
+                    message += "; a profile found a lower loss and the result moved there"
+        except KeyboardInterrupt:
+            write_json(
+                out_path,
+                document(
+                    tracker.best,
+                    False,
+                    "interrupted (KeyboardInterrupt): best result so far",
+                    counted["n"],
+                ),
+            )
+            say(f"interrupted; best result so far written to {out_path}")
+            raise
+        except Exception as exc:
+            write_json(
+                out_path,
+                document(
+                    tracker.best,
+                    False,
+                    f"failed ({type(exc).__name__}: {exc}); best result so far",
+                    counted["n"],
+                ),
+            )
+            raise
+        doc = document(best, res.converged, message, res.iterations, profiles)
+        doc["starts"] = res.starts
+        write_json(out_path, doc)
+        say(
+            f"{res.message}; loss {res.loss:.6e} after {res.iterations} iterations, "
+            f"{obj.evaluations} evaluations, {doc['wall_s']:.1f} s; written to {out_path}"
+        )
+        say(f"identifiability: {doc['identifiability']['summary']}")
+        for text in doc["identifiability"]["weak_combinations"]:
+            say(f"  {text}")
+        if plots:
+            from .plots import save_calibration_plots
+
+            files = save_calibration_plots(problem, best, doc, plots)
+            say(f"plots: {', '.join(str(f) for f in files)}")
+    return doc

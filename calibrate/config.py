@@ -1,0 +1,486 @@
+"""Calibration configuration files (TOML): parsing and validation.
+
+Layout (every key is checked; an error names the file and the key)::
+
+    material = "fontainebleau"        # a preset, or a [material] table (preset = ..., values)
+    fit = ["fad0_n", "xi", "eta_b_mm", "delta_b_mm", "beta"]
+
+    [grout]                           # starting values; leave out for clean sand
+    fad0_n = 0.005                    # (all five, or preset = "intra-j-0.175" plus some)
+    ...
+
+    [[tests]]
+    scene = "drained-triaxial"
+    p0_kpa = 100.0                    # default: the data's meta p0_kpa
+    e0 = 0.548                        # default: the data's meta e0
+    data = "tx100.csv"                # relative to this file; .dat = KFSDB drained test
+    columns = ["q_kPa", "eps_vol_pct", "G_MPa"]
+    weight = 1.0                      # optional
+    noise = {q_kPa = 5.0}             # optional, per column, in the column's unit
+    steps = 100                       # optional
+    axial_strain_pct = 10.0           # optional, default: 1.03 x the data's largest strain
+    strain_range_pct = [0.0, 15.0]    # optional: use only the data in this strain range
+
+    [options]                         # all optional
+    optimiser = "lm"                  # lm, adam, lbfgs
+    max_iter = 50
+    multistart = 1
+    robust = "none"                   # none, huber, soft_l1, cauchy
+    rule = "axisym-12"
+
+    [bounds]                          # optional, narrower than the admissible ranges
+    phi_mu_deg = [20.0, 40.0]
+
+    [ties]                            # optional: unfitted target keeps its starting
+    k_t0 = "k_n0"                     # ratio to a fitted parameter
+
+Option ``balance = "points"`` scales each series' weight by (mean points per series) /
+(its points), so that every test and quantity counts alike whatever its sampling.
+"""
+
+from __future__ import annotations
+
+import inspect
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import tomllib
+
+from micromech import params as P
+from micromech.scenes import SCENES
+
+from .data import DataError, LabTest, read_csv, read_kfsdb_drained
+from .objective import QUANTITIES, ROBUST
+from .optimise import METHODS
+
+__all__ = ["CalibrationConfig", "ConfigError", "TestConfig", "load_config"]
+
+SCHEMES = ("heun", "euler")
+DEFAULT_STEPS = 100
+STRAIN_MARGIN = 0.03  # default simulated strain = 1.03 x the largest data strain
+_TOP_KEYS = (
+    "material",
+    "grout",
+    "fit",
+    "tests",
+    "options",
+    "bounds",
+    "ties",
+    "name",
+    "description",
+)
+_TEST_KEYS = (
+    "scene",
+    "data",
+    "columns",
+    "weight",
+    "noise",
+    "steps",
+    "name",
+    "e0",
+    "strain_range_pct",
+)
+_OPTIONS = {
+    # key: (kind, default, extra)
+    "optimiser": ("choice", "lm", METHODS),
+    "max_iter": ("int", 50, 1),
+    "multistart": ("int", 1, 1),
+    "robust": ("choice", "none", ROBUST),
+    "robust_scale": ("pos", 1.0, None),
+    "rule": ("str", None, None),
+    "scheme": ("choice", "heun", SCHEMES),
+    "steps": ("int", DEFAULT_STEPS, 4),
+    "seed": ("int", 0, 0),
+    "spread": ("pos", 0.5, None),
+    "learning_rate": ("pos", 0.05, None),
+    "ftol": ("nonneg", 1e-6, None),
+    "xtol": ("nonneg", 1e-10, None),
+    "gtol": ("nonneg", 1e-10, None),
+    "max_step": ("pos", 2.0, None),
+    "fast_compile": ("bool", True, None),
+    "balance": ("choice", "none", ("none", "points")),
+    "profile": ("bool", True, None),
+    "profile_steps": ("int", 5, 1),
+    "profile_step": ("pos", 1.0, None),
+    "weak_std": ("pos", 0.1, None),
+    "unidentifiable_std": ("pos", 1.0, None),
+}
+
+
+class ConfigError(ValueError):
+    """Invalid calibration configuration; the message names the file and the key."""
+
+
+@dataclass
+class TestConfig:
+    """One ``[[tests]]`` table, resolved (data read, defaults filled in)."""
+
+    __test__ = False  # not a pytest test class
+
+    name: str
+    scene: str
+    scene_args: dict  # keyword arguments of the scene builder (kPa, %)
+    data: LabTest
+    data_path: Path
+    columns: list[str]
+    weight: float
+    noise: dict[str, float]
+    steps: int
+    e0: float
+    strain_range_pct: tuple[float, float] | None
+
+    def build_scene(self):
+        """The micromech Scene of this test."""
+        return SCENES[self.scene](**self.scene_args, steps=self.steps)
+
+
+@dataclass
+class CalibrationConfig:
+    """A validated calibration configuration."""
+
+    path: Path
+    material_preset: str
+    material_values: dict[str, float]
+    grout_preset: str
+    grout_values: dict[str, float]
+    fit: list[str]
+    tests: list[TestConfig]
+    options: dict
+    bounds: dict[str, tuple[float, float]] = field(default_factory=dict)
+    ties: dict[str, str] = field(default_factory=dict)
+    name: str = ""
+
+    def material(self) -> P.Material:
+        """The starting material (presets with the given values), validated."""
+        mat = P.material(self.material_preset, self.grout_preset)
+        return P.from_public({**self.material_values, **self.grout_values}, mat)
+
+
+# ---------------------------------------------------------------------------- helpers
+class _Ctx:
+    def __init__(self, path: Path):
+        self.path = path
+
+    def fail(self, key: str, text: str):
+        raise ConfigError(f"{self.path}: key {key!r}: {text}")
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _number(ctx, key, v, *, kind="any"):
+    if not _is_number(v) or not math.isfinite(float(v)):
+        ctx.fail(key, f"value {v!r} is not allowed; it must be a finite number")
+    v = float(v)
+    if kind == "pos" and not v > 0:
+        ctx.fail(key, f"value {v:g} is not allowed; it must be > 0")
+    if kind == "nonneg" and v < 0:
+        ctx.fail(key, f"value {v:g} is not allowed; it must be >= 0")
+    return v
+
+
+def _integer(ctx, key, v, minimum):
+    if not isinstance(v, int) or isinstance(v, bool) or v < minimum:
+        ctx.fail(key, f"value {v!r} is not allowed; it must be an integer >= {minimum}")
+    return int(v)
+
+
+def _string(ctx, key, v, choices=None):
+    if not isinstance(v, str):
+        ctx.fail(key, f"value {v!r} is not allowed; it must be a string")
+    if choices is not None and v not in choices:
+        ctx.fail(key, f"value {v!r} is not allowed; allowed: {', '.join(choices)}")
+    return v
+
+
+def _unknown(ctx, where, table, allowed):
+    for k in table:
+        if k not in allowed:
+            ctx.fail(f"{where}{k}", f"unknown key; allowed here: {', '.join(allowed)}")
+
+
+def _param_table(ctx, where, table, names, presets, kind):
+    """(preset, values) of a [material] or [grout] table."""
+    if isinstance(table, str):
+        return _string(ctx, where, table, tuple(presets)), {}
+    if not isinstance(table, dict):
+        ctx.fail(where, f"value {table!r} is not allowed; give a preset name or a table")
+    allowed = ("preset", *names)
+    for k in table:
+        if k not in allowed:
+            hint = ""
+            if k in P.PARAM_NAMES:
+                other = "[grout]" if kind == "material" else "[material]"
+                hint = f" ({k} belongs in {other})"
+            ctx.fail(f"{where}.{k}", f"unknown key{hint}; allowed here: {', '.join(allowed)}")
+    preset = table.get("preset")
+    if preset is not None:
+        preset = _string(ctx, f"{where}.preset", preset, tuple(presets))
+    values = {}
+    for k, v in table.items():
+        if k == "preset":
+            continue
+        v = _number(ctx, f"{where}.{k}", v)
+        try:
+            values[k] = P.check_value(k, v)
+        except ValueError as exc:
+            ctx.fail(f"{where}.{k}", str(exc))
+    return preset, values
+
+
+def _read_data(ctx, key, path: Path) -> LabTest:
+    try:
+        if path.suffix.lower() == ".dat":
+            return read_kfsdb_drained(path)
+        return read_csv(path)
+    except DataError as exc:
+        ctx.fail(key, f"cannot use the data: {exc}")
+
+
+def _test(ctx, i, table, options) -> TestConfig:
+    where = f"tests[{i}]."
+    if not isinstance(table, dict):
+        ctx.fail(f"tests[{i}]", "each [[tests]] entry must be a table")
+    for req in ("scene", "data", "columns"):
+        if req not in table:
+            ctx.fail(f"{where}{req}", f"missing; every [[tests]] table needs {req}")
+    scene = _string(ctx, f"{where}scene", table["scene"], tuple(SCENES))
+    builder = SCENES[scene]
+    builder_keys = [p for p in inspect.signature(builder).parameters if p != "steps"]
+    _unknown(ctx, where, table, (*_TEST_KEYS, *builder_keys))
+    data_path = (ctx.path.parent / _string(ctx, f"{where}data", table["data"])).resolve()
+    data = _read_data(ctx, f"{where}data", data_path)
+    cols = table["columns"]
+    if not isinstance(cols, list) or not cols or not all(isinstance(c, str) for c in cols):
+        ctx.fail(f"{where}columns", f"value {cols!r} is not allowed; give a list of column names")
+    for c in cols:
+        if c not in QUANTITIES:
+            ctx.fail(
+                f"{where}columns",
+                f"column {c!r} cannot be compared; allowed: {', '.join(QUANTITIES)}",
+            )
+        if c not in data.columns:
+            ctx.fail(
+                f"{where}columns",
+                f"column {c!r} is not in {data_path.name}; present: {', '.join(data.quantities)}",
+            )
+    if len(set(cols)) != len(cols):
+        ctx.fail(f"{where}columns", "a column is listed twice")
+    noise = table.get("noise", {})
+    if not isinstance(noise, dict):
+        ctx.fail(f"{where}noise", "must be a table of column = noise (column unit)")
+    for c, v in noise.items():
+        if c not in cols:
+            ctx.fail(f"{where}noise.{c}", f"not a compared column; allowed: {', '.join(cols)}")
+        noise[c] = _number(ctx, f"{where}noise.{c}", v, kind="pos")
+    rng = table.get("strain_range_pct")
+    if rng is not None:
+        ok = isinstance(rng, list) and len(rng) == 2 and all(_is_number(x) for x in rng)
+        if not ok or not float(rng[0]) < float(rng[1]):
+            ctx.fail(
+                f"{where}strain_range_pct",
+                f"value {rng!r} is not allowed; give [low, high] in % with low < high",
+            )
+        rng = (float(rng[0]), float(rng[1]))
+        keep = (data.strain >= rng[0]) & (data.strain <= rng[1])
+        if keep.sum() < 2:
+            ctx.fail(
+                f"{where}strain_range_pct",
+                f"keeps {int(keep.sum())} data rows; at least 2 are needed",
+            )
+        data = LabTest(data.name, {k: v[keep] for k, v in data.columns.items()}, data.meta)
+    args = {}
+    defaults = inspect.signature(builder).parameters
+    for k in builder_keys:
+        if k in table:
+            v, default = table[k], defaults[k].default
+            if isinstance(default, int) and not isinstance(default, bool):
+                args[k] = _integer(ctx, f"{where}{k}", v, 0)
+            elif _is_number(default) or default is None or default is inspect.Parameter.empty:
+                args[k] = _number(ctx, f"{where}{k}", v)
+            elif isinstance(default, bool) and not isinstance(v, bool):
+                ctx.fail(f"{where}{k}", f"value {v!r} is not allowed; it must be true or false")
+            else:
+                args[k] = v
+    if "p0_kpa" in builder_keys and "p0_kpa" not in args:
+        if "p0_kpa" not in data.meta:
+            ctx.fail(f"{where}p0_kpa", "missing, and the data do not give it (meta p0_kpa)")
+        args["p0_kpa"] = float(data.meta["p0_kpa"])
+    if "axial_strain_pct" in builder_keys and "axial_strain_pct" not in args:
+        if not float(np.max(data.strain)) > 0:
+            ctx.fail(
+                f"{where}axial_strain_pct",
+                "missing, and the data reach no positive axial strain to default to",
+            )
+        # A little beyond the data: explicit steps under absolute strain targets can end a
+        # fraction of the last step short of the target.
+        args["axial_strain_pct"] = float(np.max(data.strain)) * (1.0 + STRAIN_MARGIN)
+    if "e0" in table:
+        e0 = _number(ctx, f"{where}e0", table["e0"], kind="pos")
+    elif "e0" in data.meta:
+        e0 = float(data.meta["e0"])
+    else:
+        ctx.fail(f"{where}e0", "missing, and the data do not give it (meta e0)")
+    steps = _integer(ctx, f"{where}steps", table.get("steps", options["steps"]), 4)
+    name = _string(ctx, f"{where}name", table.get("name", data.name))
+    test = TestConfig(
+        name,
+        scene,
+        args,
+        data,
+        data_path,
+        list(cols),
+        _number(ctx, f"{where}weight", table.get("weight", 1.0), kind="pos"),
+        noise,
+        steps,
+        e0,
+        rng,
+    )
+    try:
+        test.build_scene()
+    except (TypeError, ValueError) as exc:
+        ctx.fail(f"tests[{i}]", f"the scene cannot be built: {exc}")
+    return test
+
+
+def _options(ctx, table) -> dict:
+    if not isinstance(table, dict):
+        ctx.fail("options", "must be a table")
+    _unknown(ctx, "options.", table, tuple(_OPTIONS))
+    out = {}
+    for key, (kind, default, extra) in _OPTIONS.items():
+        if key not in table:
+            out[key] = default
+            continue
+        v, k = table[key], f"options.{key}"
+        if kind == "choice":
+            out[key] = _string(ctx, k, v, extra)
+        elif kind == "int":
+            out[key] = _integer(ctx, k, v, extra)
+        elif kind == "str":
+            out[key] = _string(ctx, k, v)
+        elif kind == "bool":
+            if not isinstance(v, bool):
+                ctx.fail(k, f"value {v!r} is not allowed; it must be true or false")
+            out[key] = v
+        else:
+            out[key] = _number(ctx, k, v, kind=kind)
+    if out["rule"] is not None:
+        from micromech.orientations import get_rule
+
+        try:
+            get_rule(out["rule"])
+        except ValueError as exc:
+            ctx.fail("options.rule", str(exc))
+    return out
+
+
+def load_config(path: str | Path) -> CalibrationConfig:
+    """Read and validate a calibration TOML file.
+
+    Raises
+    ------
+    ConfigError
+        On any problem; the message names the file and the key.
+    """
+    path = Path(path)
+    ctx = _Ctx(path)
+    try:
+        raw = tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: file not found") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+    _unknown(ctx, "", raw, _TOP_KEYS)
+    for req in ("fit", "tests"):
+        if req not in raw:
+            ctx.fail(req, "missing; a calibration needs 'fit' and at least one [[tests]]")
+    preset, values = _param_table(
+        ctx,
+        "material",
+        raw.get("material", "fontainebleau"),
+        P.SAND_NAMES,
+        P.SAND_PRESETS,
+        "material",
+    )
+    preset = preset or "fontainebleau"
+    if "grout" in raw:
+        g_preset, g_values = _param_table(
+            ctx, "grout", raw["grout"], P.GROUT_NAMES, P.GROUT_PRESETS, "grout"
+        )
+        if g_preset is None:
+            missing = [n for n in P.GROUT_NAMES if n not in g_values]
+            if missing:
+                ctx.fail(
+                    f"grout.{missing[0]}",
+                    "missing; a [grout] table without preset "
+                    f"needs all of {', '.join(P.GROUT_NAMES)}",
+                )
+            g_preset = "clean"
+    else:
+        g_preset, g_values = "clean", {}
+    fit = raw["fit"]
+    if not isinstance(fit, list) or not fit or not all(isinstance(n, str) for n in fit):
+        ctx.fail("fit", f"value {fit!r} is not allowed; give a list of parameter names")
+    for n in fit:
+        if n not in P.PARAM_NAMES:
+            ctx.fail("fit", f"unknown parameter {n!r}; allowed: {', '.join(P.PARAM_NAMES)}")
+    if len(set(fit)) != len(fit):
+        ctx.fail("fit", "a parameter is listed twice")
+    options = _options(ctx, raw.get("options", {}))
+    tests_raw = raw["tests"]
+    if not isinstance(tests_raw, list) or not tests_raw:
+        ctx.fail("tests", "give at least one [[tests]] table")
+    tests = [_test(ctx, i + 1, t, options) for i, t in enumerate(tests_raw)]
+    bounds = {}
+    for k, v in raw.get("bounds", {}).items():
+        if k not in fit:
+            ctx.fail(f"bounds.{k}", f"not a fitted parameter; allowed: {', '.join(fit)}")
+        if not (isinstance(v, list) and len(v) == 2 and all(_is_number(x) for x in v)):
+            ctx.fail(f"bounds.{k}", f"value {v!r} is not allowed; give [low, high]")
+        bounds[k] = (float(v[0]), float(v[1]))
+    ties = raw.get("ties", {})
+    if not isinstance(ties, dict):
+        ctx.fail("ties", 'must be a table of target = "fitted source"')
+    for target, source in ties.items():
+        if target not in P.PARAM_NAMES or target in fit:
+            ctx.fail(f"ties.{target}", "the target must be a parameter that is not fitted")
+        if source not in fit:
+            ctx.fail(
+                f"ties.{target}",
+                f"value {source!r} is not allowed; it must be a fitted parameter: {', '.join(fit)}",
+            )
+    cfg = CalibrationConfig(
+        path,
+        preset,
+        values,
+        g_preset,
+        g_values,
+        list(fit),
+        tests,
+        options,
+        bounds,
+        dict(ties),
+        str(raw.get("name", "")),
+    )
+    try:
+        mat = cfg.material()
+    except ValueError as exc:
+        ctx.fail("material" if "grout" not in raw else "grout", str(exc))
+    if any(n in P.GROUT_NAMES for n in fit) and not float(mat.grout.fad0) > 0:
+        ctx.fail(
+            "fit",
+            "fits grout parameters but the material has no grout (fad0_n = 0); "
+            "add a [grout] table with starting values",
+        )
+    from .transforms import Transform
+
+    try:
+        tr = Transform.for_names(fit, bounds)
+        tr.to_z([P.to_public(mat)[n] for n in fit])
+    except ValueError as exc:
+        ctx.fail("bounds" if bounds else "fit", str(exc))
+    return cfg

@@ -1,0 +1,211 @@
+"""The forward model of a calibration: several tests, grouped by shape, each group one vmap.
+
+Tests whose scenes have the same number of steps and control rows, the same drainage
+and the same :class:`micromech.integrator.Config` differ only in arrays (initial stress,
+control targets, ``e0``), so they run as one vectorised simulation: a drained triaxial
+series at 100, 300 and 800 kPa is one group, traced and compiled once. The function
+:meth:`BatchedModel.observe` is pure JAX (jit, jvp and vmap go through it); it is built
+from the integrator's own pieces (:func:`micromech.integrator.initial_state`,
+:func:`~micromech.integrator.integrate`, :func:`micromech.observables.derive`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from micromech import integrator as itg
+from micromech.observables import derive
+from micromech.params import GROUT_NAMES, Material, to_public, with_public
+from micromech.scenes import Scene, build_controls, sigma0_reduced
+from micromech.simulate import config_for
+
+__all__ = ["BatchedModel", "TestSpec"]
+
+
+@dataclass(frozen=True)
+class TestSpec:
+    """One simulated test: a scene and the initial void ratio ``e0`` (-)."""
+
+    __test__ = False  # not a pytest test class
+
+    name: str
+    scene: Scene
+    e0: float
+
+
+@dataclass(frozen=True)
+class _Group:
+    indices: tuple[int, ...]  # positions of the group's tests in the spec list
+    cfg: itg.Config
+    drained: bool
+    sigma0: np.ndarray  # (B, k) MPa
+    controls: tuple  # integrator.Controls fields, each with a leading axis B
+    e0: np.ndarray  # (B,)
+
+
+class BatchedModel:
+    """Simulate many tests for one set of (possibly traced) parameter values.
+
+    Parameters
+    ----------
+    specs : sequence of TestSpec
+        The tests, in the order :meth:`observe` returns them.
+    material : Material
+        Values of every parameter that is not given to :meth:`observe`.
+    names : sequence of str
+        Public names of the parameters passed to :meth:`observe` (the fitted ones).
+    rule, scheme : str, optional
+        Orientation rule (default: the cheapest the scene allows) and time scheme.
+    bender : bool
+        Compute the bender-element G along the path (needed only when G is compared).
+    ties : mapping, optional
+        ``target -> source``: the unfitted parameter ``target`` keeps its starting ratio
+        to the fitted ``source`` (e.g. ``{"k_t0": "k_n0"}`` holds k_t0 / k_n0).
+    dtype : dtype, optional
+        Floating type of the simulation (default: JAX's default float).
+    """
+
+    def __init__(
+        self,
+        specs: Sequence[TestSpec],
+        material: Material,
+        names: Sequence[str],
+        *,
+        rule: str | None = None,
+        scheme: str = "heun",
+        bender: bool = True,
+        ties: Mapping[str, str] | None = None,
+        dtype=None,
+    ):
+        self.specs = tuple(specs)
+        self.names = tuple(names)
+        self.material = material
+        self.ties = dict(ties or {})
+        pub = to_public(material)
+        for target, source in self.ties.items():
+            if source not in self.names or target in self.names:
+                raise ValueError(
+                    f"tie {target} = {source!r} is not allowed: {source!r} must be fitted "
+                    f"and {target!r} not"
+                )
+            if not pub[source] > 0:
+                raise ValueError(f"tie {target} = {source!r} needs {source} > 0 at the start")
+        # target = ratio * source, the ratio of the starting values
+        self._tie_ratio = tuple((t, s, pub[t] / pub[s]) for t, s in self.ties.items())
+        self.dtype = dtype or jnp.result_type(float)
+        bonded = float(np.asarray(material.grout.fad0)) > 0 or any(
+            n in GROUT_NAMES for n in self.names
+        )
+        self.bonded = bonded
+        groups: dict[tuple, list[int]] = {}
+        cfgs = {}
+        for i, spec in enumerate(self.specs):
+            cfg = config_for(
+                spec.scene, material, rule=rule, scheme=scheme, bonded=bonded, bender=bender
+            )
+            ctrl = build_controls(spec.scene, cfg.kinematics)
+            key = (cfg, spec.scene.drained, ctrl[0].shape)
+            groups.setdefault(key, []).append(i)
+            cfgs[i] = (cfg, ctrl)
+        self.groups = []
+        for (cfg, drained, _), idx in groups.items():
+            ctrls = [cfgs[i][1] for i in idx]
+            controls = tuple(np.stack([c[j] for c in ctrls]) for j in range(6))
+            sigma0 = np.stack([sigma0_reduced(self.specs[i].scene, cfg.kinematics) for i in idx])
+            e0 = np.array([self.specs[i].e0 for i in idx], float)
+            self.groups.append(_Group(tuple(idx), cfg, drained, sigma0, controls, e0))
+
+    def arrays(self) -> dict:
+        """Every array the simulation reads: the fixed material and each group's initial
+        stress, controls and e0. Passing them as arguments (not constants) lets one
+        compiled program serve any data of the same shapes."""
+        mat = jax.tree_util.tree_map(lambda x: np.asarray(x, self.dtype), self.material)
+        groups = [
+            (
+                np.asarray(g.sigma0, self.dtype),
+                tuple(np.asarray(c, bool if c.dtype == bool else self.dtype) for c in g.controls),
+                np.asarray(g.e0, self.dtype),
+            )
+            for g in self.groups
+        ]
+        return {"material": mat, "groups": groups}
+
+    def static_key(self) -> tuple:
+        """Hashable description of everything the traced program depends on besides
+        :meth:`arrays`: equal keys mean one compiled program serves both."""
+        return (
+            self.names,
+            self._tie_ratio,
+            str(np.dtype(self.dtype)),
+            tuple((g.cfg, g.drained, g.indices, g.controls[0].shape) for g in self.groups),
+        )
+
+    def material_for(self, theta, base: Material | None = None) -> Material:
+        """The material with the fitted parameters set to ``theta`` (public units)."""
+        base = self.material if base is None else base
+        values = dict(zip(self.names, theta, strict=True))
+        for target, source, ratio in self._tie_ratio:
+            values[target] = ratio * values[source]
+        mat = with_public(base, values)
+        return jax.tree_util.tree_map(lambda x: jnp.asarray(x, self.dtype), mat)
+
+    def observe(self, theta, arrays: dict | None = None) -> list[dict]:
+        """Observables of every test (model units, see :func:`micromech.observables.derive`).
+
+        Parameters
+        ----------
+        theta : array (P,)
+            Values of :attr:`names` in public units; may be traced.
+        arrays : dict, optional
+            :meth:`arrays` (possibly traced); default this model's own.
+
+        Returns
+        -------
+        list of dict
+            One dict per test (spec order) of arrays (steps + 1,), with ``status``.
+        """
+        arrays = self.arrays() if arrays is None else arrays
+        theta = jnp.asarray(theta, self.dtype)
+        mat = self.material_for([theta[i] for i in range(len(self.names))], arrays["material"])
+        out: list[dict | None] = [None] * len(self.specs)
+        for g, (sigma0, controls, e0) in zip(self.groups, arrays["groups"], strict=True):
+            obs = _run_group(g, mat, sigma0, controls, e0, self.dtype)
+            for b, i in enumerate(g.indices):
+                out[i] = {k: v[b] for k, v in obs.items()}
+        return out
+
+    def n_compiled_groups(self) -> int:
+        """How many distinct simulations (shapes) one evaluation holds."""
+        return len(self.groups)
+
+
+def _run_group(group: _Group, mat: Material, sigma0, controls, e0, dtype) -> dict:
+    cfg = group.cfg
+    kin = cfg.kinematics
+
+    def one(sigma0, controls, e0):
+        y0 = itg.initial_state(sigma0, e0, mat, cfg, dtype=dtype)
+        _, frames = itg.integrate(y0, itg.Controls(*controls), e0, mat, cfg)
+        obs = derive(frames, kin, sigma0, group.drained)
+        obs["status"] = frames.status
+        return obs
+
+    return jax.vmap(one)(sigma0, controls, e0)
+
+
+def public_theta(material: Material, names: Sequence[str]) -> np.ndarray:
+    """Current values of ``names`` (public units) in ``material``."""
+    pub = to_public(material)
+    return np.array([pub[n] for n in names], float)
+
+
+def merge_values(base: Mapping[str, float], names: Sequence[str], theta) -> dict[str, float]:
+    """``base`` with ``names`` replaced by ``theta`` (plain floats)."""
+    out = dict(base)
+    out.update({n: float(v) for n, v in zip(names, np.asarray(theta, float), strict=True)})
+    return out

@@ -1,0 +1,381 @@
+"""The calibration objective: normalised residuals of several tests and quantities at once.
+
+Each compared quantity of each test is a :class:`Series`: data points (axial strain,
+value) and a noise level ``sigma`` in the quantity's unit. The model is read at the
+data's own strains by linear interpolation of its path (``jnp.interp``), so data and
+model steps need not match. The residual of point i is
+
+    r_i = sqrt(w) * (y_model(eps_i) - y_i) / sigma,
+
+with ``w`` the test's weight and ``sigma`` the given noise or, by default, 1 % of the
+series' largest magnitude (so that r = 1 reads "1 % of the peak"). The loss is
+``0.5 * sum rho(r_i^2)`` with ``rho`` the identity (least squares) or a robust function
+(Huber, soft-L1, Cauchy; scale ``c`` in units of r), which grows more slowly for outliers.
+
+The parameters are fitted in unconstrained coordinates ``z`` (:mod:`calibrate.transforms`):
+no value of ``z`` leaves the admissible range. The residuals and their exact Jacobian
+``dr/dz`` come from one compiled program (forward mode, :func:`jax.jacfwd`: cheap for a
+handful of parameters). A simulation that stops early (status != 0) or gives a
+non-finite number makes the whole residual vector NaN, so that the optimiser rejects
+the point instead of fitting a frozen state.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from micromech.observables import CSV_COLUMNS
+
+from .model import BatchedModel
+from .transforms import Transform
+
+__all__ = ["QUANTITIES", "ROBUST", "Evaluation", "Objective", "Series", "robust_rho"]
+
+#: Comparable quantities: public column -> (model key, factor model -> column unit).
+QUANTITIES: dict[str, tuple[str, float]] = {
+    col: (key, factor) for key, (col, factor) in CSV_COLUMNS.items() if col != "eps_axial_pct"
+}
+#: Robust loss functions rho(s), s = r^2 / c^2 (loss per point c^2 rho(r^2 / c^2)).
+ROBUST = ("none", "huber", "soft_l1", "cauchy")
+DEFAULT_NOISE_FRACTION = 0.01
+_COMPILED: dict = {}  # static key -> compiled residuals-and-Jacobian program
+_CACHE_SIZE = 8
+
+
+@dataclass(frozen=True)
+class Series:
+    """One compared quantity of one test.
+
+    Parameters
+    ----------
+    test : int
+        Index of the test in the model's spec list.
+    quantity : str
+        Public column name, e.g. ``'q_kPa'`` (see :data:`QUANTITIES`).
+    strain_pct : array (n,)
+        Axial strain of the data points (%), strictly monotone (decreasing for
+        extension).
+    values : array (n,)
+        Measured values in the column's unit.
+    sigma : float or array (n,), optional
+        Noise standard deviation in the column's unit; default 1 % of ``max|values|``.
+    weight : float
+        Weight of the test (multiplies the squared residuals).
+    """
+
+    test: int
+    quantity: str
+    strain_pct: np.ndarray
+    values: np.ndarray
+    sigma: np.ndarray | float | None = None
+    weight: float = 1.0
+    label: str = ""
+    scale: float = field(init=False)
+
+    def __post_init__(self):
+        where = f"series {self.label or self.test}/{self.quantity}"
+        if self.quantity not in QUANTITIES:
+            raise ValueError(
+                f"{where}: quantity {self.quantity!r} cannot be compared; "
+                f"allowed: {', '.join(QUANTITIES)}"
+            )
+        x = np.asarray(self.strain_pct, float)
+        y = np.asarray(self.values, float)
+        if x.ndim != 1 or x.shape != y.shape or x.size < 1:
+            raise ValueError(
+                f"{where}: strain_pct and values must be 1-D of equal length >= 1; "
+                f"got shapes {x.shape} and {y.shape}"
+            )
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
+            raise ValueError(f"{where}: strains and values must be finite")
+        if x.size > 1:
+            d = np.diff(x)
+            if not (np.all(d > 0) or np.all(d < 0)):
+                raise ValueError(f"{where}: strain_pct must be strictly monotone")
+        scale = float(np.max(np.abs(y)))
+        if self.sigma is None:
+            if scale == 0:
+                raise ValueError(
+                    f"{where}: all values are 0, so the default noise (1 % of the largest "
+                    "magnitude) is 0; give the noise explicitly"
+                )
+            sigma = np.full(x.shape, DEFAULT_NOISE_FRACTION * scale)
+        else:
+            sigma = np.broadcast_to(np.asarray(self.sigma, float), x.shape).copy()
+            if not np.all(np.isfinite(sigma) & (sigma > 0)):
+                raise ValueError(f"{where}: noise must be finite and > 0, got {self.sigma!r}")
+        if not (math.isfinite(self.weight) and self.weight > 0):
+            raise ValueError(f"{where}: weight={self.weight!r} must be finite and > 0")
+        object.__setattr__(self, "strain_pct", x)
+        object.__setattr__(self, "values", y)
+        object.__setattr__(self, "sigma", sigma)
+        object.__setattr__(self, "scale", scale)
+
+    @property
+    def sign(self) -> float:
+        """+1 for increasing data strains (compression), -1 for decreasing (extension)."""
+        x = self.strain_pct
+        return -1.0 if x.size > 1 and x[-1] < x[0] else 1.0
+
+    def __len__(self) -> int:
+        return self.strain_pct.size
+
+
+def robust_rho(s, kind: str):
+    """rho(s) and rho'(s) of a robust loss, s = (r / c)^2 >= 0 (numpy or jax arrays)."""
+    xp = jnp if isinstance(s, jax.Array) else np
+    if kind == "none":
+        return s, xp.ones_like(s)
+    if kind == "huber":
+        big = s > 1.0
+        root = xp.sqrt(xp.where(big, s, 1.0))
+        return xp.where(big, 2.0 * root - 1.0, s), xp.where(big, 1.0 / root, 1.0)
+    if kind == "soft_l1":
+        t = xp.sqrt(1.0 + s)
+        return 2.0 * (t - 1.0), 1.0 / t
+    if kind == "cauchy":
+        return xp.log1p(s), 1.0 / (1.0 + s)
+    raise ValueError(f"robust={kind!r} is not allowed; allowed: {', '.join(ROBUST)}")
+
+
+@dataclass
+class Evaluation:
+    """Residuals, Jacobian and model paths at one point ``z`` (numpy)."""
+
+    z: np.ndarray
+    r: np.ndarray  # (m,) raw normalised residuals
+    J: np.ndarray  # (m, P) dr/dz
+    paths: list[dict]  # per test: model eps_axial_pct and the compared quantities
+    status: np.ndarray  # (T,) final status of each test
+    loss: float  # 0.5 * sum rho(r^2)
+    finite: bool
+
+    def weighted(self, kind: str, scale: float) -> tuple[np.ndarray, np.ndarray]:
+        """IRLS form (r~, J~) whose 0.5 |r~|^2 matches the robust loss to first order."""
+        if kind == "none":
+            return self.r, self.J
+        _, drho = robust_rho((self.r / scale) ** 2, kind)
+        w = np.sqrt(drho)
+        return w * self.r, w[:, None] * self.J
+
+
+class Objective:
+    """Residuals of many series, their Jacobian, and the loss.
+
+    Parameters
+    ----------
+    model : BatchedModel
+        Simulates every test for the fitted parameter values.
+    series : list of Series
+        What is compared.
+    transform : Transform
+        Coordinates of the fitted parameters (same names as ``model.names``).
+    robust : {'none', 'huber', 'soft_l1', 'cauchy'}
+        Loss function.
+    robust_scale : float
+        Residual (in units of r) beyond which a point counts as an outlier.
+    fast_compile : bool
+        Compile with the XLA CPU backend's optimisation level 0: about half the
+        compile time for a somewhat slower evaluation (see docs/calibration.md).
+    """
+
+    def __init__(
+        self,
+        model: BatchedModel,
+        series: list[Series],
+        transform: Transform,
+        *,
+        robust: str = "none",
+        robust_scale: float = 1.0,
+        fast_compile: bool = True,
+    ):
+        if tuple(transform.names) != tuple(model.names):
+            raise ValueError("transform and model must fit the same parameters in order")
+        robust_rho(np.zeros(1), robust)  # validates the name
+        if not (math.isfinite(robust_scale) and robust_scale > 0):
+            raise ValueError(f"robust_scale={robust_scale!r} must be finite and > 0")
+        for s in series:
+            if not 0 <= s.test < len(model.specs):
+                raise ValueError(f"series {s.label!r}: test index {s.test} out of range")
+        self.model = model
+        self.series = list(series)
+        self.transform = transform
+        self.robust = robust
+        self.robust_scale = float(robust_scale)
+        self.fast_compile = fast_compile
+        self.evaluations = 0
+        self.compile_s = 0.0
+        self._compiled = None
+        self._offsets = np.cumsum([0] + [len(s) for s in self.series])
+        self._quantities = tuple(
+            tuple(dict.fromkeys(s.quantity for s in self.series if s.test == t))
+            for t in range(len(model.specs))
+        )
+
+    @property
+    def n_params(self) -> int:
+        return len(self.transform.names)
+
+    @property
+    def n_residuals(self) -> int:
+        return int(self._offsets[-1])
+
+    # ------------------------------------------------------------------ traced
+    def arrays(self) -> dict:
+        """The data and the model's arrays: the arguments of the compiled program."""
+        dt = self.model.dtype
+        series = [
+            (
+                np.asarray(s.sign * s.strain_pct, dt),
+                np.asarray(s.values, dt),
+                np.asarray(math.sqrt(s.weight) / s.sigma, dt),
+            )
+            for s in self.series
+        ]
+        return {"model": self.model.arrays(), "series": series}
+
+    def static_key(self) -> tuple:
+        """What the compiled program depends on besides :meth:`arrays`."""
+        return (
+            self.model.static_key(),
+            self.transform,
+            tuple((s.test, s.quantity, s.sign, len(s)) for s in self.series),
+            self._quantities,
+            self.fast_compile,
+            jax.default_backend(),
+        )
+
+    def residuals(self, z, arrays: dict | None = None):
+        """(r, (r, status, paths)) at ``z`` (jax-traceable; r is NaN if a test failed)."""
+        arrays = self.arrays() if arrays is None else arrays
+        theta = self.transform.to_theta(z)
+        obs = self.model.observe(theta, arrays["model"])
+        parts = []
+        for s, (x_data, y_data, scale) in zip(self.series, arrays["series"], strict=True):
+            o = obs[s.test]
+            key, factor = QUANTITIES[s.quantity]
+            if key not in o:
+                raise ValueError(
+                    f"series {s.label or s.test}: the model does not report {s.quantity!r} "
+                    "for this scene"
+                )
+            x = jax.lax.cummax(s.sign * 100.0 * o["eps_axial"])
+            model_at = jnp.interp(x_data, x, factor * o[key])
+            parts.append(scale * (model_at - y_data))
+        r = jnp.concatenate(parts)
+        status = jnp.stack([o["status"][-1] for o in obs])
+        r = jnp.where(jnp.all(status == 0) & jnp.all(jnp.isfinite(r)), r, jnp.nan)
+        paths = []
+        for t, o in enumerate(obs):
+            p = {"eps_axial_pct": 100.0 * o["eps_axial"]}
+            for q in self._quantities[t]:
+                key, factor = QUANTITIES[q]
+                p[q] = factor * o[key]
+            paths.append(p)
+        return r, (r, status, paths)
+
+    # ------------------------------------------------------------------ numeric
+    def compile(self, z0=None) -> float:
+        """Trace and compile residuals + Jacobian once; return the seconds it took.
+
+        Compiled programs are kept for the life of the process, keyed by
+        :meth:`static_key`: a second objective of the same shapes (other data, other
+        starting values, other fixed parameters) reuses the program.
+        """
+        if self._compiled is not None:
+            return 0.0
+        t0 = time.perf_counter()
+        key = self.static_key()
+        compiled = _COMPILED.get(key)
+        if compiled is None:
+            z0 = jnp.zeros(self.n_params, self.model.dtype) if z0 is None else z0
+            fn = jax.jit(jax.jacfwd(self.residuals, has_aux=True))
+            lowered = fn.lower(jnp.asarray(z0, self.model.dtype), self.arrays())
+            options = None
+            if self.fast_compile and jax.default_backend() == "cpu":
+                options = {"xla_backend_optimization_level": 0}
+            compiled = lowered.compile(compiler_options=options)
+            if len(_COMPILED) >= _CACHE_SIZE:
+                _COMPILED.pop(next(iter(_COMPILED)))
+            _COMPILED[key] = compiled
+        self._compiled = compiled
+        self._arrays = jax.tree_util.tree_map(jnp.asarray, self.arrays())
+        self.compile_s = time.perf_counter() - t0
+        return self.compile_s
+
+    def evaluate(self, z) -> Evaluation:
+        """Residuals, exact Jacobian and paths at ``z`` (compiles on first use)."""
+        z = np.asarray(z, float)
+        if self._compiled is None:
+            self.compile(z)
+        J, (r, status, paths) = self._compiled(jnp.asarray(z, self.model.dtype), self._arrays)
+        self.evaluations += 1
+        r = np.asarray(r, float)
+        J = np.asarray(J, float)
+        finite = bool(np.all(np.isfinite(r)) and np.all(np.isfinite(J)))
+        loss = self.loss(r) if finite else math.nan
+        paths = [{k: np.asarray(v, float) for k, v in p.items()} for p in paths]
+        return Evaluation(z, r, J, paths, np.asarray(status), loss, finite)
+
+    def failure(self, ev: Evaluation) -> str:
+        """Why an evaluation is not finite, in words (empty if it is)."""
+        if ev.finite:
+            return ""
+        from micromech.integrator import STATUS_TEXT
+
+        bad = [(self.model.specs[i].name, int(c)) for i, c in enumerate(ev.status) if c != 0]
+        if not bad:
+            return "non-finite model output"
+        codes = sorted({c for _, c in bad})
+        return (
+            f"simulation stopped early in {', '.join(n for n, _ in bad)} ("
+            + "; ".join(f"status {c}: {STATUS_TEXT.get(c, '?')}" for c in codes)
+            + ")"
+        )
+
+    def loss(self, r) -> float:
+        """0.5 * sum c^2 rho(r^2 / c^2) (0.5 |r|^2 for least squares)."""
+        c2 = self.robust_scale**2
+        rho, _ = robust_rho(np.asarray(r, float) ** 2 / c2, self.robust)
+        return 0.5 * c2 * float(np.sum(rho))
+
+    def split(self, r) -> list[np.ndarray]:
+        """The residual vector cut into one array per series."""
+        r = np.asarray(r)
+        return [r[a:b] for a, b in zip(self._offsets[:-1], self._offsets[1:], strict=True)]
+
+    def check_coverage(self, ev: Evaluation) -> None:
+        """Raise ValueError if a series' strains reach beyond its test's model path."""
+        for s in self.series:
+            x = s.sign * ev.paths[s.test]["eps_axial_pct"]
+            far = float(np.max(s.sign * s.strain_pct))
+            if far > float(np.max(x)) * (1 + 1e-9) + 1e-12:
+                raise ValueError(
+                    f"test {s.label or s.test}: data reach axial strain {s.sign * far:g} % "
+                    f"but the simulation stops at {s.sign * float(np.max(x)):g} %; raise "
+                    "axial_strain_pct or drop the data beyond it"
+                )
+
+    def metrics(self, r) -> list[dict]:
+        """Per series: points, RMS misfit in the data unit and in % of max|data|."""
+        out = []
+        for s, part in zip(self.series, self.split(r), strict=True):
+            diff = part * s.sigma / math.sqrt(s.weight)
+            rms = float(np.sqrt(np.mean(diff**2)))
+            out.append(
+                {
+                    "test": s.test,
+                    "quantity": s.quantity,
+                    "points": len(s),
+                    "rms": rms,
+                    "rms_pct_of_max": 100.0 * rms / s.scale if s.scale > 0 else None,
+                    "bias": float(np.mean(diff)),
+                }
+            )
+        return out

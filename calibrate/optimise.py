@@ -1,0 +1,394 @@
+"""Optimisers for the calibration: Levenberg-Marquardt (default), Adam and L-BFGS.
+
+All three work on the unconstrained coordinates ``z`` of an objective with the method
+``evaluate(z) -> Evaluation`` (residuals ``r``, exact Jacobian ``J = dr/dz``) and share
+the same rules:
+
+* a point whose residuals or Jacobian are not finite (NaN from the model, a failed
+  simulation) is **rejected** and the step is retried smaller; it is never accepted;
+* one progress line per iteration: loss, step length (in ``z``), wall time;
+* the best point seen so far is kept (:class:`Tracker`) and handed to ``on_improve``
+  after every improvement, so an interrupted run still has it;
+* ``multistart`` > 1 runs from the given start and from points spread around it in
+  ``z`` (a factor ``exp(spread)`` for log-mapped parameters) and keeps the best.
+
+Levenberg-Marquardt solves ``(J~^T J~ + mu D) h = -J~^T r~`` with Marquardt's scaling
+``D`` (the running maximum of diag(J~^T J~)) and Nielsen's update of the damping ``mu``;
+``mu -> 0`` is Gauss-Newton. With a robust loss, ``r~, J~`` are the residuals and Jacobian
+weighted by ``sqrt(rho'(r^2))`` (iteratively reweighted least squares). Adam
+(``optax.adam``) and L-BFGS (the ``optax.scale_by_lbfgs`` direction with a backtracking
+Armijo line search in Python, so that NaN points can be rejected) use the gradient
+``J~^T r~``, exact as well. The default was chosen by measurement (docs/calibration.md).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+import optax
+
+__all__ = ["METHODS", "OptimiseOptions", "OptimiseResult", "Tracker", "optimise"]
+
+METHODS = ("lm", "adam", "lbfgs")
+MU_MAX = 1e16  # damping at which LM gives up: no step of any size decreases the loss
+MAX_HALVINGS = 30  # step halvings tried after NaN or no decrease before stopping
+
+
+@dataclass(frozen=True)
+class OptimiseOptions:
+    """Settings of :func:`optimise`.
+
+    Parameters
+    ----------
+    method : {'lm', 'adam', 'lbfgs'}
+    max_iter : int
+        Iterations per start (an iteration is one trial step; LM counts rejected ones).
+    ftol : float
+        Stop when an accepted step lowers the loss by less than ``ftol * loss`` (LM: the
+        predicted decrease too; Adam runs to ``max_iter`` or ``gtol``).
+    xtol : float
+        Stop when the step is shorter than ``xtol * (|z| + xtol)``.
+    gtol : float
+        Stop when ``max |gradient|`` falls below ``gtol``.
+    max_step : float
+        Largest change of any coordinate in one step (a factor ``e**max_step`` on a
+        log-mapped parameter).
+    learning_rate : float
+        Adam's step size in ``z``.
+    multistart : int
+        Number of starts (>= 1).
+    spread : float
+        Half-width of the box in ``z`` from which the extra starts are drawn.
+    seed : int
+        Seed of the extra starts.
+    frozen : tuple of int
+        Coordinates held at their start (LM only; used by profiles).
+    """
+
+    method: str = "lm"
+    max_iter: int = 50
+    ftol: float = 1e-6
+    xtol: float = 1e-10
+    gtol: float = 1e-10
+    max_step: float = 2.0
+    learning_rate: float = 0.05
+    multistart: int = 1
+    spread: float = 0.5
+    seed: int = 0
+    frozen: tuple[int, ...] = ()
+
+    def __post_init__(self):
+        if self.method not in METHODS:
+            raise ValueError(
+                f"optimiser={self.method!r} is not allowed; allowed: {', '.join(METHODS)}"
+            )
+        for name in ("max_iter", "multistart"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+                raise ValueError(f"{name}={v!r} is not allowed; it must be an integer >= 1")
+        for name in ("ftol", "xtol", "gtol", "max_step", "learning_rate", "spread"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"{name}={v!r} is not allowed; it must be a finite number >= 0")
+        if self.max_step <= 0 or self.learning_rate <= 0:
+            raise ValueError("max_step and learning_rate must be > 0")
+        if self.frozen and self.method != "lm":
+            raise ValueError("frozen coordinates are supported by method 'lm' only")
+
+
+@dataclass
+class Tracker:
+    """Keeps the best finite evaluation seen and reports improvements.
+
+    ``on_improve(evaluation, iteration, start)`` is called after each improvement.
+    """
+
+    on_improve: Callable | None = None
+    best: object = None  # Evaluation
+    best_iteration: int = 0
+    best_start: int = 0
+
+    def offer(self, ev, iteration: int, start: int) -> bool:
+        if not ev.finite or (self.best is not None and not ev.loss < self.best.loss):
+            return False
+        self.best, self.best_iteration, self.best_start = ev, iteration, start
+        if self.on_improve is not None:
+            self.on_improve(ev, iteration, start)
+        return True
+
+
+@dataclass
+class OptimiseResult:
+    """Outcome of :func:`optimise` (the best point over all starts)."""
+
+    best: object  # Evaluation at the best point
+    loss: float
+    iterations: int
+    evaluations: int
+    wall_s: float
+    converged: bool
+    message: str
+    method: str
+    starts: list[dict] = field(default_factory=list)
+    history: list[dict] = field(default_factory=list)
+
+
+class _Run:
+    """Book-keeping of one start: counters, progress lines, history."""
+
+    def __init__(self, obj, tracker, progress, start, t0, method):
+        self.obj, self.tracker, self.progress = obj, tracker, progress
+        self.start, self.t0, self.method = start, t0, method
+        self.iterations = 0
+        self.evaluations = 0
+        self.history: list[dict] = []
+
+    def evaluate(self, z):
+        self.evaluations += 1
+        return self.obj.evaluate(z)
+
+    def report(self, loss, step, note=""):
+        self.iterations += 1
+        t = time.perf_counter() - self.t0
+        self.history.append(
+            {
+                "start": self.start,
+                "iteration": self.iterations,
+                "loss": loss,
+                "step": step,
+                "time_s": t,
+                "note": note,
+            }
+        )
+        if self.progress is not None:
+            self.progress(
+                f"{self.method} start {self.start} iter {self.iterations:3d}  "
+                f"loss {loss:.6e}  step {step:.3e}  t {t:7.2f} s  {note}".rstrip()
+            )
+
+
+def _why(obj, ev) -> str:
+    describe = getattr(obj, "failure", None)
+    return (describe(ev) if describe is not None else "") or "NaN"
+
+
+def _weighted(obj, ev):
+    return ev.weighted(getattr(obj, "robust", "none"), getattr(obj, "robust_scale", 1.0))
+
+
+def _clip(h, max_step):
+    big = float(np.max(np.abs(h))) if h.size else 0.0
+    return h * (max_step / big) if big > max_step else h
+
+
+def _lm(run: _Run, ev, o: OptimiseOptions):
+    mu, nu = 1e-3, 2.0
+    D = None
+    for _ in range(o.max_iter):
+        r, J = _weighted(run.obj, ev)
+        if o.frozen:
+            J = J.copy()
+            J[:, list(o.frozen)] = 0.0
+        A = J.T @ J
+        g = J.T @ r
+        if float(np.max(np.abs(g))) <= o.gtol:
+            return ev, True, "converged: gradient below gtol"
+        diag = np.diag(A).copy()
+        diag[list(o.frozen)] = 1.0  # frozen coordinates: h = 0 exactly (g = 0 there)
+        D = diag if D is None else np.maximum(D, diag)
+        Ds = np.maximum(D, 1e-12 * max(float(np.max(D)), 1e-300))
+        h = np.linalg.lstsq(A + mu * np.diag(Ds), -g, rcond=None)[0]
+        h = _clip(h, o.max_step)
+        step = float(np.linalg.norm(h))
+        if step <= o.xtol * (float(np.linalg.norm(ev.z)) + o.xtol):
+            return ev, True, "converged: step below xtol"
+        new = run.evaluate(ev.z + h)
+        if not new.finite:
+            mu, nu = mu * nu, nu * 2.0
+            run.report(ev.loss, step, f"rejected ({_why(run.obj, new)}), damping raised")
+        else:
+            pred = -(g @ h + 0.5 * h @ A @ h)
+            actual = ev.loss - new.loss
+            gain = actual / pred if pred > 0 else -1.0
+            if gain > 1e-4:
+                ev = new
+                run.tracker.offer(ev, run.iterations + 1, run.start)
+                mu *= max(1.0 / 3.0, 1.0 - (2.0 * gain - 1.0) ** 3)
+                nu = 2.0
+                run.report(ev.loss, step, f"mu {mu:.2e}")
+                small = o.ftol * max(new.loss, 1e-300)
+                # a tiny step under heavy damping (e.g. boxed in by failed simulations)
+                # is no sign of convergence: only a near Gauss-Newton step counts
+                if actual <= small and pred <= small and mu <= 1.0:
+                    return ev, True, "converged: loss change below ftol"
+                continue
+            mu, nu = mu * nu, nu * 2.0
+            run.report(ev.loss, step, "rejected: no decrease, damping raised")
+        if mu > MU_MAX:
+            return ev, True, "converged: no step decreases the loss (damping at its limit)"
+    return ev, False, f"stopped: max_iter={o.max_iter} reached"
+
+
+def _search(run: _Run, ev, direction, g, o: OptimiseOptions, *, armijo=True):
+    """Backtracking from a full step; NaN points and (with armijo) no decrease are halved.
+
+    Returns (evaluation or None, step length, step fraction, note)."""
+    direction = _clip(direction, o.max_step)
+    slope = float(g @ direction)
+    t = 1.0
+    nans = 0
+    for _ in range(MAX_HALVINGS):
+        new = run.evaluate(ev.z + t * direction)
+        nans += not new.finite
+        if new.finite and (not armijo or new.loss <= ev.loss + 1e-4 * t * slope):
+            note = f"rejected {nans} NaN point(s), " if nans else ""
+            note += f"step fraction {t:g}" if t != 1.0 else ""
+            return new, t * float(np.linalg.norm(direction)), t, note.rstrip(", ")
+        t *= 0.5
+    return None, 0.0, 0.0, f"rejected {nans} NaN point(s)"
+
+
+def _adam(run: _Run, ev, o: OptimiseOptions):
+    tx = optax.adam(o.learning_rate)
+    state = tx.init(ev.z)
+    for _ in range(o.max_iter):
+        r, J = _weighted(run.obj, ev)
+        g = J.T @ r
+        if float(np.max(np.abs(g))) <= o.gtol:
+            return ev, True, "converged: gradient below gtol"
+        updates, state = tx.update(g, state, ev.z)
+        new, step, _, note = _search(run, ev, np.asarray(updates, float), g, o, armijo=False)
+        if new is None:
+            return ev, False, "stopped: every step gave NaN"
+        ev = new
+        run.tracker.offer(ev, run.iterations + 1, run.start)
+        run.report(ev.loss, step, note)
+    return ev, False, f"stopped: max_iter={o.max_iter} reached"
+
+
+def _lbfgs(run: _Run, ev, o: OptimiseOptions):
+    tx = optax.scale_by_lbfgs()
+    state = tx.init(ev.z)
+    for _ in range(o.max_iter):
+        r, J = _weighted(run.obj, ev)
+        g = J.T @ r
+        if float(np.max(np.abs(g))) <= o.gtol:
+            return ev, True, "converged: gradient below gtol"
+        precond, state = tx.update(g, state, ev.z)
+        direction = -np.asarray(precond, float)
+        if not np.all(np.isfinite(direction)) or g @ direction >= 0:
+            direction = -g / max(float(np.linalg.norm(g)), 1e-300)
+        new, step, _, note = _search(run, ev, direction, g, o)
+        if new is None:
+            return ev, True, "converged: the line search finds no decrease"
+        change = ev.loss - new.loss
+        ev = new
+        run.tracker.offer(ev, run.iterations + 1, run.start)
+        run.report(ev.loss, step, note)
+        if change <= o.ftol * max(ev.loss, 1e-300):
+            return ev, True, "converged: loss change below ftol"
+    return ev, False, f"stopped: max_iter={o.max_iter} reached"
+
+
+_METHOD = {"lm": _lm, "adam": _adam, "lbfgs": _lbfgs}
+
+
+def start_points(z0, o: OptimiseOptions) -> list[np.ndarray]:
+    """The given start and ``multistart - 1`` points drawn around it (Latin hypercube)."""
+    z0 = np.asarray(z0, float)
+    pts = [z0]
+    n = o.multistart - 1
+    if n:
+        rng = np.random.default_rng(o.seed)
+        u = (np.stack([rng.permutation(n) for _ in z0], axis=1) + rng.random((n, z0.size))) / n
+        pts += [z0 + o.spread * (2.0 * row - 1.0) for row in u]
+    return pts
+
+
+def optimise(
+    objective,
+    z0,
+    options: OptimiseOptions | None = None,
+    *,
+    progress: Callable[[str], None] | None = print,
+    tracker: Tracker | None = None,
+) -> OptimiseResult:
+    """Minimise ``objective``'s loss from ``z0`` (and extra starts).
+
+    Parameters
+    ----------
+    objective : object
+        Has ``evaluate(z) -> Evaluation`` (see :class:`calibrate.objective.Evaluation`)
+        and optionally ``robust`` and ``robust_scale``.
+    z0 : array (P,)
+        Starting coordinates.
+    options : OptimiseOptions, optional
+    progress : callable, optional
+        Receives one line per iteration; None for silence. An exception it raises
+        (e.g. KeyboardInterrupt) stops the run; the tracker still holds the best point.
+    tracker : Tracker, optional
+        Receives every improvement (pass one with ``on_improve`` to checkpoint).
+
+    Returns
+    -------
+    OptimiseResult
+
+    Raises
+    ------
+    ValueError
+        If no start point gives a finite evaluation.
+    """
+    o = options or OptimiseOptions()
+    tracker = tracker or Tracker()
+    t0 = time.perf_counter()
+    total_it = total_ev = 0
+    starts, history = [], []
+    outcome = {}
+    for k, z in enumerate(start_points(z0, o)):
+        run = _Run(objective, tracker, progress, k, t0, o.method)
+        ev = run.evaluate(z)
+        if not ev.finite:
+            starts.append({"start": k, "loss": None, "message": "start gives NaN: skipped"})
+            if progress is not None:
+                progress(f"{o.method} start {k}: the starting point gives NaN; skipped")
+            total_ev += run.evaluations
+            continue
+        tracker.offer(ev, 0, k)
+        end, converged, message = _METHOD[o.method](run, ev, o)
+        total_it += run.iterations
+        total_ev += run.evaluations
+        history += run.history
+        starts.append(
+            {
+                "start": k,
+                "loss": end.loss,
+                "iterations": run.iterations,
+                "converged": converged,
+                "message": message,
+                "z0": [float(v) for v in z],
+                "z": [float(v) for v in end.z],
+            }
+        )
+        outcome[k] = (converged, message)
+    if tracker.best is None:
+        raise ValueError(
+            "no starting point gives a finite model evaluation (NaN or a failed simulation); "
+            "change the starting values"
+        )
+    converged, message = outcome.get(tracker.best_start, (False, "best point from a start"))
+    return OptimiseResult(
+        tracker.best,
+        tracker.best.loss,
+        total_it,
+        total_ev,
+        time.perf_counter() - t0,
+        converged,
+        message,
+        o.method,
+        starts,
+        history,
+    )

@@ -1,0 +1,173 @@
+"""Figures of a calibration and of a sensitivity study (matplotlib, no pyplot state).
+
+Every function takes plain arrays or result dicts and returns a
+:class:`matplotlib.figure.Figure` (draw it in a notebook, or ``fig.savefig(path)``);
+:func:`save_calibration_plots` writes the standard set for ``--plots DIR``.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+from matplotlib.figure import Figure
+
+__all__ = [
+    "plot_correlation",
+    "plot_fit",
+    "plot_path_sensitivity",
+    "plot_sensitivity_map",
+    "plot_singular_values",
+    "save_calibration_plots",
+]
+
+LABELS = {
+    "q_kPa": "q (kPa)",
+    "eps_vol_pct": "volumetric strain (%, contraction > 0)",
+    "G_MPa": "bender G (MPa)",
+    "p_kPa": "p' (kPa)",
+    "u_kPa": "u (kPa)",
+    "void_ratio": "void ratio e",
+    "stress_ratio": "q / p'",
+    "bond_ratio": "bond ratio",
+}
+
+
+def _label(q: str) -> str:
+    return LABELS.get(q, q)
+
+
+def plot_fit(tests: list[dict], quantities: list[str], *, title: str = "") -> Figure:
+    """Data (points) and model (lines) of several tests, one panel per quantity.
+
+    Parameters
+    ----------
+    tests : list of dict
+        Each ``{"name": str, "data": {col: array, "eps_axial_pct": array},
+        "model": {col: array, "eps_axial_pct": array}}``.
+    quantities : list of str
+        Columns to draw.
+    """
+    n = len(quantities)
+    fig = Figure(figsize=(4.2 * n, 3.4), layout="constrained")
+    axes = fig.subplots(1, n, squeeze=False)[0]
+    colours = [f"C{i % 10}" for i in range(len(tests))]
+    for ax, q in zip(axes, quantities, strict=True):
+        for t, c in zip(tests, colours, strict=True):
+            d, m = t.get("data", {}), t.get("model", {})
+            if q in d:
+                ax.plot(d["eps_axial_pct"], d[q], ".", ms=2.5, color=c, alpha=0.6)
+            if q in m:
+                ax.plot(m["eps_axial_pct"], m[q], "-", lw=1.4, color=c, label=t["name"])
+        ax.set_xlabel("axial strain (%)")
+        ax.set_ylabel(_label(q))
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7, frameon=False)
+    if title:
+        fig.suptitle(title)
+    return fig
+
+
+def plot_correlation(correlation: dict) -> Figure:
+    """The correlation matrix of a result (``{"names": [...], "matrix": [[...]]}``)."""
+    names = correlation["names"]
+    m = np.array(
+        [[np.nan if v is None else v for v in row] for row in correlation["matrix"]], float
+    )
+    fig = Figure(figsize=(1.0 + 0.8 * len(names), 0.6 + 0.7 * len(names)), layout="constrained")
+    ax = fig.subplots()
+    im = ax.imshow(m, vmin=-1, vmax=1, cmap="RdBu_r")
+    ax.set_xticks(range(len(names)), names, rotation=45, ha="right")
+    ax.set_yticks(range(len(names)), names)
+    for i in range(len(names)):
+        for j in range(len(names)):
+            text = "n/a" if not np.isfinite(m[i, j]) else f"{m[i, j]:.2f}"
+            ax.text(j, i, text, ha="center", va="center", fontsize=7)
+    fig.colorbar(im, ax=ax, shrink=0.8, label="correlation")
+    return fig
+
+
+def plot_singular_values(identifiability: dict, *, weak: float | None = None) -> Figure:
+    """Standard deviation along each singular direction (log scale), weak ones marked."""
+    dirs = identifiability["directions"]
+    std = np.array([np.inf if d["std"] is None else d["std"] for d in dirs], float)
+    fig = Figure(figsize=(5.5, 3.2), layout="constrained")
+    ax = fig.subplots()
+    shown = np.where(np.isfinite(std), std, np.nanmax(np.where(np.isfinite(std), std, 1)) * 10)
+    ax.bar(range(len(std)), shown, color=["C3" if "words" in d else "C0" for d in dirs])
+    ax.set_yscale("log")
+    ax.set_xticks(range(len(std)), [f"v{k + 1}" for k in range(len(std))])
+    ax.set_ylabel("std along direction (z units)")
+    thr = identifiability.get("thresholds", {})
+    for key, style in (("weak", "--"), ("unidentifiable", ":")):
+        if key in thr:
+            ax.axhline(thr[key], color="k", ls=style, lw=0.8, label=f"{key} ({thr[key]:g})")
+    ax.legend(fontsize=7, frameon=False)
+    ax.set_title("poorly constrained directions in red", fontsize=9)
+    return fig
+
+
+def plot_sensitivity_map(
+    matrix, tests: list[str], params: list[str], *, title: str = "normalised sensitivity"
+) -> Figure:
+    """Test x parameter map of sensitivities (see :func:`calibrate.sensitivity.sensitivity_map`)."""
+    m = np.asarray(matrix, float)
+    fig = Figure(figsize=(1.5 + 0.9 * len(params), 0.8 + 0.45 * len(tests)), layout="constrained")
+    ax = fig.subplots()
+    im = ax.imshow(np.log10(np.maximum(m, 1e-6)), cmap="viridis", aspect="auto")
+    ax.set_xticks(range(len(params)), params, rotation=45, ha="right")
+    ax.set_yticks(range(len(tests)), tests)
+    for i in range(m.shape[0]):
+        for j in range(m.shape[1]):
+            ax.text(j, i, f"{m[i, j]:.2g}", ha="center", va="center", fontsize=7, color="w")
+    fig.colorbar(im, ax=ax, label="log10 sensitivity")
+    ax.set_title(title, fontsize=9)
+    return fig
+
+
+def plot_path_sensitivity(strain_pct, sens: dict, params: list[str], *, title: str = "") -> Figure:
+    """d(quantity)/d log(parameter) along the path, one panel per quantity."""
+    quantities = list(sens)
+    fig = Figure(figsize=(4.2 * len(quantities), 3.3), layout="constrained")
+    axes = fig.subplots(1, len(quantities), squeeze=False)[0]
+    for ax, q in zip(axes, quantities, strict=True):
+        s = np.asarray(sens[q])
+        for j, p in enumerate(params):
+            ax.plot(strain_pct, s[:, j], label=p)
+        ax.set_xscale("symlog", linthresh=0.01)
+        ax.set_xlabel("axial strain (%)")
+        ax.set_ylabel(f"d {_label(q)} / d log(param)")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7, frameon=False)
+    if title:
+        fig.suptitle(title)
+    return fig
+
+
+def save_calibration_plots(problem, ev, doc: dict, directory: str | os.PathLike) -> list[Path]:
+    """Write fit (all tests), correlation and singular-value figures to ``directory``."""
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    cfg = problem.config
+    tests = []
+    quantities: list[str] = []
+    for i, t in enumerate(cfg.tests):
+        quantities += [c for c in t.columns if c not in quantities]
+        data = {"eps_axial_pct": t.data.strain, **{c: t.data.columns[c] for c in t.columns}}
+        tests.append({"name": t.name, "data": data, "model": ev.paths[i]})
+    files = []
+    fig = plot_fit(tests, quantities, title=f"loss {doc['loss']:.4g}")
+    files.append(directory / "fit.png")
+    fig.savefig(files[-1], dpi=120)
+    for name, t in zip([t.name for t in cfg.tests], tests, strict=True):
+        fig = plot_fit([t], quantities, title=name)
+        files.append(directory / f"fit_{name}.png")
+        fig.savefig(files[-1], dpi=110)
+    fig = plot_correlation(doc["correlation"])
+    files.append(directory / "correlation.png")
+    fig.savefig(files[-1], dpi=120)
+    fig = plot_singular_values(doc["identifiability"])
+    files.append(directory / "singular_values.png")
+    fig.savefig(files[-1], dpi=120)
+    return files

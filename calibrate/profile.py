@@ -1,0 +1,177 @@
+"""Profiles of unidentifiable parameters: what the linearised errors cannot see.
+
+At the optimum, an unidentifiable parameter often sits where its effect has vanished
+(a damage onset far below the first reading, say): the Jacobian says "anything goes"
+for it, and the standard errors of the others, computed with it held fixed, are then
+conditional and can be far too small, because the others shift when it moves to a
+region where it matters again (the twin experiment has two nearly equal minima, with
+``delta_b_mm`` about 1e-6 and 1e-4 mm). The profile fixes the parameter's coordinate
+at ``z_u +- k * step`` (a factor ``e**step`` per point for log-mapped parameters),
+refits the others from the neighbouring point (Levenberg-Marquardt, coordinate frozen)
+and records the loss. Points with ``(loss - best) / s^2 <= threshold`` (1.92: the 95 %
+likelihood-ratio limit for one parameter) are compatible with the data:
+
+* the parameter's range over them is reported as its profile bounds (None on a side
+  where every scanned point is compatible: no bound within the scan);
+* the other parameters' spread over them widens their standard errors
+  (``std_z^2 = conditional^2 + (range_z / 2)^2``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+
+from .optimise import OptimiseOptions, Tracker, optimise
+
+__all__ = ["THRESHOLD", "describe", "profile", "widen"]
+
+THRESHOLD = 1.92  # half the 95 % chi-square quantile with one degree of freedom
+
+
+def profile(
+    objective,
+    best,
+    index: int,
+    s2: float,
+    *,
+    step: float = 1.0,
+    max_steps: int = 5,
+    max_iter: int = 8,
+    threshold: float = THRESHOLD,
+    stop: float = 50.0,
+    tracker: Tracker | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> dict:
+    """Profile coordinate ``index`` around the evaluation ``best``.
+
+    Returns
+    -------
+    dict
+        ``name``, ``points`` (list of {value (public), z (all coordinates), loss,
+        dloss (in units of s^2), compatible}), ``lower``/``upper`` (public bound or None
+        for "none within the scan"), ``scanned`` ([lowest, highest] value tried).
+    """
+    tr = objective.transform
+    name = tr.names[index]
+    s2 = s2 if s2 and math.isfinite(s2) and s2 > 0 else 1.0
+
+    def point(ev):
+        dl = (ev.loss - best.loss) / s2
+        return {
+            "value": float(np.asarray(tr.to_theta(ev.z))[index]),
+            "z": ev.z.tolist(),
+            "loss": ev.loss,
+            "dloss": dl,
+            "compatible": bool(dl <= threshold),
+        }
+
+    points = [point(best)]
+    bounds = {}
+    opts = OptimiseOptions("lm", max_iter, frozen=(index,), ftol=1e-6)
+    for side in (1, -1):
+        ev = best
+        bound = None
+        for k in range(1, max_steps + 1):
+            value_z = best.z[index] + side * k * step
+            # two warm starts: the neighbouring profile point and the optimum (the
+            # landscape can hold separate basins; the better refit is kept)
+            fits = []
+            for origin in (ev, best) if ev is not best else (best,):
+                z = origin.z.copy()
+                z[index] = value_z
+                try:
+                    fits.append(optimise(objective, z, opts, progress=None).best)
+                except ValueError:  # the model cannot be simulated there
+                    pass
+            if not fits:
+                bound = float(np.asarray(tr.to_theta(z))[index])
+                break
+            ev = min(fits, key=lambda e: e.loss)
+            if tracker is not None:  # a profile may find a lower minimum: keep it
+                tracker.offer(ev, tracker.best_iteration, tracker.best_start)
+            p = point(ev)
+            points.append(p)
+            if progress is not None:
+                progress(
+                    f"profile {name} = {p['value']:.4g}: loss {p['loss']:.6e} "
+                    f"(+{p['dloss']:.3g} s^2){'' if p['compatible'] else ', excluded'}"
+                )
+            if not p["compatible"]:
+                bound = p["value"]
+                if p["dloss"] > stop:
+                    break
+        bounds[side] = bound
+    points.sort(key=lambda p: p["value"])
+    ok = [p for p in points if p["compatible"]]
+    lower = upper = None
+    if ok:
+        lo_ok, hi_ok = ok[0]["value"], ok[-1]["value"]
+        below = [p["value"] for p in points if p["value"] < lo_ok]
+        above = [p["value"] for p in points if p["value"] > hi_ok]
+        lower = max(below) if below else (bounds[-1] if bounds[-1] is not None else None)
+        upper = min(above) if above else (bounds[1] if bounds[1] is not None else None)
+    return {
+        "name": name,
+        "points": points,
+        "lower": lower,
+        "upper": upper,
+        "scanned": [points[0]["value"], points[-1]["value"]],
+        "threshold": threshold,
+    }
+
+
+def widen(
+    unc: dict, profiles: list[dict], transform, z, *, weak: float, unidentifiable: float
+) -> dict:
+    """Fold the spread of profile-compatible points into the standard errors of ``unc``."""
+    if not profiles:
+        return unc
+    names = list(transform.names)
+    dtheta = transform.dtheta_dz(z)
+    unc = {
+        **unc,
+        "std_conditional": dict(unc["std"]),
+        "std": dict(unc["std"]),
+        "std_z": dict(unc["std_z"]),
+        "status": dict(unc["status"]),
+        "interval": dict(unc["interval"]),
+    }
+    ok = [np.asarray(p["z"]) for prof in profiles for p in prof["points"] if p["compatible"]]
+    profiled = {prof["name"] for prof in profiles}
+    span = np.ptp(np.stack(ok), axis=0) if ok else np.zeros(len(names))
+    for i, n in enumerate(names):
+        if n in profiled or unc["std_z"][n] is None:
+            continue
+        sz = math.hypot(unc["std_z"][n], 0.5 * span[i])
+        unc["std_z"][n] = sz
+        if sz >= unidentifiable:
+            unc["status"][n], unc["std"][n] = "unidentifiable", None
+        else:
+            unc["status"][n] = "weak" if sz >= weak else "identified"
+            unc["std"][n] = float(abs(dtheta[i]) * sz)
+        vals = [float(np.asarray(transform.to_theta(zz))[i]) for zz in ok]
+        lo, hi = unc["interval"][n]
+        unc["interval"][n] = [
+            min([lo] + vals) if lo is not None else None,
+            max([hi] + vals) if hi is not None else None,
+        ]
+    for prof in profiles:
+        unc["interval"][prof["name"]] = [prof["lower"], prof["upper"]]
+    return unc
+
+
+def describe(prof: dict) -> str:
+    """A profile in words."""
+    n = prof["name"]
+    lo, hi = prof["lower"], prof["upper"]
+    a, b = prof["scanned"]
+    if lo is None and hi is None:
+        return f"{n}: every value scanned from {a:.3g} to {b:.3g} fits the data as well"
+    if lo is None:
+        return f"{n} < {hi:.3g} (profile, 95 %); no lower bound down to {a:.3g}"
+    if hi is None:
+        return f"{n} > {lo:.3g} (profile, 95 %); no upper bound up to {b:.3g}"
+    return f"{lo:.3g} < {n} < {hi:.3g} (profile, 95 %)"

@@ -1,0 +1,182 @@
+"""The calibration result: one JSON document, written whole or not at all.
+
+:func:`build_result` assembles it from an evaluation (the best point) and the
+uncertainty analysis; :func:`write_json` writes it atomically (temporary file in the
+target directory, then ``os.replace``), so a reader sees the previous complete file or
+the new complete file, never a part. The same document is the checkpoint written after
+each improving iteration (``converged`` false, ``message`` saying so).
+
+Keys: ``params`` (every model parameter under its public name: what
+``micromech simulate --params result.json`` reads), ``fitted``, ``std`` (None where
+unidentifiable), ``std_z``, ``interval``, ``status``, ``correlation``, ``identifiability``,
+``loss``, ``iterations``, ``evaluations``, ``wall_s``, ``compile_s``, ``converged``,
+``message``, ``tests`` (settings and fit metrics per test), ``settings``, ``start``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from micromech.params import to_public
+
+from .profile import describe, widen
+from .uncertainty import analyse
+
+__all__ = ["FORMAT", "build_result", "read_json", "write_json"]
+
+FORMAT = "micromech-calibration/1"
+
+
+def _clean(x):
+    """JSON-safe copy: numpy scalars to floats, non-finite numbers to None."""
+    if isinstance(x, dict):
+        return {str(k): _clean(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_clean(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _clean(x.tolist())
+    if isinstance(x, (bool, np.bool_)):
+        return bool(x)
+    if isinstance(x, (int, np.integer)):
+        return int(x)
+    if isinstance(x, (float, np.floating)):
+        x = float(x)
+        return x if math.isfinite(x) else None
+    return x
+
+
+def write_json(path: str | os.PathLike, doc: dict) -> None:
+    """Write ``doc`` as JSON atomically (temporary file + ``os.replace``)."""
+    path = Path(path)
+    text = json.dumps(_clean(doc), indent=2, allow_nan=False) + "\n"
+    directory = path.resolve().parent
+    directory.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+
+
+def read_json(path: str | os.PathLike) -> dict:
+    """Read a result (or checkpoint) file."""
+    return json.loads(Path(path).read_text(encoding="utf-8"))
+
+
+def metrics_by_test(objective, r, names: list[str]) -> list[dict]:
+    """RMS misfit per test and quantity (data unit and % of the largest data value)."""
+    per = [{"name": n, "rms": {}, "rms_pct_of_max": {}, "bias": {}, "points": {}} for n in names]
+    for m in objective.metrics(r):
+        t = per[m["test"]]
+        q = m["quantity"]
+        t["rms"][q] = m["rms"]
+        t["rms_pct_of_max"][q] = m["rms_pct_of_max"]
+        t["bias"][q] = m["bias"]
+        t["points"][q] = m["points"]
+    return per
+
+
+def build_result(
+    objective,
+    ev,
+    *,
+    converged: bool,
+    message: str,
+    iterations: int,
+    evaluations: int,
+    wall_s: float,
+    extra: dict | None = None,
+    weak: float = 0.1,
+    unidentifiable: float = 1.0,
+    profiles: list[dict] | None = None,
+) -> dict:
+    """The result document at evaluation ``ev`` (see the module docstring)."""
+    tr = objective.transform
+    model = objective.model
+    theta = np.asarray(tr.to_theta(ev.z), float)
+    mat = model.material_for(theta)
+    params = to_public(mat)
+    r, J = ev.weighted(objective.robust, objective.robust_scale)
+    unc = analyse(J, r, tr, ev.z, weak=weak, unidentifiable=unidentifiable)
+    if profiles:
+        unc = widen(unc, profiles, tr, ev.z, weak=weak, unidentifiable=unidentifiable)
+        words = [describe(p) for p in profiles]
+        unc["identifiability"] = {**unc["identifiability"], "profiles": words}
+        unc["identifiability"]["summary"] += (
+            "; profiles of the unidentifiable parameter(s) widen the others' errors: "
+            + "; ".join(words)
+        )
+    doc = {
+        "format": FORMAT,
+        "params": params,
+        "fitted": list(tr.names),
+        "values": {n: float(v) for n, v in zip(tr.names, theta, strict=True)},
+        "std": unc["std"],
+        "std_z": unc["std_z"],
+        "std_conditional": unc.get("std_conditional", unc["std"]),
+        "interval": unc["interval"],
+        "status": unc["status"],
+        "correlation": unc["correlation"],
+        "identifiability": unc["identifiability"],
+        "residual_variance": unc["residual_variance"],
+        "dof": unc["dof"],
+        "loss": ev.loss,
+        "rms_residual": float(np.sqrt(np.mean(ev.r**2))),
+        "residuals": int(ev.r.size),
+        "iterations": int(iterations),
+        "evaluations": int(evaluations),
+        "wall_s": float(wall_s),
+        "compile_s": float(objective.compile_s),
+        "converged": bool(converged),
+        "message": message,
+        "robust": objective.robust,
+        "tests": metrics_by_test(objective, ev.r, [s.name for s in model.specs]),
+    }
+    if profiles:
+        doc["profiles"] = [
+            {
+                "name": p["name"],
+                "lower": p["lower"],
+                "upper": p["upper"],
+                "scanned": p["scanned"],
+                "threshold": p["threshold"],
+                "points": [
+                    {
+                        "value": q["value"],
+                        "loss": q["loss"],
+                        "dloss": q["dloss"],
+                        "compatible": q["compatible"],
+                        "values": {
+                            n: float(v)
+                            for n, v in zip(
+                                tr.names, np.asarray(tr.to_theta(np.asarray(q["z"]))), strict=True
+                            )
+                        },
+                    }
+                    for q in p["points"]
+                ],
+            }
+            for p in profiles
+        ]
+    if extra:
+        for k, v in extra.items():
+            if k == "tests":
+                for t, more in zip(doc["tests"], v, strict=True):
+                    t.update(more)
+            else:
+                doc[k] = v
+    return _clean(doc)

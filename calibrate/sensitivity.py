@@ -1,0 +1,185 @@
+"""Local sensitivities of the model's outputs to its parameters, and batched evaluation.
+
+* :func:`path_sensitivity`: ``d y / d log(theta)`` along the load path of one test for
+  every output ``y`` and parameter ``theta`` (forward mode, :func:`jax.jacfwd`); the
+  value is the change of ``y`` for a 1 % change of ``theta``, times 100.
+* :func:`sensitivity_map`: a test x parameter map, the root mean square over the path of
+  ``(d y / d log theta) / max |y|``: how strongly each test can see each parameter.
+* :func:`evaluate_batch`: many parameter sets through one compiled simulation
+  (:func:`jax.vmap`), e.g. Monte-Carlo bands or a parameter scan.
+
+All functions switch 64-bit floats on for their own computation
+(``jax.enable_x64``) and return numpy arrays.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from micromech.params import Material, to_public
+
+from .model import BatchedModel, TestSpec
+from .objective import QUANTITIES
+
+__all__ = ["evaluate_batch", "path_sensitivity", "sensitivity_map"]
+
+DEFAULT_QUANTITIES = ("q_kPa", "eps_vol_pct", "G_MPa")
+
+
+def _outputs(obs: dict, quantities: Sequence[str]) -> dict:
+    out = {"eps_axial_pct": 100.0 * obs["eps_axial"], "status": obs["status"]}
+    for q in quantities:
+        key, factor = QUANTITIES[q]
+        out[q] = factor * obs[key]
+    return out
+
+
+def _log_jacobian(specs, material, names, quantities, rule, scheme):
+    model = BatchedModel(
+        specs, material, names, rule=rule, scheme=scheme, bender="G_MPa" in quantities
+    )
+    theta0 = np.array([to_public(material)[n] for n in names], float)
+
+    def f(logt):
+        outs = [_outputs(o, quantities) for o in model.observe(jnp.exp(logt))]
+        ys = [{q: o[q] for q in quantities} for o in outs]
+        return ys, outs
+
+    J, outs = jax.jit(jax.jacfwd(f, has_aux=True))(jnp.log(jnp.asarray(theta0)))
+    return jax.tree_util.tree_map(np.asarray, J), jax.tree_util.tree_map(np.asarray, outs)
+
+
+def path_sensitivity(
+    scene,
+    material: Material,
+    e0: float,
+    names: Sequence[str],
+    quantities: Sequence[str] = DEFAULT_QUANTITIES,
+    *,
+    rule=None,
+    scheme: str = "heun",
+) -> dict:
+    """Sensitivities ``d y / d log(theta)`` along one test's path.
+
+    Parameters
+    ----------
+    scene : micromech.scenes.Scene
+    material : Material
+        Parameter values at which to differentiate (all > 0 for the names given).
+    e0 : float
+        Initial void ratio.
+    names : sequence of str
+        Public parameter names.
+    quantities : sequence of str
+        Output columns (see :data:`calibrate.objective.QUANTITIES`).
+
+    Returns
+    -------
+    dict
+        ``eps_axial_pct`` (N+1,), ``values`` {q: (N+1,)}, ``sensitivity``
+        {q: (N+1, P)} in the unit of q per unit log(theta), ``names``, ``status``.
+    """
+    with jax.enable_x64(True):
+        J, outs = _log_jacobian(
+            [TestSpec("test", scene, e0)], material, list(names), list(quantities), rule, scheme
+        )
+    o = outs[0]
+    return {
+        "eps_axial_pct": o["eps_axial_pct"],
+        "values": {q: o[q] for q in quantities},
+        "sensitivity": {q: J[0][q] for q in quantities},
+        "names": list(names),
+        "status": int(o["status"][-1]),
+    }
+
+
+def sensitivity_map(
+    specs: Sequence[TestSpec],
+    material: Material,
+    names: Sequence[str],
+    quantities: Sequence[str] = DEFAULT_QUANTITIES,
+    *,
+    rule=None,
+    scheme: str = "heun",
+) -> dict:
+    """Test x parameter map of normalised sensitivities.
+
+    ``S[t, q, j] = sqrt(mean_path((d y_q / d log theta_j)^2)) / max_path |y_q|`` for
+    test t; ``map[t, j]`` is the root mean square over the quantities. Tests with the
+    same shape share one compiled, vectorised simulation.
+
+    Returns
+    -------
+    dict
+        ``map`` (T, P), ``by_quantity`` (T, Q, P), ``tests``, ``names``, ``quantities``,
+        ``paths`` (per test: strain and values), ``status`` (T,).
+    """
+    names, quantities = list(names), list(quantities)
+    with jax.enable_x64(True):
+        J, outs = _log_jacobian(list(specs), material, names, quantities, rule, scheme)
+    by_q = np.zeros((len(specs), len(quantities), len(names)))
+    for t in range(len(specs)):
+        for k, q in enumerate(quantities):
+            scale = float(np.max(np.abs(outs[t][q]))) or 1.0
+            by_q[t, k] = np.sqrt(np.mean(J[t][q] ** 2, axis=0)) / scale
+    return {
+        "map": np.sqrt(np.mean(by_q**2, axis=1)),
+        "by_quantity": by_q,
+        "tests": [s.name for s in specs],
+        "names": names,
+        "quantities": quantities,
+        "paths": outs,
+        "status": np.array([int(o["status"][-1]) for o in outs]),
+    }
+
+
+def evaluate_batch(
+    scene,
+    material: Material,
+    e0: float,
+    names: Sequence[str],
+    values,
+    quantities: Sequence[str] = DEFAULT_QUANTITIES,
+    *,
+    rule=None,
+    scheme: str = "heun",
+) -> dict:
+    """Run one test for S parameter sets at once (``vmap`` over sets, one compile).
+
+    Parameters
+    ----------
+    values : array (S, P)
+        Values of ``names`` (public units), one row per set.
+
+    Returns
+    -------
+    dict
+        ``eps_axial_pct`` and each quantity as (S, N+1) arrays, ``status`` (S,).
+    """
+    names, quantities = list(names), list(quantities)
+    values = np.asarray(values, float)
+    if values.ndim != 2 or values.shape[1] != len(names):
+        raise ValueError(
+            f"values must have shape (sets, {len(names)}) for names {names}; got {values.shape}"
+        )
+    with jax.enable_x64(True):
+        model = BatchedModel(
+            [TestSpec("test", scene, e0)],
+            material,
+            names,
+            rule=rule,
+            scheme=scheme,
+            bender="G_MPa" in quantities,
+        )
+
+        def one(theta):
+            return _outputs(model.observe(theta)[0], quantities)
+
+        out = jax.jit(jax.vmap(one))(jnp.asarray(values))
+        out = {k: np.asarray(v) for k, v in out.items()}
+    out["status"] = out["status"][:, -1]
+    return out

@@ -1,0 +1,214 @@
+"""Standard errors, correlations and identifiability from the Jacobian at the optimum.
+
+Gauss-Newton approximation: near the optimum the covariance of the fitted coordinates
+``z`` is ``C = s^2 (J^T J)^-1`` with ``s^2 = |r|^2 / (m - P)`` the residual variance
+(m residuals, P parameters), ``J = dr/dz``. It is computed from the singular value
+decomposition ``J = U S V^T``: along the right singular vector ``v_k`` the coordinate
+combination ``v_k . z`` has standard deviation ``s / S_k``. A combination whose standard
+deviation exceeds ``weak`` (default 0.1: about 10 % on log-mapped parameters) is
+**weakly constrained**, beyond ``unidentifiable`` (default 1: a factor e) the data do
+not determine it. Each such direction is named in words, e.g.
+``"delta_b_mm and beta trade off: only 0.71*log(delta_b_mm) + 0.70*log(beta) is
+constrained"``.
+
+Directions beyond ``unidentifiable`` are left out of the covariance (a truncated
+pseudo-inverse): a parameter with a large share (a component >= 0.2) in one of them, or
+whose own standard deviation in ``z`` still exceeds ``unidentifiable``, gets
+``std = None`` and the status ``"unidentifiable"``: its value is whatever the start and
+the optimiser left, not a measurement. The standard errors of the other parameters are
+then conditional on the unidentified combinations (the summary says so; see
+:mod:`calibrate.profile` for the widening that removes the condition). Otherwise the
+standard error in public units is ``|dtheta/dz| std_z`` (delta method) and the one-sigma
+interval ``theta(z -+ std_z)`` is given as well (it is the honest one for log-mapped
+parameters with large errors).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from .transforms import Transform
+
+__all__ = ["analyse", "describe_direction"]
+
+WEAK = 0.1
+UNIDENTIFIABLE = 1.0
+SIGNIFICANT = 0.2  # |component| of a unit direction for a parameter to be named in it
+
+
+def _num(x) -> float | None:
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def _combination(coef: Sequence[float], labels: Sequence[str]) -> str:
+    terms = []
+    for c, lab in zip(coef, labels, strict=True):
+        sign = "-" if c < 0 else "+"
+        terms.append(f"{sign} {abs(c):.2f}*{lab}" if terms else f"{c:.2f}*{lab}")
+    return " ".join(terms)
+
+
+def describe_direction(v, std: float, transform: Transform, *, unidentifiable: float) -> str:
+    """A poorly constrained direction ``v`` (unit vector in z) in plain words."""
+    v = np.asarray(v, float)
+    idx = [i for i in range(v.size) if abs(v[i]) >= SIGNIFICANT]
+    idx = idx or [int(np.argmax(np.abs(v)))]
+    if v[idx[0]] < 0:
+        v = -v
+    labels = [transform.coordinate_label(i) for i in idx]
+    names = [transform.names[i] for i in idx]
+    how = "not constrained" if not std < unidentifiable else "weakly constrained"
+    spread = "unbounded" if not math.isfinite(std) else f"std {std:.2g}"
+    if len(idx) == 1:
+        return f"{names[0]} is {how} by these data ({labels[0]} {spread})"
+    free = _combination(v[idx], labels)
+    if len(idx) == 2:
+        a, b = v[idx]
+        norm = math.hypot(a, b)
+        kept = _combination([b / norm, -a / norm], labels)
+        if b < 0:  # write the constrained combination with a positive first coefficient
+            kept = _combination([-b / norm, a / norm], labels)
+        return (
+            f"{names[0]} and {names[1]} trade off: only {kept} is constrained; "
+            f"{free} is {how} ({spread})"
+        )
+    return (
+        f"{', '.join(names[:-1])} and {names[-1]} trade off: the combination {free} is "
+        f"{how} ({spread}); only combinations orthogonal to it are constrained"
+    )
+
+
+def analyse(
+    J,
+    r,
+    transform: Transform,
+    z,
+    *,
+    weak: float = WEAK,
+    unidentifiable: float = UNIDENTIFIABLE,
+    dof: int | None = None,
+) -> dict:
+    """Uncertainty and identifiability at the optimum.
+
+    Parameters
+    ----------
+    J : array (m, P)
+        Jacobian of the (weighted) residuals with respect to the coordinates z.
+    r : array (m,)
+        Residuals at the optimum.
+    transform : Transform
+        The coordinates' map (names, labels, dtheta/dz).
+    z : array (P,)
+        The optimum.
+    weak, unidentifiable : float
+        Thresholds on standard deviations in z (see the module docstring).
+    dof : int, optional
+        Degrees of freedom of the residual variance; default ``m - P``.
+
+    Returns
+    -------
+    dict
+        ``std`` (public units; None where unidentifiable), ``std_z``, ``interval``
+        (one-sigma, public units), ``status`` per parameter (``identified``, ``weak``,
+        ``unidentifiable``), ``correlation`` (names, matrix; None entries where
+        undefined), ``identifiability`` (singular values, their ratio to the largest,
+        directions with their std, weak combinations in words, summary) and
+        ``residual_variance``.
+    """
+    J = np.asarray(J, float)
+    r = np.asarray(r, float)
+    z = np.asarray(z, float)
+    m, P = J.shape
+    names = list(transform.names)
+    dof = m - P if dof is None else dof
+    s2 = float(r @ r) / dof if dof > 0 else math.inf
+    s = math.sqrt(s2)
+    U, S, Vt = np.linalg.svd(J, full_matrices=False)
+    tol = (S[0] if S.size else 0.0) * max(m, P) * np.finfo(float).eps
+    inv = np.where(S > tol, 1.0 / np.where(S > tol, S, 1.0), np.inf)
+    dir_std = s * inv
+    # Directions the data do not determine are left out of the covariance: the standard
+    # errors of the other parameters are then conditional on those combinations.
+    free = ~(dir_std < unidentifiable)
+    kept = np.where(free, 0.0, inv)
+    cov = s2 * (Vt.T * kept**2) @ Vt
+    std_z = np.sqrt(np.diag(cov))
+    loading = np.max(np.abs(Vt[free]), axis=0) if free.any() else np.zeros(P)
+    lost = (loading >= SIGNIFICANT) | ~(std_z < unidentifiable)
+    std_z = np.where(lost, np.inf, std_z)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = cov / np.outer(std_z, std_z)
+    corr[lost, :] = np.nan
+    corr[:, lost] = np.nan
+    corr[~np.isfinite(corr)] = np.nan
+    np.fill_diagonal(corr, 1.0)
+    dtheta = transform.dtheta_dz(z)
+    status, std, interval = {}, {}, {}
+    for i, n in enumerate(names):
+        sz = std_z[i]
+        if not sz < unidentifiable:
+            status[n] = "unidentifiable"
+            std[n] = None
+        else:
+            status[n] = "weak" if sz >= weak else "identified"
+            std[n] = float(abs(dtheta[i]) * sz)
+        lo_z = z.copy()
+        hi_z = z.copy()
+        lo_z[i] -= sz if math.isfinite(sz) else 50.0
+        hi_z[i] += sz if math.isfinite(sz) else 50.0
+        interval[n] = [
+            _num(np.asarray(transform.to_theta(lo_z))[i]),
+            _num(np.asarray(transform.to_theta(hi_z))[i]),
+        ]
+    directions = []
+    words = []
+    for k in range(S.size):
+        entry = {
+            "singular_value": float(S[k]),
+            "std": _num(dir_std[k]),
+            "vector": {n: float(Vt[k, i]) for i, n in enumerate(names)},
+        }
+        if not dir_std[k] < weak:
+            text = describe_direction(
+                Vt[k], float(dir_std[k]), transform, unidentifiable=unidentifiable
+            )
+            entry["words"] = text
+            words.append(text)
+        directions.append(entry)
+    good = [n for n in names if status[n] == "identified"]
+    weak_n = [n for n in names if status[n] == "weak"]
+    bad = [n for n in names if status[n] == "unidentifiable"]
+    parts = []
+    if good:
+        parts.append(f"identified: {', '.join(good)}")
+    if weak_n:
+        parts.append(f"weakly constrained: {', '.join(weak_n)}")
+    if bad:
+        parts.append(f"not identifiable from these data: {', '.join(bad)}")
+    if free.any():
+        parts.append("standard errors of the others hold the unidentifiable combination(s) fixed")
+    return {
+        "std": std,
+        "std_z": {n: _num(std_z[i]) for i, n in enumerate(names)},
+        "interval": interval,
+        "status": status,
+        "correlation": {"names": names, "matrix": [[_num(c) for c in row] for row in corr]},
+        "residual_variance": _num(s2),
+        "dof": int(dof),
+        "identifiability": {
+            "singular_values": [float(x) for x in S],
+            "relative_singular_values": [float(x / S[0]) if S[0] > 0 else 0.0 for x in S],
+            "directions": directions,
+            "weak_combinations": words,
+            "thresholds": {
+                "weak": weak,
+                "unidentifiable": unidentifiable,
+                "coordinates": [transform.coordinate_label(i) for i in range(P)],
+            },
+            "summary": "; ".join(parts),
+        },
+    }

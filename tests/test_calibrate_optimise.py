@@ -1,0 +1,200 @@
+"""Optimisers on problems with known answers: quadratics, a curved valley, NaN regions."""
+
+import math
+
+import numpy as np
+import pytest
+
+from calibrate.objective import Evaluation
+from calibrate.optimise import OptimiseOptions, Tracker, optimise, start_points
+
+
+class Toy:
+    """A least-squares problem r(z) given by numpy functions, with an optional NaN region."""
+
+    def __init__(self, fun, jac, nan_if=None, robust="none", robust_scale=1.0):
+        self.fun, self.jac, self.nan_if = fun, jac, nan_if
+        self.robust, self.robust_scale = robust, robust_scale
+        self.evaluations = 0
+        self.nan_evaluations = 0
+        self.points = []
+
+    def evaluate(self, z):
+        z = np.asarray(z, float)
+        self.evaluations += 1
+        r, J = self.fun(z), self.jac(z)
+        if self.nan_if is not None and self.nan_if(z):
+            self.nan_evaluations += 1
+            r = np.full_like(r, np.nan)
+        finite = bool(np.all(np.isfinite(r)) and np.all(np.isfinite(J)))
+        self.points.append((z.copy(), finite))
+        loss = 0.5 * float(r @ r) if finite else math.nan
+        return Evaluation(z, r, J, [], np.zeros(1, int), loss, finite)
+
+
+A = np.array([[3.0, 1.0], [1.0, 2.0], [0.0, 1.0]])
+B = np.array([1.0, -2.0, 0.5])
+Z_STAR = np.linalg.lstsq(A, B, rcond=None)[0]
+
+
+def quadratic(**kw):
+    return Toy(lambda z: A @ z - B, lambda z: A, **kw)
+
+
+def rosenbrock(**kw):
+    return Toy(
+        lambda z: np.array([10.0 * (z[1] - z[0] ** 2), 1.0 - z[0]]),
+        lambda z: np.array([[-20.0 * z[0], 10.0], [-1.0, 0.0]]),
+        **kw,
+    )
+
+
+@pytest.mark.parametrize("method,iters", [("lm", 30), ("lbfgs", 100), ("adam", 3000)])
+def test_every_method_finds_the_least_squares_solution(method, iters):
+    res = optimise(
+        quadratic(),
+        np.array([4.0, -3.0]),
+        OptimiseOptions(method, iters, learning_rate=0.05, ftol=1e-14, gtol=1e-12),
+        progress=None,
+    )
+    tol = 1e-3 if method == "adam" else 1e-7
+    np.testing.assert_allclose(res.best.z, Z_STAR, atol=tol)
+    assert res.loss == pytest.approx(0.5 * np.sum((A @ Z_STAR - B) ** 2), rel=1e-6)
+
+
+def test_lm_solves_the_curved_valley_and_reports_convergence():
+    res = optimise(
+        rosenbrock(), np.array([-1.2, 1.0]), OptimiseOptions("lm", 200, ftol=1e-15), progress=None
+    )
+    np.testing.assert_allclose(res.best.z, [1.0, 1.0], atol=1e-6)
+    assert res.converged and res.message.startswith("converged")
+
+
+def test_lm_on_a_linear_problem_needs_a_few_iterations_and_prints_one_line_each():
+    lines = []
+    res = optimise(
+        quadratic(), np.zeros(2), OptimiseOptions("lm", 10, max_step=100), progress=lines.append
+    )
+    assert res.iterations <= 4
+    assert len(lines) == res.iterations
+    np.testing.assert_allclose(res.best.z, Z_STAR, atol=1e-6)
+
+
+@pytest.mark.parametrize("method", ["lm", "lbfgs", "adam"])
+def test_a_nan_point_is_rejected_never_accepted(method):
+    z0 = np.array([4.0, -3.0])
+    opts = OptimiseOptions(
+        method,
+        {"lm": 60, "lbfgs": 200, "adam": 4000}[method],
+        max_step=1.0,
+        learning_rate=0.05,
+        ftol=1e-14,
+    )
+    clean = quadratic()
+    optimise(clean, z0, opts, progress=None)
+    # NaN region: a ball around the first point the method tries, far from the optimum
+    centre = clean.points[1][0]
+    radius = 0.25 * np.linalg.norm(centre - z0)
+    assert np.linalg.norm(Z_STAR - centre) > 2 * radius
+    nan_if = lambda z: np.linalg.norm(z - centre) < radius  # noqa: E731
+    toy = quadratic(nan_if=nan_if)
+    res = optimise(toy, z0, opts, progress=None)
+    assert toy.nan_evaluations >= 1
+    assert any("NaN" in h["note"] for h in res.history)
+    # every evaluated point in the region came back non-finite and none was accepted
+    assert all(finite != nan_if(z) for z, finite in toy.points)
+    assert res.best.finite and not nan_if(res.best.z)
+    if method == "adam":
+        assert res.loss < toy.points[0][0] @ A.T @ A @ toy.points[0][0]
+    else:
+        np.testing.assert_allclose(res.best.z, Z_STAR, atol=1e-6)
+
+
+def test_a_run_from_a_nan_start_is_refused():
+    toy = quadratic(nan_if=lambda z: True)
+    with pytest.raises(ValueError, match="no starting point"):
+        optimise(toy, np.zeros(2), OptimiseOptions("lm", 5), progress=None)
+
+
+def test_multistart_keeps_the_best_start_and_counts_every_evaluation():
+    # two minima at z = +-1 of r = (z^2 - 1, 0.1 (z - 1)): the one at +1 is better
+    toy = Toy(
+        lambda z: np.array([z[0] ** 2 - 1.0, 0.1 * (z[0] - 1.0)]),
+        lambda z: np.array([[2.0 * z[0]], [0.1]]),
+    )
+    res = optimise(
+        toy, np.array([-1.5]), OptimiseOptions("lm", 40, multistart=5, spread=3.0), progress=None
+    )
+    assert len(res.starts) == 5
+    assert res.best.z[0] == pytest.approx(1.0, abs=1e-6)
+    assert res.evaluations == toy.evaluations
+    assert min(s["loss"] for s in res.starts) == pytest.approx(res.loss)
+
+
+def test_start_points_are_reproducible_and_inside_the_box():
+    o = OptimiseOptions(multistart=6, spread=0.5, seed=3)
+    a, b = start_points(np.zeros(3), o), start_points(np.zeros(3), o)
+    assert len(a) == 6
+    np.testing.assert_array_equal(np.stack(a), np.stack(b))
+    assert np.all(np.abs(np.stack(a)) <= 0.5)
+
+
+def test_an_exception_in_progress_stops_the_run_and_the_tracker_keeps_the_best():
+    seen = []
+
+    def progress(line):
+        seen.append(line)
+        if len(seen) == 2:
+            raise KeyboardInterrupt
+
+    tracker = Tracker()
+    with pytest.raises(KeyboardInterrupt):
+        optimise(
+            quadratic(),
+            np.array([4.0, -3.0]),
+            OptimiseOptions("lm", 100, max_step=1.0),
+            progress=progress,
+            tracker=tracker,
+        )
+    assert tracker.best is not None and tracker.best.finite
+    start = np.array([4.0, -3.0])
+    assert tracker.best.loss < 0.5 * np.sum((A @ start - B) ** 2)
+    assert tracker.best_iteration == 2
+    assert all("loss" in line and "step" in line and " s" in line for line in seen)
+
+
+def test_options_are_validated_by_name():
+    with pytest.raises(ValueError, match="optimiser='newton'"):
+        OptimiseOptions("newton")
+    with pytest.raises(ValueError, match="max_iter=0"):
+        OptimiseOptions(max_iter=0)
+    with pytest.raises(ValueError, match="spread"):
+        OptimiseOptions(spread=-1.0)
+
+
+def test_robust_loss_resists_an_outlier():
+    # fit a constant to data with one gross outlier
+    y = np.array([1.0, 1.1, 0.9, 1.05, 0.95, 30.0])
+
+    def make(kind):
+        return Toy(
+            lambda z: z[0] - y, lambda z: np.ones((y.size, 1)), robust=kind, robust_scale=0.2
+        )
+
+    class RobustToy(Toy):
+        def evaluate(self, z):
+            ev = super().evaluate(z)
+            from calibrate.objective import robust_rho
+
+            c2 = self.robust_scale**2
+            rho, _ = robust_rho(ev.r**2 / c2, self.robust)
+            ev.loss = 0.5 * c2 * float(np.sum(rho))
+            return ev
+
+    plain = optimise(make("none"), np.zeros(1), OptimiseOptions("lm", 50), progress=None)
+    rob = RobustToy(
+        lambda z: z[0] - y, lambda z: np.ones((y.size, 1)), robust="soft_l1", robust_scale=0.2
+    )
+    robust = optimise(rob, np.zeros(1), OptimiseOptions("lm", 100, ftol=1e-12), progress=None)
+    assert plain.best.z[0] == pytest.approx(np.mean(y))
+    assert abs(robust.best.z[0] - 1.0) < 0.1 < abs(plain.best.z[0] - 1.0)

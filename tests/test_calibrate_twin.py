@@ -1,0 +1,206 @@
+"""The twin experiment end to end: known grout parameters, 1 % noise, start 40 % off.
+
+One calibration (compiled once for the module) is shared by the tests; the gradient,
+NaN and interruption tests reuse its compiled program (same shapes).
+"""
+
+import json
+import math
+import os
+from types import SimpleNamespace
+
+import jax
+import numpy as np
+import pytest
+
+import micromech as mm
+from calibrate.cli import build_problem, run
+from calibrate.config import load_config
+from calibrate.objective import Evaluation
+from calibrate.optimise import OptimiseOptions, optimise
+from calibrate.result import read_json, write_json
+from calibrate.twin import TRUTH, twin_start, write_twin
+from micromech.params import PARAM_NAMES
+
+
+@pytest.fixture(scope="module")
+def twin(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("twin")
+    path = write_twin(folder, max_iter=25)
+    lines = []
+    doc = run(str(path), str(folder / "result.json"), progress=lines.append)
+    with jax.enable_x64(True):
+        problem = build_problem(load_config(path))
+        start = problem.objective.evaluate(problem.z0)
+    return SimpleNamespace(
+        folder=folder, path=path, doc=doc, lines=lines, problem=problem, start=start
+    )
+
+
+def test_identifiable_parameters_are_recovered_and_their_errors_cover_the_truth(twin):
+    doc = twin.doc
+    identified = [n for n, s in doc["status"].items() if s == "identified"]
+    assert {"fad0_n", "xi", "eta_b_mm", "beta"} <= set(identified)
+    for n in identified:
+        assert abs(doc["values"][n] / TRUTH[n] - 1.0) < 0.05, (n, doc["values"][n], TRUTH[n])
+    # xi, eta_b and beta do not trade off with the unidentifiable delta_b: their
+    # (profile-widened) errors cover the truth
+    for n in ("xi", "eta_b_mm", "beta"):
+        value, std = doc["values"][n], doc["std"][n]
+        assert abs(value - TRUTH[n]) < 3.0 * std, (n, value, TRUTH[n], std)
+    # fad0 does trade off with delta_b (non-linearly: a second minimum with the same loss
+    # holds the truth), so its error is conditional on delta_b, and the result says so
+    assert doc["status"]["delta_b_mm"] == "unidentifiable"
+    assert "hold the unidentifiable combination(s) fixed" in doc["identifiability"]["summary"]
+    # the start was 40 % off for every parameter
+    assert all(abs(twin_start()[n] / TRUTH[n] - 1.0) == pytest.approx(0.4) for n in TRUTH)
+
+
+def test_the_residuals_end_at_the_noise_level(twin):
+    doc = twin.doc
+    assert 0.8 < doc["residual_variance"] < 1.2  # the data carry 1 % noise, r = 1 is 1 %
+    for t in doc["tests"]:
+        for q, pct in t["rms_pct_of_max"].items():
+            assert 0.7 < pct < 1.3, (t["name"], q, pct)
+
+
+def test_unidentifiable_parameters_are_reported_as_such(twin):
+    doc = twin.doc
+    ident = doc["identifiability"]
+    for n, s in doc["status"].items():
+        if s == "unidentifiable":
+            assert doc["std"][n] is None
+            assert n in ident["summary"]
+            assert any(n in w for w in ident["weak_combinations"])
+        else:
+            assert doc["std"][n] > 0
+    assert len(ident["singular_values"]) == 5
+    assert ident["singular_values"] == sorted(ident["singular_values"], reverse=True)
+    (prof,) = doc["profiles"]
+    assert prof["name"] == "delta_b_mm" and prof["lower"] is None  # no lower bound
+    assert any(p["compatible"] for p in prof["points"] if p["value"] != doc["values"][prof["name"]])
+
+
+def test_result_file_holds_the_documented_keys(twin):
+    on_disk = read_json(twin.folder / "result.json")
+    assert on_disk == json.loads(json.dumps(twin.doc))
+    assert set(on_disk["params"]) == set(PARAM_NAMES)
+    assert on_disk["fitted"] == list(TRUTH)
+    assert set(on_disk["std"]) == set(TRUTH)
+    corr = on_disk["correlation"]
+    assert corr["names"] == list(TRUTH)
+    m = np.array([[np.nan if v is None else v for v in row] for row in corr["matrix"]])
+    assert m.shape == (5, 5)
+    np.testing.assert_allclose(np.diag(m), 1.0)
+    np.testing.assert_allclose(m, m.T, equal_nan=True)
+    assert on_disk["converged"] is True and on_disk["message"].startswith("converged")
+    assert 1 <= on_disk["iterations"] <= 25 and on_disk["evaluations"] >= on_disk["iterations"]
+    assert on_disk["wall_s"] > 0 and on_disk["compile_s"] >= 0
+    assert math.isfinite(on_disk["loss"])
+    assert [t["name"] for t in on_disk["tests"]] == ["tx100", "tx300", "tx800"]
+    assert set(on_disk["tests"][0]["rms"]) == {"q_kPa", "eps_vol_pct", "G_MPa"}
+    iteration_lines = [line for line in twin.lines if line.startswith("lm start")]
+    assert len(iteration_lines) == on_disk["iterations"]
+    assert all("loss" in line and "step" in line for line in iteration_lines)
+    assert not [p for p in os.listdir(twin.folder) if p.endswith(".tmp")]
+
+
+def test_the_params_reproduce_the_fit_through_simulate(twin):
+    doc = twin.doc
+    mat = mm.from_public(doc["params"])
+    test = twin.problem.config.tests[2]
+    res = mm.simulate(test.build_scene(), mat, test.e0)
+    data = test.data
+    model = np.interp(data.strain, res["eps_axial_pct"], res["q_kPa"])
+    rms = float(np.sqrt(np.mean((model - data.columns["q_kPa"]) ** 2)))
+    assert rms == pytest.approx(doc["tests"][2]["rms"]["q_kPa"], rel=1e-6)
+
+
+def test_residuals_are_the_interpolated_model_minus_data_over_the_noise(twin):
+    obj, ev = twin.problem.objective, twin.start
+    assert obj.model.n_compiled_groups() == 1  # three confining stresses, one program
+    for s, part in zip(obj.series, obj.split(ev.r), strict=True):
+        path = ev.paths[s.test]
+        model = np.interp(s.strain_pct, path["eps_axial_pct"], path[s.quantity])
+        sigma = 0.01 * np.max(np.abs(s.values))
+        np.testing.assert_allclose(part, (model - s.values) / sigma, rtol=1e-9, atol=1e-9)
+
+
+def test_the_jacobian_matches_finite_differences(twin):
+    obj, ev = twin.problem.objective, twin.start
+    h = 1e-6
+    with jax.enable_x64(True):
+        for j, name in enumerate(obj.transform.names):
+            e = np.zeros(ev.z.size)
+            e[j] = h
+            fd = (obj.evaluate(ev.z + e).r - obj.evaluate(ev.z - e).r) / (2 * h)
+            err = np.linalg.norm(fd - ev.J[:, j]) / np.linalg.norm(ev.J[:, j])
+            assert err < 1e-5, (name, err)
+
+
+class NanRegion:
+    """The twin objective, but NaN inside a ball of coordinates."""
+
+    def __init__(self, obj, centre, radius):
+        self.obj, self.centre, self.radius = obj, centre, radius
+        self.robust, self.robust_scale = obj.robust, obj.robust_scale
+        self.log = []
+
+    def inside(self, z):
+        return float(np.linalg.norm(np.asarray(z) - self.centre)) < self.radius
+
+    def evaluate(self, z):
+        ev = self.obj.evaluate(z)
+        if self.inside(z):
+            nan = np.full_like(ev.r, np.nan)
+            ev = Evaluation(ev.z, nan, ev.J, ev.paths, ev.status, math.nan, False)
+        self.log.append((np.array(z), ev.finite))
+        return ev
+
+
+def test_a_calibration_never_takes_a_nan_step(twin):
+    obj, start = twin.problem.objective, twin.start
+    opts = OptimiseOptions("lm", 6)
+    with jax.enable_x64(True):
+        clean = NanRegion(obj, start.z, 0.0)
+        optimise(clean, start.z, opts, progress=None)
+        first_trial = clean.log[1][0]
+        radius = 0.5 * np.linalg.norm(first_trial - start.z)
+        wrapped = NanRegion(obj, first_trial, radius)
+        res = optimise(wrapped, start.z, opts, progress=None)
+    assert sum(not finite for _, finite in wrapped.log) >= 1
+    assert any("NaN" in h["note"] for h in res.history)
+    assert all(finite != wrapped.inside(z) for z, finite in wrapped.log)
+    assert res.best.finite and not wrapped.inside(res.best.z)
+    assert res.loss < start.loss
+
+
+def test_ctrl_c_keeps_the_best_result_so_far_on_disk(twin):
+    out = twin.folder / "interrupted.json"
+    seen = []
+
+    def progress(line):
+        if line.startswith("lm start"):
+            seen.append(line)
+            if len(seen) == 2:
+                raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run(str(twin.path), str(out), progress=progress)
+    doc = read_json(out)
+    assert doc["message"].startswith("interrupted")
+    assert doc["converged"] is False
+    assert doc["loss"] < twin.start.loss
+    assert doc["iterations"] == 2
+    assert set(doc["params"]) == set(PARAM_NAMES)
+    assert not [p for p in os.listdir(twin.folder) if p.endswith(".tmp")]
+
+
+def test_json_is_written_whole_or_not_at_all(tmp_path):
+    path = tmp_path / "r.json"
+    write_json(path, {"loss": 1.0, "bad": float("nan")})
+    assert read_json(path) == {"loss": 1.0, "bad": None}
+    with pytest.raises(TypeError):
+        write_json(path, {"loss": 2.0, "oops": object()})
+    assert read_json(path) == {"loss": 1.0, "bad": None}
+    assert os.listdir(tmp_path) == ["r.json"]

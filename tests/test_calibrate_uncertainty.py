@@ -1,0 +1,108 @@
+"""Standard errors and identifiability on linear least squares, where they are known."""
+
+import numpy as np
+import pytest
+
+from calibrate.transforms import Transform
+from calibrate.uncertainty import analyse
+
+NAMES = ["k_p0", "k_n0", "xi"]  # log-mapped: theta = exp(z), so std(theta) = theta std(z)
+
+
+def design(m=200, seed=0):
+    rng = np.random.default_rng(seed)
+    x = np.linspace(0.0, 1.0, m)
+    return np.column_stack([np.ones(m), x, x**2]) + 0.01 * rng.standard_normal((m, 3))
+
+
+def test_covariance_is_the_least_squares_one():
+    X = design()
+    sigma = 0.05
+    rng = np.random.default_rng(1)
+    z_true = np.array([0.2, -0.4, 1.0])
+    y = X @ z_true + sigma * rng.standard_normal(X.shape[0])
+    z_hat = np.linalg.lstsq(X, y, rcond=None)[0]
+    r = X @ z_hat - y
+    out = analyse(X, r, Transform.for_names(NAMES), z_hat)
+    s2 = r @ r / (X.shape[0] - 3)
+    cov = s2 * np.linalg.inv(X.T @ X)
+    std = np.sqrt(np.diag(cov))
+    assert out["residual_variance"] == pytest.approx(s2, rel=1e-12)
+    np.testing.assert_allclose([out["std_z"][n] for n in NAMES], std, rtol=1e-8)
+    np.testing.assert_allclose([out["std"][n] for n in NAMES], np.exp(z_hat) * std, rtol=1e-8)
+    corr = np.array(out["correlation"]["matrix"])
+    np.testing.assert_allclose(corr, cov / np.outer(std, std), atol=1e-10)
+    np.testing.assert_allclose(
+        out["identifiability"]["singular_values"], np.linalg.svd(X, compute_uv=False), rtol=1e-12
+    )
+    assert all(v == "identified" for v in out["status"].values())
+    assert out["identifiability"]["weak_combinations"] == []
+
+
+def test_standard_errors_match_the_scatter_of_repeated_fits():
+    X = design(m=60)
+    sigma = 0.02
+    rng = np.random.default_rng(7)
+    z_true = np.array([0.1, 0.3, -0.2])
+    fits, predicted = [], []
+    for _ in range(400):
+        y = X @ z_true + sigma * rng.standard_normal(X.shape[0])
+        z = np.linalg.lstsq(X, y, rcond=None)[0]
+        fits.append(z)
+        predicted.append(
+            list(analyse(X, X @ z - y, Transform.for_names(NAMES), z)["std_z"].values())
+        )
+    scatter = np.std(fits, axis=0)
+    np.testing.assert_allclose(np.mean(predicted, axis=0), scatter, rtol=0.1)
+    # about 99.7 % of the fits lie within 3 reported standard errors
+    inside = np.abs(np.array(fits) - z_true) <= 3 * np.array(predicted)
+    assert inside.mean() > 0.98
+
+
+def test_two_parameters_that_act_alike_are_named_together():
+    rng = np.random.default_rng(3)
+    m = 100
+    a = rng.standard_normal(m)
+    b = rng.standard_normal(m)
+    # columns 1 and 2 only act through their sum: z1 + z2 is known, z1 - z2 is not
+    X = np.column_stack([a, b, b])
+    r = 0.01 * rng.standard_normal(m)
+    out = analyse(X, r, Transform.for_names(NAMES), np.zeros(3))
+    assert out["status"] == {"k_p0": "identified", "k_n0": "unidentifiable", "xi": "unidentifiable"}
+    assert out["std"]["k_n0"] is None and out["std"]["xi"] is None
+    assert out["std"]["k_p0"] == pytest.approx(
+        np.sqrt(r @ r / (m - 3)) / np.linalg.norm(a - a @ b / (b @ b) * b), rel=1e-6
+    )
+    words = out["identifiability"]["weak_combinations"]
+    assert len(words) == 1
+    assert "k_n0 and xi trade off" in words[0]
+    assert "only 0.71*log(k_n0) + 0.71*log(xi) is constrained" in words[0]
+    assert "not identifiable from these data: k_n0, xi" in out["identifiability"]["summary"]
+    corr = out["correlation"]["matrix"]
+    assert corr[1][2] is None and corr[0][0] == 1.0
+
+
+def test_a_parameter_without_influence_is_reported_as_such():
+    rng = np.random.default_rng(4)
+    X = np.column_stack([rng.standard_normal(50), np.zeros(50), rng.standard_normal(50)])
+    out = analyse(X, 0.1 * rng.standard_normal(50), Transform.for_names(NAMES), np.zeros(3))
+    assert out["status"]["k_n0"] == "unidentifiable" and out["std"]["k_n0"] is None
+    assert any(
+        w.startswith("k_n0 is not constrained") for w in out["identifiability"]["weak_combinations"]
+    )
+    assert out["status"]["k_p0"] == "identified"
+
+
+def test_a_weak_parameter_keeps_a_number_and_is_flagged():
+    rng = np.random.default_rng(5)
+    m = 40
+    X = np.column_stack(
+        [rng.standard_normal(m), 0.01 * rng.standard_normal(m), rng.standard_normal(m)]
+    )
+    out = analyse(X, 0.02 * rng.standard_normal(m), Transform.for_names(NAMES), np.zeros(3))
+    assert out["status"]["k_n0"] == "weak"
+    assert 0.1 <= out["std_z"]["k_n0"] < 1.0
+    assert out["std"]["k_n0"] == pytest.approx(out["std_z"]["k_n0"])  # theta = exp(0) = 1
+    lo, hi = out["interval"]["k_n0"]
+    assert lo == pytest.approx(np.exp(-out["std_z"]["k_n0"]))
+    assert hi == pytest.approx(np.exp(out["std_z"]["k_n0"]))
