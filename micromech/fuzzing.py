@@ -21,14 +21,21 @@ public parameter and e0. Its outcome is one of
 ``nan_output``, ``nan_gradient``, ``nan_before_refusal``
     defects: a non-finite value where the model promised a finite one.
 
-Batching: the scene's control arrays are *arguments* of the compiled function, so one
+Each finished or refused run also records two physical checks that do not change its
+outcome: ``dissipation_ok`` (the plastic work never decreases by more than round-off)
+and ``max_strain_pct`` (a run that reaches 100 % strain has run away). The scalar
+summary is the sum over :data:`SUMMARY_KEYS` of each observable's mean over the steps.
+
+Batching: the scene's control arrays are *arguments* of the compiled function (the
+body of ``make_simulator``: ``simulate._run`` then ``observables.derive``), so one
 compile serves every scene of a configuration (kinematics, steps, dtype, bonded); cases
 are run ``batch`` at a time with ``vmap`` (the last batch padded by repetition).
 float32 cases run inside ``jax.enable_x64(False)``, as a float32 user runs them;
 float64 cases inside ``jax.enable_x64(True)``. Global JAX configuration is not touched.
 
 The long study (resumable: finished cases are kept in the output file, which is
-rewritten atomically after every batch)::
+rewritten atomically after every chunk; a file made with other model code, see
+:func:`source_digest`, is refused)::
 
     python -m micromech.fuzzing --cases 2000 --out out/fuzz.json
 
@@ -38,6 +45,7 @@ The tests call :func:`run_cases` on a small sample (:func:`sample_cases`).
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import math
 import os
@@ -345,27 +353,49 @@ def _run_group(cases: list[Case], batch: int) -> list[dict]:
     return out
 
 
+def _physics(case: Case, obs: dict, i: int, upto: int) -> dict:
+    """Checks beyond finiteness, recorded but not part of the outcome: the plastic work
+    must not decrease (dissipation >= 0) and the strains should stay below 100 %."""
+    wp = np.asarray(obs["w_plastic"][i][: upto + 1], float)
+    scale = max(float(np.max(np.abs(wp))), 1e-12)
+    tol = 1e-6 if case.dtype == "float64" else 1e-3
+    dwp_min = float(np.min(np.diff(wp))) / scale if wp.size > 1 else 0.0
+    strain = max(
+        float(np.max(np.abs(np.asarray(obs[k][i][: upto + 1], float))))
+        for k in ("eps_axial", "eps_vol")
+    )
+    return {
+        "dissipation_ok": bool(dwp_min >= -tol),
+        "dwp_min_rel": dwp_min,
+        "max_strain_pct": 100.0 * strain,
+    }
+
+
 def _classify(case: Case, obs: dict, gv, ge, i: int) -> dict:
     status = obs["status"][i]
     final = int(status[-1])
     grad_ok = bool(np.all(np.isfinite(gv)) and np.isfinite(ge))
     if final == itg.OK:
+        text = itg.STATUS_TEXT[final]
         if not _finite_rows(obs, i, len(status)):
-            return _record(case, "nan_output", final, itg.STATUS_TEXT[final], None, grad_ok)
+            return _record(case, "nan_output", final, text, None, grad_ok)
+        phys = _physics(case, obs, i, len(status))
         if not grad_ok:
-            return _record(case, "nan_gradient", final, itg.STATUS_TEXT[final], None, grad_ok)
-        return _record(case, "ok", final, itg.STATUS_TEXT[final], None, grad_ok)
+            return _record(case, "nan_gradient", final, text, None, grad_ok, phys)
+        return _record(case, "ok", final, text, None, grad_ok, phys)
     failed = int(np.argmax(status != itg.OK))
     text = f"stopped at step {failed}: {itg.STATUS_TEXT[final]}"
-    outcome = "refused" if _finite_rows(obs, i, failed) else "nan_before_refusal"
-    return _record(case, outcome, final, text, failed, grad_ok)
+    if not _finite_rows(obs, i, failed):
+        return _record(case, "nan_before_refusal", final, text, failed, grad_ok)
+    return _record(case, "refused", final, text, failed, grad_ok, _physics(case, obs, i, failed))
 
 
-def _record(case, outcome, status, message, failed, grad_ok=None) -> dict:
+def _record(case, outcome, status, message, failed, grad_ok=None, physics=None) -> dict:
     rec = asdict(case)
     rec.update(
         outcome=outcome, status=status, message=message, failed_step=failed, grad_finite=grad_ok
     )
+    rec.update(physics or {})
     return rec
 
 
@@ -401,10 +431,13 @@ def summarise(records: list[dict]) -> dict:
         per_scene[r["scene"]][r["outcome"]] += 1
         per_dtype[r["dtype"]][r["outcome"]] += 1
         per_steps[str(r["steps"])][r["outcome"]] += 1
+    checked = [r for r in records if "dissipation_ok" in r]
     return {
         "cases": len(records),
         "outcomes": dict(outcomes),
         "defects": sum(outcomes[k] for k in BAD_OUTCOMES),
+        "negative_dissipation": sum(not r["dissipation_ok"] for r in checked),
+        "strain_over_100_pct": sum(r["max_strain_pct"] > 100.0 for r in checked),
         "refusal_messages": dict(messages),
         "per_scene": {k: dict(v) for k, v in sorted(per_scene.items())},
         "per_dtype": {k: dict(v) for k, v in sorted(per_dtype.items())},
@@ -427,13 +460,46 @@ def _write_json_atomic(path: str, payload: dict) -> None:
         raise
 
 
-def _load_done(path: str, seed: int) -> dict[int, dict]:
+# The modules whose code decides a case's outcome (the model and this study).
+MODEL_FILES = (
+    "_safe.py",
+    "contact.py",
+    "fuzzing.py",
+    "homogenisation.py",
+    "integrator.py",
+    "observables.py",
+    "orientations.py",
+    "packing.py",
+    "params.py",
+    "scenes.py",
+    "simulate.py",
+)
+
+
+def source_digest() -> str:
+    """sha256 (16 hex digits) of the model's source files: the code a study ran."""
+    here = os.path.dirname(os.path.abspath(__file__))
+    h = hashlib.sha256()
+    for name in MODEL_FILES:
+        with open(os.path.join(here, name), "rb") as fh:
+            h.update(name.encode() + b"\0" + fh.read())
+    return h.hexdigest()[:16]
+
+
+def _load_done(path: str, seed: int, digest: str) -> dict[int, dict]:
+    """Records of a previous run of the same study on the same code, by index."""
     if not os.path.exists(path):
         return {}
     with open(path) as fh:
         old = json.load(fh)
-    if old.get("settings", {}).get("seed") != seed:
+    settings = old.get("settings", {})
+    if settings.get("seed") != seed:
         raise SystemExit(f"{path} holds a study with another seed; use another --out")
+    if settings.get("source", digest) != digest:
+        raise SystemExit(
+            f"{path} was made with other model code (source {settings['source']}, now "
+            f"{digest}); use another --out or remove it"
+        )
     return {int(r["index"]): r for r in old.get("records", [])}
 
 
@@ -451,10 +517,12 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if args.cases < 1 or args.batch < 1 or args.chunk < 1:
         ap.error("--cases, --batch and --chunk must be >= 1")
-    done = _load_done(args.out, args.seed)
+    digest = source_digest()
+    done = _load_done(args.out, args.seed, digest)
     todo = [c for c in sample_cases(args.cases, args.seed) if c.index not in done]
     settings = {
         "seed": args.seed,
+        "source": digest,
         "cases": args.cases,
         "batch": args.batch,
         "command": "python -m micromech.fuzzing "

@@ -97,6 +97,13 @@ def test_density_index_out_of_range():
 # (builder, keyword arguments, field, expected message fragment)
 SCENE_CASES = [
     (
+        S.constant_p,
+        {"axial_strain_pct": NAN},
+        "axial_strain_pct",
+        "axial_strain_pct=nan must be finite and nonzero",
+    ),
+    (S.constant_p, {"axial_strain_pct": 0.0}, "axial_strain_pct", "must be finite and nonzero"),
+    (
         S.drained_triaxial,
         {"p0_kpa": -1.0},
         "p0_kpa",
@@ -190,11 +197,9 @@ def test_scene_builder_refuses(builder, kwargs, field, fragment):
     assert field in str(info.value) or field == "segments"
 
 
-# Builders that accept a non-finite or zero loading today; each would run a NaN or
+# Builders that accept a non-finite loading today; each would run a NaN or
 # empty programme. Reported; the marker goes when the builder checks its input.
 UNCHECKED_SCENE_CASES = [
-    (S.constant_p, {"axial_strain_pct": NAN}, "axial_strain_pct"),
-    (S.constant_p, {"axial_strain_pct": 0.0}, "axial_strain_pct"),
     (S.cyclic_triaxial, {"mean_pct": NAN}, "mean_pct"),
     (
         S.mixed_path,
@@ -207,9 +212,9 @@ UNCHECKED_SCENE_CASES = [
 
 @pytest.mark.xfail(
     strict=True,
-    reason="scenes.constant_p, cyclic_triaxial(mean_pct) and "
-    "mixed_path do not check that their loading values are finite (and "
-    "constant_p that the strain is nonzero); reported to the model owner",
+    reason="scenes.cyclic_triaxial(mean_pct) and mixed_path (sigma0_kpa, "
+    "the targets of its segments) do not check that their values are finite; a NaN "
+    "runs a NaN programme; reported to the model owner",
 )
 @pytest.mark.parametrize(("builder", "kwargs", "field"), UNCHECKED_SCENE_CASES)
 def test_scene_builder_refuses_non_finite_loading(builder, kwargs, field):

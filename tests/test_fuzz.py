@@ -1,0 +1,165 @@
+"""Fast sample of the fuzzing study (micromech.fuzzing; the 2000-case run is on demand).
+
+One configuration (axisymmetric, 40 steps, float64, bonded) is compiled once and runs
+24 random cases over every axisymmetric scene: each must complete with finite outputs
+and finite gradients of all parameters, or stop with a documented status.
+"""
+
+import json
+import math
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import micromech as mm
+from micromech import fuzzing
+from micromech import integrator as itg
+from micromech.params import PARAM_NAMES, RANGES, check_value
+from micromech.simulate import _arrays
+
+SEED = 20260614
+SAMPLE = dict(scenes=fuzzing.AXISYM_SCENES, steps=(40,), dtypes=("float64",), bonded=(True,))
+
+
+@pytest.fixture(scope="module")
+def sample():
+    """24 cases: the first three of every axisymmetric scene in the study with SEED,
+    then the next ones (three batches of eight)."""
+    pool = fuzzing.sample_cases(200, SEED, **SAMPLE)
+    cases = [c for s in fuzzing.AXISYM_SCENES for c in [c for c in pool if c.scene == s][:3]]
+    cases += [c for c in pool if c not in cases][: 24 - len(cases)]
+    return cases, fuzzing.run_cases(cases, batch=8)
+
+
+def test_sampling_ranges_are_inside_the_admissible_ranges():
+    for name, (lo, hi, scale) in fuzzing.SAMPLING.items():
+        assert scale in ("log", "lin")
+        assert RANGES[name][0] <= lo < hi <= RANGES[name][1]
+        check_value(name, lo)
+        check_value(name, hi)
+    for case in fuzzing.sample_cases(300, 1):
+        for name, value in case.params.items():
+            check_value(name, value)
+            if name == "k_t0":
+                ratio = value / case.params["k_n0"]
+                assert fuzzing.K_T_RATIO[0] <= ratio <= fuzzing.K_T_RATIO[1]
+            else:
+                lo, hi, _ = fuzzing.SAMPLING[name]
+                assert lo <= value <= hi, name
+        assert fuzzing.E0_RANGE[0] <= case.e0 <= fuzzing.E0_RANGE[1]
+        assert case.bonded or "fad0_n" not in case.params
+        assert case.bonded or case.scene != "unconfined"
+        assert fuzzing.build_scene(case).steps == case.steps
+
+
+def test_cases_are_reproducible_and_cover_every_scene_and_setting():
+    a = fuzzing.sample_cases(400, 3)
+    assert a[:50] == fuzzing.sample_cases(50, 3)  # a longer study extends a shorter one
+    assert fuzzing.sample_case(3, 17) == a[17]
+    assert {c.scene for c in a} == set(fuzzing.ALL_SCENES)
+    assert {c.dtype for c in a} == set(fuzzing.DTYPES)
+    assert {c.bonded for c in a} == {False, True}
+    axisym = {c.steps for c in a if c.axisymmetric}
+    assert axisym == set(fuzzing.STEP_LEVELS["axisym"])
+    assert min(axisym) == 10 and max(axisym) == 800
+
+
+def test_sample_completes_finite_or_refuses_with_a_documented_status(sample):
+    cases, records = sample
+    assert [r["index"] for r in records] == [c.index for c in cases] and len(cases) == 24
+    assert {r["scene"] for r in records} == set(fuzzing.AXISYM_SCENES)
+    outcomes = [r["outcome"] for r in records]
+    assert set(outcomes) <= {"ok", "refused"}, [
+        (r["scene"], r["outcome"], r["message"]) for r in records if r["outcome"] != "ok"
+    ]
+    assert outcomes.count("ok") >= 0.6 * len(records)
+    documented = set(itg.STATUS_TEXT.values())
+    for r in records:
+        if r["outcome"] == "ok":
+            assert r["status"] == 0 and r["grad_finite"] and r["failed_step"] is None
+        else:
+            assert r["status"] in itg.STATUS_TEXT and r["status"] != 0
+            assert r["message"].split(": ", 1)[1] in documented
+            assert 0 <= r["failed_step"] <= r["steps"]
+    summary = fuzzing.summarise(records)
+    assert summary["defects"] == 0 and summary["cases"] == len(records)
+    assert json.loads(json.dumps(summary)) == summary  # the report is plain JSON
+
+
+def test_one_compile_serves_every_scene_of_a_configuration(sample):
+    assert (True, 40, "float64", True) in fuzzing._COMPILED
+    fn, _ = fuzzing._COMPILED[(True, 40, "float64", True)]
+    assert fn._cache_size() == 1
+
+
+def test_fuzz_path_is_make_simulator_and_its_gradient_matches_finite_differences(sample):
+    """The batched function equals make_simulator's output for the same case, and its
+    gradient matches a central difference of the same compiled function."""
+    cases, _ = sample
+    case = cases[0]
+    scene = fuzzing.build_scene(case)
+    mat = fuzzing.build_material(case)
+    fn, cfg = fuzzing._COMPILED[(True, 40, "float64", True)]
+    sigma0, controls = _arrays(scene, cfg, jnp.float64)
+    v = np.array([{**mm.to_public(mat), **case.params}[n] for n in PARAM_NAMES])
+    name = "phi_mu_deg"
+    j = PARAM_NAMES.index(name)
+    h = 1e-4 * v[j]
+    V = np.stack([v] * 8)
+    V[1, j] += h
+    V[2, j] -= h
+    E0 = np.full(8, case.e0)
+    und = np.full(8, 0.0 if scene.drained else 1.0)
+    batch = lambda a: jnp.stack([a] * 8)  # noqa: E731
+    (s, obs), (gv, ge) = fn(
+        jnp.asarray(V),
+        jnp.asarray(E0),
+        batch(sigma0),
+        tuple(batch(c) for c in controls),
+        jnp.asarray(und),
+    )
+    direct = mm.make_simulator(scene, cfg)(mat, case.e0)
+    for key in ("q", "p", "eps_vol", "void_ratio", "G", "bond_ratio"):
+        np.testing.assert_allclose(
+            np.asarray(obs[key][0]), np.asarray(direct[key]), rtol=1e-10, atol=1e-12, err_msg=key
+        )
+    assert int(np.asarray(obs["status"][0])[-1]) == 0
+    fd = (float(s[1]) - float(s[2])) / (2 * h)
+    assert math.isfinite(fd) and abs(fd) > 0
+    assert float(gv[0, j]) == pytest.approx(fd, rel=2e-3)
+
+
+def _fake_record(case):
+    rec = fuzzing._record(
+        case,
+        "ok",
+        0,
+        "completed",
+        None,
+        True,
+        {"dissipation_ok": True, "dwp_min_rel": 0.0, "max_strain_pct": 1.0},
+    )
+    return rec
+
+
+def test_long_job_resumes_from_its_output(tmp_path, capsys):
+    """Finished cases in the output file are not run again; another seed is refused."""
+    out = tmp_path / "fuzz.json"
+    cases = fuzzing.sample_cases(5, 7)
+    fuzzing._write_json_atomic(
+        str(out), {"settings": {"seed": 7}, "records": [_fake_record(c) for c in cases]}
+    )
+    code = fuzzing.main(["--cases", "5", "--seed", "7", "--out", str(out)])
+    text = capsys.readouterr().out
+    assert code == 0
+    assert "5 cases done, 0 to run" in text
+    assert json.loads(text[text.index("{") :])["outcomes"] == {"ok": 5}
+    with pytest.raises(SystemExit, match="another seed"):
+        fuzzing.main(["--cases", "5", "--seed", "8", "--out", str(out)])
+    fuzzing._write_json_atomic(
+        str(out),
+        {"settings": {"seed": 7, "source": "0" * 16}, "records": [_fake_record(c) for c in cases]},
+    )
+    with pytest.raises(SystemExit, match="other model code"):
+        fuzzing.main(["--cases", "5", "--seed", "7", "--out", str(out)])

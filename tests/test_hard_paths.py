@@ -1,0 +1,382 @@
+"""Hard loading paths: each test says what a sensible answer is there and checks it.
+
+The runs share compiles: axisymmetric scenes of the same step count and configuration
+reuse one compiled programme, so the counts below (200, 410, 820) are chosen to be
+shared. Tests marked ``xfail(strict=True)`` state a property the model does not have
+today; each reason names the defect (reported), and the marker goes when it is fixed.
+"""
+
+import numpy as np
+import pytest
+
+import micromech as mm
+from micromech import integrator as itg
+from micromech import scenes as S
+
+DENSE = mm.void_ratio_from_density_index(0.9)  # 0.547
+GROUTED = mm.void_ratio_from_density_index(0.95)  # 0.5285
+N = 200  # default steps of the triaxial scenes
+N2 = 410  # a bit more than twice as fine; also 10 strain cycles of cyclic_triaxial(steps=400)
+
+
+@pytest.fixture(scope="module")
+def clean():
+    return mm.material()
+
+
+@pytest.fixture(scope="module")
+def grout():
+    return mm.material("fontainebleau", "intra-j-0.175")
+
+
+@pytest.fixture(scope="module")
+def dense_triaxial(clean):
+    return mm.simulate(S.drained_triaxial(100.0, 20.0), clean, DENSE)
+
+
+@pytest.fixture(scope="module")
+def grouted_triaxial(grout):
+    return mm.simulate(S.drained_triaxial(100.0, 20.0), grout, GROUTED)
+
+
+def _max_step(x, scale):
+    return float(np.max(np.abs(np.diff(x))) / scale)
+
+
+def _rate(y, x, i, back=10):
+    """Secant slope dy/dx over the ``back`` steps before row i."""
+    return (y[i] - y[i - back]) / (x[i] - x[i - back])
+
+
+def _dissipation_ok(res, rel=1e-9):
+    wp = res["w_plastic_kPa"]
+    return float(np.min(np.diff(wp))) >= -rel * float(np.max(np.abs(wp)))
+
+
+# ------------------------------------------------------------------ peak and softening
+def test_peak_and_post_peak_softening_under_strain_control(dense_triaxial):
+    """Dense sand at 100 kPa: a peak at a few percent, then softening; q stays positive
+    and bounded, moves by less than 8 % of the peak in any step at the default steps,
+    and the plastic work never decreases."""
+    res = dense_triaxial
+    assert res.status == 0 and len(res["q_kPa"]) == N + 1
+    q, ea = res["q_kPa"], res["eps_axial_pct"]
+    i = int(np.argmax(q))
+    assert 0.3 < ea[i] < 8.0
+    assert 1.2 < res["stress_ratio"][i] < 2.0  # peak friction angle 30-49 degrees
+    assert q[-1] < 0.95 * q[i]  # softening
+    assert np.all(q[1:] > 0) and q.max() < 10 * 100.0
+    assert _max_step(q, q[i]) < 0.08
+    assert _dissipation_ok(res)
+    assert np.all(np.diff(q[i + 5 :]) < 0.01 * q[i])  # no re-hardening after the peak
+
+
+@pytest.mark.parametrize("which", ["clean", "grout"])
+def test_no_spurious_jumps_q_and_G_continuous(
+    which, clean, grout, dense_triaxial, grouted_triaxial
+):
+    """G (bender-element modulus) and q change by a few percent per step at the default
+    steps, and the largest step change halves when the steps are twice as fine: the
+    curves are continuous, a jump would not shrink with the step."""
+    mat, e0, coarse = (
+        (clean, DENSE, dense_triaxial) if which == "clean" else (grout, GROUTED, grouted_triaxial)
+    )
+    fine = mm.simulate(S.drained_triaxial(100.0, 20.0, steps=N2), mat, e0)
+    assert fine.status == 0
+    for col, limit in (("G_MPa", 0.2), ("q_kPa", 0.08)):
+        jumps = []
+        for res in (coarse, fine):
+            x = res[col]
+            scale = x[:-1] if col == "G_MPa" else np.max(np.abs(x))
+            jumps.append(float(np.max(np.abs(np.diff(x)) / scale)))
+        assert jumps[0] < limit, (col, jumps)
+        assert jumps[1] < 0.65 * jumps[0], (col, jumps)  # ~ N / N2 = 0.49
+    assert np.all(fine["G_MPa"] > 0)
+
+
+# ------------------------------------------------------------------ critical state
+@pytest.fixture(scope="module")
+def large_strain(clean):
+    """Constant-p' shear to 60 % axial strain from a dense and a medium-dense state."""
+    return {e0: mm.simulate(S.constant_p(100.0, 60.0, steps=N2), clean, e0) for e0 in (DENSE, 0.75)}
+
+
+def test_critical_state_stress_ratio_is_reached_from_both_sides(large_strain):
+    """At large strain q/p' levels off (it changes by less than 2 % over the last 10 %
+    of strain) toward a value that does not depend on the initial density (the dense
+    and medium samples end within 5 %, closer than at 20 %), and dilation slows down."""
+    ratios, early = [], []
+    for res in large_strain.values():
+        assert res.status == 0
+        ea, eta, ev = res["eps_axial_pct"], res["stress_ratio"], res["eps_vol_pct"]
+        assert np.allclose(res["p_kPa"], 100.0, rtol=1e-3)  # the path holds p'
+        i20, i50 = np.searchsorted(ea, 20.0), np.searchsorted(ea, 50.0)
+        assert abs(eta[-1] - eta[i50]) < 0.02 * eta[-1]
+        assert abs(_rate(ev, ea, len(ea) - 1)) < 0.6 * abs(_rate(ev, ea, i20))
+        ratios.append(eta[-1])
+        early.append(eta[i20])
+    assert abs(ratios[0] - ratios[1]) < 0.05 * ratios[1]
+    assert abs(ratios[0] - ratios[1]) < abs(early[0] - early[1])
+    assert 1.0 < min(ratios) and max(ratios) < 1.6
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason=(
+        "critical state void ratio: with phi_0 (29 deg) < phi_mu (33 deg) a contact sliding "
+        "at e = e_c still dilates (tan phi_mu - tan phi_0 > 0), so samples dilate past "
+        "e_c(p') (dense e0 0.547 -> e 0.95 at 60 %, e_c 0.881) and even a sample looser "
+        "than e_c dilates; reported"
+    ),
+)
+def test_critical_state_void_ratio_tends_to_e_c(large_strain, clean):
+    sand = mm.to_public(clean)
+    for res in large_strain.values():
+        p = res["p_kPa"][-1]
+        e_c = sand["e_ref"] - sand["lambda_csl"] * np.log(p / sand["p_ref_kpa"])
+        assert abs(res["void_ratio"][-1] - e_c) < 0.03 * e_c
+        ev = res["eps_vol_pct"]
+        assert abs(ev[-1] - ev[-11]) / (res["eps_axial_pct"][-1] - res["eps_axial_pct"][-11]) < 0.02
+
+
+# ------------------------------------------------------------------ cycles
+def test_ten_strain_cycles_bounded_and_dissipative(clean, dense_triaxial):
+    """10 drained strain cycles of +-0.5 % (20 steps per quarter cycle): the run
+    completes, |q| stays below the monotonic peak (+10 %), the strain stays within the
+    amplitude and the plastic work never decreases (dissipation >= 0)."""
+    res = mm.simulate(S.cyclic_triaxial(100.0, 0.5, cycles=10, steps=800), clean, DENSE)
+    assert res.status == 0, res.message
+    q, ea = res["q_kPa"], res["eps_axial_pct"]
+    assert np.max(np.abs(q)) < 1.1 * dense_triaxial["q_kPa"].max()
+    assert np.max(np.abs(ea)) <= 0.5 + 1e-9
+    assert _dissipation_ok(res)
+    assert np.all(np.isfinite(res["G_MPa"])) and np.all(res["G_MPa"] > 0)
+    assert q.max() > 0 > q.min()  # every cycle reverses the deviator
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason=(
+        "10 strain cycles at the default steps (cyclic_triaxial(steps=400): 10 steps per "
+        "quarter cycle) stop at the first unloading (step 14) with CONTACT_LOST while "
+        "every stress is compressive: the elastic Heun predictor of a 0.05 % unloading "
+        "step takes sigma_a from 103 to -12 kPa, and integrator.step refuses the step on "
+        "_check(y_pred) although the corrected state (sigma_a ~ 46 kPa) is compressive; "
+        "reported"
+    ),
+)
+def test_ten_strain_cycles_at_default_steps(clean):
+    res = mm.simulate(S.cyclic_triaxial(100.0, 0.5, cycles=10, steps=400), clean, DENSE)
+    assert len(res["q_kPa"]) == N2 + 1
+    assert res.status == 0
+    assert _dissipation_ok(res)
+
+
+@pytest.fixture(scope="module")
+def stress_cycles(clean):
+    scene = S.cyclic_triaxial(100.0, control="stress", q_amplitude_kpa=50.0, cycles=3, steps=400)
+    return scene, mm.simulate(scene, clean, DENSE, history=True)
+
+
+def test_stress_reversals_unload_some_contacts_and_load_others(stress_cycles):
+    """Cyclic deviator +-50 kPa (within the strength in compression and extension):
+    q reaches each target, strains stay small (no ratcheting beyond 0.1 %), and a
+    reversal makes some orientations slide while others stay elastic."""
+    scene, res = stress_cycles
+    assert res.status == 0
+    ends = np.cumsum([s.steps for s in scene.segments])
+    targets = [50.0 if k % 2 == 0 else -50.0 for k in range(len(ends))]
+    np.testing.assert_allclose(res["q_kPa"][ends], targets, rtol=1e-3)
+    assert np.max(np.abs(res["eps_axial_pct"])) < 0.1
+    assert _dissipation_ok(res)
+    slip = np.asarray(res.frames.contacts.slip)  # (steps + 1, orientations)
+    assert np.all(np.diff(slip, axis=0) >= 0)  # sliding is irreversible
+    starts = np.concatenate([[0], ends[:-1]])
+    sliding = [(slip[b] - slip[a]) > 1e-9 * slip.max() for a, b in zip(starts, ends, strict=True)]
+    assert sliding[0].all()  # first loading: every contact with a tangential force slides
+    mixed = [s for s in sliding[1:] if 0 < s.sum() < s.size]
+    assert mixed, "no reversal where some contacts slide and others stay elastic"
+    assert not sliding[-1].any()  # shakedown: the last half-cycle is elastic
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason=(
+        "a stress-controlled half-cycle beyond the extension strength (q = -80 kPa from "
+        "p' = 100 kPa) is not refused: the step solve stays finite, the axial strain jumps "
+        "to ~41 % and the plastic work decreases; reported"
+    ),
+)
+def test_stress_control_beyond_the_peak_is_refused(clean):
+    scene = S.cyclic_triaxial(100.0, control="stress", q_amplitude_kpa=80.0, cycles=3, steps=400)
+    res = mm.simulate(scene, clean, DENSE, history=True)
+    if res.status == 0:
+        assert np.max(np.abs(res["eps_axial_pct"])) < 20.0
+        assert _dissipation_ok(res)
+    else:
+        assert res.status == itg.SINGULAR
+
+
+def test_strain_and_stress_targets_are_reached(dense_triaxial, stress_cycles):
+    """Absolute targets are met at the end of each segment: 20 % axial strain, and
+    +-50 kPa at every reversal of the stress cycles (both Heun stages aim at the
+    increment fixed at the start of the step)."""
+    assert dense_triaxial["eps_axial_pct"][-1] == pytest.approx(20.0, abs=1e-3)
+    scene, res = stress_cycles
+    ends = np.cumsum([s.steps for s in scene.segments])
+    np.testing.assert_allclose(np.abs(res["q_kPa"][ends]), 50.0, rtol=1e-3)
+
+
+# ------------------------------------------------------------------ low stress
+def test_near_zero_mean_stress_clean(clean, dense_triaxial):
+    """Clean sand from p0 = 1 kPa: completes, finite; the peak stress ratio is that of
+    100 kPa within 25 % (e_c is higher at low p', so a little higher) and G0 scales as
+    p'^n (eq. 3), i.e. G0(1 kPa) / G0(100 kPa) = 0.01 ** n."""
+    res = mm.simulate(S.drained_triaxial(1.0, 20.0), clean, DENSE)
+    assert res.status == 0
+    assert all(np.all(np.isfinite(v)) for v in res.columns.values())
+    low, high = res["stress_ratio"].max(), dense_triaxial["stress_ratio"].max()
+    assert high <= low < 1.25 * high
+    n = mm.to_public(clean)["n_exp"]
+    ratio = res["G_MPa"][0] / dense_triaxial["G_MPa"][0]
+    assert ratio == pytest.approx(0.01**n, rel=1e-6)
+
+
+def test_unconfined_compression_of_grouted_sand_to_failure(grout):
+    """Grouted sand at zero confinement (p0 = 0): finite stiffness from the bonds
+    alone; q rises to a peak within a few percent, then falls below half of it as the
+    bonds break, and the bond ratio never increases."""
+    res = mm.simulate(S.unconfined(30.0), grout, GROUTED)
+    assert res.status == 0, res.message
+    q, ea, bond = res["q_kPa"], res["eps_axial_pct"], res["bond_ratio"]
+    assert res["p_kPa"][0] == 0.0 and np.isfinite(res["G_MPa"][0]) and res["G_MPa"][0] > 0
+    i = int(np.argmax(q))
+    assert 0.1 < ea[i] < 5.0
+    assert q[-1] < 0.5 * q[i]
+    assert np.all(np.diff(bond) <= 0) and bond[-1] < bond[0]
+    assert np.all(np.diff(res["G_MPa"][i:]) <= 1e-9 * res["G_MPa"][0])  # damage softens G
+
+
+# ------------------------------------------------------------------ extension
+def test_extension_opens_contacts_and_damages_bonds_through_beta(grout):
+    """Drained extension of grouted sand: the axial stress goes into tension, carried
+    by the bonds, until a contact's cohesive force f_n + f_ad reaches 0 (a documented
+    refusal, in real tension). The opening term beta of eq. 17 damages bonds: with
+    beta = 40 the bond ratio is lower than with beta = 0 at the same step."""
+    res = mm.simulate(S.drained_triaxial(100.0, -5.0), grout, GROUTED)
+    assert res.status == itg.CONTACT_LOST
+    assert res["sigma_axial_kPa"][-1] < 0  # the sample is in tension at failure
+    assert res["q_kPa"].min() < -100.0
+    no_beta = mm.simulate(
+        S.drained_triaxial(100.0, -5.0),
+        mm.material("fontainebleau", "intra-j-0.175", beta=0.0),
+        GROUTED,
+    )
+    k = len(res["bond_ratio"]) - 1
+    assert len(no_beta["bond_ratio"]) > k + 1  # without opening damage it lasts longer
+    assert res["bond_ratio"][k] < no_beta["bond_ratio"][k] - 0.005
+    assert np.all(np.diff(res["bond_ratio"]) <= 0)
+
+
+def test_clean_extension_reaches_failure_at_the_friction_angle_of_compression(
+    clean, dense_triaxial
+):
+    """Clean dense sand in drained extension completes; its largest mobilised friction
+    angle is that of compression within 3 degrees, and q/p' levels off."""
+    res = mm.simulate(S.drained_triaxial(100.0, -5.0), clean, DENSE)
+    assert res.status == 0
+    assert np.all(res["q_kPa"][1:] < 0) and np.all(res["sigma_axial_kPa"] > 0)
+    assert abs(res["phi_mob_deg"].max() - dense_triaxial["phi_mob_deg"].max()) < 3.0
+    eta = res["stress_ratio"]
+    assert abs(eta[-1] - eta[-11]) < 0.01 * abs(eta[-1])
+    assert _dissipation_ok(res)
+
+
+# ------------------------------------------------------------------ bonds fully broken
+def _unload_then_shear():
+    """Isotropic unloading 800 -> 50 kPa (contacts open: rho = beta * opening), then
+    drained compression to 10 % (an axisymmetric scene built from segments)."""
+    unload = S.Segment((S.Row("sig_a", 0.05, True), S.Row("sig_r", 0.05, True)), 60)
+    shear = S.Segment((S.Row("eps_a", 0.10, True), S.Row("sig_r", 0.0)), N - 60, 2.0)
+    return S.Scene("unload-shear", True, (0.8, 0.8), (unload, shear))
+
+
+def test_fully_damaged_adhesion_tends_to_clean_sand(clean):
+    """When the bonds are broken (bond ratio -> 0) the grouted sample responds as clean
+    sand on the same path: q, eps_v and G within 1 %; with more bond left the gap is
+    larger (the limit is approached, not jumped to)."""
+    scene = _unload_then_shear()
+    ref = mm.simulate(scene, clean, GROUTED)
+    gaps = {}
+    for beta in (100.0, 300.0):
+        res = mm.simulate(scene, mm.material("fontainebleau", "intra-j-0.175", beta=beta), GROUTED)
+        assert res.status == 0 and ref.status == 0
+        gaps[beta] = {
+            k: abs(res[k][-1] / ref[k][-1] - 1.0) for k in ("q_kPa", "eps_vol_pct", "G_MPa")
+        }
+        gaps[beta]["bond"] = res["bond_ratio"][-1]
+    assert gaps[300.0]["bond"] < 1e-6
+    assert all(gaps[300.0][k] < 0.01 for k in ("q_kPa", "eps_vol_pct", "G_MPa"))
+    assert gaps[100.0]["bond"] > 1e-3
+    assert all(gaps[100.0][k] > gaps[300.0][k] for k in ("q_kPa", "eps_vol_pct", "G_MPa"))
+
+
+# ------------------------------------------------------------------ precision
+# float32 agrees with float64 within PRECISION_RTOL of each curve's largest magnitude
+# (measured: 1e-4 to 2e-3; the oedometer's unloading branch is the least precise).
+PRECISION_RTOL = 5e-3
+
+
+@pytest.mark.parametrize(
+    "case", ["dense-drained", "grouted-drained", "loose-undrained", "oedometer-unload"]
+)
+def test_float32_agrees_with_float64(case, clean, grout, dense_triaxial, grouted_triaxial):
+    import jax.numpy as jnp
+
+    scene, mat, e0, ref = {
+        "dense-drained": (S.drained_triaxial(100.0, 20.0), clean, DENSE, dense_triaxial),
+        "grouted-drained": (S.drained_triaxial(100.0, 20.0), grout, GROUTED, grouted_triaxial),
+        "loose-undrained": (S.undrained_triaxial(100.0, 20.0), clean, 0.85, None),
+        "oedometer-unload": (S.oedometer(10.0, 400.0, 50.0, steps=N // 2), clean, 0.7, None),
+    }[case]
+    ref = ref or mm.simulate(scene, mat, e0)
+    single = mm.simulate(scene, mat, e0, dtype=jnp.float32)
+    assert single.status == ref.status == 0
+    assert single["q_kPa"].dtype == np.float64  # user columns are float64 either way
+    floors = {"eps_vol_pct": 1e-2, "eps_axial_pct": 1e-2, "bond_ratio": 1e-2}
+    for col in (
+        "q_kPa",
+        "p_kPa",
+        "eps_vol_pct",
+        "eps_axial_pct",
+        "G_MPa",
+        "void_ratio",
+        "bond_ratio",
+    ):
+        a, b = ref[col], single[col]
+        scale = max(float(np.max(np.abs(a))), floors.get(col, 0.0))
+        assert np.max(np.abs(a - b)) <= PRECISION_RTOL * scale, col
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason=(
+        "float32 isotropic loading slides: under an isotropic stress the tangential force "
+        "f_t = f - (n.f) n is round-off (|f_t| ~ 1e-7 f_n in float32), and "
+        "contact.tangent's t = safe_unit(f_t) turns it into a unit 'sliding direction' "
+        "that is not orthogonal to n, so g . df picks up the normal force increment and "
+        "contacts slide; isotropic(10, 1000, 10) ends at eps_v = -7.2 % in float32 "
+        "against 3e-7 % in float64; reported"
+    ),
+)
+def test_float32_isotropic_load_unload_is_elastic_and_reversible(clean):
+    """Isotropic stress gives no tangential contact force, so no sliding: no plastic
+    work, and loading then unloading to the start returns the strain to 0."""
+    import jax.numpy as jnp
+
+    scene = S.isotropic(10.0, 1000.0, 10.0, steps=N // 2)
+    for dtype in (jnp.float64, jnp.float32):
+        res = mm.simulate(scene, clean, 0.6, dtype=dtype)
+        assert res.status == 0
+        assert np.max(res["w_plastic_kPa"]) < 1e-6
+        assert abs(res["eps_vol_pct"][-1]) < 1e-3
