@@ -1,0 +1,362 @@
+"""Numerics of the integrator (micromech/integrator.py, simulate.py): convergence with
+step size, gradients against finite differences, vmap, compile caching.
+
+The convergence study runs the model's own step function (``integrator.step``) in a
+``lax.scan`` over chunks of CHUNK steps, so that every step count reuses one compile per
+scheme; ``test_chunked_driver_is_the_simulator`` checks that this is the same
+computation as ``simulate``. docs/numerics.md states the measured numbers and how to
+reproduce them.
+"""
+
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import micromech as mm
+from micromech import integrator as itg
+from micromech import scenes
+from micromech.observables import derive
+from micromech.orientations import get_rule
+from micromech.params import PARAM_NAMES, SAND_NAMES
+from micromech.scenes import build_controls, sigma0_reduced
+
+SIM = sys.modules["micromech.simulate"]  # the package attribute is the function
+CLEAN = mm.material()
+GROUTED = mm.material("fontainebleau", "intra-j-0.175")
+E_DENSE = mm.void_ratio_from_density_index(0.9)  # 0.547
+E_LOOSE = 0.89
+E_GROUTED = mm.void_ratio_from_density_index(0.95)  # 0.5285
+
+# ---------------------------------------------------------------------- chunked driver
+
+CHUNK = 25
+
+
+def _chunk_runner(cfg):
+    geo = itg.geometry(get_rule(cfg.rule), cfg.kinematics, jnp.float64)
+
+    def run(y, rows, e0, mat):
+        def body(y, row):
+            new, _ = itg.step(y, row, e0, mat, geo, cfg)
+            return new, (new.sigma, new.eps, new.status)
+
+        return jax.lax.scan(body, y, rows)
+
+    return jax.jit(run)
+
+
+_RUNNERS = {}
+
+
+def drive(scene, mat, e0, scheme="heun"):
+    """Axisymmetric run of ``scene`` with the integrator's step, CHUNK steps per call.
+    Returns q, eps_axial, eps_vol (model units) and status, initial state included."""
+    cfg = mm.config_for(scene, mat, scheme=scheme)
+    if cfg not in _RUNNERS:
+        _RUNNERS[cfg] = _chunk_runner(cfg)
+    run = _RUNNERS[cfg]
+    kin = cfg.kinematics
+    ctrl = [np.asarray(c) for c in build_controls(scene, kin)]
+    n = ctrl[0].shape[0]
+    assert n % CHUNK == 0
+    y = itg.initial_state(jnp.asarray(sigma0_reduced(scene, kin)), e0, mat, cfg)
+    sig, eps, status = [np.asarray(y.sigma)[None]], [np.asarray(y.eps)[None]], [[0]]
+    for i in range(0, n, CHUNK):
+        rows = tuple(jnp.asarray(c[i : i + CHUNK]) for c in ctrl)
+        y, (s, e, st) = run(y, rows, jnp.asarray(e0), mat)
+        sig.append(np.asarray(s))
+        eps.append(np.asarray(e))
+        status.append(np.asarray(st))
+    s, e = np.concatenate(sig), np.concatenate(eps)
+    return {
+        "q": s[:, 0] - s[:, 1],
+        "ea": e[:, 0],
+        "ev": e[:, 0] + 2 * e[:, 1],
+        "status": np.concatenate(status),
+    }
+
+
+def test_chunked_driver_is_the_simulator():
+    scene = scenes.drained_triaxial(100.0, 20.0)
+    res = mm.simulate(scene, CLEAN, E_DENSE)
+    run = drive(scene, CLEAN, E_DENSE)
+    np.testing.assert_allclose(run["q"] * 1000, res["q_kPa"], rtol=1e-12, atol=1e-10)
+    np.testing.assert_allclose(run["ev"] * 100, res["eps_vol_pct"], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(run["ea"] * 100, res["eps_axial_pct"], rtol=1e-12, atol=1e-12)
+
+
+# ---------------------------------------------------------------------- convergence
+
+STEP_COUNTS = (25, 50, 100, 200, 400)
+REFERENCE_STEPS = 3200
+GRID = 0.20 * (np.arange(1, 26) / 25) ** 2  # the 25-step nodes: a common strain grid
+
+
+def path_errors(run, ref):
+    """(max |q - q_ref| / max q_ref, max |eps_v - eps_v_ref|) on GRID (strain fraction)."""
+    q = np.interp(GRID, run["ea"], run["q"])
+    q_ref = np.interp(GRID, ref["ea"], ref["q"])
+    ev = np.interp(GRID, run["ea"], run["ev"])
+    ev_ref = np.interp(GRID, ref["ea"], ref["ev"])
+    return np.max(np.abs(q - q_ref)) / np.max(q_ref), np.max(np.abs(ev - ev_ref))
+
+
+def observed_order(steps, errors):
+    """Least-squares slope of -log(error) against log(steps)."""
+    return -np.polyfit(np.log(steps), np.log(errors), 1)[0]
+
+
+@pytest.fixture(scope="module")
+def convergence():
+    scene = scenes.drained_triaxial(100.0, 20.0)
+    ref = drive(scene.with_steps(REFERENCE_STEPS), CLEAN, E_DENSE, "heun")
+    half = drive(scene.with_steps(REFERENCE_STEPS // 2), CLEAN, E_DENSE, "heun")
+    out = {"reference": ref, "reference_error": path_errors(half, ref)}
+    for scheme in ("euler", "heun"):
+        for n in STEP_COUNTS:
+            run = drive(scene.with_steps(n), CLEAN, E_DENSE, scheme)
+            assert np.all(run["status"] == 0)
+            assert np.all(np.diff(run["ea"]) > 0)
+            out[scheme, n] = path_errors(run, ref)
+    return out
+
+
+# Measured (docs/numerics.md), errors for 25, 50, 100, 200, 400 steps against 3200:
+#   heun  q 8.1e-2 1.6e-3 8.0e-4 3.7e-4 1.1e-4 (order 1.26), eps_v 1.7e-2 2.9e-4 2.7e-5
+#         7.7e-6 2.0e-6 (order 2.32); euler q 8.9e-1 3.0e-2 5.4e-3 2.6e-3 1.8e-3 (1.33),
+#   eps_v 5.1e-2 4.6e-4 1.8e-4 9.9e-5 5.2e-5 (1.03). Orders fitted over 50-400 steps;
+#   the margins below leave room for the irregular decrease of the q error (the peak,
+#   where contacts join the loading set, dominates it).
+MIN_ORDER = {("heun", 0): 1.0, ("heun", 1): 1.8, ("euler", 0): 0.9, ("euler", 1): 0.8}
+
+
+@pytest.mark.parametrize("scheme", ["euler", "heun"])
+@pytest.mark.parametrize("which", [0, 1], ids=["q", "eps_v"])
+def test_convergence_with_step_size(convergence, scheme, which):
+    errors = np.array([convergence[scheme, n][which] for n in STEP_COUNTS])
+    assert np.all(np.diff(errors) < 0), errors  # every doubling helps
+    # fitted from 50 steps on (25 steps is outside the asymptotic range for both)
+    order = observed_order(STEP_COUNTS[1:], errors[1:])
+    assert order >= MIN_ORDER[scheme, which], (order, errors)
+    # the reference is converged well beyond the finest run
+    assert convergence["reference_error"][which] < 0.5 * errors[-1]
+
+
+def test_heun_at_default_steps_is_accurate(convergence):
+    q_err, ev_err = convergence["heun", 200]
+    assert q_err < 1e-3  # 0.1 % of the peak deviator (measured 3.7e-4)
+    assert ev_err < 1e-4  # 0.01 % volumetric strain (measured 7.7e-6)
+
+
+# Both Heun stages aim at the control increment r fixed at the start of the step (with r
+# re-evaluated at the predicted state, every step did about half its share: a triaxial
+# to 20 % ended at 19.84 % with 200 steps, and the scheme was first order).
+def test_heun_reaches_the_control_targets():
+    res = mm.simulate(scenes.drained_triaxial(100.0, 20.0), CLEAN, E_DENSE)
+    assert res["eps_axial_pct"][-1] == pytest.approx(20.0, rel=1e-9)
+    iso = mm.simulate(scenes.isotropic(100.0, 400.0, steps=200), CLEAN, E_DENSE)
+    assert iso["p_kPa"][-1] == pytest.approx(400.0, rel=1e-9)
+
+
+def test_euler_reaches_the_control_targets():
+    run = drive(scenes.drained_triaxial(100.0, 20.0), CLEAN, E_DENSE, scheme="euler")
+    assert run["ea"][-1] == pytest.approx(0.2, rel=1e-9)
+
+
+def _peak_change(a, b):
+    return abs(b.max() / a.max() - 1)
+
+
+@pytest.mark.parametrize("e0", [E_DENSE, E_LOOSE], ids=["dense", "loose"])
+def test_peak_q_settled_at_default_steps_clean(e0):
+    scene = scenes.drained_triaxial(100.0, 20.0)
+    n = scenes.DEFAULT_STEPS["drained-triaxial"]
+    a = drive(scene.with_steps(n), CLEAN, e0)
+    b = drive(scene.with_steps(2 * n), CLEAN, e0)
+    assert _peak_change(a["q"], b["q"]) < 0.005
+
+
+# measured change of the peak: dense 2.8e-6, loose 1.8e-6, grouted 4.7e-3 (100 kPa),
+# 4.7e-4 (300 kPa), 7.8e-4 (800 kPa): the grouted one at 100 kPa is close to the bar
+def test_peak_q_settled_at_default_steps_grouted():
+    scene = scenes.drained_triaxial(100.0, 20.0)
+    n = scenes.DEFAULT_STEPS["drained-triaxial"]
+    a = mm.simulate(scene, GROUTED, E_GROUTED)
+    b = mm.simulate(scene, GROUTED, E_GROUTED, steps=2 * n)
+    assert a.status == 0 and b.status == 0
+    assert _peak_change(a["q_kPa"], b["q_kPa"]) < 0.005
+
+
+# ---------------------------------------------------------------------- gradients
+
+GRAD_STEPS = 40
+
+
+def _objective(base, bonded):
+    """(public params, e0, p0 [MPa], axial strain end) -> scalar, aux; p0 enters through
+    the initial stress, which make_simulator closes over, so _run is called directly."""
+    scene = scenes.drained_triaxial(100.0, 20.0).with_steps(GRAD_STEPS)
+    cfg = mm.config_for(scene, base, bonded=bonded)
+    kin = cfg.kinematics
+    A_s, A_e, target, absolute, share, fraction = (
+        jnp.asarray(c) for c in build_controls(scene, kin)
+    )
+    assert np.all(np.asarray(target[:, 0]) == 0.2) and np.all(np.asarray(target[:, 1]) == 0)
+
+    def objective(pub, e0, p0, ea_end):
+        sigma0 = jnp.stack([p0, p0])
+        # row 0 drives eps_a to its absolute target, row 1 holds sigma_r
+        tgt = jnp.stack([jnp.full(target.shape[0], ea_end), target[:, 1]], axis=1)
+        controls = (A_s, A_e, tgt, absolute, share, fraction)
+        frames = SIM._run(sigma0, controls, e0, mm.with_public(base, pub), cfg)
+        obs = derive(frames, kin, sigma0, True)
+        value = jnp.sum(obs["q"]) + 100.0 * jnp.sum(obs["eps_vol"]) + obs["G"][-1] / 100.0
+        bond = obs["bond_ratio"][-1] if bonded else jnp.ones(())
+        return value, (frames.status[-1], bond)
+
+    return jax.jit(jax.value_and_grad(objective, argnums=(0, 1, 2), has_aux=True))
+
+
+_OBJECTIVES = {}
+
+
+def objective(bonded):
+    if bonded not in _OBJECTIVES:
+        base = GROUTED if bonded else CLEAN
+        _OBJECTIVES[bonded] = _objective(base, bonded)
+    return _OBJECTIVES[bonded]
+
+
+def public_params(mat, bonded):
+    names = PARAM_NAMES if bonded else SAND_NAMES
+    return {k: jnp.asarray(v) for k, v in mm.to_public(mat).items() if k in names}
+
+
+def fd_compare(bonded, pub, e0, p0, ea_end, rel_step=1e-6):
+    """Relative differences between jax.grad and central differences, per input."""
+    vg = objective(bonded)
+    args = (pub, jnp.asarray(e0), jnp.asarray(p0), jnp.asarray(ea_end))
+    (_, (status, _)), (g_pub, g_e0, g_p0) = vg(*args)
+    assert int(status) == 0
+    grads = dict(g_pub, e0=g_e0, p0=g_p0)
+    out = {}
+    for name, ad in grads.items():
+        x = {"e0": e0, "p0": p0}.get(name, None)
+        x = float(pub[name]) if x is None else x
+        h = rel_step * max(abs(x), 1e-3)
+
+        def value(dx, name=name):
+            p = dict(pub)
+            e, s = jnp.asarray(e0), jnp.asarray(p0)
+            if name == "e0":
+                e = e + dx
+            elif name == "p0":
+                s = s + dx
+            else:
+                p[name] = p[name] + dx
+            return float(vg(p, e, s, jnp.asarray(ea_end))[0][0])
+
+        fd = (value(h) - value(-h)) / (2 * h)
+        ad = float(ad)
+        assert np.isfinite(ad)
+        out[name] = abs(ad - fd) / max(abs(fd), 1e-8 * max(1.0, abs(ad)))
+    return out
+
+
+# The simulated path is piecewise smooth in the parameters (contacts join and leave the
+# loading set, the consistency correction's cap switches): jax.grad gives the slope of
+# the piece, so central differences agree only where no switch lies within the step.
+# Measured at these points: at most 3e-8 (clean), 3.3e-6 (grouted, xi at 800 kPa, 20 %).
+# Counter-example kept out: clean at eps_a = 3 % has a switch within 1e-6 of the presets
+# (d50, k_p0 differ by 3e-4 with a 1e-6 step, agree to 3e-8 with a 1e-7 step).
+@pytest.mark.parametrize("p0,ea_end", [(0.1, 0.005), (0.1, 0.2)])
+def test_gradients_match_finite_differences_clean(p0, ea_end):
+    rel = fd_compare(False, public_params(CLEAN, False), 0.6, p0, ea_end)
+    assert set(rel) == set(SAND_NAMES) | {"e0", "p0"}
+    assert max(rel.values()) < 1e-5, rel
+
+
+@pytest.mark.parametrize("p0,ea_end", [(0.1, 0.01), (0.8, 0.2)])
+def test_gradients_match_finite_differences_grouted(p0, ea_end):
+    rel = fd_compare(True, public_params(GROUTED, True), E_GROUTED, p0, ea_end)
+    assert set(rel) == set(PARAM_NAMES) | {"e0", "p0"}
+    assert max(rel.values()) < 2e-5, rel
+
+
+def _finite_grads(bonded, pub, e0, p0, ea_end):
+    (value, aux), grads = objective(bonded)(
+        pub, jnp.asarray(e0), jnp.asarray(p0), jnp.asarray(ea_end)
+    )
+    leaves = jax.tree_util.tree_leaves(grads)
+    assert np.isfinite(float(value))
+    assert all(np.isfinite(float(g)) for g in leaves)
+    return aux, grads
+
+
+@pytest.mark.parametrize("bonded", [False, True])
+def test_gradients_finite_at_zero_tangential_force(bonded):
+    # no axial strain: every contact keeps T = 0 for the whole run
+    mat = GROUTED if bonded else CLEAN
+    aux, grads = _finite_grads(bonded, public_params(mat, bonded), 0.6, 0.1, 0.0)
+    assert int(aux[0]) == 0
+    # and the full 20 % path, from the isotropic (T = 0) start
+    _finite_grads(bonded, public_params(mat, bonded), 0.6, 0.1, 0.2)
+
+
+def test_gradients_finite_with_bonds_fully_damaged():
+    pub = public_params(GROUTED, True)
+    pub["eta_b_mm"] = jnp.asarray(1e-6)  # bonds break within the first steps
+    pub["delta_b_mm"] = jnp.asarray(0.0)
+    (status, bond), grads = _finite_grads(True, pub, E_GROUTED, 0.3, 0.05)
+    assert int(status) == 0
+    assert float(bond) < 1e-6  # really broken
+    assert all(np.isfinite(float(g)) for g in jax.tree_util.tree_leaves(grads))
+
+
+# ---------------------------------------------------------------------- vmap, caching
+
+
+def test_vmap_over_parameter_sets_equals_loop():
+    scene = scenes.drained_triaxial(800.0, 5.0)
+    cfg = mm.config_for(scene, GROUTED)
+    sim = mm.make_simulator(scene, cfg)
+    k_p0 = np.array([5.0, 10.0, 20.0, 40.0])
+    fad0 = np.array([0.005, 0.01, 0.015, 0.02])
+
+    def one(k, f):
+        obs = sim(mm.with_public(GROUTED, {"k_p0": k, "fad0_n": f}), E_GROUTED)
+        return obs["q"], obs["eps_vol"], obs["G"]
+
+    q_v, ev_v, g_v = jax.vmap(one)(jnp.asarray(k_p0), jnp.asarray(fad0))
+    for i, (k, f) in enumerate(zip(k_p0, fad0, strict=True)):
+        res = mm.simulate(
+            scene, mm.material("fontainebleau", "intra-j-0.175", k_p0=k, fad0_n=f), E_GROUTED
+        )
+        assert res.status == 0
+        np.testing.assert_allclose(np.asarray(q_v[i]) * 1000, res["q_kPa"], rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(
+            np.asarray(ev_v[i]) * 100, res["eps_vol_pct"], rtol=1e-9, atol=1e-11
+        )
+        np.testing.assert_allclose(np.asarray(g_v[i]), res["G_MPa"], rtol=1e-9)
+    # the parameter sets really differ
+    assert np.ptp(np.asarray(q_v).max(axis=1)) > 0.05 * np.asarray(q_v).max()
+
+
+def test_one_compile_per_configuration():
+    scene = scenes.drained_triaxial(100.0, 20.0)
+    mm.simulate(scene, CLEAN, E_DENSE)
+    before = SIM._run._cache_size()
+    mm.simulate(scene, mm.material(k_p0=25.0, phi_mu_deg=31.0), 0.7)
+    mm.simulate(scenes.drained_triaxial(300.0, 10.0), CLEAN, 0.62)  # same shapes
+    mm.simulate(scenes.undrained_triaxial(100.0, 20.0), CLEAN, E_DENSE)  # same shapes too
+    assert SIM._run._cache_size() == before
+    # the differentiable path: one trace for any number of calls with new values
+    sim = mm.make_simulator(scene, mm.config_for(scene, CLEAN))
+    sim(CLEAN, 0.6)
+    after_first = SIM._run._cache_size()
+    for e0, k in ((0.65, 12.0), (0.7, 30.0)):
+        sim(mm.with_public(CLEAN, {"k_p0": k}), e0)
+    assert SIM._run._cache_size() == after_first

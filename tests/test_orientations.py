@@ -1,0 +1,188 @@
+"""Orientation rules (micromech/orientations.py, MODEL.md section 3).
+
+A rule is stored as its hemisphere half (the model is even in the contact normal), so
+it must integrate every even spherical polynomial: the sphere mean of x^a y^b z^c is
+(a-1)!! (b-1)!! (c-1)!! / (a+b+c+1)!! when a, b, c are all even and 0 otherwise.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+import micromech as mm
+from micromech.orientations import get_rule
+
+
+def _dfact(n):
+    return 1 if n <= 0 else n * _dfact(n - 2)
+
+
+def sphere_mean(a, b, c):
+    """Exact mean of x^a y^b z^c over the unit sphere."""
+    if a % 2 or b % 2 or c % 2:
+        return 0.0
+    return _dfact(a - 1) * _dfact(b - 1) * _dfact(c - 1) / _dfact(a + b + c + 1)
+
+
+GAUSS_RULES = ["gauss-2x4", "gauss-3x6", "gauss-4x8", "gauss-6x12", "gauss-8x16"]
+
+
+def monomial_error(rule, degree):
+    """Largest |rule mean - sphere mean| over the monomials of one (even) total degree."""
+    n, w = np.asarray(rule.normals), np.asarray(rule.weights)
+    worst = 0.0
+    for a in range(degree + 1):
+        for b in range(degree + 1 - a):
+            c = degree - a - b
+            got = np.sum(w * n[:, 0] ** a * n[:, 1] ** b * n[:, 2] ** c)
+            worst = max(worst, abs(got - sphere_mean(a, b, c)))
+    return worst
+
+
+def test_sphere_mean_reference_values():
+    # the reference itself: <x^2> = 1/3, <x^4> = 1/5, <x^2 y^2> = 1/15, <x^2 y^2 z^2> = 1/105
+    assert sphere_mean(2, 0, 0) == pytest.approx(1 / 3, rel=1e-15)
+    assert sphere_mean(4, 0, 0) == pytest.approx(1 / 5, rel=1e-15)
+    assert sphere_mean(2, 2, 0) == pytest.approx(1 / 15, rel=1e-15)
+    assert sphere_mean(2, 2, 2) == pytest.approx(1 / 105, rel=1e-15)
+    assert sphere_mean(1, 1, 0) == 0.0
+
+
+def test_bazant_oh_74_structure():
+    rule = get_rule("bazant-oh-74")
+    n, w = np.asarray(rule.normals), np.asarray(rule.weights)
+    assert n.shape == (37, 3)  # 74 directions stored as 37 antipodal pairs
+    assert not rule.axisymmetric
+    np.testing.assert_allclose(np.linalg.norm(n, axis=1), 1.0, atol=1e-12)
+    assert np.all(w > 0)
+    assert w.sum() == pytest.approx(1.0, abs=1e-14)
+    # no two stored normals are the same direction or antipodes
+    dots = np.abs(n @ n.T) - np.eye(37)
+    assert dots.max() < 1 - 1e-6
+    # the table weights (MODEL.md section 3), doubled on the hemisphere
+    assert 2 * 0.01072388573030 == pytest.approx(w[np.argmax(np.abs(n[:, 0]))], rel=1e-9)
+    assert get_rule("paper-74").normals.shape == (37, 3)
+
+
+@pytest.mark.parametrize("degree", [0, 2, 4, 6, 8, 10])
+def test_bazant_oh_74_exact_to_degree_10(degree):
+    assert monomial_error(get_rule("bazant-oh-74"), degree) < 1e-12
+
+
+def test_bazant_oh_74_degree_claim_is_tight():
+    rule = get_rule("bazant-oh-74")
+    assert rule.degree == 11
+    # degree 12 is not integrated exactly (measured error 6.8e-5)
+    assert monomial_error(rule, 12) > 1e-6
+
+
+@pytest.mark.parametrize(
+    "name", ["gauss-2x4", "gauss-3x6", "gauss-4x8", "gauss-6x12", "gauss-8x16"]
+)
+def test_gauss_product_weights_and_normals(name):
+    rule = get_rule(name)
+    n, w = np.asarray(rule.normals), np.asarray(rule.weights)
+    nt, nphi = (int(x) for x in name.split("-")[1].split("x"))
+    assert n.shape == (nt * nphi, 3)
+    np.testing.assert_allclose(np.linalg.norm(n, axis=1), 1.0, atol=1e-13)
+    assert np.all(w > 0)
+    assert w.sum() == pytest.approx(1.0, abs=1e-14)
+
+
+# MODEL BUG (orientations.gauss_product): the stored half keeps z > 0 *and* azimuths in
+# [0, pi) only, i.e. a quarter of the sphere (y > 0, z > 0), not a hemisphere. Its moments
+# are wrong already at degree 2: <y z> = 0.214 instead of 0 on gauss-8x16. The fix is a
+# full azimuth circle (phi_j = (j + 1/2) 2 pi / n_phi) with degree min(4 nt - 1, n_phi - 1),
+# which is what the function's own docstring states.
+GAUSS_QUARTER_SPHERE = pytest.mark.xfail(
+    strict=True,
+    reason="gauss_product covers the quarter sphere y>0, z>0: <yz> = 0.21 instead of 0",
+)
+
+
+@GAUSS_QUARTER_SPHERE
+@pytest.mark.parametrize(
+    "name", ["gauss-2x4", "gauss-3x6", "gauss-4x8", "gauss-6x12", "gauss-8x16"]
+)
+def test_gauss_product_exact_to_its_claimed_degree(name):
+    rule = get_rule(name)
+    errors = {d: monomial_error(rule, d) for d in range(0, rule.degree + 1, 2)}
+    assert max(errors.values()) < 1e-12, errors
+
+
+def test_gauss_product_degree_claim():
+    # the degree attribute follows the rule's construction: 2 nt Gauss-Legendre points in z
+    # (exact to 4 nt - 1) and n_phi azimuths
+    for nt, nphi in [(2, 4), (3, 6), (6, 12), (6, 5), (8, 16)]:
+        rule = get_rule(f"gauss-{nt}x{nphi}")
+        assert rule.degree <= 4 * nt - 1
+        assert rule.name == f"gauss-{nt}x{nphi}"
+    assert get_rule("gauss-6").name == "gauss-6x12"  # n_phi defaults to 2 n_theta
+
+
+@pytest.mark.parametrize("nt", [1, 2, 4, 8, 12])
+def test_axisym_rule_integrates_cos_powers(nt):
+    rule = get_rule(f"axisym-{nt}")
+    c, s = np.asarray(rule.normals).T
+    w = np.asarray(rule.weights)
+    assert rule.axisymmetric
+    assert rule.degree == 4 * nt - 1
+    assert np.all(w > 0) and w.sum() == pytest.approx(1.0, abs=1e-14)
+    np.testing.assert_allclose(c**2 + s**2, 1.0, atol=1e-14)
+    assert np.all(c > 0) and np.all(s > 0)
+    # sphere mean of cos^2k(theta) is 1 / (2k + 1); exact for 2k <= 4 nt - 2
+    for k in range(0, 2 * nt):
+        assert np.sum(w * c ** (2 * k)) == pytest.approx(1 / (2 * k + 1), rel=1e-12, abs=1e-14)
+    # and not beyond: cos^(4 nt) is off (visibly so for small rules; the Gauss error
+    # of the first inexact power falls below round-off from nt = 8 on)
+    if nt <= 4:
+        k = 2 * nt
+        assert abs(np.sum(w * c ** (2 * k)) - 1 / (2 * k + 1)) > 1e-8
+
+
+def test_axisym_rule_with_azimuthal_average_reproduces_sphere_moments():
+    # the meridian rule plus the closed-form azimuthal mean of cos^2 (1/2) and cos^4 (3/8)
+    # gives the 3D moments used by the homogenisation
+    rule = get_rule("axisym-12")
+    c, s = np.asarray(rule.normals).T
+    w = np.asarray(rule.weights)
+    # <n1^2 n3^2> with axis 1 the symmetry axis: c^2 s^2 <cos^2 phi>
+    assert np.sum(w * c**2 * s**2 / 2) == pytest.approx(1 / 15, rel=1e-13)
+    # <n3^4> = s^4 <cos^4 phi>
+    assert np.sum(w * s**4 * 3 / 8) == pytest.approx(1 / 5, rel=1e-13)
+    # <n2^2 n3^2> = s^4 <cos^2 sin^2> = s^4 / 8
+    assert np.sum(w * s**4 / 8) == pytest.approx(1 / 15, rel=1e-13)
+
+
+@pytest.mark.parametrize(
+    "name",
+    ["lebedev-74", "gauss-0x4", "gauss-3x0", "gauss-ax4", "gauss-", "axisym-0", "axisym-x", "74x"],
+)
+def test_unknown_rule_names_raise_naming_the_rule(name):
+    with pytest.raises(ValueError) as err:
+        get_rule(name)
+    msg = str(err.value)
+    assert repr(name) in msg
+    assert "bazant-oh-74" in msg and "gauss-NxM" in msg and "axisym-N" in msg
+
+
+def test_unknown_rule_rejected_by_config_and_simulate():
+    with pytest.raises(ValueError, match="'nope-12'"):
+        mm.Config(rule="nope-12")
+    scene = mm.scenes.drained_triaxial(100.0, 1.0, steps=4)
+    with pytest.raises(ValueError, match="'gauss-7y'"):
+        mm.simulate(scene, mm.material(), 0.6, rule="gauss-7y")
+
+
+def test_axisymmetric_rule_refused_for_general_scene():
+    scene = mm.scenes.simple_shear(100.0, 1.0, steps=4)
+    with pytest.raises(ValueError, match="axisym-12"):
+        mm.config_for(scene, mm.material(), rule="axisym-12")
+
+
+def test_rules_are_cached_and_immutable_in_use():
+    a = get_rule("gauss-4x8")
+    b = get_rule("gauss-4x8")
+    assert a is b
+    assert math.isclose(float(np.sum(a.weights)), 1.0, abs_tol=1e-14)

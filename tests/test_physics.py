@@ -1,0 +1,154 @@
+"""What the paper says must come out for clean sand (MODEL.md section 9.5): dense sand
+peaks, softens and dilates toward the critical state; loose sand contracts; undrained
+tests hold the volume, report u = p0 - sigma_r' and loose sand loses p'.
+
+Fontainebleau NE34 presets, drained-triaxial defaults (200 graded steps, heun,
+axisym-12). e_c(p') = e_ref - lambda ln(p' / p_ref) (eq. 8).
+"""
+
+import numpy as np
+import pytest
+
+import micromech as mm
+from micromech import scenes
+
+SAND = mm.material()
+E_DENSE = mm.void_ratio_from_density_index(0.9)  # 0.547
+E_LOOSE = 0.89
+E_LOOSE_800 = 0.86
+
+
+def critical_void_ratio(p_kpa, mat=SAND):
+    pub = mm.to_public(mat)
+    return pub["e_ref"] - pub["lambda_csl"] * np.log(p_kpa / pub["p_ref_kpa"])
+
+
+@pytest.fixture(scope="module")
+def dense():
+    return mm.simulate(scenes.drained_triaxial(100.0, 20.0), SAND, E_DENSE)
+
+
+@pytest.fixture(scope="module")
+def loose():
+    return mm.simulate(scenes.drained_triaxial(100.0, 20.0), SAND, E_LOOSE)
+
+
+@pytest.fixture(scope="module")
+def loose_800():
+    return mm.simulate(scenes.drained_triaxial(800.0, 20.0), SAND, E_LOOSE_800)
+
+
+@pytest.fixture(scope="module")
+def undrained_loose():
+    return mm.simulate(scenes.undrained_triaxial(100.0, 20.0), SAND, E_LOOSE)
+
+
+def test_states_are_dense_and_loose():
+    assert E_DENSE == pytest.approx(0.547)
+    assert E_DENSE < critical_void_ratio(100.0) - 0.2
+    assert E_LOOSE > critical_void_ratio(100.0)
+    assert E_LOOSE_800 > critical_void_ratio(800.0)
+
+
+def test_dense_sand_peaks_then_softens(dense):
+    assert dense.status == 0
+    q, ea = dense["q_kPa"], dense["eps_axial_pct"]
+    i = int(np.argmax(q))
+    assert 0.3 < ea[i] < 10.0  # a peak inside the test, not at its end
+    assert q[-1] < 0.9 * q[i]  # softening by more than 10 %
+    assert np.all(np.diff(q[i:]) < 1e-9 * q[i])  # and no second rise
+    # peak friction angle of a dense sand: 36-45 degrees
+    assert 36.0 < dense["phi_mob_deg"][i] < 45.0
+
+
+def test_dense_sand_dilates_most_after_the_peak(dense):
+    q, ea, ev = dense["q_kPa"], dense["eps_axial_pct"], dense["eps_vol_pct"]
+    assert ev[-1] < -2.0  # net dilation (compression positive)
+    assert ev.max() < 0.5  # a little contraction first, at most
+    rate = -np.diff(ev) / np.diff(ea)  # dilation rate, per step
+    i_peak = int(np.argmax(q))
+    i_rate = int(np.argmax(rate))
+    # the largest dilation rate comes at or after the peak (stress-dilatancy)
+    assert i_rate >= i_peak - 1
+    assert rate[i_rate] > 0.3
+
+
+def test_dense_sand_heads_for_the_critical_state(dense):
+    gap = np.abs(dense["void_ratio"] - critical_void_ratio(dense["p_kPa"]))
+    i = int(np.argmax(dense["q_kPa"]))
+    assert np.all(np.diff(gap[i:]) < 0)  # |e - e_c(p')| decreases after the peak
+    assert gap[-1] < 0.6 * gap[0]
+    assert dense["void_ratio"][-1] < critical_void_ratio(dense["p_kPa"][-1])  # from below
+
+
+def test_loose_sand_contracts_at_800_kpa(loose_800):
+    assert loose_800.status == 0
+    ev, ea = loose_800["eps_vol_pct"], loose_800["eps_axial_pct"]
+    assert np.all(ev[(ea > 0) & (ea <= 5.0)] > 0)  # over the first 5 %
+    assert ev.max() > 0.5
+    # no marked peak: q at the end within 3 % of its largest value
+    assert loose_800["q_kPa"][-1] > 0.97 * loose_800["q_kPa"].max()
+
+
+# MODEL ISSUE: loose sand contracts at first and then dilates for good, moving away from
+# the critical state. At 100 kPa (e0 = 0.89 > e_c = 0.881) eps_v peaks at +0.14 % and
+# turns negative from eps_a = 1.5 %, ending at -3.5 % with e - e_c going from 0.009 to
+# 0.093; at 800 kPa (e0 = 0.86) it contracts until 9 % (+0.74 %) and ends at -1.6 %
+# (e - e_c from 0.042 to 0.089). At the critical state (e = e_c, tan phi_p = tan phi_mu)
+# every sliding contact has T / f^_n -> tan(33 deg) > tan(phi_0) = tan(29 deg) and
+# dilates (eq. 4), so the model's stationary state lies far looser than e_c(p').
+# (With k_p0 = 10 instead of 40 the 800 kPa test ended contracted, +1.1 %.)
+LOOSE_DILATES = pytest.mark.xfail(
+    strict=True, reason="loose sand dilates past e_c: flow rule dilates at phi_p = phi_mu > phi_0"
+)
+
+
+@LOOSE_DILATES
+def test_loose_sand_contracts_at_100_kpa(loose):
+    ev, ea = loose["eps_vol_pct"], loose["eps_axial_pct"]
+    assert np.all(ev[(ea > 0) & (ea <= 5.0)] > 0)
+    assert ev[-1] > 0
+
+
+@LOOSE_DILATES
+def test_loose_sand_ends_contracted_at_800_kpa(loose_800):
+    assert loose_800["eps_vol_pct"][-1] > 0
+
+
+@LOOSE_DILATES
+def test_loose_sand_heads_for_the_critical_state(loose, loose_800):
+    for res in (loose, loose_800):
+        gap = np.abs(res["void_ratio"] - critical_void_ratio(res["p_kPa"]))
+        assert gap[-1] < gap[0]
+
+
+def test_undrained_keeps_volume_and_reports_pore_pressure(undrained_loose):
+    res = undrained_loose
+    assert res.status == 0
+    assert np.max(np.abs(res["eps_vol_pct"])) < 1e-12  # round-off
+    # total radial stress constant: u = p0 - sigma_r'
+    np.testing.assert_allclose(res["u_kPa"], 100.0 - res["sigma_radial_kPa"], atol=1e-9)
+    # q and p' effective, with the radial total stress held: sigma_a - u = sigma_a'
+    np.testing.assert_allclose(
+        res["p_kPa"], (res["sigma_axial_kPa"] + 2 * res["sigma_radial_kPa"]) / 3, rtol=1e-12
+    )
+    dense = mm.simulate(scenes.undrained_triaxial(100.0, 20.0), SAND, E_DENSE)
+    assert np.max(np.abs(dense["eps_vol_pct"])) < 1e-12
+    assert dense["u_kPa"][-1] < 0  # dense sand sucks water: negative excess pressure
+
+
+def test_undrained_loose_sand_loses_mean_effective_stress(undrained_loose):
+    p, u = undrained_loose["p_kPa"], undrained_loose["u_kPa"]
+    assert p.min() < 0.8 * 100.0  # contractive phase: p' falls by more than 20 %
+    assert u[int(np.argmin(p))] > 20.0  # carried by a positive excess pore pressure
+
+
+# MODEL ISSUE (same cause as LOOSE_DILATES): after its contractive phase loose sand
+# dilates without bound in undrained shear: p' falls to 75 kPa and then rises to 3.8 MPa
+# at 20 % (q = 4.7 MPa), where the critical state would hold it at e_c(p') = e0, i.e.
+# p' = p_ref exp((e_ref - e0) / lambda) = 74 kPa < p0. (Dense sand: q = 31 MPa at 20 %.)
+@pytest.mark.xfail(strict=True, reason="loose undrained sand ends far above p0 (no critical state)")
+def test_undrained_loose_sand_ends_below_p0(undrained_loose):
+    p_cs = 10.0 * np.exp((0.95 - E_LOOSE) / 0.03)
+    assert p_cs == pytest.approx(73.9, abs=0.1)
+    assert undrained_loose["p_kPa"][-1] < 100.0

@@ -1,0 +1,257 @@
+"""Scenes (micromech/scenes.py, MODEL.md section 6): every builder runs with its
+defaults, the control rows hold what they promise, and bad input is refused with a
+ValueError that names the field."""
+
+import numpy as np
+import pytest
+
+import micromech as mm
+from micromech import scenes
+from micromech.homogenisation import AXISYM, VOIGT
+from micromech.scenes import SCENES, Row, Scene, Segment, build_controls
+
+CLEAN = mm.material()
+GROUTED = mm.material("fontainebleau", "intra-j-0.175")
+E0 = 0.6
+E_GROUTED = mm.void_ratio_from_density_index(0.95)
+
+
+@pytest.fixture(scope="module")
+def default_runs():
+    """Every scene of SCENES with its default arguments (grouted sand where clean sand
+    is meaningless)."""
+    out = {}
+    for name, builder in SCENES.items():
+        scene = builder()
+        mat, e0 = (GROUTED, E_GROUTED) if scene.needs_bonds else (CLEAN, E0)
+        out[name] = (scene, mm.simulate(scene, mat, e0))
+    return out
+
+
+@pytest.mark.parametrize("name", list(SCENES))
+def test_every_scene_runs_with_its_defaults(default_runs, name):
+    scene, res = default_runs[name]
+    assert res.status == 0, res.message
+    assert res.failed_step is None
+    assert len(res["q_kPa"]) == scene.steps + 1
+    assert scene.steps == scenes.DEFAULT_STEPS[name] or name == "cyclic-triaxial"
+    for col, values in res.columns.items():
+        assert np.all(np.isfinite(values)), col
+    # something happened: strains of at least 0.01 % somewhere
+    strain = max(np.max(np.abs(res["eps_axial_pct"])), np.max(np.abs(res["eps_q_pct"])))
+    assert strain > 0.01
+
+
+def test_drained_triaxial_defaults(default_runs):
+    _, res = default_runs["drained-triaxial"]
+    np.testing.assert_allclose(res["sigma_radial_kPa"], 100.0, rtol=1e-12)
+    assert res["eps_axial_pct"][-1] == pytest.approx(20.0, rel=1e-9)
+    assert np.all(res["u_kPa"] == 0.0)
+
+
+def test_oedometer_keeps_radial_strain_zero(default_runs):
+    _, res = default_runs["oedometer"]
+    assert res["sigma_axial_kPa"][-1] == pytest.approx(400.0, rel=1e-9)
+    assert np.max(np.abs(res["eps_radial_pct"])) < 1e-10
+    # K0 loading: the radial stress rises with the axial one, below it
+    sr = res["sigma_radial_kPa"]
+    assert sr[-1] > 2 * sr[0]
+    assert np.all(sr[1:] < res["sigma_axial_kPa"][1:])
+
+
+def test_isotropic_gives_zero_deviator(default_runs):
+    _, res = default_runs["isotropic"]
+    assert np.max(np.abs(res["q_kPa"])) < 1e-9
+    assert res["p_kPa"][-1] == pytest.approx(1000.0, rel=1e-9)
+    np.testing.assert_allclose(res["eps_axial_pct"], res["eps_radial_pct"], rtol=1e-10, atol=1e-14)
+    assert np.all(np.diff(res["eps_vol_pct"]) > 0)  # compression all the way
+
+
+def test_constant_p_keeps_p(default_runs):
+    _, res = default_runs["constant-p"]
+    np.testing.assert_allclose(res["p_kPa"], 100.0, rtol=1e-10)
+    assert res["q_kPa"].max() > 50.0
+
+
+def test_unconfined_has_no_confinement(default_runs):
+    _, res = default_runs["unconfined"]
+    assert np.max(np.abs(res["sigma_radial_kPa"])) < 1e-9
+    assert res["q_kPa"].max() > 10.0  # the bonds carry it
+
+
+def test_cyclic_triaxial_reverses(default_runs):
+    scene, res = default_runs["cyclic-triaxial"]
+    ea = res["eps_axial_pct"]
+    # the segment ends are the reversal points: +0.5, -0.5, +0.5, ... (percent)
+    ends = np.cumsum([s.steps for s in scene.segments])
+    targets = [0.5] + [-0.5, 0.5] * 3
+    np.testing.assert_allclose(ea[ends], targets, rtol=1e-9, atol=1e-12)
+    signs = np.sign(np.diff(ea))
+    assert np.count_nonzero(np.diff(signs)) == len(targets) - 1  # six reversals
+    # the deviator follows: compression at +0.5 %, extension at -0.5 %
+    q = res["q_kPa"]
+    assert np.all(q[ends[0::2]] > 0) and np.all(q[ends[1::2]] < 0)
+    # hysteresis: the loops dissipate
+    assert np.all(np.diff(res["w_plastic_kPa"]) >= -1e-12)
+    assert res["w_plastic_kPa"][-1] > 0
+
+
+def test_stress_controlled_cyclic():
+    scene = scenes.cyclic_triaxial(100.0, control="stress", q_amplitude_kpa=50.0, cycles=1)
+    scene = scene.with_steps(200)
+    res = mm.simulate(scene, CLEAN, E0)
+    assert res.status == 0
+    ends = np.cumsum([s.steps for s in scene.segments])
+    np.testing.assert_allclose(res["q_kPa"][ends], [50.0, -50.0, 50.0], rtol=1e-9)
+
+
+def test_simple_shear_constant_volume(default_runs):
+    _, res = default_runs["simple-shear"]
+    assert np.max(np.abs(res["eps_vol_pct"])) < 1e-10
+    for c in ("11", "22", "33"):
+        assert np.max(np.abs(res[f"eps_{c}_pct"])) < 1e-10
+    # gamma = 2 eps_12 reaches 10 %
+    assert 2 * res["eps_12_pct"][-1] == pytest.approx(10.0, rel=1e-9)
+    assert np.max(np.abs(res["sigma_12_kPa"])) > 10.0
+
+
+def test_mixed_path_runs_and_holds_unnamed_stresses():
+    scene = scenes.mixed_path(100.0, [{"steps": 200, "sigma_11_kpa": 180.0}])
+    res = mm.simulate(scene, CLEAN, E0)
+    assert res.status == 0
+    assert res["sigma_11_kPa"][-1] == pytest.approx(180.0, rel=1e-9)
+    for c in ("22", "33"):
+        np.testing.assert_allclose(res[f"sigma_{c}_kPa"], 100.0, rtol=1e-10)
+    for c in ("23", "13", "12"):
+        assert np.max(np.abs(res[f"sigma_{c}_kPa"])) < 1e-9
+
+
+def test_mixed_path_rejects_bad_segments():
+    with pytest.raises(ValueError, match="sigma_11_pa"):
+        scenes.mixed_path(100.0, [{"steps": 10, "sigma_11_pa": 1.0}])
+    with pytest.raises(ValueError, match="sigma_22_kpa or eps_22_pct"):
+        scenes.mixed_path(100.0, [{"sigma_22_kpa": 1.0, "eps_22_pct": 1.0}])
+    with pytest.raises(ValueError, match="at least one segment"):
+        scenes.mixed_path(100.0, [])
+    with pytest.raises(ValueError, match="sigma0_kpa"):
+        scenes.mixed_path([100.0, 100.0], [{"steps": 10}])
+
+
+def test_with_steps():
+    scene = scenes.isotropic(10.0, 400.0, unload_to_kpa=50.0)  # two segments of 60
+    s = scene.with_steps(30)
+    assert s.steps == 30
+    assert [seg.steps for seg in s.segments] == [15, 15]
+    assert [seg.rows for seg in s.segments] == [seg.rows for seg in scene.segments]
+    assert s.sigma0 == scene.sigma0 and s.name == scene.name
+    t = scenes.drained_triaxial(100.0, 20.0).with_steps(77)
+    assert t.steps == 77 and t.segments[0].grading == scenes.MONOTONIC_GRADING
+    with pytest.raises(ValueError, match="steps=1"):
+        scene.with_steps(1)
+
+
+def _scene(rows, axisymmetric=True):
+    s0 = (0.1, 0.1) if axisymmetric else (0.1, 0.1, 0.1, 0.0, 0.0, 0.0)
+    return Scene("custom", axisymmetric, s0, (Segment(tuple(rows), 4),))
+
+
+def test_build_controls_rejects_dependent_rows():
+    with pytest.raises(ValueError, match="not independent"):
+        build_controls(_scene([Row("sig_a"), Row("sig_a")]), AXISYM)
+    with pytest.raises(ValueError, match="not independent"):
+        build_controls(_scene([Row("vol"), Row("vol", 0.01, True)]), AXISYM)
+    rows = [
+        Row("eps_11"),
+        Row("eps_11"),
+        Row("sig_33"),
+        Row("sig_23"),
+        Row("sig_13"),
+        Row("sig_12"),
+    ]
+    with pytest.raises(ValueError, match="not independent"):
+        build_controls(_scene(rows, axisymmetric=False), VOIGT)
+    # independent rows pass, including mixtures (mean stress and volume)
+    A_s, A_e, *_ = build_controls(_scene([Row("mean"), Row("vol")]), AXISYM)
+    assert A_s.shape == (4, 2, 2) and A_e.shape == (4, 2, 2)
+    with pytest.raises(ValueError, match="'tau'"):
+        build_controls(_scene([Row("tau"), Row("sig_r")]), AXISYM)
+    with pytest.raises(ValueError, match="'sig_44'"):
+        build_controls(_scene(rows[:5] + [Row("sig_44")], axisymmetric=False), VOIGT)
+
+
+# ---------------------------------------------------------------------- bad input
+
+
+@pytest.mark.parametrize("e0", [0.0, -0.3, 1.66, 1.7, float("nan")])
+def test_bad_void_ratio_is_refused(e0):
+    with pytest.raises(ValueError, match="e0="):
+        mm.simulate(scenes.drained_triaxial(100.0, 1.0, steps=4), CLEAN, e0)
+
+
+def test_zero_confinement_refused_for_clean_sand():
+    seg = scenes.drained_triaxial(100.0, 1.0, steps=4).segments
+    with pytest.raises(ValueError, match="p0_kpa=0"):
+        mm.simulate(Scene("triaxial", True, (0.0, 0.0), seg), CLEAN, E0)
+    scene = scenes.mixed_path([0.0, 100.0, 100.0, 0.0, 0.0, 0.0], [{"steps": 4}])
+    with pytest.raises(ValueError, match="p0_kpa"):
+        mm.simulate(scene, CLEAN, E0)
+    with pytest.raises(ValueError, match="p0_kpa"):
+        scenes.drained_triaxial(0.0)
+    with pytest.raises(ValueError, match="p0_kpa"):
+        scenes.undrained_triaxial(-5.0)
+
+
+@pytest.mark.parametrize(
+    "builder,kwargs,field",
+    [
+        (scenes.drained_triaxial, {"axial_strain_pct": 0.0}, "axial_strain_pct"),
+        (scenes.drained_triaxial, {"steps": 0}, "steps"),
+        (scenes.isotropic, {"stress_end_kpa": -1.0}, "stress_end_kpa"),
+        (scenes.oedometer, {"unload_to_kpa": 0.0}, "unload_to_kpa"),
+        (scenes.cyclic_triaxial, {"cycles": 0}, "cycles"),
+        (scenes.cyclic_triaxial, {"control": "stress"}, "q_amplitude_kpa"),
+        (scenes.cyclic_triaxial, {"control": "mixed"}, "control"),
+        (scenes.simple_shear, {"shear_strain_pct": float("inf")}, "shear_strain_pct"),
+        (scenes.simple_shear, {"k0": 0.0}, "k0"),
+    ],
+)
+def test_bad_scene_arguments_name_the_field(builder, kwargs, field):
+    with pytest.raises(ValueError, match=field):
+        builder(**kwargs)
+
+
+def test_unknown_scene_refused_by_the_command_line(tmp_path, capsys):
+    from micromech import cli
+
+    with pytest.raises(SystemExit) as err:
+        cli.main(["simulate", "--scene", "no-such-test", "--out", str(tmp_path / "x.csv")])
+    assert err.value.code != 0
+    assert "no-such-test" in capsys.readouterr().err
+    assert not (tmp_path / "x.csv").exists()
+
+
+def test_unknown_preset_and_parameter():
+    with pytest.raises(ValueError, match="'hostun'"):
+        mm.material("hostun")
+    with pytest.raises(ValueError, match="'intra-j-0.5'"):
+        mm.material("fontainebleau", "intra-j-0.5")
+    with pytest.raises(ValueError, match="'k_p'"):
+        mm.material(k_p=3.0)
+    with pytest.raises(ValueError, match="'phi_mu'"):
+        mm.from_public({"phi_mu": 30.0})
+
+
+@pytest.mark.parametrize("name", ["phi_mu_deg", "phi_0_deg"])
+@pytest.mark.parametrize("value", [0.0, -5.0, 90.0, 120.0, float("nan")])
+def test_friction_angles_must_lie_in_0_90(name, value):
+    with pytest.raises(ValueError, match=name) as err:
+        mm.material(**{name: value})
+    assert "(0, 90)" in str(err.value)
+
+
+def test_parameter_ranges_are_enforced_by_simulate():
+    bad = CLEAN._replace(sand=CLEAN.sand._replace(k_n0=-1.0))
+    with pytest.raises(ValueError, match="k_n0"):
+        mm.simulate(scenes.drained_triaxial(100.0, 1.0, steps=4), bad, E0)
+    with pytest.raises(ValueError, match="needs adhesion"):
+        mm.simulate(scenes.unconfined(steps=4), CLEAN, E0)
