@@ -81,13 +81,15 @@ def gauss_product(n_theta: int, n_phi: int | None = None) -> Rule:
     n_phi = n_phi if n_phi is not None else 2 * n_theta
     x, wx = np.polynomial.legendre.leggauss(2 * n_theta)
     z, wz = x[x > 0], wx[x > 0]  # half of an even-order rule on [-1, 1]
-    phi = (np.arange(n_phi) + 0.5) * (math.pi / n_phi)  # half circle: n and -n identified
+    # the upper hemisphere z > 0 with the full circle of azimuths: every antipodal pair
+    # of the sphere once
+    phi = (np.arange(n_phi) + 0.5) * (2.0 * math.pi / n_phi)
     zz, pp = np.meshgrid(z, phi, indexing="ij")
     s = np.sqrt(1 - zz**2)
     n = np.stack([s * np.cos(pp), s * np.sin(pp), zz], axis=-1).reshape(-1, 3)
     w = (np.repeat(wz[:, None], n_phi, axis=1) / n_phi).reshape(-1)
     w = w / w.sum()
-    degree = min(4 * n_theta - 1, 2 * n_phi - 1)
+    degree = min(4 * n_theta - 1, n_phi - 1)
     return Rule(f"gauss-{n_theta}x{n_phi}", n, w, False, degree)
 
 

@@ -243,9 +243,7 @@ def test_isotropic_loading_bazant_oh_74_stays_isotropic():
         assert np.max(np.abs(res[f"eps_{c}_pct"])) < 1e-12 * e11[-1]
 
 
-# MODEL BUG, see tests/test_orientations.py: gauss_product keeps a quarter sphere, so an
-# isotropic compression on gauss-8x16 gives eps_23 = 0.041 % beside eps_11 = 0.064 %.
-@pytest.mark.xfail(strict=True, reason="gauss-NxM is a quarter sphere: isotropic load shears it")
+# gauss_product once kept a quarter sphere (eps_23 = 0.041 % beside eps_11 = 0.064 % here).
 def test_isotropic_loading_gauss_8x16_stays_isotropic():
     res = mm.simulate(scenes.isotropic(100.0, 400.0, steps=STEPS), CLEAN, 0.6, rule="gauss-8x16")
     e11, e22, e33 = (res[f"eps_{c}_pct"] for c in ("11", "22", "33"))
@@ -289,7 +287,6 @@ def test_objectivity_bazant_oh_74(axisym_dense):
 # pre-peak range eps_a <= 1 %: q differs from axisym-12 by 0.66 % of the peak and eps_v
 # by 1.3e-3 % strain when the axis is 1 (loading along the rule's own axis 3 agrees to
 # 1e-13). With the shipped quarter-sphere rule, shear strains of 0.4 % appear by 1 %.
-@pytest.mark.xfail(strict=True, reason="gauss-NxM is a quarter sphere: shear strains appear")
 def test_axisym_agrees_with_fine_3d_rule_and_objectivity(axisym_dense):
     r1 = mm.simulate(scenes.drained_triaxial(100.0, 20.0), CLEAN, E_DENSE, rule="gauss-12x24")
     r3 = mm.simulate(axis3_triaxial(100.0, 20.0, STEPS), CLEAN, E_DENSE, rule="gauss-12x24")

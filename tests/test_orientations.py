@@ -90,18 +90,10 @@ def test_gauss_product_weights_and_normals(name):
     assert w.sum() == pytest.approx(1.0, abs=1e-14)
 
 
-# MODEL BUG (orientations.gauss_product): the stored half keeps z > 0 *and* azimuths in
-# [0, pi) only, i.e. a quarter of the sphere (y > 0, z > 0), not a hemisphere. Its moments
-# are wrong already at degree 2: <y z> = 0.214 instead of 0 on gauss-8x16. The fix is a
-# full azimuth circle (phi_j = (j + 1/2) 2 pi / n_phi) with degree min(4 nt - 1, n_phi - 1),
-# which is what the function's own docstring states.
-GAUSS_QUARTER_SPHERE = pytest.mark.xfail(
-    strict=True,
-    reason="gauss_product covers the quarter sphere y>0, z>0: <yz> = 0.21 instead of 0",
-)
+# gauss_product once stored a quarter sphere (<y z> = 0.214 on gauss-8x16); this checks
+# every even monomial up to the claimed degree.
 
 
-@GAUSS_QUARTER_SPHERE
 @pytest.mark.parametrize(
     "name", ["gauss-2x4", "gauss-3x6", "gauss-4x8", "gauss-6x12", "gauss-8x16"]
 )
