@@ -298,7 +298,8 @@ def _driver() -> None:  # pragma: no cover - runs in GrainLearning's interpreter
     proto = os.fdopen(os.dup(sys.stdout.fileno()), "w")
     sys.stdout = sys.stderr  # GrainLearning prints progress; keep the pipe clean
     box = json.loads(sys.stdin.readline())
-    import grainlearning
+    from importlib.metadata import version
+
     from grainlearning import BayesianCalibration
 
     def callback(calibration):
@@ -337,7 +338,7 @@ def _driver() -> None:  # pragma: no cover - runs in GrainLearning's interpreter
                 "done": {
                     "mean": [float(v) for v in mean],
                     "most_probable": [float(v) for v in calibration.get_most_prob_params()],
-                    "version": getattr(grainlearning, "__version__", "2"),
+                    "version": version("grainlearning"),
                 }
             }
         )

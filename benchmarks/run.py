@@ -25,8 +25,9 @@ grid of 1001 axial strains by linear interpolation):
 * ``error_peak``: |max q - max q_ref| divided by the reference peak;
 * ``error``: the largest of the three (a fraction: 0.005 is 0.5 %).
 
-The reference is the finest setting measured: ``axisym-256`` with 1600 Heun steps in the
-full suite (its own convergence is reported as ``reference-*`` lines).
+The reference is the finest setting measured: ``axisym-512`` with 1600 Heun steps in the
+full suite (its distance to ``axisym-256`` with 800 steps is reported in the
+``reference-*`` lines).
 """
 
 from __future__ import annotations
@@ -80,10 +81,10 @@ class Settings:
 
     mode: str
     axial_strain_pct: float = 20.0
-    ref_rule: str = "axisym-256"
+    ref_rule: str = "axisym-512"
     ref_steps: int = 1600
     ref_scheme: str = "heun"
-    check_rule: str = "axisym-128"  # the reference's own convergence: against this ...
+    check_rule: str = "axisym-256"  # the reference's own convergence: against this ...
     check_steps: int = 800  # ... and this
     default_steps: int | None = None  # None: micromech.scenes.DEFAULT_STEPS
     rules: tuple = (
@@ -96,6 +97,8 @@ class Settings:
         "axisym-32",
         "axisym-48",
         "axisym-64",
+        "axisym-96",
+        "axisym-128",
         "bazant-oh-74",
         "gauss-4x8",
         "gauss-6x12",
@@ -276,6 +279,7 @@ def write_json_atomic(path: Path, doc) -> None:
         with os.fdopen(fd, "w") as fh:
             json.dump(_clean(doc), fh, indent=1, allow_nan=False)
             fh.write("\n")
+        os.chmod(tmp, 0o644)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
@@ -555,8 +559,7 @@ print(json.dumps({"import_ms": 1e3 * (t1 - t0), "first_ms": 1e3 * (t2 - t1),
 """
 
 
-def bench_first_call(fw: Forward) -> None:
-    """A fresh interpreter: import, then the first ``simulate`` (compile included)."""
+def _first_call(fw: Forward, env=None) -> dict:
     steps = "default" if fw.s.default_steps is None else str(fw.s.default_steps)
     t0 = time.perf_counter()
     proc = subprocess.run(
@@ -565,21 +568,53 @@ def bench_first_call(fw: Forward) -> None:
         text=True,
         cwd=REPO,
         timeout=900,
+        env=None if env is None else {**os.environ, **env},
     )
     total = 1e3 * (time.perf_counter() - t0)
     if proc.returncode != 0:
         raise RuntimeError(f"first-call subprocess failed:\n{proc.stderr[-2000:]}")
     out = json.loads(proc.stdout.strip().splitlines()[-1])
+    out["process_ms"] = total
+    return out
+
+
+def bench_first_call(fw: Forward) -> None:
+    """A fresh interpreter: import, then the first ``simulate`` (compile included); and
+    the same with JAX's persistent compilation cache already filled by an earlier process
+    (what a command line that enables the cache would see from its second run on)."""
+    out = _first_call(fw)
+    what = (
+        "mm.simulate of the default drained triaxial in a fresh process, compile "
+        "included, import excluded"
+    )
     fw.report.emit(
         {
             "name": "first-call",
             "ms": out["first_ms"],
             "import_ms": out["import_ms"],
             "second_ms": out["second_ms"],
-            "process_ms": total,
+            "process_ms": out["process_ms"],
             "status": out["status"],
-            "what": "mm.simulate of the default drained "
-            "triaxial in a fresh process, compile included, import excluded",
+            "what": what,
+        }
+    )
+    if fw.s.mode == "tiny":
+        return
+    with tempfile.TemporaryDirectory() as cache:
+        env = {
+            "JAX_COMPILATION_CACHE_DIR": cache,
+            "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
+        }
+        _first_call(fw, env)  # fills the cache
+        out = _first_call(fw, env)
+    fw.report.emit(
+        {
+            "name": "first-call-cached",
+            "ms": out["first_ms"],
+            "import_ms": out["import_ms"],
+            "process_ms": out["process_ms"],
+            "status": out["status"],
+            "what": what + ", persistent compilation cache filled by an earlier process",
         }
     )
 
@@ -764,71 +799,18 @@ def plot_all(records: list[dict], out: Path) -> list[str]:
         }
     )
     for key in scenes_seen:
-        fig, ax = plt.subplots(figsize=(7.5, 5.2))
-        pts, labels = [], []
-        rules = [r for r in records if r["name"].startswith(f"rule-{key}-") and r.get("error")]
-        for r in rules:
-            three_d = not r["rule"].startswith("axisym")
-            ax.scatter(
-                r["ms"],
-                100 * r["error"],
-                marker="s" if three_d else "o",
-                color="tab:purple" if three_d else "tab:blue",
-                zorder=3,
-            )
-            ax.annotate(
-                r["rule"],
-                (r["ms"], 100 * r["error"]),
-                fontsize=7,
-                xytext=(3, 3),
-                textcoords="offset points",
-            )
-            pts.append((r["ms"], r["error"]))
-            labels.append(r["rule"])
-        for scheme, color in (("euler", "tab:orange"), ("heun", "tab:green")):
-            st = [
-                r
-                for r in records
-                if r["name"].startswith(f"steps-{key}-{scheme}-") and r.get("error")
-            ]
-            if st:
-                st.sort(key=lambda r: r["steps"])
-                ax.plot(
-                    [r["ms"] for r in st],
-                    [100 * r["error"] for r in st],
-                    "-^",
-                    color=color,
-                    label=f"{DEFAULT_RULE}, {scheme}, steps {st[0]['steps']}-{st[-1]['steps']}",
-                )
-                pts += [(r["ms"], r["error"]) for r in st]
-        extra = [by_name.get(FORWARD_NAMES.get(key, "")), None]
-        if key == "drained-clean":
-            extra[1] = by_name.get("forward-numpy-baseline")
-        for r, style, lab in (
-            (extra[0], "k*", "JAX default"),
-            (extra[1], "rX", "NumPy baseline (74, Euler)"),
-        ):
-            if r and r.get("error"):
-                ax.plot(r["ms"], 100 * r["error"], style, markersize=13, label=lab, zorder=4)
-                pts.append((r["ms"], r["error"]))
-        if pts:
-            front = pareto(pts)
-            ax.step(
-                [pts[i][0] for i in front],
-                [100 * pts[i][1] for i in front],
-                "k:",
-                where="post",
-                alpha=0.6,
-                label="Pareto front",
-            )
-        ax.axhline(0.5, color="gray", lw=0.8, ls="--")
-        ax.set_xscale("log")
-        ax.set_yscale("log")
-        ax.set_xlabel("warm run time (ms, median)")
-        ax.set_ylabel("error (% , max of RMS q, RMS eps_v or u, peak q)")
-        ax.set_title(f"{key} triaxial: run time against error")
-        ax.legend(fontsize=8)
-        ax.grid(True, which="both", alpha=0.3)
+        fig, axes = plt.subplots(1, 2, figsize=(13, 5.2), sharex=True)
+        panels = (
+            (axes[0], "error", "error (%): max of RMS q, RMS eps_v (or u), peak q"),
+            (axes[1], "error_q", "RMS error of q (% of peak q)"),
+        )
+        for ax, field, label in panels:
+            _pareto_panel(ax, records, by_name, key, field)
+            ax.set_ylabel(label)
+        axes[0].legend(fontsize=8)
+        fig.suptitle(
+            f"{key} triaxial: warm run time (median; bar to the fastest call) against error"
+        )
         path = out / f"pareto-{key}.png"
         _save(fig, path)
         plt.close(fig)
@@ -862,11 +844,79 @@ def plot_all(records: list[dict], out: Path) -> list[str]:
     return written
 
 
+def _pareto_panel(ax, records, by_name, key, field) -> None:
+    """Rules (circles: axisymmetric, squares: 3D), steps per scheme (lines), the default
+    and the NumPy baseline; the dotted line is the Pareto front of all points."""
+    from matplotlib.ticker import NullFormatter
+
+    pts = []
+
+    def point(r, fmt, **kw):
+        y = 100 * r[field]
+        lo = r.get("ms_min") or r["ms"]
+        ax.errorbar(r["ms"], y, xerr=[[r["ms"] - lo], [0]], fmt=fmt, capsize=0, **kw)
+        pts.append((r["ms"], r[field]))
+
+    for r in records:
+        if r["name"].startswith(f"rule-{key}-") and r.get(field):
+            three_d = not r["rule"].startswith("axisym")
+            color = "tab:purple" if three_d else "tab:blue"
+            point(r, "s" if three_d else "o", color=color, zorder=3)
+            ax.annotate(
+                r["rule"],
+                (r["ms"], 100 * r[field]),
+                fontsize=7,
+                xytext=(3, 3),
+                textcoords="offset points",
+            )
+    for scheme, color in (("euler", "tab:orange"), ("heun", "tab:green")):
+        st = [r for r in records if r["name"].startswith(f"steps-{key}-{scheme}-")]
+        st = sorted((r for r in st if r.get(field)), key=lambda r: r["steps"])
+        if st:
+            label = f"{DEFAULT_RULE}, {scheme}, {st[0]['steps']}-{st[-1]['steps']} steps"
+            ax.plot(
+                [r["ms"] for r in st], [100 * r[field] for r in st], "-^", color=color, label=label
+            )
+            pts += [(r["ms"], r[field]) for r in st]
+            for r in (st[0], st[-1]):
+                ax.annotate(
+                    str(r["steps"]),
+                    (r["ms"], 100 * r[field]),
+                    fontsize=7,
+                    xytext=(3, -9),
+                    textcoords="offset points",
+                    color=color,
+                )
+    marks = [(by_name.get(FORWARD_NAMES.get(key, "")), "k*", "JAX default")]
+    if key == "drained-clean":
+        marks.append((by_name.get("forward-numpy-baseline"), "rX", "NumPy baseline (74, Euler)"))
+    for r, fmt, lab in marks:
+        if r and r.get(field):
+            point(r, fmt, markersize=13, label=lab, zorder=4)
+    if pts:
+        front = pareto(pts)
+        ax.step(
+            [pts[i][0] for i in front],
+            [100 * pts[i][1] for i in front],
+            "k:",
+            where="post",
+            alpha=0.6,
+            label="Pareto front",
+        )
+    ax.axhline(0.5, color="gray", lw=0.8, ls="--")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.xaxis.set_minor_formatter(NullFormatter())
+    ax.set_xlabel("warm run time (ms)")
+    ax.grid(True, which="both", alpha=0.3)
+
+
 def _save(fig, path: Path) -> None:
     fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".png", dir=path.parent)
     os.close(fd)
     try:
         fig.savefig(tmp, dpi=110, bbox_inches="tight", format="png")
+        os.chmod(tmp, 0o644)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
