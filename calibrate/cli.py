@@ -265,6 +265,7 @@ def run_config(
                 "starting values in the configuration"
             )
         obj.check_coverage(first)
+        extra["start_loss"] = first.loss
         state = {"it": 0}
 
         def document(ev, converged, message, iterations, profiles=None):
@@ -339,7 +340,7 @@ def run_config(
         doc["starts"] = res.starts
         write_json(out_path, doc)
         say(
-            f"{res.message}; loss {res.loss:.6e} after {res.iterations} iterations, "
+            f"{message}; loss {doc['loss']:.6e} after {res.iterations} iterations, "
             f"{obj.evaluations} evaluations, {doc['wall_s']:.1f} s; written to {out_path}"
         )
         say(f"identifiability: {doc['identifiability']['summary']}")

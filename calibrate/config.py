@@ -17,7 +17,7 @@ Layout (every key is checked; an error names the file and the key)::
     columns = ["q_kPa", "eps_vol_pct", "G_MPa"]
     weight = 1.0                      # optional
     noise = {q_kPa = 5.0}             # optional, per column, in the column's unit
-    steps = 100                       # optional
+    steps = 200                       # optional; default: micromech's (200 for triaxial)
     axial_strain_pct = 10.0           # optional, default: 1.03 x the data's largest strain
     strain_range_pct = [0.0, 15.0]    # optional: use only the data in this strain range
 
@@ -49,6 +49,7 @@ import numpy as np
 import tomllib
 
 from micromech import params as P
+from micromech.scenes import DEFAULT_STEPS as SCENE_STEPS
 from micromech.scenes import SCENES
 
 from .data import DataError, LabTest, read_csv, read_kfsdb_drained
@@ -58,7 +59,7 @@ from .optimise import METHODS
 __all__ = ["CalibrationConfig", "ConfigError", "TestConfig", "load_config"]
 
 SCHEMES = ("heun", "euler")
-DEFAULT_STEPS = 100
+DEFAULT_STEPS = 200  # for scenes without a micromech default
 STRAIN_MARGIN = 0.03  # default simulated strain = 1.03 x the largest data strain
 _TOP_KEYS = (
     "material",
@@ -91,7 +92,7 @@ _OPTIONS = {
     "robust_scale": ("pos", 1.0, None),
     "rule": ("str", None, None),
     "scheme": ("choice", "heun", SCHEMES),
-    "steps": ("int", DEFAULT_STEPS, 4),
+    "steps": ("int", None, 4),
     "seed": ("int", 0, 0),
     "spread": ("pos", 0.5, None),
     "learning_rate": ("pos", 0.05, None),
@@ -324,7 +325,8 @@ def _test(ctx, i, table, options) -> TestConfig:
         e0 = float(data.meta["e0"])
     else:
         ctx.fail(f"{where}e0", "missing, and the data do not give it (meta e0)")
-    steps = _integer(ctx, f"{where}steps", table.get("steps", options["steps"]), 4)
+    default_steps = options["steps"] or SCENE_STEPS.get(scene, DEFAULT_STEPS)
+    steps = _integer(ctx, f"{where}steps", table.get("steps", default_steps), 4)
     name = _string(ctx, f"{where}name", table.get("name", data.name))
     test = TestConfig(
         name,

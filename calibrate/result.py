@@ -26,7 +26,7 @@ import numpy as np
 from micromech.params import to_public
 
 from .profile import describe, widen
-from .uncertainty import analyse
+from .uncertainty import analyse, summarise
 
 __all__ = ["FORMAT", "build_result", "read_json", "write_json"]
 
@@ -116,8 +116,9 @@ def build_result(
         unc = widen(unc, profiles, tr, ev.z, weak=weak, unidentifiable=unidentifiable)
         words = [describe(p) for p in profiles]
         unc["identifiability"] = {**unc["identifiability"], "profiles": words}
-        unc["identifiability"]["summary"] += (
-            "; profiles of the unidentifiable parameter(s) widen the others' errors: "
+        unc["identifiability"]["summary"] = (
+            summarise(unc["status"], conditional=True)
+            + "; profiles of the unidentifiable parameter(s) widen the others' errors: "
             + "; ".join(words)
         )
     doc = {

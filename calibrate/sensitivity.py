@@ -116,7 +116,8 @@ def sensitivity_map(
     -------
     dict
         ``map`` (T, P), ``by_quantity`` (T, Q, P), ``tests``, ``names``, ``quantities``,
-        ``paths`` (per test: strain and values), ``status`` (T,).
+        ``paths`` (per test: strain and values), ``jacobians`` (per test: {q: (N+1, P)},
+        d q / d log theta along the path), ``status`` (T,).
     """
     names, quantities = list(names), list(quantities)
     with jax.enable_x64(True):
@@ -133,6 +134,7 @@ def sensitivity_map(
         "names": names,
         "quantities": quantities,
         "paths": outs,
+        "jacobians": [{q: J[t][q] for q in quantities} for t in range(len(specs))],
         "status": np.array([int(o["status"][-1]) for o in outs]),
     }
 

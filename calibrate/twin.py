@@ -145,3 +145,111 @@ def write_twin(
     tmp.write_text("\n".join(lines) + "\n", encoding="utf-8")
     os.replace(tmp, path)
     return path
+
+
+DESIGNS = {
+    "base": ("base",),
+    "+ dense small-strain G": ("base", "dense small-strain G"),
+    "+ extension": ("base", "extension"),
+    "+ unconfined": ("base", "unconfined"),
+    "all": ("base", "dense small-strain G", "extension", "unconfined"),
+}
+
+
+def design_study(*, steps: int = 200, scheme: str = "heun", noise: float = 0.01) -> dict:
+    """Standard deviations of log(parameter) at the truth for several test programmes.
+
+    The Fisher information ``J^T J`` of each programme, with residuals normalised by
+    ``noise`` times each series' largest value, is inverted (pseudo-inverse): the result is
+    what a calibration on noise-only data would report. One compiled program evaluates
+    the superset of readings; each design is a subset of its rows:
+
+    * ``base``: q, eps_v, G at 100 strains from 0.1 % to 10 %, 100/300/800 kPa (the twin);
+    * ``dense small-strain G``: bender G at 30 strains from 0.001 % to 0.1 % in each test;
+    * ``extension``: drained extension at 300 kPa, q, eps_v, G at 40 strains to -0.135 %
+      (the model stops at about -0.15 %, when a contact goes into tension);
+    * ``unconfined``: unconfined compression, q and G at 50 strains to 1 %.
+
+    Returns
+    -------
+    dict
+        ``names``, ``std_log`` {design: (P,) array}, ``singular_values`` {design: (P,)},
+        ``status`` (final status of each simulated test).
+    """
+    from .objective import Objective, Series
+    from .transforms import Transform
+
+    names = list(TRUTH)
+    mat = material("fontainebleau", "intra-j-0.175")
+    sim = AXIAL_STRAIN_PCT * (1.0 + STRAIN_MARGIN)
+    specs = [TestSpec(f"tx{p:g}", scenes.drained_triaxial(p, sim, steps=steps), E0) for p in P0_KPA]
+    # Drained extension of the grouted sand stops at about -0.15 % (a contact goes into
+    # tension beyond its adhesion; the static hypothesis cannot carry it): read to -0.135 %.
+    specs += [
+        TestSpec("ext300", scenes.drained_triaxial(300.0, -0.14, steps=steps), E0),
+        TestSpec("ucs", scenes.unconfined(1.0 * 1.03, steps=steps), E0),
+    ]
+    groups: dict[str, list[int]] = {g: [] for g in DESIGNS["all"]}
+    series: list[Series] = []
+
+    def add(group, test, quantity, strains):
+        groups[group].append(len(series))
+        series.append(Series(test, quantity, strains, np.ones(len(strains)), sigma=1.0))
+
+    for t in range(len(P0_KPA)):
+        for q in COLUMNS:
+            add("base", t, q, np.linspace(0.1, AXIAL_STRAIN_PCT, 100))
+        add("dense small-strain G", t, "G_MPa", np.geomspace(0.001, 0.1, 30))
+    for q in COLUMNS:
+        add("extension", 3, q, -np.linspace(0.005, 0.135, 40))
+    for q in ("q_kPa", "G_MPa"):
+        add("unconfined", 4, q, np.linspace(0.01, 1.0, 50))
+    with jax.enable_x64(True):
+        model = BatchedModel(specs, mat, names, scheme=scheme)
+        obj = Objective(model, series, Transform.for_names(names))
+        ev = obj.evaluate(obj.transform.to_z([TRUTH[n] for n in names]))
+    if not ev.finite:
+        raise RuntimeError(f"design study: {obj.failure(ev)}")
+    rows = []
+    for s, part in zip(
+        series, np.split(ev.J, np.cumsum([len(x) for x in series])[:-1]), strict=True
+    ):
+        path = ev.paths[s.test]
+        y = np.interp(s.sign * s.strain_pct, s.sign * path["eps_axial_pct"], path[s.quantity])
+        rows.append(part / (noise * np.max(np.abs(y))))
+    std, sv = {}, {}
+    for label, parts in DESIGNS.items():
+        J = np.concatenate([rows[i] for g in parts for i in groups[g]])
+        sv[label] = np.linalg.svd(J, compute_uv=False)
+        std[label] = np.sqrt(np.maximum(np.diag(np.linalg.pinv(J.T @ J, rcond=1e-15)), 0.0))
+    return {
+        "names": names,
+        "std_log": std,
+        "singular_values": sv,
+        "status": {s.name: int(c) for s, c in zip(specs, ev.status, strict=True)},
+    }
+
+
+def main(argv=None) -> int:
+    """``python -m calibrate.twin [--write DIR] [--design] [--steps N]``."""
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="python -m calibrate.twin", description=__doc__)
+    parser.add_argument("--write", metavar="DIR", help="write the twin data and config")
+    parser.add_argument("--design", action="store_true", help="print the design study")
+    parser.add_argument("--steps", type=int, default=200)
+    args = parser.parse_args(argv)
+    if args.write:
+        print(f"wrote {write_twin(args.write, steps=args.steps)}")
+    if args.design:
+        out = design_study(steps=args.steps)
+        print("std of log(parameter) at the truth, 1 % noise; status", out["status"])
+        print("| design | " + " | ".join(out["names"]) + " |")
+        print("|---" * (len(out["names"]) + 1) + "|")
+        for label, std in out["std_log"].items():
+            print(f"| {label} | " + " | ".join(f"{v:.3g}" for v in std) + " |")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -32,7 +32,7 @@ import numpy as np
 
 from .transforms import Transform
 
-__all__ = ["analyse", "describe_direction"]
+__all__ = ["analyse", "describe_direction", "summarise"]
 
 WEAK = 0.1
 UNIDENTIFIABLE = 1.0
@@ -179,18 +179,6 @@ def analyse(
             entry["words"] = text
             words.append(text)
         directions.append(entry)
-    good = [n for n in names if status[n] == "identified"]
-    weak_n = [n for n in names if status[n] == "weak"]
-    bad = [n for n in names if status[n] == "unidentifiable"]
-    parts = []
-    if good:
-        parts.append(f"identified: {', '.join(good)}")
-    if weak_n:
-        parts.append(f"weakly constrained: {', '.join(weak_n)}")
-    if bad:
-        parts.append(f"not identifiable from these data: {', '.join(bad)}")
-    if free.any():
-        parts.append("standard errors of the others hold the unidentifiable combination(s) fixed")
     return {
         "std": std,
         "std_z": {n: _num(std_z[i]) for i, n in enumerate(names)},
@@ -209,6 +197,22 @@ def analyse(
                 "unidentifiable": unidentifiable,
                 "coordinates": [transform.coordinate_label(i) for i in range(P)],
             },
-            "summary": "; ".join(parts),
+            "summary": summarise(status, conditional=bool(free.any())),
         },
     }
+
+
+def summarise(status: dict, *, conditional: bool) -> str:
+    """One line: which parameters are identified, weak, unidentifiable."""
+    parts = []
+    for key, label in (
+        ("identified", "identified"),
+        ("weak", "weakly constrained"),
+        ("unidentifiable", "not identifiable from these data"),
+    ):
+        names = [n for n, s in status.items() if s == key]
+        if names:
+            parts.append(f"{label}: {', '.join(names)}")
+    if conditional:
+        parts.append("standard errors of the others hold the unidentifiable combination(s) fixed")
+    return "; ".join(parts)

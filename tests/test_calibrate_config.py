@@ -49,12 +49,12 @@ def test_a_minimal_config_takes_its_defaults_from_the_data(folder):
     (t,) = cfg.tests
     assert t.scene_args["p0_kpa"] == 300.0 and t.e0 == 0.55
     assert t.scene_args["axial_strain_pct"] == pytest.approx(8.0 * (1 + STRAIN_MARGIN))
-    assert t.steps == 100 and t.weight == 1.0 and t.noise == {}
+    assert t.steps == 200 and t.weight == 1.0 and t.noise == {}  # micromech's default
     assert cfg.options["optimiser"] == "lm" and cfg.options["robust"] == "none"
     mat = cfg.material()
     assert float(mat.grout.fad0) == 0.012 and float(mat.grout.xi) == 20.0  # preset kept
     scene = t.build_scene()
-    assert scene.steps == 100
+    assert scene.steps == 200
 
 
 def test_the_shipped_configs_parse():

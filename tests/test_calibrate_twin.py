@@ -204,3 +204,11 @@ def test_json_is_written_whole_or_not_at_all(tmp_path):
         write_json(path, {"loss": 2.0, "oops": object()})
     assert read_json(path) == {"loss": 1.0, "bad": None}
     assert os.listdir(tmp_path) == ["r.json"]
+
+
+def test_resume_starts_from_the_file_on_disk(twin):
+    out = twin.folder / "resumed.json"
+    first = run(str(twin.path), str(out), max_iter=2, progress=None)
+    again = run(str(twin.path), str(out), max_iter=1, progress=None, resume=True)
+    assert again["start"] == {n: first["params"][n] for n in first["fitted"]}
+    assert again["start_loss"] == pytest.approx(first["loss"], rel=1e-9)

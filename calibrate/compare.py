@@ -1,0 +1,101 @@
+"""Measure the optimisers against each other on one calibration problem.
+
+``python -m calibrate.compare CONFIG.toml`` compiles the problem once and runs
+Levenberg-Marquardt, L-BFGS and Adam from the configuration's start, each with its own
+iteration budget, and prints a table: iterations, model evaluations, wall time (compile
+excluded, it is shared), final loss, and the time at which each first came within 1 % of
+the best loss any of them reached. This is the measurement behind the default optimiser
+(docs/calibration.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import jax
+
+from .cli import build_problem
+from .config import load_config
+from .optimise import OptimiseOptions, optimise
+
+__all__ = ["BUDGET", "compare"]
+
+BUDGET = {"lm": 25, "lbfgs": 80, "adam": 300}
+
+
+def compare(config_path, budget: dict | None = None, *, learning_rate: float = 0.05) -> dict:
+    """Run each optimiser on the configuration; return the compile time and one row each."""
+    budget = {**BUDGET, **(budget or {})}
+    cfg = load_config(config_path)
+    with jax.enable_x64(True):
+        problem = build_problem(cfg)
+        obj = problem.objective
+        compile_s = obj.compile(problem.z0)
+        rows = []
+        for method, iters in budget.items():
+            before = obj.evaluations
+            t0 = time.perf_counter()
+            c0 = time.process_time()
+            res = optimise(
+                obj,
+                problem.z0,
+                OptimiseOptions(method, iters, learning_rate=learning_rate),
+                progress=None,
+            )
+            rows.append(
+                {
+                    "method": method,
+                    "max_iter": iters,
+                    "iterations": res.iterations,
+                    "evaluations": obj.evaluations - before,
+                    "wall_s": time.perf_counter() - t0,
+                    "cpu_s": time.process_time() - c0,
+                    "loss": res.loss,
+                    "converged": res.converged,
+                    "message": res.message,
+                    "history": res.history,
+                    "values": dict(
+                        zip(
+                            cfg.fit,
+                            [float(v) for v in problem.transform.to_theta(res.best.z)],
+                            strict=True,
+                        )
+                    ),
+                }
+            )
+    best = min(r["loss"] for r in rows)
+    for r in rows:
+        hit = [h["time_s"] for h in r["history"] if h["loss"] <= 1.01 * best]
+        r["time_to_1pct_s"] = hit[0] if hit else None
+    return {"compile_s": compile_s, "rows": rows, "best_loss": best}
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m calibrate.compare", description=__doc__)
+    parser.add_argument("config", help="calibration TOML")
+    for m in BUDGET:
+        parser.add_argument(f"--{m}-iter", type=int, default=BUDGET[m])
+    args = parser.parse_args(argv)
+    budget = {m: getattr(args, f"{m}_iter") for m in BUDGET}
+    out = compare(args.config, budget)
+    print(f"compile {out['compile_s']:.1f} s (shared); best loss {out['best_loss']:.6g}")
+    print(
+        "| optimiser | iterations | evaluations | wall (s) | CPU (s) | final loss | "
+        "within 1 % of best after (s) | message |"
+    )
+    print("|---|---|---|---|---|---|---|---|")
+    for r in out["rows"]:
+        t = r["time_to_1pct_s"]
+        print(
+            f"| {r['method']} | {r['iterations']} | {r['evaluations']} | {r['wall_s']:.1f} | "
+            f"{r['cpu_s']:.1f} | {r['loss']:.6g} | {'never' if t is None else f'{t:.1f}'} | "
+            f"{r['message']} |"
+        )
+    for r in out["rows"]:
+        print(r["method"], {k: f"{v:.4g}" for k, v in r["values"].items()})
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,43 @@
+"""The shipped Karlsruhe calibration, in a tiny version: two tests, few steps, 6 iterations."""
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from calibrate.cli import run_config
+from calibrate.config import load_config
+from calibrate.result import read_json
+
+CONFIG = Path(__file__).resolve().parents[1] / "data" / "kfsdb" / "calibrate.toml"
+
+
+def test_a_tiny_karlsruhe_calibration_runs_and_reports(tmp_path):
+    cfg = load_config(CONFIG)
+    assert [t.name for t in cfg.tests] == [
+        "TMD1",
+        "TMD2",
+        "TMD4",
+        "TMD5",
+        "TMD21",
+        "TMD22",
+        "TMD24",
+        "TMD25",
+    ]
+    dense = [t for t in cfg.tests if t.e0 < 0.8]
+    assert len(dense) == 4 and all(t.data.strain.max() <= 15.0 for t in dense)
+    cfg.tests = [t for t in cfg.tests if t.name in ("TMD2", "TMD22")]
+    for t in cfg.tests:
+        t.steps = 40
+    cfg.options["profile"] = False
+    lines = []
+    doc = run_config(cfg, str(tmp_path / "kfsdb.json"), max_iter=6, progress=lines.append)
+    assert read_json(tmp_path / "kfsdb.json") == doc
+    assert doc["params"]["d50_mm"] == 0.14
+    # k_t0 is tied to k_n0 at the preset's ratio
+    assert doc["params"]["k_t0"] / doc["params"]["k_n0"] == np.float64(0.5)
+    assert math.isfinite(doc["loss"]) and doc["iterations"] == 6
+    assert doc["loss"] < doc["start_loss"], lines
+    assert set(doc["tests"][0]["rms"]) == {"q_kPa", "eps_vol_pct"}
+    assert set(doc["status"]) == set(cfg.fit)
+    assert doc["identifiability"]["summary"]
