@@ -139,6 +139,7 @@ class Settings:
         "rules",
         "steps",
         "float32",
+        "profile",
     )
 
 
@@ -771,6 +772,130 @@ def bench_calibration(fw: Forward) -> None:
     fw.report.emit({"name": "calibration-grainlearning", **gl})
 
 
+# --------------------------------------------------------------------------- profile
+def _inv2(A):
+    det = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
+    return jnp.array([[A[1, 1], -A[0, 1]], [-A[1, 0], A[0, 0]]]) / det
+
+
+def _block_solve(M, y):
+    """The 4x4 mixed-control system [[P, Q], [R, S]] x = y of axisymmetric scenes by 2x2
+    blocks in closed form (Q = I - b vol^T is invertible): no LAPACK call, no pivoting."""
+    P, Q, R, S = M[:2, :2], M[:2, 2:], M[2:, :2], M[2:, 2:]
+    Qi = _inv2(Q)
+    x1 = _inv2(R - S @ Qi @ P) @ (y[2:] - S @ Qi @ y[:2])
+    return jnp.concatenate([x1, Qi @ (y[:2] - P @ x1)])
+
+
+def _fused_einsum(spec, *ops):
+    """einsum as broadcast-multiply-sum, which XLA:CPU fuses (no separate dot kernels)."""
+    ins, out = spec.replace(" ", "").split("->")
+    ins = ins.split(",")
+    letters = [c for c in out] + sorted(set("".join(ins)) - set(out))
+    sizes = {c: n for s, o in zip(ins, ops, strict=True) for c, n in zip(s, o.shape, strict=True)}
+    prod = None
+    for s, o in zip(ins, ops, strict=True):
+        o = jnp.transpose(o, [s.index(c) for c in letters if c in s])
+        o = o.reshape([sizes[c] if c in s else 1 for c in letters])
+        prod = o if prod is None else prod * o
+    axes = tuple(range(len(out), len(letters)))
+    return jnp.sum(prod, axis=axes) if axes else prod
+
+
+PROFILE_VARIANTS = {
+    "heun": ({"scheme": "heun"}, None, None),
+    "euler": ({"scheme": "euler"}, None, None),
+    "heun-no-correction": ({"scheme": "heun", "correct": False}, None, None),
+    "heun-no-bender": ({"scheme": "heun", "bender": False}, None, None),
+    "heun-block-solve": ({"scheme": "heun"}, _block_solve, None),
+    "heun-fused-einsum": ({"scheme": "heun"}, None, _fused_einsum),
+    "heun-block-solve-fused-einsum": ({"scheme": "heun"}, _block_solve, _fused_einsum),
+    "euler-block-solve-fused-einsum": ({"scheme": "euler"}, _block_solve, _fused_einsum),
+}
+
+
+def bench_profile(fw: Forward) -> None:
+    """Where the forward time goes: the default drained triaxial under variants of the
+    integrator made by swapping ``jnp.linalg.solve`` / ``jnp.einsum`` inside
+    ``micromech.integrator`` for this process only (the library's files are untouched),
+    timed interleaved (rounds over all variants; ``ms_min`` is the steadiest number)."""
+    import types
+
+    from micromech import integrator as itg
+
+    simulate_mod = sys.modules["micromech.simulate"]
+    case = CASES["drained-clean"]
+    scene = case.scene(fw.s)
+    mat = case.material()
+    real = itg.jnp
+    compiled = {}
+    try:
+        for name, (cfg_kw, solve, einsum) in PROFILE_VARIANTS.items():
+            mod = real
+            if solve or einsum:
+                mod = types.ModuleType("jnp_variant")
+                mod.__dict__.update(real.__dict__)
+                if solve:
+                    mod.linalg = types.SimpleNamespace(solve=solve)
+                if einsum:
+                    mod.einsum = einsum
+            itg.jnp = mod
+            jax.clear_caches()
+            cfg = itg.Config(rule=DEFAULT_RULE, **cfg_kw)
+            sigma0, controls = simulate_mod._arrays(scene, cfg, jnp.float64)
+            args = (sigma0, controls, jnp.asarray(case.e0), mat)
+            n_lines = len(
+                str(
+                    jax.make_jaxpr(lambda *a, c=cfg: simulate_mod._run(*a, cfg=c))(*args)
+                ).splitlines()
+            )
+            t0, c0 = time.perf_counter(), time.process_time()
+            exe = simulate_mod._run.lower(*args, cfg=cfg).compile()
+            compile_ms = 1e3 * (time.perf_counter() - t0)
+            compile_cpu_ms = 1e3 * (time.process_time() - c0)
+            hlo = exe.as_text()
+            sigma = np.asarray(jax.block_until_ready(exe(*args)).sigma)
+            compiled[name] = (
+                exe,
+                args,
+                sigma,
+                {
+                    "jaxpr_lines": n_lines,
+                    "hlo_lines": hlo.count("\n"),
+                    "fusions": hlo.count(" fusion("),
+                    "dots": hlo.count(" dot("),
+                    "lapack_calls": hlo.count("custom-call("),
+                    "while_loops": hlo.count(" while("),
+                    "compile_ms": compile_ms,
+                    "compile_cpu_ms": compile_cpu_ms,
+                },
+            )
+    finally:
+        itg.jnp = real
+        jax.clear_caches()
+    times = {n: [] for n in compiled}
+    for _ in range(max(3, 3 * fw.s.repeats)):
+        for n, (exe, args, _, _) in compiled.items():
+            t0 = time.perf_counter()
+            jax.block_until_ready(exe(*args))
+            times[n].append(1e3 * (time.perf_counter() - t0))
+    base = min(times["heun"])
+    for n, (_, _, sigma, info) in compiled.items():
+        same = compiled["euler" if n.startswith("euler") else "heun"][2]
+        fw.report.emit(
+            {
+                "name": f"profile-{n}",
+                "ms": statistics.median(times[n]),
+                "ms_min": min(times[n]),
+                "us_per_step": 1e3 * min(times[n]) / scene.steps,
+                "relative_to_heun": min(times[n]) / base,
+                "steps": scene.steps,
+                "max_sigma_change": float(np.max(np.abs(sigma - same))),
+                **info,
+            }
+        )
+
+
 # --------------------------------------------------------------------------- plots
 def pareto(points):
     """Indices of the non-dominated (time, error) points, by increasing time."""
@@ -924,6 +1049,339 @@ def _save(fig, path: Path) -> None:
         raise
 
 
+# --------------------------------------------------------------------------- tables
+def _f(x, digits=3):
+    if x is None:
+        return "-"
+    if isinstance(x, bool):
+        return "yes" if x else "no"
+    if isinstance(x, int):
+        return str(x)
+    return f"{x:.0f}" if abs(x) >= 100 else f"{x:.{digits}g}"
+
+
+def _pct(x):
+    return "-" if x is None else f"{100 * x:.3g}"
+
+
+def _table(header, rows) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+def tables(summary: dict) -> str:
+    """The Markdown tables of docs/performance.md, from a summary.json."""
+    recs = summary["benchmarks"]
+    by = {r["name"]: r for r in recs}
+    m = summary["machine"]
+    out = [
+        f"Run: `{summary['command']}` ({summary['mode']} mode, {summary['wall_s'] / 60:.0f} "
+        f"min), {m['cpu']}, {m['cores']} cores, no GPU, jax {m['jax']}; load average at the "
+        f"end {', '.join(f'{x:.1f}' for x in m['load_average'] or [])}."
+    ]
+
+    def t(name):
+        return by.get(name) or {}
+
+    fwd, base = t("forward-drained-default"), t("forward-numpy-baseline")
+    grad, first, b = t("grad-reverse-3x5"), t("first-call"), t("batch-1024")
+    cal, gl = t("calibration-grout"), t("calibration-grainlearning")
+    cached = t("first-call-cached")
+    gl_text = (
+        ("skipped: " + gl["skipped"])
+        if "skipped" in gl
+        else (f"{_f(gl.get('evaluations'))} evaluations, parameter error {_pct(gl.get('error'))} %")
+    )
+    head = [
+        (
+            "forward drained triaxial, default settings: warm time",
+            "< 2 ms",
+            f"{_f(fwd.get('ms'))} ms (fastest {_f(fwd.get('ms_min'))}, "
+            f"CPU {_f(fwd.get('cpu_ms'))})",
+        ),
+        (
+            "... its error",
+            "< 0.5 %",
+            f"{_pct(fwd.get('error'))} % (q {_pct(fwd.get('error_q'))}, "
+            f"eps_v {_pct(fwd.get('error_v'))}, peak {_pct(fwd.get('error_peak'))})",
+        ),
+        (
+            "speed-up over the NumPy baseline at equal or better error",
+            ">= 40x",
+            f"{_f(base.get('speedup_jax_default'))}x (fastest calls "
+            f"{_f(base.get('speedup_jax_default_min'))}x, CPU "
+            f"{_f(base.get('speedup_jax_default_cpu'))}x); baseline error "
+            f"{_pct(base.get('error'))} %",
+        ),
+        (
+            "reverse-mode gradient, 3 tests x 5 parameters, over the forward",
+            "< 5x",
+            f"{_f(grad.get('ratio'))}x (fastest {_f(grad.get('ratio_min'))}x, "
+            f"CPU {_f(grad.get('ratio_cpu'))}x)",
+        ),
+        (
+            "first call (compile included)",
+            "< 3 s",
+            f"{_f(first.get('ms'))} ms; with a filled persistent cache {_f(cached.get('ms'))} ms "
+            f"(import {_f(first.get('import_ms'))} ms apart)",
+        ),
+        (
+            "1024 parameter sets in one batch",
+            "< 1 s",
+            f"{_f(b.get('ms'))} ms (fastest {_f(b.get('ms_min'))})",
+        ),
+        (
+            "grout calibration, 3 tests, 5 parameters, compile included",
+            "< 5 s",
+            f"{_f(cal.get('ms'))} ms ({_f(cal.get('compile_ms'))} ms compiling), "
+            f"{_f(cal.get('evaluations'))} evaluations, parameter error {_pct(cal.get('error'))} %",
+        ),
+        ("... against the Bayesian filter", ">= 10x fewer evaluations, better error", gl_text),
+    ]
+    out += ["### Targets", _table(["what", "target", "measured"], head)]
+    rows = []
+    for key, name in FORWARD_NAMES.items():
+        r, ref = t(name), t(f"reference-{key}")
+        if r:
+            rows.append(
+                [
+                    key,
+                    r.get("rule"),
+                    r.get("scheme"),
+                    r.get("steps"),
+                    _f(r.get("ms")),
+                    _f(r.get("ms_min")),
+                    _pct(r.get("error")),
+                    _pct(r.get("error_q")),
+                    _pct(r.get("error_v")),
+                    _pct(r.get("error_peak")),
+                    r.get("status"),
+                    _pct(ref.get("error")),
+                ]
+            )
+    out += [
+        "### Forward runs at the default settings",
+        _table(
+            [
+                "scene",
+                "rule",
+                "scheme",
+                "steps",
+                "ms",
+                "ms min",
+                "error %",
+                "q %",
+                "eps_v/u %",
+                "peak %",
+                "status",
+                "reference check %",
+            ],
+            rows,
+        ),
+    ]
+    scenes_seen = list(dict.fromkeys(r["scene"] for r in recs if r["name"].startswith("rule-")))
+    for key in scenes_seen:
+        rows = [
+            [
+                r["rule"],
+                _f(r.get("ms")),
+                _f(r.get("ms_min")),
+                _pct(r.get("error")),
+                _pct(r.get("error_q")),
+                _pct(r.get("error_v")),
+                _pct(r.get("error_peak")),
+                r.get("status"),
+            ]
+            for r in recs
+            if r["name"].startswith(f"rule-{key}-")
+        ]
+        out += [
+            f"### Orientation rules, {key} (default steps, Heun)",
+            _table(
+                ["rule", "ms", "ms min", "error %", "q %", "eps_v/u %", "peak %", "status"], rows
+            ),
+        ]
+    for key in dict.fromkeys(r["scene"] for r in recs if r["name"].startswith("steps-")):
+        rows = [
+            [
+                r["scheme"],
+                r["steps"],
+                _f(r.get("ms")),
+                _f(r.get("ms_min")),
+                _pct(r.get("error")),
+                _pct(r.get("error_time")),
+            ]
+            for r in recs
+            if r["name"].startswith(f"steps-{key}-")
+        ]
+        out += [
+            f"### Steps and scheme, {key} ({DEFAULT_RULE}; error_time: against "
+            f"{DEFAULT_RULE} with the reference's steps)",
+            _table(["scheme", "steps", "ms", "ms min", "error %", "error_time %"], rows),
+        ]
+    rows = []
+    for r in recs:
+        if r["name"].startswith("forward-numpy-baseline"):
+            same = t(f"forward-jax-74-euler-{r['steps']}")
+            rows.append(
+                [
+                    r["steps"],
+                    _f(r.get("ms")),
+                    _f(r.get("cpu_ms")),
+                    _pct(r.get("error")),
+                    _f(same.get("ms")),
+                    _f(same.get("cpu_ms")),
+                    _f(r.get("speedup_jax_same_settings")),
+                    _f(r.get("speedup_jax_default")),
+                    _f(r.get("speedup_jax_default_cpu")),
+                ]
+            )
+    out += [
+        "### NumPy baseline (74 points, Euler) against JAX",
+        _table(
+            [
+                "steps",
+                "NumPy ms",
+                "NumPy CPU ms",
+                "error %",
+                "JAX same settings ms",
+                "JAX same CPU ms",
+                "speed-up same settings",
+                "speed-up vs JAX default",
+                "same, CPU time",
+            ],
+            rows,
+        ),
+    ]
+    rows = []
+    for name in ("grad-reverse-3x5", "grad-forward-3x5"):
+        r = t(name)
+        if r:
+            rows.append(
+                [
+                    name,
+                    _f(r.get("forward_ms")),
+                    _f(r.get("ms")),
+                    _f(r.get("ratio")),
+                    _f(r.get("ratio_min")),
+                    _f(r.get("ratio_cpu")),
+                    _f(r.get("compile_ms")),
+                    _f(r.get("forward_compile_ms")),
+                ]
+            )
+    out += [
+        "### Gradients of the 3-test misfit w.r.t. 5 grout parameters",
+        _table(
+            [
+                "mode",
+                "forward ms",
+                "gradient ms",
+                "ratio",
+                "ratio (fastest)",
+                "ratio (CPU)",
+                "compile ms",
+                "forward compile ms",
+            ],
+            rows,
+        ),
+    ]
+    rows = [
+        [n, _f(t(n).get("ms")), _f(t(n).get("import_ms")), _f(t(n).get("process_ms"))]
+        for n in ("first-call", "first-call-cached")
+        if t(n)
+    ]
+    out += [
+        "### First call in a fresh process",
+        _table(["name", "first simulate ms", "import ms", "whole process ms"], rows),
+    ]
+    if b:
+        out += [
+            "### Batch",
+            _table(
+                [
+                    "members",
+                    "ms",
+                    "ms min",
+                    "compile ms",
+                    "ms per member",
+                    "speed-up vs a loop",
+                    "completed",
+                ],
+                [
+                    [
+                        b.get("batch"),
+                        _f(b.get("ms")),
+                        _f(b.get("ms_min")),
+                        _f(b.get("compile_ms")),
+                        _f(b.get("ms_per_member")),
+                        _f(b.get("speedup_vs_loop")),
+                        b.get("completed"),
+                    ]
+                ],
+            ),
+        ]
+    rows = []
+    for name in ("calibration-grout", "calibration-scipy-fd", "calibration-grainlearning"):
+        r = t(name)
+        if "skipped" in r:
+            rows.append([name, "skipped", r["skipped"], "", "", ""])
+        elif r:
+            rows.append(
+                [
+                    name,
+                    r.get("method"),
+                    _f(r.get("ms")),
+                    _f(r.get("evaluations")),
+                    _pct(r.get("error")),
+                    _f(r.get("loss")),
+                ]
+            )
+    out += [
+        "### Grout twin calibration",
+        _table(
+            ["name", "method", "ms (compile included)", "evaluations", "parameter error %", "loss"],
+            rows,
+        ),
+    ]
+    rows = [
+        [
+            r["name"][len("profile-") :],
+            _f(r.get("ms_min")),
+            _f(r.get("us_per_step")),
+            _f(r.get("relative_to_heun")),
+            r.get("fusions"),
+            r.get("dots"),
+            r.get("lapack_calls"),
+            r.get("while_loops"),
+            _f(r.get("compile_cpu_ms")),
+            _f(r.get("max_sigma_change")),
+        ]
+        for r in recs
+        if r["name"].startswith("profile-")
+    ]
+    if rows:
+        out += [
+            "### Integrator variants (profile)",
+            _table(
+                [
+                    "variant",
+                    "ms min",
+                    "us/step",
+                    "time vs heun",
+                    "fusions",
+                    "dots",
+                    "LAPACK calls",
+                    "while loops",
+                    "compile CPU ms",
+                    "max change of sigma (MPa)",
+                ],
+                rows,
+            ),
+        ]
+    return "\n\n".join(out) + "\n"
+
+
 # --------------------------------------------------------------------------- main
 BENCHMARKS = {
     "forward": bench_forward,
@@ -935,6 +1393,7 @@ BENCHMARKS = {
     "rules": bench_rules,
     "steps": bench_steps,
     "float32": bench_float32,
+    "profile": bench_profile,
 }
 
 
@@ -948,7 +1407,24 @@ def main(argv=None) -> int:
         "--only", default=None, help=f"comma-separated groups, of: {', '.join(BENCHMARKS)}"
     )
     ap.add_argument("--repeats", type=int, default=None, help="timed repeats per benchmark")
+    ap.add_argument(
+        "--tables",
+        metavar="SUMMARY",
+        help="print the Markdown tables of a summary.json (or several, merged) and exit",
+        nargs="+",
+    )
     args = ap.parse_args(argv)
+    if args.tables:
+        merged = None
+        for path in args.tables:
+            doc = json.loads(Path(path).read_text())
+            if merged is None:
+                merged = doc
+            else:
+                merged["benchmarks"] += doc["benchmarks"]
+                merged["command"] += "` and `" + doc["command"]
+        print(tables(merged))
+        return 0
     settings = MODES["tiny" if args.tiny else "quick" if args.quick else "full"]
     if args.repeats is not None:
         if args.repeats < 1:
