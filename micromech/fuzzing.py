@@ -445,6 +445,64 @@ def summarise(records: list[dict]) -> dict:
     }
 
 
+# ------------------------------------------------------------------ precision
+PRECISION_COLUMNS = (
+    "q_kPa",
+    "p_kPa",
+    "eps_vol_pct",
+    "eps_axial_pct",
+    "G_MPa",
+    "void_ratio",
+    "bond_ratio",
+    "w_plastic_kPa",
+)
+
+
+def precision_cases():
+    """Key scenes for the float32 / float64 comparison: (label, scene, material, e0)."""
+    clean = material()
+    grout = material("fontainebleau", "intra-j-0.175")
+    return [
+        ("dense drained triaxial, 100 kPa, 20 %", sc.drained_triaxial(100.0, 20.0), clean, 0.547),
+        (
+            "grouted drained triaxial, 100 kPa, 20 %",
+            sc.drained_triaxial(100.0, 20.0),
+            grout,
+            0.5285,
+        ),
+        (
+            "loose undrained triaxial, 100 kPa, 20 %",
+            sc.undrained_triaxial(100.0, 20.0),
+            clean,
+            0.85,
+        ),
+        ("oedometer 10 -> 400 -> 50 kPa", sc.oedometer(10.0, 400.0, 50.0, steps=100), clean, 0.7),
+        ("isotropic 10 -> 1000 -> 10 kPa", sc.isotropic(10.0, 1000.0, 10.0, steps=100), clean, 0.6),
+        ("unconfined grouted, 30 %", sc.unconfined(30.0), grout, 0.5285),
+    ]
+
+
+def precision_table() -> list[dict]:
+    """Each key scene in float64 and float32: the largest |x32 - x64| over the run divided
+    by the largest |x64| (or the largest |x32| where x64 is 0), per column."""
+    from .simulate import simulate
+
+    rows = []
+    with jax.enable_x64(True):
+        for label, scene, mat, e0 in precision_cases():
+            a = simulate(scene, mat, e0, dtype=jnp.float64)
+            b = simulate(scene, mat, e0, dtype=jnp.float32)
+            n = min(len(a["q_kPa"]), len(b["q_kPa"]))
+            row = {"scene": label, "status": (a.status, b.status)}
+            for col in PRECISION_COLUMNS:
+                x, y = a[col][:n], b[col][:n]
+                scale = float(np.max(np.abs(x)))
+                err = float(np.max(np.abs(x - y)))
+                row[col] = err / scale if scale > 1e-12 else ("abs", err)
+            rows.append(row)
+    return rows
+
+
 # ------------------------------------------------------------------ the long job
 def _write_json_atomic(path: str, payload: dict) -> None:
     directory = os.path.dirname(os.path.abspath(path))
@@ -512,11 +570,31 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default="out/fuzz.json", help="output JSON (resumed if present)")
     ap.add_argument("--batch", type=int, default=8, help="cases per vmapped batch")
     ap.add_argument(
+        "--precision",
+        action="store_true",
+        help="print the float32 / float64 comparison of the key scenes and exit",
+    )
+    ap.add_argument(
         "--chunk", type=int, default=64, help="cases per saved chunk within a configuration"
     )
     args = ap.parse_args(argv)
     if args.cases < 1 or args.batch < 1 or args.chunk < 1:
         ap.error("--cases, --batch and --chunk must be >= 1")
+    if args.precision:
+        cols = PRECISION_COLUMNS
+        print("| scene | status 64/32 | " + " | ".join(cols) + " |")
+        print("| --- " * (len(cols) + 2) + "|")
+        for row in precision_table():
+            cells = [
+                f"{row[c]:.1e}" if isinstance(row[c], float) else f"0 / {row[c][1]:.1e}"
+                for c in cols
+            ]
+            print(
+                f"| {row['scene']} | {row['status'][0]}/{row['status'][1]} | "
+                + " | ".join(cells)
+                + " |"
+            )
+        return 0
     digest = source_digest()
     done = _load_done(args.out, args.seed, digest)
     todo = [c for c in sample_cases(args.cases, args.seed) if c.index not in done]
