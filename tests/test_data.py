@@ -276,7 +276,8 @@ def test_bundled_data_in_repo_and_unchanged():
     files = {
         p.relative_to(root).as_posix()
         for p in root.rglob("*")
-        if p.is_file() and p.name != "README.md"
+        # the lab records; README.md and the project's calibrate.toml live beside them
+        if p.is_file() and p.suffix in (".dat", ".csv")
     }
     assert files == set(KFSDB_SHA256)
     for rel, digest in KFSDB_SHA256.items():
