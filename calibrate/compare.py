@@ -17,9 +17,10 @@ import jax
 
 from .cli import build_problem
 from .config import load_config
+from .objective import _COMPILED
 from .optimise import OptimiseOptions, optimise
 
-__all__ = ["BUDGET", "compare"]
+__all__ = ["BUDGET", "compare", "compile_cost"]
 
 BUDGET = {"lm": 25, "lbfgs": 80, "adam": 300}
 
@@ -71,12 +72,56 @@ def compare(config_path, budget: dict | None = None, *, learning_rate: float = 0
     return {"compile_s": compile_s, "rows": rows, "best_loss": best}
 
 
+def compile_cost(config_path, repeats: int = 3) -> list[dict]:
+    """Compile time (wall, CPU) and time per evaluation, fast_compile on and off."""
+    rows = []
+    for fast in (True, False):
+        cfg = load_config(config_path)
+        cfg.options["fast_compile"] = fast
+        with jax.enable_x64(True):
+            problem = build_problem(cfg)
+            obj = problem.objective
+            _COMPILED.pop(obj.static_key(), None)  # measure a real compile
+            obj.compile(problem.z0)
+            obj.evaluate(problem.z0)
+            t0, c0 = time.perf_counter(), time.process_time()
+            for _ in range(repeats):
+                obj.evaluate(problem.z0)
+            rows.append(
+                {
+                    "fast_compile": fast,
+                    "compile_s": obj.compile_s,
+                    "compile_cpu_s": obj.compile_cpu_s,
+                    "evaluation_s": (time.perf_counter() - t0) / repeats,
+                    "evaluation_cpu_s": (time.process_time() - c0) / repeats,
+                }
+            )
+    return rows
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m calibrate.compare", description=__doc__)
     parser.add_argument("config", help="calibration TOML")
     for m in BUDGET:
         parser.add_argument(f"--{m}-iter", type=int, default=BUDGET[m])
+    parser.add_argument(
+        "--compile",
+        action="store_true",
+        help="measure the compile cost with fast_compile on and off instead",
+    )
     args = parser.parse_args(argv)
+    if args.compile:
+        print(
+            "| fast_compile | compile wall (s) | compile CPU (s) | evaluation wall (s) | "
+            "evaluation CPU (s) |"
+        )
+        print("|---|---|---|---|---|")
+        for r in compile_cost(args.config):
+            print(
+                f"| {r['fast_compile']} | {r['compile_s']:.1f} | {r['compile_cpu_s']:.1f} | "
+                f"{r['evaluation_s']:.3f} | {r['evaluation_cpu_s']:.3f} |"
+            )
+        return 0
     budget = {m: getattr(args, f"{m}_iter") for m in BUDGET}
     out = compare(args.config, budget)
     print(f"compile {out['compile_s']:.1f} s (shared); best loss {out['best_loss']:.6g}")

@@ -211,6 +211,7 @@ class Objective:
         self.fast_compile = fast_compile
         self.evaluations = 0
         self.compile_s = 0.0
+        self.compile_cpu_s = 0.0
         self._compiled = None
         self._offsets = np.cumsum([0] + [len(s) for s in self.series])
         self._quantities = tuple(
@@ -291,6 +292,7 @@ class Objective:
         if self._compiled is not None:
             return 0.0
         t0 = time.perf_counter()
+        c0 = time.process_time()
         key = self.static_key()
         compiled = _COMPILED.get(key)
         if compiled is None:
@@ -307,6 +309,7 @@ class Objective:
         self._compiled = compiled
         self._arrays = jax.tree_util.tree_map(jnp.asarray, self.arrays())
         self.compile_s = time.perf_counter() - t0
+        self.compile_cpu_s = time.process_time() - c0
         return self.compile_s
 
     def evaluate(self, z) -> Evaluation:

@@ -142,6 +142,7 @@ def build_result(
         "evaluations": int(evaluations),
         "wall_s": float(wall_s),
         "compile_s": float(objective.compile_s),
+        "compile_cpu_s": float(objective.compile_cpu_s),
         "converged": bool(converged),
         "message": message,
         "robust": objective.robust,

@@ -208,7 +208,11 @@ def test_json_is_written_whole_or_not_at_all(tmp_path):
 
 def test_resume_starts_from_the_file_on_disk(twin):
     out = twin.folder / "resumed.json"
-    first = run(str(twin.path), str(out), max_iter=2, progress=None)
-    again = run(str(twin.path), str(out), max_iter=1, progress=None, resume=True)
+    config = twin.folder / "no-profile.toml"
+    text = twin.path.read_text()
+    assert "profile_steps = 3" in text
+    config.write_text(text.replace("profile_steps = 3", "profile = false"))
+    first = run(str(config), str(out), max_iter=2, progress=None)
+    again = run(str(config), str(out), max_iter=1, progress=None, resume=True)
     assert again["start"] == {n: first["params"][n] for n in first["fitted"]}
     assert again["start_loss"] == pytest.approx(first["loss"], rel=1e-9)
