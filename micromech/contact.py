@@ -103,6 +103,18 @@ def stiffness(f_star, sand: SandParams):
     return sand.k_n0 * ratio, sand.k_t0 * ratio
 
 
+def shear_force(f_n, f_t):
+    """T = |f_t| (eq. 5) and its direction t, with round-off taken as zero.
+
+    Under an isotropic stress f_t is exactly zero in exact arithmetic but round-off
+    (|f_t| ~ 1e-7 f_n in float32) would give it a direction, and the contact would
+    slide; a shear force below a few ulps of the force is treated as none."""
+    T = safe_norm(f_t)
+    tol = 64.0 * jnp.finfo(f_t.dtype).eps * (jnp.abs(f_n) + T)
+    real = T > tol
+    return jnp.where(real, T, 0.0), jnp.where(real[..., None], safe_unit(f_t), 0.0)
+
+
 def tangent(n, f, state: ContactState, tan_p, sand: SandParams, grout: GroutParams | None):
     """Linearised response of one contact with normal ``n`` (d,) carrying force ``f`` (d,).
 
@@ -111,8 +123,7 @@ def tangent(n, f, state: ContactState, tan_p, sand: SandParams, grout: GroutPara
     d = n.shape[0]
     f_n = jnp.dot(n, f)
     f_t = f - f_n * n
-    T = safe_norm(f_t)
-    t = safe_unit(f_t)
+    T, t = shear_force(f_n, f_t)
 
     if grout is None:
         f_ad = jnp.zeros_like(f_n)

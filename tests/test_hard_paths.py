@@ -358,17 +358,8 @@ def test_float32_agrees_with_float64(case, clean, grout, dense_triaxial, grouted
         assert np.max(np.abs(a - b)) <= PRECISION_RTOL * scale, col
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason=(
-        "float32 isotropic loading slides: under an isotropic stress the tangential force "
-        "f_t = f - (n.f) n is round-off (|f_t| ~ 1e-7 f_n in float32), and "
-        "contact.tangent's t = safe_unit(f_t) turns it into a unit 'sliding direction' "
-        "that is not orthogonal to n, so g . df picks up the normal force increment and "
-        "contacts slide; isotropic(10, 1000, 10) ends at eps_v = -7.2 % in float32 "
-        "against 3e-7 % in float64; reported"
-    ),
-)
+# float32 isotropic paths once slid on round-off shear forces (eps_v -7.2 % after
+# 10 -> 1000 -> 10 kPa); contact.shear_force now treats them as none.
 def test_float32_isotropic_load_unload_is_elastic_and_reversible(clean):
     """Isotropic stress gives no tangential contact force, so no sliding: no plastic
     work, and loading then unloading to the start returns the strain to 0."""
