@@ -83,6 +83,11 @@ class TwinProblem:
     def describe(self, theta) -> dict:
         return {n: float(v) for n, v in zip(self.names, np.asarray(theta, float), strict=True)}
 
+    def errors(self, theta) -> dict:
+        """(estimate - truth) / truth of each parameter."""
+        rel = (np.asarray(theta, float) - self.truth) / self.truth
+        return {n: float(v) for n, v in zip(self.names, rel, strict=True)}
+
 
 def run_lm(twin: TwinProblem, *, max_iter: int = 30) -> dict:
     """``calibrate.optimise`` (Levenberg-Marquardt, exact Jacobian), compile included."""
@@ -108,6 +113,7 @@ def run_lm(twin: TwinProblem, *, max_iter: int = 30) -> dict:
         "converged": res.converged,
         "message": res.message,
         "estimate": twin.describe(theta),
+        "parameter_errors": twin.errors(theta),
         "method": "calibrate.optimise lm",
         "tests": 3,
         "parameters": len(twin.names),
@@ -148,6 +154,7 @@ def run_scipy(twin: TwinProblem, *, max_nfev: int = 400) -> dict:
         "converged": bool(sol.success),
         "message": str(sol.message),
         "estimate": twin.describe(theta),
+        "parameter_errors": twin.errors(theta),
         "method": "scipy.optimize.least_squares trf, jac 2-point",
         "tests": 3,
         "parameters": len(twin.names),
@@ -283,6 +290,7 @@ def run_grainlearning(
         "error": twin.parameter_error(mean),
         "error_most_probable": twin.parameter_error(best),
         "estimate": twin.describe(mean),
+        "parameter_errors": twin.errors(mean),
         "iterations": iterations,
         "samples_per_iteration": samples,
         "method": f"GrainLearning {done['version']} iterative Bayesian filter",
