@@ -245,6 +245,13 @@ def _pos(name, value, *, allow_zero=False):
     return v
 
 
+def _finite(name, value):
+    v = float(value)
+    if not np.isfinite(v):
+        raise ValueError(f"{name}={value!r} is not allowed; it must be a finite number")
+    return v
+
+
 def _nonzero_strain(axial_strain_pct):
     ea = float(axial_strain_pct) / 100
     if ea == 0 or not np.isfinite(ea):
@@ -343,7 +350,7 @@ def cyclic_triaxial(
     segs = []
     if control == "strain":
         a = _pos("amplitude_pct", amplitude_pct) / 100
-        m = float(mean_pct) / 100
+        m = _finite("mean_pct", mean_pct) / 100
         targets = [m + a] + [m - a, m + a] * cycles
         first = Segment((Row("eps_a", targets[0], True), Row("sig_r", 0.0)), per)
         segs.append(first)
@@ -403,6 +410,8 @@ def mixed_path(sigma0_kpa, segments) -> Scene:
     target) or ``eps_IJ_pct`` (absolute target); components not named keep their stress.
     """
     s0 = np.atleast_1d(np.asarray(sigma0_kpa, float)) / 1000
+    if not np.all(np.isfinite(s0)):
+        raise ValueError(f"sigma0_kpa={sigma0_kpa!r} is not allowed; it must be finite")
     if s0.size == 1:
         s0 = np.array([s0[0]] * 3 + [0.0] * 3)
     if s0.size != 6:
@@ -417,9 +426,9 @@ def mixed_path(sigma0_kpa, segments) -> Scene:
             if s_key in seg and e_key in seg:
                 raise ValueError(f"segment {i}: give {s_key} or {e_key}, not both")
             if e_key in seg:
-                rows.append(Row(f"eps_{comp}", float(seg.pop(e_key)) / 100, True))
+                rows.append(Row(f"eps_{comp}", _finite(e_key, seg.pop(e_key)) / 100, True))
             elif s_key in seg:
-                rows.append(Row(f"sig_{comp}", float(seg.pop(s_key)) / 1000, True))
+                rows.append(Row(f"sig_{comp}", _finite(s_key, seg.pop(s_key)) / 1000, True))
             else:
                 rows.append(Row(f"sig_{comp}", 0.0))
         if seg:

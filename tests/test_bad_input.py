@@ -210,12 +210,6 @@ UNCHECKED_SCENE_CASES = [
 ]
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="scenes.cyclic_triaxial(mean_pct) and mixed_path (sigma0_kpa, "
-    "the targets of its segments) do not check that their values are finite; a NaN "
-    "runs a NaN programme; reported to the model owner",
-)
 @pytest.mark.parametrize(("builder", "kwargs", "field"), UNCHECKED_SCENE_CASES)
 def test_scene_builder_refuses_non_finite_loading(builder, kwargs, field):
     with pytest.raises(ValueError, match=field):
