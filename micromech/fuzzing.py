@@ -503,6 +503,130 @@ def precision_table() -> list[dict]:
     return rows
 
 
+# ------------------------------------------------------------------ hard paths
+def hard_path_report() -> list[str]:
+    """The numbers quoted for the hard paths in docs/stability.md (the same calls as
+    tests/test_hard_paths.py, float64, default rule and scheme), one line per path."""
+    from .simulate import simulate
+
+    clean, grout = material(), material("fontainebleau", "intra-j-0.175")
+    dense, grouted = 0.547, 0.5285
+    out = []
+
+    def jump(x, scale):
+        return float(np.max(np.abs(np.diff(x))) / scale)
+
+    def gjump(res):
+        return float(np.max(np.abs(np.diff(res["G_MPa"])) / res["G_MPa"][:-1]))
+
+    with jax.enable_x64(True):
+        r = simulate(sc.drained_triaxial(100.0, 20.0), clean, dense)
+        q, i = r["q_kPa"], int(np.argmax(r["q_kPa"]))
+        out.append(
+            f"peak: q {q[i]:.1f} kPa at {r['eps_axial_pct'][i]:.2f} %, q/p' "
+            f"{r['stress_ratio'][i]:.3f} ({r['phi_mob_deg'][i]:.1f} deg); end "
+            f"{q[-1]:.1f} kPa ({q[-1] / q[i]:.2f} of peak) at "
+            f"{r['eps_axial_pct'][-1]:.3f} %; largest step {jump(q, q[i]):.4f} of peak"
+        )
+        for name, mat, e0, coarse in (
+            ("clean", clean, dense, r),
+            ("grouted", grout, grouted, None),
+        ):
+            coarse = coarse or simulate(sc.drained_triaxial(100.0, 20.0), mat, e0)
+            fine = simulate(sc.drained_triaxial(100.0, 20.0, steps=410), mat, e0)
+            out.append(
+                f"continuity {name} 200 -> 410 steps: q "
+                f"{jump(coarse['q_kPa'], coarse['q_kPa'].max()):.4f} -> "
+                f"{jump(fine['q_kPa'], fine['q_kPa'].max()):.4f}, G "
+                f"{gjump(coarse):.4f} -> {gjump(fine):.4f}"
+            )
+        pub = to_public(clean)
+        e_c = pub["e_ref"] - pub["lambda_csl"] * math.log(100.0 / pub["p_ref_kpa"])
+        for e0 in (dense, 0.75):
+            c = simulate(sc.constant_p(100.0, 60.0, steps=410), clean, e0)
+            ea, ev = c["eps_axial_pct"], c["eps_vol_pct"]
+            i20 = int(np.searchsorted(ea, 20.0))
+            rate = [(ev[k] - ev[k - 10]) / (ea[k] - ea[k - 10]) for k in (i20, len(ea) - 1)]
+            out.append(
+                f"constant p' e0 {e0}: q/p' {c['stress_ratio'][i20]:.3f} at 20 % -> "
+                f"{c['stress_ratio'][-1]:.3f} at 60 %; e {c['void_ratio'][-1]:.3f} "
+                f"(e_c {e_c:.3f}); d eps_v/d eps_a {rate[0]:.2f} -> {rate[1]:.2f}"
+            )
+        for steps in (800, 400):
+            c = simulate(sc.cyclic_triaxial(100.0, 0.5, cycles=10, steps=steps), clean, dense)
+            out.append(
+                f"10 strain cycles, {c.settings['steps']} steps: {c.message}; q "
+                f"{c['q_kPa'].min():.1f} .. {c['q_kPa'].max():.1f} kPa; eps_v end "
+                f"{c['eps_vol_pct'][-1]:.2f} %; w_plastic {c['w_plastic_kPa'][-1]:.1f} "
+                f"kPa, smallest step change {np.min(np.diff(c['w_plastic_kPa'])):.3g}"
+            )
+        for qa in (50.0, 80.0):
+            scene = sc.cyclic_triaxial(
+                100.0, control="stress", q_amplitude_kpa=qa, cycles=3, steps=400
+            )
+            c = simulate(scene, clean, dense, history=True)
+            ends = np.cumsum([s.steps for s in scene.segments])
+            slip = np.asarray(c.frames.contacts.slip)
+            starts = np.concatenate([[0], ends[:-1]])
+            sliding = [
+                int(((slip[b] - slip[a]) > 1e-9 * slip.max()).sum())
+                for a, b in zip(starts, ends, strict=True)
+            ]
+            out.append(
+                f"stress cycles +-{qa:g} kPa: {c.message}; q at reversals "
+                f"{np.round(c['q_kPa'][ends[ends < len(c['q_kPa'])]], 3).tolist()}; "
+                f"eps_a {c['eps_axial_pct'].min():.3f} .. {c['eps_axial_pct'].max():.3f} %;"
+                f" sliding orientations per half-cycle {sliding}; smallest w_plastic "
+                f"step {np.min(np.diff(c['w_plastic_kPa'])):.3g} kPa"
+            )
+        low = simulate(sc.drained_triaxial(1.0, 20.0), clean, dense)
+        out.append(
+            f"p0 1 kPa: {low.message}; peak q/p' {low['stress_ratio'].max():.3f} "
+            f"(100 kPa: {r['stress_ratio'].max():.3f}); G0 {low['G_MPa'][0]:.3f} / "
+            f"{r['G_MPa'][0]:.3f} MPa"
+        )
+        u = simulate(sc.unconfined(30.0), grout, grouted)
+        q, i = u["q_kPa"], int(np.argmax(u["q_kPa"]))
+        out.append(
+            f"unconfined 30 %: G0 {u['G_MPa'][0]:.1f} MPa; peak {q[i]:.1f} kPa at "
+            f"{u['eps_axial_pct'][i]:.2f} %; end {q[-1]:.1f} kPa ({q[-1] / q[i]:.2f}); "
+            f"bond ratio {u['bond_ratio'][-1]:.3f}"
+        )
+        x = simulate(sc.drained_triaxial(100.0, -5.0), grout, grouted)
+        x0 = simulate(
+            sc.drained_triaxial(100.0, -5.0),
+            material("fontainebleau", "intra-j-0.175", beta=0.0),
+            grouted,
+        )
+        k = len(x["q_kPa"]) - 1
+        out.append(
+            f"grouted extension: {x.message}; sigma_a {x['sigma_axial_kPa'][-1]:.1f} "
+            f"kPa, q min {x['q_kPa'].min():.1f} kPa; bond ratio at step {k}: "
+            f"{x['bond_ratio'][k]:.4f} (beta 40), {x0['bond_ratio'][k]:.4f} (beta 0, "
+            f"{x0.message})"
+        )
+        xc = simulate(sc.drained_triaxial(100.0, -5.0), clean, dense)
+        out.append(
+            f"clean extension: {xc.message}; largest phi_mob "
+            f"{xc['phi_mob_deg'].max():.2f} deg (compression "
+            f"{r['phi_mob_deg'].max():.2f}); q/p' end {xc['stress_ratio'][-1]:.3f}"
+        )
+        unload = sc.Segment((sc.Row("sig_a", 0.05, True), sc.Row("sig_r", 0.05, True)), 60)
+        shear = sc.Segment((sc.Row("eps_a", 0.10, True), sc.Row("sig_r", 0.0)), 140, 2.0)
+        scene = sc.Scene("unload-shear", True, (0.8, 0.8), (unload, shear))
+        ref = simulate(scene, clean, grouted)
+        for beta in (100.0, 300.0):
+            b = simulate(scene, material("fontainebleau", "intra-j-0.175", beta=beta), grouted)
+            out.append(
+                f"broken bonds, beta {beta:g}: bond ratio {b['bond_ratio'][-1]:.2e}; "
+                + "; ".join(
+                    f"{k} {b[k][-1]:.3f} vs clean {ref[k][-1]:.3f}"
+                    for k in ("q_kPa", "eps_vol_pct", "G_MPa")
+                )
+            )
+    return out
+
+
 # ------------------------------------------------------------------ the long job
 def _write_json_atomic(path: str, payload: dict) -> None:
     directory = os.path.dirname(os.path.abspath(path))
@@ -575,11 +699,20 @@ def main(argv=None) -> int:
         help="print the float32 / float64 comparison of the key scenes and exit",
     )
     ap.add_argument(
+        "--hard-paths",
+        action="store_true",
+        help="print the numbers of the hard loading paths (docs/stability.md) and exit",
+    )
+    ap.add_argument(
         "--chunk", type=int, default=64, help="cases per saved chunk within a configuration"
     )
     args = ap.parse_args(argv)
     if args.cases < 1 or args.batch < 1 or args.chunk < 1:
         ap.error("--cases, --batch and --chunk must be >= 1")
+    if args.hard_paths:
+        for line in hard_path_report():
+            print(line, flush=True)
+        return 0
     if args.precision:
         cols = PRECISION_COLUMNS
         print("| scene | status 64/32 | " + " | ".join(cols) + " |")
