@@ -203,8 +203,10 @@ def test_stress_reversals_unload_some_contacts_and_load_others(stress_cycles):
     strict=True,
     reason=(
         "a stress-controlled half-cycle beyond the extension strength (q = -80 kPa from "
-        "p' = 100 kPa) is not refused: the step solve stays finite, the axial strain jumps "
-        "to ~41 % and the plastic work decreases; reported"
+        "p' = 100 kPa) is not refused: integrator._increment keeps a contact in the "
+        "plastic set although its coupled solve gives it a negative slip (-0.53 mm at "
+        "H = 2e-4 N/mm, step 98), so eps_a jumps from -0.12 % to +15 % in one step and "
+        "the plastic work falls by 4.7 kPa, with status 0; reported (docs/stability.md D2)"
     ),
 )
 def test_stress_control_beyond_the_peak_is_refused(clean):
