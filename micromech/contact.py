@@ -89,7 +89,7 @@ def adhesive_force(rho_max, grout: GroutParams):
 
 def equivalent_displacement(n, disp, path_t, grout: GroutParams):
     """rho = sqrt((beta delta_n^t)^2 + D_t^2) of eq. 17; delta_n^t = max(0, -delta_n)."""
-    opening = jnp.maximum(-jnp.dot(n, disp), 0.0)
+    opening = jnp.maximum(-jnp.sum(n * disp), 0.0)
     return safe_sqrt((grout.beta * opening) ** 2 + path_t**2)
 
 
@@ -121,7 +121,7 @@ def tangent(n, f, state: ContactState, tan_p, sand: SandParams, grout: GroutPara
     ``grout`` is None for clean sand: no bond arithmetic at all.
     """
     d = n.shape[0]
-    f_n = jnp.dot(n, f)
+    f_n = jnp.sum(n * f)
     f_t = f - f_n * n
     T, t = shear_force(f_n, f_t)
 

@@ -9,8 +9,9 @@ for (d sigma, d eps), a 2k x 2k linear system, and updates every contact with th
 plastic slip its consistency condition gives. ``b`` carries the packing's dependence on
 the void ratio (contact density N_V(e) and interlocking tan(phi_p)(e, p')), which is
 what produces softening of dense sand. The loading/unloading state of each contact is
-found with a trial pass (every contact on its yield surface assumed loading) followed by
-the pass with the contacts whose trial slip was positive: two solves per step.
+found with a trial pass (the elastic response) followed by the pass with the contacts
+it takes to their yield surface, and verified by a third pass without the contacts that
+this solution unloads: three solves per stage, each in closed form (``_linalg``).
 
 Schemes: ``euler`` (explicit, first order) and ``heun`` (explicit trapezoidal
 predictor-corrector, second order on smooth paths); the measured orders are in
@@ -28,6 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import contact as cl
+from ._linalg import contract, solve_mixed
 from .homogenisation import AXISYM, VOIGT, Kinematics, shear_compliance_1313, traction_matrix
 from .orientations import Rule, get_rule
 from .packing import E_MAX_PACKING, contact_density, coordination_number, dlog_density_dvol
@@ -143,12 +145,12 @@ class _Packing(NamedTuple):
 def packing_state(sigma, eps, e0, mat: Material, cfg: Config) -> _Packing:
     kin = cfg.kinematics
     sand = mat.sand
-    e = void_ratio_of(e0, jnp.dot(jnp.asarray(kin.vol, eps.dtype), eps))
+    e = void_ratio_of(e0, jnp.sum(jnp.asarray(kin.vol, eps.dtype) * eps))
     e_ok = jnp.clip(e, 1e-6, E_MAX_PACKING - 1e-6)
     N_V = contact_density(e_ok, sand.d50, cfg.coordination)
     cf = 3.0 / (N_V * sand.d50)
     gamma = dlog_density_dvol(e_ok, cfg.coordination)
-    p = jnp.dot(jnp.asarray(kin.mean, sigma.dtype), sigma)
+    p = jnp.sum(jnp.asarray(kin.mean, sigma.dtype) * sigma)
     above = p > P_FLOOR
     p_safe = jnp.where(above, p, P_FLOOR)
     e_c = sand.e_ref - sand.lambda_csl * jnp.log(p_safe / sand.p_ref)
@@ -165,7 +167,7 @@ def _grout(mat, cfg):
 
 
 def contact_forces(sigma, pk: _Packing, geo: _Geometry):
-    return pk.cf * jnp.einsum("adk,k->ad", geo.T, sigma)
+    return pk.cf * contract("adk,k->ad", geo.T, sigma)
 
 
 def _tangents(sigma, contacts, pk, geo, mat, cfg):
@@ -188,23 +190,24 @@ class _Increment(NamedTuple):
 def control_increment(y: State, ctrl_row):
     """The right-hand side r of the control rows for the step that starts at ``y``."""
     A_s, A_e, target, absolute, share, fraction = ctrl_row
-    value = A_s @ y.sigma + A_e @ y.eps
+    value = contract("ij,j->i", A_s, y.sigma) + contract("ij,j->i", A_e, y.eps)
     return jnp.where(absolute, (target - value) * fraction, target * share)
 
 
 def _increment(y: State, A_s, A_e, r, e0, mat, geo, cfg) -> tuple[_Increment, tuple]:
     kin = cfg.kinematics
-    k = kin.k
     dtype = y.sigma.dtype
     pk = packing_state(y.sigma, y.eps, e0, mat, cfg)
     f, tg = _tangents(y.sigma, y.contacts, pk, geo, mat, cfg)
     vol = jnp.asarray(kin.vol, dtype)
     l = mat.sand.d50
-    Cf = jnp.einsum("adk,ak->ad", jnp.swapaxes(tg.Ce, 1, 2), f)  # Ce symmetric: Ce @ f
-    CT = jnp.einsum("ade,aek->adk", tg.Ce, geo.T)
-    gT = jnp.einsum("ad,adk->ak", tg.g, geo.T)  # g . T
-    gf = jnp.einsum("ad,ad->a", tg.g, f)
+    Cf = contract("ade,ae->ad", tg.Ce, f)  # Ce @ f
+    CT = contract("ade,aek->adk", tg.Ce, geo.T)
+    gT = contract("ad,adk->ak", tg.g, geo.T)  # g . T
+    gf = contract("ad,ad->a", tg.g, f)
     wS = (3.0 / l) * geo.weights[:, None, None] * geo.S  # (N, k, d)
+    Tdsig_of = lambda ds: contract("adk,k->ad", geo.T, ds)  # noqa: E731
+    zeros_k = jnp.zeros(kin.k, dtype)
 
     def solve(chi):
         inv_h = jnp.where(chi, 1.0 / tg.H, 0.0)
@@ -215,35 +218,43 @@ def _increment(y: State, A_s, A_e, r, e0, mat, geo, cfg) -> tuple[_Increment, tu
         beta = (
             -pk.gamma * Cf + inv_h[:, None] * tg.m * (-pk.gamma * gf + tg.c_tau * pk.q_v)[:, None]
         )
-        D = jnp.einsum("akd,adj->kj", wS, A)
-        b = jnp.einsum("akd,ad->k", wS, beta)
-        top = jnp.concatenate([-D, jnp.eye(k, dtype=dtype) - jnp.outer(b, vol)], axis=1)
-        bot = jnp.concatenate([A_s, A_e], axis=1)
-        M = jnp.concatenate([top, bot], axis=0)
-        rhs = jnp.concatenate([jnp.zeros(k, dtype), r])
-        x = jnp.linalg.solve(M, rhs)
-        dsigma, deps = x[:k], x[k:]
-        deps_v = jnp.dot(vol, deps)
-        df = pk.cf * jnp.einsum("adk,k->ad", geo.T, dsigma) - pk.gamma * f * deps_v
-        dtau = jnp.dot(pk.q_sig, dsigma) + pk.q_v * deps_v
-        num = jnp.einsum("ad,ad->a", tg.g, df) + tg.c_tau * dtau
-        return dsigma, deps, df, num, inv_h * num, M
+        D = contract("akd,adj->kj", wS, A)
+        b = contract("akd,ad->k", wS, beta)
+        dsigma, deps = solve_mixed(D, b, vol, A_s, A_e, zeros_k, r)
+        deps_v = jnp.sum(vol * deps)
+        df = pk.cf * Tdsig_of(dsigma) - pk.gamma * f * deps_v
+        dtau = jnp.sum(pk.q_sig * dsigma) + pk.q_v * deps_v
+        num = contract("ad,ad->a", tg.g, df) + tg.c_tau * dtau
+        return dsigma, deps, df, num, (D, b)
 
-    # Elastic predictor: a contact loads in this step if the elastic response would take
-    # it outside its yield surface (also from slightly inside: the explicit steps leave
-    # contacts a little off the surface either way).
-    trial = solve(jnp.zeros(tg.H.shape, bool))[3]
-    chi = (trial > 0) & (tg.yield_f + trial > -YIELD_TOL * (tg.f_hat * pk.tau + 1e-30))
-    dsigma, deps, df, _, dslip, M = solve(chi)
-    ddisp = jnp.einsum("ade,ae->ad", tg.Ce, df) + tg.m * dslip[:, None]
-    dwp = pk.N_V * jnp.sum(geo.weights * jnp.einsum("ad,ad->a", f, tg.m) * dslip)
+    # Active set in three passes of one solve (a loop, so the solve is compiled once):
+    # 0. the elastic response; a contact loads in this step if it would take it outside
+    #    its yield surface (also from slightly inside: the explicit steps leave contacts
+    #    a little off the surface either way);
+    # 1. the elastic-plastic solve with those contacts;
+    # 2. verification: a contact of the plastic set whose coupled solution unloads it
+    #    (num < 0) would get a negative slip and carry its (huge, near saturation)
+    #    plastic compliance with the wrong sign; it is dropped and the system solved
+    #    once more (defect D2 of docs/stability.md).
+    tol = -YIELD_TOL * (tg.f_hat * pk.tau + 1e-30)
+
+    def active_set(i, chi):
+        num = solve(chi)[3]
+        return jnp.where(i == 0, (num > 0) & (tg.yield_f + num > tol), chi & (num > 0))
+
+    chi2 = jax.lax.fori_loop(0, 2, active_set, jnp.zeros(tg.H.shape, bool))
+    sol = solve(chi2)
+    dsigma, deps, df, num, tangent = sol
+    dslip = jnp.where(chi2, jnp.maximum(num, 0.0) / tg.H, 0.0)
+    ddisp = contract("ade,ae->ad", tg.Ce, df) + tg.m * dslip[:, None]
+    dwp = pk.N_V * jnp.sum(geo.weights * contract("ad,ad->a", f, tg.m) * dslip)
     if cfg.bonded:
-        dn = jnp.einsum("ad,ad->a", geo.normals, ddisp)
+        dn = contract("ad,ad->a", geo.normals, ddisp)
         dpath = cl.safe_norm(ddisp - dn[:, None] * geo.normals)
     else:
         ddisp = dpath = None
     bad = ~(jnp.all(jnp.isfinite(dsigma)) & jnp.all(jnp.isfinite(deps)))
-    return _Increment(dsigma, deps, dslip, ddisp, dpath, dwp), (pk, f, tg, bad, M)
+    return _Increment(dsigma, deps, dslip, ddisp, dpath, dwp), (pk, f, tg, bad, tangent)
 
 
 def _apply(y: State, inc: _Increment, scale, mat, geo, cfg) -> State:
@@ -267,16 +278,12 @@ def _apply(y: State, inc: _Increment, scale, mat, geo, cfg) -> State:
     )
 
 
-def _average(a: _Increment, b: _Increment) -> _Increment:
-    return jax.tree_util.tree_map(lambda u, v: 0.5 * (u + v), a, b)
-
-
 def _frame(y: State, pk: _Packing, f, tg, mat, geo, cfg) -> Frame:
     G = bond = None
     if cfg.bender:
-        k_n = 1.0 / jnp.einsum("ad,ade,ae->a", geo.normals, tg.Ce, geo.normals)
+        k_n = 1.0 / contract("ad,ade,ae->a", geo.normals, tg.Ce, geo.normals)
         t_dir = _any_tangent(geo.normals)
-        k_t = 1.0 / jnp.einsum("ad,ade,ae->a", t_dir, tg.Ce, t_dir)
+        k_t = 1.0 / contract("ad,ade,ae->a", t_dir, tg.Ce, t_dir)
         c1313 = jax.vmap(shear_compliance_1313, in_axes=(0, 0, 0, None))(
             geo.normals, k_n, k_t, cfg.kinematics
         )
@@ -312,7 +319,7 @@ def _check(y: State, pk: _Packing, tg, bad) -> jnp.ndarray:
 
 
 def consistency_correction(
-    y: State, slip_step, M, e0, mat: Material, geo: _Geometry, cfg: Config
+    y: State, slip_step, tangent, controls, e0, mat: Material, geo: _Geometry, cfg: Config
 ) -> State:
     """Return every contact to its yield surface at the end of a step.
 
@@ -335,7 +342,7 @@ def consistency_correction(
     pk = packing_state(y.sigma, y.eps, e0, mat, cfg)
     f = contact_forces(y.sigma, pk, geo)
     n = geo.normals
-    f_n = jnp.einsum("ad,ad->a", n, f)
+    f_n = contract("ad,ad->a", n, f)
     f_t = f - f_n[:, None] * n
     T, t = cl.shear_force(f_n, f_t)
     c = y.contacts
@@ -350,14 +357,15 @@ def consistency_correction(
     extra = jnp.where(reachable, jnp.clip(need - c.slip, 0.0, cap), 0.0)
     m = t + (jnp.tan(mat.sand.phi_0) - ratio)[:, None] * n
     dd = extra[:, None] * m
-    extra_eps = (3.0 / mat.sand.d50) * jnp.einsum("a,akd,ad->k", geo.weights, geo.S, dd)
-    k = extra_eps.shape[0]
-    x = jnp.linalg.solve(M, jnp.concatenate([extra_eps, jnp.zeros_like(extra_eps)]))
-    dsigma, deps = x[:k], x[k:]
-    dwp = pk.N_V * jnp.sum(geo.weights * jnp.einsum("ad,ad->a", f, dd))
+    extra_eps = (3.0 / mat.sand.d50) * contract("a,akd,ad->k", geo.weights, geo.S, dd)
+    D, b = tangent
+    A_s, A_e = controls
+    vol = jnp.asarray(cfg.kinematics.vol, extra_eps.dtype)
+    dsigma, deps = solve_mixed(D, b, vol, A_s, A_e, extra_eps, jnp.zeros_like(extra_eps))
+    dwp = pk.N_V * jnp.sum(geo.weights * contract("ad,ad->a", f, dd))
     if cfg.bonded:
         disp = c.disp + dd
-        dn = jnp.einsum("ad,ad->a", n, dd)
+        dn = contract("ad,ad->a", n, dd)
         path = c.path_t + cl.safe_norm(dd - dn[:, None] * n)
         rho = jax.vmap(cl.equivalent_displacement, in_axes=(0, 0, 0, None))(
             n, disp, path, mat.grout
@@ -365,7 +373,7 @@ def consistency_correction(
         contacts = cl.ContactState(c.slip + extra, disp, path, jnp.maximum(c.rho_max, rho))
     else:
         contacts = cl.ContactState(c.slip + extra)
-    ok = jnp.all(jnp.isfinite(x))
+    ok = jnp.all(jnp.isfinite(dsigma)) & jnp.all(jnp.isfinite(deps))
     dsigma = jnp.where(ok, dsigma, 0.0)
     deps = jnp.where(ok, deps, 0.0)
     return y._replace(
@@ -373,24 +381,68 @@ def consistency_correction(
     )
 
 
+PREDICTOR_SCALES = (1.0, 0.5, 0.25, 0.125)
+
+
+def _predictor_scale(y: State, inc: _Increment, pk: _Packing, f, tg, e0, geo, cfg):
+    """The largest s of PREDICTOR_SCALES for which y + s inc keeps every cohesive normal
+    force positive and the void ratio in range, estimated linearly from the start of
+    the step (forces at the start's contact density and adhesion)."""
+    n = geo.normals
+    dfn = pk.cf * contract("ad,adk,k->a", n, geo.T, inc.dsigma)
+    vol = jnp.asarray(cfg.kinematics.vol, y.eps.dtype)
+    ev0, dev = jnp.sum(vol * y.eps), jnp.sum(vol * inc.deps)
+    scale = jnp.asarray(PREDICTOR_SCALES[-1], y.sigma.dtype)
+    for sc in PREDICTOR_SCALES[-2::-1]:
+        e = void_ratio_of(e0, ev0 + sc * dev)
+        ok = jnp.all(tg.f_hat + sc * dfn > 0) & (e > 0) & (e < E_MAX_PACKING)
+        scale = jnp.where(ok, sc, scale)
+    return scale
+
+
 def step(y: State, ctrl_row, e0, mat: Material, geo: _Geometry, cfg: Config):
-    """One load step: returns (new state, frame of the state at the start of the step)."""
+    """One load step: returns (new state, frame of the state at the start of the step).
+
+    The start state is checked (a contact in tension, a void ratio out of range, a
+    singular control): a failure freezes the state from there on.
+
+    Heun's scheme evaluates its second tangent at the end of the Euler step. Where that
+    point is not admissible (at a reversal a coarse elastic step can overshoot into
+    tension: the stiffness is taken at the start, where the contact forces are largest),
+    the second tangent is taken at a fraction s = 1/2 (the midpoint rule, also second
+    order), 1/4 or 1/8 of the step instead, the largest that is admissible; for s < 1/2
+    the step uses that tangent alone. If even that point fails the check the step is
+    an Euler step, and the next step's check decides on the state actually reached
+    (defect D3 of docs/stability.md)."""
     # r is fixed at the start of the step: both stages of Heun's scheme aim at it
     A_s, A_e = ctrl_row[0], ctrl_row[1]
     r = control_increment(y, ctrl_row)
-    inc1, (pk, f, tg, bad, M) = _increment(y, A_s, A_e, r, e0, mat, geo, cfg)
+    if cfg.scheme == "heun":
+        # both stages in a loop of two, so that _increment is compiled once
+        def stage(y_in, _):
+            inc, aux = _increment(y_in, A_s, A_e, r, e0, mat, geo, cfg)
+            pk_, f_, tg_ = aux[0], aux[1], aux[2]
+            sc = _predictor_scale(y_in, inc, pk_, f_, tg_, e0, geo, cfg)
+            return _apply(y, inc, sc, mat, geo, cfg), (inc, aux, sc)
+
+        _, (incs, auxs, scales) = jax.lax.scan(stage, y, None, length=2)
+        first = lambda t: jax.tree_util.tree_map(lambda a: a[0], t)  # noqa: E731
+        inc1, (pk, f, tg, bad, tangent), sc = first(incs), first(auxs), scales[0]
+        inc2 = jax.tree_util.tree_map(lambda a: a[1], incs)
+        pk2, _, tg2, bad2, _ = jax.tree_util.tree_map(lambda a: a[1], auxs)
+        y_pred = _apply(y, inc1, sc, mat, geo, cfg)
+        usable = _check(y_pred._replace(status=jnp.int32(OK)), pk2, tg2, bad2) == OK
+        # second-order weights for s >= 1/2 (1 - 1/(2s), 1/(2s)); the second tangent
+        # alone below; Euler where the predictor is not admissible
+        w2 = jnp.where(usable, jnp.where(sc >= 0.5, 0.5 / sc, 1.0), 0.0)
+        inc = jax.tree_util.tree_map(lambda a, b: (1.0 - w2) * a + w2 * b, inc1, inc2)
+    else:
+        inc, (pk, f, tg, bad, tangent) = _increment(y, A_s, A_e, r, e0, mat, geo, cfg)
     frame = _frame(y, pk, f, tg, mat, geo, cfg)
     status = _check(y, pk, tg, bad)
-    if cfg.scheme == "heun":
-        y_pred = _apply(y, inc1, 1.0, mat, geo, cfg)
-        inc2, (pk2, _, tg2, bad2, _) = _increment(y_pred, A_s, A_e, r, e0, mat, geo, cfg)
-        status = jnp.where(status != OK, status, _check(y_pred, pk2, tg2, bad2))
-        inc = _average(inc1, inc2)
-    else:
-        inc = inc1
     new = _apply(y, inc, 1.0, mat, geo, cfg)
     if cfg.correct:
-        new = consistency_correction(new, inc.dslip, M, e0, mat, geo, cfg)
+        new = consistency_correction(new, inc.dslip, tangent, (A_s, A_e), e0, mat, geo, cfg)
     ok = status == OK
     new = jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), new, y)
     return new._replace(status=status), frame
@@ -408,7 +460,7 @@ def initial_state(sigma0, e0, mat: Material, cfg: Config, dtype=None) -> State:
     eps0 = jnp.zeros(kin.k, dtype)
     pk = packing_state(sigma0, eps0, e0, mat, cfg)
     f = contact_forces(sigma0, pk, geo)
-    f_n = jnp.einsum("ad,ad->a", geo.normals, f)
+    f_n = contract("ad,ad->a", geo.normals, f)
     T, _ = cl.shear_force(f_n, f - f_n[:, None] * geo.normals)
     grout = _grout(mat, cfg)
     f_hat = f_n + (grout.fad0 if grout is not None else 0.0)
@@ -435,6 +487,7 @@ def integrate(y0: State, controls: Controls, e0, mat: Material, cfg: Config):
     y_end, frames = jax.lax.scan(body, y0, tuple(controls))
     pk = packing_state(y_end.sigma, y_end.eps, e0, mat, cfg)
     f, tg = _tangents(y_end.sigma, y_end.contacts, pk, geo, mat, cfg)
+    y_end = y_end._replace(status=_check(y_end, pk, tg, jnp.asarray(False)))
     last = _frame(y_end, pk, f, tg, mat, geo, cfg)
     frames = jax.tree_util.tree_map(
         lambda a, b: jnp.concatenate([a, b[None]], axis=0), frames, last

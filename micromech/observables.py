@@ -18,7 +18,7 @@ from ._safe import safe_sqrt
 from .homogenisation import Kinematics
 
 
-def derive(frames, kin: Kinematics, sigma0, drained: bool) -> dict:
+def derive(frames, kin: Kinematics, sigma0, drained) -> dict:
     """Observables along the path, in model units (MPa, strain as fraction).
 
     Keys: eps_axial, eps_radial, eps_vol, eps_q, sigma_axial, sigma_radial, q, p, u,
@@ -47,7 +47,7 @@ def derive(frames, kin: Kinematics, sigma0, drained: bool) -> dict:
     phi = jnp.arctan2(big - small, 2.0 * safe_sqrt(big * small))
     ok = jnp.abs(p) > 1e-12
     ratio = jnp.where(ok, q / jnp.where(ok, p, 1.0), 0.0)
-    u = jnp.zeros_like(p) if drained else sr0 - sr
+    u = jnp.where(drained, 0.0, sr0 - sr)  # drained may be traced
     out = dict(
         eps_axial=ea,
         eps_radial=er,

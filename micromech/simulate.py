@@ -62,6 +62,20 @@ def _run(sigma0, controls, e0, material, cfg):
     return frames
 
 
+@functools.partial(jax.jit, static_argnames=("cfg",))
+def _observe(sigma0, controls, e0, material, drained, cfg):
+    """Integrate and derive the observables in one compiled program (one dispatch per
+    run: deriving them outside the jit costs more than the integration itself).
+    ``drained`` is traced, so drained and undrained scenes of the same shape share it.
+    Returns (observables with ``status``, the frames if ``cfg.history`` else None)."""
+    material = cast_material(material, sigma0.dtype)
+    y0 = itg.initial_state(sigma0, e0, material, cfg, dtype=sigma0.dtype)
+    _, frames = itg.integrate(y0, itg.Controls(*controls), e0, material, cfg)
+    obs = derive(frames, cfg.kinematics, sigma0, drained)
+    obs["status"] = frames.status
+    return obs, (frames if cfg.history else None)
+
+
 def _arrays(scene: Scene, cfg: itg.Config, dtype):
     kin = cfg.kinematics
     ctrl = build_controls(scene, kin)
@@ -77,11 +91,10 @@ def make_simulator(scene: Scene, cfg: itg.Config, dtype=None):
     sigma0, controls = _arrays(scene, cfg, dtype)
     kin = cfg.kinematics
 
+    drained = jnp.asarray(scene.drained)
+
     def simulator(material: Material, e0):
-        frames = _run(sigma0, controls, jnp.asarray(e0, dtype), material, cfg)
-        obs = derive(frames, kin, sigma0, scene.drained)
-        obs["status"] = frames.status
-        return obs
+        return _observe(sigma0, controls, jnp.asarray(e0, dtype), material, drained, cfg)[0]
 
     return simulator
 
@@ -139,10 +152,11 @@ def simulate(
     cfg = config_for(scene, material, rule=rule, scheme=scheme, history=history)
     dtype = dtype or jnp.result_type(float)
     sigma0, controls = _arrays(scene, cfg, dtype)
-    frames = _run(sigma0, controls, jnp.asarray(e0, dtype), material, cfg)
-    obs = derive(frames, cfg.kinematics, sigma0, scene.drained)
+    obs, frames = _observe(
+        sigma0, controls, jnp.asarray(e0, dtype), material, jnp.asarray(scene.drained), cfg
+    )
     cols = user_columns(obs, bonded=cfg.bonded)
-    status = np.asarray(frames.status)
+    status = np.asarray(obs["status"])
     final = int(status[-1])
     failed = int(np.argmax(status != 0)) if final != 0 else None
     cols["step"] = np.arange(len(status), dtype=float)

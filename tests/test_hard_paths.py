@@ -154,18 +154,10 @@ def test_ten_strain_cycles_bounded_and_dissipative(clean, dense_triaxial):
     assert q.max() > 0 > q.min()  # every cycle reverses the deviator
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason=(
-        "10 strain cycles at the default steps (cyclic_triaxial(steps=400): 10 steps per "
-        "quarter cycle) stop at the first unloading (step 14) with CONTACT_LOST while "
-        "every stress is compressive: the elastic Heun predictor of a 0.05 % unloading "
-        "step takes sigma_a from 103 to -12 kPa, and integrator.step refuses the step on "
-        "_check(y_pred) although the corrected state (sigma_a ~ 46 kPa) is compressive; "
-        "reported"
-    ),
-)
 def test_ten_strain_cycles_at_default_steps(clean):
+    """10 steps per quarter cycle: the elastic Euler predictor of the first unloading
+    step overshoots into tension; the step must take its second tangent inside the step
+    (integrator.step, defect D3 of docs/stability.md) and complete, not be refused."""
     res = mm.simulate(S.cyclic_triaxial(100.0, 0.5, cycles=10, steps=400), clean, DENSE)
     assert len(res["q_kPa"]) == N2 + 1
     assert res.status == 0
@@ -199,17 +191,10 @@ def test_stress_reversals_unload_some_contacts_and_load_others(stress_cycles):
     assert not sliding[-1].any()  # shakedown: the last half-cycle is elastic
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason=(
-        "a stress-controlled half-cycle beyond the extension strength (q = -80 kPa from "
-        "p' = 100 kPa) is not refused: integrator._increment keeps a contact in the "
-        "plastic set although its coupled solve gives it a negative slip (-0.53 mm at "
-        "H = 2e-4 N/mm, step 98), so eps_a jumps from -0.12 % to +15 % in one step and "
-        "the plastic work falls by 4.7 kPa, with status 0; reported (docs/stability.md D2)"
-    ),
-)
 def test_stress_control_beyond_the_peak_is_refused(clean):
+    """q = -80 kPa is beyond the extension strength: either a SINGULAR refusal, or a
+    bounded strain with a plastic work that never decreases (no contact of the plastic
+    set may keep a negative slip: the active set is verified, defect D2)."""
     scene = S.cyclic_triaxial(100.0, control="stress", q_amplitude_kpa=80.0, cycles=3, steps=400)
     res = mm.simulate(scene, clean, DENSE, history=True)
     if res.status == 0:

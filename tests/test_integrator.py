@@ -348,15 +348,15 @@ def test_vmap_over_parameter_sets_equals_loop():
 def test_one_compile_per_configuration():
     scene = scenes.drained_triaxial(100.0, 20.0)
     mm.simulate(scene, CLEAN, E_DENSE)
-    before = SIM._run._cache_size()
+    before = SIM._observe._cache_size()
     mm.simulate(scene, mm.material(k_p0=25.0, phi_mu_deg=31.0), 0.7)
     mm.simulate(scenes.drained_triaxial(300.0, 10.0), CLEAN, 0.62)  # same shapes
     mm.simulate(scenes.undrained_triaxial(100.0, 20.0), CLEAN, E_DENSE)  # same shapes too
-    assert SIM._run._cache_size() == before
+    assert SIM._observe._cache_size() == before
     # the differentiable path: one trace for any number of calls with new values
     sim = mm.make_simulator(scene, mm.config_for(scene, CLEAN))
     sim(CLEAN, 0.6)
-    after_first = SIM._run._cache_size()
+    after_first = SIM._observe._cache_size()
     for e0, k in ((0.65, 12.0), (0.7, 30.0)):
         sim(mm.with_public(CLEAN, {"k_p0": k}), e0)
-    assert SIM._run._cache_size() == after_first
+    assert SIM._observe._cache_size() == after_first

@@ -1,0 +1,72 @@
+"""Small dense linear algebra for the integrator, written for XLA:CPU.
+
+The integrator's arrays are tiny (a few dozen orientations, 2 or 6 stress components),
+so the cost of a step is the number of kernels, not arithmetic. Two things here keep
+that number low:
+
+- :func:`contract` evaluates an einsum as a broadcast multiply and a sum, which XLA
+  fuses with its neighbours (an einsum becomes a separate ``dot`` kernel on CPU);
+- :func:`solve_mixed` solves the mixed-control system of a step by blocks: the
+  volumetric coupling ``I - b vol^T`` is inverted by Sherman-Morrison and, for
+  axisymmetric scenes (k = 2), the remaining 2x2 system in closed form, so no LAPACK
+  call (and no pivoting loop) is left in the step.
+
+Both were measured against ``jnp.einsum`` / ``jnp.linalg.solve`` on the default drained
+triaxial (docs/performance.md, the profile table): the same stresses to 1e-14 MPa and
+0.62 of the time of the Heun step.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+
+def contract(spec: str, *ops):
+    """``jnp.einsum(spec, *ops)`` as a broadcast multiply-sum (fusible on CPU)."""
+    ins, out = spec.replace(" ", "").split("->")
+    ins = ins.split(",")
+    letters = list(out) + sorted(set("".join(ins)) - set(out))
+    sizes = {}
+    for s, o in zip(ins, ops, strict=True):
+        for c, n in zip(s, o.shape, strict=True):
+            sizes[c] = n
+    prod = None
+    for s, o in zip(ins, ops, strict=True):
+        o = jnp.transpose(o, [s.index(c) for c in letters if c in s])
+        o = o.reshape([sizes[c] if c in s else 1 for c in letters])
+        prod = o if prod is None else prod * o
+    axes = tuple(range(len(out), len(letters)))
+    return jnp.sum(prod, axis=axes) if axes else prod
+
+
+def _inv2(A):
+    det = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
+    return jnp.stack([jnp.stack([A[1, 1], -A[0, 1]]), jnp.stack([-A[1, 0], A[0, 0]])]) / det
+
+
+def solve_small(A, y):
+    """``A^-1 y`` for a k x k matrix; closed form for k <= 2 (inf/NaN when singular,
+    as ``jnp.linalg.solve`` gives)."""
+    k = A.shape[0]
+    if k == 1:
+        return y / A[0, 0]
+    if k == 2:
+        return contract("ij,j->i", _inv2(A), y)
+    return jnp.linalg.solve(A, y)
+
+
+def solve_mixed(D, b, vol, A_s, A_e, y1, y2):
+    """Solve for (d sigma, d eps) the 2k x 2k system of one step
+
+        -D d sigma + (I - b vol^T) d eps = y1     (homogenised tangent)
+        A_s d sigma + A_e d eps         = y2     (control rows)
+
+    Sherman-Morrison: (I - b vol^T)^-1 = I + b vol^T / (1 - vol . b). Returns
+    (d sigma, d eps); non-finite where the control problem is singular."""
+    s = 1.0 - jnp.sum(vol * b)
+    QD = D + b[:, None] * contract("i,ij->j", vol, D)[None, :] / s  # (I - b vol^T)^-1 D
+    Qy = y1 + b * jnp.sum(vol * y1) / s
+    K = A_s + contract("ij,jk->ik", A_e, QD)
+    dsigma = solve_small(K, y2 - contract("ij,j->i", A_e, Qy))
+    deps = Qy + contract("ij,j->i", QD, dsigma)
+    return dsigma, deps
