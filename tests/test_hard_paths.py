@@ -232,10 +232,15 @@ def test_near_zero_mean_stress_clean(clean, dense_triaxial):
 def test_unconfined_compression_of_grouted_sand_to_failure(grout):
     """Grouted sand at zero confinement (p0 = 0): finite stiffness from the bonds
     alone; q rises to a peak within a few percent, then falls below half of it as the
-    bonds break, and the bond ratio never increases."""
+    bonds break, and the bond ratio never increases. With no confinement left the
+    broken sample dilates without bound (it falls apart): the run either completes or
+    ends with the documented VOID_RATIO refusal, and only after q has fallen below a
+    tenth of its peak, at more than 10 % strain."""
     res = mm.simulate(S.unconfined(30.0), grout, GROUTED)
-    assert res.status == 0, res.message
+    assert res.status in (0, itg.VOID_RATIO), res.message
     q, ea, bond = res["q_kPa"], res["eps_axial_pct"], res["bond_ratio"]
+    if res.status == itg.VOID_RATIO:
+        assert ea[-1] > 10.0 and q[-1] < 0.1 * q.max()
     assert res["p_kPa"][0] == 0.0 and np.isfinite(res["G_MPa"][0]) and res["G_MPa"][0] > 0
     i = int(np.argmax(q))
     assert 0.1 < ea[i] < 5.0
