@@ -36,7 +36,7 @@ from .params import GroutParams, SandParams
 # below are held there so stiffness and its gradient stay finite (a contact carrying no
 # load is then very soft rather than singular).
 F_STAR_FLOOR = 1e-9
-# Relative floor on |H|, the plastic modulus, in units of k_p0.
+# Relative floor on |H|, the plastic modulus, in units of the contact's k_p.
 H_FLOOR = 1e-10
 
 
@@ -62,22 +62,24 @@ class Tangent(NamedTuple):
     f_ad: jnp.ndarray  # adhesive force (N), ()
 
 
-def hardening(slip, f_hat, tan_p, k_p0):
+def hardening(slip, f_hat, tan_p, k_p):
     """kappa(Dp) of eq. 7 and its partial derivatives.
 
-    kappa = k_p0 tan(phi_p) Dp / (|f^_n| tan(phi_p) + k_p0 Dp).
+    kappa = k_p tan(phi_p) Dp / (|f^_n| tan(phi_p) + k_p Dp), with k_p the contact's
+    current plastic sliding stiffness (:func:`plastic_stiffness`).
 
-    Returns (kappa, d kappa/d Dp, d kappa/d |f^_n|, d kappa/d tan(phi_p)).
+    Returns (kappa, d kappa/d Dp, d kappa/d |f^_n|, d kappa/d tan(phi_p), d kappa/d k_p).
     """
     a = jnp.abs(f_hat) * tan_p
-    kd = k_p0 * slip
+    kd = k_p * slip
     den = a + kd
     den = jnp.where(den > 0, den, 1.0)  # Dp = 0 and f^ = 0 together: kappa = 0
     kappa = tan_p * kd / den
-    d_slip = k_p0 * tan_p * a / den**2
+    d_slip = k_p * tan_p * a / den**2
     d_fhat = -kappa * tan_p / den
     d_tan = (kd / den) ** 2
-    return kappa, d_slip, d_fhat, d_tan
+    d_kp = tan_p * slip * a / den**2
+    return kappa, d_slip, d_fhat, d_tan, d_kp
 
 
 def adhesive_force(rho_max, grout: GroutParams):
@@ -101,6 +103,25 @@ def stiffness(f_star, sand: SandParams):
         F_STAR_FLOOR / (sand.g_grain * sand.d50**2),
     )
     return sand.k_n0 * ratio, sand.k_t0 * ratio
+
+
+def plastic_stiffness(f_star, sand: SandParams):
+    """k_p = k_p0 (f_n* / (G_g l^2))^n, the sliding stiffness of eq. 7, and d k_p / d f_n*.
+
+    **Decision** (docs/parameters.md): eq. 7 writes a constant k_p0; we let it scale with
+    the stiffness force like k_n and k_t of eqs. 3 and 14 (same force, same exponent), so
+    k_p / k_t = k_p0 / k_t0 at every contact. The slip a contact needs to mobilise its
+    friction then grows as f^(1-n) instead of f, and at high confinement the grout bonds
+    still stand at the peak, which keeps the envelopes nearly parallel (section 9 point 2).
+    """
+    scale = sand.g_grain * sand.d50**2
+    floor = F_STAR_FLOOR / scale
+    x = f_star / scale
+    ratio = safe_pow(x, sand.n_exp, floor)
+    k_p = sand.k_p0 * ratio
+    ok = x > floor
+    dk = jnp.where(ok, sand.n_exp * k_p / jnp.where(ok, f_star, 1.0), 0.0)
+    return k_p, dk
 
 
 def shear_force(f_n, f_t):
@@ -136,24 +157,26 @@ def tangent(n, f, state: ContactState, tan_p, sand: SandParams, grout: GroutPara
     nn = jnp.outer(n, n)
     Ce = nn / k_n + (jnp.eye(d, dtype=n.dtype) - nn) / k_t
 
-    kappa, k_slip, k_fhat, k_tan = hardening(state.slip, f_hat, tan_p, sand.k_p0)
+    k_p, dkp_df = plastic_stiffness(f_star, sand)  # d f_n* / d f_n = 1
+    kappa, k_slip, k_fhat, k_tan, k_kp = hardening(state.slip, f_hat, tan_p, k_p)
     yield_f = T - f_hat * kappa
     ratio = jnp.where(f_hat > 0, T / jnp.where(f_hat > 0, f_hat, 1.0), 0.0)
     dil = jnp.tan(sand.phi_0) - ratio  # d(delta_n^p)/dDp, eq. 4, compression positive
     m = t + dil * n
-    mu = kappa + f_hat * k_fhat  # d(f^_n kappa)/d f^_n
+    mu = kappa + f_hat * (k_fhat + k_kp * dkp_df)  # d(f^_n kappa)/d f_n, k_p(f_n*) included
     g = t - mu * n
     H = f_hat * k_slip
-    h_min = H_FLOOR * sand.k_p0
+    h_min = H_FLOOR * k_p
     H = jnp.where(jnp.abs(H) < h_min, jnp.where(H < 0, -h_min, h_min), H)
     c_tau = -f_hat * k_tan
     return Tangent(Ce, m, g, c_tau, H, yield_f, f_hat, f_ad)
 
 
-def slip_for_ratio(ratio, f_hat, tan_p, k_p0):
-    """Inverse of eq. 7: the Dp at which kappa equals ``ratio`` (< tan phi_p).
+def slip_for_ratio(ratio, f_hat, tan_p, k_p):
+    """Inverse of eq. 7: the Dp at which kappa equals ``ratio`` (< tan phi_p), for the
+    contact's current sliding stiffness ``k_p`` (:func:`plastic_stiffness`).
 
     Used to start a test from an anisotropic stress state on the yield surface."""
     a = jnp.abs(f_hat) * tan_p
     gap = jnp.maximum(tan_p - ratio, 1e-12 * tan_p)
-    return jnp.maximum(a * ratio / (k_p0 * gap), 0.0)
+    return jnp.maximum(a * ratio / (k_p * gap), 0.0)

@@ -82,7 +82,7 @@ from .simulate import _arrays, _run, check_state, config_for
 SAMPLING = {
     "d50_mm": (0.1, 2.0, "log"),
     "k_n0": (1e3, 1e6, "log"),  # N/mm
-    "k_p0": (1.0, 1000.0, "log"),  # N/mm
+    "k_p0": (1e3, 1e6, "log"),  # N/mm (k_p = k_p0 (f*/(G_g l^2))^n: about 1-1000 N/mm)
     "n_exp": (0.3, 0.7, "lin"),
     "g_grain_mpa": (5e3, 1e5, "log"),
     "e_ref": (0.7, 1.2, "lin"),

@@ -352,7 +352,9 @@ def consistency_correction(
     f_hat_safe = jnp.where(pos, f_hat, 1.0)
     ratio = jnp.where(pos, T / f_hat_safe, 0.0)
     reachable = pos & (ratio < pk.tau * (1.0 - 1e-9))
-    need = cl.slip_for_ratio(ratio, f_hat_safe, pk.tau, mat.sand.k_p0)
+    f_star = f_n + mat.grout.xi * f_ad if cfg.bonded else f_n
+    k_p, _ = cl.plastic_stiffness(f_star, mat.sand)
+    need = cl.slip_for_ratio(ratio, f_hat_safe, pk.tau, k_p)
     cap = CORRECTION_CAP * jnp.maximum(slip_step, 0.0)
     extra = jnp.where(reachable, jnp.clip(need - c.slip, 0.0, cap), 0.0)
     m = t + (jnp.tan(mat.sand.phi_0) - ratio)[:, None] * n
@@ -466,7 +468,9 @@ def initial_state(sigma0, e0, mat: Material, cfg: Config, dtype=None) -> State:
     f_hat = f_n + (grout.fad0 if grout is not None else 0.0)
     f_hat_safe = jnp.where(f_hat > 0, f_hat, 1.0)
     ratio = jnp.where(f_hat > 0, T / f_hat_safe, 0.0)
-    slip = cl.slip_for_ratio(ratio, f_hat_safe, pk.tau, mat.sand.k_p0).astype(dtype)
+    f_star = f_n + (grout.xi * grout.fad0 if grout is not None else 0.0)
+    k_p, _ = cl.plastic_stiffness(f_star, mat.sand)
+    slip = cl.slip_for_ratio(ratio, f_hat_safe, pk.tau, k_p).astype(dtype)
     if cfg.bonded:
         z = jnp.zeros(n_orient, dtype)
         contacts = cl.ContactState(slip, jnp.zeros((n_orient, kin.d), dtype), z, z)

@@ -21,7 +21,7 @@ class SandParams(NamedTuple):
     d50: float  # branch length l = d50 (mm)
     k_n0: float  # normal stiffness constant, eq. 3 (N/mm)
     k_t0: float  # tangential stiffness constant, eq. 3 (N/mm)
-    k_p0: float  # initial plastic sliding stiffness, eq. 7 (N/mm)
+    k_p0: float  # plastic sliding stiffness constant, k_p = k_p0 (f_n*/(G_g l^2))^n, eq. 7 (N/mm)
     n_exp: float  # stiffness exponent n, eq. 3 (-)
     g_grain: float  # grain modulus G_g normalising the force, eq. 3 (MPa)
     e_ref: float  # critical void ratio at p_ref, eq. 8 (-)
@@ -54,14 +54,15 @@ CLEAN = GroutParams(fad0=0.0, xi=0.0, eta_b=1.0, delta_b=0.0, beta=0.0)
 # the paper: they were chosen with `python -m micromech.presets_check` (docs/parameters.md)
 # so that dense sand (I_D 0.9, e0 0.547) at p' = 100 kPa has a bender-element G0 near
 # 100 MPa, a secant E50 of the order of 100 MPa and a peak friction angle near 40 degrees.
-# k_p0 = 40 (not 10) makes the contacts mobilise friction before the grout bonds of
-# Tables 2-3 are broken, so grouting still raises the strength at 0.8 MPa (paper Figs.
-# 2, 3, 5); the price is an earlier peak of clean sand (1 % instead of 2.4 % at 100 kPa).
+# k_p0 is the constant of k_p = k_p0 (f_n*/(G_g l^2))^n, the sliding stiffness of eq. 7
+# scaled like k_n and k_t (a decision, docs/parameters.md). k_p0 = k_t0 starts every
+# contact's hardening curve with its elastic shear stiffness; it keeps the grouted
+# envelopes nearly parallel to the clean one (MODEL.md section 9 point 2).
 FONTAINEBLEAU = SandParams(
     d50=0.21,
     k_n0=2.7e4,
     k_t0=1.35e4,
-    k_p0=40.0,
+    k_p0=1.35e4,
     n_exp=0.5,
     g_grain=3.0e4,
     e_ref=0.95,
@@ -213,7 +214,7 @@ def material(
 
     Examples
     --------
-    >>> mat = material("fontainebleau", "intra-j-0.175", k_p0=50.0)
+    >>> mat = material("fontainebleau", "intra-j-0.175", k_p0=2.0e4)
     """
     if isinstance(sand, str):
         if sand not in SAND_PRESETS:

@@ -8,8 +8,9 @@
 * the paper's grouted tests (Intra-J C/W 0.175 and 0.23, I_D 0.95) against clean sand at
   0.1, 0.3 and 0.8 MPa: peak q, strain at peak, and the fitted envelopes (c, phi).
 
-``--k-p0 10,20,40`` repeats the table for other values of k_p0 (the plastic sliding
-stiffness of eq. 7, the constant that decides whether the bonds still stand at the peak);
+``--k-p0 6750,13500,27000`` repeats the table for other values of k_p0 (the constant of
+the plastic sliding stiffness k_p = k_p0 (f_n*/(G_g l^2))^n of eq. 7, which decides
+whether the bonds still stand at the peak);
 docs/parameters.md shows and discusses the output.
 """
 

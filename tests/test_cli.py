@@ -122,12 +122,12 @@ def test_grout_flags_default_to_intra_j_and_override_preset(grouted, tmp_path):
 
 def test_set_changes_result_and_is_recorded(example, tmp_path):
     out = tmp_path / "soft.csv"
-    assert main([*EXAMPLE, "--set", "k_p0=5", "--out", str(out), *STEPS]) == 0
+    assert main([*EXAMPLE, "--set", "k_p0=5000", "--out", str(out), *STEPS]) == 0
     soft = read(out)
     # a smaller plastic sliding stiffness: less stress for the same early strain
     assert soft["q_kPa"][5] < 0.98 * example["q_kPa"][5]
     with open(out) as fh:
-        assert "# k_p0 = 5\n" in fh.read()
+        assert "# k_p0 = 5000\n" in fh.read()
 
 
 def test_params_round_trip(grouted, tmp_path):
@@ -144,10 +144,10 @@ def test_params_round_trip(grouted, tmp_path):
 
 def test_params_then_set(example, tmp_path):
     params = tmp_path / "calibrated.json"
-    params.write_text(json.dumps({"params": {"k_p0": 5.0}}))
+    params.write_text(json.dumps({"params": {"k_p0": 5000.0}}))
     a, b = tmp_path / "a.csv", tmp_path / "b.csv"
     assert main([*EXAMPLE, "--params", str(params), "--out", str(a), *STEPS]) == 0
-    assert main([*EXAMPLE, "--set", "k_p0=5", "--out", str(b), *STEPS]) == 0
+    assert main([*EXAMPLE, "--set", "k_p0=5000", "--out", str(b), *STEPS]) == 0
     np.testing.assert_array_equal(read(a)["q_kPa"], read(b)["q_kPa"])
     c = tmp_path / "c.csv"
     preset_kp0 = mm.to_public(mm.material())["k_p0"]

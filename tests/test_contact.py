@@ -19,9 +19,14 @@ SAND = FONTAINEBLEAU
 GROUT = INTRA_J["intra-j-0.175"]
 
 
-def kappa_formula(slip, f_hat, tan_p, k_p0):
-    """Eq. 7 written out: k_p0 tan(phi_p) Dp / (|f^_n| tan(phi_p) + k_p0 Dp)."""
-    return k_p0 * tan_p * slip / (abs(f_hat) * tan_p + k_p0 * slip)
+def kappa_formula(slip, f_hat, tan_p, k_p):
+    """Eq. 7 written out: k_p tan(phi_p) Dp / (|f^_n| tan(phi_p) + k_p Dp)."""
+    return k_p * tan_p * slip / (abs(f_hat) * tan_p + k_p * slip)
+
+
+def k_p_formula(f_star, sand):
+    """Our decision for eq. 7's sliding stiffness: k_p0 (f_n* / (G_g l^2))^n."""
+    return sand.k_p0 * (f_star / (sand.g_grain * sand.d50**2)) ** sand.n_exp
 
 
 def central(fun, x, h):
@@ -41,17 +46,18 @@ HARDENING_POINTS = [
 
 @pytest.mark.parametrize("slip,f_hat,tan_p,k_p0", HARDENING_POINTS)
 def test_hardening_value_and_partials(slip, f_hat, tan_p, k_p0):
-    kappa, d_slip, d_fhat, d_tan = cl.hardening(slip, f_hat, tan_p, k_p0)
+    kappa, d_slip, d_fhat, d_tan, d_kp = cl.hardening(slip, f_hat, tan_p, k_p0)
     assert float(kappa) == pytest.approx(kappa_formula(slip, f_hat, tan_p, k_p0), rel=1e-14)
 
-    def kap(s, a, t):  # a = |f^_n|
-        return cl.hardening(s, a, t, k_p0)[0]
+    def kap(s, a, t, k):  # a = |f^_n|
+        return cl.hardening(s, a, t, k)[0]
 
     a = abs(f_hat)
-    g = jax.grad(kap, argnums=(0, 1, 2))(slip, a, tan_p)
+    g = jax.grad(kap, argnums=(0, 1, 2, 3))(slip, a, tan_p, k_p0)
     assert float(d_slip) == pytest.approx(float(g[0]), rel=1e-12)
     assert float(d_fhat) == pytest.approx(float(g[1]), rel=1e-12)
     assert float(d_tan) == pytest.approx(float(g[2]), rel=1e-12)
+    assert float(d_kp) == pytest.approx(float(g[3]), rel=1e-12)
     # and against finite differences of the written-out formula
     fd_s = central(lambda s: kappa_formula(s, a, tan_p, k_p0), slip, 1e-6 * slip)
     fd_a = central(lambda x: kappa_formula(slip, x, tan_p, k_p0), a, 1e-6 * a)
@@ -59,14 +65,16 @@ def test_hardening_value_and_partials(slip, f_hat, tan_p, k_p0):
     assert float(d_slip) == pytest.approx(fd_s, rel=1e-7)
     assert float(d_fhat) == pytest.approx(fd_a, rel=1e-7)
     assert float(d_tan) == pytest.approx(fd_t, rel=1e-7)
+    fd_k = central(lambda k: kappa_formula(slip, a, tan_p, k), k_p0, 1e-6 * k_p0)
+    assert float(d_kp) == pytest.approx(fd_k, rel=1e-7)
 
 
 def test_hardening_starts_at_zero_with_slope_k_p0_over_force():
     for f_hat in (0.003, 0.02):
-        kappa, d_slip, d_fhat, d_tan = cl.hardening(0.0, f_hat, 0.65, 10.0)
+        kappa, d_slip, d_fhat, d_tan, d_kp = cl.hardening(0.0, f_hat, 0.65, 10.0)
         assert float(kappa) == 0.0
         assert float(d_slip) == pytest.approx(10.0 / f_hat, rel=1e-14)
-        assert float(d_fhat) == 0.0 and float(d_tan) == 0.0
+        assert float(d_fhat) == 0.0 and float(d_tan) == 0.0 and float(d_kp) == 0.0
     # Dp = 0 and f^_n = 0 together: kappa = 0 and everything finite
     out = cl.hardening(0.0, 0.0, 0.65, 10.0)
     assert all(np.isfinite(float(v)) for v in out)
@@ -155,6 +163,38 @@ def test_stiffness_floor_keeps_values_and_gradients_finite():
         assert all(np.isfinite(float(v)) for v in gs)
 
 
+# ------------------------------------------------- plastic sliding stiffness (decision)
+
+
+def test_plastic_stiffness_scales_like_the_elastic_ones():
+    for f in (1e-4, 3e-3, 0.05, 1.0):
+        k_p, dk = cl.plastic_stiffness(f, SAND)
+        assert float(k_p) == pytest.approx(k_p_formula(f, SAND), rel=1e-13)
+        # k_p / k_t = k_p0 / k_t0 at every force: one stiffness force for all three
+        assert float(k_p / cl.stiffness(f, SAND)[1]) == pytest.approx(
+            SAND.k_p0 / SAND.k_t0, rel=1e-13
+        )
+        assert float(dk) == pytest.approx(
+            float(jax.grad(lambda x: cl.plastic_stiffness(x, SAND)[0])(f)), rel=1e-12
+        )
+        fd = central(lambda x: k_p_formula(x, SAND), f, 1e-6 * f)
+        assert float(dk) == pytest.approx(fd, rel=1e-8)
+    # the slip that mobilises half of tan(phi_p), |f| tan / k_p, grows as f^(1 - n)
+    half = [0.7 * f / float(cl.plastic_stiffness(f, SAND)[0]) for f in (0.002, 0.008)]
+    assert half[1] / half[0] == pytest.approx(4.0 ** (1 - SAND.n_exp), rel=1e-12)
+
+
+def test_plastic_stiffness_floor_keeps_values_and_gradients_finite():
+    k_floor = SAND.k_p0 * (cl.F_STAR_FLOOR / (SAND.g_grain * SAND.d50**2)) ** SAND.n_exp
+    for f in (0.0, -1e-12, -0.5):
+        k_p, dk = cl.plastic_stiffness(f, SAND)
+        assert float(k_p) == pytest.approx(k_floor, rel=1e-13) and float(dk) == 0.0
+        g = jax.grad(lambda x: cl.plastic_stiffness(x, SAND)[0])(f)
+        assert float(g) == 0.0
+        gs = jax.grad(lambda s, x=f: sum(cl.plastic_stiffness(x, s)))(SAND)
+        assert all(np.isfinite(float(v)) for v in gs)
+
+
 # ---------------------------------------------------------------------- tangent
 
 
@@ -165,12 +205,14 @@ def _state(d, slip, grout=None, disp=None, path_t=0.0, rho_max=0.0):
     return cl.ContactState(jnp.asarray(slip), disp, jnp.asarray(path_t), jnp.asarray(rho_max))
 
 
-def _yield(n, f, slip, tan_p, sand, f_ad):
-    """F = T - f^_n kappa written independently of contact.tangent."""
+def _yield(n, f, slip, tan_p, sand, f_ad, xi):
+    """F = T - f^_n kappa written independently of contact.tangent, with
+    k_p = k_p0 (f_n*/(G_g l^2))^n and f_n* = f_n + xi f_ad."""
     f_n = jnp.dot(n, f)
     T = jnp.linalg.norm(f - f_n * n)
     f_hat = f_n + f_ad
-    return T - f_hat * cl.hardening(slip, f_hat, tan_p, sand.k_p0)[0]
+    k_p = k_p_formula(f_n + xi * f_ad, sand)
+    return T - f_hat * kappa_formula(slip, f_hat, tan_p, k_p)
 
 
 # jitted once per signature (eager evaluation compiles every primitive separately)
@@ -202,9 +244,9 @@ def test_tangent_pieces_match_the_yield_function(grout, rho_max):
     np.testing.assert_allclose(np.asarray(tg.Ce), Ce, rtol=1e-13)
     # F, its gradient g along df, c_tau = dF/dtan_p and H = -dF/dDp (f_ad held: damage
     # is explicit within a step)
-    F = _yield(N3, f, slip, tan_p, SAND, f_ad)
+    F = _yield(N3, f, slip, tan_p, SAND, f_ad, xi)
     assert float(tg.yield_f) == pytest.approx(float(F), rel=1e-12)
-    g, dF_dslip, c_tau = _grad_yield(N3, f, slip, tan_p, SAND, f_ad)
+    g, dF_dslip, c_tau = _grad_yield(N3, f, slip, tan_p, SAND, f_ad, xi)
     np.testing.assert_allclose(np.asarray(tg.g), np.asarray(g), rtol=1e-11, atol=1e-14)
     assert float(tg.c_tau) == pytest.approx(float(c_tau), rel=1e-11)
     assert float(tg.H) == pytest.approx(-float(dF_dslip), rel=1e-11)
@@ -277,9 +319,10 @@ def test_tangent_grouted_cohesive_force_tiny_and_bonds_broken():
 
 
 def test_plastic_modulus_positive_and_floored():
-    # at saturation (huge slip) d kappa / d Dp -> 0: H is held at H_FLOOR k_p0, not 0
+    # at saturation (huge slip) d kappa / d Dp -> 0: H is held at H_FLOOR k_p, not 0
     tg = _tangent(N3, 0.02 * N3 + 0.01 * T3, _state(3, 1e12), 0.7, SAND, None)
-    assert float(tg.H) == pytest.approx(cl.H_FLOOR * SAND.k_p0, rel=1e-12)
+    k_p = float(cl.plastic_stiffness(0.02, SAND)[0])
+    assert float(tg.H) == pytest.approx(cl.H_FLOOR * k_p, rel=1e-12)
     for slip in (0.0, 1e-6, 1e-3):
         tg = _tangent(N3, 0.02 * N3 + 0.01 * T3, _state(3, slip), 0.7, SAND, None)
         assert float(tg.H) > 0

@@ -84,20 +84,23 @@ def test_dense_sand_heads_for_the_critical_state(dense):
 def test_loose_sand_contracts_at_800_kpa(loose_800):
     assert loose_800.status == 0
     ev, ea = loose_800["eps_vol_pct"], loose_800["eps_axial_pct"]
-    assert np.all(ev[(ea > 0) & (ea <= 5.0)] > 0)  # over the first 5 %
-    assert ev.max() > 0.5
+    # contracts over the first 4 % (measured: up to +0.46 % at 1.4 %, negative from 5.1 %;
+    # with a constant k_p0 = 40 it was +0.74 % at 9 %: the force-dependent k_p of
+    # docs/parameters.md mobilises friction, and so dilation, earlier at 800 kPa)
+    assert np.all(ev[(ea > 0) & (ea <= 4.0)] > 0)
+    assert ev.max() > 0.3
     # no marked peak: q at the end within 3 % of its largest value
     assert loose_800["q_kPa"][-1] > 0.97 * loose_800["q_kPa"].max()
 
 
 # MODEL ISSUE: loose sand contracts at first and then dilates for good, moving away from
-# the critical state. At 100 kPa (e0 = 0.89 > e_c = 0.881) eps_v peaks at +0.14 % and
-# turns negative from eps_a = 1.5 %, ending at -3.5 % with e - e_c going from 0.009 to
-# 0.093; at 800 kPa (e0 = 0.86) it contracts until 9 % (+0.74 %) and ends at -1.6 %
-# (e - e_c from 0.042 to 0.089). At the critical state (e = e_c, tan phi_p = tan phi_mu)
+# the critical state. At 100 kPa (e0 = 0.89 > e_c = 0.881) eps_v peaks at +0.17 % and
+# turns negative from eps_a = 1.7 %, ending at -3.4 % with e - e_c going from 0.009 to
+# 0.092; at 800 kPa (e0 = 0.86) it contracts until 5 % (+0.46 %) and ends at -2.2 %
+# (e - e_c from 0.041 to 0.100). At the critical state (e = e_c, tan phi_p = tan phi_mu)
 # every sliding contact has T / f^_n -> tan(33 deg) > tan(phi_0) = tan(29 deg) and
 # dilates (eq. 4), so the model's stationary state lies far looser than e_c(p').
-# (With k_p0 = 10 instead of 40 the 800 kPa test ended contracted, +1.1 %.)
+# (With a constant k_p0 = 10 N/mm the 800 kPa test ended contracted, +1.1 %.)
 LOOSE_DILATES = pytest.mark.xfail(
     strict=True, reason="loose sand dilates past e_c: flow rule dilates at phi_p = phi_mu > phi_0"
 )
@@ -144,9 +147,9 @@ def test_undrained_loose_sand_loses_mean_effective_stress(undrained_loose):
 
 
 # MODEL ISSUE (same cause as LOOSE_DILATES): after its contractive phase loose sand
-# dilates without bound in undrained shear: p' falls to 75 kPa and then rises to 3.8 MPa
-# at 20 % (q = 4.7 MPa), where the critical state would hold it at e_c(p') = e0, i.e.
-# p' = p_ref exp((e_ref - e0) / lambda) = 74 kPa < p0. (Dense sand: q = 31 MPa at 20 %.)
+# dilates without bound in undrained shear: p' falls to 59 kPa and then rises to 7.3 MPa
+# at 20 % (q = 9.1 MPa), where the critical state would hold it at e_c(p') = e0, i.e.
+# p' = p_ref exp((e_ref - e0) / lambda) = 74 kPa < p0. (Dense sand: q = 139 MPa at 20 %.)
 @pytest.mark.xfail(strict=True, reason="loose undrained sand ends far above p0 (no critical state)")
 def test_undrained_loose_sand_ends_below_p0(undrained_loose):
     p_cs = 10.0 * np.exp((0.95 - E_LOOSE) / 0.03)
