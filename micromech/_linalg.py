@@ -65,8 +65,18 @@ def solve_mixed(D, b, vol, A_s, A_e, y1, y2):
     (d sigma, d eps); non-finite where the control problem is singular."""
     s = 1.0 - jnp.sum(vol * b)
     QD = D + b[:, None] * contract("i,ij->j", vol, D)[None, :] / s  # (I - b vol^T)^-1 D
-    Qy = y1 + b * jnp.sum(vol * y1) / s
     K = A_s + contract("ij,jk->ik", A_e, QD)
-    dsigma = solve_small(K, y2 - contract("ij,j->i", A_e, Qy))
-    deps = Qy + contract("ij,j->i", QD, dsigma)
-    return dsigma, deps
+
+    def blocks(r1, r2):
+        Qy = r1 + b * jnp.sum(vol * r1) / s
+        ds = solve_small(K, r2 - contract("ij,j->i", A_e, Qy))
+        return ds, Qy + contract("ij,j->i", QD, ds)
+
+    dsigma, deps = blocks(y1, y2)
+    # one step of iterative refinement: near a peak K is ill-conditioned and, in
+    # float32, the control rows (an undrained test's eps_v = 0) would hold only to
+    # cond(K) x round-off without it
+    res1 = y1 + contract("ij,j->i", D, dsigma) - deps + b * jnp.sum(vol * deps)
+    res2 = y2 - contract("ij,j->i", A_s, dsigma) - contract("ij,j->i", A_e, deps)
+    c_sigma, c_eps = blocks(res1, res2)
+    return dsigma + c_sigma, deps + c_eps

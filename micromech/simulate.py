@@ -89,8 +89,6 @@ def make_simulator(scene: Scene, cfg: itg.Config, dtype=None):
     scene and configuration. Differentiable; ``vmap`` it over materials or e0."""
     dtype = dtype or jnp.result_type(float)
     sigma0, controls = _arrays(scene, cfg, dtype)
-    kin = cfg.kinematics
-
     drained = jnp.asarray(scene.drained)
 
     def simulator(material: Material, e0):

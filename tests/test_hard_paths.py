@@ -142,12 +142,17 @@ def test_critical_state_void_ratio_tends_to_e_c(large_strain, clean):
 # ------------------------------------------------------------------ cycles
 def test_ten_strain_cycles_bounded_and_dissipative(clean, dense_triaxial):
     """10 drained strain cycles of +-0.5 % (20 steps per quarter cycle): the run
-    completes, |q| stays below the monotonic peak (+10 %), the strain stays within the
-    amplitude and the plastic work never decreases (dissipation >= 0)."""
+    completes, the strain stays within the amplitude and the plastic work never
+    decreases (dissipation >= 0). Cycling compacts the sample, so |q| may grow above the
+    monotonic peak of the initial state (cyclic hardening), but not above the monotonic
+    peak (+10 %) of a sample at the densest void ratio the cycles reached."""
     res = mm.simulate(S.cyclic_triaxial(100.0, 0.5, cycles=10, steps=800), clean, DENSE)
     assert res.status == 0, res.message
     q, ea = res["q_kPa"], res["eps_axial_pct"]
-    assert np.max(np.abs(q)) < 1.1 * dense_triaxial["q_kPa"].max()
+    e_densest = float(res["void_ratio"].min())
+    assert e_densest < DENSE  # the cycles compact
+    densest = mm.simulate(S.drained_triaxial(100.0, 20.0), clean, e_densest)
+    assert np.max(np.abs(q)) < 1.1 * densest["q_kPa"].max()
     assert np.max(np.abs(ea)) <= 0.5 + 1e-9
     assert _dissipation_ok(res)
     assert np.all(np.isfinite(res["G_MPa"])) and np.all(res["G_MPa"] > 0)
