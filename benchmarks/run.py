@@ -71,7 +71,7 @@ REQUIRED = (
     "calibration-grainlearning",
 )
 GRID_POINTS = 1001
-DEFAULT_RULE = "axisym-12"  # micromech.simulate.DEFAULT_AXISYM_RULE at the time of writing
+from micromech.simulate import DEFAULT_AXISYM_RULE as DEFAULT_RULE  # noqa: E402
 
 
 # --------------------------------------------------------------------------- settings

@@ -59,7 +59,7 @@ STATUS_TEXT = {
 class Config:
     """Static (non-traced) settings of a simulation; one compile per distinct Config."""
 
-    rule: str = "axisym-12"
+    rule: str = "axisym-32"
     scheme: str = "heun"
     bonded: bool = False  # False: clean sand, no bond arithmetic at all
     bender: bool = True  # compute the bender-element G at every step

@@ -219,12 +219,14 @@ def build_controls(scene: Scene, kin: Kinematics):
 # --------------------------------------------------------------------------- builders
 # Stresses in kPa and strains in percent at this boundary, as users give them.
 
+# Chosen at the knee of run time against error (docs/performance.md): with Heun and the
+# default rule, 100 graded steps keep the clean-sand triaxial errors below 0.5 %.
 DEFAULT_STEPS = {
-    "drained-triaxial": 200,
-    "undrained-triaxial": 200,
+    "drained-triaxial": 100,
+    "undrained-triaxial": 100,
     "isotropic": 60,
     "oedometer": 120,
-    "constant-p": 200,
+    "constant-p": 100,
     "unconfined": 200,
     "cyclic-triaxial": 400,
     "simple-shear": 200,

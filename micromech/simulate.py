@@ -20,7 +20,7 @@ from .packing import E_MAX_PACKING
 from .params import Material, to_public, validate
 from .scenes import Scene, build_controls, sigma0_reduced
 
-DEFAULT_AXISYM_RULE = "axisym-12"
+DEFAULT_AXISYM_RULE = "axisym-32"
 DEFAULT_GENERAL_RULE = "gauss-6x12"
 
 
