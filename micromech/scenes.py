@@ -16,6 +16,9 @@ A row either holds its increment at ``value`` per step (``absolute=False``, usua
 
 from __future__ import annotations
 
+import dataclasses
+import functools
+import inspect
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -55,6 +58,9 @@ class Scene:
     drained: bool = True
     needs_bonds: bool = False  # e.g. unconfined compression: meaningless without grout
     info: dict = field(default_factory=dict, compare=False, hash=False)
+    # built with the default number of steps (the driver may refine it for a material
+    # that needs it: BONDED_STEP_FACTOR in micromech.simulate)
+    default_steps: bool = field(default=False, compare=False)
 
     @property
     def steps(self) -> int:
@@ -261,6 +267,20 @@ def _nonzero_strain(axial_strain_pct):
     return ea
 
 
+def _marks_default_steps(builder):
+    """Record on the scene whether ``steps`` was left to its default."""
+    sig = inspect.signature(builder)
+
+    @functools.wraps(builder)
+    def wrapper(*args, **kwargs):
+        scene = builder(*args, **kwargs)
+        if sig.bind(*args, **kwargs).arguments.get("steps") is None:
+            scene = dataclasses.replace(scene, default_steps=True)
+        return scene
+
+    return wrapper
+
+
 def _steps(name, steps):
     n = DEFAULT_STEPS[name] if steps is None else int(steps)
     if n < 1:
@@ -268,6 +288,7 @@ def _steps(name, steps):
     return n
 
 
+@_marks_default_steps
 def drained_triaxial(p0_kpa=100.0, axial_strain_pct=20.0, steps=None) -> Scene:
     """Drained triaxial compression (axial strain > 0) or extension (< 0) from an
     isotropic state, radial stress held at p0."""
@@ -278,6 +299,7 @@ def drained_triaxial(p0_kpa=100.0, axial_strain_pct=20.0, steps=None) -> Scene:
     return Scene("drained-triaxial", True, (p0, p0), (seg,))
 
 
+@_marks_default_steps
 def undrained_triaxial(p0_kpa=100.0, axial_strain_pct=20.0, steps=None) -> Scene:
     """Undrained (constant volume) triaxial compression or extension; total radial
     stress constant, so u = p0 - sigma'_r."""
@@ -288,6 +310,7 @@ def undrained_triaxial(p0_kpa=100.0, axial_strain_pct=20.0, steps=None) -> Scene
     return Scene("undrained-triaxial", True, (p0, p0), (seg,), drained=False)
 
 
+@_marks_default_steps
 def constant_p(p0_kpa=100.0, axial_strain_pct=20.0, steps=None) -> Scene:
     """Drained shear at constant mean effective stress p'."""
     p0 = _pos("p0_kpa", p0_kpa) / 1000
@@ -297,6 +320,7 @@ def constant_p(p0_kpa=100.0, axial_strain_pct=20.0, steps=None) -> Scene:
     return Scene("constant-p", True, (p0, p0), (seg,))
 
 
+@_marks_default_steps
 def isotropic(p0_kpa=10.0, stress_end_kpa=1000.0, unload_to_kpa=None, steps=None) -> Scene:
     """Isotropic compression from p0 to stress_end (and unloading to unload_to)."""
     p0 = _pos("p0_kpa", p0_kpa) / 1000
@@ -309,6 +333,7 @@ def isotropic(p0_kpa=10.0, stress_end_kpa=1000.0, unload_to_kpa=None, steps=None
     return Scene("isotropic", True, (p0, p0), tuple(segs))
 
 
+@_marks_default_steps
 def oedometer(p0_kpa=10.0, stress_end_kpa=400.0, unload_to_kpa=None, steps=None) -> Scene:
     """Oedometric (K0) loading in axial stress to stress_end, zero radial strain, and
     optional unloading to unload_to."""
@@ -322,6 +347,7 @@ def oedometer(p0_kpa=10.0, stress_end_kpa=400.0, unload_to_kpa=None, steps=None)
     return Scene("oedometer", True, (p0, p0), tuple(segs))
 
 
+@_marks_default_steps
 def unconfined(axial_strain_pct=2.0, steps=None, p0_kpa=0.0) -> Scene:
     """Unconfined compression (sigma_3 = 0); meaningful only with adhesion."""
     p0 = _pos("p0_kpa", p0_kpa, allow_zero=True) / 1000
@@ -331,6 +357,7 @@ def unconfined(axial_strain_pct=2.0, steps=None, p0_kpa=0.0) -> Scene:
     return Scene("unconfined", True, (p0, p0), (seg,), needs_bonds=True)
 
 
+@_marks_default_steps
 def cyclic_triaxial(
     p0_kpa=100.0,
     amplitude_pct=0.5,
@@ -371,6 +398,7 @@ def cyclic_triaxial(
     return Scene("cyclic-triaxial", True, (p0, p0), tuple(segs))
 
 
+@_marks_default_steps
 def simple_shear(
     p0_kpa=100.0, shear_strain_pct=10.0, constant_volume=True, k0=1.0, steps=None
 ) -> Scene:

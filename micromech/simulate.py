@@ -24,6 +24,19 @@ DEFAULT_AXISYM_RULE = "axisym-32"
 DEFAULT_GENERAL_RULE = "gauss-6x12"
 
 
+# Bond damage enters each step explicitly, so grouted paths converge more slowly with
+# the step size than clean ones (docs/numerics.md section 2): a scene built with its
+# default number of steps runs with this many times more when the material is bonded.
+BONDED_STEP_FACTOR = 2
+
+
+def resolve_steps(scene: Scene, cfg: itg.Config) -> Scene:
+    """The scene as it will run: default step counts refined for bonded materials."""
+    if scene.default_steps and cfg.bonded:
+        return scene.with_steps(BONDED_STEP_FACTOR * scene.steps)
+    return scene
+
+
 def default_rule(scene: Scene) -> str:
     return DEFAULT_AXISYM_RULE if scene.axisymmetric else DEFAULT_GENERAL_RULE
 
@@ -88,6 +101,7 @@ def make_simulator(scene: Scene, cfg: itg.Config, dtype=None):
     """Pure function ``(material, e0) -> dict of observables`` (model units) for a fixed
     scene and configuration. Differentiable; ``vmap`` it over materials or e0."""
     dtype = dtype or jnp.result_type(float)
+    scene = resolve_steps(scene, cfg)
     sigma0, controls = _arrays(scene, cfg, dtype)
     drained = jnp.asarray(scene.drained)
 
@@ -148,6 +162,7 @@ def simulate(
     if steps is not None:
         scene = scene.with_steps(int(steps))
     cfg = config_for(scene, material, rule=rule, scheme=scheme, history=history)
+    scene = resolve_steps(scene, cfg)
     dtype = dtype or jnp.result_type(float)
     sigma0, controls = _arrays(scene, cfg, dtype)
     obs, frames = _observe(

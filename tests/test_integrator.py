@@ -184,14 +184,17 @@ def test_peak_q_settled_at_default_steps_clean(e0):
     assert _peak_change(a["q"], b["q"]) < 0.005
 
 
-# measured change of the peak: dense 2.8e-6, loose 1.8e-6, grouted 4.7e-3 (100 kPa),
-# 4.7e-4 (300 kPa), 7.8e-4 (800 kPa): the grouted one at 100 kPa is close to the bar
+# measured change of the peak from the default to twice its steps (docs/numerics.md):
+# dense 3.5e-5, loose 1.3e-5 (100 -> 200); grouted, which runs BONDED_STEP_FACTOR times
+# the default steps, 200 -> 400: 7.8e-4 (100 kPa), 5.5e-4 (300 kPa), 2.5e-3 (800 kPa)
+# (100 -> 200 would be 1.0e-2 at 100 kPa: explicit bond damage converges slowly)
 def test_peak_q_settled_at_default_steps_grouted():
     scene = scenes.drained_triaxial(100.0, 20.0)
-    n = scenes.DEFAULT_STEPS["drained-triaxial"]
+    n = scenes.DEFAULT_STEPS["drained-triaxial"] * SIM.BONDED_STEP_FACTOR
     a = mm.simulate(scene, GROUTED, E_GROUTED)
     b = mm.simulate(scene, GROUTED, E_GROUTED, steps=2 * n)
     assert a.status == 0 and b.status == 0
+    assert a.settings["steps"] == n and b.settings["steps"] == 2 * n
     assert _peak_change(a["q_kPa"], b["q_kPa"]) < 0.005
 
 
@@ -365,3 +368,18 @@ def test_one_compile_per_configuration():
     for e0, k in ((0.65, 12.0), (0.7, 30.0)):
         sim(mm.with_public(CLEAN, {"k_p0": k}), e0)
     assert SIM._observe._cache_size() == after_first
+
+
+def test_default_steps_refined_only_for_bonded_materials():
+    """A scene built without ``steps`` runs BONDED_STEP_FACTOR times its steps for a
+    bonded material, as it was built for clean sand, and never overrides a given count."""
+    default = scenes.drained_triaxial(100.0, 1.0)
+    given = scenes.drained_triaxial(100.0, 1.0, steps=50)
+    n = scenes.DEFAULT_STEPS["drained-triaxial"]
+    assert default.default_steps and not given.default_steps
+    assert not default.with_steps(n).default_steps
+    assert mm.simulate(default, CLEAN, E_DENSE).settings["steps"] == n
+    bonded = mm.simulate(default, GROUTED, E_GROUTED)
+    assert bonded.settings["steps"] == SIM.BONDED_STEP_FACTOR * n
+    assert len(bonded["q_kPa"]) == SIM.BONDED_STEP_FACTOR * n + 1
+    assert mm.simulate(given, GROUTED, E_GROUTED).settings["steps"] == 50
