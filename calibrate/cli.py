@@ -26,12 +26,67 @@ from .config import CalibrationConfig, ConfigError, load_config
 from .model import BatchedModel, TestSpec
 from .objective import Objective, Series
 from .optimise import OptimiseOptions, Tracker, optimise
-from .profile import profile
+from .profile import profile, rebase
 from .result import build_result, read_json, write_json
 from .transforms import Transform
 from .uncertainty import analyse
 
-__all__ = ["Problem", "build_problem", "run", "run_config"]
+__all__ = [
+    "Problem",
+    "build_problem",
+    "compile_cache_dir",
+    "enable_compile_cache",
+    "run",
+    "run_config",
+]
+
+CACHE_ENV = "MICROMECH_COMPILE_CACHE"  # a directory, or 0 / off / no / false / "" for none
+_OFF = ("", "0", "off", "no", "false", "none")
+
+
+def compile_cache_dir(explicit: str | None = None, env=None) -> Path | None:
+    """Where the command line keeps JAX's persistent compilation cache (None: nowhere).
+
+    ``explicit`` (``--compile-cache DIR``) first, then ``$MICROMECH_COMPILE_CACHE`` (a
+    directory, or ``0``/``off`` to switch the cache off), then
+    ``$XDG_CACHE_HOME/micromech/jax`` or ``~/.cache/micromech/jax``. Pure: reads ``env``
+    (default ``os.environ``), sets nothing.
+    """
+    env = os.environ if env is None else env
+    if explicit is not None:
+        return Path(explicit).expanduser()
+    if CACHE_ENV in env:
+        value = env[CACHE_ENV].strip()
+        return None if value.lower() in _OFF else Path(value).expanduser()
+    base = env.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "micromech" / "jax"
+
+
+def enable_compile_cache(explicit: str | None = None) -> Path | None:
+    """Switch on JAX's persistent compilation cache in :func:`compile_cache_dir`.
+
+    **Global JAX configuration, for the command line only** (``micromech calibrate``
+    calls it; the library never does). A second calibration with the same shapes (same
+    tests and step counts, same fitted names; any data, start or fixed values) then
+    loads the compiled residuals-and-Jacobian program instead of compiling it. A cache
+    directory already chosen through JAX's own ``JAX_COMPILATION_CACHE_DIR`` is kept.
+    Returns the directory in use, or None (switched off, or not writable: the run then
+    simply compiles).
+    """
+    current = jax.config.jax_compilation_cache_dir
+    if current:
+        return Path(current)
+    directory = compile_cache_dir(explicit)
+    if directory is None:
+        return None
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+        if not os.access(directory, os.W_OK):
+            return None
+    except OSError:
+        return None
+    jax.config.update("jax_compilation_cache_dir", str(directory))
+    return directory
 
 
 @dataclass
@@ -133,6 +188,36 @@ def _extra(problem: Problem, config_path: Path, out: Path, method: str) -> dict:
     }
 
 
+def _resume_point(out_path: Path, fit: list[str], say) -> tuple[dict | None, dict | None]:
+    """(start values, description) from the result or checkpoint at ``out_path``.
+
+    The file holds the best point of the earlier run (it is rewritten after every
+    improvement and on Ctrl-C), so resuming restarts from its best. A missing file, or
+    one that fits other parameters, means a fresh start (said in a progress line); a file
+    that is not a calibration result is refused."""
+    if not out_path.exists():
+        say(f"not resuming: {out_path} does not exist yet; starting from the configuration")
+        return None, None
+    try:
+        old = read_json(out_path)
+        fitted, params = old["fitted"], old["params"]
+        values = {n: float(params[n]) for n in fit} if fitted == fit else None
+    except (ValueError, KeyError, TypeError) as exc:
+        raise ConfigError(
+            f"--resume: {out_path} is not a calibration result ({type(exc).__name__}: {exc}); "
+            "remove it or write the result elsewhere"
+        ) from None
+    if values is None:
+        say(f"not resuming: {out_path} fits {fitted}, not {fit}; starting from the configuration")
+        return None, None
+    say(
+        f"resuming from {out_path}: loss {old.get('loss')}, {old.get('iterations')} iterations "
+        f"({old.get('message', '')})"
+    )
+    info = {k: old.get(k) for k in ("loss", "iterations", "evaluations", "message", "converged")}
+    return values, {"file": str(out_path), **info}
+
+
 def _profiles(obj, best, cfg, say, tracker) -> list[dict]:
     """Profiles of the parameters the linearised analysis finds unidentifiable."""
     o = cfg.options
@@ -187,7 +272,9 @@ def run(
     progress : callable, optional
         Receives progress lines (default ``print``); None for silence.
     resume : bool
-        Start from the parameters in ``out`` if it exists and fits the same names.
+        Start from the parameters in ``out`` (the best point of an earlier, possibly
+        interrupted run: checkpoints are written there) if it exists and fits the same
+        names; the result then records ``resumed_from``.
 
     Returns
     -------
@@ -238,14 +325,9 @@ def run_config(
         o["spread"],
         o["seed"],
     )
-    start = None
-    if resume and out_path.exists():
-        old = read_json(out_path)
-        if old.get("fitted") == cfg.fit:
-            start = {n: old["params"][n] for n in cfg.fit}
-            say(f"resuming from {out_path} (loss {old.get('loss')})")
-        else:
-            say(f"not resuming: {out_path} fits {old.get('fitted')}, not {cfg.fit}")
+    start, resumed = None, None
+    if resume:
+        start, resumed = _resume_point(out_path, cfg.fit, say)
     with jax.enable_x64(True):
         problem = build_problem(cfg, start=start)
         obj = problem.objective
@@ -266,6 +348,8 @@ def run_config(
             )
         obj.check_coverage(first)
         extra["start_loss"] = first.loss
+        if resumed is not None:
+            extra["resumed_from"] = resumed
         state = {"it": 0}
 
         def document(ev, converged, message, iterations, profiles=None):
@@ -313,6 +397,16 @@ def run_config(
                 if tracker.best.loss < best.loss * (1.0 - 1e-9):
                     best = tracker.best
                     message += "; a profile found a lower loss and the result moved there"
+                    say(
+                        f"a profile found a lower loss ({best.loss:.6e}): profiling again "
+                        "from there, and judging every profile point against it"
+                    )
+                    again = _profiles(obj, best, cfg, say, tracker)
+                    if tracker.best.loss < best.loss * (1.0 - 1e-9):
+                        best = tracker.best  # a second move: no third round
+                    r, J = best.weighted(obj.robust, obj.robust_scale)
+                    s2 = analyse(J, r, obj.transform, best.z)["residual_variance"]
+                    profiles = rebase(profiles, best.loss, s2, again)
         except KeyboardInterrupt:
             write_json(
                 out_path,

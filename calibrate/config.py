@@ -100,7 +100,7 @@ _OPTIONS = {
     "xtol": ("nonneg", 1e-10, None),
     "gtol": ("nonneg", 1e-10, None),
     "max_step": ("pos", 2.0, None),
-    "fast_compile": ("bool", True, None),
+    "fast_compile": ("bool", False, None),
     "balance": ("choice", "none", ("none", "points")),
     "profile": ("bool", True, None),
     "profile_steps": ("int", 5, 1),

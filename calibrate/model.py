@@ -189,13 +189,36 @@ def _run_group(group: _Group, mat: Material, sigma0, controls, e0, dtype) -> dic
     kin = cfg.kinematics
 
     def one(sigma0, controls, e0):
-        y0 = itg.initial_state(sigma0, e0, mat, cfg, dtype=dtype)
+        y0 = _anchored(itg.initial_state(sigma0, e0, mat, cfg, dtype=dtype), mat, e0)
         _, frames = itg.integrate(y0, itg.Controls(*controls), e0, mat, cfg)
         obs = derive(frames, kin, sigma0, group.drained)
         obs["status"] = frames.status
         return obs
 
     return jax.vmap(one)(sigma0, controls, e0)
+
+
+def _anchored(y0, mat: Material, e0):
+    """``y0`` with every leaf formally depending on the parameters and on ``e0``.
+
+    The values do not change (a select that always takes the original). What changes is
+    tracing: ``jvp`` and ``vmap`` of a ``lax.scan`` find which carries have a tangent or
+    a batch axis by a fixed-point iteration that retraces the step once per change. A
+    carry that starts as a constant (zero strain, zero plastic work, status 0) but gains
+    a tangent after the first step costs one more retrace of the whole step for each
+    transformation; starting every carry "dependent" makes the first trace the fixed
+    point (measured in docs/calibration.md)."""
+    leaves = [jnp.asarray(x) for x in jax.tree_util.tree_leaves(mat)]
+    leaves = [x for x in leaves if jnp.issubdtype(x.dtype, jnp.floating)]
+    seed = jnp.asarray(e0) + sum(jnp.sum(x) for x in leaves)
+    keep = jnp.isfinite(seed) | True  # always True, but traced through ``seed``
+
+    def tie(x):
+        if jnp.issubdtype(x.dtype, jnp.floating):
+            return jnp.where(keep, x, seed.astype(x.dtype))
+        return jnp.where(keep, x, seed.astype(x.dtype) * 0).astype(x.dtype)
+
+    return jax.tree_util.tree_map(tie, y0)
 
 
 def public_theta(material: Material, names: Sequence[str]) -> np.ndarray:

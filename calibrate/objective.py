@@ -48,6 +48,33 @@ _COMPILED: dict = {}  # static key -> compiled residuals-and-Jacobian program
 _CACHE_SIZE = 8
 
 
+#: XLA:CPU options of the compiled residuals-and-Jacobian program, measured on the twin
+#: (docs/calibration.md): without XLA's newer fusion emitters the program compiles about
+#: twice as fast and evaluates as fast; optimisation level 1 compiles faster than the
+#: default level and evaluates as fast on this program. ``fast_compile`` (level 0)
+#: halves the compile again for evaluations about five times slower: the better trade
+#: only for a fit of a dozen evaluations without a persistent compilation cache.
+CPU_OPTIONS = {"xla_cpu_use_fusion_emitters": False, "xla_backend_optimization_level": 1}
+CPU_FAST_OPTIONS = {**CPU_OPTIONS, "xla_backend_optimization_level": 0}
+
+
+def _compile(lowered, fast: bool):
+    """``lowered.compile`` with :data:`CPU_OPTIONS` on CPU; an XLA that does not know an
+    option compiles without it (the options change speed, never results)."""
+    if jax.default_backend() != "cpu":
+        return lowered.compile()
+    options = dict(CPU_FAST_OPTIONS if fast else CPU_OPTIONS)
+    while True:
+        try:
+            return lowered.compile(compiler_options=options or None)
+        except Exception as exc:  # an unknown debug option in another jaxlib
+            unknown = [k for k in options if k in str(exc)]
+            if not unknown:
+                raise
+            for k in unknown:
+                options.pop(k)
+
+
 @dataclass(frozen=True)
 class Series:
     """One compared quantity of one test.
@@ -181,8 +208,9 @@ class Objective:
     robust_scale : float
         Residual (in units of r) beyond which a point counts as an outlier.
     fast_compile : bool
-        Compile with the XLA CPU backend's optimisation level 0: about half the
-        compile time for a somewhat slower evaluation (see docs/calibration.md).
+        Compile with the XLA CPU backend's optimisation level 0 (:data:`CPU_FAST_OPTIONS`)
+        instead of 1 (:data:`CPU_OPTIONS`): about half the compile time for about five
+        times slower evaluations (see docs/calibration.md).
     """
 
     def __init__(
@@ -193,7 +221,7 @@ class Objective:
         *,
         robust: str = "none",
         robust_scale: float = 1.0,
-        fast_compile: bool = True,
+        fast_compile: bool = False,
     ):
         if tuple(transform.names) != tuple(model.names):
             raise ValueError("transform and model must fit the same parameters in order")
@@ -299,10 +327,7 @@ class Objective:
             z0 = jnp.zeros(self.n_params, self.model.dtype) if z0 is None else z0
             fn = jax.jit(jax.jacfwd(self.residuals, has_aux=True))
             lowered = fn.lower(jnp.asarray(z0, self.model.dtype), self.arrays())
-            options = None
-            if self.fast_compile and jax.default_backend() == "cpu":
-                options = {"xla_backend_optimization_level": 0}
-            compiled = lowered.compile(compiler_options=options)
+            compiled = _compile(lowered, self.fast_compile)
             if len(_COMPILED) >= _CACHE_SIZE:
                 _COMPILED.pop(next(iter(_COMPILED)))
             _COMPILED[key] = compiled

@@ -26,7 +26,7 @@ import numpy as np
 
 from .optimise import OptimiseOptions, Tracker, optimise
 
-__all__ = ["THRESHOLD", "describe", "profile", "widen"]
+__all__ = ["THRESHOLD", "describe", "profile", "rebase", "widen"]
 
 THRESHOLD = 1.92  # half the 95 % chi-square quantile with one degree of freedom
 
@@ -104,23 +104,58 @@ def profile(
                 if p["dloss"] > stop:
                     break
         bounds[side] = bound
-    points.sort(key=lambda p: p["value"])
+    prof = {"name": name, "points": points, "threshold": threshold, "limits": bounds}
+    return _with_bounds(prof)
+
+
+def _with_bounds(prof: dict) -> dict:
+    """Sort the points and set ``lower``, ``upper`` and ``scanned`` from them."""
+    points = sorted(prof["points"], key=lambda p: p["value"])
+    limits = prof.get("limits", {})
     ok = [p for p in points if p["compatible"]]
     lower = upper = None
     if ok:
         lo_ok, hi_ok = ok[0]["value"], ok[-1]["value"]
         below = [p["value"] for p in points if p["value"] < lo_ok]
         above = [p["value"] for p in points if p["value"] > hi_ok]
-        lower = max(below) if below else (bounds[-1] if bounds[-1] is not None else None)
-        upper = min(above) if above else (bounds[1] if bounds[1] is not None else None)
+        lower = max(below) if below else limits.get(-1)
+        upper = min(above) if above else limits.get(1)
     return {
-        "name": name,
+        **prof,
         "points": points,
         "lower": lower,
         "upper": upper,
         "scanned": [points[0]["value"], points[-1]["value"]],
-        "threshold": threshold,
     }
+
+
+def rebase(profiles: list[dict], best_loss: float, s2: float, extra=()) -> list[dict]:
+    """Profiles judged against a new optimum ``best_loss`` (residual variance ``s2``).
+
+    A profile can find a lower minimum than the point it started from (the fit then
+    moves there). Its points' compatibility was judged against the old optimum, so
+    points of the old, worse basin would count as "fitting as well" and widen the
+    others' errors for nothing. Here every point is judged again, and the points of
+    ``extra`` (profiles of the same parameters from the new optimum) are merged in: the
+    profile at a value is the best refit found there.
+    """
+    s2 = s2 if s2 and math.isfinite(s2) and s2 > 0 else 1.0
+    by_name: dict[str, dict] = {}
+    for prof in [*profiles, *extra]:
+        into = by_name.setdefault(
+            prof["name"], {**prof, "points": [], "limits": dict(prof.get("limits", {}))}
+        )
+        into["points"] += prof["points"]
+        for side, v in prof.get("limits", {}).items():
+            into["limits"][side] = into["limits"].get(side) if v is None else v
+    out = []
+    for prof in by_name.values():
+        points = []
+        for p in prof["points"]:
+            dl = (p["loss"] - best_loss) / s2
+            points.append({**p, "dloss": dl, "compatible": bool(dl <= prof["threshold"])})
+        out.append(_with_bounds({**prof, "points": points}))
+    return out
 
 
 def widen(

@@ -49,7 +49,7 @@ def twin_start(truth: dict | None = None, off: float = 0.4) -> dict[str, float]:
 
 def twin_tests(
     *,
-    steps: int = 200,
+    steps: int = 400,
     points: int = 100,
     noise: float = 0.01,
     seed: int = 0,
@@ -99,7 +99,7 @@ def twin_tests(
 def write_twin(
     directory: str | os.PathLike,
     *,
-    steps: int = 200,
+    steps: int = 400,
     points: int = 100,
     noise: float = 0.01,
     seed: int = 0,
@@ -156,7 +156,7 @@ DESIGNS = {
 }
 
 
-def design_study(*, steps: int = 200, scheme: str = "heun", noise: float = 0.01) -> dict:
+def design_study(*, steps: int = 400, scheme: str = "heun", noise: float = 0.01) -> dict:
     """Standard deviations of log(parameter) at the truth for several test programmes.
 
     The Fisher information ``J^T J`` of each programme, with residuals normalised by
@@ -237,7 +237,7 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m calibrate.twin", description=__doc__)
     parser.add_argument("--write", metavar="DIR", help="write the twin data and config")
     parser.add_argument("--design", action="store_true", help="print the design study")
-    parser.add_argument("--steps", type=int, default=200)
+    parser.add_argument("--steps", type=int, default=400)
     args = parser.parse_args(argv)
     if args.write:
         print(f"wrote {write_twin(args.write, steps=args.steps)}")

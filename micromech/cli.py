@@ -6,7 +6,8 @@ positive; every parameter carries its unit in its name (``micromech info`` lists
 
 Exit codes: 0 success; 2 bad input (a message ``micromech: error: ...`` names the field
 and what is allowed, no traceback); 3 the simulation stopped early (the rows computed
-so far are written, the reason is printed).
+so far are written, the reason is printed); 130 a calibration interrupted by Ctrl-C
+(its best result so far is on disk; ``--resume`` continues from it).
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ import jax
 EXIT_OK = 0
 EXIT_BAD_INPUT = 2
 EXIT_STOPPED = 3
+EXIT_INTERRUPTED = 130  # Ctrl-C (128 + SIGINT), after the best result so far was written
 
 # Grout flags: public name -> CLI flag. Without a grout preset, fad0_n is required and the
 # others default to the values of the preset below.
@@ -54,7 +56,7 @@ PARAM_INFO = {
     "d50_mm": ("mm", "mean grain size, the branch length l (eq. 3)"),
     "k_n0": ("N/mm", "normal contact stiffness constant (eq. 3)"),
     "k_t0": ("N/mm", "tangential contact stiffness constant (eq. 3)"),
-    "k_p0": ("N/mm", "initial plastic sliding stiffness (eq. 7)"),
+    "k_p0": ("N/mm", "plastic sliding stiffness constant, k_p = k_p0 (f_n*/(G_g l^2))^n (eq. 7)"),
     "n_exp": ("-", "stiffness exponent n (eq. 3)"),
     "g_grain_mpa": ("MPa", "grain modulus normalising the contact force (eq. 3)"),
     "e_ref": ("-", "critical void ratio at p_ref (eq. 8)"),
@@ -216,7 +218,7 @@ def _add_simulate(sub) -> None:
         "--rule",
         metavar="NAME",
         help="orientation rule: axisym-N, bazant-oh-74, gauss-NxM (default "
-        "axisym-12 for axisymmetric scenes, gauss-6x12 otherwise)",
+        "axisym-32 for axisymmetric scenes, gauss-6x12 otherwise)",
     )
     n.add_argument(
         "--scheme",
@@ -256,6 +258,19 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--plots", metavar="DIR", help="write fit plots here (created if missing)")
     p.add_argument("--max-iter", type=_positive_int, help="iteration limit")
     p.add_argument("--quiet", action="store_true", help="no progress output")
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="start from the parameters in --out (the best point of an interrupted or "
+        "finished run) if that file exists and fits the same parameters",
+    )
+    p.add_argument(
+        "--compile-cache",
+        metavar="DIR",
+        help="JAX persistent compilation cache (default: $MICROMECH_COMPILE_CACHE, else "
+        "~/.cache/micromech/jax); a second run of the same shapes skips the XLA compile",
+    )
+    p.add_argument("--no-compile-cache", action="store_true", help="do not use a compilation cache")
     p.set_defaults(handler=_cmd_calibrate)
     return parser
 
@@ -530,13 +545,25 @@ def _cmd_calibrate(args) -> int:
     if args.plots:
         check_output_dir(args.plots, "--plots")
     try:
-        from calibrate.cli import run
+        from calibrate.cli import enable_compile_cache, run
     except ModuleNotFoundError as exc:
         _missing_module(exc, ("calibrate", "calibrate.cli"), "calibrate")
     if args.plots:
         os.makedirs(args.plots, exist_ok=True)
     progress = (lambda *a, **k: None) if args.quiet else print
-    run(args.config, args.out, args.plots, args.max_iter, progress=progress)
+    # The command owns the process, so it may set JAX's global compilation cache.
+    cache = None if args.no_compile_cache else enable_compile_cache(args.compile_cache)
+    if cache and not args.quiet:
+        print(f"compilation cache: {cache} (--no-compile-cache to skip)")
+    try:
+        run(args.config, args.out, args.plots, args.max_iter, progress=progress, resume=args.resume)
+    except KeyboardInterrupt:
+        print(
+            f"micromech calibrate: interrupted; the best result so far is in {args.out} "
+            "(continue with --resume)",
+            file=sys.stderr,
+        )
+        return EXIT_INTERRUPTED
     print(f"micromech calibrate: wrote {args.out}")
     return EXIT_OK
 

@@ -26,7 +26,7 @@ from micromech.params import PARAM_NAMES
 @pytest.fixture(scope="module")
 def twin(tmp_path_factory):
     folder = tmp_path_factory.mktemp("twin")
-    path = write_twin(folder, max_iter=25)
+    path = write_twin(folder, max_iter=30)
     lines = []
     doc = run(str(path), str(folder / "result.json"), progress=lines.append)
     with jax.enable_x64(True):
@@ -43,15 +43,16 @@ def test_identifiable_parameters_are_recovered_and_their_errors_cover_the_truth(
     assert {"fad0_n", "xi", "eta_b_mm", "beta"} <= set(identified)
     for n in identified:
         assert abs(doc["values"][n] / TRUTH[n] - 1.0) < 0.05, (n, doc["values"][n], TRUTH[n])
-    # xi, eta_b and beta do not trade off with the unidentifiable delta_b: their
-    # (profile-widened) errors cover the truth
-    for n in ("xi", "eta_b_mm", "beta"):
-        value, std = doc["values"][n], doc["std"][n]
-        assert abs(value - TRUTH[n]) < 3.0 * std, (n, value, TRUTH[n], std)
-    # fad0 does trade off with delta_b (non-linearly: a second minimum with the same loss
-    # holds the truth), so its error is conditional on delta_b, and the result says so
-    assert doc["status"]["delta_b_mm"] == "unidentifiable"
-    assert "hold the unidentifiable combination(s) fixed" in doc["identifiability"]["summary"]
+    # every reported standard error (profile-widened: the others refitted along the
+    # unidentifiable delta_b) covers the truth; a conditional one need not
+    assert doc["status"]["delta_b_mm"] in ("weak", "unidentifiable")
+    for n, std in doc["std"].items():
+        if std is not None:
+            value = doc["values"][n]
+            assert abs(value - TRUTH[n]) < 3.0 * std, (n, value, TRUTH[n], std)
+    if doc["status"]["delta_b_mm"] == "unidentifiable":
+        summary = doc["identifiability"]["summary"]
+        assert "profiles of the unidentifiable parameter(s) widen" in summary
     # the start was 40 % off for every parameter
     assert all(abs(twin_start()[n] / TRUTH[n] - 1.0) == pytest.approx(0.4) for n in TRUTH)
 
@@ -76,9 +77,19 @@ def test_unidentifiable_parameters_are_reported_as_such(twin):
             assert doc["std"][n] > 0
     assert len(ident["singular_values"]) == 5
     assert ident["singular_values"] == sorted(ident["singular_values"], reverse=True)
-    (prof,) = doc["profiles"]
-    assert prof["name"] == "delta_b_mm" and prof["lower"] is None  # no lower bound
-    assert any(p["compatible"] for p in prof["points"] if p["value"] != doc["values"][prof["name"]])
+    # delta_b_mm is the weakest: never reported as precise (std of log above 0.1, about
+    # 10 %), and profiled when the linearised analysis cannot bound it at all
+    assert doc["status"]["delta_b_mm"] != "identified"
+    weakest = min(ident["directions"], key=lambda d: d["singular_value"])
+    assert max(weakest["vector"], key=lambda n: abs(weakest["vector"][n])) == "delta_b_mm"
+    if doc["status"]["delta_b_mm"] == "weak":
+        assert doc["std_z"]["delta_b_mm"] > 0.1
+        assert any("delta_b_mm" in w for w in ident["weak_combinations"])
+    else:
+        (prof,) = doc["profiles"]
+        assert prof["name"] == "delta_b_mm"
+        others = [p for p in prof["points"] if p["value"] != doc["values"]["delta_b_mm"]]
+        assert any(p["compatible"] for p in others)
 
 
 def test_result_file_holds_the_documented_keys(twin):
@@ -94,7 +105,7 @@ def test_result_file_holds_the_documented_keys(twin):
     np.testing.assert_allclose(np.diag(m), 1.0)
     np.testing.assert_allclose(m, m.T, equal_nan=True)
     assert on_disk["converged"] is True and on_disk["message"].startswith("converged")
-    assert 1 <= on_disk["iterations"] <= 25 and on_disk["evaluations"] >= on_disk["iterations"]
+    assert 1 <= on_disk["iterations"] <= 30 and on_disk["evaluations"] >= on_disk["iterations"]
     assert on_disk["wall_s"] > 0 and on_disk["compile_s"] >= 0
     assert math.isfinite(on_disk["loss"])
     assert [t["name"] for t in on_disk["tests"]] == ["tx100", "tx300", "tx800"]
@@ -194,6 +205,21 @@ def test_ctrl_c_keeps_the_best_result_so_far_on_disk(twin):
     assert doc["iterations"] == 2
     assert set(doc["params"]) == set(PARAM_NAMES)
     assert not [p for p in os.listdir(twin.folder) if p.endswith(".tmp")]
+    # --resume restarts from the interrupted run's best point and keeps improving
+    again = run(str(no_profile(twin)), str(out), max_iter=2, progress=None, resume=True)
+    assert again["start"] == {n: doc["params"][n] for n in doc["fitted"]}
+    assert again["start_loss"] == pytest.approx(doc["loss"], rel=1e-9)
+    assert again["resumed_from"]["message"].startswith("interrupted")
+    assert again["resumed_from"]["loss"] == doc["loss"]
+    assert again["loss"] <= doc["loss"]
+
+
+def no_profile(twin):
+    config = twin.folder / "no-profile.toml"
+    text = twin.path.read_text()
+    assert "profile_steps = 3" in text
+    config.write_text(text.replace("profile_steps = 3", "profile = false"))
+    return config
 
 
 def test_json_is_written_whole_or_not_at_all(tmp_path):
@@ -208,10 +234,7 @@ def test_json_is_written_whole_or_not_at_all(tmp_path):
 
 def test_resume_starts_from_the_file_on_disk(twin):
     out = twin.folder / "resumed.json"
-    config = twin.folder / "no-profile.toml"
-    text = twin.path.read_text()
-    assert "profile_steps = 3" in text
-    config.write_text(text.replace("profile_steps = 3", "profile = false"))
+    config = no_profile(twin)
     first = run(str(config), str(out), max_iter=2, progress=None)
     again = run(str(config), str(out), max_iter=1, progress=None, resume=True)
     assert again["start"] == {n: first["params"][n] for n in first["fitted"]}

@@ -106,3 +106,29 @@ def test_a_weak_parameter_keeps_a_number_and_is_flagged():
     lo, hi = out["interval"]["k_n0"]
     assert lo == pytest.approx(np.exp(-out["std_z"]["k_n0"]))
     assert hi == pytest.approx(np.exp(out["std_z"]["k_n0"]))
+
+
+def test_profile_points_of_a_worse_basin_stop_counting_once_a_better_optimum_is_found():
+    from calibrate.profile import rebase, widen
+
+    names = ["k_p0", "xi"]
+    tr = Transform.for_names(names)
+
+    def point(u, loss, other):
+        return {"value": float(np.exp(u)), "z": [u, other], "loss": loss, "compatible": True}
+
+    # profiled from an optimum at loss 500: the points near it (other = 0.3) looked fine;
+    # one point found a basin at loss 400 (other = 0.0); a second profile from there
+    old = {"name": "k_p0", "threshold": 1.92, "limits": {1: None, -1: None}}
+    old["points"] = [point(-1.0, 500.5, 0.3), point(0.0, 500.0, 0.3), point(1.0, 400.0, 0.0)]
+    new = {**old, "points": [point(2.0, 401.0, 0.02), point(3.0, 430.0, 0.1)]}
+    (prof,) = rebase([old], 400.0, 1.0, [new])
+    ok = [p["value"] for p in prof["points"] if p["compatible"]]
+    np.testing.assert_allclose(ok, np.exp([1.0, 2.0]))
+    assert prof["lower"] == pytest.approx(np.exp(0.0)) and prof["upper"] == pytest.approx(np.exp(3))
+    # the spread of xi over the compatible points widens its error; the old basin does not
+    X = np.column_stack([np.ones(50), np.linspace(0, 1, 50)])
+    r = 0.01 * np.random.default_rng(0).standard_normal(50)
+    unc = analyse(X, r, tr, np.array([1.0, 0.0]))
+    wide = widen(unc, [prof], tr, np.array([1.0, 0.0]), weak=0.1, unidentifiable=1.0)
+    assert wide["std_z"]["xi"] == pytest.approx(np.hypot(unc["std_z"]["xi"], 0.01))

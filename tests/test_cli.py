@@ -12,6 +12,7 @@ import os
 import subprocess
 import sys
 import types
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -372,11 +373,15 @@ def test_calibrate_hook(tmp_path, capsys, monkeypatch):
     calls = []
     fake = types.ModuleType("calibrate.cli")
 
-    def run(config_path, out, plots, max_iter, progress=print):
-        calls.append((config_path, out, plots, max_iter, progress is print))
+    def run(config_path, out, plots, max_iter, progress=print, resume=False):
+        calls.append((config_path, out, plots, max_iter, progress is print, resume))
+        if max_iter == 1:
+            raise KeyboardInterrupt
         return {}
 
+    caches = []
     fake.run = run
+    fake.enable_compile_cache = lambda d=None: caches.append(d) or None
     monkeypatch.setitem(sys.modules, "calibrate.cli", fake)
     config = tmp_path / "fit.toml"
     config.write_text("")
@@ -384,6 +389,23 @@ def test_calibrate_hook(tmp_path, capsys, monkeypatch):
     argv = ["calibrate", config, "--out", result, "--max-iter", "7", "--quiet"]
     code, _, err = cli(argv, capsys)
     assert code == 0, err
-    assert calls == [(str(config), str(result), None, 7, False)]
+    assert calls == [(str(config), str(result), None, 7, False, False)]
+    assert caches == [None]  # the cache is on by default, in its default place
     code, _, err = cli(["calibrate", config, "--out", tmp_path / "no" / "r.json"], capsys)
     assert code == 2 and "--out" in err and len(calls) == 1
+    # Ctrl-C: exit 130, no traceback, the message says where the best result is
+    argv = ["calibrate", config, "--out", result, "--max-iter", "1", "--no-compile-cache"]
+    code, _, err = cli([*argv, "--resume"], capsys)
+    assert code == 130 and "--resume" in err and str(result) in err and "Traceback" not in err
+    assert calls[-1][-1] is True and caches == [None]  # resumed; no cache asked for
+
+
+def test_calibrate_compile_cache_directory_choice(tmp_path):
+    from calibrate.cli import compile_cache_dir
+
+    assert compile_cache_dir(str(tmp_path / "c"), {}) == tmp_path / "c"
+    env = {"MICROMECH_COMPILE_CACHE": str(tmp_path / "env"), "XDG_CACHE_HOME": "/x"}
+    assert compile_cache_dir(None, env) == tmp_path / "env"
+    for off in ("0", "off", "", "no"):
+        assert compile_cache_dir(None, {"MICROMECH_COMPILE_CACHE": off}) is None
+    assert compile_cache_dir(None, {"XDG_CACHE_HOME": "/x"}) == Path("/x/micromech/jax")
