@@ -59,7 +59,7 @@ from .optimise import METHODS
 __all__ = ["CalibrationConfig", "ConfigError", "TestConfig", "load_config"]
 
 SCHEMES = ("heun", "euler")
-DEFAULT_STEPS = 200  # for scenes without a micromech default
+DEFAULT_STEPS = 200  # the least a test gets by default (micromech's, if finer)
 STRAIN_MARGIN = 0.03  # default simulated strain = 1.03 x the largest data strain
 _TOP_KEYS = (
     "material",
@@ -325,7 +325,9 @@ def _test(ctx, i, table, options) -> TestConfig:
         e0 = float(data.meta["e0"])
     else:
         ctx.fail(f"{where}e0", "missing, and the data do not give it (meta e0)")
-    default_steps = options["steps"] or SCENE_STEPS.get(scene, DEFAULT_STEPS)
+    # At least DEFAULT_STEPS even where micromech's own default is coarser: a gradient fit
+    # needs a response continuous in the parameters (docs/calibration.md, section 5)
+    default_steps = options["steps"] or max(SCENE_STEPS.get(scene, DEFAULT_STEPS), DEFAULT_STEPS)
     steps = _integer(ctx, f"{where}steps", table.get("steps", default_steps), 4)
     name = _string(ctx, f"{where}name", table.get("name", data.name))
     test = TestConfig(
