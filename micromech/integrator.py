@@ -209,8 +209,8 @@ def _increment(y: State, A_s, A_e, r, e0, mat, geo, cfg) -> tuple[_Increment, tu
     Tdsig_of = lambda ds: contract("adk,k->ad", geo.T, ds)  # noqa: E731
     zeros_k = jnp.zeros(kin.k, dtype)
 
-    def solve(chi):
-        inv_h = jnp.where(chi, 1.0 / tg.H, 0.0)
+    def solve(w):
+        inv_h = w / tg.H  # w: each contact's plastic share of the step, in [0, 1]
         # d(delta)_a = A_a d sigma + beta_a d eps_v (see module docstring)
         A = pk.cf * CT + inv_h[:, None, None] * tg.m[:, :, None] * (
             pk.cf * gT[:, None, :] + tg.c_tau[:, None, None] * pk.q_sig[None, None, :]
@@ -228,24 +228,30 @@ def _increment(y: State, A_s, A_e, r, e0, mat, geo, cfg) -> tuple[_Increment, tu
         return dsigma, deps, df, num, (D, b)
 
     # Active set in three passes of one solve (a loop, so the solve is compiled once):
-    # 0. the elastic response; a contact loads in this step if it would take it outside
-    #    its yield surface (also from slightly inside: the explicit steps leave contacts
-    #    a little off the surface either way);
-    # 1. the elastic-plastic solve with those contacts;
+    # 0. the elastic response; a contact whose yield function F it takes from F_0 <= 0
+    #    through 0 (F_0 + trial > 0, also from slightly inside: the explicit steps leave
+    #    contacts a little off the surface either way) loads plastically over the part
+    #    of the step after it reaches the surface, w = (F_0 + trial) / trial of it;
+    # 1. the elastic-plastic solve with those shares;
     # 2. verification: a contact of the plastic set whose coupled solution unloads it
     #    (num < 0) would get a negative slip and carry its (huge, near saturation)
     #    plastic compliance with the wrong sign; it is dropped and the system solved
     #    once more (defect D2 of docs/stability.md).
-    tol = -YIELD_TOL * (tg.f_hat * pk.tau + 1e-30)
+    # The shares make the step continuous in the state and the parameters where a
+    # contact starts to slide (an all-or-nothing set would jump there, and with it the
+    # gradients that calibration uses).
+    tol = YIELD_TOL * (tg.f_hat * pk.tau + 1e-30)
 
-    def active_set(i, chi):
-        num = solve(chi)[3]
-        return jnp.where(i == 0, (num > 0) & (tg.yield_f + num > tol), chi & (num > 0))
+    def active_set(i, w):
+        num = solve(w)[3]
+        pos = num > 0
+        share = jnp.clip((tg.yield_f + tol + num) / jnp.where(pos, num, 1.0), 0.0, 1.0)
+        return jnp.where(i == 0, jnp.where(pos, share, 0.0), jnp.where(pos, w, 0.0))
 
-    chi2 = jax.lax.fori_loop(0, 2, active_set, jnp.zeros(tg.H.shape, bool))
-    sol = solve(chi2)
+    w = jax.lax.fori_loop(0, ACTIVE_SET_PASSES, active_set, jnp.zeros(tg.H.shape, tg.H.dtype))
+    sol = solve(w)
     dsigma, deps, df, num, tangent = sol
-    dslip = jnp.where(chi2, jnp.maximum(num, 0.0) / tg.H, 0.0)
+    dslip = w * jnp.maximum(num, 0.0) / tg.H
     ddisp = contract("ade,ae->ad", tg.Ce, df) + tg.m * dslip[:, None]
     dwp = pk.N_V * jnp.sum(geo.weights * contract("ad,ad->a", f, tg.m) * dslip)
     if cfg.bonded:
@@ -356,7 +362,9 @@ def consistency_correction(
     k_p, _ = cl.plastic_stiffness(f_star, mat.sand)
     need = cl.slip_for_ratio(ratio, f_hat_safe, pk.tau, k_p)
     cap = CORRECTION_CAP * jnp.maximum(slip_step, 0.0)
-    extra = jnp.where(reachable, jnp.clip(need - c.slip, 0.0, cap), 0.0)
+    # beyond saturation (ratio >= tan phi_p) the consistent slip is infinite: the cap,
+    # which is also the limit of the reachable branch there (continuous in the state)
+    extra = jnp.where(reachable, jnp.clip(need - c.slip, 0.0, cap), jnp.where(pos, cap, 0.0))
     m = t + (jnp.tan(mat.sand.phi_0) - ratio)[:, None] * n
     dd = extra[:, None] * m
     extra_eps = (3.0 / mat.sand.d50) * contract("a,akd,ad->k", geo.weights, geo.S, dd)
@@ -384,6 +392,7 @@ def consistency_correction(
 
 
 PREDICTOR_SCALES = (1.0, 0.5, 0.25, 0.125)
+ACTIVE_SET_PASSES = 2  # trial pass + plastic pass; the solve after them verifies
 
 
 def _predictor_scale(y: State, inc: _Increment, pk: _Packing, f, tg, e0, geo, cfg):

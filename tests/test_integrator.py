@@ -126,14 +126,14 @@ def convergence():
 
 # Measured (docs/numerics.md; k_p scaling with the force, verified active set), max
 # errors for 25, 50, 100, 200, 400 steps against 3200:
-#   heun  q 7.0e-2 5.9e-4 7.5e-4 2.8e-4 8.2e-5, eps_v 1.4e-2 9.5e-5 2.9e-5 7.9e-6 2.0e-6;
-#   euler q 1.0e-1 8.7e-3 4.0e-3 2.9e-3 1.7e-3, eps_v 1.6e-2 7.9e-4 1.8e-4 9.7e-5 5.0e-5.
+#   heun  q 2.5e-2 7.6e-4 9.0e-4 3.3e-4 9.9e-5, eps_v 4.7e-3 1.1e-4 3.2e-5 9.0e-6 2.4e-6;
+#   euler q 1.0e-1 1.0e-2 4.8e-3 3.5e-3 2.0e-3, eps_v 9.5e-3 3.5e-4 1.9e-4 1.1e-4 5.6e-5.
 # The q error sits in the hardening before the peak (0.1 - 0.5 % strain), where
 # contacts join the loading set; below 100 steps it changes sign along the path (Heun's
 # 50-step error is smaller than its 100-step error by cancellation), so the orders are
-# fitted over 100 - 400 steps, the asymptotic range: Heun q 1.60, eps_v 1.91; Euler q
-# 0.63 (its error decreases by 0.72 then 0.58 per doubling, approaching first order
-# slowly), eps_v 0.90.
+# fitted over 100 - 400 steps, the asymptotic range: Heun q 1.59, eps_v 1.88; Euler q
+# 0.62 (its error decreases by 0.73 then 0.57 per doubling, approaching first order
+# slowly), eps_v 0.89.
 FIT_FROM = 2  # STEP_COUNTS[2] = 100
 MIN_ORDER = {("heun", 0): 1.3, ("heun", 1): 1.8, ("euler", 0): 0.55, ("euler", 1): 0.8}
 
