@@ -773,73 +773,47 @@ def bench_calibration(fw: Forward) -> None:
 
 
 # --------------------------------------------------------------------------- profile
-def _inv2(A):
-    det = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
-    return jnp.array([[A[1, 1], -A[0, 1]], [-A[1, 0], A[0, 0]]]) / det
+def _lapack_solve_mixed(D, b, vol, A_s, A_e, y1, y2):
+    """The step's 2k x 2k mixed-control system assembled and solved by LAPACK (what the
+    integrator did before ``micromech._linalg.solve_mixed``)."""
+    k = D.shape[0]
+    top = jnp.concatenate([-D, jnp.eye(k, dtype=D.dtype) - jnp.outer(b, vol)], axis=1)
+    M = jnp.concatenate([top, jnp.concatenate([A_s, A_e], axis=1)], axis=0)
+    x = jnp.linalg.solve(M, jnp.concatenate([y1, y2]))
+    return x[:k], x[k:]
 
 
-def _block_solve(M, y):
-    """The 4x4 mixed-control system [[P, Q], [R, S]] x = y of axisymmetric scenes by 2x2
-    blocks in closed form (Q = I - b vol^T is invertible): no LAPACK call, no pivoting."""
-    P, Q, R, S = M[:2, :2], M[:2, 2:], M[2:, :2], M[2:, 2:]
-    Qi = _inv2(Q)
-    x1 = _inv2(R - S @ Qi @ P) @ (y[2:] - S @ Qi @ y[:2])
-    return jnp.concatenate([x1, Qi @ (y[:2] - P @ x1)])
-
-
-def _fused_einsum(spec, *ops):
-    """einsum as broadcast-multiply-sum, which XLA:CPU fuses (no separate dot kernels)."""
-    ins, out = spec.replace(" ", "").split("->")
-    ins = ins.split(",")
-    letters = [c for c in out] + sorted(set("".join(ins)) - set(out))
-    sizes = {c: n for s, o in zip(ins, ops, strict=True) for c, n in zip(s, o.shape, strict=True)}
-    prod = None
-    for s, o in zip(ins, ops, strict=True):
-        o = jnp.transpose(o, [s.index(c) for c in letters if c in s])
-        o = o.reshape([sizes[c] if c in s else 1 for c in letters])
-        prod = o if prod is None else prod * o
-    axes = tuple(range(len(out), len(letters)))
-    return jnp.sum(prod, axis=axes) if axes else prod
-
-
+# variant -> (Config fields, replacement of integrator.solve_mixed, of integrator.contract)
 PROFILE_VARIANTS = {
     "heun": ({"scheme": "heun"}, None, None),
     "euler": ({"scheme": "euler"}, None, None),
     "heun-no-correction": ({"scheme": "heun", "correct": False}, None, None),
     "heun-no-bender": ({"scheme": "heun", "bender": False}, None, None),
-    "heun-block-solve": ({"scheme": "heun"}, _block_solve, None),
-    "heun-fused-einsum": ({"scheme": "heun"}, None, _fused_einsum),
-    "heun-block-solve-fused-einsum": ({"scheme": "heun"}, _block_solve, _fused_einsum),
-    "euler-block-solve-fused-einsum": ({"scheme": "euler"}, _block_solve, _fused_einsum),
+    "heun-lapack-solve": ({"scheme": "heun"}, _lapack_solve_mixed, None),
+    "heun-einsum": ({"scheme": "heun"}, None, jnp.einsum),
+    "heun-lapack-solve-einsum": ({"scheme": "heun"}, _lapack_solve_mixed, jnp.einsum),
 }
 
 
 def bench_profile(fw: Forward) -> None:
     """Where the forward time goes: the default drained triaxial under variants of the
-    integrator made by swapping ``jnp.linalg.solve`` / ``jnp.einsum`` inside
-    ``micromech.integrator`` for this process only (the library's files are untouched),
-    timed interleaved (rounds over all variants; ``ms_min`` is the steadiest number)."""
-    import types
-
+    integrator: without the consistency correction or the bender G, and with the
+    closed-form block solve and fused contractions of ``micromech._linalg`` swapped back
+    to the LAPACK solve of the assembled system and ``jnp.einsum`` (for this process
+    only; the library's files are untouched), timed interleaved (rounds over all
+    variants; ``ms_min`` is the steadiest number)."""
     from micromech import integrator as itg
 
     simulate_mod = sys.modules["micromech.simulate"]
     case = CASES["drained-clean"]
     scene = case.scene(fw.s)
     mat = case.material()
-    real = itg.jnp
+    real = (itg.solve_mixed, itg.contract)
     compiled = {}
     try:
         for name, (cfg_kw, solve, einsum) in PROFILE_VARIANTS.items():
-            mod = real
-            if solve or einsum:
-                mod = types.ModuleType("jnp_variant")
-                mod.__dict__.update(real.__dict__)
-                if solve:
-                    mod.linalg = types.SimpleNamespace(solve=solve)
-                if einsum:
-                    mod.einsum = einsum
-            itg.jnp = mod
+            itg.solve_mixed = solve or real[0]
+            itg.contract = einsum or real[1]
             jax.clear_caches()
             cfg = itg.Config(rule=DEFAULT_RULE, **cfg_kw)
             sigma0, controls = simulate_mod._arrays(scene, cfg, jnp.float64)
@@ -871,7 +845,7 @@ def bench_profile(fw: Forward) -> None:
                 },
             )
     finally:
-        itg.jnp = real
+        itg.solve_mixed, itg.contract = real
         jax.clear_caches()
     times = {n: [] for n in compiled}
     for _ in range(max(3, 3 * fw.s.repeats)):
