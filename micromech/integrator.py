@@ -362,9 +362,13 @@ def consistency_correction(
     k_p, _ = cl.plastic_stiffness(f_star, mat.sand)
     need = cl.slip_for_ratio(ratio, f_hat_safe, pk.tau, k_p)
     cap = CORRECTION_CAP * jnp.maximum(slip_step, 0.0)
-    # beyond saturation (ratio >= tan phi_p) the consistent slip is infinite: the cap,
-    # which is also the limit of the reachable branch there (continuous in the state)
-    extra = jnp.where(reachable, jnp.clip(need - c.slip, 0.0, cap), jnp.where(pos, cap, 0.0))
+    # Beyond saturation (ratio >= tan phi_p, where bond damage has lowered f^_n under a
+    # sliding contact) no slip is consistent; such a contact gets none here. Giving it
+    # the cap instead (the limit of the reachable branch) also converges, but to a
+    # response 9 % weaker at the peak of the grouted triaxial: the grouted response
+    # depends on this choice, which a tangent with the damage in it would remove
+    # (docs/numerics.md).
+    extra = jnp.where(reachable, jnp.clip(need - c.slip, 0.0, cap), 0.0)
     m = t + (jnp.tan(mat.sand.phi_0) - ratio)[:, None] * n
     dd = extra[:, None] * m
     extra_eps = (3.0 / mat.sand.d50) * contract("a,akd,ad->k", geo.weights, geo.S, dd)

@@ -277,7 +277,8 @@ def fd_compare(bonded, pub, e0, p0, ea_end, rel_step=1e-6):
 # The simulated path is piecewise smooth in the parameters (contacts join and leave the
 # loading set, the consistency correction's cap switches): jax.grad gives the slope of
 # the piece, so central differences agree only where no switch lies within the step.
-# Measured at these points: at most 3e-8 (clean), 3.3e-6 (grouted, xi at 800 kPa, 20 %).
+# Measured at these points: at most 5e-6 (clean, k_t0 at 20 %), 4.8e-7 (grouted, beta
+# at 800 kPa, 20 %).
 # Counter-example kept out: clean at eps_a = 3 % has a switch within 1e-6 of the presets
 # (d50, k_p0 differ by 3e-4 with a 1e-6 step, agree to 3e-8 with a 1e-7 step).
 @pytest.mark.parametrize("p0,ea_end", [(0.1, 0.005), (0.1, 0.2)])
