@@ -185,9 +185,9 @@ def test_peak_q_settled_at_default_steps_clean(e0):
 
 
 # measured change of the peak from the default to twice its steps (docs/numerics.md):
-# dense 3.5e-5, loose 1.3e-5 (100 -> 200); grouted, which runs BONDED_STEP_FACTOR times
-# the default steps, 200 -> 400: 7.8e-4 (100 kPa), 5.5e-4 (300 kPa), 2.5e-3 (800 kPa)
-# (100 -> 200 would be 1.0e-2 at 100 kPa: explicit bond damage converges slowly)
+# dense 3.4e-5, loose 1.4e-5 (100 -> 200); grouted, which runs BONDED_STEP_FACTOR times
+# the default steps, 200 -> 400: 1.4e-3 (100 kPa), but 1.2e-2 at 300 kPa and 5.1e-3 at
+# 800 kPa: the grouted peak wanders with the steps (explicit bond damage, docs/numerics.md)
 def test_peak_q_settled_at_default_steps_grouted():
     scene = scenes.drained_triaxial(100.0, 20.0)
     n = scenes.DEFAULT_STEPS["drained-triaxial"] * SIM.BONDED_STEP_FACTOR
