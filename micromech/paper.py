@@ -43,10 +43,9 @@ ZETAS = (0.22, 0.18375, 0.1475, 0.11125, 0.075)  # specimens 1 to 5 of Fig. 5
 ZETA_GROUT = "intra-j-0.175"
 ZETA_PRESSURE_KPA = 800.0
 AXIAL_STRAIN_PCT = 15.0
-# Orientation rule and load steps. Bond breakage is brittle: with a coarse meridian rule
-# every contact family breaks at once and the curve jumps; axisym-48 smooths that out
-# (docs/paper.md gives the measurements). Steps: see docs/paper.md as well.
-RULE = None  # the project default for axisymmetric scenes (axisym-12)
+# Orientation rule and load steps: the project default for axisymmetric scenes
+# (simulate.DEFAULT_AXISYM_RULE, axisym-32) and 400 graded steps (docs/paper.md).
+RULE = None
 STEPS = 400
 QUICK_STEPS = 120
 G_ONSET_TOL = 0.01  # damage onset: G below (1 - tol) G0

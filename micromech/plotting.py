@@ -120,7 +120,7 @@ def triaxial_figure(
     max_strain_pct: float | None = None,
 ) -> Figure:
     """Drained triaxial curves: q against eps_a (left) and eps_v against eps_a (right)."""
-    fig, axes = _figure(2, size=(10.5, 4.3))
+    fig, axes = _figure(2, size=(10.5, 4.8))
     ax_q, ax_v = axes[0]
     for c in curves:
         ax_q.plot(c["eps_axial_pct"], c["q_kPa"], label=c["label"], **_line(c))
@@ -131,7 +131,9 @@ def triaxial_figure(
     for ax in (ax_q, ax_v):
         ax.set_xlim(0, max_strain_pct or max(float(np.max(c["eps_axial_pct"])) for c in curves))
     ax_q.set_ylim(bottom=0)
-    ax_q.legend(title=legend_title, loc="best")
+    # below the panels: inside, it would sit on some curve of a dense family
+    ncol = min(len(curves), 3)
+    fig.legend(title=legend_title, loc="outside lower center", ncol=ncol)
     if title:
         fig.suptitle(title)
     return fig
@@ -185,7 +187,7 @@ def stiffness_decay_figure(curves, title: str | None = None) -> Figure:
 
     A curve may carry ``onset_pct`` (strain where G starts to fall), marked with a dot.
     """
-    fig, axes = _figure(2, size=(10.5, 4.3))
+    fig, axes = _figure(2, size=(10.5, 4.8))
     ax_g, ax_b = axes[0]
     for c in curves:
         eps = np.asarray(c["eps_axial_pct"], float)
@@ -229,7 +231,7 @@ def cement_content_figure(
 ) -> Figure:
     """Cohesion (left) and peak deviator at ``p_kpa`` (right) against cement content,
     each with its straight-line fit (``LinearFit``) and r^2 in the legend."""
-    fig, axes = _figure(2, size=(10.5, 4.3))
+    fig, axes = _figure(2, size=(10.5, 4.8))
     z = np.asarray(zeta, float)
     zz = np.linspace(0.0, z.max() * 1.08, 20)
     for ax, y, fit, ylab in (
