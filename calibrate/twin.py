@@ -166,8 +166,8 @@ def design_study(*, steps: int = 400, scheme: str = "heun", noise: float = 0.01)
 
     * ``base``: q, eps_v, G at 100 strains from 0.1 % to 10 %, 100/300/800 kPa (the twin);
     * ``dense small-strain G``: bender G at 30 strains from 0.001 % to 0.1 % in each test;
-    * ``extension``: drained extension at 300 kPa, q, eps_v, G at 40 strains to -0.135 %
-      (the model stops at about -0.15 %, when a contact goes into tension);
+    * ``extension``: drained extension at 300 kPa, q, eps_v, G at 40 strains to -0.04 %
+      (the model stops at about -0.05 % since e2cbe7d, when a contact goes into tension);
     * ``unconfined``: unconfined compression, q and G at 50 strains to 1 %.
 
     Returns
@@ -183,10 +183,10 @@ def design_study(*, steps: int = 400, scheme: str = "heun", noise: float = 0.01)
     mat = material("fontainebleau", "intra-j-0.175")
     sim = AXIAL_STRAIN_PCT * (1.0 + STRAIN_MARGIN)
     specs = [TestSpec(f"tx{p:g}", scenes.drained_triaxial(p, sim, steps=steps), E0) for p in P0_KPA]
-    # Drained extension of the grouted sand stops at about -0.15 % (a contact goes into
-    # tension beyond its adhesion; the static hypothesis cannot carry it): read to -0.135 %.
+    # Drained extension of the grouted sand stops at about -0.05 % (a contact goes into
+    # tension beyond its adhesion; the static hypothesis cannot carry it): read to -0.04 %.
     specs += [
-        TestSpec("ext300", scenes.drained_triaxial(300.0, -0.14, steps=steps), E0),
+        TestSpec("ext300", scenes.drained_triaxial(300.0, -0.045, steps=steps), E0),
         TestSpec("ucs", scenes.unconfined(1.0 * 1.03, steps=steps), E0),
     ]
     groups: dict[str, list[int]] = {g: [] for g in DESIGNS["all"]}
@@ -201,7 +201,7 @@ def design_study(*, steps: int = 400, scheme: str = "heun", noise: float = 0.01)
             add("base", t, q, np.linspace(0.1, AXIAL_STRAIN_PCT, 100))
         add("dense small-strain G", t, "G_MPa", np.geomspace(0.001, 0.1, 30))
     for q in COLUMNS:
-        add("extension", 3, q, -np.linspace(0.005, 0.135, 40))
+        add("extension", 3, q, -np.linspace(0.002, 0.04, 40))
     for q in ("q_kPa", "G_MPa"):
         add("unconfined", 4, q, np.linspace(0.01, 1.0, 50))
     with jax.enable_x64(True):
