@@ -38,7 +38,8 @@ from .params import Material
 
 P_FLOOR = 1e-3  # MPa: p' used by the critical state line is held above 1 kPa
 YIELD_TOL = 1e-6
-CORRECTION_CAP = 1.0  # relative tolerance of "on the yield surface"
+CORRECTION_CAP = 1.0  # the correction's slip is at most this times the step's own
+SATURATION_TAPER = 1e-2  # the correction fades out over this last part of T / f^ / tan phi_p
 
 # status codes of a run (the first failure freezes the state)
 OK = 0
@@ -363,12 +364,16 @@ def consistency_correction(
     need = cl.slip_for_ratio(ratio, f_hat_safe, pk.tau, k_p)
     cap = CORRECTION_CAP * jnp.maximum(slip_step, 0.0)
     # Beyond saturation (ratio >= tan phi_p, where bond damage has lowered f^_n under a
-    # sliding contact) no slip is consistent; such a contact gets none here. Giving it
-    # the cap instead (the limit of the reachable branch) also converges, but to a
-    # response 9 % weaker at the peak of the grouted triaxial: the grouted response
-    # depends on this choice, which a tangent with the damage in it would remove
-    # (docs/numerics.md).
-    extra = jnp.where(reachable, jnp.clip(need - c.slip, 0.0, cap), 0.0)
+    # sliding contact) no slip is consistent; such a contact gets none here, and the
+    # correction fades out smoothly over the last SATURATION_TAPER of the ratio before
+    # it, so that it does not jump from the cap to nothing there (a jump of the whole
+    # path with the parameters, which stalled the grout calibration). Giving it the cap
+    # instead (the limit of the reachable branch) is continuous too but converges to a
+    # response 9 % weaker at the grouted peak: the grouted response depends on this
+    # choice, which a tangent with the damage in it would remove (docs/numerics.md).
+    x = jnp.clip((1.0 - ratio / pk.tau) / SATURATION_TAPER, 0.0, 1.0)
+    taper = x * x * (3.0 - 2.0 * x)  # smoothstep: no kink where the fade starts or ends
+    extra = jnp.where(reachable, taper * jnp.clip(need - c.slip, 0.0, cap), 0.0)
     m = t + (jnp.tan(mat.sand.phi_0) - ratio)[:, None] * n
     dd = extra[:, None] * m
     extra_eps = (3.0 / mat.sand.d50) * contract("a,akd,ad->k", geo.weights, geo.S, dd)
