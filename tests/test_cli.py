@@ -207,12 +207,31 @@ def test_mixed_path_from_toml(tmp_path):
 
 
 def test_stopped_run_writes_rows_and_exits_3(tmp_path, capsys):
+    """Drained extension of grouted sand goes into real tension at -0.05 % axial strain
+    (a documented refusal, status 2): the CLI writes the rows computed and exits 3.
+    (Isotropic compression to 10 GPa, the case used before, now completes: the Heun
+    step no longer overshoots the void ratio below 0 on its predictor.)"""
     out = tmp_path / "stopped.csv"
-    code, stdout, err = cli([*ISO, "--stress-end-kpa", "1e7", "--out", out], capsys)
+    args = [
+        "simulate",
+        "--scene",
+        "drained-triaxial",
+        "--grout",
+        "intra-j-0.175",
+        "--e0",
+        "0.5285",
+        "--p0-kpa",
+        "100",
+        "--axial-strain-pct",
+        "-5",
+        *STEPS,
+    ]
+    code, stdout, err = cli([*args, "--out", out], capsys)
     assert code == 3
-    assert "void ratio" in err and "status 3" in stdout
+    assert "tension" in err and "status 2" in stdout
     cols = read(out)
-    assert 1 <= len(cols["p_kPa"]) < 61
+    assert 1 <= len(cols["q_kPa"]) < 61
+    assert cols["q_kPa"][-1] < 0  # it stopped in extension
 
 
 def test_density_index(example, tmp_path):
