@@ -388,6 +388,7 @@ class Forward:
         scene = case.scene(self.s, steps)
         mat = case.material()
         cfg = mm.config_for(scene, mat, rule=rule, scheme=scheme)
+        scene = sys.modules["micromech.simulate"].resolve_steps(scene, cfg)  # as it runs
         sim = mm.make_simulator(scene, cfg, dtype)
         if dtype is not None:
             mat = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), mat)
