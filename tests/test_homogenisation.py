@@ -41,7 +41,7 @@ from micromech.scenes import MONOTONIC_GRADING, Row, Scene, Segment
 
 CLEAN = mm.material()
 GROUTED = mm.material("fontainebleau", "intra-j-0.175")
-STEPS = 200  # the drained-triaxial default: shares one compile per rule across the suite
+STEPS = 200  # the session-1 drained-triaxial default; every run here uses it explicitly
 
 
 def elastic_constants(mat, e0, p_mpa, bonded=False):
@@ -263,12 +263,14 @@ E_DENSE = 0.547
 
 @pytest.fixture(scope="module")
 def axisym_dense():
-    return mm.simulate(scenes.drained_triaxial(100.0, 20.0), CLEAN, E_DENSE)
+    return mm.simulate(scenes.drained_triaxial(100.0, 20.0, steps=STEPS), CLEAN, E_DENSE)
 
 
 def test_objectivity_bazant_oh_74(axisym_dense):
     """The 74-point rule has the cube's symmetry: axis 1 and axis 3 give the same test."""
-    r1 = mm.simulate(scenes.drained_triaxial(100.0, 20.0), CLEAN, E_DENSE, rule="bazant-oh-74")
+    r1 = mm.simulate(
+        scenes.drained_triaxial(100.0, 20.0, steps=STEPS), CLEAN, E_DENSE, rule="bazant-oh-74"
+    )
     r3 = mm.simulate(axis3_triaxial(100.0, 20.0, STEPS), CLEAN, E_DENSE, rule="bazant-oh-74")
     assert r1.status == 0 and r3.status == 0
     np.testing.assert_allclose(_q_axis3(r3), r1["q_kPa"], rtol=1e-9, atol=1e-9)
@@ -276,8 +278,9 @@ def test_objectivity_bazant_oh_74(axisym_dense):
     np.testing.assert_allclose(r1["eps_22_pct"], r1["eps_33_pct"], rtol=1e-9, atol=1e-9)
     for c in ("23", "13", "12"):
         assert np.max(np.abs(r1[f"eps_{c}_pct"])) < 1e-9
-    # against the exact azimuthal average (axisym-12): the paper's rule is 5.4 % stiff in
-    # peak q at I_D 0.9 (measured; MODEL.md section 3 expects errors of a few percent)
+    # against the exact azimuthal average (the default axisym rule): the paper's rule is
+    # stiff in peak q at I_D 0.9 (5.4 % in session 1; MODEL.md section 3 expects errors
+    # of a few percent)
     qa = axisym_dense["q_kPa"]
     rel_peak = r1["q_kPa"].max() / qa.max() - 1
     assert 0.0 < rel_peak < 0.07
@@ -288,7 +291,9 @@ def test_objectivity_bazant_oh_74(axisym_dense):
 # by 1.3e-3 % strain when the axis is 1 (loading along the rule's own axis 3 agrees to
 # 1e-13). With the shipped quarter-sphere rule, shear strains of 0.4 % appear by 1 %.
 def test_axisym_agrees_with_fine_3d_rule_and_objectivity(axisym_dense):
-    r1 = mm.simulate(scenes.drained_triaxial(100.0, 20.0), CLEAN, E_DENSE, rule="gauss-12x24")
+    r1 = mm.simulate(
+        scenes.drained_triaxial(100.0, 20.0, steps=STEPS), CLEAN, E_DENSE, rule="gauss-12x24"
+    )
     r3 = mm.simulate(axis3_triaxial(100.0, 20.0, STEPS), CLEAN, E_DENSE, rule="gauss-12x24")
     ca = axisym_dense
     pre = ca["eps_axial_pct"] <= 1.0
@@ -307,7 +312,9 @@ def test_axisym_agrees_with_fine_3d_rule_and_objectivity(axisym_dense):
 # a non-axisymmetric branch. MODEL ISSUE, reported.
 @pytest.mark.xfail(strict=True, reason="radial strains part on a product rule loaded along x1")
 def test_triaxial_on_3d_rule_keeps_radial_symmetry():
-    r1 = mm.simulate(scenes.drained_triaxial(100.0, 20.0), CLEAN, E_DENSE, rule="gauss-12x24")
+    r1 = mm.simulate(
+        scenes.drained_triaxial(100.0, 20.0, steps=STEPS), CLEAN, E_DENSE, rule="gauss-12x24"
+    )
     rad = np.abs(r1["eps_22_pct"] - r1["eps_33_pct"])
     assert np.max(rad) < 1e-3 * np.max(r1["eps_axial_pct"])
 
