@@ -26,6 +26,7 @@ import numpy as np
 P_FLOOR = 1e-3  # MPa
 YIELD_TOL = 1e-6
 CORRECTION_CAP = 1.0
+SATURATION_TAPER = 1e-2
 F_STAR_FLOOR = 1e-9  # N
 H_FLOOR = 1e-10
 E_MAX = 13.28 / 8.0
@@ -161,22 +162,26 @@ class Baseline:
         scale = self.g_grain * self.d50**2
         ratio_k = np.maximum(f_star / scale, F_STAR_FLOOR / scale) ** self.n_exp
         k_n, k_t = self.k_n0 * ratio_k, self.k_t0 * ratio_k
+        # the sliding stiffness scales like k_n, k_t: k_p = k_p0 (f_n* / (G_g l^2))^n
+        k_p = self.k_p0 * ratio_k
+        dkp_df = np.where(f_star / scale > F_STAR_FLOOR / scale, self.n_exp * k_p / f_star, 0.0)
         Ce = self.nn / k_n[:, None, None] + self.t_perp / k_t[:, None, None]
         a = np.abs(f_hat) * tau
-        kd = self.k_p0 * state["slip"]
+        kd = k_p * state["slip"]
         den = a + kd
         den = np.where(den > 0, den, 1.0)
         kappa = tau * kd / den
-        k_slip = self.k_p0 * tau * a / den**2
+        k_slip = k_p * tau * a / den**2
         k_fhat = -kappa * tau / den
         k_tan = (kd / den) ** 2
+        k_kp = tau * state["slip"] * a / den**2
         yield_f = T - f_hat * kappa
         ratio = np.where(f_hat > 0, T / np.where(f_hat > 0, f_hat, 1.0), 0.0)
         m = t + (self.tan_0 - ratio)[:, None] * self.n
-        mu = kappa + f_hat * k_fhat
+        mu = kappa + f_hat * (k_fhat + k_kp * dkp_df)
         g = t - mu[:, None] * self.n
         H = f_hat * k_slip
-        h_min = H_FLOOR * self.k_p0
+        h_min = H_FLOOR * k_p
         H = np.where(np.abs(H) < h_min, np.where(H < 0, -h_min, h_min), H)
         return dict(
             Ce=Ce,
@@ -213,8 +218,8 @@ class Baseline:
         gT = np.einsum("ad,adk->ak", g, self.T)
         gf = np.sum(g * f, axis=1)
 
-        def solve(chi):
-            inv_h = np.where(chi, 1.0 / H, 0.0)
+        def solve(w):
+            inv_h = w / H  # each contact's plastic share of the step
             lin = cf * gT + c_tau[:, None] * pk["q_sig"][None, :]  # (N, 6)
             A = cf * CT + (inv_h[:, None] * m)[:, :, None] * lin[:, None, :]
             beta = -gamma * Cf + (inv_h * (-gamma * gf + c_tau * pk["q_v"]))[:, None] * m
@@ -229,10 +234,15 @@ class Baseline:
             num = np.sum(g * df, axis=1) + c_tau * dtau
             return dsigma, deps, df, num, inv_h * num, M
 
-        trial = solve(np.zeros(len(H), bool))[3]
-        tol = -YIELD_TOL * (tg["f_hat"] * pk["tau"] + 1e-30)
-        chi = (trial > 0) & (tg["yield_f"] + trial > tol)
-        dsigma, deps, df, _, dslip, M = solve(chi)
+        # elastic trial; plastic share of the step after the yield surface is reached;
+        # verification: contacts the coupled solve unloads are dropped, solved again
+        trial = solve(np.zeros(len(H)))[3]
+        tol = YIELD_TOL * (tg["f_hat"] * pk["tau"] + 1e-30)
+        pos = trial > 0
+        w = np.where(pos, np.clip((tg["yield_f"] + tol + trial) / np.where(pos, trial, 1), 0, 1), 0)
+        w = np.where(solve(w)[3] > 0, w, 0.0)
+        dsigma, deps, df, num, _, M = solve(w)
+        dslip = w * np.maximum(num, 0.0) / H
         ddisp = np.einsum("ade,ae->ad", Ce, df) + m * dslip[:, None]
         dwp = pk["N_V"] * np.sum(self.w * np.sum(f * m, axis=1) * dslip)
         bad = not (np.all(np.isfinite(dsigma)) and np.all(np.isfinite(deps)))
@@ -255,9 +265,14 @@ class Baseline:
         tau = pk["tau"]
         reachable = pos & (ratio < tau * (1.0 - 1e-9))
         gap = np.maximum(tau - ratio, 1e-12 * tau)
-        need = np.maximum(np.abs(f_hat_safe) * tau * ratio / (self.k_p0 * gap), 0.0)
+        f_star = f_n + self.xi * f_ad if self.bonded else f_n
+        scale = self.g_grain * self.d50**2
+        k_p = self.k_p0 * np.maximum(f_star / scale, F_STAR_FLOOR / scale) ** self.n_exp
+        need = np.maximum(np.abs(f_hat_safe) * tau * ratio / (k_p * gap), 0.0)
         cap = CORRECTION_CAP * np.maximum(slip_step, 0.0)
-        extra = np.where(reachable, np.clip(need - state["slip"], 0.0, cap), 0.0)
+        x = np.clip((1.0 - ratio / tau) / SATURATION_TAPER, 0.0, 1.0)
+        taper = x * x * (3.0 - 2.0 * x)  # fades out before saturation
+        extra = np.where(reachable, taper * np.clip(need - state["slip"], 0.0, cap), 0.0)
         dd = extra[:, None] * (t + (self.tan_0 - ratio)[:, None] * self.n)
         extra_eps = np.einsum("akd,ad->k", self.wS, dd)
         x = np.linalg.solve(M, np.concatenate([extra_eps, np.zeros(6)]))

@@ -2,6 +2,8 @@
 defaults, the control rows hold what they promise, and bad input is refused with a
 ValueError that names the field."""
 
+import sys
+
 import numpy as np
 import pytest
 
@@ -9,6 +11,8 @@ import micromech as mm
 from micromech import scenes
 from micromech.homogenisation import AXISYM, VOIGT
 from micromech.scenes import SCENES, Row, Scene, Segment, build_controls
+
+SIM = sys.modules["micromech.simulate"]  # the package attribute is the function
 
 CLEAN = mm.material()
 GROUTED = mm.material("fontainebleau", "intra-j-0.175")
@@ -33,7 +37,11 @@ def test_every_scene_runs_with_its_defaults(default_runs, name):
     scene, res = default_runs[name]
     assert res.status == 0, res.message
     assert res.failed_step is None
-    assert len(res["q_kPa"]) == scene.steps + 1
+    # a scene left at its default steps runs BONDED_STEP_FACTOR times more when bonded
+    # (unconfined compression always is)
+    factor = SIM.BONDED_STEP_FACTOR if scene.needs_bonds else 1
+    assert scene.default_steps
+    assert len(res["q_kPa"]) == factor * scene.steps + 1 == res.settings["steps"] + 1
     assert scene.steps == scenes.DEFAULT_STEPS[name] or name == "cyclic-triaxial"
     for col, values in res.columns.items():
         assert np.all(np.isfinite(values)), col
