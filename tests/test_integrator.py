@@ -186,7 +186,7 @@ def test_peak_q_settled_at_default_steps_clean(e0):
 
 # measured change of the peak from the default to twice its steps (docs/numerics.md):
 # dense 3.4e-5, loose 1.4e-5 (100 -> 200); grouted, which runs BONDED_STEP_FACTOR times
-# the default steps, 200 -> 400: 1.4e-3 (100 kPa), but 1.2e-2 at 300 kPa and 5.1e-3 at
+# the default steps, 200 -> 400: 1.4e-3 (100 kPa), but 8.1e-3 at 300 kPa and 3.8e-3 at
 # 800 kPa: the grouted peak wanders with the steps (explicit bond damage, docs/numerics.md)
 def test_peak_q_settled_at_default_steps_grouted():
     scene = scenes.drained_triaxial(100.0, 20.0)
