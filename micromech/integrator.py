@@ -443,14 +443,13 @@ def step(y: State, ctrl_row, e0, mat: Material, geo: _Geometry, cfg: Config):
             inc, aux = _increment(y_in, A_s, A_e, r, e0, mat, geo, cfg)
             pk_, f_, tg_ = aux[0], aux[1], aux[2]
             sc = _predictor_scale(y_in, inc, pk_, f_, tg_, e0, geo, cfg)
-            return _apply(y, inc, sc, mat, geo, cfg), (inc, aux, sc)
+            return _apply(y, inc, sc, mat, geo, cfg), (inc, aux, sc, y_in)
 
-        _, (incs, auxs, scales) = jax.lax.scan(stage, y, None, length=2)
+        _, (incs, auxs, scales, y_ins) = jax.lax.scan(stage, y, None, length=2)
         first = lambda t: jax.tree_util.tree_map(lambda a: a[0], t)  # noqa: E731
+        second = lambda t: jax.tree_util.tree_map(lambda a: a[1], t)  # noqa: E731
         inc1, (pk, f, tg, bad, tangent), sc = first(incs), first(auxs), scales[0]
-        inc2 = jax.tree_util.tree_map(lambda a: a[1], incs)
-        pk2, _, tg2, bad2, _ = jax.tree_util.tree_map(lambda a: a[1], auxs)
-        y_pred = _apply(y, inc1, sc, mat, geo, cfg)
+        inc2, (pk2, _, tg2, bad2, _), y_pred = second(incs), second(auxs), second(y_ins)
         usable = _check(y_pred._replace(status=jnp.int32(OK)), pk2, tg2, bad2) == OK
         # second-order weights for s >= 1/2 (1 - 1/(2s), 1/(2s)); the second tangent
         # alone below; Euler where the predictor is not admissible
