@@ -30,6 +30,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from micromech import _compile as _compile_mod
 from micromech.observables import CSV_COLUMNS
 
 from .model import BatchedModel
@@ -48,31 +49,19 @@ _COMPILED: dict = {}  # static key -> compiled residuals-and-Jacobian program
 _CACHE_SIZE = 8
 
 
-#: XLA:CPU options of the compiled residuals-and-Jacobian program, measured on the twin
-#: (docs/calibration.md): without XLA's newer fusion emitters the program compiles about
-#: twice as fast and evaluates as fast; optimisation level 1 compiles faster than the
-#: default level and evaluates as fast on this program. ``fast_compile`` (level 0)
+#: XLA:CPU options (micromech._compile, shared with the forward programs), measured on
+#: the twin (docs/calibration.md): without XLA's newer fusion emitters the program
+#: compiles about twice as fast and evaluates as fast; optimisation level 1 compiles
+#: faster than the default level and evaluates as fast. ``fast_compile`` (level 0)
 #: halves the compile again for evaluations about five times slower: the better trade
 #: only for a fit of a dozen evaluations without a persistent compilation cache.
-CPU_OPTIONS = {"xla_cpu_use_fusion_emitters": False, "xla_backend_optimization_level": 1}
-CPU_FAST_OPTIONS = {**CPU_OPTIONS, "xla_backend_optimization_level": 0}
+CPU_OPTIONS = _compile_mod.CPU_OPTIONS
+CPU_FAST_OPTIONS = _compile_mod.CPU_FAST_OPTIONS
 
 
 def _compile(lowered, fast: bool):
-    """``lowered.compile`` with :data:`CPU_OPTIONS` on CPU; an XLA that does not know an
-    option compiles without it (the options change speed, never results)."""
-    if jax.default_backend() != "cpu":
-        return lowered.compile()
-    options = dict(CPU_FAST_OPTIONS if fast else CPU_OPTIONS)
-    while True:
-        try:
-            return lowered.compile(compiler_options=options or None)
-        except Exception as exc:  # an unknown debug option in another jaxlib
-            unknown = [k for k in options if k in str(exc)]
-            if not unknown:
-                raise
-            for k in unknown:
-                options.pop(k)
+    """``lowered.compile`` with :data:`CPU_OPTIONS` (``fast``: :data:`CPU_FAST_OPTIONS`)."""
+    return _compile_mod.compile_lowered(lowered, CPU_FAST_OPTIONS if fast else CPU_OPTIONS)
 
 
 @dataclass(frozen=True)

@@ -40,6 +40,7 @@ P_FLOOR = 1e-3  # MPa: p' used by the critical state line is held above 1 kPa
 YIELD_TOL = 1e-6
 CORRECTION_CAP = 1.0  # the correction's slip is at most this times the step's own
 SATURATION_TAPER = 1e-2  # the correction fades out over this last part of T / f^ / tan phi_p
+SATURATION_TAPER_BONDED = 0.2  # ... and over this much with bonds (consistency_correction)
 
 # status codes of a run (the first failure freezes the state)
 OK = 0
@@ -365,13 +366,23 @@ def consistency_correction(
     cap = CORRECTION_CAP * jnp.maximum(slip_step, 0.0)
     # Beyond saturation (ratio >= tan phi_p, where bond damage has lowered f^_n under a
     # sliding contact) no slip is consistent; such a contact gets none here, and the
-    # correction fades out smoothly over the last SATURATION_TAPER of the ratio before
-    # it, so that it does not jump from the cap to nothing there (a jump of the whole
-    # path with the parameters, which stalled the grout calibration). Giving it the cap
-    # instead (the limit of the reachable branch) is continuous too but converges to a
-    # response 9 % weaker at the grouted peak: the grouted response depends on this
-    # choice, which a tangent with the damage in it would remove (docs/numerics.md).
-    x = jnp.clip((1.0 - ratio / pk.tau) / SATURATION_TAPER, 0.0, 1.0)
+    # correction fades out smoothly over the last part of the ratio before it, so that
+    # it does not jump from the cap to nothing there (a jump of the whole path with the
+    # parameters). The widths are measured choices (docs/numerics.md section 2):
+    # - bonded, SATURATION_TAPER_BONDED = 20 %: each orientation's fade is a step of the
+    #   homogenised response in the parameters, and over 1 % or 10 % of the ratio these
+    #   steps made the grouted misfit a staircase on which Levenberg-Marquardt stalled
+    #   (twin fit 7-13 % off, standard errors 7-8 from the truth); over 20 % it is smooth
+    #   and the twin recovers the truth within one standard error. The grouted peak at
+    #   800 steps is 2-3 % higher than with 1 % (30 %: 3.5-5 %, and slower convergence
+    #   with the steps); giving beyond-saturation contacts the cap instead lowers it by
+    #   9 %: the grouted response depends on this treatment, which a tangent with the
+    #   damage in it would remove;
+    # - clean, SATURATION_TAPER = 1 %: no contact of clean sand goes beyond saturation,
+    #   and the correction close to it is what keeps coarse steps accurate (max q error
+    #   of 50 steps 7.6e-4 of the peak; 1.1e-2 with a 30 % fade).
+    width = SATURATION_TAPER_BONDED if cfg.bonded else SATURATION_TAPER
+    x = jnp.clip((1.0 - ratio / pk.tau) / width, 0.0, 1.0)
     taper = x * x * (3.0 - 2.0 * x)  # smoothstep: no kink where the fade starts or ends
     extra = jnp.where(reachable, taper * jnp.clip(need - c.slip, 0.0, cap), 0.0)
     m = t + (jnp.tan(mat.sand.phi_0) - ratio)[:, None] * n

@@ -7,13 +7,12 @@ for calibration, sensitivity studies and ``vmap`` over parameter sets.
 
 from __future__ import annotations
 
-import functools
-
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from . import integrator as itg
+from ._compile import jit
 from .observables import Result, derive, user_columns
 from .orientations import get_rule
 from .packing import E_MAX_PACKING
@@ -26,14 +25,22 @@ DEFAULT_GENERAL_RULE = "gauss-6x12"
 
 # Bond damage enters each step explicitly, so grouted paths converge more slowly with
 # the step size than clean ones (docs/numerics.md section 2): a scene built with its
-# default number of steps runs with this many times more when the material is bonded.
+# default number of steps runs with BONDED_STEP_FACTOR times more when the material is
+# bonded, and at least BONDED_DEFAULT_STEPS[scene] (the drained triaxial's clean default
+# of 50 is coarser than the factor allows: grouted, it keeps the 200 it had).
 BONDED_STEP_FACTOR = 2
+BONDED_DEFAULT_STEPS = {"drained-triaxial": 200}
+
+
+def bonded_default_steps(scene: Scene) -> int:
+    """The steps a scene built with its default steps runs with for a bonded material."""
+    return max(BONDED_STEP_FACTOR * scene.steps, BONDED_DEFAULT_STEPS.get(scene.name, 0))
 
 
 def resolve_steps(scene: Scene, cfg: itg.Config) -> Scene:
     """The scene as it will run: default step counts refined for bonded materials."""
     if scene.default_steps and cfg.bonded:
-        return scene.with_steps(BONDED_STEP_FACTOR * scene.steps)
+        return scene.with_steps(bonded_default_steps(scene))
     return scene
 
 
@@ -67,7 +74,7 @@ def cast_material(material: Material, dtype) -> Material:
     return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), material)
 
 
-@functools.partial(jax.jit, static_argnames=("cfg",))
+@jit(static_argnames=("cfg",))
 def _run(sigma0, controls, e0, material, cfg):
     material = cast_material(material, sigma0.dtype)
     y0 = itg.initial_state(sigma0, e0, material, cfg, dtype=sigma0.dtype)
@@ -75,7 +82,7 @@ def _run(sigma0, controls, e0, material, cfg):
     return frames
 
 
-@functools.partial(jax.jit, static_argnames=("cfg",))
+@jit(static_argnames=("cfg",))
 def _observe(sigma0, controls, e0, material, drained, cfg):
     """Integrate and derive the observables in one compiled program (one dispatch per
     run: deriving them outside the jit costs more than the integration itself).

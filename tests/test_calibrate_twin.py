@@ -22,20 +22,6 @@ from calibrate.result import read_json, write_json
 from calibrate.twin import TRUTH, twin_start, write_twin
 from micromech.params import PARAM_NAMES
 
-# Known failures on the session-2 model (strict: they report when the fit works again).
-FIT_XFAIL = (
-    "on the session-2 model (force-scaled k_p, verified active set, plastic shares, "
-    "saturation taper) the twin fit stops in another basin: xi, eta_b and beta come out "
-    "7-13 % off with standard errors that do not cover the truth, residual variance about "
-    "2.8 (docs/calibration.md section 3, the session-2 note of issue 4)"
-)
-CTRL_C_XFAIL = (
-    "on the session-2 model the first two LM iterations from the twin start do not lower "
-    "the loss, so the interrupted result is the start itself; the --resume mechanics are "
-    "also checked by tests/test_cli.py"
-)
-
-
 @pytest.fixture(scope="module")
 def twin(tmp_path_factory):
     folder = tmp_path_factory.mktemp("twin")
@@ -50,7 +36,6 @@ def twin(tmp_path_factory):
     )
 
 
-@pytest.mark.xfail(strict=True, reason=FIT_XFAIL)
 def test_identifiable_parameters_are_recovered_and_their_errors_cover_the_truth(twin):
     doc = twin.doc
     identified = [n for n, s in doc["status"].items() if s == "identified"]
@@ -71,7 +56,6 @@ def test_identifiable_parameters_are_recovered_and_their_errors_cover_the_truth(
     assert all(abs(twin_start()[n] / TRUTH[n] - 1.0) == pytest.approx(0.4) for n in TRUTH)
 
 
-@pytest.mark.xfail(strict=True, reason=FIT_XFAIL)
 def test_the_residuals_end_at_the_noise_level(twin):
     doc = twin.doc
     assert 0.8 < doc["residual_variance"] < 1.2  # the data carry 1 % noise, r = 1 is 1 %
@@ -107,7 +91,6 @@ def test_unidentifiable_parameters_are_reported_as_such(twin):
         assert any(p["compatible"] for p in others)
 
 
-@pytest.mark.xfail(strict=True, reason=FIT_XFAIL)
 def test_result_file_holds_the_documented_keys(twin):
     on_disk = read_json(twin.folder / "result.json")
     assert on_disk == json.loads(json.dumps(twin.doc))
@@ -202,7 +185,6 @@ def test_a_calibration_never_takes_a_nan_step(twin):
     assert res.loss < start.loss
 
 
-@pytest.mark.xfail(strict=True, reason=CTRL_C_XFAIL)
 def test_ctrl_c_keeps_the_best_result_so_far_on_disk(twin):
     out = twin.folder / "interrupted.json"
     seen = []

@@ -190,7 +190,7 @@ def test_peak_q_settled_at_default_steps_clean(e0):
 # 800 kPa: the grouted peak wanders with the steps (explicit bond damage, docs/numerics.md)
 def test_peak_q_settled_at_default_steps_grouted():
     scene = scenes.drained_triaxial(100.0, 20.0)
-    n = scenes.DEFAULT_STEPS["drained-triaxial"] * SIM.BONDED_STEP_FACTOR
+    n = SIM.bonded_default_steps(scene)
     a = mm.simulate(scene, GROUTED, E_GROUTED)
     b = mm.simulate(scene, GROUTED, E_GROUTED, steps=2 * n)
     assert a.status == 0 and b.status == 0
@@ -372,15 +372,18 @@ def test_one_compile_per_configuration():
 
 
 def test_default_steps_refined_only_for_bonded_materials():
-    """A scene built without ``steps`` runs BONDED_STEP_FACTOR times its steps for a
-    bonded material, as it was built for clean sand, and never overrides a given count."""
+    """A scene built without ``steps`` runs BONDED_STEP_FACTOR times its steps (at least
+    BONDED_DEFAULT_STEPS) for a bonded material, as it was built for clean sand, and never
+    overrides a given count."""
     default = scenes.drained_triaxial(100.0, 1.0)
-    given = scenes.drained_triaxial(100.0, 1.0, steps=50)
+    given = scenes.drained_triaxial(100.0, 1.0, steps=60)
     n = scenes.DEFAULT_STEPS["drained-triaxial"]
     assert default.default_steps and not given.default_steps
     assert not default.with_steps(n).default_steps
     assert mm.simulate(default, CLEAN, E_DENSE).settings["steps"] == n
     bonded = mm.simulate(default, GROUTED, E_GROUTED)
-    assert bonded.settings["steps"] == SIM.BONDED_STEP_FACTOR * n
-    assert len(bonded["q_kPa"]) == SIM.BONDED_STEP_FACTOR * n + 1
-    assert mm.simulate(given, GROUTED, E_GROUTED).settings["steps"] == 50
+    m = max(SIM.BONDED_STEP_FACTOR * n, SIM.BONDED_DEFAULT_STEPS["drained-triaxial"])
+    assert m == SIM.bonded_default_steps(default) > n
+    assert bonded.settings["steps"] == m
+    assert len(bonded["q_kPa"]) == m + 1
+    assert mm.simulate(given, GROUTED, E_GROUTED).settings["steps"] == 60

@@ -37,11 +37,11 @@ def test_every_scene_runs_with_its_defaults(default_runs, name):
     scene, res = default_runs[name]
     assert res.status == 0, res.message
     assert res.failed_step is None
-    # a scene left at its default steps runs BONDED_STEP_FACTOR times more when bonded
+    # a scene left at its default steps runs more when bonded (bonded_default_steps)
     # (unconfined compression always is)
-    factor = SIM.BONDED_STEP_FACTOR if scene.needs_bonds else 1
+    steps = SIM.bonded_default_steps(scene) if scene.needs_bonds else scene.steps
     assert scene.default_steps
-    assert len(res["q_kPa"]) == factor * scene.steps + 1 == res.settings["steps"] + 1
+    assert len(res["q_kPa"]) == steps + 1 == res.settings["steps"] + 1
     assert scene.steps == scenes.DEFAULT_STEPS[name] or name == "cyclic-triaxial"
     for col, values in res.columns.items():
         assert np.all(np.isfinite(values)), col
