@@ -27,6 +27,7 @@ P_FLOOR = 1e-3  # MPa
 YIELD_TOL = 1e-6
 CORRECTION_CAP = 1.0
 SATURATION_TAPER = 1e-2
+SATURATION_TAPER_BONDED = 0.2  # f_ad0 > 0
 F_STAR_FLOOR = 1e-9  # N
 H_FLOOR = 1e-10
 E_MAX = 13.28 / 8.0
@@ -270,7 +271,8 @@ class Baseline:
         k_p = self.k_p0 * np.maximum(f_star / scale, F_STAR_FLOOR / scale) ** self.n_exp
         need = np.maximum(np.abs(f_hat_safe) * tau * ratio / (k_p * gap), 0.0)
         cap = CORRECTION_CAP * np.maximum(slip_step, 0.0)
-        x = np.clip((1.0 - ratio / tau) / SATURATION_TAPER, 0.0, 1.0)
+        width = SATURATION_TAPER_BONDED if self.bonded else SATURATION_TAPER
+        x = np.clip((1.0 - ratio / tau) / width, 0.0, 1.0)
         taper = x * x * (3.0 - 2.0 * x)  # fades out before saturation
         extra = np.where(reachable, taper * np.clip(need - state["slip"], 0.0, cap), 0.0)
         dd = extra[:, None] * (t + (self.tan_0 - ratio)[:, None] * self.n)

@@ -381,7 +381,12 @@ def consistency_correction(
     # - clean, SATURATION_TAPER = 1 %: no contact of clean sand goes beyond saturation,
     #   and the correction close to it is what keeps coarse steps accurate (max q error
     #   of 50 steps 7.6e-4 of the peak; 1.1e-2 with a 30 % fade).
-    width = SATURATION_TAPER_BONDED if cfg.bonded else SATURATION_TAPER
+    # (by the value of f_ad0, so that bond arithmetic with f_ad0 = 0 stays clean sand)
+    width = (
+        jnp.where(mat.grout.fad0 > 0, SATURATION_TAPER_BONDED, SATURATION_TAPER)
+        if cfg.bonded
+        else SATURATION_TAPER
+    )
     x = jnp.clip((1.0 - ratio / pk.tau) / width, 0.0, 1.0)
     taper = x * x * (3.0 - 2.0 * x)  # smoothstep: no kink where the fade starts or ends
     extra = jnp.where(reachable, taper * jnp.clip(need - c.slip, 0.0, cap), 0.0)

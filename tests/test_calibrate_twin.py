@@ -22,6 +22,7 @@ from calibrate.result import read_json, write_json
 from calibrate.twin import TRUTH, twin_start, write_twin
 from micromech.params import PARAM_NAMES
 
+
 @pytest.fixture(scope="module")
 def twin(tmp_path_factory):
     folder = tmp_path_factory.mktemp("twin")
