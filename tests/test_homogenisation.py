@@ -207,7 +207,7 @@ def test_bulk_modulus_small_isotropic_increment(p0_kpa, e0):
 @pytest.mark.parametrize("p0_kpa,e0", [(100.0, 0.6), (300.0, 0.8)])
 def test_young_modulus_without_plastic_sliding(p0_kpa, e0):
     mat = mm.material(k_p0=1e15)  # sliding stiffness so high that the response is elastic
-    res = mm.simulate(scenes.drained_triaxial(p0_kpa, 1e-3), mat, e0)
+    res = mm.simulate(scenes.drained_triaxial(p0_kpa, 1e-3, steps=100), mat, e0)
     q = res["q_kPa"] / 1000
     ea = res["eps_axial_pct"] / 100
     p = p0_kpa / 1000
