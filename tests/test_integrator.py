@@ -185,9 +185,9 @@ def test_peak_q_settled_at_default_steps_clean(e0):
 
 
 # measured change of the peak from the default to twice its steps (docs/numerics.md):
-# dense 3.4e-5, loose 1.4e-5 (100 -> 200); grouted, which runs BONDED_STEP_FACTOR times
-# the default steps, 200 -> 400: 1.4e-3 (100 kPa), but 8.1e-3 at 300 kPa and 3.8e-3 at
-# 800 kPa: the grouted peak wanders with the steps (explicit bond damage, docs/numerics.md)
+# dense 5.7e-4, loose 1.0e-4 (50 -> 100); grouted, which runs bonded_default_steps (200),
+# 200 -> 400: 4.9e-3 (100 kPa), but 6.8e-3 at 300 kPa and 5.3e-3 at 800 kPa: the grouted
+# peak converges slowly with the steps (explicit bond damage, docs/numerics.md)
 def test_peak_q_settled_at_default_steps_grouted():
     scene = scenes.drained_triaxial(100.0, 20.0)
     n = SIM.bonded_default_steps(scene)
