@@ -42,6 +42,13 @@ GL_ENV = "MICROMECH_GRAINLEARNING_PYTHON"
 NAN_RESIDUAL = 1e3  # what scipy sees for a failed simulation (it cannot take NaN)
 
 
+#: The twin's parameters that its data identify (docs/calibration.md section 3): delta_b
+#: is not identifiable from these tests, so no method can estimate it and its error,
+#: near 100 % for any estimate at the lower end of its range, swamps ``error``; the
+#: comparison of methods is made on ``error_identified``.
+IDENTIFIED = ("fad0_n", "xi", "eta_b_mm", "beta")
+
+
 class TwinProblem:
     """The twin data, written as the calibration command would read them."""
 
@@ -76,8 +83,11 @@ class TwinProblem:
 
         return build_problem(self.config)
 
-    def parameter_error(self, theta) -> float:
+    def parameter_error(self, theta, names=None) -> float:
+        """RMS of (estimate - truth) / truth over ``names`` (default: all fitted)."""
         rel = (np.asarray(theta, float) - self.truth) / self.truth
+        if names is not None:
+            rel = rel[[self.names.index(n) for n in names if n in self.names]]
         return float(np.sqrt(np.mean(rel**2)))
 
     def describe(self, theta) -> dict:
@@ -109,6 +119,7 @@ def run_lm(twin: TwinProblem, *, max_iter: int = 30) -> dict:
         "evaluations": res.evaluations,
         "iterations": res.iterations,
         "error": twin.parameter_error(theta),
+        "error_identified": twin.parameter_error(theta, IDENTIFIED),
         "loss": res.loss,
         "converged": res.converged,
         "message": res.message,
@@ -150,6 +161,7 @@ def run_scipy(twin: TwinProblem, *, max_nfev: int = 400) -> dict:
         "ms": 1e3 * wall,
         "evaluations": calls[0],
         "error": twin.parameter_error(theta),
+        "error_identified": twin.parameter_error(theta, IDENTIFIED),
         "loss": float(sol.cost),
         "converged": bool(sol.success),
         "message": str(sol.message),
@@ -288,6 +300,7 @@ def run_grainlearning(
         "evaluations": evaluations,
         "failed_samples": failed,
         "error": twin.parameter_error(mean),
+        "error_identified": twin.parameter_error(mean, IDENTIFIED),
         "error_most_probable": twin.parameter_error(best),
         "estimate": twin.describe(mean),
         "parameter_errors": twin.errors(mean),

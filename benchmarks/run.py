@@ -714,25 +714,55 @@ def bench_gradients(fw: Forward) -> None:
 
 
 # --------------------------------------------------------------------------- batch
-def bench_batch(fw: Forward) -> None:
-    """B parameter sets (k_p0, phi_mu, phi_0 and e0 drawn at random) in one call."""
-    s = fw.s
+def batch_inputs(B: int, settings: Settings):
+    """The batch of :func:`bench_batch`: (scene, stacked materials, e0s, cfg). k_p0
+    log-uniform over 0.3-3 times the preset (1.35e4 N/mm), phi_mu 30-36 deg, phi_0
+    26-30 deg, e0 0.53-0.70, drawn at random (seed 0)."""
     case = CASES["drained-clean"]
-    scene = case.scene(s)
+    scene = case.scene(settings)
     rng = np.random.default_rng(0)
-    B = s.batch
     base = case.material()
     mats = batch.stack(
         [
             mm.with_public(base, {"k_p0": k, "phi_mu_deg": mu, "phi_0_deg": p0})
             for k, mu, p0 in zip(
-                rng.uniform(5, 20, B), rng.uniform(30, 36, B), rng.uniform(26, 30, B), strict=True
+                13500.0 * np.exp(rng.uniform(np.log(0.3), np.log(3.0), B)),
+                rng.uniform(30, 36, B),
+                rng.uniform(26, 30, B),
+                strict=True,
             )
         ]
     )
     e0s = rng.uniform(0.53, 0.70, B)
-    cfg = mm.config_for(scene, base)
-    t = timed(lambda: batch.simulate_batch(scene, mats, e0s, cfg), max(2, s.repeats // 5))
+    return scene, mats, e0s, mm.config_for(scene, base)
+
+
+BATCH_SHARDED = r"""
+import json, os, sys, time
+sys.path.insert(0, sys.argv[1])
+import run as suite
+import jax
+from micromech import batch
+settings = suite.MODES[sys.argv[2]]
+scene, mats, e0s, cfg = suite.batch_inputs(int(sys.argv[3]), settings)
+t = suite.timed(lambda: batch.simulate_batch(scene, mats, e0s, cfg), int(sys.argv[4]))
+out = t.pop("out")
+t["completed"] = int((out["status"][:, -1] == 0).sum())
+t["devices"] = len(jax.devices())
+print(json.dumps(t))
+"""
+
+
+def bench_batch(fw: Forward) -> None:
+    """B parameter sets in one call (:func:`batch_inputs`) on one device, then the same
+    batch sharded across one CPU host device per core (a fresh process with
+    ``XLA_FLAGS=--xla_force_host_platform_device_count=N``: global configuration, which
+    is a user's choice, so it is measured apart)."""
+    s = fw.s
+    B = s.batch
+    scene, mats, e0s, cfg = batch_inputs(B, s)
+    repeats = max(2, s.repeats // 5)
+    t = timed(lambda: batch.simulate_batch(scene, mats, e0s, cfg), repeats)
     out = t.pop("out")
     ok = int(np.sum(np.asarray(out["status"])[:, -1] == 0))
     single = fw.report.get("forward-drained-default")
@@ -750,6 +780,39 @@ def bench_batch(fw: Forward) -> None:
     if single:
         rec["speedup_vs_loop"] = B * single["ms"] / t["ms"]
     fw.report.emit(rec)
+    cores = os.cpu_count() or 1
+    if cores < 2 or s.mode == "tiny":
+        return
+    env = {
+        **os.environ,
+        "XLA_FLAGS": (
+            os.environ.get("XLA_FLAGS", "") + f" --xla_force_host_platform_device_count={cores}"
+        ).strip(),
+    }
+    proc = subprocess.run(
+        [sys.executable, "-c", BATCH_SHARDED, str(HERE), s.mode, str(B), str(repeats)],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        timeout=900,
+        env=env,
+    )
+    if proc.returncode != 0:
+        raise RuntimeError(f"sharded batch subprocess failed:\n{proc.stderr[-2000:]}")
+    sh = json.loads(proc.stdout.strip().splitlines()[-1])
+    fw.report.emit(
+        {
+            "name": "batch-1024-sharded",
+            "batch": B,
+            **sh,
+            "compile_ms": sh["first_ms"] - sh["ms"],
+            "ms_per_member": sh["ms"] / B,
+            "speedup_vs_one_device": t["ms"] / sh["ms"],
+            "steps": scene.steps,
+            "rule": cfg.rule,
+            "what": f"batch.simulate_batch sharded over {sh['devices']} CPU host devices",
+        }
+    )
 
 
 # --------------------------------------------------------------------------- calibration
@@ -1061,12 +1124,16 @@ def tables(summary: dict) -> str:
 
     fwd, base = t("forward-drained-default"), t("forward-numpy-baseline")
     grad, first, b = t("grad-reverse-3x5"), t("first-call"), t("batch-1024")
+    bs = t("batch-1024-sharded")
     cal, gl = t("calibration-grout"), t("calibration-grainlearning")
     cached = t("first-call-cached")
     gl_text = (
         ("skipped: " + gl["skipped"])
         if "skipped" in gl
-        else (f"{_f(gl.get('evaluations'))} evaluations, parameter error {_pct(gl.get('error'))} %")
+        else (
+            f"{_f(gl.get('evaluations'))} evaluations, parameter error {_pct(gl.get('error'))} % "
+            f"(identified parameters {_pct(gl.get('error_identified'))} %)"
+        )
     )
     head = [
         (
@@ -1104,13 +1171,20 @@ def tables(summary: dict) -> str:
         (
             "1024 parameter sets in one batch",
             "< 1 s",
-            f"{_f(b.get('ms'))} ms (fastest {_f(b.get('ms_min'))})",
+            f"{_f(b.get('ms'))} ms (fastest {_f(b.get('ms_min'))}) on one device"
+            + (
+                f"; sharded over {bs.get('devices')} CPU host devices {_f(bs.get('ms'))} ms "
+                f"(fastest {_f(bs.get('ms_min'))})"
+                if bs
+                else ""
+            ),
         ),
         (
             "grout calibration, 3 tests, 5 parameters, compile included",
             "< 5 s",
             f"{_f(cal.get('ms'))} ms ({_f(cal.get('compile_ms'))} ms compiling), "
-            f"{_f(cal.get('evaluations'))} evaluations, parameter error {_pct(cal.get('error'))} %",
+            f"{_f(cal.get('evaluations'))} evaluations, parameter error {_pct(cal.get('error'))} % "
+            f"(identified parameters {_pct(cal.get('error_identified'))} %)",
         ),
         ("... against the Bayesian filter", ">= 10x fewer evaluations, better error", gl_text),
     ]
@@ -1276,6 +1350,7 @@ def tables(summary: dict) -> str:
             _table(
                 [
                     "members",
+                    "devices",
                     "ms",
                     "ms min",
                     "compile ms",
@@ -1285,14 +1360,17 @@ def tables(summary: dict) -> str:
                 ],
                 [
                     [
-                        b.get("batch"),
-                        _f(b.get("ms")),
-                        _f(b.get("ms_min")),
-                        _f(b.get("compile_ms")),
-                        _f(b.get("ms_per_member")),
-                        _f(b.get("speedup_vs_loop")),
-                        b.get("completed"),
+                        r.get("batch"),
+                        r.get("devices"),
+                        _f(r.get("ms")),
+                        _f(r.get("ms_min")),
+                        _f(r.get("compile_ms")),
+                        _f(r.get("ms_per_member")),
+                        _f(r.get("speedup_vs_loop")),
+                        r.get("completed"),
                     ]
+                    for r in (b, bs)
+                    if r
                 ],
             ),
         ]
@@ -1300,7 +1378,7 @@ def tables(summary: dict) -> str:
     for name in ("calibration-grout", "calibration-scipy-fd", "calibration-grainlearning"):
         r = t(name)
         if "skipped" in r:
-            rows.append([name, "skipped", r["skipped"], "", "", ""])
+            rows.append([name, "skipped", r["skipped"], "", "", "", ""])
         elif r:
             rows.append(
                 [
@@ -1309,13 +1387,22 @@ def tables(summary: dict) -> str:
                     _f(r.get("ms")),
                     _f(r.get("evaluations")),
                     _pct(r.get("error")),
+                    _pct(r.get("error_identified")),
                     _f(r.get("loss")),
                 ]
             )
     out += [
         "### Grout twin calibration",
         _table(
-            ["name", "method", "ms (compile included)", "evaluations", "parameter error %", "loss"],
+            [
+                "name",
+                "method",
+                "ms (compile included)",
+                "evaluations",
+                "parameter error % (all 5)",
+                "error % (identified 4)",
+                "loss",
+            ],
             rows,
         ),
     ]

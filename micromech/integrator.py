@@ -52,7 +52,9 @@ STATUS_TEXT = {
     SINGULAR: "no finite response to the requested loading (a stress-controlled path "
     "beyond the peak strength, or a singular control)",
     CONTACT_LOST: "a contact went into tension beyond its adhesive strength "
-    "(f_n + f_ad <= 0); the static hypothesis cannot carry it",
+    "(f_n + f_ad <= 0); the static hypothesis cannot carry it (in compression of a soft "
+    "material, k_p0 far below the preset, a coarse step can overshoot there: try more "
+    "steps)",
     VOID_RATIO: "the void ratio left (0, 1.66), where the coordination number is positive",
 }
 
