@@ -59,6 +59,43 @@ CPU_OPTIONS = _compile_mod.CPU_OPTIONS
 CPU_FAST_OPTIONS = _compile_mod.CPU_FAST_OPTIONS
 
 
+def running_max(x):
+    """``jax.lax.cummax`` of a 1-d array as one masked maximum over all pairs.
+
+    The same values; but ``cummax`` lowers to an associative scan whose forward-mode
+    derivative made up a third of the compile of the calibration program (twin, 100
+    steps: 10.6 s with it, 6.7 s without, trace 3.5 s against 1.7 s); the masked form
+    is one fused reduction (n^2 = a few hundred thousand comparisons at most)."""
+    n = x.shape[-1]
+    lower = np.tril(np.ones((n, n), bool))  # row i holds the entries j <= i
+    return jnp.max(jnp.where(lower, x[None, :], -jnp.inf), axis=1)
+
+
+def interp_weights(x, xp):
+    """Where the points ``x`` fall on the sorted ``xp``, for :func:`interp_apply`.
+
+    ``interp_apply(interp_weights(x, xp), fp)`` is ``jnp.interp(x, xp, fp)`` operation for
+    operation (the same index, the same guard of zero-length intervals, constant beyond
+    the ends), so that several ``fp`` on one ``xp`` share the search. The search compares
+    all pairs (``method='compare_all'``: a few hundred by a few hundred here), which
+    compiles to one fused comparison instead of a loop."""
+    n = xp.shape[0]
+    i = jnp.clip(jnp.searchsorted(xp, x, side="right", method="compare_all"), 1, n - 1)
+    dx = xp[i] - xp[i - 1]
+    delta = x - xp[i - 1]
+    dx0 = jnp.abs(dx) <= np.spacing(np.finfo(xp.dtype).eps)
+    t = delta / jnp.where(dx0, 1, dx)
+    return i, t, dx0, x < xp[0], x > xp[-1]
+
+
+def interp_apply(weights, fp):
+    """Values of ``fp`` at the points of :func:`interp_weights`."""
+    i, t, dx0, below, above = weights
+    f = jnp.where(dx0, fp[i - 1], fp[i - 1] + t * (fp[i] - fp[i - 1]))
+    f = jnp.where(below, fp[0], f)
+    return jnp.where(above, fp[-1], f)
+
+
 def _compile(lowered, fast: bool):
     """``lowered.compile`` with :data:`CPU_OPTIONS` (``fast``: :data:`CPU_FAST_OPTIONS`)."""
     return _compile_mod.compile_lowered(lowered, CPU_FAST_OPTIONS if fast else CPU_OPTIONS)
@@ -274,18 +311,33 @@ class Objective:
         arrays = self.arrays() if arrays is None else arrays
         theta = self.transform.to_theta(z)
         obs = self.model.observe(theta, arrays["model"])
-        parts = []
-        for s, (x_data, y_data, scale) in zip(self.series, arrays["series"], strict=True):
+        # The series of one test (and loading direction) share the model's strain path:
+        # where each data strain falls on it is found once for all of them (one sorted
+        # search of their strains together), then each quantity is interpolated there.
+        groups: dict[tuple, list[int]] = {}
+        for j, s in enumerate(self.series):
             o = obs[s.test]
-            key, factor = QUANTITIES[s.quantity]
+            key, _ = QUANTITIES[s.quantity]
             if key not in o:
                 raise ValueError(
                     f"series {s.label or s.test}: the model does not report {s.quantity!r} "
                     "for this scene"
                 )
-            x = jax.lax.cummax(s.sign * 100.0 * o["eps_axial"])
-            model_at = jnp.interp(x_data, x, factor * o[key])
-            parts.append(scale * (model_at - y_data))
+            groups.setdefault((s.test, s.sign), []).append(j)
+        parts: list = [None] * len(self.series)
+        for (test, sign), members in groups.items():
+            o = obs[test]
+            x = running_max(sign * 100.0 * o["eps_axial"])
+            x_all = jnp.concatenate([arrays["series"][j][0] for j in members])
+            w = interp_weights(x_all, x)
+            start = 0
+            for j in members:
+                s, (_, y_data, scale) = self.series[j], arrays["series"][j]
+                key, factor = QUANTITIES[s.quantity]
+                sl = slice(start, start + len(s))
+                start += len(s)
+                model_at = interp_apply(tuple(a[sl] for a in w), factor * o[key])
+                parts[j] = scale * (model_at - y_data)
         r = jnp.concatenate(parts)
         status = jnp.stack([o["status"][-1] for o in obs])
         r = jnp.where(jnp.all(status == 0) & jnp.all(jnp.isfinite(r)), r, jnp.nan)
