@@ -82,18 +82,46 @@ def _run(sigma0, controls, e0, material, cfg):
     return frames
 
 
-@jit(static_argnames=("cfg",))
-def _observe(sigma0, controls, e0, material, drained, cfg):
-    """Integrate and derive the observables in one compiled program (one dispatch per
-    run: deriving them outside the jit costs more than the integration itself).
-    ``drained`` is traced, so drained and undrained scenes of the same shape share it.
-    Returns (observables with ``status``, the frames if ``cfg.history`` else None)."""
+def _observe_impl(sigma0, controls, e0, material, drained, cfg):
     material = cast_material(material, sigma0.dtype)
     y0 = itg.initial_state(sigma0, e0, material, cfg, dtype=sigma0.dtype)
     _, frames = itg.integrate(y0, itg.Controls(*controls), e0, material, cfg)
     obs = derive(frames, cfg.kinematics, sigma0, drained)
     obs["status"] = frames.status
     return obs, (frames if cfg.history else None)
+
+
+_observe = jit(_observe_impl, static_argnames=("cfg",))
+_observe.__doc__ = """Integrate and derive the observables in one compiled program (one
+dispatch per run: deriving them outside the jit costs more than the integration itself).
+``drained`` is traced, so drained and undrained scenes of the same shape share it.
+Returns (observables with ``status``, the frames if ``cfg.history`` else None)."""
+
+
+@jit(static_argnames=("cfg", "treedef"))
+def _observe_packed(sigma0, controls, packed, drained, cfg, treedef):
+    """:func:`_observe` with the material's scalars and e0 in one array ``packed``."""
+    n = packed.shape[0] - 1
+    material = jax.tree_util.tree_unflatten(treedef, [packed[i] for i in range(n)])
+    return _observe_impl(sigma0, controls, packed[n], material, drained, cfg)
+
+
+def _host_scalar(x) -> bool:
+    return isinstance(x, (int, float, np.number)) or (isinstance(x, np.ndarray) and x.ndim == 0)
+
+
+def observe(sigma0, controls, e0, material, drained, cfg):
+    """:func:`_observe`, with one transfer for a material of plain numbers.
+
+    A material of Python floats (what ``mm.material`` returns) would be sent to the device
+    one parameter at a time, some 0.15-0.3 ms of a 2 ms call; its scalars and e0 are packed
+    into one array instead (the same values, so the same results). Traced or array-valued
+    materials (``jax.grad``, ``vmap``, batches) take the plain path."""
+    leaves, treedef = jax.tree_util.tree_flatten(material)
+    if _host_scalar(e0) and all(_host_scalar(x) for x in leaves):
+        packed = np.asarray([*leaves, e0], dtype=np.dtype(sigma0.dtype))
+        return _observe_packed(sigma0, controls, packed, drained, cfg=cfg, treedef=treedef)
+    return _observe(sigma0, controls, jnp.asarray(e0, sigma0.dtype), material, drained, cfg=cfg)
 
 
 def _arrays(scene: Scene, cfg: itg.Config, dtype):
@@ -113,7 +141,7 @@ def make_simulator(scene: Scene, cfg: itg.Config, dtype=None):
     drained = jnp.asarray(scene.drained)
 
     def simulator(material: Material, e0):
-        return _observe(sigma0, controls, jnp.asarray(e0, dtype), material, drained, cfg)[0]
+        return observe(sigma0, controls, e0, material, drained, cfg)[0]
 
     return simulator
 
@@ -172,9 +200,7 @@ def simulate(
     scene = resolve_steps(scene, cfg)
     dtype = dtype or jnp.result_type(float)
     sigma0, controls = _arrays(scene, cfg, dtype)
-    obs, frames = _observe(
-        sigma0, controls, jnp.asarray(e0, dtype), material, jnp.asarray(scene.drained), cfg
-    )
+    obs, frames = observe(sigma0, controls, e0, material, jnp.asarray(scene.drained), cfg)
     cols = user_columns(obs, bonded=cfg.bonded)
     status = np.asarray(obs["status"])
     final = int(status[-1])

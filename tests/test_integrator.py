@@ -354,21 +354,43 @@ def test_vmap_over_parameter_sets_equals_loop():
     assert np.ptp(np.asarray(q_v).max(axis=1)) > 0.05 * np.asarray(q_v).max()
 
 
+def _compiled_programs():
+    return SIM._observe._cache_size() + SIM._observe_packed._cache_size()
+
+
 def test_one_compile_per_configuration():
     scene = scenes.drained_triaxial(100.0, 20.0)
     mm.simulate(scene, CLEAN, E_DENSE)
-    before = SIM._observe._cache_size()
+    before = _compiled_programs()
     mm.simulate(scene, mm.material(k_p0=25.0, phi_mu_deg=31.0), 0.7)
     mm.simulate(scenes.drained_triaxial(300.0, 10.0), CLEAN, 0.62)  # same shapes
-    mm.simulate(scenes.undrained_triaxial(100.0, 20.0), CLEAN, E_DENSE)  # same shapes too
-    assert SIM._observe._cache_size() == before
+    n = scenes.DEFAULT_STEPS["drained-triaxial"]  # undrained defaults to more steps
+    mm.simulate(scenes.undrained_triaxial(100.0, 20.0, steps=n), CLEAN, E_DENSE)  # same shapes
+    assert _compiled_programs() == before
     # the differentiable path: one trace for any number of calls with new values
     sim = mm.make_simulator(scene, mm.config_for(scene, CLEAN))
     sim(CLEAN, 0.6)
-    after_first = SIM._observe._cache_size()
+    after_first = _compiled_programs()
     for e0, k in ((0.65, 12.0), (0.7, 30.0)):
         sim(mm.with_public(CLEAN, {"k_p0": k}), e0)
-    assert SIM._observe._cache_size() == after_first
+    assert _compiled_programs() == after_first
+    # device-array parameters take the plain path: one more program, then none
+    dev = jax.tree_util.tree_map(jnp.asarray, CLEAN)
+    sim(dev, jnp.asarray(0.6))
+    with_plain = _compiled_programs()
+    sim(jax.tree_util.tree_map(lambda x: x * 1.01, dev), jnp.asarray(0.62))
+    assert _compiled_programs() == with_plain
+
+
+def test_packed_and_plain_paths_agree_bitwise():
+    """A material of plain numbers goes to the device as one array (simulate.observe);
+    the results are those of the per-parameter path, to the last bit."""
+    scene = scenes.drained_triaxial(100.0, 5.0, steps=20)
+    sim = mm.make_simulator(scene, mm.config_for(scene, CLEAN))
+    packed = sim(CLEAN, E_DENSE)
+    plain = sim(jax.tree_util.tree_map(jnp.asarray, CLEAN), jnp.asarray(E_DENSE))
+    for key in packed:
+        np.testing.assert_array_equal(np.asarray(packed[key]), np.asarray(plain[key]), key)
 
 
 def test_default_steps_refined_only_for_bonded_materials():
