@@ -52,9 +52,9 @@ STATUS_TEXT = {
     SINGULAR: "no finite response to the requested loading (a stress-controlled path "
     "beyond the peak strength, or a singular control)",
     CONTACT_LOST: "a contact went into tension beyond its adhesive strength "
-    "(f_n + f_ad <= 0); the static hypothesis cannot carry it (in compression of a soft "
-    "material, k_p0 far below the preset, a coarse step can overshoot there: try more "
-    "steps)",
+    "(f_n + f_ad <= 0); the static hypothesis cannot carry it (in compression it is an "
+    "overshoot of an explicit step too coarse for the contact stiffnesses, seen with "
+    "k_p0 far below or k_n0 far above the presets: try twice the steps)",
     VOID_RATIO: "the void ratio left (0, 1.66), where the coordination number is positive",
 }
 
