@@ -382,15 +382,19 @@ def test_one_compile_per_configuration():
     assert _compiled_programs() == with_plain
 
 
-def test_packed_and_plain_paths_agree_bitwise():
+def test_packed_and_plain_paths_agree_to_rounding():
     """A material of plain numbers goes to the device as one array (simulate.observe);
-    the results are those of the per-parameter path, to the last bit."""
+    the results are those of the per-parameter path. They are two compiled programs, which
+    XLA may fuse differently, so the last bit can differ (measured: G by 8e-16 relative in
+    CI, bitwise equal on the development machine); any real difference would be far
+    larger."""
     scene = scenes.drained_triaxial(100.0, 5.0, steps=20)
     sim = mm.make_simulator(scene, mm.config_for(scene, CLEAN))
     packed = sim(CLEAN, E_DENSE)
     plain = sim(jax.tree_util.tree_map(jnp.asarray, CLEAN), jnp.asarray(E_DENSE))
     for key in packed:
-        np.testing.assert_array_equal(np.asarray(packed[key]), np.asarray(plain[key]), key)
+        a, b = np.asarray(packed[key]), np.asarray(plain[key])
+        np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-13 * np.max(np.abs(b)), err_msg=key)
 
 
 def test_default_steps_refined_only_for_bonded_materials():
