@@ -561,11 +561,12 @@ print(json.dumps({"import_ms": 1e3 * (t1 - t0), "first_ms": 1e3 * (t2 - t1),
 """
 
 
-def _first_call(fw: Forward, env=None) -> dict:
-    steps = "default" if fw.s.default_steps is None else str(fw.s.default_steps)
+def _run_script(what: str, script: str, args, env=None) -> dict:
+    """Run ``script`` in a fresh interpreter (``env`` added to this environment) and
+    return the JSON object of its last line of output, with ``process_ms``."""
     t0 = time.perf_counter()
     proc = subprocess.run(
-        [sys.executable, "-c", FIRST_CALL, steps, str(fw.s.axial_strain_pct)],
+        [sys.executable, "-c", script, *map(str, args)],
         capture_output=True,
         text=True,
         cwd=REPO,
@@ -574,10 +575,15 @@ def _first_call(fw: Forward, env=None) -> dict:
     )
     total = 1e3 * (time.perf_counter() - t0)
     if proc.returncode != 0:
-        raise RuntimeError(f"first-call subprocess failed:\n{proc.stderr[-2000:]}")
+        raise RuntimeError(f"{what} subprocess failed:\n{proc.stderr[-2000:]}")
     out = json.loads(proc.stdout.strip().splitlines()[-1])
     out["process_ms"] = total
     return out
+
+
+def _first_call(fw: Forward, env=None) -> dict:
+    steps = "default" if fw.s.default_steps is None else str(fw.s.default_steps)
+    return _run_script("first-call", FIRST_CALL, (steps, fw.s.axial_strain_pct), env)
 
 
 def bench_first_call(fw: Forward) -> None:
@@ -783,23 +789,13 @@ def bench_batch(fw: Forward) -> None:
     cores = os.cpu_count() or 1
     if cores < 2 or s.mode == "tiny":
         return
-    env = {
-        **os.environ,
-        "XLA_FLAGS": (
-            os.environ.get("XLA_FLAGS", "") + f" --xla_force_host_platform_device_count={cores}"
-        ).strip(),
-    }
-    proc = subprocess.run(
-        [sys.executable, "-c", BATCH_SHARDED, str(HERE), s.mode, str(B), str(repeats)],
-        capture_output=True,
-        text=True,
-        cwd=REPO,
-        timeout=900,
-        env=env,
+    flags = os.environ.get("XLA_FLAGS", "") + f" --xla_force_host_platform_device_count={cores}"
+    sh = _run_script(
+        "sharded batch",
+        BATCH_SHARDED,
+        (HERE, s.mode, B, repeats),
+        {"XLA_FLAGS": flags.strip()},
     )
-    if proc.returncode != 0:
-        raise RuntimeError(f"sharded batch subprocess failed:\n{proc.stderr[-2000:]}")
-    sh = json.loads(proc.stdout.strip().splitlines()[-1])
     fw.report.emit(
         {
             "name": "batch-1024-sharded",

@@ -30,8 +30,13 @@ def options_for_backend(options: dict | None = None) -> dict | None:
     return dict(CPU_OPTIONS if options is None else options)
 
 
-def _unknown(exc: Exception, options: dict) -> list[str]:
-    return [k for k in options if k in str(exc)]
+def _drop_unknown(exc: Exception, options: dict | None) -> bool:
+    """Remove from ``options`` those ``exc`` names (an XLA that does not know them);
+    False if it names none (then ``exc`` is a real error)."""
+    unknown = [k for k in (options or {}) if k in str(exc)]
+    for k in unknown:
+        options.pop(k)
+    return bool(unknown)
 
 
 def compile_lowered(lowered, options: dict | None = None):
@@ -42,11 +47,8 @@ def compile_lowered(lowered, options: dict | None = None):
         try:
             return lowered.compile(compiler_options=opts or None)
         except Exception as exc:  # an unknown debug option in another jaxlib
-            unknown = _unknown(exc, opts or {})
-            if not unknown:
+            if not _drop_unknown(exc, opts):
                 raise
-            for k in unknown:
-                opts.pop(k)
 
 
 class LazyJit:
@@ -72,11 +74,9 @@ class LazyJit:
         try:
             return jitted(*args, **kwargs)
         except Exception as exc:
-            unknown = _unknown(exc, self._options or {})
-            if not unknown:
+            if not _drop_unknown(exc, self._options):
                 raise
-            for k in unknown:  # rebuild without the options this XLA does not know
-                self._options.pop(k)
+            # rebuild without the options this XLA does not know
             self._jitted = jax.jit(self._fun, compiler_options=self._options or None, **self._kw)
             return self._jitted(*args, **kwargs)
 

@@ -113,11 +113,11 @@ def _host_scalar(x) -> bool:
 def observe(sigma0, controls, e0, material, drained, cfg):
     """:func:`_observe`, with one transfer for a material of plain numbers.
 
-        A material of Python floats (what ``mm.material`` returns) would be sent to the device
-        one parameter at a time, some 0.15-0.3 ms of a 2 ms call; its scalars and e0 are packed
-        into one array instead (the same values; the results agree to rounding, as two compiled
-    programs XLA may fuse differently). Traced or array-valued
-        materials (``jax.grad``, ``vmap``, batches) take the plain path."""
+    A material of Python floats (what ``mm.material`` returns) would be sent to the device
+    one parameter at a time, some 0.15-0.3 ms of a 2 ms call; its scalars and e0 are packed
+    into one array instead (the same values; the results agree to rounding, as two compiled
+    programs XLA may fuse differently). Traced or array-valued materials (``jax.grad``,
+    ``vmap``, batches) take the plain path."""
     leaves, treedef = jax.tree_util.tree_flatten(material)
     if _host_scalar(e0) and all(_host_scalar(x) for x in leaves):
         packed = np.asarray([*leaves, e0], dtype=np.dtype(sigma0.dtype))
