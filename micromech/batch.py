@@ -91,11 +91,35 @@ def _broadcast(materials: Material, e0s, dtype):
     return mats, jnp.broadcast_to(jnp.asarray(e0s, dtype), (B,)), B
 
 
+#: Largest members x orientations of one vectorised single-precision CPU program.
+#: XLA:CPU (jaxlib 0.10.2) miscompiles the vectorised Heun step in float32 once an array
+#: of the batch holds more than 16384 members x orientations: the members beyond that
+#: (from member 512 with axisym-32, 256 with axisym-64) come back wrong from the second
+#: step on, silently (q off by up to 29 times the peak; status 0). float64 is right up to
+#: 8192 members, and so is float32 in chunks of this size (tests/test_batch.py).
+F32_CHUNK_ELEMENTS = 8192
+
+
+def _vectorised(sim, cfg: itg.Config, dtype):
+    """``vmap(sim)``; for a narrower float than float64 on CPU, over chunks of at most
+    :data:`F32_CHUNK_ELEMENTS` members x orientations (``lax.map`` with ``batch_size``)."""
+    if jnp.dtype(dtype).itemsize >= 8 or jax.default_backend() != "cpu":
+        return jax.vmap(sim)
+    chunk = max(1, F32_CHUNK_ELEMENTS // itg.n_orientations(cfg))
+
+    def chunked(mats, e0):
+        if e0.shape[0] <= chunk:
+            return jax.vmap(sim)(mats, e0)
+        return jax.lax.map(lambda a: sim(*a), (mats, e0), batch_size=chunk)
+
+    return chunked
+
+
 @functools.lru_cache(maxsize=32)
 def _batched(scene: Scene, cfg: itg.Config, dtype, n_dev: int):
     """The jitted batched simulator of (scene, cfg) over ``n_dev`` devices (cached, so
     repeated calls do not recompile)."""
-    sim = jax.vmap(make_simulator(scene, cfg, dtype))
+    sim = _vectorised(make_simulator(scene, cfg, dtype), cfg, dtype)
     if n_dev <= 1:
         return jax.jit(sim), None
     mesh = Mesh(np.asarray(jax.devices()[:n_dev]), (AXIS,))

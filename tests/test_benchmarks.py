@@ -157,6 +157,38 @@ def test_batch_rejects_bad_input():
         batch.stack([])
 
 
+def _f32_batch_error(chunk_elements, monkeypatch):
+    """Largest |q_float32 - q_float64| / peak over a batch of 320 members x 64 orientations
+    (20480 > 16384, where XLA:CPU's vectorised float32 Heun step goes wrong)."""
+    monkeypatch.setattr(batch, "F32_CHUNK_ELEMENTS", chunk_elements)
+    batch._batched.cache_clear()
+    scene = scenes.drained_triaxial(100.0, 2.0, steps=6)
+    cfg = Config(rule="axisym-64", scheme="heun")
+    rng = np.random.default_rng(1)
+    B = 320
+    mats = mm.material()
+    mats = mats._replace(
+        sand=mats.sand._replace(k_p0=mats.sand.k_p0 * np.exp(rng.uniform(-1.0, 1.0, B)))
+    )
+    e0s = rng.uniform(0.55, 0.65, B)
+    a = batch.simulate_batch(scene, mats, e0s, cfg, shard=False)
+    b = batch.simulate_batch(scene, mats, e0s, cfg, shard=False, dtype=np.float32)
+    qa, qb = np.asarray(a["q"]), np.asarray(b["q"], float)
+    assert np.all(np.asarray(a["status"]) == 0) and np.all(np.asarray(b["status"]) == 0)
+    batch._batched.cache_clear()
+    return float(np.max(np.abs(qa - qb).max(axis=1) / np.abs(qa).max(axis=1)))
+
+
+@pytest.mark.slow
+def test_float32_batch_is_chunked_where_xla_miscompiles(monkeypatch):
+    """A float32 batch agrees with float64 to single precision: the batch runs in chunks
+    of F32_CHUNK_ELEMENTS members x orientations. Without the chunks the same batch comes
+    back wrong (this checks that the workaround is still needed: when a jaxlib fixes the
+    miscompile the second assertion fails, and the chunks can go)."""
+    assert _f32_batch_error(batch.F32_CHUNK_ELEMENTS, monkeypatch) < 1e-4
+    assert _f32_batch_error(10**9, monkeypatch) > 1e-2
+
+
 SHARDED = textwrap.dedent("""
     import jax
     jax.config.update("jax_enable_x64", True)
