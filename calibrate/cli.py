@@ -324,6 +324,7 @@ def run_config(
         o["multistart"],
         o["spread"],
         o["seed"],
+        stol=o["stol"],
     )
     start, resumed = None, None
     if resume:

@@ -99,6 +99,7 @@ _OPTIONS = {
     "ftol": ("nonneg", 1e-6, None),
     "xtol": ("nonneg", 1e-10, None),
     "gtol": ("nonneg", 1e-10, None),
+    "stol": ("nonneg", 5e-3, None),
     "max_step": ("pos", 2.0, None),
     "fast_compile": ("bool", False, None),
     "balance": ("choice", "none", ("none", "points")),

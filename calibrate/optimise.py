@@ -67,6 +67,14 @@ class OptimiseOptions:
         Seed of the extra starts.
     frozen : tuple of int
         Coordinates held at their start (LM only; used by profiles).
+    stol : float
+        LM: stop when the Gauss-Newton step (damping below 1) predicts a decrease below
+        ``stol * s^2``, with ``s^2 = 2 loss / (residuals - parameters)`` the residual
+        variance: such a step would move the parameters by less than ``sqrt(2 stol)``
+        standard errors (0.1 at the default 5e-3), which no inference drawn from the fit
+        can see. The bonded model's misfit is not smooth below that scale (a jump of
+        about 1e-3 s^2 at any step size, from the contacts' saturation fade), so smaller
+        steps there only spend evaluations. 0 switches the test off.
     """
 
     method: str = "lm"
@@ -80,6 +88,7 @@ class OptimiseOptions:
     spread: float = 0.5
     seed: int = 0
     frozen: tuple[int, ...] = ()
+    stol: float = 5e-3
 
     def __post_init__(self):
         if self.method not in METHODS:
@@ -90,7 +99,7 @@ class OptimiseOptions:
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or v < 1:
                 raise ValueError(f"{name}={v!r} is not allowed; it must be an integer >= 1")
-        for name in ("ftol", "xtol", "gtol", "max_step", "learning_rate", "spread"):
+        for name in ("ftol", "xtol", "gtol", "stol", "max_step", "learning_rate", "spread"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ValueError(f"{name}={v!r} is not allowed; it must be a finite number >= 0")
@@ -206,12 +215,22 @@ def _lm(run: _Run, ev, o: OptimiseOptions):
         step = float(np.linalg.norm(h))
         if step <= o.xtol * (float(np.linalg.norm(ev.z)) + o.xtol):
             return ev, True, "converged: step below xtol"
+        pred = -(g @ h + 0.5 * h @ A @ h)
+        dof = J.shape[0] - (J.shape[1] - len(o.frozen))  # no s^2 without residual dof
+        if dof > 0 and mu <= 1.0 and pred <= o.stol * 2.0 * ev.loss / dof:
+            return (
+                ev,
+                True,
+                (
+                    f"converged: the next step would move the parameters by less than "
+                    f"{math.sqrt(2.0 * o.stol):.2g} standard errors (stol)"
+                ),
+            )
         new = run.evaluate(ev.z + h)
         if not new.finite:
             mu, nu = mu * nu, nu * 2.0
             run.report(ev.loss, step, f"rejected ({_why(run.obj, new)}), damping raised")
         else:
-            pred = -(g @ h + 0.5 * h @ A @ h)
             actual = ev.loss - new.loss
             gain = actual / pred if pred > 0 else -1.0
             if gain > 1e-4:

@@ -54,12 +54,50 @@ def test_every_method_finds_the_least_squares_solution(method, iters):
     res = optimise(
         quadratic(),
         np.array([4.0, -3.0]),
-        OptimiseOptions(method, iters, learning_rate=0.05, ftol=1e-14, gtol=1e-12),
+        OptimiseOptions(method, iters, learning_rate=0.05, ftol=1e-14, gtol=1e-12, stol=0.0),
         progress=None,
     )
     tol = 1e-3 if method == "adam" else 1e-7
     np.testing.assert_allclose(res.best.z, Z_STAR, atol=tol)
     assert res.loss == pytest.approx(0.5 * np.sum((A @ Z_STAR - B) ** 2), rel=1e-6)
+
+
+def test_lm_stops_within_a_tenth_of_a_standard_error():
+    """stol: LM stops once the next step would move the parameters by less than
+    sqrt(2 stol) standard errors; the answer is then that close to the exact optimum, in
+    fewer evaluations."""
+    t = np.linspace(0.0, 3.0, 40)
+    rng = np.random.default_rng(3)
+    y = 2.0 * np.exp(-1.3 * t) + 0.05 * rng.standard_normal(t.size)
+
+    def toy():
+        return Toy(
+            lambda z: (np.exp(z[0]) * np.exp(-np.exp(z[1]) * t) - y) / 0.05,
+            lambda z: (
+                np.stack(
+                    [
+                        np.exp(z[0]) * np.exp(-np.exp(z[1]) * t),
+                        -np.exp(z[0]) * np.exp(z[1]) * t * np.exp(-np.exp(z[1]) * t),
+                    ],
+                    axis=1,
+                )
+                / 0.05
+            ),
+        )
+
+    z0 = np.log([0.5, 4.0])
+    exact_toy, quick_toy = toy(), toy()
+    exact = optimise(exact_toy, z0, OptimiseOptions("lm", 100, ftol=1e-15, stol=0.0), progress=None)
+    quick = optimise(quick_toy, z0, OptimiseOptions("lm", 100, ftol=1e-15), progress=None)
+    assert "stol" in quick.message and quick.converged
+    ev = exact.best
+    s2 = 2.0 * ev.loss / (t.size - 2)
+    cov = s2 * np.linalg.inv(ev.J.T @ ev.J)
+    dz = quick.best.z - ev.z
+    distance = float(np.sqrt(dz @ np.linalg.solve(cov, dz)))  # in standard errors
+    assert distance < np.sqrt(2 * 5e-3)
+    assert distance > 0.0  # it did stop short of the exact optimum
+    assert quick_toy.evaluations < exact_toy.evaluations
 
 
 def test_lm_solves_the_curved_valley_and_reports_convergence():
@@ -73,7 +111,10 @@ def test_lm_solves_the_curved_valley_and_reports_convergence():
 def test_lm_on_a_linear_problem_needs_a_few_iterations_and_prints_one_line_each():
     lines = []
     res = optimise(
-        quadratic(), np.zeros(2), OptimiseOptions("lm", 10, max_step=100), progress=lines.append
+        quadratic(),
+        np.zeros(2),
+        OptimiseOptions("lm", 10, max_step=100, stol=0.0),
+        progress=lines.append,
     )
     assert res.iterations <= 4
     assert len(lines) == res.iterations
@@ -89,6 +130,7 @@ def test_a_nan_point_is_rejected_never_accepted(method):
         max_step=1.0,
         learning_rate=0.05,
         ftol=1e-14,
+        stol=0.0,
     )
     clean = quadratic()
     optimise(clean, z0, opts, progress=None)
@@ -191,7 +233,7 @@ def test_robust_loss_resists_an_outlier():
             ev.loss = 0.5 * c2 * float(np.sum(rho))
             return ev
 
-    plain = optimise(make("none"), np.zeros(1), OptimiseOptions("lm", 50), progress=None)
+    plain = optimise(make("none"), np.zeros(1), OptimiseOptions("lm", 50, stol=0.0), progress=None)
     rob = RobustToy(
         lambda z: z[0] - y, lambda z: np.ones((y.size, 1)), robust="soft_l1", robust_scale=0.2
     )
