@@ -107,7 +107,7 @@ class Settings:
     )
     steps: tuple = (25, 50, 100, 200, 400, 800, 1600)
     study_scenes: tuple = ("drained-clean", "undrained-clean", "drained-grouted")
-    baseline_steps: tuple = (100, 200, 400)
+    baseline_steps: tuple = (100, 200, 400, 800)  # 800: the baseline
     repeats: int = 15
     baseline_repeats: int = 3
     batch: int = 1024
