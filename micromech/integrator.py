@@ -54,7 +54,8 @@ STATUS_TEXT = {
     CONTACT_LOST: "a contact went into tension beyond its adhesive strength "
     "(f_n + f_ad <= 0); the static hypothesis cannot carry it (in compression it is an "
     "overshoot of an explicit step too coarse for the contact stiffnesses, seen with "
-    "k_p0 far below or k_n0 far above the presets: try twice the steps)",
+    "k_p0 far below or k_n0 far above the presets: try twice the steps; mm.simulate "
+    "does so by itself, see its refine argument)",
     VOID_RATIO: "the void ratio left (0, 1.66), where the coordination number is positive",
 }
 

@@ -184,8 +184,18 @@ def simulate(
     steps=None,
     history=False,
     dtype=None,
+    refine=2,
 ) -> Result:
     """Run one scene on one sample and return a :class:`Result` in user units.
+
+    ``refine``: a run that stops with a contact in tension (``CONTACT_LOST``) is run
+    again with twice the steps, up to ``refine`` times, for as long as the finer run gets
+    further through the programme: that failure was the overshoot of an explicit step
+    too coarse for the contact stiffnesses (k_p0 far below the presets, say), not a
+    property of the material, and the result says so (``settings['refined_from']``, the
+    message). A failure that the finer run meets at the same point (real tension:
+    extension, unconfined loading of bonds) is returned as the first run found it, at
+    the cost of one more run. ``refine=0`` returns every failure as it is.
 
     Examples
     --------
@@ -195,10 +205,41 @@ def simulate(
     """
     validate(material)
     check_state(scene, material, e0)
+    if not isinstance(refine, int) or isinstance(refine, bool) or refine < 0:
+        raise ValueError(f"refine={refine!r} is not allowed; it must be an integer >= 0")
     if steps is not None:
         scene = scene.with_steps(int(steps))
     cfg = config_for(scene, material, rule=rule, scheme=scheme, history=history)
     scene = resolve_steps(scene, cfg)
+    res = _simulate(scene, material, e0, cfg, scheme, history, dtype)
+    tried = [(scene.steps, res.failed_step)]
+    while refine > 0 and res.status == itg.CONTACT_LOST and res.failed_step:
+        refine -= 1
+        finer = scene.with_steps(2 * scene.steps)
+        again = _simulate(finer, material, e0, cfg, scheme, history, dtype)
+        if not _further(again, finer.steps, res, scene.steps):
+            break  # the same failure at the same point of the programme: a real one
+        scene, res = finer, again
+        tried.append((scene.steps, res.failed_step))
+    if len(tried) > 1:
+        before = "; ".join(f"{n} stopped at step {k}" for n, k in tried[:-1])
+        res.message = (
+            f"{res.message} with {scene.steps} steps ({before}: the overshoot of an "
+            "explicit step too coarse for the contact stiffnesses, so the steps were doubled)"
+        )
+        res.settings["refined_from"] = tried[0][0]
+    return res
+
+
+def _further(fine: Result, n_fine: int, coarse: Result, n_coarse: int) -> bool:
+    """Whether the finer run got further through the programme than the coarse one
+    (completed, or stopped more than one coarse step later)."""
+    if fine.failed_step is None:
+        return fine.status == itg.OK
+    return fine.failed_step / n_fine > (coarse.failed_step + 1) / n_coarse
+
+
+def _simulate(scene, material, e0, cfg, scheme, history, dtype) -> Result:
     dtype = dtype or jnp.result_type(float)
     sigma0, controls = _arrays(scene, cfg, dtype)
     obs, frames = observe(sigma0, controls, e0, material, jnp.asarray(scene.drained), cfg)

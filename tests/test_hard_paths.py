@@ -275,6 +275,9 @@ def test_extension_opens_contacts_and_damages_bonds_through_beta(grout):
     beta = 40 the bond ratio is lower than with beta = 0 at the same step."""
     res = mm.simulate(S.drained_triaxial(100.0, -5.0), grout, GROUTED)
     assert res.status == itg.CONTACT_LOST
+    # a real failure: twice the steps meet it at the same strain, so simulate's
+    # refinement returns the first run as it was
+    assert "refined_from" not in res.settings and res.settings["steps"] == 200
     assert res["sigma_axial_kPa"][-1] < 0  # the sample is in tension at failure
     assert res["q_kPa"].min() < -100.0
     no_beta = mm.simulate(
@@ -386,3 +389,23 @@ def test_float32_isotropic_load_unload_is_elastic_and_reversible(clean):
         assert res.status == 0
         assert np.max(res["w_plastic_kPa"]) < 1e-6
         assert abs(res["eps_vol_pct"][-1]) < 1e-3
+
+
+# ------------------------------------------------------------------ refinement
+def test_an_overshooting_coarse_step_is_refined_by_simulate():
+    """k_p0 at 1 % of the preset: 50 Heun steps overshoot (the axial stress of a
+    compression test falls into tension and a contact opens at step 11); simulate runs
+    the test again with 100 steps, which complete, and says so."""
+    pub = mm.to_public(mm.material())
+    soft = mm.with_public(mm.material(), {"k_p0": 0.01 * pub["k_p0"]})
+    scene = S.drained_triaxial(50.0, 20.0)
+    coarse = mm.simulate(scene, soft, 0.65, refine=0)
+    assert coarse.status == itg.CONTACT_LOST and coarse.failed_step == 11
+    assert coarse["sigma_axial_kPa"][-1] < 0 < coarse["sigma_axial_kPa"][0]
+    res = mm.simulate(scene, soft, 0.65)
+    assert res.ok and res.settings["steps"] == 100 and res.settings["refined_from"] == 50
+    assert "50 stopped at step 11" in res.message and "doubled" in res.message
+    assert len(res["q_kPa"]) == 101 and res["q_kPa"].min() > -1e-9
+    assert res["eps_axial_pct"][-1] == pytest.approx(20.0, rel=1e-3)
+    with pytest.raises(ValueError, match="refine=-1 is not allowed"):
+        mm.simulate(scene, soft, 0.65, refine=-1)
