@@ -17,8 +17,15 @@ import functools
 
 import jax
 
-#: XLA:CPU compile options of every micromech program.
-CPU_OPTIONS = {"xla_cpu_use_fusion_emitters": False, "xla_backend_optimization_level": 1}
+#: XLA:CPU compile options of every micromech program. No YNNPACK fusions: for large
+#: vectorised programs (a batch of 1024) XLA:CPU hands the broadcast multiply-sums to
+#: YNNPACK, which made the batch 4.8 times slower (1.76 s against 0.37 s) and, in
+#: float32, wrong (defect D7 of docs/stability.md); small programs have none either way.
+CPU_OPTIONS = {
+    "xla_cpu_use_fusion_emitters": False,
+    "xla_backend_optimization_level": 1,
+    "xla_cpu_experimental_ynn_fusion_type": "",
+}
 #: Level 0: about half the compile again for evaluations about five times slower.
 CPU_FAST_OPTIONS = {**CPU_OPTIONS, "xla_backend_optimization_level": 0}
 

@@ -32,6 +32,7 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from . import integrator as itg
+from ._compile import jit
 from .params import Material
 from .scenes import Scene
 from .simulate import config_for, make_simulator
@@ -91,43 +92,22 @@ def _broadcast(materials: Material, e0s, dtype):
     return mats, jnp.broadcast_to(jnp.asarray(e0s, dtype), (B,)), B
 
 
-#: Largest members x orientations of one vectorised single-precision CPU program.
-#: XLA:CPU (jaxlib 0.10.2) miscompiles the vectorised Heun step in float32 once an array
-#: of the batch holds more than 16384 members x orientations: the members beyond that
-#: (from member 512 with axisym-32, 256 with axisym-64) come back wrong from the second
-#: step on, silently (q off by up to 29 times the peak; status 0). float64 is right up to
-#: 8192 members, and so is float32 in chunks of this size (tests/test_batch.py).
-F32_CHUNK_ELEMENTS = 8192
-
-
-def _vectorised(sim, cfg: itg.Config, dtype):
-    """``vmap(sim)``; for a narrower float than float64 on CPU, over chunks of at most
-    :data:`F32_CHUNK_ELEMENTS` members x orientations (``lax.map`` with ``batch_size``)."""
-    if jnp.dtype(dtype).itemsize >= 8 or jax.default_backend() != "cpu":
-        return jax.vmap(sim)
-    chunk = max(1, F32_CHUNK_ELEMENTS // itg.n_orientations(cfg))
-
-    def chunked(mats, e0):
-        if e0.shape[0] <= chunk:
-            return jax.vmap(sim)(mats, e0)
-        return jax.lax.map(lambda a: sim(*a), (mats, e0), batch_size=chunk)
-
-    return chunked
-
-
 @functools.lru_cache(maxsize=32)
 def _batched(scene: Scene, cfg: itg.Config, dtype, n_dev: int):
     """The jitted batched simulator of (scene, cfg) over ``n_dev`` devices (cached, so
     repeated calls do not recompile)."""
-    sim = _vectorised(make_simulator(scene, cfg, dtype), cfg, dtype)
+    sim = jax.vmap(make_simulator(scene, cfg, dtype))
+    # compiled with micromech's options (an outer jit inlines the simulator's own jit,
+    # and with it its options): without them XLA:CPU gives a large batch to YNNPACK,
+    # 4.8 times slower and, in float32, wrong (micromech._compile.CPU_OPTIONS)
     if n_dev <= 1:
-        return jax.jit(sim), None
+        return jit(sim), None
     mesh = Mesh(np.asarray(jax.devices()[:n_dev]), (AXIS,))
     spec = PartitionSpec(AXIS)
     # The integrator's scan starts from constants (zero strain, zero plastic work) that
     # are the same on every device; the varying-manual-axes check would reject them.
     fn = _shard_map(sim, mesh=mesh, in_specs=(spec, spec), out_specs=spec, **_NO_CHECK)
-    return jax.jit(fn), NamedSharding(mesh, spec)
+    return jit(fn), NamedSharding(mesh, spec)
 
 
 def simulate_batch(

@@ -157,11 +157,12 @@ def test_batch_rejects_bad_input():
         batch.stack([])
 
 
-def _f32_batch_error(chunk_elements, monkeypatch):
-    """Largest |q_float32 - q_float64| / peak over a batch of 320 members x 64 orientations
-    (20480 > 16384, where XLA:CPU's vectorised float32 Heun step goes wrong)."""
-    monkeypatch.setattr(batch, "F32_CHUNK_ELEMENTS", chunk_elements)
-    batch._batched.cache_clear()
+@pytest.mark.slow
+def test_float32_batch_agrees_with_float64_and_has_no_ynn_fusions():
+    """A float32 batch of 320 members x 64 orientations (20480: beyond the 16384 where
+    XLA:CPU's YNNPACK fusions returned the later members wrong, defect D7) agrees with
+    float64 to single precision, and the batch program holds no YNNPACK fusion (they
+    also made it 4.8 times slower)."""
     scene = scenes.drained_triaxial(100.0, 2.0, steps=6)
     cfg = Config(rule="axisym-64", scheme="heun")
     rng = np.random.default_rng(1)
@@ -175,18 +176,11 @@ def _f32_batch_error(chunk_elements, monkeypatch):
     b = batch.simulate_batch(scene, mats, e0s, cfg, shard=False, dtype=np.float32)
     qa, qb = np.asarray(a["q"]), np.asarray(b["q"], float)
     assert np.all(np.asarray(a["status"]) == 0) and np.all(np.asarray(b["status"]) == 0)
-    batch._batched.cache_clear()
-    return float(np.max(np.abs(qa - qb).max(axis=1) / np.abs(qa).max(axis=1)))
-
-
-@pytest.mark.slow
-def test_float32_batch_is_chunked_where_xla_miscompiles(monkeypatch):
-    """A float32 batch agrees with float64 to single precision: the batch runs in chunks
-    of F32_CHUNK_ELEMENTS members x orientations. Without the chunks the same batch comes
-    back wrong (this checks that the workaround is still needed: when a jaxlib fixes the
-    miscompile the second assertion fails, and the chunks can go)."""
-    assert _f32_batch_error(batch.F32_CHUNK_ELEMENTS, monkeypatch) < 1e-4
-    assert _f32_batch_error(10**9, monkeypatch) > 1e-2
+    assert float(np.max(np.abs(qa - qb).max(axis=1) / np.abs(qa).max(axis=1))) < 1e-4
+    fn, _ = batch._batched(scene, cfg, np.dtype("float32"), 1)
+    m32, e32, _ = batch._broadcast(mats, e0s, np.float32)
+    text = fn.lower(m32, e32).compile(compiler_options=fn._options or None).as_text()
+    assert "kind=kCustom" not in text  # YNNPACK fusions are custom fusions
 
 
 SHARDED = textwrap.dedent("""
