@@ -665,8 +665,9 @@ def bench_gradients(fw: Forward) -> None:
             total = total + jnp.mean(((o["eps_vol"] - v_t) / sv) ** 2)
         return 0.5 * total
 
-    fwd = jax.jit(misfit)
-    rev = jax.jit(jax.value_and_grad(misfit))
+    # mm.jit: jax.jit with micromech's compile options, as the README tells users to
+    fwd = mm.jit(misfit)
+    rev = mm.jit(jax.value_and_grad(misfit))
     tf = timed(lambda: fwd(z0), s.repeats)
     tr = timed(lambda: rev(z0), s.repeats)
     tf.pop("out")
@@ -695,7 +696,7 @@ def bench_gradients(fw: Forward) -> None:
         **common,
     }
     if s.forward_mode:
-        jfw = jax.jit(jax.jacfwd(misfit))
+        jfw = mm.jit(jax.jacfwd(misfit))
         tj = timed(lambda: jfw(z0), s.repeats)
         g_fwd = np.asarray(tj.pop("out"))
         scale = max(float(np.max(np.abs(g_fwd))), 1e-300)

@@ -1,6 +1,7 @@
 """micromech: the Chang-Hicher microstructural model of sand and grouted sand in JAX."""
 
 from . import scenes
+from ._compile import jit
 from .integrator import Config
 from .observables import Result
 from .orientations import Rule, get_rule
@@ -34,6 +35,7 @@ __all__ = [
     "fad0_from_cement_content",
     "from_public",
     "get_rule",
+    "jit",
     "make_simulator",
     "material",
     "scenes",

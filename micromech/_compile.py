@@ -94,7 +94,11 @@ class LazyJit:
 
 
 def jit(fun=None, **jit_kwargs):
-    """Decorator: :class:`LazyJit` (``@jit`` or ``@jit(static_argnames=...)``)."""
+    """``jax.jit`` with micromech's XLA:CPU options (:data:`CPU_OPTIONS`), also as
+    ``micromech.jit``: use it for your own programs around the simulator (a ``vmap`` of
+    :func:`micromech.make_simulator`, a gradient of a misfit), since an outer
+    ``jax.jit`` inlines the simulator's own jit and with it these options. Decorator
+    form too: ``@jit`` or ``@jit(static_argnames=...)``."""
     if fun is None:
         return functools.partial(jit, **jit_kwargs)
     return LazyJit(fun, **jit_kwargs)
