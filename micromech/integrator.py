@@ -521,21 +521,27 @@ def initial_state(sigma0, e0, mat: Material, cfg: Config, dtype=None) -> State:
 
 def integrate(y0: State, controls: Controls, e0, mat: Material, cfg: Config):
     """Run the loading programme. Returns (final state, frames) where frames hold the
-    N + 1 states: the initial one and the state after each step."""
+    N + 1 states: the initial one and the state after each step.
+
+    The scan runs N + 1 steps: the last repeats the last control row with a zero share
+    of its segment (so it changes nothing: a zero right-hand side of the same,
+    non-singular system) and exists for its frame, the state after step N with its
+    check. That keeps the whole programme in the loop body: the final frame does not
+    need a tangent evaluation and a concatenation of every field after the loop."""
     dtype = y0.sigma.dtype
     geo = geometry(get_rule(cfg.rule), cfg.kinematics, dtype)
+    rows = tuple(controls)
+    null = tuple(c[-1:] for c in rows[:4]) + tuple(jnp.zeros_like(c[-1:]) for c in rows[4:])
+    rows = tuple(jnp.concatenate([c, z]) for c, z in zip(rows, null, strict=True))
+    last = jnp.arange(rows[0].shape[0]) == rows[0].shape[0] - 1
 
-    def body(y, row):
-        return step(y, row, e0, mat, geo, cfg)
+    def body(y, xs):
+        row, is_last = xs[:-1], xs[-1]
+        new, frame = step(y, row, e0, mat, geo, cfg)
+        # the frame of the extra step carries the check of the final state
+        return new, frame._replace(status=jnp.where(is_last, new.status, frame.status))
 
-    y_end, frames = jax.lax.scan(body, y0, tuple(controls))
-    pk = packing_state(y_end.sigma, y_end.eps, e0, mat, cfg)
-    f, tg = _tangents(y_end.sigma, y_end.contacts, pk, geo, mat, cfg)
-    y_end = y_end._replace(status=_check(y_end, pk, tg, jnp.asarray(False)))
-    last = _frame(y_end, pk, f, tg, mat, geo, cfg)
-    frames = jax.tree_util.tree_map(
-        lambda a, b: jnp.concatenate([a, b[None]], axis=0), frames, last
-    )
+    y_end, frames = jax.lax.scan(body, y0, (*rows, last))
     return y_end, frames
 
 

@@ -362,7 +362,7 @@ def test_one_compile_per_configuration():
     scene = scenes.drained_triaxial(100.0, 20.0)
     mm.simulate(scene, CLEAN, E_DENSE)
     before = _compiled_programs()
-    mm.simulate(scene, mm.material(k_p0=25.0, phi_mu_deg=31.0), 0.7)
+    mm.simulate(scene, mm.material(k_p0=6750.0, phi_mu_deg=31.0), 0.7)
     mm.simulate(scenes.drained_triaxial(300.0, 10.0), CLEAN, 0.62)  # same shapes
     n = scenes.DEFAULT_STEPS["drained-triaxial"]  # undrained defaults to more steps
     mm.simulate(scenes.undrained_triaxial(100.0, 20.0, steps=n), CLEAN, E_DENSE)  # same shapes
