@@ -102,6 +102,16 @@ def _positive_int(text: str) -> int:
     return v
 
 
+def _nonneg_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"{v} is not allowed; it must be >= 0")
+    return v
+
+
 def _scene_names() -> list[str]:
     from .scenes import SCENES
 
@@ -213,6 +223,15 @@ def _add_simulate(sub) -> None:
         "--steps",
         type=_positive_int,
         help="total number of steps (default: the scene's, see 'micromech info')",
+    )
+    n.add_argument(
+        "--refine",
+        type=_nonneg_int,
+        default=2,
+        metavar="N",
+        help="a run stopped by a contact in tension is run again with twice the steps, up "
+        "to N times, while the finer run gets further (the overshoot of a coarse step); "
+        "0: report every stop as it is (default 2)",
     )
     n.add_argument(
         "--rule",
@@ -458,7 +477,9 @@ def _cmd_simulate(args) -> int:
     scene = build_scene(args)
     e0 = args.e0 if args.e0 is not None else void_ratio_from_density_index(args.density_index)
     t0 = time.perf_counter()
-    res = simulate(scene, mat, e0, rule=args.rule, scheme=args.scheme, steps=args.steps)
+    res = simulate(
+        scene, mat, e0, rule=args.rule, scheme=args.scheme, steps=args.steps, refine=args.refine
+    )
     wall = time.perf_counter() - t0
     res.to_csv(args.out)
     pk = res.peak()

@@ -234,6 +234,32 @@ def test_stopped_run_writes_rows_and_exits_3(tmp_path, capsys):
     assert cols["q_kPa"][-1] < 0  # it stopped in extension
 
 
+def test_refine_flag(tmp_path, capsys):
+    """Soft sliding contacts (k_p0 at 1 % of the preset): 50 steps overshoot into
+    tension; by default the command runs the test again with 100 steps and says so;
+    --refine 0 reports the stop (exit 3)."""
+    args = [
+        *TRIAX[:-1],
+        "50",
+        "--material",
+        "fontainebleau",
+        "--e0",
+        "0.65",
+        "--axial-strain-pct",
+        "20",
+        "--steps",
+        "50",
+        "--set",
+        "k_p0=135",
+    ]
+    code, stdout, _ = cli([*args, "--out", tmp_path / "a.csv"], capsys)
+    assert code == 0 and "101 rows" in stdout and "doubled" in stdout
+    code, stdout, err = cli([*args, "--refine", "0", "--out", tmp_path / "b.csv"], capsys)
+    assert code == 3 and "status 2" in stdout
+    code, _, err = cli([*args, "--refine", "-1", "--out", tmp_path / "c.csv"], capsys)
+    assert code == 2 and "must be >= 0" in err
+
+
 def test_density_index(example, tmp_path):
     out = tmp_path / "id.csv"
     i_d = (0.88 - 0.57) / (0.88 - 0.51)
