@@ -217,7 +217,7 @@ def simulate(
         refine -= 1
         finer = scene.with_steps(2 * scene.steps)
         again = _simulate(finer, material, e0, cfg, scheme, history, dtype)
-        if not _further(again, finer.steps, res, scene.steps):
+        if not _further(again, res):
             break  # the same failure at the same point of the programme: a real one
         scene, res = finer, again
         tried.append((scene.steps, res.failed_step))
@@ -231,11 +231,12 @@ def simulate(
     return res
 
 
-def _further(fine: Result, n_fine: int, coarse: Result, n_coarse: int) -> bool:
+def _further(fine: Result, coarse: Result) -> bool:
     """Whether the finer run got further through the programme than the coarse one
     (completed, or stopped more than one coarse step later)."""
     if fine.failed_step is None:
         return fine.status == itg.OK
+    n_fine, n_coarse = fine.settings["steps"], coarse.settings["steps"]
     return fine.failed_step / n_fine > (coarse.failed_step + 1) / n_coarse
 
 
