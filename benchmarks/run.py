@@ -649,6 +649,7 @@ def bench_gradients(fw: Forward) -> None:
         for p in GRAD_P0
     ]
     model = BatchedModel(specs, base, GRAD_NAMES, scheme=s.grad_scheme)
+    sweep = BatchedModel(specs, base, GRAD_NAMES, scheme=s.grad_scheme, adjoint="reverse")
     arrays = jax.tree_util.tree_map(jnp.asarray, model.arrays())
     pub = mm.to_public(base)
     theta_true = np.array([pub[n] for n in GRAD_NAMES])
@@ -657,21 +658,30 @@ def bench_gradients(fw: Forward) -> None:
     scales = [(float(np.max(np.abs(q))), float(np.max(np.abs(v))) or 1.0) for q, v in targets]
     z0 = jnp.log(jnp.asarray(theta_true * np.array([1.3, 0.8, 1.2, 0.9, 1.1])))
 
-    def misfit(z):
-        obs = model.observe(jnp.exp(z), arrays)
-        total = 0.0
-        for o, (q_t, v_t), (sq, sv) in zip(obs, targets, scales, strict=True):
-            total = total + jnp.mean(((o["q"] - q_t) / sq) ** 2)
-            total = total + jnp.mean(((o["eps_vol"] - v_t) / sv) ** 2)
-        return 0.5 * total
+    def misfit_of(model):
+        def misfit(z):
+            obs = model.observe(jnp.exp(z), arrays)
+            total = 0.0
+            for o, (q_t, v_t), (sq, sv) in zip(obs, targets, scales, strict=True):
+                total = total + jnp.mean(((o["q"] - q_t) / sq) ** 2)
+                total = total + jnp.mean(((o["eps_vol"] - v_t) / sv) ** 2)
+            return 0.5 * total
 
-    # mm.jit: jax.jit with micromech's compile options, as the README tells users to
+        return misfit
+
+    misfit = misfit_of(model)
+    # mm.jit: jax.jit with micromech's compile options, as the README tells users to.
+    # ``rev`` is what a user's jax.value_and_grad gets (BatchedModel's default adjoint,
+    # forward mode for 5 parameters); ``swp`` the reverse sweep through the scan.
     fwd = mm.jit(misfit)
     rev = mm.jit(jax.value_and_grad(misfit))
+    swp = mm.jit(jax.value_and_grad(misfit_of(sweep)))
     tf = timed(lambda: fwd(z0), s.repeats)
     tr = timed(lambda: rev(z0), s.repeats)
+    ts = timed(lambda: swp(z0), s.repeats)
     tf.pop("out")
     g_rev = np.asarray(tr.pop("out")[1])
+    g_swp = np.asarray(ts.pop("out")[1])
     common = {
         "tests": 3,
         "parameters": len(GRAD_NAMES),
@@ -683,18 +693,26 @@ def bench_gradients(fw: Forward) -> None:
         "forward_cpu_ms": tf["cpu_ms"],
         "forward_compile_ms": tf["first_ms"] - tf["ms"],
     }
-    rec = {
-        "name": "grad-reverse-3x5",
-        "ms": tr["ms"],
-        "ms_min": tr["ms_min"],
-        "cpu_ms": tr["cpu_ms"],
-        "ratio": tr["ms"] / tf["ms"],
-        "ratio_min": tr["ms_min"] / tf["ms_min"],
-        "ratio_cpu": tr["cpu_ms"] / tf["cpu_ms"],
-        "compile_ms": tr["first_ms"] - tr["ms"],
-        "finite": bool(np.all(np.isfinite(g_rev))),
-        **common,
-    }
+
+    def record(name, t, g, adjoint):
+        return {
+            "name": name,
+            "ms": t["ms"],
+            "ms_min": t["ms_min"],
+            "cpu_ms": t["cpu_ms"],
+            "ratio": t["ms"] / tf["ms"],
+            "ratio_min": t["ms_min"] / tf["ms_min"],
+            "ratio_cpu": t["cpu_ms"] / tf["cpu_ms"],
+            "compile_ms": t["first_ms"] - t["ms"],
+            "finite": bool(np.all(np.isfinite(g))),
+            "adjoint": adjoint,
+            **common,
+        }
+
+    scale = max(float(np.max(np.abs(g_swp))), 1e-300)
+    rec = record("grad-reverse-3x5", tr, g_rev, model.adjoint)
+    rec["vs_reverse_sweep"] = float(np.max(np.abs(g_rev - g_swp)) / scale)
+    sweep_rec = record("grad-reverse-3x5-sweep", ts, g_swp, sweep.adjoint)
     if s.forward_mode:
         jfw = mm.jit(jax.jacfwd(misfit))
         tj = timed(lambda: jfw(z0), s.repeats)
@@ -702,6 +720,7 @@ def bench_gradients(fw: Forward) -> None:
         scale = max(float(np.max(np.abs(g_fwd))), 1e-300)
         rec["reverse_vs_forward_mode"] = float(np.max(np.abs(g_rev - g_fwd)) / scale)
         fw.report.emit(rec)
+        fw.report.emit(sweep_rec)
         fw.report.emit(
             {
                 "name": "grad-forward-3x5",
@@ -718,6 +737,7 @@ def bench_gradients(fw: Forward) -> None:
         )
     else:
         fw.report.emit(rec)
+        fw.report.emit(sweep_rec)
 
 
 # --------------------------------------------------------------------------- batch
@@ -1121,6 +1141,7 @@ def tables(summary: dict) -> str:
 
     fwd, base = t("forward-drained-default"), t("forward-numpy-baseline")
     grad, first, b = t("grad-reverse-3x5"), t("first-call"), t("batch-1024")
+    sweep = t("grad-reverse-3x5-sweep")
     bs = t("batch-1024-sharded")
     cal, gl = t("calibration-grout"), t("calibration-grainlearning")
     cached = t("first-call-cached")
@@ -1157,7 +1178,8 @@ def tables(summary: dict) -> str:
             "reverse-mode gradient, 3 tests x 5 parameters, over the forward",
             "< 5x",
             f"{_f(grad.get('ratio'))}x (fastest {_f(grad.get('ratio_min'))}x, "
-            f"CPU {_f(grad.get('ratio_cpu'))}x)",
+            f"CPU {_f(grad.get('ratio_cpu'))}x; {grad.get('adjoint', '?')} adjoint); "
+            f"reverse sweep {_f(sweep.get('ratio'))}x",
         ),
         (
             "first call (compile included)",
@@ -1301,12 +1323,12 @@ def tables(summary: dict) -> str:
         ),
     ]
     rows = []
-    for name in ("grad-reverse-3x5", "grad-forward-3x5"):
+    for name in ("grad-reverse-3x5", "grad-reverse-3x5-sweep", "grad-forward-3x5"):
         r = t(name)
         if r:
             rows.append(
                 [
-                    name,
+                    name + (f" ({r['adjoint']} adjoint)" if r.get("adjoint") else ""),
                     _f(r.get("forward_ms")),
                     _f(r.get("ms")),
                     _f(r.get("ratio")),

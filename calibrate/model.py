@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.custom_derivatives import SymbolicZero
 
 from micromech import integrator as itg
 from micromech.observables import derive
@@ -24,7 +25,13 @@ from micromech.params import GROUT_NAMES, Material, to_public, with_public
 from micromech.scenes import Scene, build_controls, sigma0_reduced
 from micromech.simulate import config_for
 
-__all__ = ["BatchedModel", "TestSpec"]
+__all__ = ["ADJOINTS", "FORWARD_ADJOINT_MAX", "BatchedModel", "TestSpec"]
+
+ADJOINTS = ("auto", "forward", "reverse")
+#: ``adjoint='auto'`` differentiates by forward mode up to this many fitted parameters:
+#: a jvp costs about 1.2 forward runs per tangent and the reverse sweep about 12 (3 drained
+#: tests, 100 Heun steps; docs/performance.md), so forward mode wins up to about 9.
+FORWARD_ADJOINT_MAX = 8
 
 
 @dataclass(frozen=True)
@@ -68,6 +75,16 @@ class BatchedModel:
         to the fitted ``source`` (e.g. ``{"k_t0": "k_n0"}`` holds k_t0 / k_n0).
     dtype : dtype, optional
         Floating type of the simulation (default: JAX's default float).
+    adjoint : {'auto', 'forward', 'reverse'}
+        How :meth:`observe` is differentiated in reverse mode (``jax.grad``, ``vjp``).
+        ``'forward'``: every derivative is built from the forward-mode Jacobian with
+        respect to ``theta`` (one jvp with P tangents through the scan, then a
+        product), so a gradient costs what ``jax.jacfwd`` costs and stores nothing per
+        step. ``'reverse'``: JAX's own rules, a reverse sweep over the scan that keeps
+        every step's intermediates. ``'auto'`` (default): forward for at most
+        :data:`FORWARD_ADJOINT_MAX` parameters, where it measured faster (3 tests, 5
+        parameters: 7.8x the forward run against 11.7x, compile 6 s against 15 s;
+        docs/performance.md). Values are the same either way.
     """
 
     def __init__(
@@ -81,9 +98,18 @@ class BatchedModel:
         bender: bool = True,
         ties: Mapping[str, str] | None = None,
         dtype=None,
+        adjoint: str = "auto",
     ):
+        if adjoint not in ADJOINTS:
+            raise ValueError(f"adjoint={adjoint!r} is not allowed; allowed: {', '.join(ADJOINTS)}")
         self.specs = tuple(specs)
         self.names = tuple(names)
+        self.adjoint = (
+            ("forward" if len(self.names) <= FORWARD_ADJOINT_MAX else "reverse")
+            if adjoint == "auto"
+            else adjoint
+        )
+        self._observe_fwd = _forward_adjoint(self._observe)
         self.material = material
         self.ties = dict(ties or {})
         pub = to_public(material)
@@ -171,6 +197,11 @@ class BatchedModel:
         """
         arrays = self.arrays() if arrays is None else arrays
         theta = jnp.asarray(theta, self.dtype)
+        if self.adjoint == "forward" and self.names:
+            return self._observe_fwd(theta, arrays)
+        return self._observe(theta, arrays)
+
+    def _observe(self, theta, arrays: dict) -> list[dict]:
         mat = self.material_for([theta[i] for i in range(len(self.names))], arrays["material"])
         out: list[dict | None] = [None] * len(self.specs)
         for g, (sigma0, controls, e0) in zip(self.groups, arrays["groups"], strict=True):
@@ -182,6 +213,76 @@ class BatchedModel:
     def n_compiled_groups(self) -> int:
         """How many distinct simulations (shapes) one evaluation holds."""
         return len(self.groups)
+
+
+def _forward_adjoint(fun):
+    """``fun(theta, arrays)`` whose derivatives all come from its forward-mode Jacobian
+    in ``theta``.
+
+    The JVP rule computes ``J = d out / d theta`` (P tangents in one vectorised jvp, the
+    primal once) and returns ``J @ dtheta``: linear in the tangent through a product,
+    so reverse mode transposes a product instead of the scan, and ``jax.jacfwd`` costs
+    what it cost without the rule. Tangents of ``arrays`` (derivatives with respect to
+    the data or a fixed parameter) take the plain jvp, so every derivative stays right."""
+
+    @jax.custom_jvp
+    def wrapped(theta, arrays):
+        return fun(theta, arrays)
+
+    def rule(primals, tangents):
+        theta, arrays = primals
+        t_theta, t_arrays = tangents
+        meta = {}
+
+        def split(th, arr):
+            leaves, treedef = jax.tree_util.tree_flatten(fun(th, arr))
+            mask = tuple(bool(jnp.issubdtype(x.dtype, jnp.inexact)) for x in leaves)
+            meta["treedef"], meta["mask"] = treedef, mask
+            floats = [x for x, m in zip(leaves, mask, strict=True) if m]
+            return floats, [x for x, m in zip(leaves, mask, strict=True) if not m]
+
+        if isinstance(t_theta, SymbolicZero):
+            floats, others = split(theta, arrays)
+            t_floats = [jnp.zeros_like(x) for x in floats]
+        else:
+            eye = jnp.eye(theta.shape[0], dtype=theta.dtype)
+            floats, jac, others = jax.vmap(
+                lambda v: jax.jvp(lambda th: split(th, arrays), (theta,), (v,), has_aux=True),
+                out_axes=(None, -1, None),
+            )(eye)
+            t_floats = [j @ t_theta for j in jac]
+        t_leaves = jax.tree_util.tree_leaves(t_arrays, is_leaf=_is_zero)
+        if not all(isinstance(t, SymbolicZero) for t in t_leaves):
+            t_arr = jax.tree_util.tree_map(_instantiate, arrays, t_arrays, is_leaf=_is_zero)
+            _, extra, _ = jax.jvp(lambda a: split(theta, a), (arrays,), (t_arr,), has_aux=True)
+            t_floats = [a + b for a, b in zip(t_floats, extra, strict=True)]
+        f_it, o_it, t_it = iter(floats), iter(others), iter(t_floats)
+        out, t_out = [], []
+        for m in meta["mask"]:
+            if m:
+                out.append(next(f_it))
+                t_out.append(next(t_it))
+            else:
+                o = next(o_it)
+                out.append(o)
+                t_out.append(np.zeros(np.shape(o), jax.dtypes.float0))
+        unflatten = jax.tree_util.tree_unflatten
+        return unflatten(meta["treedef"], out), unflatten(meta["treedef"], t_out)
+
+    wrapped.defjvp(rule, symbolic_zeros=True)
+    return wrapped
+
+
+def _is_zero(x) -> bool:
+    return isinstance(x, SymbolicZero)
+
+
+def _instantiate(primal, tangent):
+    if not isinstance(tangent, SymbolicZero):
+        return tangent
+    if jnp.issubdtype(jnp.result_type(primal), jnp.inexact):
+        return jnp.zeros_like(primal)
+    return np.zeros(np.shape(primal), jax.dtypes.float0)
 
 
 def _run_group(group: _Group, mat: Material, sigma0, controls, e0, dtype) -> dict:

@@ -373,7 +373,7 @@ class Objective:
                 _COMPILED.pop(next(iter(_COMPILED)))
             _COMPILED[key] = compiled
         self._compiled = compiled
-        self._arrays = jax.tree_util.tree_map(jnp.asarray, self.arrays())
+        self._arrays = jax.device_put(self.arrays())
         self.compile_s = time.perf_counter() - t0
         self.compile_cpu_s = time.process_time() - c0
         return self.compile_s

@@ -20,6 +20,7 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -90,13 +91,18 @@ class Transform:
         return f"log({name}{shift})"
 
     def to_theta(self, z):
-        """Public values from coordinates (jax-traceable). ``z``: (P,) -> (P,)."""
-        z = jnp.asarray(z)
-        lo = jnp.asarray(self.lo, z.dtype)
-        width = jnp.asarray(np.where(self.logit, np.subtract(self.hi, self.lo), 1.0), z.dtype)
-        bounded = lo + width * _sigmoid(z)
-        half_open = lo + jnp.exp(jnp.where(self.logit, 0.0, z))
-        return jnp.where(jnp.asarray(self.logit), bounded, half_open)
+        """Public values from coordinates. ``z``: (P,) -> (P,).
+
+        jax-traceable; a NumPy (or list) ``z`` is mapped with NumPy and gives a NumPy
+        array: the optimiser's bookkeeping then dispatches no JAX operations, each of
+        which compiled a small program of its own (about 0.3 s of a calibration)."""
+        xp = jnp if isinstance(z, jax.Array) else np
+        z = xp.asarray(z) if xp is jnp else np.asarray(z, float)
+        lo = xp.asarray(self.lo, z.dtype)
+        width = xp.asarray(np.where(self.logit, np.subtract(self.hi, self.lo), 1.0), z.dtype)
+        bounded = lo + width * 0.5 * (xp.tanh(0.5 * z) + 1.0)
+        half_open = lo + xp.exp(xp.where(self.logit, 0.0, z))
+        return xp.where(xp.asarray(self.logit), bounded, half_open)
 
     def to_z(self, theta) -> np.ndarray:
         """Coordinates from public values (numpy).
@@ -130,10 +136,6 @@ class Transform:
         width = np.where(self.logit, np.subtract(self.hi, self.lo), 1.0)
         s = 1.0 / (1.0 + np.exp(-z))
         return np.where(self.logit, width * s * (1.0 - s), theta - lo)
-
-
-def _sigmoid(z):
-    return 0.5 * (jnp.tanh(0.5 * z) + 1.0)
 
 
 def _range_text(name: str) -> str:

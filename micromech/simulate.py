@@ -128,8 +128,12 @@ def observe(sigma0, controls, e0, material, drained, cfg):
 def _arrays(scene: Scene, cfg: itg.Config, dtype):
     kin = cfg.kinematics
     ctrl = build_controls(scene, kin)
-    controls = tuple(jnp.asarray(c, dtype if c.dtype != bool else bool) for c in ctrl)
-    sigma0 = jnp.asarray(sigma0_reduced(scene, kin), dtype)
+    # host arrays of the right type, then one transfer each: jnp.asarray(x, dtype) would
+    # compile a small conversion program per shape and type on first use (some 60 ms of
+    # a first call)
+    dt = np.dtype(dtype)
+    controls = jax.device_put(tuple(np.asarray(c, dt if c.dtype != bool else bool) for c in ctrl))
+    sigma0 = jax.device_put(np.asarray(sigma0_reduced(scene, kin), dt))
     return sigma0, controls
 
 
@@ -139,7 +143,7 @@ def make_simulator(scene: Scene, cfg: itg.Config, dtype=None):
     dtype = dtype or jnp.result_type(float)
     scene = resolve_steps(scene, cfg)
     sigma0, controls = _arrays(scene, cfg, dtype)
-    drained = jnp.asarray(scene.drained)
+    drained = jax.device_put(np.asarray(scene.drained))
 
     def simulator(material: Material, e0):
         return observe(sigma0, controls, e0, material, drained, cfg)[0]
@@ -243,7 +247,8 @@ def _further(fine: Result, coarse: Result) -> bool:
 def _simulate(scene, material, e0, cfg, scheme, history, dtype) -> Result:
     dtype = dtype or jnp.result_type(float)
     sigma0, controls = _arrays(scene, cfg, dtype)
-    obs, frames = observe(sigma0, controls, e0, material, jnp.asarray(scene.drained), cfg)
+    drained = jax.device_put(np.asarray(scene.drained))
+    obs, frames = observe(sigma0, controls, e0, material, drained, cfg)
     cols = user_columns(obs, bonded=cfg.bonded)
     status = np.asarray(obs["status"])
     final = int(status[-1])

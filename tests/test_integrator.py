@@ -281,9 +281,12 @@ def fd_compare(bonded, pub, e0, p0, ea_end, rel_step=1e-6):
 # at 800 kPa, 20 %).
 # Counter-example kept out: clean at eps_a = 3 % has a switch within 1e-6 of the presets
 # (d50, k_p0 differ by 3e-4 with a 1e-6 step, agree to 3e-8 with a 1e-7 step).
-@pytest.mark.parametrize("p0,ea_end", [(0.1, 0.005), (0.1, 0.2)])
-def test_gradients_match_finite_differences_clean(p0, ea_end):
-    rel = fd_compare(False, public_params(CLEAN, False), 0.6, p0, ea_end)
+# At 20 % the difference of k_t0 (a small sensitivity) is round-off: it grows as the step
+# shrinks, 2.2e-7 / 1.1e-5 / 1.0e-4 with relative steps 1e-5 / 1e-6 / 1e-7 (float64 solve
+# without refinement; 4.3e-7 / 5.0e-6 / 8.0e-5 with it), so that case uses 1e-5.
+@pytest.mark.parametrize("p0,ea_end,rel_step", [(0.1, 0.005, 1e-6), (0.1, 0.2, 1e-5)])
+def test_gradients_match_finite_differences_clean(p0, ea_end, rel_step):
+    rel = fd_compare(False, public_params(CLEAN, False), 0.6, p0, ea_end, rel_step)
     assert set(rel) == set(SAND_NAMES) | {"e0", "p0"}
     assert max(rel.values()) < 1e-5, rel
 

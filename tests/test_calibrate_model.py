@@ -1,0 +1,87 @@
+"""BatchedModel's derivatives: the forward-mode adjoint against JAX's reverse sweep."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import micromech as mm
+from calibrate.model import FORWARD_ADJOINT_MAX, BatchedModel, TestSpec
+from micromech import scenes
+from micromech.params import GROUT_NAMES
+
+BASE = mm.material("fontainebleau", "intra-j-0.175")
+SPECS = [
+    TestSpec(f"tx{p:g}", scenes.drained_triaxial(p, 3.0, steps=20), 0.5285) for p in (100.0, 300.0)
+]
+NAMES = tuple(GROUT_NAMES)
+
+
+def _model(adjoint):
+    model = BatchedModel(SPECS, BASE, NAMES, adjoint=adjoint)
+    return model, jax.tree_util.tree_map(jnp.asarray, model.arrays())
+
+
+def _misfit(model):
+    def misfit(theta, arrays):
+        out = model.observe(theta, arrays)
+        return sum(jnp.sum((o["q"] / 1e-1) ** 2) + jnp.sum(o["G"] / 1e2) for o in out)
+
+    return misfit
+
+
+THETA = jnp.asarray([mm.to_public(BASE)[n] for n in NAMES])
+
+
+def test_the_forward_adjoint_gives_the_gradients_of_the_reverse_sweep():
+    """jax.grad through both adjoints at two points, against each other and against
+    central differences; the tangent of an array (the initial stress, which takes the
+    plain jvp). (Second order and vmap of grad also agree, jax.hessian against
+    jacfwd(jacfwd) to 4e-14, but each compile is long: not in the suite.)"""
+    fwd, a_f = _model("forward")
+    rev, a_r = _model("reverse")
+    m_f, m_r = _misfit(fwd), _misfit(rev)
+    g_f, g_r = mm.jit(jax.grad(m_f)), mm.jit(jax.grad(m_r))
+    for theta in (THETA, 1.1 * THETA):
+        np.testing.assert_allclose(g_f(theta, a_f), g_r(theta, a_r), rtol=1e-12)
+    misfit = mm.jit(m_f)
+    assert float(misfit(THETA, a_f)) == float(mm.jit(m_r)(THETA, a_r))
+    g = np.asarray(g_f(THETA, a_f))
+    for i in (0, 1, 4):  # f_ad0, xi, beta: the well-constrained ones
+        h = 1e-5 * float(THETA[i])
+        e = jnp.zeros_like(THETA).at[i].set(h)
+        fd = (float(misfit(THETA + e, a_f)) - float(misfit(THETA - e, a_f))) / (2 * h)
+        assert abs(g[i] - fd) <= 1e-5 * abs(fd), (NAMES[i], g[i], fd)
+
+    def sigma0_jvp(misfit, arrays):
+        def f(sigma0):
+            group = (sigma0, *arrays["groups"][0][1:])
+            return misfit(THETA, {"material": arrays["material"], "groups": [group]})
+
+        s0 = arrays["groups"][0][0]
+        return mm.jit(lambda: jax.jvp(f, (s0,), (jnp.ones_like(s0),)))()
+
+    (v_f, t_f), (v_r, t_r) = sigma0_jvp(m_f, a_f), sigma0_jvp(m_r, a_r)
+    assert float(v_f) == float(v_r) and abs(float(t_r)) > 0
+    np.testing.assert_allclose(t_f, t_r, rtol=1e-12)
+
+
+def test_the_reverse_pass_of_the_forward_adjoint_has_no_reverse_scan():
+    """The point of the forward adjoint: jax.grad transposes a product, not the scan."""
+
+    def reverse_scans(adjoint):
+        model, arrays = _model(adjoint)
+        text = str(jax.make_jaxpr(jax.grad(_misfit(model)))(THETA, arrays))
+        return text.count("reverse=True")
+
+    assert reverse_scans("reverse") >= 1
+    assert reverse_scans("forward") == 0
+
+
+def test_auto_adjoint_is_forward_for_few_parameters_and_a_bad_name_is_refused():
+    assert BatchedModel(SPECS, BASE, NAMES).adjoint == "forward"
+    many = NAMES + ("k_n0", "k_t0", "k_p0", "phi_mu_deg")
+    assert len(many) > FORWARD_ADJOINT_MAX
+    assert BatchedModel(SPECS, BASE, many).adjoint == "reverse"
+    with pytest.raises(ValueError, match="adjoint='sideways' is not allowed; allowed: auto"):
+        BatchedModel(SPECS, BASE, NAMES, adjoint="sideways")
