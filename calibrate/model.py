@@ -180,7 +180,9 @@ class BatchedModel:
         mat = with_public(base, values)
         return jax.tree_util.tree_map(lambda x: jnp.asarray(x, self.dtype), mat)
 
-    def observe(self, theta, arrays: dict | None = None) -> list[dict]:
+    def observe(
+        self, theta, arrays: dict | None = None, *, adjoint: str | None = None
+    ) -> list[dict]:
         """Observables of every test (model units, see :func:`micromech.observables.derive`).
 
         Parameters
@@ -189,6 +191,10 @@ class BatchedModel:
             Values of :attr:`names` in public units; may be traced.
         arrays : dict, optional
             :meth:`arrays` (possibly traced); default this model's own.
+        adjoint : {'forward', 'reverse'}, optional
+            This call's adjoint instead of :attr:`adjoint` (a program that only takes
+            ``jax.jacfwd`` does best with 'reverse', JAX's own rules: the forward one
+            adds a product of the Jacobian by the identity).
 
         Returns
         -------
@@ -197,7 +203,10 @@ class BatchedModel:
         """
         arrays = self.arrays() if arrays is None else arrays
         theta = jnp.asarray(theta, self.dtype)
-        if self.adjoint == "forward" and self.names:
+        adjoint = self.adjoint if adjoint is None else adjoint
+        if adjoint not in ADJOINTS[1:]:
+            raise ValueError(f"adjoint={adjoint!r} is not allowed; allowed: forward, reverse")
+        if adjoint == "forward" and self.names:
             return self._observe_fwd(theta, arrays)
         return self._observe(theta, arrays)
 

@@ -310,7 +310,8 @@ class Objective:
         """(r, (r, status, paths)) at ``z`` (jax-traceable; r is NaN if a test failed)."""
         arrays = self.arrays() if arrays is None else arrays
         theta = self.transform.to_theta(z)
-        obs = self.model.observe(theta, arrays["model"])
+        # the Jacobian is jax.jacfwd of this: JAX's own forward-mode rules serve it best
+        obs = self.model.observe(theta, arrays["model"], adjoint="reverse")
         # The series of one test (and loading direction) share the model's strain path:
         # where each data strain falls on it is found once for all of them (one sorted
         # search of their strains together), then each quantity is interpolated there.

@@ -20,6 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from micromech._compile import jit
 from micromech.params import Material, to_public
 
 from .model import BatchedModel, TestSpec
@@ -45,11 +46,11 @@ def _log_jacobian(specs, material, names, quantities, rule, scheme):
     theta0 = np.array([to_public(material)[n] for n in names], float)
 
     def f(logt):
-        outs = [_outputs(o, quantities) for o in model.observe(jnp.exp(logt))]
+        outs = [_outputs(o, quantities) for o in model.observe(jnp.exp(logt), adjoint="reverse")]
         ys = [{q: o[q] for q in quantities} for o in outs]
         return ys, outs
 
-    J, outs = jax.jit(jax.jacfwd(f, has_aux=True))(jnp.log(jnp.asarray(theta0)))
+    J, outs = jit(jax.jacfwd(f, has_aux=True))(jnp.log(jnp.asarray(theta0)))
     return jax.tree_util.tree_map(np.asarray, J), jax.tree_util.tree_map(np.asarray, outs)
 
 
@@ -181,7 +182,7 @@ def evaluate_batch(
         def one(theta):
             return _outputs(model.observe(theta)[0], quantities)
 
-        out = jax.jit(jax.vmap(one))(jnp.asarray(values))
+        out = jit(jax.vmap(one))(jnp.asarray(values))
         out = {k: np.asarray(v) for k, v in out.items()}
     out["status"] = out["status"][:, -1]
     return out

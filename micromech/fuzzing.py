@@ -61,6 +61,7 @@ import numpy as np
 
 from . import integrator as itg
 from . import scenes as sc
+from ._compile import jit
 from .observables import derive
 from .params import (
     GROUT_NAMES,
@@ -302,7 +303,7 @@ def _batched(axisymmetric: bool, steps: int, dtype: str, bonded: bool):
         return s, obs
 
     grad = jax.value_and_grad(summary, argnums=(0, 1), has_aux=True)
-    fn = jax.jit(jax.vmap(grad, in_axes=(0, 0, 0, 0, 0)))
+    fn = jit(jax.vmap(grad, in_axes=(0, 0, 0, 0, 0)))
     _COMPILED[key] = (fn, cfg)
     return fn, cfg
 
