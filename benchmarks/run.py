@@ -10,8 +10,9 @@ Each benchmark prints one JSON line ``{"name": ..., "ms": ..., "error": ..., ...
 ``summary.json`` in the output directory collects them with the machine and settings,
 and the PNG plots show run time against error (Pareto fronts).
 
-Timing: one warm-up call (which compiles), then the median of ``repeats`` calls, each
-ended with ``jax.block_until_ready``. ``ms`` is that median wall time, ``ms_min`` the
+Timing: one warm-up call (which compiles; three for the default-settings forward runs),
+then the median of ``repeats`` calls (``forward_repeats`` for those), each ended with
+``jax.block_until_ready``. ``ms`` is that median wall time, ``ms_min`` the
 fastest call, ``cpu_ms`` the median CPU time of the process (all threads): on a shared,
 busy machine CPU time is the steadier number. Ratios (speed-ups, gradient cost) are
 taken within one run.
@@ -109,6 +110,10 @@ class Settings:
     study_scenes: tuple = ("drained-clean", "undrained-clean", "drained-grouted")
     baseline_steps: tuple = (100, 200, 400, 800)  # 800: the issue's baseline
     repeats: int = 15
+    # the default-settings forward runs, the issue's headline number: a 2 ms call, so
+    # many repeats cost nothing, and the median of 15 moved by half a millisecond
+    # between runs of the same code (docs/performance.md, session 5)
+    forward_repeats: int = 101
     baseline_repeats: int = 3
     batch: int = 1024
     grad_strain_pct: float = 10.0
@@ -165,6 +170,7 @@ MODES = {
         study_scenes=("drained-clean", "undrained-clean"),
         baseline_steps=(200,),
         repeats=7,
+        forward_repeats=31,
         baseline_repeats=2,
         scipy_max_nfev=200,
         gl_iterations=4,
@@ -182,6 +188,7 @@ MODES = {
         study_scenes=("drained-clean",),
         baseline_steps=(20,),
         repeats=2,
+        forward_repeats=2,
         baseline_repeats=1,
         batch=8,
         grad_strain_pct=2.0,
@@ -382,7 +389,15 @@ class Forward:
         self.same_rule_refs: dict = {}
 
     def simulate(
-        self, case: Case, *, rule=None, scheme="heun", steps=None, repeats=None, dtype=None
+        self,
+        case: Case,
+        *,
+        rule=None,
+        scheme="heun",
+        steps=None,
+        repeats=None,
+        dtype=None,
+        warmup=1,
     ):
         """Time a forward run; return (timing without 'out', path)."""
         scene = case.scene(self.s, steps)
@@ -392,7 +407,11 @@ class Forward:
         sim = mm.make_simulator(scene, cfg, dtype)
         if dtype is not None:
             mat = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), mat)
-        t = timed(lambda: sim(mat, case.e0), self.s.repeats if repeats is None else repeats)
+        t = timed(
+            lambda: sim(mat, case.e0),
+            self.s.repeats if repeats is None else repeats,
+            warmup=warmup if (repeats is None or repeats > 0) else 1,
+        )
         path = path_of(t.pop("out"), case.drained)
         if t["ms"] is not None:
             t["compile_ms"] = t["first_ms"] - t["ms"]
@@ -447,7 +466,7 @@ class Forward:
 def bench_forward(fw: Forward) -> None:
     """Every benchmark scene at its default settings."""
     for key in fw.s.forward_cases:
-        fw.measure(FORWARD_NAMES[key], CASES[key])
+        fw.measure(FORWARD_NAMES[key], CASES[key], repeats=fw.s.forward_repeats, warmup=3)
 
 
 def bench_float32(fw: Forward) -> None:
