@@ -85,3 +85,5 @@ def test_auto_adjoint_is_forward_for_few_parameters_and_a_bad_name_is_refused():
     assert BatchedModel(SPECS, BASE, many).adjoint == "reverse"
     with pytest.raises(ValueError, match="adjoint='sideways' is not allowed; allowed: auto"):
         BatchedModel(SPECS, BASE, NAMES, adjoint="sideways")
+    with pytest.raises(ValueError, match="adjoint='auto' is not allowed; allowed: forward"):
+        BatchedModel(SPECS, BASE, NAMES).observe(THETA, adjoint="auto")
