@@ -713,8 +713,8 @@ def bench_gradients(fw: Forward) -> None:
         "forward_compile_ms": tf["first_ms"] - tf["ms"],
     }
 
-    def record(name, t, g, adjoint):
-        return {
+    def record(name, t, g, adjoint=None):
+        rec = {
             "name": name,
             "ms": t["ms"],
             "ms_min": t["ms_min"],
@@ -724,9 +724,11 @@ def bench_gradients(fw: Forward) -> None:
             "ratio_cpu": t["cpu_ms"] / tf["cpu_ms"],
             "compile_ms": t["first_ms"] - t["ms"],
             "finite": bool(np.all(np.isfinite(g))),
-            "adjoint": adjoint,
             **common,
         }
+        if adjoint is not None:
+            rec["adjoint"] = adjoint
+        return rec
 
     scale = max(float(np.max(np.abs(g_swp))), 1e-300)
     rec = record("grad-reverse-3x5", tr, g_rev, model.adjoint)
@@ -740,20 +742,7 @@ def bench_gradients(fw: Forward) -> None:
         rec["reverse_vs_forward_mode"] = float(np.max(np.abs(g_rev - g_fwd)) / scale)
         fw.report.emit(rec)
         fw.report.emit(sweep_rec)
-        fw.report.emit(
-            {
-                "name": "grad-forward-3x5",
-                "ms": tj["ms"],
-                "ms_min": tj["ms_min"],
-                "cpu_ms": tj["cpu_ms"],
-                "ratio": tj["ms"] / tf["ms"],
-                "ratio_min": tj["ms_min"] / tf["ms_min"],
-                "ratio_cpu": tj["cpu_ms"] / tf["cpu_ms"],
-                "compile_ms": tj["first_ms"] - tj["ms"],
-                "finite": bool(np.all(np.isfinite(g_fwd))),
-                **common,
-            }
-        )
+        fw.report.emit(record("grad-forward-3x5", tj, g_fwd))
     else:
         fw.report.emit(rec)
         fw.report.emit(sweep_rec)
