@@ -28,9 +28,12 @@ from micromech.simulate import config_for
 __all__ = ["ADJOINTS", "FORWARD_ADJOINT_MAX", "BatchedModel", "TestSpec"]
 
 ADJOINTS = ("auto", "forward", "reverse")
-#: ``adjoint='auto'`` differentiates by forward mode up to this many fitted parameters:
-#: a jvp costs about 1.2 forward runs per tangent and the reverse sweep about 12 (3 drained
-#: tests, 100 Heun steps; docs/performance.md), so forward mode wins up to about 9.
+#: ``adjoint='auto'`` differentiates by forward mode up to this many fitted parameters.
+#: Measured on 3 drained grouted tests, 100 Heun steps (value and gradient over the
+#: forward run, one process; docs/performance.md session 5): 5 parameters 8.2-10.0x
+#: against 11.9-12.6x for the sweep; 8 parameters 10.3x / 9.7x against 9.9x / 10.3x (two
+#: runs of benchmarks/adjoint_crossover.py), compiled in 5.1-5.2 s against 11.5-14.2 s and
+#: with nothing stored per step, so 8 is about the crossover.
 FORWARD_ADJOINT_MAX = 8
 
 
