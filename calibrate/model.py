@@ -86,8 +86,8 @@ class BatchedModel:
         step. ``'reverse'``: JAX's own rules, a reverse sweep over the scan that keeps
         every step's intermediates. ``'auto'`` (default): forward for at most
         :data:`FORWARD_ADJOINT_MAX` parameters, where it measured faster (3 tests, 5
-        parameters: 7.8x the forward run against 11.7x, compile 6 s against 15 s;
-        docs/performance.md). Values are the same either way.
+        parameters: 8.2-10.0x the forward run against 11.9-12.6x, compile 6.3-7.4 s
+        against 12.3-16.7 s; docs/performance.md). Values are the same either way.
     """
 
     def __init__(
