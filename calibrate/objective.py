@@ -315,7 +315,11 @@ class Objective:
         # The series of one test (and loading direction) share the model's strain path:
         # where each data strain falls on it is found once for all of them (one sorted
         # search of their strains together), then each quantity is interpolated there.
-        groups: dict[tuple, list[int]] = {}
+        # Units (test, direction) whose paths have the same length are done together,
+        # vectorised over the units (each unit's data strains padded to the longest with
+        # its last one): a handful of operations per batch instead of per series, so the
+        # calibration program has fewer kernels to trace and compile.
+        units: dict[tuple, list[int]] = {}
         for j, s in enumerate(self.series):
             o = obs[s.test]
             key, _ = QUANTITIES[s.quantity]
@@ -324,21 +328,40 @@ class Objective:
                     f"series {s.label or s.test}: the model does not report {s.quantity!r} "
                     "for this scene"
                 )
-            groups.setdefault((s.test, s.sign), []).append(j)
+            units.setdefault((s.test, s.sign), []).append(j)
+        batches: dict[int, list[tuple]] = {}
+        for unit in units:
+            batches.setdefault(obs[unit[0]]["eps_axial"].shape[0], []).append(unit)
         parts: list = [None] * len(self.series)
-        for (test, sign), members in groups.items():
-            o = obs[test]
-            x = running_max(sign * 100.0 * o["eps_axial"])
-            x_all = jnp.concatenate([arrays["series"][j][0] for j in members])
-            w = interp_weights(x_all, x)
-            start = 0
-            for j in members:
-                s, (_, y_data, scale) = self.series[j], arrays["series"][j]
-                key, factor = QUANTITIES[s.quantity]
-                sl = slice(start, start + len(s))
-                start += len(s)
-                model_at = interp_apply(tuple(a[sl] for a in w), factor * o[key])
-                parts[j] = scale * (model_at - y_data)
+        for batch in batches.values():
+            lengths = [sum(len(self.series[j]) for j in units[u]) for u in batch]
+            n_max = max(lengths)
+            signs = np.array([sign for _, sign in batch], float)[:, None]
+            x = jax.vmap(running_max)(
+                signs * 100.0 * jnp.stack([obs[t]["eps_axial"] for t, _ in batch])
+            )
+            x_data = []
+            for u, n in zip(batch, lengths, strict=True):
+                xs = [arrays["series"][j][0] for j in units[u]]
+                if n < n_max:
+                    xs.append(jnp.broadcast_to(xs[-1][-1], (n_max - n,)))
+                x_data.append(jnp.concatenate(xs))
+            w = jax.vmap(interp_weights)(jnp.stack(x_data), x)
+            values = {}
+            for q in dict.fromkeys(self.series[j].quantity for u in batch for j in units[u]):
+                key, factor = QUANTITIES[q]
+                fp = [
+                    factor * obs[t][key] if key in obs[t] else jnp.zeros_like(x[0])
+                    for t, _ in batch
+                ]
+                values[q] = jax.vmap(interp_apply)(w, jnp.stack(fp))
+            for b, u in enumerate(batch):
+                start = 0
+                for j in units[u]:
+                    s, (_, y_data, scale) = self.series[j], arrays["series"][j]
+                    model_at = values[s.quantity][b, start : start + len(s)]
+                    start += len(s)
+                    parts[j] = scale * (model_at - y_data)
         r = jnp.concatenate(parts)
         status = jnp.stack([o["status"][-1] for o in obs])
         r = jnp.where(jnp.all(status == 0) & jnp.all(jnp.isfinite(r)), r, jnp.nan)

@@ -51,3 +51,41 @@ def test_running_max_is_cummax_with_its_derivative():
     _, t1 = jax.jvp(running_max, (x,), (v,))
     _, t2 = jax.jvp(jax.lax.cummax, (x,), (v,))
     np.testing.assert_allclose(np.asarray(t1), np.asarray(t2), atol=1e-15)
+
+
+def test_residuals_of_series_of_unequal_lengths_are_each_interpolated_on_its_own_path():
+    """Units of one batch (same path length) with different numbers of data points and
+    different quantities: the padded, vectorised interpolation gives each series the
+    numpy interp of its own test's path."""
+    import micromech as mm
+    from calibrate.model import BatchedModel, TestSpec
+    from calibrate.objective import Objective, Series
+    from calibrate.transforms import Transform
+    from micromech import scenes
+
+    mat = mm.material("fontainebleau", "intra-j-0.175")
+    specs = [
+        TestSpec(f"tx{p:g}", scenes.drained_triaxial(p, 3.0, steps=20), 0.5285)
+        for p in (100.0, 300.0)
+    ]
+    names = ("fad0_n", "xi")
+    model = BatchedModel(specs, mat, names)
+    rng = np.random.default_rng(0)
+
+    def series(test, quantity, n):
+        strain = np.sort(rng.uniform(0.05, 2.9, n))
+        return Series(test, quantity, strain, rng.normal(0.0, 1.0, n) + 5.0, sigma=0.5)
+
+    ss = [series(0, "q_kPa", 7), series(0, "eps_vol_pct", 12), series(1, "q_kPa", 5)]
+    ss.append(series(1, "G_MPa", 3))
+    obj = Objective(model, ss, Transform.for_names(names))
+    theta = np.array([mm.to_public(mat)[n] for n in names])
+    z = obj.transform.to_z(theta)
+    r, (_, status, paths) = jax.jit(obj.residuals)(jnp.asarray(z), obj.arrays())
+    assert np.all(np.asarray(status) == 0)
+    parts = obj.split(np.asarray(r))
+    assert [len(p) for p in parts] == [7, 12, 5, 3]
+    for s, part in zip(ss, parts, strict=True):
+        path = {k: np.asarray(v) for k, v in paths[s.test].items()}
+        model_at = np.interp(s.strain_pct, path["eps_axial_pct"], path[s.quantity])
+        np.testing.assert_allclose(part, (model_at - s.values) / 0.5, rtol=1e-12, atol=1e-12)
