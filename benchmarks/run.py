@@ -410,7 +410,7 @@ class Forward:
         t = timed(
             lambda: sim(mat, case.e0),
             self.s.repeats if repeats is None else repeats,
-            warmup=warmup if (repeats is None or repeats > 0) else 1,
+            warmup=warmup,
         )
         path = path_of(t.pop("out"), case.drained)
         if t["ms"] is not None:
