@@ -26,9 +26,12 @@ grid of 1001 axial strains by linear interpolation):
 * ``error_peak``: |max q - max q_ref| divided by the reference peak;
 * ``error``: the largest of the three (a fraction: 0.005 is 0.5 %).
 
-The reference is the finest setting measured: ``axisym-512`` with 1600 Heun steps in the
-full suite (its distance to ``axisym-256`` with 800 steps is reported in the
-``reference-*`` lines).
+The reference is the finest rule, ``axisym-512`` in the full suite, extrapolated in the
+steps: ``2 P(2S) - P(S)`` from runs of S = 1600 and 3200 Heun steps (Richardson for a
+first-order error: grouted paths converge at first order in the steps,
+benchmarks/grouted_convergence.py and docs/numerics.md section 2.2; clean ones at second
+order, for which the extrapolation changes nothing measurable at these S). Its distance
+to ``axisym-256`` with 800 steps is reported in the ``reference-*`` lines.
 """
 
 from __future__ import annotations
@@ -418,20 +421,30 @@ class Forward:
         t.update(rule=cfg.rule, scheme=scheme, steps=scene.steps, status=path["status"])
         return t, path
 
+    def limit(self, case: Case, rule: str, scheme: str = "heun") -> tuple[dict, dict]:
+        """(timing, path) of ``rule`` extrapolated in the steps: 2 P(2S) - P(S) with S
+        the reference's steps, on P(S)'s strains (the graded steps of 2S runs end on
+        every strain of S's, so nothing is interpolated between steps there)."""
+        n = self.s.ref_steps
+        t, coarse = self.simulate(case, rule=rule, steps=n, scheme=scheme, repeats=0)
+        t2, fine = self.simulate(case, rule=rule, steps=2 * n, scheme=scheme, repeats=0)
+        out = dict(coarse)
+        for key in ("q", "eps_vol", "u"):
+            at = np.interp(coarse["eps_axial"], fine["eps_axial"], fine[key])
+            out[key] = 2.0 * at - coarse[key]
+        out["status"] = max(coarse["status"], fine["status"])
+        t["first_ms"] = t["first_ms"] + t2["first_ms"]
+        return t, out
+
     def reference(self, case: Case) -> dict:
         if case.key not in self.refs:
-            t, ref = self.simulate(
-                case,
-                rule=self.s.ref_rule,
-                steps=self.s.ref_steps,
-                scheme=self.s.ref_scheme,
-                repeats=0,
-            )
+            t, ref = self.limit(case, self.s.ref_rule, self.s.ref_scheme)
             self.refs[case.key] = ref
             rec = {
                 "name": f"reference-{case.key}",
                 "rule": self.s.ref_rule,
                 "steps": self.s.ref_steps,
+                "extrapolated_from_steps": [self.s.ref_steps, 2 * self.s.ref_steps],
                 "scheme": self.s.ref_scheme,
                 "status": ref["status"],
                 "first_ms": t["first_ms"],
@@ -450,7 +463,7 @@ class Forward:
     def same_rule_reference(self, case: Case, rule: str) -> dict:
         key = (case.key, rule)
         if key not in self.same_rule_refs:
-            _, ref = self.simulate(case, rule=rule, steps=self.s.ref_steps, repeats=0)
+            _, ref = self.limit(case, rule)
             self.same_rule_refs[key] = ref
         return self.same_rule_refs[key]
 
@@ -491,15 +504,22 @@ def bench_rules(fw: Forward) -> None:
             fw.measure(f"rule-{key}-{rule}", case, rule=rule)
 
 
+def default_rule_of(case: Case, settings: Settings) -> str:
+    """The rule ``case`` runs with at its default settings (micromech.config_for)."""
+    return mm.config_for(case.scene(settings), case.material()).rule
+
+
 def bench_steps(fw: Forward) -> None:
-    """Number of steps and scheme at the default rule; ``error_time`` is the error
-    against the same rule with the reference's steps (the time-discretisation part)."""
+    """Number of steps and scheme at the scene's default rule; ``error_time`` is the
+    error against the same rule's limit, extrapolated from the reference's steps (the
+    time-discretisation part)."""
     for key in fw.s.study_scenes:
         case = CASES[key]
-        same = fw.same_rule_reference(case, DEFAULT_RULE)
+        rule = default_rule_of(case, fw.s)
+        same = fw.same_rule_reference(case, rule)
         for scheme in ("euler", "heun"):
             for n in fw.s.steps:
-                t, path = fw.simulate(case, rule=DEFAULT_RULE, scheme=scheme, steps=n)
+                t, path = fw.simulate(case, rule=rule, scheme=scheme, steps=n)
                 rec = {
                     "name": f"steps-{key}-{scheme}-{n}",
                     "scene": key,
@@ -1291,9 +1311,10 @@ def tables(summary: dict) -> str:
             for r in recs
             if r["name"].startswith(f"steps-{key}-")
         ]
+        rule = next(r["rule"] for r in recs if r["name"].startswith(f"steps-{key}-"))
         out += [
-            f"### Steps and scheme, {key} ({DEFAULT_RULE}; error_time: against "
-            f"{DEFAULT_RULE} with the reference's steps)",
+            f"### Steps and scheme, {key} ({rule}; error_time: against {rule} "
+            "extrapolated from the reference's steps)",
             _table(["scheme", "steps", "ms", "ms min", "error %", "error_time %"], rows),
         ]
     rows = []

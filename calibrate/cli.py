@@ -21,6 +21,7 @@ import jax
 import numpy as np
 
 from micromech.params import to_public
+from micromech.simulate import DEFAULT_AXISYM_RULE
 
 from .config import CalibrationConfig, ConfigError, load_config
 from .model import BatchedModel, TestSpec
@@ -175,7 +176,7 @@ def _extra(problem: Problem, config_path: Path, out: Path, method: str) -> dict:
         "start": problem.start,
         "optimiser": method,
         "settings": {
-            "rule": o["rule"] or "default (axisym-12 for axisymmetric scenes)",
+            "rule": o["rule"] or f"default ({DEFAULT_AXISYM_RULE} for axisymmetric scenes)",
             "scheme": o["scheme"],
             "material_preset": cfg.material_preset,
             "grout_preset": cfg.grout_preset,

@@ -26,7 +26,7 @@ Layout (every key is checked; an error names the file and the key)::
     max_iter = 50
     multistart = 1
     robust = "none"                   # none, huber, soft_l1, cauchy
-    rule = "axisym-12"
+    rule = "axisym-64"                # default: the scene's cheapest (axisym-32)
 
     [bounds]                          # optional, narrower than the admissible ranges
     phi_mu_deg = [20.0, 40.0]

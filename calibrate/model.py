@@ -23,7 +23,7 @@ from micromech import integrator as itg
 from micromech.observables import derive
 from micromech.params import GROUT_NAMES, Material, to_public, with_public
 from micromech.scenes import Scene, build_controls, sigma0_reduced
-from micromech.simulate import config_for
+from micromech.simulate import config_for, default_rule
 
 __all__ = ["ADJOINTS", "FORWARD_ADJOINT_MAX", "BatchedModel", "TestSpec"]
 
@@ -70,7 +70,10 @@ class BatchedModel:
     names : sequence of str
         Public names of the parameters passed to :meth:`observe` (the fitted ones).
     rule, scheme : str, optional
-        Orientation rule (default: the cheapest the scene allows) and time scheme.
+        Orientation rule (default: the cheapest the scene allows, axisym-32 for
+        axisymmetric scenes, also for bonded materials: the finer rule of a grouted
+        drained triaxial's default settings goes with their 1600 steps, see
+        ``micromech.simulate.BONDED_DEFAULT_RULES``) and time scheme.
     bender : bool
         Compute the bender-element G along the path (needed only when G is compared).
     ties : mapping, optional
@@ -135,7 +138,12 @@ class BatchedModel:
         cfgs = {}
         for i, spec in enumerate(self.specs):
             cfg = config_for(
-                spec.scene, material, rule=rule, scheme=scheme, bonded=bonded, bender=bender
+                spec.scene,
+                material,
+                rule=rule or default_rule(spec.scene),
+                scheme=scheme,
+                bonded=bonded,
+                bender=bender,
             )
             ctrl = build_controls(spec.scene, cfg.kinematics)
             key = (cfg, spec.scene.drained, ctrl[0].shape)

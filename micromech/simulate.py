@@ -26,10 +26,17 @@ DEFAULT_GENERAL_RULE = "gauss-6x12"
 # Bond damage enters each step explicitly, so grouted paths converge more slowly with
 # the step size than clean ones (docs/numerics.md section 2): a scene built with its
 # default number of steps runs with BONDED_STEP_FACTOR times more when the material is
-# bonded, and at least BONDED_DEFAULT_STEPS[scene] (the drained triaxial's clean default
-# of 50 is coarser than the factor allows: grouted, it keeps the 200 it had).
+# bonded, and at least BONDED_DEFAULT_STEPS[scene].
+# The grouted drained triaxial converges at first order both in the steps and in the
+# orientation rule (docs/numerics.md section 2.2, benchmarks/grouted_convergence.py);
+# its default settings, a rule and a number of steps chosen together, are the cheapest
+# measured to keep the error below 0.5 % at 100, 300 and 800 kPa (0.37, 0.33, 0.27 %
+# against the extrapolated limit; axisym-32 with 200 steps, the old default, 1.9 %).
+# The rule applies when both are left to their defaults: a caller who sets the steps
+# chooses the accuracy, and keeps the cheap rule (calibration, the paper's figures).
 BONDED_STEP_FACTOR = 2
-BONDED_DEFAULT_STEPS = {"drained-triaxial": 200}
+BONDED_DEFAULT_STEPS = {"drained-triaxial": 1600}
+BONDED_DEFAULT_RULES = {"drained-triaxial": "axisym-256"}
 
 
 def bonded_default_steps(scene: Scene) -> int:
@@ -44,7 +51,13 @@ def resolve_steps(scene: Scene, cfg: itg.Config) -> Scene:
     return scene
 
 
-def default_rule(scene: Scene) -> str:
+def default_rule(scene: Scene, bonded: bool = False) -> str:
+    """The rule a scene runs with when none is given: the cheapest its symmetry allows,
+    or, for a bonded material on a scene built with its default steps, the one of
+    :data:`BONDED_DEFAULT_RULES` (measured with those steps, see above)."""
+    if bonded and scene.default_steps and scene.axisymmetric:
+        if scene.name in BONDED_DEFAULT_RULES:
+            return BONDED_DEFAULT_RULES[scene.name]
     return DEFAULT_AXISYM_RULE if scene.axisymmetric else DEFAULT_GENERAL_RULE
 
 
@@ -58,14 +71,14 @@ def config_for(
     history=False,
     bender=True,
 ) -> itg.Config:
-    rule = rule or default_rule(scene)
+    if bonded is None:
+        bonded = material is not None and float(np.asarray(material.grout.fad0)) > 0
+    rule = rule or default_rule(scene, bool(bonded))
     if get_rule(rule).axisymmetric and not scene.axisymmetric:
         raise ValueError(
             f"rule {rule!r} is axisymmetric but scene {scene.name!r} is not; "
             "use 'bazant-oh-74' or 'gauss-NxM'"
         )
-    if bonded is None:
-        bonded = material is not None and float(np.asarray(material.grout.fad0)) > 0
     return itg.Config(rule=rule, scheme=scheme, bonded=bool(bonded), bender=bender, history=history)
 
 

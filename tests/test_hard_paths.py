@@ -12,6 +12,7 @@ import pytest
 import micromech as mm
 from micromech import integrator as itg
 from micromech import scenes as S
+from micromech.simulate import bonded_default_steps
 
 DENSE = mm.void_ratio_from_density_index(0.9)  # 0.547
 GROUTED = mm.void_ratio_from_density_index(0.95)  # 0.5285
@@ -273,11 +274,13 @@ def test_extension_opens_contacts_and_damages_bonds_through_beta(grout):
     by the bonds, until a contact's cohesive force f_n + f_ad reaches 0 (a documented
     refusal, in real tension). The opening term beta of eq. 17 damages bonds: with
     beta = 40 the bond ratio is lower than with beta = 0 at the same step."""
-    res = mm.simulate(S.drained_triaxial(100.0, -5.0), grout, GROUTED)
+    scene = S.drained_triaxial(100.0, -5.0)
+    res = mm.simulate(scene, grout, GROUTED)
     assert res.status == itg.CONTACT_LOST
     # a real failure: twice the steps meet it at the same strain, so simulate's
     # refinement returns the first run as it was
-    assert "refined_from" not in res.settings and res.settings["steps"] == 200
+    n = bonded_default_steps(scene)
+    assert "refined_from" not in res.settings and res.settings["steps"] == n
     assert res["sigma_axial_kPa"][-1] < 0  # the sample is in tension at failure
     assert res["q_kPa"].min() < -100.0
     no_beta = mm.simulate(

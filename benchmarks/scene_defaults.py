@@ -1,0 +1,145 @@
+"""Error of every scene at its default settings, clean and grouted (issue 5, item 3).
+
+    python benchmarks/scene_defaults.py            # every scene, both materials (minutes)
+    python benchmarks/scene_defaults.py --scenes oedometer,isotropic --materials clean
+
+Each scene of ``micromech.scenes.SCENES`` is built with its default arguments and run
+with ``mm.simulate`` at its default settings (rule and steps as a user gets them, the
+bonded refinement included), on clean dense Fontainebleau sand (I_D 0.9) and on sand
+grouted with Intra-J C/W 0.175 (I_D 0.95); the unconfined test only grouted. The
+reference is a fine rule (axisym-512, or gauss-24x48 for 3D scenes) extrapolated in the
+steps, ``2 P(2S) - P(S)`` with S = ``--factor`` times the default's steps (the
+Richardson step of the first-order convergence of grouted paths, docs/numerics.md
+section 2.2). Frame j of the default run is the state at the end of the same part of
+the same segment as frame ``factor * j`` of the reference (``Scene.with_steps`` scales
+every segment's steps), so the paths are compared point by point, no interpolation.
+
+The error of a column is the RMS of (run - reference) over the path relative to the
+column's range in the reference; columns whose range is below 1e-6 of their largest
+magnitude or below an absolute floor (:data:`FLOORS`: held or zero columns, p' in a
+constant-p' test, u in a drained one, eps_v in an undrained one) are skipped. The
+peak of q counts too (relative to the largest |q|), where q varies. ``error`` is the
+largest of these, in %; docs/performance.md has the table of a run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import jax
+
+jax.config.update("jax_enable_x64", True)  # a command: float64, as the suite
+
+import numpy as np  # noqa: E402
+
+import micromech as mm  # noqa: E402
+from micromech import scenes  # noqa: E402
+
+COLUMNS = (
+    "q_kPa",
+    "p_kPa",
+    "u_kPa",
+    "sigma_axial_kPa",
+    "sigma_radial_kPa",
+    "eps_axial_pct",
+    "eps_radial_pct",
+    "eps_vol_pct",
+)
+MATERIALS = {
+    "clean": (("fontainebleau", "clean"), 0.9),
+    "grouted": (("fontainebleau", "intra-j-0.175"), 0.95),
+}
+BONDED_ONLY = ("unconfined",)
+# a column that varies by less than this over the path is held (u of a drained test,
+# eps_v of an undrained one: round-off), not compared: kPa, % strain
+FLOORS = {"kPa": 1e-3, "pct": 1e-6}
+
+
+def column_errors(run: dict, ref: dict) -> dict:
+    """Relative RMS error of each varying column, and of the peak q, in %."""
+    out = {}
+    for c in COLUMNS:
+        if c not in run or c not in ref:
+            continue
+        r, x = np.asarray(ref[c], float), np.asarray(run[c], float)
+        scale = float(np.max(np.abs(r))) if r.size else 0.0
+        span = float(np.max(r) - np.min(r)) if r.size else 0.0
+        if span <= 1e-6 * scale or span <= FLOORS[c.rsplit("_", 1)[1]]:
+            continue
+        out[c] = 100.0 * float(np.sqrt(np.mean((x - r) ** 2))) / span
+        if c == "q_kPa":
+            out["peak_q"] = 100.0 * abs(float(np.max(x)) - float(np.max(r))) / scale
+    return out
+
+
+def run(scene, material, e0, *, rule=None, steps=None) -> tuple[dict, dict, float]:
+    t0 = time.perf_counter()
+    res = mm.simulate(scene, material, e0, rule=rule, steps=steps, refine=0 if steps else 2)
+    cols = {c: np.asarray(res[c], float) for c in res.columns}
+    return cols, {**res.settings, "status": res.status}, time.perf_counter() - t0
+
+
+def study(name: str, mat_key: str, factor: int) -> dict:
+    (sand, grout), i_d = MATERIALS[mat_key]
+    material = mm.material(sand, grout)
+    e0 = mm.void_ratio_from_density_index(i_d)
+    scene = scenes.SCENES[name]()
+    default, settings, wall = run(scene, material, e0)
+    n = settings["steps"]
+    ref_rule = "axisym-512" if scene.axisymmetric else "gauss-24x48"
+    coarse, s1, _ = run(scene, material, e0, rule=ref_rule, steps=factor * n)
+    fine, s2, _ = run(scene, material, e0, rule=ref_rule, steps=2 * factor * n)
+    rec = {
+        "scene": name,
+        "material": mat_key,
+        "rule": settings["rule"],
+        "steps": n,
+        "status": settings["status"],
+        "reference": f"{ref_rule}, 2 P({2 * factor * n}) - P({factor * n})",
+        "reference_status": max(s1["status"], s2["status"]),
+        "first_call_s": round(wall, 2),
+    }
+    if "refined_from" in settings:
+        rec["refined_from"] = settings["refined_from"]
+    ok = settings["status"] == 0 and rec["reference_status"] == 0
+    if ok:
+        ref = {c: 2.0 * fine[c][::2] - coarse[c] for c in coarse}
+        at = {c: v[::factor] for c, v in ref.items()}
+        errs = column_errors(default, at)
+        # the reference's own error, roughly: the coarse run of it against its limit
+        rec["reference_check"] = round(max(column_errors(coarse, ref).values()), 4)
+        worst = max(errs, key=errs.get)
+        rec.update(error_pct=round(errs[worst], 4), worst=worst)
+        rec["columns"] = {k: round(v, 4) for k, v in errs.items()}
+    return rec
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--scenes", default=",".join(scenes.SCENES))
+    ap.add_argument("--materials", default="clean,grouted")
+    ap.add_argument("--factor", type=int, default=4, help="reference steps / default steps")
+    args = ap.parse_args(argv)
+    rows = []
+    for name in args.scenes.split(","):
+        for mat_key in args.materials.split(","):
+            if mat_key == "clean" and name in BONDED_ONLY:
+                continue
+            rec = study(name, mat_key, args.factor)
+            rows.append(rec)
+            print(json.dumps(rec), flush=True)
+    print("\n| scene | material | rule | steps | error % | largest in | reference | check % |")
+    print("|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        err = r.get("error_pct", f"status {r['status']} / ref {r['reference_status']}")
+        print(
+            f"| {r['scene']} | {r['material']} | {r['rule']} | {r['steps']} | {err} | "
+            f"{r.get('worst', '-')} | {r['reference']} | {r.get('reference_check', '-')} |"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
