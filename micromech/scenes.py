@@ -39,7 +39,9 @@ class Row:
 class Segment:
     rows: tuple[Row, ...]
     steps: int
-    grading: float = 1.0  # step j ends at (j / steps) ** grading of the segment
+    # step j ends at (j / steps) ** grading of the segment (small steps first); a
+    # grading g <= -1 mirrors it, 1 - (1 - j / steps) ** |g| (small steps last)
+    grading: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -200,9 +202,14 @@ def build_controls(scene: Scene, kin: Kinematics):
             raise ValueError(f"the control rows of scene {scene.name!r} are not independent")
         t = np.array([r[2] for r in rows], float)
         a = np.array([r[3] for r in rows], bool)
-        if not seg.grading >= 1.0:
-            raise ValueError(f"grading={seg.grading!r} must be >= 1")
-        ends = (np.arange(1, seg.steps + 1) / seg.steps) ** seg.grading
+        if not (seg.grading >= 1.0 or seg.grading <= -1.0):
+            raise ValueError(
+                f"grading={seg.grading!r} is not allowed: >= 1 (small steps first) or "
+                "<= -1 (small steps last)"
+            )
+        x = np.arange(1, seg.steps + 1) / seg.steps
+        ends = x**seg.grading if seg.grading > 0 else 1.0 - (1.0 - x) ** (-seg.grading)
+        ends[-1] = 1.0
         h = np.diff(np.concatenate([[0.0], ends]))
         left = np.cumsum(h[::-1])[::-1]
         for j in range(seg.steps):
@@ -328,10 +335,19 @@ def isotropic(p0_kpa=10.0, stress_end_kpa=1000.0, unload_to_kpa=None, steps=None
     p0 = _pos("p0_kpa", p0_kpa) / 1000
     p1 = _pos("stress_end_kpa", stress_end_kpa) / 1000
     n = _steps("isotropic", steps)
-    segs = [Segment((Row("sig_a", p1, True), Row("sig_r", p1, True)), n)]
+
+    # graded as monotonic shearing is, with the small steps where p' is low (first when
+    # loading, last when unloading): from a low p0 a uniform first step would multiply
+    # p' several times where the packing is softest. At the default 60 steps the error
+    # is 0.034 % graded against 0.56 % uniform (dense clean sand, 10 -> 1000 kPa,
+    # benchmarks/scene_defaults.py; docs/performance.md)
+    def graded(a, b):
+        return MONOTONIC_GRADING if b > a else -MONOTONIC_GRADING
+
+    segs = [Segment((Row("sig_a", p1, True), Row("sig_r", p1, True)), n, graded(p0, p1))]
     if unload_to_kpa is not None:
         p2 = _pos("unload_to_kpa", unload_to_kpa) / 1000
-        segs.append(Segment((Row("sig_a", p2, True), Row("sig_r", p2, True)), n))
+        segs.append(Segment((Row("sig_a", p2, True), Row("sig_r", p2, True)), n, graded(p1, p2)))
     return Scene("isotropic", True, (p0, p0), tuple(segs))
 
 

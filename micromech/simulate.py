@@ -35,8 +35,10 @@ DEFAULT_GENERAL_RULE = "gauss-6x12"
 # The rule applies when both are left to their defaults: a caller who sets the steps
 # chooses the accuracy, and keeps the cheap rule (calibration, the paper's figures).
 BONDED_STEP_FACTOR = 2
-BONDED_DEFAULT_STEPS = {"drained-triaxial": 1600}
-BONDED_DEFAULT_RULES = {"drained-triaxial": "axisym-256"}
+# The unconfined compression (bonded only) is the rule's too: axisym-32 is 1.1-1.3 % off
+# at 400-1600 steps, axisym-128 with 800 steps 0.32 % (benchmarks/scene_defaults.py).
+BONDED_DEFAULT_STEPS = {"drained-triaxial": 1600, "unconfined": 800}
+BONDED_DEFAULT_RULES = {"drained-triaxial": "axisym-256", "unconfined": "axisym-128"}
 
 
 def bonded_default_steps(scene: Scene) -> int:

@@ -158,6 +158,43 @@ def test_with_steps():
         scene.with_steps(1)
 
 
+def test_mirrored_grading_puts_the_small_steps_last():
+    """grading -g is grading g read backwards: the step sizes of one are those of the
+    other reversed, both add up to the segment; a grading in (-1, 1) is refused."""
+    rows = (Row("sig_a", 0.2, True), Row("sig_r", 0.2, True))
+
+    def shares(g):
+        scene = Scene("custom", True, (0.1, 0.1), (Segment(rows, 8, g),))
+        return build_controls(scene, AXISYM)[4]
+
+    first, last = shares(2.0), shares(-2.0)
+    np.testing.assert_allclose(last, first[::-1], rtol=1e-14)
+    np.testing.assert_allclose(np.sum(last), 1.0, rtol=1e-14)
+    assert last[-1] < last[0] / 10
+    with pytest.raises(ValueError, match="grading"):
+        shares(0.5)
+
+
+def test_isotropic_loading_and_unloading_graded_where_p_is_low():
+    """Isotropic compression from 10 kPa is graded (small steps where p' is low: first
+    when loading, last when unloading), and its default steps have settled: eps_v at
+    the default 60 steps is within 0.1 % (RMS over the path, of its range) of 120 steps
+    (measured 0.025 %; uniform steps 0.41 %), and a load-unload cycle of clean sand,
+    elastic, comes back to within 2e-7 % of zero strain (2.7e-8 %; uniform 1.5e-6 %)."""
+    scene = scenes.isotropic(10.0, 1000.0)
+    assert scene.segments[0].grading == scenes.MONOTONIC_GRADING
+    cycle = scenes.isotropic(10.0, 1000.0, unload_to_kpa=10.0)
+    assert [s.grading for s in cycle.segments] == [2.0, -2.0]
+    e0 = 0.6
+    a = mm.simulate(scene, mm.material(), e0)
+    b = mm.simulate(scene, mm.material(), e0, steps=2 * scene.steps)
+    ev_a, ev_b = a["eps_vol_pct"], b["eps_vol_pct"][::2]
+    rms = np.sqrt(np.mean((ev_a - ev_b) ** 2)) / np.ptp(ev_b)
+    assert rms < 1e-3
+    back = mm.simulate(cycle, mm.material(), e0)
+    assert back.status == 0 and abs(back["eps_vol_pct"][-1]) < 2e-7
+
+
 def _scene(rows, axisymmetric=True):
     s0 = (0.1, 0.1) if axisymmetric else (0.1, 0.1, 0.1, 0.0, 0.0, 0.0)
     return Scene("custom", axisymmetric, s0, (Segment(tuple(rows), 4),))
