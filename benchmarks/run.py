@@ -26,12 +26,12 @@ grid of 1001 axial strains by linear interpolation):
 * ``error_peak``: |max q - max q_ref| divided by the reference peak;
 * ``error``: the largest of the three (a fraction: 0.005 is 0.5 %).
 
-The reference is the finest rule, ``axisym-512`` in the full suite, extrapolated in the
+The reference is the finest rule, ``axisym-2048`` in the full suite, extrapolated in the
 steps: ``2 P(2S) - P(S)`` from runs of S = 1600 and 3200 Heun steps (Richardson for a
 first-order error: grouted paths converge at first order in the steps,
 benchmarks/grouted_convergence.py and docs/numerics.md section 2.2; clean ones at second
 order, for which the extrapolation changes nothing measurable at these S). Its distance
-to ``axisym-256`` with 800 steps is reported in the ``reference-*`` lines.
+to ``axisym-1024`` with 800 steps is reported in the ``reference-*`` lines.
 """
 
 from __future__ import annotations
@@ -85,10 +85,12 @@ class Settings:
 
     mode: str
     axial_strain_pct: float = 20.0
-    ref_rule: str = "axisym-512"
+    # finer than every default (the grouted drained triaxial runs axisym-512: its rule
+    # error is 0.51 % at axisym-256 against axisym-2048, 0.21 % at 512, 0.02 % at 1024)
+    ref_rule: str = "axisym-2048"
     ref_steps: int = 1600
     ref_scheme: str = "heun"
-    check_rule: str = "axisym-256"  # the reference's own convergence: against this ...
+    check_rule: str = "axisym-1024"  # the reference's own convergence: against this ...
     check_steps: int = 800  # ... and this
     default_steps: int | None = None  # None: micromech.scenes.DEFAULT_STEPS
     rules: tuple = (
@@ -875,7 +877,11 @@ def bench_calibration(fw: Forward) -> None:
         fw.report.emit({"name": "calibration-scipy-fd", **sp})
     except ImportError as exc:
         fw.report.emit({"name": "calibration-scipy-fd", "skipped": f"scipy not installed ({exc})"})
-    gl = peers.run_grainlearning(problem, iterations=s.gl_iterations, samples=s.gl_samples)
+    try:
+        gl = peers.run_grainlearning(problem, iterations=s.gl_iterations, samples=s.gl_samples)
+    except RuntimeError as exc:  # the peer's own failure must not end the suite
+        last = str(exc).strip().splitlines()[-1] if str(exc).strip() else repr(exc)
+        gl = {"skipped": f"GrainLearning failed on these settings: {last}", "failed": True}
     if "skipped" not in gl and lm.get("evaluations"):
         gl["evaluations_ratio_to_lm"] = gl["evaluations"] / lm["evaluations"]
     fw.report.emit({"name": "calibration-grainlearning", **gl})

@@ -2,12 +2,15 @@
 
     python benchmarks/scene_defaults.py            # every scene, both materials (minutes)
     python benchmarks/scene_defaults.py --scenes oedometer,isotropic --materials clean
+    python benchmarks/scene_defaults.py --scenes cyclic-triaxial --materials clean \
+        --rules axisym-32,axisym-128 --multiples 1,2,4 --factor 8   # which error it is
 
 Each scene of ``micromech.scenes.SCENES`` is built with its default arguments and run
 with ``mm.simulate`` at its default settings (rule and steps as a user gets them, the
 bonded refinement included), on clean dense Fontainebleau sand (I_D 0.9) and on sand
 grouted with Intra-J C/W 0.175 (I_D 0.95); the unconfined test only grouted. The
-reference is a fine rule (axisym-512, or gauss-24x48 for 3D scenes) extrapolated in the
+reference is a fine rule (axisym-N with N at least 512 and 4 times the default's points,
+or gauss-24x48 for 3D scenes) extrapolated in the
 steps, ``2 P(2S) - P(S)`` with S = ``--factor`` times the default's steps (the
 Richardson step of the first-order convergence of grouted paths, docs/numerics.md
 section 2.2). Frame j of the default run is the state at the end of the same part of
@@ -81,39 +84,56 @@ def run(scene, material, e0, *, rule=None, steps=None) -> tuple[dict, dict, floa
     return cols, {**res.settings, "status": res.status}, time.perf_counter() - t0
 
 
-def study(name: str, mat_key: str, factor: int) -> dict:
+def study(name: str, mat_key: str, factor: int, rules=(), multiples=(1,)) -> list[dict]:
+    """Records of the default run of scene ``name`` (and, with ``rules`` or
+    ``multiples``, of runs with other rules or ``m`` times the default steps) against
+    the reference."""
     (sand, grout), i_d = MATERIALS[mat_key]
     material = mm.material(sand, grout)
     e0 = mm.void_ratio_from_density_index(i_d)
     scene = scenes.SCENES[name]()
     default, settings, wall = run(scene, material, e0)
     n = settings["steps"]
-    ref_rule = "axisym-512" if scene.axisymmetric else "gauss-24x48"
+    if scene.axisymmetric:  # at least 4 times the default's points (axisym-512 -> 2048)
+        n_default = int(settings["rule"].split("-")[1])
+        ref_rule = f"axisym-{max(512, 4 * n_default)}"
+    else:
+        ref_rule = "gauss-24x48"
     coarse, s1, _ = run(scene, material, e0, rule=ref_rule, steps=factor * n)
     fine, s2, _ = run(scene, material, e0, rule=ref_rule, steps=2 * factor * n)
-    rec = {
-        "scene": name,
-        "material": mat_key,
-        "rule": settings["rule"],
-        "steps": n,
-        "status": settings["status"],
-        "reference": f"{ref_rule}, 2 P({2 * factor * n}) - P({factor * n})",
-        "reference_status": max(s1["status"], s2["status"]),
-        "first_call_s": round(wall, 2),
-    }
-    if "refined_from" in settings:
-        rec["refined_from"] = settings["refined_from"]
-    ok = settings["status"] == 0 and rec["reference_status"] == 0
-    if ok:
-        ref = {c: 2.0 * fine[c][::2] - coarse[c] for c in coarse}
-        at = {c: v[::factor] for c, v in ref.items()}
-        errs = column_errors(default, at)
-        # the reference's own error, roughly: the coarse run of it against its limit
-        rec["reference_check"] = round(max(column_errors(coarse, ref).values()), 4)
-        worst = max(errs, key=errs.get)
-        rec.update(error_pct=round(errs[worst], 4), worst=worst)
-        rec["columns"] = {k: round(v, 4) for k, v in errs.items()}
-    return rec
+    ref = {c: 2.0 * fine[c][::2] - coarse[c] for c in coarse}
+    ref_status = max(s1["status"], s2["status"])
+    out = []
+    for rule in rules or (settings["rule"],):
+        for m in multiples:
+            if factor % m:
+                raise ValueError(f"--multiples: {m} does not divide --factor {factor}")
+            if rule == settings["rule"] and m == 1:
+                path, st, t = default, settings, wall
+            else:
+                path, st, t = run(scene, material, e0, rule=rule, steps=m * n)
+            rec = {
+                "scene": name,
+                "material": mat_key,
+                "rule": rule,
+                "steps": m * n,
+                "default": rule == settings["rule"] and m == 1,
+                "status": st["status"],
+                "reference": f"{ref_rule}, 2 P({2 * factor * n}) - P({factor * n})",
+                "reference_status": ref_status,
+                "first_call_s": round(t, 2),
+            }
+            if "refined_from" in st:
+                rec["refined_from"] = st["refined_from"]
+            if st["status"] == 0 and ref_status == 0:
+                errs = column_errors(path, {c: v[:: factor // m] for c, v in ref.items()})
+                # the reference's own error, roughly: its coarse run against its limit
+                rec["reference_check"] = round(max(column_errors(coarse, ref).values()), 4)
+                worst = max(errs, key=errs.get)
+                rec.update(error_pct=round(errs[worst], 4), worst=worst)
+                rec["columns"] = {k: round(v, 4) for k, v in errs.items()}
+            out.append(rec)
+    return out
 
 
 def main(argv=None) -> int:
@@ -121,15 +141,19 @@ def main(argv=None) -> int:
     ap.add_argument("--scenes", default=",".join(scenes.SCENES))
     ap.add_argument("--materials", default="clean,grouted")
     ap.add_argument("--factor", type=int, default=4, help="reference steps / default steps")
+    ap.add_argument("--rules", default="", help="other rules to run (default: the scene's)")
+    ap.add_argument("--multiples", default="1", help="runs at these multiples of the default steps")
     args = ap.parse_args(argv)
+    rules = tuple(r for r in args.rules.split(",") if r)
+    multiples = tuple(int(m) for m in args.multiples.split(","))
     rows = []
     for name in args.scenes.split(","):
         for mat_key in args.materials.split(","):
             if mat_key == "clean" and name in BONDED_ONLY:
                 continue
-            rec = study(name, mat_key, args.factor)
-            rows.append(rec)
-            print(json.dumps(rec), flush=True)
+            for rec in study(name, mat_key, args.factor, rules, multiples):
+                rows.append(rec)
+                print(json.dumps(rec), flush=True)
     print("\n| scene | material | rule | steps | error % | largest in | reference | check % |")
     print("|---|---|---|---|---|---|---|---|")
     for r in rows:

@@ -509,7 +509,13 @@ def _cmd_info(args) -> int:
         to_public,
     )
     from .scenes import DEFAULT_STEPS, SCENES
-    from .simulate import DEFAULT_AXISYM_RULE, DEFAULT_GENERAL_RULE
+    from .simulate import (
+        BONDED_DEFAULT_RULES,
+        BONDED_DEFAULT_STEPS,
+        BONDED_STEP_FACTOR,
+        DEFAULT_AXISYM_RULE,
+        DEFAULT_GENERAL_RULE,
+    )
 
     print(f"micromech {__version__}: stresses kPa, strains %, compression positive\n")
     print("Sand presets (--material):")
@@ -526,6 +532,14 @@ def _cmd_info(args) -> int:
         flags = [f for k, f in SCENE_FLAGS.items() if k in takes]
         print(f"  {name:<19} {DEFAULT_STEPS[name]:>4}  {' '.join(flags)}")
     print(f"  {MIXED:<19} {DEFAULT_STEPS[MIXED]:>4}  --path PATH.toml")
+    bonded = ", ".join(
+        f"{name} {BONDED_DEFAULT_STEPS[name]} with {rule}"
+        for name, rule in BONDED_DEFAULT_RULES.items()
+    )
+    print(
+        f"  grouted (f_ad0 > 0) with the default steps: {BONDED_STEP_FACTOR}x the steps; "
+        f"{bonded} (measured below 0.5 % error, docs/numerics.md)"
+    )
     print(
         f"\nOrientation rules (--rule): {RULE_NAMES_HELP}; default {DEFAULT_AXISYM_RULE} "
         f"(axisymmetric scenes), {DEFAULT_GENERAL_RULE} (others)"

@@ -27,18 +27,19 @@ DEFAULT_GENERAL_RULE = "gauss-6x12"
 # the step size than clean ones (docs/numerics.md section 2): a scene built with its
 # default number of steps runs with BONDED_STEP_FACTOR times more when the material is
 # bonded, and at least BONDED_DEFAULT_STEPS[scene].
-# The grouted drained triaxial converges at first order both in the steps and in the
-# orientation rule (docs/numerics.md section 2.2, benchmarks/grouted_convergence.py);
+# The grouted drained triaxial converges slowly both in the steps (first order) and in
+# the orientation rule (docs/numerics.md section 2.2, benchmarks/grouted_convergence.py);
 # its default settings, a rule and a number of steps chosen together, are the cheapest
-# measured to keep the error below 0.5 % at 100, 300 and 800 kPa (0.37, 0.33, 0.27 %
-# against the extrapolated limit; axisym-32 with 200 steps, the old default, 1.9 %).
+# measured to keep the error below 0.5 %: 0.40 % at 100 kPa against axisym-2048
+# extrapolated in the steps (axisym-256 with 1600 steps: 0.68 %; axisym-32 with 200, the
+# old default, 2.1 %), 0.33 and 0.27 % at 300 and 800 kPa, where the steps dominate.
 # The rule applies when both are left to their defaults: a caller who sets the steps
 # chooses the accuracy, and keeps the cheap rule (calibration, the paper's figures).
 BONDED_STEP_FACTOR = 2
 # The unconfined compression (bonded only) is the rule's too: axisym-32 is 1.1-1.3 % off
 # at 400-1600 steps, axisym-128 with 800 steps 0.32 % (benchmarks/scene_defaults.py).
 BONDED_DEFAULT_STEPS = {"drained-triaxial": 1600, "unconfined": 800}
-BONDED_DEFAULT_RULES = {"drained-triaxial": "axisym-256", "unconfined": "axisym-128"}
+BONDED_DEFAULT_RULES = {"drained-triaxial": "axisym-512", "unconfined": "axisym-128"}
 
 
 def bonded_default_steps(scene: Scene) -> int:

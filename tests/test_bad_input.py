@@ -270,7 +270,7 @@ def test_simulate_refuses(field, value, fragment):
                 (S.Segment((S.Row("eps_a", 0.01, True), S.Row("sig_r")), 5, 0.5),),
             ),
             "clean",
-            "grading=0.5 must be >= 1",
+            "grading=0.5 is not allowed: >= 1 (small steps first) or <= -1",
         ),
         (
             S.Scene(

@@ -186,10 +186,10 @@ def test_peak_q_settled_at_default_steps_clean(e0):
 
 # measured change of the peak from the default to twice its steps (docs/numerics.md):
 # dense 5.7e-4, loose 1.0e-4 (50 -> 100); grouted, which runs bonded_default_steps (1600,
-# with axisym-256 since session 6), 1600 -> 3200: 1.7e-3 (100 kPa), 1.6e-3 at 300 kPa and
-# 1.3e-3 at 800 kPa (benchmarks/grouted_convergence.py; 200 -> 400 with axisym-32, the old
-# default, was 4.9e-3 / 6.8e-3 / 5.3e-3): the grouted peak converges at first order with
-# the steps (explicit bond damage, docs/numerics.md section 2.2)
+# with axisym-512 since session 6), 1600 -> 3200: 1.7e-3 (100 kPa), 1.6e-3 at 300 kPa and
+# 1.3e-3 at 800 kPa (axisym-256, benchmarks/grouted_convergence.py; 200 -> 400 with
+# axisym-32, the old default, was 4.9e-3 / 6.8e-3 / 5.3e-3): the grouted peak converges
+# at first order with the steps (explicit bond damage, docs/numerics.md section 2.2)
 def test_peak_q_settled_at_default_steps_grouted():
     scene = scenes.drained_triaxial(100.0, 20.0)
     n = SIM.bonded_default_steps(scene)
