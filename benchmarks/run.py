@@ -673,6 +673,27 @@ GRAD_NAMES = ("fad0_n", "xi", "eta_b_mm", "delta_b_mm", "beta")
 GRAD_P0 = (100.0, 300.0, 800.0)
 
 
+def gradient_misfit(model, arrays):
+    """(misfit(z), z0) of the gradient benchmark: half the mean squared error of q and
+    eps_v, each over its largest magnitude, against the model's own paths at the preset
+    (z: log of the GRAD_NAMES parameters; z0 10-30 % off them)."""
+    pub = mm.to_public(model.material)
+    theta_true = np.array([pub[n] for n in GRAD_NAMES])
+    truth = model.observe(jnp.asarray(theta_true), arrays)
+    targets = [(np.asarray(o["q"]), np.asarray(o["eps_vol"])) for o in truth]
+    scales = [(float(np.max(np.abs(q))), float(np.max(np.abs(v))) or 1.0) for q, v in targets]
+
+    def misfit(z):
+        obs = model.observe(jnp.exp(z), arrays)
+        total = 0.0
+        for o, (q_t, v_t), (sq, sv) in zip(obs, targets, scales, strict=True):
+            total = total + jnp.mean(((o["q"] - q_t) / sq) ** 2)
+            total = total + jnp.mean(((o["eps_vol"] - v_t) / sv) ** 2)
+        return 0.5 * total
+
+    return misfit, jnp.log(jnp.asarray(theta_true * np.array([1.3, 0.8, 1.2, 0.9, 1.1])))
+
+
 def bench_gradients(fw: Forward) -> None:
     """Misfit of three drained triaxial tests of grouted sand (100, 300, 800 kPa, one
     vectorised simulation as in calibration) w.r.t. the five grout parameters (log
@@ -692,31 +713,13 @@ def bench_gradients(fw: Forward) -> None:
     model = BatchedModel(specs, base, GRAD_NAMES, scheme=s.grad_scheme)
     sweep = BatchedModel(specs, base, GRAD_NAMES, scheme=s.grad_scheme, adjoint="reverse")
     arrays = jax.tree_util.tree_map(jnp.asarray, model.arrays())
-    pub = mm.to_public(base)
-    theta_true = np.array([pub[n] for n in GRAD_NAMES])
-    truth = model.observe(jnp.asarray(theta_true), arrays)
-    targets = [(np.asarray(o["q"]), np.asarray(o["eps_vol"])) for o in truth]
-    scales = [(float(np.max(np.abs(q))), float(np.max(np.abs(v))) or 1.0) for q, v in targets]
-    z0 = jnp.log(jnp.asarray(theta_true * np.array([1.3, 0.8, 1.2, 0.9, 1.1])))
-
-    def misfit_of(model):
-        def misfit(z):
-            obs = model.observe(jnp.exp(z), arrays)
-            total = 0.0
-            for o, (q_t, v_t), (sq, sv) in zip(obs, targets, scales, strict=True):
-                total = total + jnp.mean(((o["q"] - q_t) / sq) ** 2)
-                total = total + jnp.mean(((o["eps_vol"] - v_t) / sv) ** 2)
-            return 0.5 * total
-
-        return misfit
-
-    misfit = misfit_of(model)
+    misfit, z0 = gradient_misfit(model, arrays)
     # mm.jit: jax.jit with micromech's compile options, as the README tells users to.
     # ``rev`` is what a user's jax.value_and_grad gets (BatchedModel's default adjoint,
     # forward mode for 5 parameters); ``swp`` the reverse sweep through the scan.
     fwd = mm.jit(misfit)
     rev = mm.jit(jax.value_and_grad(misfit))
-    swp = mm.jit(jax.value_and_grad(misfit_of(sweep)))
+    swp = mm.jit(jax.value_and_grad(gradient_misfit(sweep, arrays)[0]))
     tf = timed(lambda: fwd(z0), s.repeats)
     tr = timed(lambda: rev(z0), s.repeats)
     ts = timed(lambda: swp(z0), s.repeats)

@@ -1,0 +1,108 @@
+"""Where a compiled program's time goes, kernel by kernel (XLA:CPU).
+
+    python benchmarks/kernel_profile.py             # value_and_grad of the gradient misfit
+    python benchmarks/kernel_profile.py --program forward --top 15
+
+Compiles the suite's 3-test gradient misfit (``benchmarks/run.py``, ``bench_gradients``:
+drained grouted triaxials at 100, 300 and 800 kPa, 10 %, 100 Heun steps, five grout
+parameters) as ``forward`` or as ``value_and_grad`` (BatchedModel's default adjoint)
+with micromech's compile options plus ``xla_cpu_enable_xprof_traceme``, runs it under
+``jax.profiler.trace`` and reads the trace back with ``jax.profiler.ProfileData``: every
+kernel XLA:CPU executes is an event on its ``tf_XLAEigen`` threads. Prints the kernel
+executions per call and the kernels with the largest time beyond the per-kernel overhead
+(the 5th percentile of the kernels' fastest executions), with their output shapes from
+the optimised HLO. The instrumentation costs about a microsecond a kernel, so read the
+numbers as shares, not as the program's time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import glob
+import re
+import sys
+import tempfile
+from pathlib import Path
+
+import jax
+
+jax.config.update("jax_enable_x64", True)  # a command: float64, as the suite
+
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import run as suite  # noqa: E402
+
+from calibrate.model import BatchedModel, TestSpec  # noqa: E402
+from micromech import _compile, scenes  # noqa: E402
+
+
+def misfit_and_start():
+    case = suite.CASES["drained-grouted"]
+    specs = [
+        TestSpec(f"tx{p:g}", scenes.drained_triaxial(p, 10.0, steps=100), case.e0)
+        for p in suite.GRAD_P0
+    ]
+    model = BatchedModel(specs, case.material(), suite.GRAD_NAMES, scheme="heun")
+    return suite.gradient_misfit(model, jax.tree_util.tree_map(jnp.asarray, model.arrays()))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--program", choices=("value_and_grad", "forward"), default="value_and_grad")
+    ap.add_argument("--calls", type=int, default=10, help="profiled calls")
+    ap.add_argument("--top", type=int, default=25, help="kernels to list")
+    args = ap.parse_args(argv)
+    misfit, z0 = misfit_and_start()
+    fun = jax.value_and_grad(misfit) if args.program == "value_and_grad" else misfit
+    options = {**_compile.CPU_OPTIONS, "xla_cpu_enable_xprof_traceme": True}
+    compiled = _compile.compile_lowered(jax.jit(fun).lower(z0), options)
+    for _ in range(5):
+        jax.block_until_ready(compiled(z0))
+    with tempfile.TemporaryDirectory() as tmp:
+        with jax.profiler.trace(tmp):
+            for _ in range(args.calls):
+                jax.block_until_ready(compiled(z0))
+        data = jax.profiler.ProfileData.from_file(
+            glob.glob(f"{tmp}/**/*.xplane.pb", recursive=True)[0]
+        )
+    total, count, fastest = collections.Counter(), collections.Counter(), {}
+    for plane in data.planes:
+        for line in plane.lines:
+            if not line.name.startswith("tf_XLAEigen"):
+                continue
+            for ev in line.events:
+                if ev.name.startswith(("ThunkExecutor", "while")):
+                    continue
+                total[ev.name] += ev.duration_ns
+                count[ev.name] += 1
+                fastest[ev.name] = min(fastest.get(ev.name, np.inf), ev.duration_ns)
+    if not total:
+        print("no kernel events in the trace (another XLA:CPU?)")
+        return 1
+    overhead = sorted(fastest.values())[len(fastest) // 20]
+    hlo = compiled.as_text()
+
+    def shape(name):
+        m = re.search(r"\n\s*(?:ROOT )?%" + re.escape(name) + r" = (\S+)", hlo)
+        return m.group(1) if m else "?"
+
+    n = args.calls
+    excess = {k: total[k] - count[k] * overhead for k in total}
+    print(
+        f"{args.program}: {sum(count.values()) / n:.0f} kernel executions per call, "
+        f"{hlo.count(' fusion(')} fusions; overhead {overhead:.0f} ns a kernel; "
+        f"{sum(max(v, 0) for v in excess.values()) / 1e6 / n:.1f} ms beyond it per call"
+    )
+    print("ms/call  runs/call  mean ns  kernel  shape")
+    for k, v in sorted(excess.items(), key=lambda kv: -kv[1])[: args.top]:
+        print(
+            f"{v / 1e6 / n:7.3f}  {count[k] / n:9.1f}  {total[k] / count[k]:7.0f}  {k}  {shape(k)}"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
