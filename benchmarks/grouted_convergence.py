@@ -66,20 +66,6 @@ def simulate(case, rule: str, steps: int, variant: str) -> tuple[dict, float]:
     return suite.path_of(out, case.drained), 1e3 * (time.perf_counter() - t0)
 
 
-def on_grid(p: dict, grid) -> dict:
-    return {k: np.interp(grid, p["eps_axial"], p[k]) for k in ("q", "eps_vol", "u")}
-
-
-def extrapolate(coarse: dict, fine: dict) -> dict:
-    """2 fine - coarse on the fine path's strains (Richardson, first order)."""
-    grid = fine["eps_axial"]
-    a, b = on_grid(coarse, grid), on_grid(fine, grid)
-    out = {k: 2.0 * b[k] - a[k] for k in a}
-    out.update(eps_axial=grid, status=max(coarse["status"], fine["status"]))
-    out["drained"] = fine["drained"]
-    return out
-
-
 def pct(path: dict, ref: dict):
     e = suite.path_error(path, ref)["error"]
     return None if e is None else round(100.0 * e, 3)
@@ -106,7 +92,7 @@ def main(argv=None) -> int:
     for r in rules:
         for n in steps:
             paths[r, n], ms[r, n] = simulate(case, r, n, args.variant)
-    limit = {r: extrapolate(paths[r, steps[-2]], paths[r, steps[-1]]) for r in rules}
+    limit = {r: suite.extrapolate(paths[r, steps[-2]], paths[r, steps[-1]]) for r in rules}
     ref = limit[rules[-1]]
     rows = []
     for r in rules:
@@ -124,7 +110,7 @@ def main(argv=None) -> int:
                 "peak_q_kpa": round(1e3 * float(np.max(paths[r, n]["q"])), 2),
             }
             if i + 1 < len(steps) and steps[i + 1] == 2 * n:
-                cell["extrap_error_pct"] = pct(extrapolate(paths[r, n], paths[r, 2 * n]), ref)
+                cell["extrap_error_pct"] = pct(suite.extrapolate(paths[r, n], paths[r, 2 * n]), ref)
             row["steps"][n] = cell
         rows.append(row)
         print(json.dumps(row), flush=True)

@@ -383,6 +383,17 @@ def path_error(path: dict, ref: dict) -> dict:
     return {"error": max(e_q, e_v, e_peak), "error_q": e_q, "error_v": e_v, "error_peak": e_peak}
 
 
+def extrapolate(coarse: dict, fine: dict) -> dict:
+    """Richardson for a first-order error, ``2 fine - coarse``, of two paths of
+    :func:`path_of` with S and 2S steps, on the coarse path's strains: the graded steps
+    of 2S end on every strain of S's, so nothing is interpolated between steps."""
+    out = dict(coarse)
+    for key in ("q", "eps_vol", "u"):
+        out[key] = 2.0 * np.interp(coarse["eps_axial"], fine["eps_axial"], fine[key]) - coarse[key]
+    out["status"] = max(coarse["status"], fine["status"])
+    return out
+
+
 # --------------------------------------------------------------------------- forward
 class Forward:
     """Compiled simulators and converged references, shared by the benchmarks."""
@@ -430,13 +441,8 @@ class Forward:
         n = self.s.ref_steps
         t, coarse = self.simulate(case, rule=rule, steps=n, scheme=scheme, repeats=0)
         t2, fine = self.simulate(case, rule=rule, steps=2 * n, scheme=scheme, repeats=0)
-        out = dict(coarse)
-        for key in ("q", "eps_vol", "u"):
-            at = np.interp(coarse["eps_axial"], fine["eps_axial"], fine[key])
-            out[key] = 2.0 * at - coarse[key]
-        out["status"] = max(coarse["status"], fine["status"])
         t["first_ms"] = t["first_ms"] + t2["first_ms"]
-        return t, out
+        return t, extrapolate(coarse, fine)
 
     def reference(self, case: Case) -> dict:
         if case.key not in self.refs:

@@ -32,12 +32,12 @@ DEFAULT_GENERAL_RULE = "gauss-6x12"
 # its default settings, a rule and a number of steps chosen together, are the cheapest
 # measured to keep the error below 0.5 %: 0.40 % at 100 kPa against axisym-2048
 # extrapolated in the steps (axisym-256 with 1600 steps: 0.68 %; axisym-32 with 200, the
-# old default, 2.1 %), 0.33 and 0.27 % at 300 and 800 kPa, where the steps dominate.
+# old default, 2.46 %), 0.33 and 0.27 % at 300 and 800 kPa, where the steps dominate.
 # The rule applies when both are left to their defaults: a caller who sets the steps
 # chooses the accuracy, and keeps the cheap rule (calibration, the paper's figures).
 BONDED_STEP_FACTOR = 2
-# The unconfined compression (bonded only) is the rule's too: axisym-32 is 1.1-1.3 % off
-# at 400-1600 steps, axisym-128 with 800 steps 0.32 % (benchmarks/scene_defaults.py).
+# The unconfined compression (bonded only) is the rule's too: axisym-32 is 1.1-1.2 % off
+# at 800-3200 steps, axisym-128 with 800 steps 0.32 % (benchmarks/scene_defaults.py).
 BONDED_DEFAULT_STEPS = {"drained-triaxial": 1600, "unconfined": 800}
 BONDED_DEFAULT_RULES = {"drained-triaxial": "axisym-512", "unconfined": "axisym-128"}
 
@@ -58,10 +58,11 @@ def default_rule(scene: Scene, bonded: bool = False) -> str:
     """The rule a scene runs with when none is given: the cheapest its symmetry allows,
     or, for a bonded material on a scene built with its default steps, the one of
     :data:`BONDED_DEFAULT_RULES` (measured with those steps, see above)."""
-    if bonded and scene.default_steps and scene.axisymmetric:
-        if scene.name in BONDED_DEFAULT_RULES:
-            return BONDED_DEFAULT_RULES[scene.name]
-    return DEFAULT_AXISYM_RULE if scene.axisymmetric else DEFAULT_GENERAL_RULE
+    if not scene.axisymmetric:
+        return DEFAULT_GENERAL_RULE
+    if bonded and scene.default_steps:
+        return BONDED_DEFAULT_RULES.get(scene.name, DEFAULT_AXISYM_RULE)
+    return DEFAULT_AXISYM_RULE
 
 
 def config_for(
