@@ -136,10 +136,25 @@ def shear_force(f_n, f_t):
     return jnp.where(real, T, 0.0), jnp.where(real[..., None], safe_unit(f_t), 0.0)
 
 
-def tangent(n, f, state: ContactState, tan_p, sand: SandParams, grout: GroutParams | None):
+def tangent(
+    n,
+    f,
+    state: ContactState,
+    tan_p,
+    sand: SandParams,
+    grout: GroutParams | None,
+    flow_at_yield: bool = False,
+):
     """Linearised response of one contact with normal ``n`` (d,) carrying force ``f`` (d,).
 
     ``grout`` is None for clean sand: no bond arithmetic at all.
+
+    ``flow_at_yield``: the dilatancy of the flow direction (eq. 4) is taken at the
+    stress ratio where the contact slides, max(T / f^_n, kappa), rather than at its
+    present ratio. The two are the same on the yield surface (T / f^_n = kappa); a
+    contact inside it, which an explicit step takes to the surface part-way through,
+    slides with the dilatancy of the surface, not that of its start (after a reversal
+    the start's low ratio would give it far too much contraction).
     """
     d = n.shape[0]
     f_n = jnp.sum(n * f)
@@ -161,6 +176,8 @@ def tangent(n, f, state: ContactState, tan_p, sand: SandParams, grout: GroutPara
     kappa, k_slip, k_fhat, k_tan, k_kp = hardening(state.slip, f_hat, tan_p, k_p)
     yield_f = T - f_hat * kappa
     ratio = jnp.where(f_hat > 0, T / jnp.where(f_hat > 0, f_hat, 1.0), 0.0)
+    if flow_at_yield:
+        ratio = jnp.maximum(ratio, kappa)
     dil = jnp.tan(sand.phi_0) - ratio  # d(delta_n^p)/dDp, eq. 4, compression positive
     m = t + dil * n
     mu = kappa + f_hat * (k_fhat + k_kp * dkp_df)  # d(f^_n kappa)/d f_n, k_p(f_n*) included

@@ -20,6 +20,7 @@ docs/numerics.md.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -71,6 +72,10 @@ class Config:
     history: bool = False  # also return per-orientation histories
     correct: bool = True  # consistency correction after each step (see below)
     coordination: Callable = coordination_number
+    # loading programmes with reversals (``Scene.reverses``): contacts that start a step
+    # inside their yield surface and reach it part-way through slide with the flow
+    # direction of the surface (contact.tangent's flow_at_yield; docs/numerics.md 2.3)
+    reloading: bool = False
 
     def __post_init__(self):
         get_rule(self.rule)  # raises a clear ValueError for unknown rules
@@ -177,7 +182,8 @@ def contact_forces(sigma, pk: _Packing, geo: _Geometry):
 
 def _tangents(sigma, contacts, pk, geo, mat, cfg):
     f = contact_forces(sigma, pk, geo)
-    tg = jax.vmap(cl.tangent, in_axes=(0, 0, 0, None, None, None))(
+    law = functools.partial(cl.tangent, flow_at_yield=cfg.reloading)
+    tg = jax.vmap(law, in_axes=(0, 0, 0, None, None, None))(
         geo.normals, f, contacts, pk.tau, mat.sand, _grout(mat, cfg)
     )
     return f, tg

@@ -68,6 +68,24 @@ class Scene:
     def steps(self) -> int:
         return sum(s.steps for s in self.segments)
 
+    @property
+    def reverses(self) -> bool:
+        """Whether a quantity the programme drives (an absolute row) changes direction
+        from one segment to a later one: unloading, reloading, cycles. The simulator
+        then integrates with ``Config(reloading=True)`` (micromech.integrator)."""
+        start = _initial_values(self.sigma0, self.axisymmetric)
+        last: dict[str, tuple[float, float]] = {}  # row -> (value, direction)
+        for seg in self.segments:
+            for row in seg.rows:
+                if not row.absolute:
+                    continue
+                value, direction = last.get(row.name, (start.get(row.name, 0.0), 0.0))
+                step = float(np.sign(row.value - value))
+                if step != 0 and direction != 0 and step != direction:
+                    return True
+                last[row.name] = (row.value, step if step != 0 else direction)
+        return False
+
     def with_steps(self, steps: int) -> Scene:
         """Same programme with ``steps`` steps in total, shared in proportion."""
         if steps < len(self.segments):
@@ -87,6 +105,17 @@ class Scene:
             self.needs_bonds,
             self.info,
         )
+
+
+def _initial_values(sigma0, axisymmetric: bool) -> dict[str, float]:
+    """The stress rows' values at the start of a programme (strain rows start at 0)."""
+    s = [float(x) for x in sigma0]
+    if axisymmetric:
+        a, r = s
+        return {"sig_a": a, "sig_r": r, "mean": (a + 2 * r) / 3, "q": a - r}
+    vals = {f"sig_{ij}": s[i] for ij, i in VOIGT_INDEX.items()}
+    vals["mean"] = sum(s[:3]) / 3
+    return vals
 
 
 def _axisym_row(row: Row):

@@ -83,7 +83,14 @@ def config_for(
             f"rule {rule!r} is axisymmetric but scene {scene.name!r} is not; "
             "use 'bazant-oh-74' or 'gauss-NxM'"
         )
-    return itg.Config(rule=rule, scheme=scheme, bonded=bool(bonded), bender=bender, history=history)
+    return itg.Config(
+        rule=rule,
+        scheme=scheme,
+        bonded=bool(bonded),
+        bender=bender,
+        history=history,
+        reloading=scene.reverses,
+    )
 
 
 def cast_material(material: Material, dtype) -> Material:
