@@ -101,8 +101,9 @@ def study(name: str, mat_key: str, factor: int, rules=(), multiples=(1,)) -> lis
         ref_rule = "gauss-24x48"
     coarse, s1, _ = run(scene, material, e0, rule=ref_rule, steps=factor * n)
     fine, s2, _ = run(scene, material, e0, rule=ref_rule, steps=2 * factor * n)
-    ref = {c: 2.0 * fine[c][::2] - coarse[c] for c in coarse}
     ref_status = max(s1["status"], s2["status"])
+    # (a failed run stops where it fails: no reference path to extrapolate)
+    ref = {c: 2.0 * fine[c][::2] - coarse[c] for c in coarse} if ref_status == 0 else None
     out = []
     for rule in rules or (settings["rule"],):
         for m in multiples:

@@ -508,11 +508,12 @@ def _cmd_info(args) -> int:
         material,
         to_public,
     )
-    from .scenes import DEFAULT_STEPS, SCENES
+    from .scenes import CYCLIC_STEPS_PER_QUARTER, DEFAULT_STEPS, SCENES
     from .simulate import (
         BONDED_DEFAULT_RULES,
         BONDED_DEFAULT_STEPS,
         BONDED_STEP_FACTOR,
+        BONDED_STEP_FACTORS,
         DEFAULT_AXISYM_RULE,
         DEFAULT_GENERAL_RULE,
     )
@@ -532,12 +533,18 @@ def _cmd_info(args) -> int:
         flags = [f for k, f in SCENE_FLAGS.items() if k in takes]
         print(f"  {name:<19} {DEFAULT_STEPS[name]:>4}  {' '.join(flags)}")
     print(f"  {MIXED:<19} {DEFAULT_STEPS[MIXED]:>4}  --path PATH.toml")
+    print(
+        f"  cyclic-triaxial: {CYCLIC_STEPS_PER_QUARTER} steps per quarter cycle "
+        f"({DEFAULT_STEPS['cyclic-triaxial']} for the default 3 cycles)"
+    )
     bonded = ", ".join(
         f"{name} {BONDED_DEFAULT_STEPS[name]} with {rule}"
         for name, rule in BONDED_DEFAULT_RULES.items()
     )
     print(
-        f"  grouted (f_ad0 > 0) with the default steps: {BONDED_STEP_FACTOR}x the steps; "
+        f"  grouted (f_ad0 > 0) with the default steps: {BONDED_STEP_FACTOR}x the steps"
+        + "".join(f" ({n} {k}x)" for n, k in BONDED_STEP_FACTORS.items())
+        + f"; "
         f"{bonded} (measured below 0.5 % error, docs/numerics.md)"
     )
     print(

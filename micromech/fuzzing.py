@@ -553,7 +553,7 @@ def hard_path_report() -> list[str]:
                 f"{c['stress_ratio'][-1]:.3f} at 60 %; e {c['void_ratio'][-1]:.3f} "
                 f"(e_c {e_c:.3f}); d eps_v/d eps_a {rate[0]:.2f} -> {rate[1]:.2f}"
             )
-        for steps in (800, 400):
+        for steps in (820, 410):
             c = simulate(sc.cyclic_triaxial(100.0, 0.5, cycles=10, steps=steps), clean, dense)
             out.append(
                 f"10 strain cycles, {c.settings['steps']} steps: {c.message}; q "
@@ -561,9 +561,9 @@ def hard_path_report() -> list[str]:
                 f"{c['eps_vol_pct'][-1]:.2f} %; w_plastic {c['w_plastic_kPa'][-1]:.1f} "
                 f"kPa, smallest step change {np.min(np.diff(c['w_plastic_kPa'])):.3g}"
             )
-        for qa in (50.0, 80.0):
+        for qa, steps in ((50.0, 400), (80.0, 1600)):
             scene = sc.cyclic_triaxial(
-                100.0, control="stress", q_amplitude_kpa=qa, cycles=3, steps=400
+                100.0, control="stress", q_amplitude_kpa=qa, cycles=3, steps=steps
             )
             c = simulate(scene, clean, dense, history=True)
             ends = np.cumsum([s.steps for s in scene.segments])

@@ -268,7 +268,13 @@ def _increment(y: State, A_s, A_e, r, e0, mat, geo, cfg) -> tuple[_Increment, tu
     dsigma, deps, df, num, tangent = sol
     dslip = w * jnp.maximum(num, 0.0) / tg.H
     ddisp = contract("ade,ae->ad", tg.Ce, df) + tg.m * dslip[:, None]
-    dwp = pk.N_V * jnp.sum(geo.weights * contract("ad,ad->a", f, tg.m) * dslip)
+    fm = contract("ad,ad->a", f, tg.m)  # work of the force on the flow, per unit slip
+    if cfg.reloading:
+        # ... at the yield surface, where the contact slides (T = f^_n kappa there):
+        # with the surface's dilatancy and the start's T, the work of a contact that
+        # starts inside would lack T - f^_n kappa = F < 0, and could be negative
+        fm = fm + jnp.maximum(-tg.yield_f, 0.0)
+    dwp = pk.N_V * jnp.sum(geo.weights * fm * dslip)
     if cfg.bonded:
         dn = contract("ad,ad->a", geo.normals, ddisp)
         dpath = cl.safe_norm(ddisp - dn[:, None] * geo.normals)

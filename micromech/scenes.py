@@ -272,11 +272,19 @@ DEFAULT_STEPS = {
     "oedometer": 120,
     "constant-p": 100,
     "unconfined": 200,
-    "cyclic-triaxial": 400,
+    "cyclic-triaxial": 5200,  # for 3 cycles: CYCLIC_STEPS_PER_QUARTER per quarter cycle
     "simple-shear": 200,
     "mixed": 200,
 }
 
+
+# Cyclic triaxial: 400 steps per quarter cycle (a strain of 0.5 % at the default
+# amplitude) keep it below 0.5 %: each reloading after a reversal, where many contacts
+# reach their yield surfaces within a few steps, converges at first order in q (clean
+# dense sand, against axisym-512 extrapolated in the steps: 6.1 / 2.6 / 1.3 / 0.39 % at
+# 33 / 66 / 132 / 400 per quarter; eps_v 0.57 % already at 33, the rule's 0.15 % beyond;
+# benchmarks/scene_defaults.py, docs/performance.md)
+CYCLIC_STEPS_PER_QUARTER = DEFAULT_STEPS["cyclic-triaxial"] // 13
 
 # Monotonic shearing from an isotropic state: stress rises fastest at the start, so steps
 # are graded, step j ending at (j / N) ** MONOTONIC_GRADING of the strain.
@@ -421,8 +429,12 @@ def cyclic_triaxial(
     cycles = int(cycles)
     if cycles < 1:
         raise ValueError(f"cycles={cycles} must be >= 1")
-    n = _steps("cyclic-triaxial", steps)
-    per = max(1, n // (4 * cycles))
+    quarters = 4 * cycles + 1  # a quarter cycle first, then half cycles
+    # the default is DEFAULT_STEPS' for the default three cycles, the same per cycle
+    n = _steps(
+        "cyclic-triaxial", steps if steps is not None else CYCLIC_STEPS_PER_QUARTER * quarters
+    )
+    per = max(1, n // quarters)
     segs = []
     if control == "strain":
         a = _pos("amplitude_pct", amplitude_pct) / 100

@@ -39,12 +39,17 @@ BONDED_STEP_FACTOR = 2
 # The unconfined compression (bonded only) is the rule's too: axisym-32 is 1.1-1.2 % off
 # at 800-3200 steps, axisym-128 with 800 steps 0.32 % (benchmarks/scene_defaults.py).
 BONDED_DEFAULT_STEPS = {"drained-triaxial": 1600, "unconfined": 800}
+# The cyclic triaxial's default steps (400 per quarter cycle, set by its reloadings)
+# hold the grouted test below 0.5 % as they are: 0.53 / 0.25 % at 286 / 572 per quarter
+# against axisym-512 extrapolated (benchmarks/scene_defaults.py); no factor on top.
+BONDED_STEP_FACTORS = {"cyclic-triaxial": 1}
 BONDED_DEFAULT_RULES = {"drained-triaxial": "axisym-512", "unconfined": "axisym-128"}
 
 
 def bonded_default_steps(scene: Scene) -> int:
     """The steps a scene built with its default steps runs with for a bonded material."""
-    return max(BONDED_STEP_FACTOR * scene.steps, BONDED_DEFAULT_STEPS.get(scene.name, 0))
+    factor = BONDED_STEP_FACTORS.get(scene.name, BONDED_STEP_FACTOR)
+    return max(factor * scene.steps, BONDED_DEFAULT_STEPS.get(scene.name, 0))
 
 
 def resolve_steps(scene: Scene, cfg: itg.Config) -> Scene:

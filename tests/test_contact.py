@@ -333,3 +333,29 @@ def test_material_presets_feed_the_contact_law():
     assert isinstance(mat.grout, GroutParams)
     assert mat.grout.fad0 == pytest.approx(0.015)
     assert mat.sand.phi_mu == pytest.approx(math.radians(33.0))
+
+
+def test_flow_at_yield_takes_the_dilatancy_of_the_surface():
+    """flow_at_yield: a contact inside its yield surface slides (when a step takes it
+    there) with the dilatancy tan(phi_0) - kappa of the surface; on the surface it is
+    the same flow direction, and nothing else of the tangent changes."""
+    slip, tan_p = 2e-4, 0.72
+    state = _state(3, slip)
+    k_p = k_p_formula(0.02, SAND)
+    kappa = float(kappa_formula(slip, 0.02, tan_p, k_p))
+    inside = 0.02 * N3 + 0.2 * kappa * 0.02 * T3  # T / f_n = kappa / 5
+    at = _tangent(N3, inside, state, tan_p, SAND, None)
+    ay = jax.jit(lambda *a: cl.tangent(*a, flow_at_yield=True))(
+        N3, inside, state, tan_p, SAND, None
+    )
+    tan0 = math.tan(SAND.phi_0)
+    assert float(jnp.dot(at.m, N3)) == pytest.approx(tan0 - 0.2 * kappa, rel=1e-12)
+    assert float(jnp.dot(ay.m, N3)) == pytest.approx(tan0 - kappa, rel=1e-12)
+    for name in ("Ce", "g", "c_tau", "H", "yield_f", "f_hat"):
+        np.testing.assert_array_equal(getattr(at, name), getattr(ay, name))
+    # on the surface (T = f_n kappa) both flow directions agree to rounding
+    on = 0.02 * N3 + kappa * 0.02 * T3
+    a, b = _tangent(N3, on, state, tan_p, SAND, None), cl.tangent(
+        N3, on, state, tan_p, SAND, None, flow_at_yield=True
+    )
+    np.testing.assert_allclose(a.m, b.m, rtol=1e-12, atol=1e-15)

@@ -17,7 +17,7 @@ from micromech.simulate import bonded_default_steps
 DENSE = mm.void_ratio_from_density_index(0.9)  # 0.547
 GROUTED = mm.void_ratio_from_density_index(0.95)  # 0.5285
 N = 200  # default steps of the triaxial scenes
-N2 = 410  # a bit more than twice as fine; also 10 strain cycles of cyclic_triaxial(steps=400)
+N2 = 410  # a bit more than twice as fine; also 10 strain cycles of cyclic_triaxial(steps=410)
 
 
 @pytest.fixture(scope="module")
@@ -147,7 +147,7 @@ def test_ten_strain_cycles_bounded_and_dissipative(clean, dense_triaxial):
     decreases (dissipation >= 0). Cycling compacts the sample, so |q| may grow above the
     monotonic peak of the initial state (cyclic hardening), but not above the monotonic
     peak (+10 %) of a sample at the densest void ratio the cycles reached."""
-    res = mm.simulate(S.cyclic_triaxial(100.0, 0.5, cycles=10, steps=800), clean, DENSE)
+    res = mm.simulate(S.cyclic_triaxial(100.0, 0.5, cycles=10, steps=820), clean, DENSE)
     assert res.status == 0, res.message
     q, ea = res["q_kPa"], res["eps_axial_pct"]
     e_densest = float(res["void_ratio"].min())
@@ -164,7 +164,7 @@ def test_ten_strain_cycles_at_default_steps(clean):
     """10 steps per quarter cycle: the elastic Euler predictor of the first unloading
     step overshoots into tension; the step must take its second tangent inside the step
     (integrator.step, defect D3 of docs/stability.md) and complete, not be refused."""
-    res = mm.simulate(S.cyclic_triaxial(100.0, 0.5, cycles=10, steps=400), clean, DENSE)
+    res = mm.simulate(S.cyclic_triaxial(100.0, 0.5, cycles=10, steps=410), clean, DENSE)
     assert len(res["q_kPa"]) == N2 + 1
     assert res.status == 0
     assert _dissipation_ok(res)
@@ -204,17 +204,25 @@ def test_stress_reversals_unload_some_contacts_and_load_others(stress_cycles):
     assert unloading[-1] < 1e-4, grown
 
 
-def test_stress_control_beyond_the_peak_is_refused(clean):
-    """q = -80 kPa is beyond the extension strength: either a SINGULAR refusal, or a
-    bounded strain with a plastic work that never decreases (no contact of the plastic
-    set may keep a negative slip: the active set is verified, defect D2)."""
-    scene = S.cyclic_triaxial(100.0, control="stress", q_amplitude_kpa=80.0, cycles=3, steps=400)
-    res = mm.simulate(scene, clean, DENSE, history=True)
-    if res.status == 0:
-        assert np.max(np.abs(res["eps_axial_pct"])) < 20.0
-        assert _dissipation_ok(res)
-    else:
-        assert res.status == itg.SINGULAR
+def test_stress_cycles_near_the_extension_strength(clean):
+    """q = +-80 kPa: in extension close to the strength of the virgin sample (-77.7 kPa
+    at the strain-controlled plateau), reached because the first compression has
+    hardened the contacts. At 124 steps per half cycle the path is converged (the two
+    step treatments, Config.reloading or not, agree): the targets are met, the strain
+    stays bounded and shakes down, and the plastic work never decreases (no contact of
+    the plastic set keeps a negative slip: the active set is verified, defect D2).
+    Coarser runs are not: at 31 and 62 steps per half cycle the second extension jumps
+    to a spurious branch (eps_a +14 to +17 % at q = -80 kPa; docs/stability.md D8)."""
+    scene = S.cyclic_triaxial(100.0, control="stress", q_amplitude_kpa=80.0, cycles=3, steps=1600)
+    res = mm.simulate(scene, clean, DENSE)
+    assert res.status == 0
+    ends = np.cumsum([s.steps for s in scene.segments])
+    np.testing.assert_allclose(res["q_kPa"][ends], [80.0, -80.0] * 3 + [80.0], rtol=1e-3)
+    ea = res["eps_axial_pct"]
+    assert np.max(np.abs(ea)) < 2.0
+    # shakedown: the second and third cycles repeat the first's strain within 0.01 %
+    np.testing.assert_allclose(ea[ends[3:]], ea[ends[1:3]].tolist() * 2, atol=1e-2)
+    assert _dissipation_ok(res)
 
 
 def test_strain_and_stress_targets_are_reached(dense_triaxial, stress_cycles):

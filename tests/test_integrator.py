@@ -8,6 +8,7 @@ computation as ``simulate``. docs/numerics.md states the measured numbers and ho
 reproduce them.
 """
 
+import dataclasses
 import sys
 
 import jax
@@ -418,3 +419,65 @@ def test_default_steps_refined_only_for_bonded_materials():
     assert bonded.settings["steps"] == m
     assert len(bonded["q_kPa"]) == m + 1
     assert mm.simulate(given, GROUTED, E_GROUTED).settings["steps"] == 60
+
+
+# ---------------------------------------------------------------------- reversals
+
+
+def _cyclic(steps, reloading):
+    scene = scenes.cyclic_triaxial(cycles=1, steps=steps)
+    cfg = dataclasses.replace(mm.config_for(scene, CLEAN), reloading=reloading)
+    scene = SIM.resolve_steps(scene, cfg)
+    return SIM._simulate(scene, CLEAN, E_DENSE, cfg, "heun", False, None)
+
+
+def test_reloading_step_keeps_the_volume_change_of_a_cycle():
+    """One strain cycle of +-0.5 % (compression, extension, compression) of dense sand:
+    160 steps against 1280. Contacts that start a step inside their yield surface and
+    reach it part-way slide with the surface's dilatancy (Config.reloading, chosen for
+    programmes that reverse); with the dilatancy of their start, far inside the surface
+    after a reversal, they contract far too much and the cycle's volume change is 23 %
+    short (measured: eps_v RMS 12 % of its range, 1.2 % with the reloading step)."""
+    assert mm.config_for(scenes.cyclic_triaxial(), CLEAN).reloading
+    ref = _cyclic(1280, True)
+    ev_ref = ref["eps_vol_pct"][::8]
+
+    def rms(res):
+        return np.sqrt(np.mean((res["eps_vol_pct"] - ev_ref) ** 2)) / np.ptp(ev_ref)
+
+    good, bad = _cyclic(160, True), _cyclic(160, False)
+    assert good.status == bad.status == 0
+    assert rms(good) < 0.02
+    assert abs(good["eps_vol_pct"][-1] / ev_ref[-1] - 1) < 0.02
+    # the scenario is one the start's dilatancy gets wrong
+    assert rms(bad) > 0.08
+    # and both converge to the same path
+    assert abs(_cyclic(1280, False)["eps_vol_pct"][-1] / ev_ref[-1] - 1) < 0.005
+
+
+def test_gradients_of_a_cycle_match_finite_differences():
+    """Config.reloading keeps the cyclic path differentiable: jax.grad of the cycle's
+    volume change and extension q against central differences (relative step 1e-6)."""
+    scene = scenes.cyclic_triaxial(cycles=1, steps=80)
+    cfg = mm.config_for(scene, CLEAN)
+    assert cfg.reloading
+    sim = mm.make_simulator(scene, cfg)
+    per = scene.segments[0].steps
+    names = ("k_p0", "phi_0_deg", "n_exp", "e_ref")
+    pub0 = {k: jnp.asarray(v) for k, v in mm.to_public(CLEAN).items() if k in names}
+
+    def f(pub, e0):
+        o = sim(mm.with_public(CLEAN, pub), e0)
+        return 100.0 * o["eps_vol"][-1] + o["q"][3 * per]
+
+    value = jax.jit(f)
+    g_pub, g_e0 = jax.jit(jax.grad(f, argnums=(0, 1)))(pub0, jnp.asarray(E_DENSE))
+    for name in names:
+        h = 1e-6 * abs(float(pub0[name]))
+        up, down = dict(pub0), dict(pub0)
+        up[name], down[name] = pub0[name] + h, pub0[name] - h
+        fd = float(value(up, E_DENSE) - value(down, E_DENSE)) / (2 * h)
+        assert float(g_pub[name]) == pytest.approx(fd, rel=1e-5), name
+    h = 1e-6
+    fd = float(value(pub0, E_DENSE + h) - value(pub0, E_DENSE - h)) / (2 * h)
+    assert float(g_e0) == pytest.approx(fd, rel=1e-5)

@@ -300,3 +300,34 @@ def test_parameter_ranges_are_enforced_by_simulate():
         mm.simulate(scenes.drained_triaxial(100.0, 1.0, steps=4), bad, E0)
     with pytest.raises(ValueError, match="needs adhesion"):
         mm.simulate(scenes.unconfined(steps=4), CLEAN, E0)
+
+
+@pytest.mark.parametrize(
+    "scene,reverses",
+    [
+        (scenes.cyclic_triaxial(), True),
+        (scenes.cyclic_triaxial(control="stress", q_amplitude_kpa=50.0), True),
+        (scenes.cyclic_triaxial(cycles=1, mean_pct=1.0), True),
+        (scenes.oedometer(unload_to_kpa=50.0), True),
+        (scenes.isotropic(unload_to_kpa=100.0), True),
+        (scenes.isotropic(), False),
+        (scenes.oedometer(), False),
+        (scenes.drained_triaxial(100.0, 20.0), False),
+        (scenes.drained_triaxial(100.0, -5.0), False),  # extension only: no reversal
+        (scenes.undrained_triaxial(100.0, 20.0), False),
+        (scenes.simple_shear(), False),
+    ],
+    ids=lambda x: x if isinstance(x, bool) else x.name,
+)
+def test_reversals_are_found_and_choose_the_reloading_step(scene, reverses):
+    assert scene.reverses is reverses
+    assert mm.config_for(scene, CLEAN if not scene.needs_bonds else GROUTED).reloading is reverses
+
+
+def test_reversal_of_a_stress_row_counts_from_the_initial_stress():
+    # loading to 400 kPa from 100 then to 200: a reversal; to 50 from 100: none
+    seg = lambda v: Segment((Row("sig_a", v, True), Row("eps_r", 0.0)), 10)  # noqa: E731
+    up_down = Scene("oedometer", True, (0.1, 0.1), (seg(0.4), seg(0.2)))
+    down = Scene("oedometer", True, (0.1, 0.1), (seg(0.05),))
+    down_further = Scene("oedometer", True, (0.1, 0.1), (seg(0.05), seg(0.02)))
+    assert up_down.reverses and not down.reverses and not down_further.reverses
