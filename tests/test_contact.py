@@ -355,7 +355,8 @@ def test_flow_at_yield_takes_the_dilatancy_of_the_surface():
         np.testing.assert_array_equal(getattr(at, name), getattr(ay, name))
     # on the surface (T = f_n kappa) both flow directions agree to rounding
     on = 0.02 * N3 + kappa * 0.02 * T3
-    a, b = _tangent(N3, on, state, tan_p, SAND, None), cl.tangent(
-        N3, on, state, tan_p, SAND, None, flow_at_yield=True
+    a, b = (
+        _tangent(N3, on, state, tan_p, SAND, None),
+        cl.tangent(N3, on, state, tan_p, SAND, None, flow_at_yield=True),
     )
     np.testing.assert_allclose(a.m, b.m, rtol=1e-12, atol=1e-15)
