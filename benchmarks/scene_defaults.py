@@ -10,7 +10,7 @@ with ``mm.simulate`` at its default settings (rule and steps as a user gets them
 bonded refinement included), on clean dense Fontainebleau sand (I_D 0.9) and on sand
 grouted with Intra-J C/W 0.175 (I_D 0.95); the unconfined test only grouted. The
 reference is a fine rule (axisym-N with N at least 512 and 4 times the default's points,
-or gauss-24x48 for 3D scenes) extrapolated in the
+or twice a 3D rule's points in each direction) extrapolated in the
 steps, ``2 P(2S) - P(S)`` with S = ``--factor`` times the default's steps (the
 Richardson step of the first-order convergence of grouted paths, docs/numerics.md
 section 2.2). Frame j of the default run is the state at the end of the same part of
@@ -84,7 +84,9 @@ def run(scene, material, e0, *, rule=None, steps=None) -> tuple[dict, dict, floa
     return cols, {**res.settings, "status": res.status}, time.perf_counter() - t0
 
 
-def study(name: str, mat_key: str, factor: int, rules=(), multiples=(1,)) -> list[dict]:
+def study(
+    name: str, mat_key: str, factor: int, rules=(), multiples=(1,), extrapolate=True
+) -> list[dict]:
     """Records of the default run of scene ``name`` (and, with ``rules`` or
     ``multiples``, of runs with other rules or ``m`` times the default steps) against
     the reference."""
@@ -97,13 +99,17 @@ def study(name: str, mat_key: str, factor: int, rules=(), multiples=(1,)) -> lis
     if scene.axisymmetric:  # at least 4 times the default's points (axisym-512 -> 2048)
         n_default = int(settings["rule"].split("-")[1])
         ref_rule = f"axisym-{max(512, 4 * n_default)}"
-    else:
-        ref_rule = "gauss-24x48"
+    else:  # twice the points in each direction (gauss-16x128 -> gauss-32x256)
+        nt, nphi = (int(x) for x in settings["rule"].split("-")[1].split("x"))
+        ref_rule = f"gauss-{2 * nt}x{2 * nphi}"
     coarse, s1, _ = run(scene, material, e0, rule=ref_rule, steps=factor * n)
     fine, s2, _ = run(scene, material, e0, rule=ref_rule, steps=2 * factor * n)
     ref_status = max(s1["status"], s2["status"])
     # (a failed run stops where it fails: no reference path to extrapolate)
-    ref = {c: 2.0 * fine[c][::2] - coarse[c] for c in coarse} if ref_status == 0 else None
+    ref = None
+    if ref_status == 0:
+        ref = {c: (2.0 * fine[c][::2] - coarse[c]) if extrapolate else fine[c][::2] for c in coarse}
+    ref_name = f"2 P({2 * factor * n}) - P({factor * n})" if extrapolate else f"P({2 * factor * n})"
     out = []
     for rule in rules or (settings["rule"],):
         for m in multiples:
@@ -120,7 +126,7 @@ def study(name: str, mat_key: str, factor: int, rules=(), multiples=(1,)) -> lis
                 "steps": m * n,
                 "default": rule == settings["rule"] and m == 1,
                 "status": st["status"],
-                "reference": f"{ref_rule}, 2 P({2 * factor * n}) - P({factor * n})",
+                "reference": f"{ref_rule}, {ref_name}",
                 "reference_status": ref_status,
                 "first_call_s": round(t, 2),
             }
@@ -144,6 +150,12 @@ def main(argv=None) -> int:
     ap.add_argument("--factor", type=int, default=4, help="reference steps / default steps")
     ap.add_argument("--rules", default="", help="other rules to run (default: the scene's)")
     ap.add_argument("--multiples", default="1", help="runs at these multiples of the default steps")
+    ap.add_argument(
+        "--no-extrapolate",
+        action="store_true",
+        help="reference: the finer run alone (paths whose steps do not converge at first "
+        "order, simple shear on fine rules)",
+    )
     args = ap.parse_args(argv)
     rules = tuple(r for r in args.rules.split(",") if r)
     multiples = tuple(int(m) for m in args.multiples.split(","))
@@ -152,7 +164,7 @@ def main(argv=None) -> int:
         for mat_key in args.materials.split(","):
             if mat_key == "clean" and name in BONDED_ONLY:
                 continue
-            for rec in study(name, mat_key, args.factor, rules, multiples):
+            for rec in study(name, mat_key, args.factor, rules, multiples, not args.no_extrapolate):
                 rows.append(rec)
                 print(json.dumps(rec), flush=True)
     print("\n| scene | material | rule | steps | error % | largest in | reference | check % |")

@@ -140,7 +140,7 @@ class BatchedModel:
             cfg = config_for(
                 spec.scene,
                 material,
-                rule=rule or default_rule(spec.scene),
+                rule=rule or default_rule(spec.scene, cheap=True),
                 scheme=scheme,
                 bonded=bonded,
                 bender=bender,

@@ -516,6 +516,7 @@ def _cmd_info(args) -> int:
         BONDED_STEP_FACTORS,
         DEFAULT_AXISYM_RULE,
         DEFAULT_GENERAL_RULE,
+        SCENE_DEFAULT_RULES,
     )
 
     print(f"micromech {__version__}: stresses kPa, strains %, compression positive\n")
@@ -544,12 +545,14 @@ def _cmd_info(args) -> int:
     print(
         f"  grouted (f_ad0 > 0) with the default steps: {BONDED_STEP_FACTOR}x the steps"
         + "".join(f" ({n} {k}x)" for n, k in BONDED_STEP_FACTORS.items())
-        + f"; "
+        + "; "
         f"{bonded} (measured below 0.5 % error, docs/numerics.md)"
     )
     print(
         f"\nOrientation rules (--rule): {RULE_NAMES_HELP}; default {DEFAULT_AXISYM_RULE} "
-        f"(axisymmetric scenes), {DEFAULT_GENERAL_RULE} (others)"
+        f"(axisymmetric scenes), {DEFAULT_GENERAL_RULE} (others"
+        + "".join(f"; {n} {r}" for n, r in SCENE_DEFAULT_RULES.items())
+        + ")"
     )
     print("Schemes (--scheme): heun (default), euler")
     print("\nParameters (--set NAME=VALUE, --params FILE): unit, allowed range, meaning")

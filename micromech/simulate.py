@@ -21,6 +21,15 @@ from .scenes import Scene, build_controls, sigma0_reduced
 
 DEFAULT_AXISYM_RULE = "axisym-32"
 DEFAULT_GENERAL_RULE = "gauss-6x12"
+# Simple shear needs a fine 3D rule, in azimuth above all: constant-volume shear of dense
+# sand multiplies p' by 94 over 10 % of shear strain, and the growth amplifies the rule's
+# error. Peak q of clean dense sand against gauss-48x512 (2216 kPa): gauss-6x12 -10 %,
+# 12x24 +6 %, 16x64 +1.0 %, 12x128 -0.55 %, 16x128 -0.36 %, 16x256 -0.18 %; the azimuths
+# converge only from about 128 (12x96 -1.3 %, 12x64 +0.8 %). Grouted, every rule from
+# 12x128 on stops at 0.8 % shear strain with a contact in tension (p' < 0), as the
+# finest do; gauss-6x12 misses it and runs on to 21 MPa (reproduce:
+# benchmarks/scene_defaults.py --scenes simple-shear --rules gauss-6x12,gauss-16x128)
+SCENE_DEFAULT_RULES = {"simple-shear": "gauss-16x128"}
 
 
 # Bond damage enters each step explicitly, so grouted paths converge more slowly with
@@ -59,12 +68,20 @@ def resolve_steps(scene: Scene, cfg: itg.Config) -> Scene:
     return scene
 
 
-def default_rule(scene: Scene, bonded: bool = False) -> str:
+def default_rule(scene: Scene, bonded: bool = False, *, cheap: bool = False) -> str:
     """The rule a scene runs with when none is given: the cheapest its symmetry allows,
-    or, for a bonded material on a scene built with its default steps, the one of
-    :data:`BONDED_DEFAULT_RULES` (measured with those steps, see above)."""
+    or the one of :data:`SCENE_DEFAULT_RULES` (simple shear), or, for a bonded material
+    on a scene built with its default steps, the one of :data:`BONDED_DEFAULT_RULES`
+    (measured with those steps, see above). ``cheap``: the cheapest, whatever the scene
+    (calibration's choice: docs/calibration.md)."""
     if not scene.axisymmetric:
-        return DEFAULT_GENERAL_RULE
+        return (
+            DEFAULT_GENERAL_RULE
+            if cheap
+            else SCENE_DEFAULT_RULES.get(scene.name, DEFAULT_GENERAL_RULE)
+        )
+    if cheap:
+        return DEFAULT_AXISYM_RULE
     if bonded and scene.default_steps:
         return BONDED_DEFAULT_RULES.get(scene.name, DEFAULT_AXISYM_RULE)
     return DEFAULT_AXISYM_RULE

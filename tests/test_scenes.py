@@ -331,3 +331,19 @@ def test_reversal_of_a_stress_row_counts_from_the_initial_stress():
     down = Scene("oedometer", True, (0.1, 0.1), (seg(0.05),))
     down_further = Scene("oedometer", True, (0.1, 0.1), (seg(0.05), seg(0.02)))
     assert up_down.reverses and not down.reverses and not down_further.reverses
+
+
+def test_simple_shear_defaults_to_a_fine_3d_rule_and_calibration_to_the_cheap_one():
+    """Simple shear's rule error is large on coarse 3D rules (peak q -10 % on
+    gauss-6x12 against gauss-32x256; docs/performance.md): mm.simulate runs it on
+    SIM.SCENE_DEFAULT_RULES' rule, a calibration on the cheapest."""
+    from calibrate.model import BatchedModel, TestSpec
+
+    scene = scenes.simple_shear(steps=20)
+    assert mm.config_for(scene, CLEAN).rule == SIM.SCENE_DEFAULT_RULES["simple-shear"]
+    assert SIM.default_rule(scene, cheap=True) == SIM.DEFAULT_GENERAL_RULE
+    model = BatchedModel([TestSpec("ss", scene, 0.6)], CLEAN, ())
+    assert {g.cfg.rule for g in model.groups} == {SIM.DEFAULT_GENERAL_RULE}
+    # a general scene without its own default keeps the cheap rule
+    mixed = Scene("mixed", False, (0.1,) * 3 + (0.0,) * 3, scene.segments)
+    assert mm.config_for(mixed, CLEAN).rule == SIM.DEFAULT_GENERAL_RULE
