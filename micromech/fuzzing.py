@@ -521,7 +521,8 @@ def hard_path_report() -> list[str]:
         return float(np.max(np.abs(np.diff(res["G_MPa"])) / res["G_MPa"][:-1]))
 
     with jax.enable_x64(True):
-        r = simulate(sc.drained_triaxial(100.0, 20.0), clean, dense)
+        # 200 and 410 steps, as tests/test_hard_paths.py (N, N2)
+        r = simulate(sc.drained_triaxial(100.0, 20.0, steps=200), clean, dense)
         q, i = r["q_kPa"], int(np.argmax(r["q_kPa"]))
         out.append(
             f"peak: q {q[i]:.1f} kPa at {r['eps_axial_pct'][i]:.2f} %, q/p' "
@@ -533,7 +534,7 @@ def hard_path_report() -> list[str]:
             ("clean", clean, dense, r),
             ("grouted", grout, grouted, None),
         ):
-            coarse = coarse or simulate(sc.drained_triaxial(100.0, 20.0), mat, e0)
+            coarse = coarse or simulate(sc.drained_triaxial(100.0, 20.0, steps=200), mat, e0)
             fine = simulate(sc.drained_triaxial(100.0, 20.0, steps=410), mat, e0)
             out.append(
                 f"continuity {name} 200 -> 410 steps: q "
