@@ -281,9 +281,9 @@ DEFAULT_STEPS = {
 # Cyclic triaxial: 400 steps per quarter cycle (a strain of 0.5 % at the default
 # amplitude) keep it below 0.5 %: each reloading after a reversal, where many contacts
 # reach their yield surfaces within a few steps, converges at first order in q (clean
-# dense sand, against axisym-512 extrapolated in the steps: 6.1 / 2.6 / 1.3 / 0.39 % at
-# 33 / 66 / 132 / 400 per quarter; eps_v 0.57 % already at 33, the rule's 0.15 % beyond;
-# benchmarks/scene_defaults.py, docs/performance.md)
+# dense sand, against axisym-512 extrapolated in the steps: 6.1 / 2.6 / 1.3 / 0.37 % at
+# 33 / 66 / 132 / 400 per quarter; eps_v 0.57 % already at 33, the rule's 0.2 % beyond;
+# benchmarks/scene_defaults.py, docs/numerics.md 2.3, docs/performance.md session 7)
 CYCLIC_STEPS_PER_QUARTER = DEFAULT_STEPS["cyclic-triaxial"] // 13
 
 # Monotonic shearing from an isotropic state: stress rises fastest at the start, so steps

@@ -23,9 +23,12 @@ DEFAULT_AXISYM_RULE = "axisym-32"
 DEFAULT_GENERAL_RULE = "gauss-6x12"
 # Simple shear needs a fine 3D rule, in azimuth above all: constant-volume shear of dense
 # sand multiplies p' by 94 over 10 % of shear strain, and the growth amplifies the rule's
-# error. Peak q of clean dense sand against gauss-48x512 (2216 kPa): gauss-6x12 -10 %,
-# 12x24 +6 %, 16x64 +1.0 %, 12x128 -0.55 %, 16x128 -0.36 %, 16x256 -0.18 %; the azimuths
-# converge only from about 128 (12x96 -1.3 %, 12x64 +0.8 %). Grouted, every rule from
+# error. Peak q of clean dense sand at 100 steps against gauss-48x512 (2216 kPa):
+# gauss-6x12 -10 %, 12x24 +6 %, 16x64 +1.0 %, 12x128 -0.55 %, 16x128 -0.36 %, 16x256
+# -0.18 %; the azimuths converge only from about 128 (12x96 -1.3 %, 12x64 +0.8 %). At
+# the default 200 steps gauss-16x128 is 0.41 % from gauss-32x256 with 1600, partly by a
+# cancellation: on fine rules the steps matter, not monotonically (docs/performance.md,
+# session 7). Grouted, every rule from
 # 12x128 on stops at 0.8 % shear strain with a contact in tension (p' < 0), as the
 # finest do; gauss-6x12 misses it and runs on to 21 MPa (reproduce:
 # benchmarks/scene_defaults.py --scenes simple-shear --rules gauss-6x12,gauss-16x128)
@@ -50,7 +53,8 @@ BONDED_STEP_FACTOR = 2
 BONDED_DEFAULT_STEPS = {"drained-triaxial": 1600, "unconfined": 800}
 # The cyclic triaxial's default steps (400 per quarter cycle, set by its reloadings)
 # hold the grouted test below 0.5 % as they are: 0.53 / 0.25 % at 286 / 572 per quarter
-# against axisym-512 extrapolated (benchmarks/scene_defaults.py); no factor on top.
+# against axisym-512 extrapolated, 0.29 % at the default 400 (benchmarks/scene_defaults.py);
+# no factor on top.
 BONDED_STEP_FACTORS = {"cyclic-triaxial": 1}
 BONDED_DEFAULT_RULES = {"drained-triaxial": "axisym-512", "unconfined": "axisym-128"}
 
