@@ -32,7 +32,7 @@ import numpy as np
 from . import contact as cl
 from ._linalg import contract, solve_mixed
 from .homogenisation import AXISYM, VOIGT, Kinematics, shear_compliance_1313, traction_matrix
-from .orientations import Rule, get_rule
+from .orientations import Rule, get_rule, mirror_half
 from .packing import E_MAX_PACKING, contact_density, coordination_number, dlog_density_dvol
 from .packing import void_ratio as void_ratio_of
 from .params import Material
@@ -76,11 +76,25 @@ class Config:
     # inside their yield surface and reach it part-way through slide with the flow
     # direction of the surface (contact.tangent's flow_at_yield; docs/numerics.md 2.3)
     reloading: bool = False
+    # the programme is symmetric under the reflection x3 -> -x3 (Scene.mirror_symmetric,
+    # 3D rules): the orientations of each mirror pair carry the same state, so one of
+    # them is integrated and the homogenised sums take in its image (half the work)
+    mirror: bool = False
 
     def __post_init__(self):
         get_rule(self.rule)  # raises a clear ValueError for unknown rules
+        if self.mirror and mirror_half(self.rule) is None:
+            raise ValueError(
+                f"mirror=True needs a 3D rule closed under the reflection x3 -> -x3; "
+                f"{self.rule!r} is not (gauss-NxM with M even and bazant-oh-74 are)"
+            )
         if self.scheme not in ("euler", "heun"):
             raise ValueError(f"unknown scheme {self.scheme!r}; allowed: 'euler', 'heun'")
+
+    @property
+    def orientations(self) -> Rule:
+        """The rule integrated: the mirror half with ``mirror``."""
+        return mirror_half(self.rule) if self.mirror else get_rule(self.rule)
 
     @property
     def kinematics(self) -> Kinematics:
@@ -172,6 +186,20 @@ def packing_state(sigma, eps, e0, mat: Material, cfg: Config) -> _Packing:
     return _Packing(e, N_V, cf, gamma, tau, q_sig, q_v, p)
 
 
+#: Voigt components under the reflection x3 -> -x3: 23 and 13 change sign
+MIRROR_SIGNS = np.array([1.0, 1.0, 1.0, -1.0, -1.0, 1.0])
+
+
+def mirrored(x):
+    """A homogenised sum over the mirror half of a rule, with the images of its
+    orientations added: (x + R x R) / 2 for a matrix, (x + R x) / 2 for a vector, R the
+    reflection x3 -> -x3 in Voigt components (the half's weights are the pairs')."""
+    r = jnp.asarray(MIRROR_SIGNS, x.dtype)
+    if x.ndim == 2:
+        return 0.5 * (x + r[:, None] * x * r[None, :])
+    return 0.5 * (x + r * x)
+
+
 def _grout(mat, cfg):
     return mat.grout if cfg.bonded else None
 
@@ -231,6 +259,8 @@ def _increment(y: State, A_s, A_e, r, e0, mat, geo, cfg) -> tuple[_Increment, tu
         )
         D = contract("akd,adj->kj", wS, A)
         b = contract("akd,ad->k", wS, beta)
+        if cfg.mirror:
+            D, b = mirrored(D), mirrored(b)
         dsigma, deps = solve_mixed(D, b, vol, A_s, A_e, zeros_k, r)
         deps_v = jnp.sum(vol * deps)
         df = pk.cf * Tdsig_of(dsigma) - pk.gamma * f * deps_v
@@ -412,6 +442,8 @@ def consistency_correction(
     m = t + (jnp.tan(mat.sand.phi_0) - ratio)[:, None] * n
     dd = extra[:, None] * m
     extra_eps = (3.0 / mat.sand.d50) * contract("a,akd,ad->k", geo.weights, geo.S, dd)
+    if cfg.mirror:
+        extra_eps = mirrored(extra_eps)
     D, b = tangent
     A_s, A_e = controls
     vol = jnp.asarray(cfg.kinematics.vol, extra_eps.dtype)
@@ -508,8 +540,7 @@ def initial_state(sigma0, e0, mat: Material, cfg: Config, dtype=None) -> State:
     kin = cfg.kinematics
     dtype = dtype or jnp.result_type(float)
     sigma0 = jnp.asarray(sigma0, dtype)
-    rule = get_rule(cfg.rule)
-    geo = geometry(rule, kin, dtype)
+    geo = geometry(cfg.orientations, kin, dtype)
     n_orient = geo.weights.shape[0]
     eps0 = jnp.zeros(kin.k, dtype)
     pk = packing_state(sigma0, eps0, e0, mat, cfg)
@@ -541,7 +572,7 @@ def integrate(y0: State, controls: Controls, e0, mat: Material, cfg: Config):
     check. That keeps the whole programme in the loop body: the final frame does not
     need a tangent evaluation and a concatenation of every field after the loop."""
     dtype = y0.sigma.dtype
-    geo = geometry(get_rule(cfg.rule), cfg.kinematics, dtype)
+    geo = geometry(cfg.orientations, cfg.kinematics, dtype)
     rows = tuple(controls)
     null = tuple(c[-1:] for c in rows[:4]) + tuple(jnp.zeros_like(c[-1:]) for c in rows[4:])
     rows = tuple(jnp.concatenate([c, z]) for c, z in zip(rows, null, strict=True))
@@ -558,4 +589,4 @@ def integrate(y0: State, controls: Controls, e0, mat: Material, cfg: Config):
 
 
 def n_orientations(cfg: Config) -> int:
-    return int(np.asarray(get_rule(cfg.rule).weights).shape[0])
+    return int(np.asarray(cfg.orientations.weights).shape[0])

@@ -133,4 +133,34 @@ def get_rule(name: str) -> Rule:
     return _parse(name)
 
 
+@functools.lru_cache(maxsize=64)
+def mirror_half(name: str) -> Rule | None:
+    """The rule ``name`` for states symmetric under the reflection x3 -> -x3: one of
+    each pair of orientations that are mirror images (n and (n1, n2, -n3), or its
+    antipode (-n1, -n2, n3)) with the pair's weight, and the orientations that are
+    their own image (n3 = 0) with theirs. The integrator adds the mirror image of every
+    homogenised sum (``integrator.Config.mirror``). None for an axisymmetric rule or
+    one that is not closed under the reflection."""
+    rule = get_rule(name)
+    if rule.axisymmetric:
+        return None
+    n, w = np.asarray(rule.normals, float), np.asarray(rule.weights, float)
+    image = n * np.array([1.0, 1.0, -1.0])
+    keep, weights, used = [], [], np.zeros(len(n), bool)
+    for i in range(len(n)):
+        if used[i]:
+            continue
+        # the image of n_i is n_j or -n_j (the rule holds one of each antipodal pair)
+        dist = np.minimum(
+            np.linalg.norm(n - image[i], axis=1), np.linalg.norm(n + image[i], axis=1)
+        )
+        j = int(np.argmin(dist))
+        if dist[j] > 1e-9 or abs(w[j] - w[i]) > 1e-12 * max(w[i], 1e-300):
+            return None
+        used[i] = used[j] = True
+        keep.append(i)
+        weights.append(w[i] if j == i else w[i] + w[j])
+    return Rule(f"{name} (mirror half)", n[keep], np.asarray(weights), False, rule.degree)
+
+
 RULE_NAMES_HELP = "bazant-oh-74, gauss-NxM, axisym-N"

@@ -86,6 +86,23 @@ class Scene:
                 last[row.name] = (row.value, step if step != 0 else direction)
         return False
 
+    @property
+    def mirror_symmetric(self) -> bool:
+        """Whether the programme is unchanged by the reflection x3 -> -x3: no shear
+        stress or strain in 13 or 23 at the start, and every row on those components holds
+        them at zero (axisymmetric scenes always are). On a 3D rule the simulator then
+        integrates one orientation of each mirror pair (``Config(mirror=True)``)."""
+        if self.axisymmetric:
+            return True
+        if any(float(self.sigma0[VOIGT_INDEX[c]]) != 0.0 for c in ("23", "13")):
+            return False
+        return all(
+            float(row.value) == 0.0
+            for seg in self.segments
+            for row in seg.rows
+            if row.name.endswith(("_23", "_13"))
+        )
+
     def with_steps(self, steps: int) -> Scene:
         """Same programme with ``steps`` steps in total, shared in proportion."""
         if steps < len(self.segments):

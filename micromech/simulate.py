@@ -14,7 +14,7 @@ import numpy as np
 from . import integrator as itg
 from ._compile import jit
 from .observables import Result, derive, user_columns
-from .orientations import get_rule
+from .orientations import get_rule, mirror_half
 from .packing import E_MAX_PACKING
 from .params import Material, to_public, validate
 from .scenes import Scene, build_controls, sigma0_reduced
@@ -116,6 +116,8 @@ def config_for(
         bender=bender,
         history=history,
         reloading=scene.reverses,
+        # (per-orientation histories keep every orientation of the rule)
+        mirror=scene.mirror_symmetric and not history and mirror_half(rule) is not None,
     )
 
 

@@ -22,7 +22,7 @@ from micromech import scenes
 from micromech.observables import derive
 from micromech.orientations import get_rule
 from micromech.params import PARAM_NAMES, SAND_NAMES
-from micromech.scenes import build_controls, sigma0_reduced
+from micromech.scenes import Scene, build_controls, sigma0_reduced
 
 SIM = sys.modules["micromech.simulate"]  # the package attribute is the function
 CLEAN = mm.material()
@@ -481,3 +481,46 @@ def test_gradients_of_a_cycle_match_finite_differences():
     h = 1e-6
     fd = float(value(pub0, E_DENSE + h) - value(pub0, E_DENSE - h)) / (2 * h)
     assert float(g_e0) == pytest.approx(fd, rel=1e-5)
+
+
+# ---------------------------------------------------------------------- mirror symmetry
+
+
+@pytest.mark.parametrize(
+    "scene,mat,e0,rule,rtol",
+    [
+        (scenes.simple_shear(steps=60), CLEAN, E_DENSE, "gauss-6x12", 1e-9),
+        (scenes.simple_shear(constant_volume=False, steps=60), CLEAN, E_DENSE, "gauss-6x12", 1e-9),
+        (scenes.simple_shear(steps=60), GROUTED, E_GROUTED, "gauss-8x16", 1e-9),
+        (scenes.drained_triaxial(100.0, 10.0, steps=40), GROUTED, E_GROUTED, "bazant-oh-74", 1e-9),
+    ],
+    ids=["shear-clean", "shear-constant-stress", "shear-grouted", "triaxial-74"],
+)
+def test_mirror_half_of_the_rule_is_the_whole_rule(scene, mat, e0, rule, rtol):
+    """A programme unchanged by the reflection x3 -> -x3 (Scene.mirror_symmetric) runs on
+    one orientation of each mirror pair (Config.mirror, the default there): the same
+    path as the whole rule, to rounding, for half the orientations."""
+    cfg = mm.config_for(scene, mat, rule=rule)
+    assert cfg.mirror and scene.mirror_symmetric
+    whole = dataclasses.replace(cfg, mirror=False)
+    n_half, n_whole = itg.n_orientations(cfg), itg.n_orientations(whole)
+    assert n_half < 0.7 * n_whole
+    a = SIM._simulate(scene, mat, e0, cfg, "heun", False, None)
+    b = SIM._simulate(scene, mat, e0, whole, "heun", False, None)
+    assert a.status == b.status
+    for col in ("q_kPa", "p_kPa", "sigma_axial_kPa", "eps_axial_pct", "G_MPa", "w_plastic_kPa"):
+        scale = np.max(np.abs(b[col]))
+        # (+ 1e-12: columns held at zero, eps_axial of simple shear, are round-off)
+        np.testing.assert_allclose(a[col], b[col], rtol=0, atol=rtol * scale + 1e-12, err_msg=col)
+
+
+def test_mirror_needs_a_symmetric_programme_and_rule():
+    shear = scenes.simple_shear(steps=20)
+    tilted = Scene(
+        "mixed", False, (0.1, 0.1, 0.1, 0.0, 0.01, 0.0), shear.segments
+    )  # a shear stress in 13 at the start
+    assert not tilted.mirror_symmetric
+    assert not mm.config_for(tilted, CLEAN).mirror
+    assert not mm.config_for(shear, CLEAN, history=True).mirror  # histories: every orientation
+    with pytest.raises(ValueError, match="closed under the reflection"):
+        itg.Config(rule="gauss-5x9", mirror=True)  # an odd number of azimuths
