@@ -368,6 +368,26 @@ def _any_tangent(n):
     return t / jnp.linalg.norm(t, axis=1, keepdims=True)
 
 
+def _unstable(inc: _Increment, ctrl_row, r, cfg: Config):
+    """Whether a stress-driven step (every row that moves is a stress row) has negative
+    second-order work, d sigma : d eps < 0: its load has passed a limit point, where no
+    stress-controlled path goes on, and the explicit step has crossed to a spurious
+    branch (defect D9 of docs/stability.md: q = -80 kPa reached with eps_a at +17 %).
+    The step is refused as SINGULAR, as a non-finite solve is. A strain-driven step
+    (softening under strain control) is never refused here."""
+    A_e = ctrl_row[1]
+    W = jnp.asarray(cfg.kinematics.W, inc.dsigma.dtype)
+    moving = r != 0
+    stress_row = jnp.all(A_e == 0, axis=1)
+    driven = jnp.any(moving) & jnp.all(jnp.where(moving, stress_row, True))
+    work = jnp.sum(W * inc.dsigma * inc.deps)
+    size = jnp.sqrt(jnp.sum(W * inc.dsigma**2) * jnp.sum(W * inc.deps**2))
+    return driven & (work < -UNSTABLE_TOL * size)
+
+
+UNSTABLE_TOL = 1e-6  # of |d sigma| |d eps|: round-off of a vanishing second-order work
+
+
 def _check(y: State, pk: _Packing, tg, bad) -> jnp.ndarray:
     status = jnp.where(bad, SINGULAR, OK)
     status = jnp.where(jnp.any(tg.f_hat <= 0.0), CONTACT_LOST, status)
@@ -524,6 +544,7 @@ def step(y: State, ctrl_row, e0, mat: Material, geo: _Geometry, cfg: Config):
         inc = jax.tree_util.tree_map(lambda a, b: (1.0 - w2) * a + w2 * b, inc1, inc2)
     else:
         inc, (pk, f, tg, bad, tangent) = _increment(y, A_s, A_e, r, e0, mat, geo, cfg)
+    bad = bad | _unstable(inc, ctrl_row, r, cfg)
     frame = _frame(y, pk, f, tg, mat, geo, cfg)
     status = _check(y, pk, tg, bad)
     new = _apply(y, inc, 1.0, mat, geo, cfg)

@@ -244,14 +244,17 @@ def simulate(
 ) -> Result:
     """Run one scene on one sample and return a :class:`Result` in user units.
 
-    ``refine``: a run that stops with a contact in tension (``CONTACT_LOST``) is run
-    again with twice the steps, up to ``refine`` times, for as long as the finer run gets
-    further through the programme: that failure was the overshoot of an explicit step
-    too coarse for the contact stiffnesses (k_p0 far below the presets, say), not a
-    property of the material, and the result says so (``settings['refined_from']``, the
+    ``refine``: a run that stops with a contact in tension (``CONTACT_LOST``) or with no
+    stable response to a stress-driven step (``SINGULAR``) is run again with twice the
+    steps, up to ``refine`` times, for as long as the finer run gets further through the
+    programme: that failure was the overshoot of an explicit step too coarse for the
+    contact stiffnesses (k_p0 far below the presets, say) or for a stress path close to
+    the strength (stress cycles near it, defect D9 of docs/stability.md), not a property
+    of the material, and the result says so (``settings['refined_from']``, the
     message). A failure that the finer run meets at the same point (real tension:
-    extension, unconfined loading of bonds) is returned as the first run found it, at
-    the cost of one more run. ``refine=0`` returns every failure as it is.
+    extension, unconfined loading of bonds; a stress beyond the strength) is returned as
+    the first run found it, at the cost of one more run. ``refine=0`` returns every
+    failure as it is.
 
     Examples
     --------
@@ -269,7 +272,7 @@ def simulate(
     scene = resolve_steps(scene, cfg)
     res = _simulate(scene, material, e0, cfg, scheme, history, dtype)
     tried = [(scene.steps, res.failed_step)]
-    while refine > 0 and res.status == itg.CONTACT_LOST and res.failed_step:
+    while refine > 0 and res.status in (itg.CONTACT_LOST, itg.SINGULAR) and res.failed_step:
         refine -= 1
         finer = scene.with_steps(2 * scene.steps)
         again = _simulate(finer, material, e0, cfg, scheme, history, dtype)

@@ -420,3 +420,21 @@ def test_an_overshooting_coarse_step_is_refined_by_simulate():
     assert res["eps_axial_pct"][-1] == pytest.approx(20.0, rel=1e-3)
     with pytest.raises(ValueError, match="refine=-1 is not allowed"):
         mm.simulate(scene, soft, 0.65, refine=-1)
+
+
+def test_stress_driven_step_past_a_limit_point_is_refused(clean):
+    """D9: the same cycles at 31 steps per half cycle crossed to a spurious branch and
+    reported success (eps_a +17 % at q = -80 kPa). A stress-driven step with negative
+    second-order work is now refused (SINGULAR) and the state kept, so the run stops
+    with bounded strains at the reversal it could not follow; strain-driven softening
+    is never refused (the dense triaxial of this module runs past its peak)."""
+    scene = S.cyclic_triaxial(100.0, control="stress", q_amplitude_kpa=80.0, cycles=3, steps=400)
+    res = mm.simulate(scene, clean, DENSE, refine=0)
+    assert res.status == itg.SINGULAR
+    ends = np.cumsum([s.steps for s in scene.segments])
+    assert res.failed_step > ends[0]  # the first loading and unloading are followed
+    q = res["q_kPa"]
+    assert np.all(q[1:] <= 80.0 + 1e-6) and np.all(q >= -80.0 - 1e-6)
+    assert _dissipation_ok(res)
+    # no step of the run moved to a compressive strain under an extension load
+    assert not np.any((res["eps_axial_pct"] > 1.0) & (q < 0))
