@@ -228,9 +228,10 @@ def _add_simulate(sub) -> None:
         type=_nonneg_int,
         default=2,
         metavar="N",
-        help="a run stopped by a contact in tension is run again with twice the steps, up "
-        "to N times, while the finer run gets further (the overshoot of a coarse step); "
-        "0: report every stop as it is (default 2)",
+        help="a run stopped by a contact in tension or by a stress-driven step past a "
+        "limit point is run again with twice the steps, up to N times, while the finer run "
+        "gets further (the overshoot of a coarse step); 0: report every stop as it is "
+        "(default 2)",
     )
     n.add_argument(
         "--rule",
