@@ -39,6 +39,7 @@ from .params import Material
 
 P_FLOOR = 1e-3  # MPa: p' used by the critical state line is held above 1 kPa
 YIELD_TOL = 1e-6
+UNSTABLE_TOL = 1e-6  # of |d sigma| |d eps|: round-off of a vanishing second-order work
 CORRECTION_CAP = 1.0  # the correction's slip is at most this times the step's own
 SATURATION_TAPER = 1e-2  # the correction fades out over this last part of T / f^ / tan phi_p
 SATURATION_TAPER_BONDED = 0.2  # ... and over this much with bonds (consistency_correction)
@@ -383,9 +384,6 @@ def _unstable(inc: _Increment, ctrl_row, r, cfg: Config):
     work = jnp.sum(W * inc.dsigma * inc.deps)
     size = jnp.sqrt(jnp.sum(W * inc.dsigma**2) * jnp.sum(W * inc.deps**2))
     return driven & (work < -UNSTABLE_TOL * size)
-
-
-UNSTABLE_TOL = 1e-6  # of |d sigma| |d eps|: round-off of a vanishing second-order work
 
 
 def _check(y: State, pk: _Packing, tg, bad) -> jnp.ndarray:

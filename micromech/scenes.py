@@ -73,13 +73,16 @@ class Scene:
         """Whether a quantity the programme drives (an absolute row) changes direction
         from one segment to a later one: unloading, reloading, cycles. The simulator
         then integrates with ``Config(reloading=True)`` (micromech.integrator)."""
-        start = _initial_values(self.sigma0, self.axisymmetric)
+        row_of = _axisym_row if self.axisymmetric else _voigt_row
+        sigma0 = np.asarray(self.sigma0, float)
         last: dict[str, tuple[float, float]] = {}  # row -> (value, direction)
         for seg in self.segments:
             for row in seg.rows:
                 if not row.absolute:
                     continue
-                value, direction = last.get(row.name, (start.get(row.name, 0.0), 0.0))
+                # a row starts at its stress part of sigma0 (strains start at zero)
+                start = float(row_of(row)[0] @ sigma0)
+                value, direction = last.get(row.name, (start, 0.0))
                 step = float(np.sign(row.value - value))
                 if step != 0 and direction != 0 and step != direction:
                     return True
@@ -122,17 +125,6 @@ class Scene:
             self.needs_bonds,
             self.info,
         )
-
-
-def _initial_values(sigma0, axisymmetric: bool) -> dict[str, float]:
-    """The stress rows' values at the start of a programme (strain rows start at 0)."""
-    s = [float(x) for x in sigma0]
-    if axisymmetric:
-        a, r = s
-        return {"sig_a": a, "sig_r": r, "mean": (a + 2 * r) / 3, "q": a - r}
-    vals = {f"sig_{ij}": s[i] for ij, i in VOIGT_INDEX.items()}
-    vals["mean"] = sum(s[:3]) / 3
-    return vals
 
 
 def _axisym_row(row: Row):

@@ -28,9 +28,9 @@ DEFAULT_GENERAL_RULE = "gauss-6x12"
 # -0.18 %; the azimuths converge only from about 128 (12x96 -1.3 %, 12x64 +0.8 %). At
 # the default 200 steps gauss-16x128 is 0.41 % from gauss-32x256 with 1600, partly by a
 # cancellation: on fine rules the steps matter, not monotonically (docs/performance.md,
-# session 7). Grouted, every rule from
-# 12x128 on stops at 0.8 % shear strain with a contact in tension (p' < 0), as the
-# finest do; gauss-6x12 misses it and runs on to 21 MPa (reproduce:
+# session 7). Grouted, every rule from 12x128 on stops at 0.8 % shear strain with a
+# contact in tension (p' < 0), as the finest do; gauss-6x12 misses it and runs on to
+# 21 MPa (reproduce:
 # benchmarks/scene_defaults.py --scenes simple-shear --rules gauss-6x12,gauss-16x128)
 SCENE_DEFAULT_RULES = {"simple-shear": "gauss-16x128"}
 
@@ -78,14 +78,10 @@ def default_rule(scene: Scene, bonded: bool = False, *, cheap: bool = False) -> 
     on a scene built with its default steps, the one of :data:`BONDED_DEFAULT_RULES`
     (measured with those steps, see above). ``cheap``: the cheapest, whatever the scene
     (calibration's choice: docs/calibration.md)."""
-    if not scene.axisymmetric:
-        return (
-            DEFAULT_GENERAL_RULE
-            if cheap
-            else SCENE_DEFAULT_RULES.get(scene.name, DEFAULT_GENERAL_RULE)
-        )
     if cheap:
-        return DEFAULT_AXISYM_RULE
+        return DEFAULT_AXISYM_RULE if scene.axisymmetric else DEFAULT_GENERAL_RULE
+    if not scene.axisymmetric:
+        return SCENE_DEFAULT_RULES.get(scene.name, DEFAULT_GENERAL_RULE)
     if bonded and scene.default_steps:
         return BONDED_DEFAULT_RULES.get(scene.name, DEFAULT_AXISYM_RULE)
     return DEFAULT_AXISYM_RULE
