@@ -49,6 +49,8 @@ COLUMNS = (
     "eps_axial_pct",
     "eps_radial_pct",
     "eps_vol_pct",
+    # 3D runs: every stress component (simple shear's are sigma_12 and sigma_22)
+    *(f"sigma_{c}_kPa" for c in ("11", "22", "33", "23", "13", "12")),
 )
 MATERIALS = {
     "clean": (("fontainebleau", "clean"), 0.9),

@@ -30,6 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import contact as cl
+from . import symmetry
 from ._linalg import contract, solve_mixed
 from .homogenisation import AXISYM, VOIGT, Kinematics, shear_compliance_1313, traction_matrix
 from .orientations import Rule, get_rule, mirror_half
@@ -81,6 +82,11 @@ class Config:
     # 3D rules): the orientations of each mirror pair carry the same state, so one of
     # them is integrated and the homogenised sums take in its image (half the work)
     mirror: bool = False
+    # maps of the axes (micromech.symmetry.AXIS_MAPS) that leave the programme and the
+    # rule unchanged (Scene.symmetries): the homogenised sums are averaged over the
+    # group they generate (with ``mirror``, mirror-3's with them), so that round-off
+    # cannot grow into a break of the symmetry at a bifurcation (docs/stability.md D10)
+    symmetric: tuple[str, ...] = ()
 
     def __post_init__(self):
         get_rule(self.rule)  # raises a clear ValueError for unknown rules
@@ -89,6 +95,17 @@ class Config:
                 f"mirror=True needs a 3D rule closed under the reflection x3 -> -x3; "
                 f"{self.rule!r} is not (gauss-NxM with M even and bazant-oh-74 are)"
             )
+        for name in self.symmetric:
+            if name not in symmetry.AXIS_MAPS:
+                raise ValueError(
+                    f"unknown symmetry {name!r} in symmetric; allowed: "
+                    f"{', '.join(symmetry.AXIS_MAPS)}"
+                )
+            if not symmetry.rule_closed(self.rule, name):
+                raise ValueError(
+                    f"symmetric={self.symmetric!r} needs a 3D rule closed under {name}; "
+                    f"{self.rule!r} is not"
+                )
         if self.scheme not in ("euler", "heun"):
             raise ValueError(f"unknown scheme {self.scheme!r}; allowed: 'euler', 'heun'")
 
@@ -187,18 +204,17 @@ def packing_state(sigma, eps, e0, mat: Material, cfg: Config) -> _Packing:
     return _Packing(e, N_V, cf, gamma, tau, q_sig, q_v, p)
 
 
-#: Voigt components under the reflection x3 -> -x3: 23 and 13 change sign
-MIRROR_SIGNS = np.array([1.0, 1.0, 1.0, -1.0, -1.0, 1.0])
-
-
-def mirrored(x):
-    """A homogenised sum over the mirror half of a rule, with the images of its
-    orientations added: (x + R x R) / 2 for a matrix, (x + R x) / 2 for a vector, R the
-    reflection x3 -> -x3 in Voigt components (the half's weights are the pairs')."""
-    r = jnp.asarray(MIRROR_SIGNS, x.dtype)
-    if x.ndim == 2:
-        return 0.5 * (x + r[:, None] * x * r[None, :])
-    return 0.5 * (x + r * x)
+def symmetrised(x, cfg: Config):
+    """A homogenised sum (Voigt vector or matrix) averaged over the images of the
+    group of ``cfg``'s symmetries: over the mirror half of a rule (``mirror``) this
+    adds the images of its orientations, (x + R x R) / 2 with R the reflection
+    x3 -> -x3 (the half's weights are the pairs'); over a whole rule (``symmetric``) it
+    removes the part that breaks the symmetry, round-off only, until a bifurcation
+    would let it grow. ``x`` itself when there is none."""
+    names = (("mirror-3",) if cfg.mirror else ()) + tuple(
+        n for n in cfg.symmetric if not (cfg.mirror and n == "mirror-3")
+    )
+    return symmetry.average(x, names)
 
 
 def _grout(mat, cfg):
@@ -260,8 +276,7 @@ def _increment(y: State, A_s, A_e, r, e0, mat, geo, cfg) -> tuple[_Increment, tu
         )
         D = contract("akd,adj->kj", wS, A)
         b = contract("akd,ad->k", wS, beta)
-        if cfg.mirror:
-            D, b = mirrored(D), mirrored(b)
+        D, b = symmetrised(D, cfg), symmetrised(b, cfg)
         dsigma, deps = solve_mixed(D, b, vol, A_s, A_e, zeros_k, r)
         deps_v = jnp.sum(vol * deps)
         df = pk.cf * Tdsig_of(dsigma) - pk.gamma * f * deps_v
@@ -460,8 +475,7 @@ def consistency_correction(
     m = t + (jnp.tan(mat.sand.phi_0) - ratio)[:, None] * n
     dd = extra[:, None] * m
     extra_eps = (3.0 / mat.sand.d50) * contract("a,akd,ad->k", geo.weights, geo.S, dd)
-    if cfg.mirror:
-        extra_eps = mirrored(extra_eps)
+    extra_eps = symmetrised(extra_eps, cfg)
     D, b = tangent
     A_s, A_e = controls
     vol = jnp.asarray(cfg.kinematics.vol, extra_eps.dtype)

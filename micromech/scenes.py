@@ -23,7 +23,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .homogenisation import Kinematics
+from .homogenisation import VOIGT, Kinematics
+from .symmetry import programme_maps
 
 VOIGT_INDEX = {"11": 0, "22": 1, "33": 2, "23": 3, "13": 4, "12": 5}
 
@@ -90,21 +91,22 @@ class Scene:
         return False
 
     @property
+    def symmetries(self) -> tuple[str, ...]:
+        """The maps of the axes (``micromech.symmetry.AXIS_MAPS``: the reflection
+        x3 -> -x3, swaps of two axes) under which the programme, in Voigt components, is
+        unchanged: its start and, segment by segment, its set of control rows. Simple
+        shear in 1-2 from an isotropic start at constant volume: mirror-3 and swap-12;
+        an axisymmetric scene (axis 1): mirror-3 and swap-23."""
+        rows = [segment_rows(self, seg, VOIGT) for seg in self.segments]
+        return programme_maps(sigma0_reduced(self, VOIGT), rows)
+
+    @property
     def mirror_symmetric(self) -> bool:
-        """Whether the programme is unchanged by the reflection x3 -> -x3: no shear
-        stress or strain in 13 or 23 at the start, and every row on those components holds
-        them at zero (axisymmetric scenes always are). On a 3D rule the simulator then
-        integrates one orientation of each mirror pair (``Config(mirror=True)``)."""
-        if self.axisymmetric:
-            return True
-        if any(float(self.sigma0[VOIGT_INDEX[c]]) != 0.0 for c in ("23", "13")):
-            return False
-        return all(
-            float(row.value) == 0.0
-            for seg in self.segments
-            for row in seg.rows
-            if row.name.endswith(("_23", "_13"))
-        )
+        """Whether the programme is unchanged by the reflection x3 -> -x3 (no shear in
+        13 or 23 at the start, every row on those components holds them at zero;
+        axisymmetric scenes always are). On a 3D rule the simulator then integrates one
+        orientation of each mirror pair (``Config(mirror=True)``)."""
+        return "mirror-3" in self.symmetries
 
     def with_steps(self, steps: int) -> Scene:
         """Same programme with ``steps`` steps in total, shared in proportion."""
@@ -187,7 +189,7 @@ def _axisym_to_voigt(axial: Row, radial: Row) -> list[tuple]:
             a[0], a[1], a[2] = 1.0, -0.5, -0.5
             out.append((a, np.zeros(6), row.value, row.absolute))
         else:
-            raise ValueError(f"unknown axisymmetric control {row.name!r}")
+            _axisym_row(row)  # raises the error that lists the allowed rows
     if len(out) == 2:  # radial symmetry not yet imposed: sigma_22 - sigma_33 held
         a = np.zeros(6)
         a[1], a[2] = 1.0, -1.0
@@ -210,6 +212,20 @@ def sigma0_reduced(scene: Scene, kin: Kinematics) -> np.ndarray:
     return s
 
 
+def segment_rows(scene: Scene, seg: Segment, kin: Kinematics) -> list[tuple]:
+    """The control rows of one segment in ``kin``'s coordinates: (A_sigma, A_eps,
+    value, absolute) each."""
+    if scene.axisymmetric and kin.name == "axisym":
+        if len(seg.rows) != 2:
+            raise ValueError("an axisymmetric segment needs exactly 2 control rows")
+        return [(*_axisym_row(r), r.value, r.absolute) for r in seg.rows]
+    if scene.axisymmetric:
+        return _axisym_to_voigt(*seg.rows)
+    if len(seg.rows) != 6:
+        raise ValueError("a general segment needs exactly 6 control rows")
+    return [(*_voigt_row(r), r.value, r.absolute) for r in seg.rows]
+
+
 def build_controls(scene: Scene, kin: Kinematics):
     """Per-step control arrays (numpy) for the integrator: A_sigma, A_eps, target,
     absolute, share, fraction (see integrator.Controls)."""
@@ -217,16 +233,7 @@ def build_controls(scene: Scene, kin: Kinematics):
     for seg in scene.segments:
         if seg.steps < 1:
             raise ValueError(f"a segment of scene {scene.name!r} has steps={seg.steps}; need >= 1")
-        if scene.axisymmetric and kin.name == "axisym":
-            if len(seg.rows) != 2:
-                raise ValueError("an axisymmetric segment needs exactly 2 control rows")
-            rows = [(*_axisym_row(r), r.value, r.absolute) for r in seg.rows]
-        elif scene.axisymmetric:
-            rows = _axisym_to_voigt(*seg.rows)
-        else:
-            if len(seg.rows) != 6:
-                raise ValueError("a general segment needs exactly 6 control rows")
-            rows = [(*_voigt_row(r), r.value, r.absolute) for r in seg.rows]
+        rows = segment_rows(scene, seg, kin)
         a_s = np.stack([r[0] for r in rows])
         a_e = np.stack([r[1] for r in rows])
         if (

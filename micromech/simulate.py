@@ -12,6 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import integrator as itg
+from . import symmetry
 from ._compile import jit
 from .observables import Result, derive, user_columns
 from .orientations import get_rule, mirror_half
@@ -105,6 +106,7 @@ def config_for(
             f"rule {rule!r} is axisymmetric but scene {scene.name!r} is not; "
             "use 'bazant-oh-74' or 'gauss-NxM'"
         )
+    mirror = scene.mirror_symmetric and not history and mirror_half(rule) is not None
     return itg.Config(
         rule=rule,
         scheme=scheme,
@@ -113,7 +115,12 @@ def config_for(
         history=history,
         reloading=scene.reverses,
         # (per-orientation histories keep every orientation of the rule)
-        mirror=scene.mirror_symmetric and not history and mirror_half(rule) is not None,
+        mirror=mirror,
+        symmetric=tuple(
+            n
+            for n in (scene.symmetries if not get_rule(rule).axisymmetric else ())
+            if symmetry.rule_closed(rule, n) and not (mirror and n == "mirror-3")
+        ),
     )
 
 

@@ -1,0 +1,167 @@
+"""Symmetries of a loading programme and of an orientation rule (docs/numerics.md 4).
+
+A map of the axes (the reflection x3 -> -x3, or a swap of two axes) that leaves a
+scene's programme (its start and every control row) and the orientation rule unchanged
+leaves the exact response unchanged too: simple shear in the 1-2 plane from an
+isotropic start has sigma_11 = sigma_22 all along. The integrated response keeps that
+symmetry only to round-off, and at a bifurcation of the homogenised response (constant-
+volume simple shear of dense sand, docs/stability.md D10) round-off grows into a
+different branch whose size depends on the number of steps. The integrator therefore
+averages the homogenised sums (the compliance D, the dilatancy vector b, the
+correction's strain) over the group such maps generate
+(``integrator.Config.symmetric``), which keeps a symmetric programme on its symmetric
+path at the cost of a few operations on 6 x 6 matrices per solve.
+
+In Voigt components (11, 22, 33, 23, 13, 12) every map here is a signed permutation:
+the image of a stress ``x`` is ``signs * x[perm]``.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax.numpy as jnp
+import numpy as np
+
+from .orientations import get_rule
+
+#: The maps of the axes considered, as 3 x 3 orthogonal matrices.
+AXIS_MAPS: dict[str, np.ndarray] = {
+    "mirror-3": np.diag([1.0, 1.0, -1.0]),
+    "swap-12": np.eye(3)[[1, 0, 2]],
+    "swap-13": np.eye(3)[[2, 1, 0]],
+    "swap-23": np.eye(3)[[0, 2, 1]],
+}
+
+#: Voigt components as tensor indices
+_PAIRS = ((0, 0), (1, 1), (2, 2), (1, 2), (0, 2), (0, 1))
+
+
+@functools.cache
+def voigt_map(name: str) -> tuple[tuple[int, ...], tuple[float, ...]]:
+    """(perm, signs) of the map ``name`` on Voigt components: Q sigma Q^T in Voigt form
+    is ``signs * sigma[perm]``."""
+    if name not in AXIS_MAPS:
+        raise ValueError(f"unknown symmetry {name!r}; allowed: {', '.join(AXIS_MAPS)}")
+    Q = AXIS_MAPS[name]
+    M = np.zeros((6, 6))
+    for i, (a, b) in enumerate(_PAIRS):  # column i: the image of unit component i
+        t = np.zeros((3, 3))
+        t[a, b] = t[b, a] = 1.0
+        img = Q @ t @ Q.T
+        M[:, i] = [img[p, q] for p, q in _PAIRS]
+    perm = tuple(int(np.argmax(np.abs(M[i]))) for i in range(6))
+    signs = tuple(float(M[i, perm[i]]) for i in range(6))
+    return perm, signs
+
+
+def _compose(a, b):
+    """The signed permutation a after b."""
+    (pa, sa), (pb, sb) = a, b
+    return tuple(pb[pa[i]] for i in range(6)), tuple(sa[i] * sb[pa[i]] for i in range(6))
+
+
+@functools.cache
+def group(names: tuple[str, ...]) -> tuple[tuple[tuple[int, ...], tuple[float, ...]], ...]:
+    """Every element of the group the maps ``names`` generate, the identity first, in
+    a fixed order (so that a program is the same from one call to the next)."""
+    identity = (tuple(range(6)), (1.0,) * 6)
+    gens = [voigt_map(n) for n in names]
+    out = [identity]
+    frontier = [identity]
+    while frontier:
+        new = []
+        for g in frontier:
+            for h in gens:
+                gh = _compose(h, g)
+                if gh not in out:
+                    out.append(gh)
+                    new.append(gh)
+        frontier = new
+    return tuple(out)
+
+
+def average(x, names: tuple[str, ...]):
+    """The mean of ``x`` (a Voigt vector or 6 x 6 matrix) over the images of the group
+    of ``names``: (1/|G|) sum_g M_g x (vector) or M_g x M_g^T (matrix). ``x`` itself
+    when ``names`` is empty."""
+    elements = group(tuple(names))
+    if len(elements) == 1:
+        return x
+    total = None
+    for perm, signs in elements:
+        if perm == tuple(range(6)):
+            img = x
+        elif x.ndim == 2:
+            img = x[np.asarray(perm)][:, np.asarray(perm)]
+        else:
+            img = x[np.asarray(perm)]
+        if any(s != 1.0 for s in signs):
+            s = jnp.asarray(signs, x.dtype)
+            img = s[:, None] * img * s[None, :] if x.ndim == 2 else s * img
+        total = img if total is None else total + img
+    return (1.0 / len(elements)) * total
+
+
+def _canonical(a_s, a_e, value, absolute) -> tuple:
+    """A control row up to its sign (a row and its negative with the negated value
+    are the same constraint), rounded for comparison."""
+    coeffs = np.concatenate([a_s, a_e])
+    lead = coeffs[np.flatnonzero(np.abs(coeffs) > 1e-12)[0]]
+    sign = 1.0 if lead > 0 else -1.0
+    return (*np.round(sign * coeffs, 12), round(sign * float(value), 15), bool(absolute))
+
+
+def programme_maps(sigma0, segments_rows) -> tuple[str, ...]:
+    """The maps of :data:`AXIS_MAPS` under which a programme is unchanged: its Voigt
+    start ``sigma0`` and, segment by segment, its set of Voigt control rows
+    ``(A_sigma, A_eps, value, absolute)`` (a row maps to ``A M^T``)."""
+    s0 = np.asarray(sigma0, float)
+    found = []
+    for name in AXIS_MAPS:
+        perm, signs = voigt_map(name)
+        M = np.zeros((6, 6))
+        M[np.arange(6), perm] = signs
+        if not np.allclose(M @ s0, s0, rtol=0.0, atol=1e-15 * max(1.0, np.max(np.abs(s0)))):
+            continue
+        ok = True
+        for rows in segments_rows:
+            mine = sorted(_canonical(*r) for r in rows)
+            image = sorted(_canonical(r[0] @ M.T, r[1] @ M.T, r[2], r[3]) for r in rows)
+            if mine != image:
+                ok = False
+                break
+        if ok:
+            found.append(name)
+    return tuple(found)
+
+
+@functools.cache
+def rule_closed(rule: str, name: str) -> bool:
+    """Whether the 3D rule ``rule`` is unchanged by the map ``name``: every normal's
+    image (or its antipode) is a normal of the rule with the same weight."""
+    r = get_rule(rule)
+    if r.axisymmetric:
+        return False
+    n, w = np.asarray(r.normals, float), np.asarray(r.weights, float)
+    image = n @ AXIS_MAPS[name].T
+    index = {_key(v): j for j, v in enumerate(n)}
+    for i in range(len(n)):
+        j = index.get(_key(image[i]))
+        if j is None:  # a key on a rounding boundary: search
+            dist = np.minimum(
+                np.linalg.norm(n - image[i], axis=1), np.linalg.norm(n + image[i], axis=1)
+            )
+            j = int(np.argmin(dist))
+            if dist[j] > 1e-9:
+                return False
+        if abs(w[j] - w[i]) > 1e-12 * max(w[i], 1e-300):
+            return False
+    return True
+
+
+def _key(v) -> tuple:
+    """A normal up to its antipode, rounded: the same key for n and -n."""
+    v = np.round(v, 9) + 0.0
+    lead = v[np.flatnonzero(v)[0]]
+    return tuple(v if lead > 0 else -v + 0.0)

@@ -1,0 +1,121 @@
+"""Symmetries of programmes and rules, and the symmetric path they keep (D10)."""
+
+import dataclasses
+import importlib
+
+import numpy as np
+import pytest
+
+import micromech as mm
+from micromech import integrator as itg
+from micromech import scenes, symmetry
+from micromech.scenes import Row, Scene, Segment
+
+SIM = importlib.import_module("micromech.simulate")
+CLEAN = mm.material("fontainebleau", "clean")
+E_DENSE = mm.void_ratio_from_density_index(0.9)
+PAIRS = ((0, 0), (1, 1), (2, 2), (1, 2), (0, 2), (0, 1))
+
+
+def _tensor(v):
+    t = np.zeros((3, 3))
+    for x, (a, b) in zip(v, PAIRS, strict=True):
+        t[a, b] = t[b, a] = x
+    return t
+
+
+@pytest.mark.parametrize("name", list(symmetry.AXIS_MAPS))
+def test_voigt_map_is_the_map_of_the_stress_tensor(name):
+    rng = np.random.default_rng(1)
+    x = rng.normal(size=6)
+    perm, signs = symmetry.voigt_map(name)
+    Q = symmetry.AXIS_MAPS[name]
+    image = Q @ _tensor(x) @ Q.T
+    np.testing.assert_allclose(_tensor(np.asarray(signs) * x[list(perm)]), image, atol=1e-15)
+
+
+def test_groups_are_closed_and_averaging_projects_onto_the_invariants():
+    assert len(symmetry.group(("mirror-3",))) == 2
+    assert len(symmetry.group(("mirror-3", "swap-12"))) == 4
+    assert len(symmetry.group(("swap-12", "swap-23"))) == 6  # the permutations of 3 axes
+    assert len(symmetry.group(("mirror-3", "swap-23"))) == 8  # the square's symmetries
+    rng = np.random.default_rng(2)
+    for names in (("mirror-3", "swap-12"), ("swap-12", "swap-23"), ("mirror-3", "swap-23")):
+        x, m = rng.normal(size=6), rng.normal(size=(6, 6))
+        ax, am = np.asarray(symmetry.average(x, names)), np.asarray(symmetry.average(m, names))
+        np.testing.assert_allclose(symmetry.average(ax, names), ax, atol=1e-15)
+        np.testing.assert_allclose(symmetry.average(am, names), am, atol=1e-15)
+        for n in names:  # the average is invariant under every generator
+            perm, signs = symmetry.voigt_map(n)
+            s, p = np.asarray(signs), list(perm)
+            np.testing.assert_allclose(s * ax[p], ax, atol=1e-15)
+            np.testing.assert_allclose(np.outer(s, s) * am[p][:, p], am, atol=1e-15)
+        # and a part that is already invariant is kept
+        np.testing.assert_allclose(symmetry.average(x - ax, names), 0.0, atol=1e-14)
+    assert symmetry.average(m, ()) is m
+
+
+def test_the_symmetries_of_programmes():
+    assert set(scenes.simple_shear().symmetries) == {"mirror-3", "swap-12"}
+    # from a K0 start, or with the normal stress held (row 22 a stress, row 11 a strain),
+    # axes 1 and 2 differ
+    assert "swap-12" not in scenes.simple_shear(k0=0.5).symmetries
+    assert "swap-12" not in scenes.simple_shear(constant_volume=False).symmetries
+    for sc in (scenes.drained_triaxial(100.0, 20.0), scenes.cyclic_triaxial(100.0)):
+        assert set(sc.symmetries) == {"mirror-3", "swap-23"}  # axis 1 is the axial one
+    shear = scenes.simple_shear(steps=10)
+    tilted = Scene("mixed", False, (0.1, 0.1, 0.1, 0.0, 0.01, 0.0), shear.segments)
+    assert tilted.symmetries == ()
+    rows = tuple(Row(f"eps_{c}", 0.0) for c in ("11", "22", "33", "23", "13")) + (
+        Row("eps_12", 0.01, True),
+    )
+    # the same shear with eps_13 held instead of sig_13: still mirror-symmetric
+    assert "mirror-3" in Scene("mixed", False, shear.sigma0, (Segment(rows, 10),)).symmetries
+
+
+def test_the_symmetries_of_rules():
+    assert symmetry.rule_closed("gauss-16x128", "swap-12")  # azimuths a multiple of 4
+    assert not symmetry.rule_closed("gauss-12x30", "swap-12")
+    assert not symmetry.rule_closed("gauss-16x128", "swap-23")  # polar axis x3
+    assert all(symmetry.rule_closed("bazant-oh-74", n) for n in symmetry.AXIS_MAPS)
+    assert not symmetry.rule_closed("axisym-32", "mirror-3")
+    cfg = mm.config_for(scenes.simple_shear(), CLEAN, rule="gauss-16x128")
+    assert cfg.mirror and cfg.symmetric == ("swap-12",)
+    assert mm.config_for(scenes.simple_shear(), CLEAN, rule="gauss-12x30").symmetric == ()
+    hist = mm.config_for(scenes.simple_shear(), CLEAN, rule="gauss-16x128", history=True)
+    assert not hist.mirror and hist.symmetric == ("mirror-3", "swap-12")
+    with pytest.raises(ValueError, match="closed under swap-12"):
+        itg.Config(rule="gauss-12x30", symmetric=("swap-12",))
+    with pytest.raises(ValueError, match="unknown symmetry 'swap-99'"):
+        itg.Config(rule="gauss-16x128", symmetric=("swap-99",))
+
+
+def test_simple_shear_keeps_its_symmetric_path_through_the_bifurcation():
+    """Constant-volume simple shear of dense sand from an isotropic start: sigma_11 =
+    sigma_22 all along (swap-12). Near 1.2-1.6 % shear strain the homogenised response
+    bifurcates (docs/stability.md D10): without the averaging, round-off of the rule's
+    normals grows into a split of about 1 % of sigma_22 at 800 steps (and less at fewer
+    steps); with it, the split stays round-off and the path converges in the steps."""
+    mat, e0, rule = CLEAN, E_DENSE, "gauss-8x32"
+    runs = {}
+    for n in (400, 800):
+        sc = scenes.simple_shear(steps=n)
+        cfg = mm.config_for(sc, mat, rule=rule)
+        assert cfg.symmetric == ("swap-12",)
+        for sym in (True, False):
+            c = cfg if sym else dataclasses.replace(cfg, symmetric=())
+            r = SIM._simulate(sc, mat, e0, c, "heun", False, None)
+            assert r.status == 0
+            runs[n, sym] = r
+    split = {
+        k: np.max(np.abs(r["sigma_11_kPa"] - r["sigma_22_kPa"]) / r["sigma_22_kPa"])
+        for k, r in runs.items()
+    }
+    assert split[800, False] > 1e-3  # the other branch, from round-off
+    assert split[400, True] < 1e-11 and split[800, True] < 1e-11
+    # on the symmetric path the steps converge: 400 -> 800 moves sigma_22 by far less
+    # than the branch splits it (both relative to sigma_22 where they are)
+    s22_400, s22_800 = runs[400, True]["sigma_22_kPa"], runs[800, True]["sigma_22_kPa"]
+    assert len(s22_800) == 2 * len(s22_400) - 1  # frame j of 400 is frame 2j of 800
+    moved = np.max(np.abs(s22_800[::2] - s22_400) / s22_400)
+    assert moved < 0.1 * split[800, False]
