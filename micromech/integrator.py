@@ -87,6 +87,10 @@ class Config:
     # group they generate (with ``mirror``, mirror-3's with them), so that round-off
     # cannot grow into a break of the symmetry at a bifurcation (docs/stability.md D10)
     symmetric: tuple[str, ...] = ()
+    # with ``symmetric``: integrate one orientation of each orbit of those maps as well
+    # (their images carry the same state, as mirror pairs do): a quarter of a
+    # gauss-NxM rule for simple shear
+    reduce: bool = False
 
     def __post_init__(self):
         get_rule(self.rule)  # raises a clear ValueError for unknown rules
@@ -106,13 +110,33 @@ class Config:
                     f"symmetric={self.symmetric!r} needs a 3D rule closed under {name}; "
                     f"{self.rule!r} is not"
                 )
+        if self.reduce and not self.symmetric:
+            raise ValueError("reduce=True needs the maps to reduce by in symmetric")
         if self.scheme not in ("euler", "heun"):
             raise ValueError(f"unknown scheme {self.scheme!r}; allowed: 'euler', 'heun'")
 
     @property
+    def averaged_over(self) -> tuple[str, ...]:
+        """The maps over whose group the homogenised sums are averaged: mirror-3 with
+        ``mirror``, and ``symmetric``."""
+        own = ("mirror-3",) if self.mirror else ()
+        return own + tuple(n for n in self.symmetric if n not in own)
+
+    @property
+    def reduced_by(self) -> tuple[str, ...]:
+        """The maps whose orbits the integrated orientations represent."""
+        if self.reduce:
+            return self.averaged_over
+        return ("mirror-3",) if self.mirror else ()
+
+    @property
     def orientations(self) -> Rule:
-        """The rule integrated: the mirror half with ``mirror``."""
-        return mirror_half(self.rule) if self.mirror else get_rule(self.rule)
+        """The rule integrated: the mirror half with ``mirror``, one orientation of each
+        orbit with ``reduce``."""
+        names = self.reduced_by
+        if names == ("mirror-3",):
+            return mirror_half(self.rule)
+        return symmetry.reduced_rule(self.rule, names) if names else get_rule(self.rule)
 
     @property
     def kinematics(self) -> Kinematics:
@@ -211,10 +235,7 @@ def symmetrised(x, cfg: Config):
     x3 -> -x3 (the half's weights are the pairs'); over a whole rule (``symmetric``) it
     removes the part that breaks the symmetry, round-off only, until a bifurcation
     would let it grow. ``x`` itself when there is none."""
-    names = (("mirror-3",) if cfg.mirror else ()) + tuple(
-        n for n in cfg.symmetric if not (cfg.mirror and n == "mirror-3")
-    )
-    return symmetry.average(x, names)
+    return symmetry.average(x, cfg.averaged_over)
 
 
 def _grout(mat, cfg):
@@ -360,6 +381,13 @@ def _frame(y: State, pk: _Packing, f, tg, mat, geo, cfg) -> Frame:
         c1313 = jax.vmap(shear_compliance_1313, in_axes=(0, 0, 0, None))(
             geo.normals, k_n, k_t, cfg.kinematics
         )
+        if cfg.reduce:  # each orientation stands for its orbit: C_1313 of its images
+            c1313 = sum(
+                jax.vmap(shear_compliance_1313, in_axes=(0, 0, 0, None))(
+                    geo.normals @ jnp.asarray(M, geo.normals.dtype).T, k_n, k_t, cfg.kinematics
+                )
+                for M in symmetry.group3(cfg.reduced_by)
+            ) / len(symmetry.group3(cfg.reduced_by))
         C = 9.0 / (pk.N_V * mat.sand.d50**2) * jnp.sum(geo.weights * c1313)
         G = 1.0 / (4.0 * C)
     if cfg.bonded:

@@ -133,7 +133,10 @@ def get_rule(name: str) -> Rule:
     return _parse(name)
 
 
-@functools.lru_cache(maxsize=64)
+MIRROR_3 = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, -1.0))  # x3 -> -x3
+IDENTITY = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+
+
 def mirror_half(name: str) -> Rule | None:
     """The rule ``name`` for states symmetric under the reflection x3 -> -x3: one of
     each pair of orientations that are mirror images (n and (n1, n2, -n3), or its
@@ -141,26 +144,59 @@ def mirror_half(name: str) -> Rule | None:
     their own image (n3 = 0) with theirs. The integrator adds the mirror image of every
     homogenised sum (``integrator.Config.mirror``). None for an axisymmetric rule or
     one that is not closed under the reflection."""
+    return symmetric_part(name, (IDENTITY, MIRROR_3), "mirror half")
+
+
+@functools.lru_cache(maxsize=64)
+def symmetric_part(name: str, maps: tuple, label: str = "symmetric part") -> Rule | None:
+    """The rule ``name`` for states symmetric under a group of maps of the axes
+    (``maps``: 3 x 3 orthogonal matrices as nested tuples, closed under products, the
+    identity first): one orientation of each orbit (its images; an orientation and its
+    antipode are one) with the orbit's weight. None for an axisymmetric rule or one that
+    is not closed under the maps (an image that is not a normal of the rule, or is one
+    of another weight)."""
     rule = get_rule(name)
     if rule.axisymmetric:
         return None
     n, w = np.asarray(rule.normals, float), np.asarray(rule.weights, float)
-    image = n * np.array([1.0, 1.0, -1.0])
+    mats = [np.asarray(m, float) for m in maps]
+    index = {_key(v): j for j, v in enumerate(n)}
     keep, weights, used = [], [], np.zeros(len(n), bool)
     for i in range(len(n)):
         if used[i]:
             continue
-        # the image of n_i is n_j or -n_j (the rule holds one of each antipodal pair)
-        dist = np.minimum(
-            np.linalg.norm(n - image[i], axis=1), np.linalg.norm(n + image[i], axis=1)
-        )
-        j = int(np.argmin(dist))
-        if dist[j] > 1e-9 or abs(w[j] - w[i]) > 1e-12 * max(w[i], 1e-300):
-            return None
-        used[i] = used[j] = True
+        orbit = []
+        for M in mats:
+            j = _find(n, index, M @ n[i])
+            if j is None or abs(w[j] - w[i]) > 1e-12 * max(w[i], 1e-300):
+                return None
+            if j not in orbit:
+                orbit.append(j)
+        used[orbit] = True
         keep.append(i)
-        weights.append(w[i] if j == i else w[i] + w[j])
-    return Rule(f"{name} (mirror half)", n[keep], np.asarray(weights), False, rule.degree)
+        total = 0.0
+        for j in orbit:
+            total += w[j]
+        weights.append(total)
+    return Rule(f"{name} ({label})", n[keep], np.asarray(weights), False, rule.degree)
+
+
+def _key(v) -> tuple:
+    """A normal up to its antipode, rounded: the same key for n and -n."""
+    v = np.round(v, 9) + 0.0
+    lead = v[np.flatnonzero(v)[0]]
+    return tuple(v if lead > 0 else -v + 0.0)
+
+
+def _find(n, index: dict, v) -> int | None:
+    """The normal of ``n`` that is ``v`` or its antipode (None if none is)."""
+    j = index.get(_key(v))
+    if j is not None and min(np.linalg.norm(n[j] - v), np.linalg.norm(n[j] + v)) <= 1e-9:
+        return j
+    # a key on a rounding boundary: search
+    dist = np.minimum(np.linalg.norm(n - v, axis=1), np.linalg.norm(n + v, axis=1))
+    j = int(np.argmin(dist))
+    return j if dist[j] <= 1e-9 else None
 
 
 RULE_NAMES_HELP = "bazant-oh-74, gauss-NxM, axisym-N"

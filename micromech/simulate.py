@@ -107,6 +107,11 @@ def config_for(
             "use 'bazant-oh-74' or 'gauss-NxM'"
         )
     mirror = scene.mirror_symmetric and not history and mirror_half(rule) is not None
+    symmetric = tuple(
+        n
+        for n in (scene.symmetries if not get_rule(rule).axisymmetric else ())
+        if symmetry.rule_closed(rule, n) and not (mirror and n == "mirror-3")
+    )
     return itg.Config(
         rule=rule,
         scheme=scheme,
@@ -116,11 +121,9 @@ def config_for(
         reloading=scene.reverses,
         # (per-orientation histories keep every orientation of the rule)
         mirror=mirror,
-        symmetric=tuple(
-            n
-            for n in (scene.symmetries if not get_rule(rule).axisymmetric else ())
-            if symmetry.rule_closed(rule, n) and not (mirror and n == "mirror-3")
-        ),
+        symmetric=symmetric,
+        # (and, without histories, one orientation of each orbit of those maps)
+        reduce=bool(symmetric) and not history,
     )
 
 
@@ -326,6 +329,10 @@ def _simulate(scene, material, e0, cfg, scheme, history, dtype) -> Result:
         "scheme": scheme,
         "steps": scene.steps,
     }
+    names = cfg.averaged_over
+    if names:  # the path kept symmetric under these maps, on this many orientations
+        settings["symmetric"] = ", ".join(names)
+        settings["orientations_integrated"] = itg.n_orientations(cfg)
     return Result(
         scene.name,
         cols,

@@ -23,7 +23,7 @@ import functools
 import jax.numpy as jnp
 import numpy as np
 
-from .orientations import get_rule
+from .orientations import get_rule, symmetric_part
 
 #: The maps of the axes considered, as 3 x 3 orthogonal matrices.
 AXIS_MAPS: dict[str, np.ndarray] = {
@@ -137,31 +137,34 @@ def programme_maps(sigma0, segments_rows) -> tuple[str, ...]:
 
 
 @functools.cache
+def group3(names: tuple[str, ...]) -> tuple:
+    """The group the maps ``names`` generate, as 3 x 3 matrices (nested tuples, the
+    identity first), for :func:`micromech.orientations.symmetric_part`."""
+    gens = [AXIS_MAPS[n] for n in names]
+    out = [np.eye(3)]
+    frontier = [np.eye(3)]
+    while frontier:
+        new = []
+        for g in frontier:
+            for h in gens:
+                hg = h @ g
+                if not any(np.array_equal(hg, m) for m in out):
+                    out.append(hg)
+                    new.append(hg)
+        frontier = new
+    return tuple(tuple(map(tuple, m + 0.0)) for m in out)
+
+
+def reduced_rule(rule: str, names: tuple[str, ...]):
+    """One orientation of each orbit of the group of ``names`` on ``rule``, with the
+    orbit's weight (None if the rule is not closed under them)."""
+    return symmetric_part(rule, group3(tuple(names)), "reduced by " + ", ".join(names))
+
+
+@functools.cache
 def rule_closed(rule: str, name: str) -> bool:
     """Whether the 3D rule ``rule`` is unchanged by the map ``name``: every normal's
     image (or its antipode) is a normal of the rule with the same weight."""
-    r = get_rule(rule)
-    if r.axisymmetric:
-        return False
-    n, w = np.asarray(r.normals, float), np.asarray(r.weights, float)
-    image = n @ AXIS_MAPS[name].T
-    index = {_key(v): j for j, v in enumerate(n)}
-    for i in range(len(n)):
-        j = index.get(_key(image[i]))
-        if j is None:  # a key on a rounding boundary: search
-            dist = np.minimum(
-                np.linalg.norm(n - image[i], axis=1), np.linalg.norm(n + image[i], axis=1)
-            )
-            j = int(np.argmin(dist))
-            if dist[j] > 1e-9:
-                return False
-        if abs(w[j] - w[i]) > 1e-12 * max(w[i], 1e-300):
-            return False
-    return True
-
-
-def _key(v) -> tuple:
-    """A normal up to its antipode, rounded: the same key for n and -n."""
-    v = np.round(v, 9) + 0.0
-    lead = v[np.flatnonzero(v)[0]]
-    return tuple(v if lead > 0 else -v + 0.0)
+    if name not in AXIS_MAPS:
+        raise ValueError(f"unknown symmetry {name!r}; allowed: {', '.join(AXIS_MAPS)}")
+    return get_rule(rule).axisymmetric is False and reduced_rule(rule, (name,)) is not None

@@ -498,20 +498,29 @@ def test_gradients_of_a_cycle_match_finite_differences():
 )
 def test_mirror_half_of_the_rule_is_the_whole_rule(scene, mat, e0, rule, rtol):
     """A programme unchanged by the reflection x3 -> -x3 (Scene.mirror_symmetric) runs on
-    one orientation of each mirror pair (Config.mirror, the default there): the same
-    path as the whole rule, to rounding, for half the orientations."""
+    one orientation of each mirror pair (Config.mirror, the default there), and, where a
+    swap of axes leaves it unchanged too (Scene.symmetries: simple shear at constant
+    volume, swap-12; a triaxial, swap-23), on one orientation of each orbit of those
+    maps (Config.reduce): the same path as the whole rule, to rounding, for a half, a
+    quarter or less of the orientations."""
     cfg = mm.config_for(scene, mat, rule=rule)
     assert cfg.mirror and scene.mirror_symmetric
-    whole = dataclasses.replace(cfg, mirror=False)
-    n_half, n_whole = itg.n_orientations(cfg), itg.n_orientations(whole)
+    mirror_only = dataclasses.replace(cfg, reduce=False)
+    whole = dataclasses.replace(cfg, mirror=False, reduce=False)
+    n_part, n_half, n_whole = (itg.n_orientations(c) for c in (cfg, mirror_only, whole))
     assert n_half < 0.7 * n_whole
-    a = SIM._simulate(scene, mat, e0, cfg, "heun", False, None)
+    if cfg.reduce:
+        assert n_part < 0.7 * n_half
     b = SIM._simulate(scene, mat, e0, whole, "heun", False, None)
-    assert a.status == b.status
-    for col in ("q_kPa", "p_kPa", "sigma_axial_kPa", "eps_axial_pct", "G_MPa", "w_plastic_kPa"):
-        scale = np.max(np.abs(b[col]))
-        # (+ 1e-12: columns held at zero, eps_axial of simple shear, are round-off)
-        np.testing.assert_allclose(a[col], b[col], rtol=0, atol=rtol * scale + 1e-12, err_msg=col)
+    for part in (cfg, mirror_only) if cfg.reduce else (cfg,):
+        a = SIM._simulate(scene, mat, e0, part, "heun", False, None)
+        assert a.status == b.status
+        for col in ("q_kPa", "p_kPa", "sigma_axial_kPa", "eps_axial_pct", "G_MPa", "w_plastic_kPa"):
+            scale = np.max(np.abs(b[col]))
+            # (+ 1e-12: columns held at zero, eps_axial of simple shear, are round-off)
+            np.testing.assert_allclose(
+                a[col], b[col], rtol=0, atol=rtol * scale + 1e-12, err_msg=col
+            )
 
 
 def test_mirror_needs_a_symmetric_programme_and_rule():

@@ -80,10 +80,13 @@ def test_the_symmetries_of_rules():
     assert all(symmetry.rule_closed("bazant-oh-74", n) for n in symmetry.AXIS_MAPS)
     assert not symmetry.rule_closed("axisym-32", "mirror-3")
     cfg = mm.config_for(scenes.simple_shear(), CLEAN, rule="gauss-16x128")
-    assert cfg.mirror and cfg.symmetric == ("swap-12",)
+    assert cfg.mirror and cfg.symmetric == ("swap-12",) and cfg.reduce
+    assert itg.n_orientations(cfg) == 2048 // 4  # one orientation of each orbit of 4
     assert mm.config_for(scenes.simple_shear(), CLEAN, rule="gauss-12x30").symmetric == ()
     hist = mm.config_for(scenes.simple_shear(), CLEAN, rule="gauss-16x128", history=True)
-    assert not hist.mirror and hist.symmetric == ("mirror-3", "swap-12")
+    assert not hist.mirror and hist.symmetric == ("mirror-3", "swap-12") and not hist.reduce
+    with pytest.raises(ValueError, match="reduce=True needs the maps"):
+        itg.Config(rule="gauss-16x128", reduce=True)
     with pytest.raises(ValueError, match="closed under swap-12"):
         itg.Config(rule="gauss-12x30", symmetric=("swap-12",))
     with pytest.raises(ValueError, match="unknown symmetry 'swap-99'"):
@@ -101,9 +104,9 @@ def test_simple_shear_keeps_its_symmetric_path_through_the_bifurcation():
     for n in (400, 800):
         sc = scenes.simple_shear(steps=n)
         cfg = mm.config_for(sc, mat, rule=rule)
-        assert cfg.symmetric == ("swap-12",)
+        assert cfg.symmetric == ("swap-12",) and cfg.reduce
         for sym in (True, False):
-            c = cfg if sym else dataclasses.replace(cfg, symmetric=())
+            c = cfg if sym else dataclasses.replace(cfg, symmetric=(), reduce=False)
             r = SIM._simulate(sc, mat, e0, c, "heun", False, None)
             assert r.status == 0
             runs[n, sym] = r
