@@ -323,6 +323,22 @@ def machine() -> dict:
 
 
 # --------------------------------------------------------------------------- timing
+def paired_ratios(fns: dict, base, repeats: int) -> dict:
+    """Median over ``repeats`` rounds of t(fn) / t(base), each round calling ``base``
+    and then every fn once (warm programs), so that a ratio is of calls made under the
+    same load."""
+    ratios = {k: [] for k in fns}
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(base())
+        t_base = time.perf_counter() - t0
+        for k, fn in fns.items():
+            t0 = time.perf_counter()
+            jax.block_until_ready(fn())
+            ratios[k].append((time.perf_counter() - t0) / t_base)
+    return {k: statistics.median(v) for k, v in ratios.items() if v}
+
+
 def timed(fn, repeats: int, warmup: int = 1) -> dict:
     """Median wall and CPU time (ms) of ``fn()`` after ``warmup`` calls; the first warm-up
     call's time is returned as ``first_ms`` (compile included when fn is fresh)."""
@@ -732,6 +748,11 @@ def bench_gradients(fw: Forward) -> None:
     tf.pop("out")
     g_rev = np.asarray(tr.pop("out")[1])
     g_swp = np.asarray(ts.pop("out")[1])
+    # the same programs called in turn, so that both see the same machine: the median
+    # of the per-pair ratios (the blocks above can each meet a different load)
+    paired = paired_ratios(
+        {"rev": lambda: rev(z0), "swp": lambda: swp(z0)}, lambda: fwd(z0), s.repeats
+    )
     common = {
         "tests": 3,
         "parameters": len(GRAD_NAMES),
@@ -744,7 +765,7 @@ def bench_gradients(fw: Forward) -> None:
         "forward_compile_ms": tf["first_ms"] - tf["ms"],
     }
 
-    def record(name, t, g, adjoint=None):
+    def record(name, t, g, adjoint=None, key=None):
         rec = {
             "name": name,
             "ms": t["ms"],
@@ -752,6 +773,7 @@ def bench_gradients(fw: Forward) -> None:
             "cpu_ms": t["cpu_ms"],
             "ratio": t["ms"] / tf["ms"],
             "ratio_min": t["ms_min"] / tf["ms_min"],
+            "ratio_paired": paired.get(key),
             "ratio_cpu": t["cpu_ms"] / tf["cpu_ms"],
             "compile_ms": t["first_ms"] - t["ms"],
             "finite": bool(np.all(np.isfinite(g))),
@@ -762,18 +784,19 @@ def bench_gradients(fw: Forward) -> None:
         return rec
 
     scale = max(float(np.max(np.abs(g_swp))), 1e-300)
-    rec = record("grad-reverse-3x5", tr, g_rev, model.adjoint)
+    rec = record("grad-reverse-3x5", tr, g_rev, model.adjoint, "rev")
     rec["vs_reverse_sweep"] = float(np.max(np.abs(g_rev - g_swp)) / scale)
-    sweep_rec = record("grad-reverse-3x5-sweep", ts, g_swp, sweep.adjoint)
+    sweep_rec = record("grad-reverse-3x5-sweep", ts, g_swp, sweep.adjoint, "swp")
     if s.forward_mode:
         jfw = mm.jit(jax.jacfwd(misfit))
         tj = timed(lambda: jfw(z0), s.repeats)
         g_fwd = np.asarray(tj.pop("out"))
+        paired.update(paired_ratios({"jfw": lambda: jfw(z0)}, lambda: fwd(z0), s.repeats))
         scale = max(float(np.max(np.abs(g_fwd))), 1e-300)
         rec["reverse_vs_forward_mode"] = float(np.max(np.abs(g_rev - g_fwd)) / scale)
         fw.report.emit(rec)
         fw.report.emit(sweep_rec)
-        fw.report.emit(record("grad-forward-3x5", tj, g_fwd))
+        fw.report.emit(record("grad-forward-3x5", tj, g_fwd, key="jfw"))
     else:
         fw.report.emit(rec)
         fw.report.emit(sweep_rec)
@@ -1220,8 +1243,9 @@ def tables(summary: dict) -> str:
         (
             "reverse-mode gradient, 3 tests x 5 parameters, over the forward",
             "< 5x",
-            f"{_f(grad.get('ratio'))}x (fastest {_f(grad.get('ratio_min'))}x, "
-            f"CPU {_f(grad.get('ratio_cpu'))}x; {grad.get('adjoint', '?')} adjoint); "
+            f"{_f(grad.get('ratio'))}x (paired {_f(grad.get('ratio_paired'))}x, fastest "
+            f"{_f(grad.get('ratio_min'))}x, CPU {_f(grad.get('ratio_cpu'))}x; "
+            f"{grad.get('adjoint', '?')} adjoint); "
             f"reverse sweep {_f(sweep.get('ratio'))}x",
         ),
         (
@@ -1376,6 +1400,7 @@ def tables(summary: dict) -> str:
                     _f(r.get("forward_ms")),
                     _f(r.get("ms")),
                     _f(r.get("ratio")),
+                    _f(r.get("ratio_paired")),
                     _f(r.get("ratio_min")),
                     _f(r.get("ratio_cpu")),
                     _f(r.get("compile_ms")),
@@ -1390,6 +1415,7 @@ def tables(summary: dict) -> str:
                 "forward ms",
                 "gradient ms",
                 "ratio",
+                "ratio (paired)",
                 "ratio (fastest)",
                 "ratio (CPU)",
                 "compile ms",
