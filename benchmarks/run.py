@@ -624,6 +624,17 @@ print(json.dumps({"import_ms": 1e3 * (t1 - t0), "first_ms": 1e3 * (t2 - t1),
 """
 
 
+CALIBRATION = r"""
+import json, sys
+sys.path.insert(0, "benchmarks")
+import peers
+twin = peers.TwinProblem(steps=int(sys.argv[1]), points=int(sys.argv[2]), scheme=sys.argv[3])
+out = peers.run_lm(twin, max_iter=int(sys.argv[4]))
+print(json.dumps({k: out[k] for k in ("ms", "compile_ms", "evaluations", "error",
+                                       "error_identified")}))
+"""
+
+
 def _run_script(what: str, script: str, args, env=None) -> dict:
     """Run ``script`` in a fresh interpreter (``env`` added to this environment) and
     return the JSON object of its last line of output, with ``process_ms``."""
@@ -904,6 +915,18 @@ def bench_calibration(fw: Forward) -> None:
     problem = peers.TwinProblem(steps=s.calib_steps, points=s.calib_points, scheme=s.grad_scheme)
     lm = peers.run_lm(problem, max_iter=s.calib_max_iter)
     fw.report.emit({"name": "calibration-grout", **lm})
+    if s.mode != "tiny":
+        # a second process with JAX's persistent compilation cache filled by a first
+        # (what `micromech calibrate`, which switches the cache on, sees from its second
+        # run with the same shapes): trace and lowering remain, the XLA compile is read
+        args = (s.calib_steps, s.calib_points, s.grad_scheme, s.calib_max_iter)
+        with tempfile.TemporaryDirectory() as cache:
+            env = {"JAX_COMPILATION_CACHE_DIR": cache}
+            _run_script("calibration", CALIBRATION, args, env)  # fills the cache
+            cached = _run_script("calibration", CALIBRATION, args, env)
+        cached["what"] = "calibration-grout in a second process, persistent cache filled"
+        cached["method"] = "calibrate.optimise lm, persistent cache filled"
+        fw.report.emit({"name": "calibration-grout-cached", **cached})
     try:
         sp = peers.run_scipy(problem, max_nfev=s.scipy_max_nfev)
         fw.report.emit({"name": "calibration-scipy-fd", **sp})
@@ -1270,7 +1293,8 @@ def tables(summary: dict) -> str:
             "< 5 s",
             f"{_f(cal.get('ms'))} ms ({_f(cal.get('compile_ms'))} ms compiling), "
             f"{_f(cal.get('evaluations'))} evaluations, parameter error {_pct(cal.get('error'))} % "
-            f"(identified parameters {_pct(cal.get('error_identified'))} %)",
+            f"(identified parameters {_pct(cal.get('error_identified'))} %); with a filled "
+            f"persistent cache {_f(t('calibration-grout-cached').get('ms'))} ms",
         ),
         ("... against the Bayesian filter", ">= 10x fewer evaluations, better error", gl_text),
     ]
@@ -1464,7 +1488,12 @@ def tables(summary: dict) -> str:
             ),
         ]
     rows = []
-    for name in ("calibration-grout", "calibration-scipy-fd", "calibration-grainlearning"):
+    for name in (
+        "calibration-grout",
+        "calibration-grout-cached",
+        "calibration-scipy-fd",
+        "calibration-grainlearning",
+    ):
         r = t(name)
         if "skipped" in r:
             rows.append([name, "skipped", r["skipped"], "", "", "", ""])
