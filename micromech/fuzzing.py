@@ -45,6 +45,7 @@ The tests call :func:`run_cases` on a small sample (:func:`sample_cases`).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import hashlib
 import json
 import math
@@ -73,7 +74,7 @@ from .params import (
     to_public,
     with_public,
 )
-from .simulate import _arrays, _run, check_state, config_for
+from .simulate import DEFAULT_GENERAL_RULE, _arrays, _run, check_state, config_for
 
 # ------------------------------------------------------------------ sampling ranges
 # Documented sampling range of every public parameter: (low, high, scale). "log" draws
@@ -289,7 +290,11 @@ def _batched(axisymmetric: bool, steps: int, dtype: str, bonded: bool):
         return _COMPILED[key]
     probe = sc.drained_triaxial(100.0, 1.0) if axisymmetric else sc.simple_shear(100.0, 1.0)
     base = material("fontainebleau", "intra-j-0.175" if bonded else "clean")
-    cfg = config_for(probe, base, bonded=bonded)
+    # one program serves every scene of the configuration: the general default rule,
+    # and no reduction by the probe's symmetries, which most scenes do not have
+    rule = None if axisymmetric else DEFAULT_GENERAL_RULE
+    cfg = config_for(probe, base, bonded=bonded, rule=rule)
+    cfg = dataclasses.replace(cfg, mirror=False, symmetric=(), reduce=False)
     kin = cfg.kinematics
     names = _names(bonded)
 

@@ -183,7 +183,22 @@ def observe(sigma0, controls, e0, material, drained, cfg):
     return _observe(sigma0, controls, jnp.asarray(e0, sigma0.dtype), material, drained, cfg=cfg)
 
 
+def check_symmetries(scene: Scene, cfg: itg.Config) -> None:
+    """Refuse a configuration that reduces or averages by a symmetry the scene lacks
+    (a configuration built by ``config_for`` for another scene): its path would be the
+    symmetric part of the scene's, silently."""
+    missing = sorted(set(cfg.averaged_over) - set(scene.symmetries))
+    if missing:
+        raise ValueError(
+            f"cfg averages over {', '.join(missing)} (mirror={cfg.mirror}, "
+            f"symmetric={cfg.symmetric!r}), which scene {scene.name!r} is not unchanged "
+            "by; allowed: config_for(scene, ...), or mirror=False, symmetric=() for a "
+            "configuration shared by several scenes"
+        )
+
+
 def _arrays(scene: Scene, cfg: itg.Config, dtype):
+    check_symmetries(scene, cfg)
     kin = cfg.kinematics
     ctrl = build_controls(scene, kin)
     # host arrays of the right type, then one transfer each: jnp.asarray(x, dtype) would

@@ -122,3 +122,20 @@ def test_simple_shear_keeps_its_symmetric_path_through_the_bifurcation():
     assert len(s22_800) == 2 * len(s22_400) - 1  # frame j of 400 is frame 2j of 800
     moved = np.max(np.abs(s22_800[::2] - s22_400) / s22_400)
     assert moved < 0.1 * split[800, False]
+
+
+def test_a_configuration_is_refused_for_a_scene_without_its_symmetries():
+    """A configuration built for simple shear (mirror half, swap-12 orbits) would run
+    another programme on the symmetric part of its path, silently: refused, naming the
+    map; one without symmetries serves any scene (the fuzzer's shared programs)."""
+    shear = scenes.simple_shear(steps=10)
+    cfg = mm.config_for(shear, CLEAN, rule="gauss-6x12")
+    k0 = scenes.simple_shear(k0=0.5, steps=10)  # axes 1 and 2 differ from the start
+    with pytest.raises(ValueError, match="averages over swap-12.*'simple-shear'"):
+        mm.make_simulator(k0, cfg)
+    tilted = Scene("mixed", False, (0.1, 0.1, 0.1, 0.0, 0.01, 0.0), shear.segments)
+    with pytest.raises(ValueError, match="averages over mirror-3, swap-12"):
+        mm.make_simulator(tilted, cfg)
+    plain = dataclasses.replace(cfg, mirror=False, symmetric=(), reduce=False)
+    out = mm.make_simulator(tilted, plain)(CLEAN, E_DENSE)
+    assert np.all(np.isfinite(np.asarray(out["q"])))
