@@ -97,8 +97,9 @@ class Scene:
         unchanged: its start and, segment by segment, its set of control rows. Simple
         shear in 1-2 from an isotropic start at constant volume: mirror-3 and swap-12;
         an axisymmetric scene (axis 1): mirror-3 and swap-23."""
-        rows = [segment_rows(self, seg, VOIGT) for seg in self.segments]
-        return programme_maps(sigma0_reduced(self, VOIGT), rows)
+        # (the steps and grading do not enter, and repeated segments count once)
+        distinct = tuple(dict.fromkeys(seg.rows for seg in self.segments))
+        return _symmetries(self.axisymmetric, tuple(self.sigma0), distinct)
 
     @property
     def mirror_symmetric(self) -> bool:
@@ -127,6 +128,13 @@ class Scene:
             self.needs_bonds,
             self.info,
         )
+
+
+@functools.lru_cache(maxsize=256)
+def _symmetries(axisymmetric: bool, sigma0: tuple, row_sets: tuple) -> tuple[str, ...]:
+    probe = Scene("symmetries", axisymmetric, sigma0, tuple(Segment(r, 1) for r in row_sets))
+    rows = [segment_rows(probe, seg, VOIGT) for seg in probe.segments]
+    return programme_maps(sigma0_reduced(probe, VOIGT), rows)
 
 
 def _axisym_row(row: Row):

@@ -103,13 +103,14 @@ def average(x, names: tuple[str, ...]):
     return (1.0 / len(elements)) * total
 
 
-def _canonical(a_s, a_e, value, absolute) -> tuple:
-    """A control row up to its sign (a row and its negative with the negated value
-    are the same constraint), rounded for comparison."""
-    coeffs = np.concatenate([a_s, a_e])
-    lead = coeffs[np.flatnonzero(np.abs(coeffs) > 1e-12)[0]]
-    sign = 1.0 if lead > 0 else -1.0
-    return (*np.round(sign * coeffs, 12), round(sign * float(value), 15), bool(absolute))
+def _canonical(A_s, A_e, values, absolute) -> list:
+    """Control rows up to their signs (a row and its negative with the negated value
+    are the same constraint), rounded and sorted, for comparing sets of rows."""
+    coeffs = np.concatenate([A_s, A_e], axis=1)
+    lead = coeffs[np.arange(len(coeffs)), np.argmax(np.abs(coeffs) > 1e-12, axis=1)]
+    sign = np.where(lead > 0, 1.0, -1.0)[:, None]
+    X = np.round(sign * np.concatenate([coeffs, np.asarray(values)[:, None]], axis=1), 12)
+    return sorted(zip(map(tuple, X + 0.0), map(bool, absolute), strict=True))
 
 
 def programme_maps(sigma0, segments_rows) -> tuple[str, ...]:
@@ -117,6 +118,13 @@ def programme_maps(sigma0, segments_rows) -> tuple[str, ...]:
     start ``sigma0`` and, segment by segment, its set of Voigt control rows
     ``(A_sigma, A_eps, value, absolute)`` (a row maps to ``A M^T``)."""
     s0 = np.asarray(sigma0, float)
+    segs = []
+    for rows in segments_rows:
+        A_s = np.stack([r[0] for r in rows])
+        A_e = np.stack([r[1] for r in rows])
+        values = np.array([float(r[2]) for r in rows])
+        absolute = [r[3] for r in rows]
+        segs.append((A_s, A_e, values, absolute, _canonical(A_s, A_e, values, absolute)))
     found = []
     for name in AXIS_MAPS:
         perm, signs = voigt_map(name)
@@ -124,14 +132,10 @@ def programme_maps(sigma0, segments_rows) -> tuple[str, ...]:
         M[np.arange(6), perm] = signs
         if not np.allclose(M @ s0, s0, rtol=0.0, atol=1e-15 * max(1.0, np.max(np.abs(s0)))):
             continue
-        ok = True
-        for rows in segments_rows:
-            mine = sorted(_canonical(*r) for r in rows)
-            image = sorted(_canonical(r[0] @ M.T, r[1] @ M.T, r[2], r[3]) for r in rows)
-            if mine != image:
-                ok = False
-                break
-        if ok:
+        if all(
+            _canonical(A_s @ M.T, A_e @ M.T, values, absolute) == mine
+            for A_s, A_e, values, absolute, mine in segs
+        ):
             found.append(name)
     return tuple(found)
 
