@@ -37,13 +37,17 @@ AXIS_MAPS: dict[str, np.ndarray] = {
 _PAIRS = ((0, 0), (1, 1), (2, 2), (1, 2), (0, 2), (0, 1))
 
 
-@functools.cache
 def voigt_map(name: str) -> tuple[tuple[int, ...], tuple[float, ...]]:
     """(perm, signs) of the map ``name`` on Voigt components: Q sigma Q^T in Voigt form
     is ``signs * sigma[perm]``."""
     if name not in AXIS_MAPS:
         raise ValueError(f"unknown symmetry {name!r}; allowed: {', '.join(AXIS_MAPS)}")
-    Q = AXIS_MAPS[name]
+    return _voigt_of(tuple(map(tuple, AXIS_MAPS[name])))
+
+
+@functools.cache
+def _voigt_of(Q: tuple) -> tuple[tuple[int, ...], tuple[float, ...]]:
+    Q = np.asarray(Q, float)
     M = np.zeros((6, 6))
     for i, (a, b) in enumerate(_PAIRS):  # column i: the image of unit component i
         t = np.zeros((3, 3))
@@ -51,34 +55,16 @@ def voigt_map(name: str) -> tuple[tuple[int, ...], tuple[float, ...]]:
         img = Q @ t @ Q.T
         M[:, i] = [img[p, q] for p, q in _PAIRS]
     perm = tuple(int(np.argmax(np.abs(M[i]))) for i in range(6))
-    signs = tuple(float(M[i, perm[i]]) for i in range(6))
+    signs = tuple(float(M[i, perm[i]]) + 0.0 for i in range(6))
     return perm, signs
-
-
-def _compose(a, b):
-    """The signed permutation a after b."""
-    (pa, sa), (pb, sb) = a, b
-    return tuple(pb[pa[i]] for i in range(6)), tuple(sa[i] * sb[pa[i]] for i in range(6))
 
 
 @functools.cache
 def group(names: tuple[str, ...]) -> tuple[tuple[tuple[int, ...], tuple[float, ...]], ...]:
-    """Every element of the group the maps ``names`` generate, the identity first, in
-    a fixed order (so that a program is the same from one call to the next)."""
-    identity = (tuple(range(6)), (1.0,) * 6)
-    gens = [voigt_map(n) for n in names]
-    out = [identity]
-    frontier = [identity]
-    while frontier:
-        new = []
-        for g in frontier:
-            for h in gens:
-                gh = _compose(h, g)
-                if gh not in out:
-                    out.append(gh)
-                    new.append(gh)
-        frontier = new
-    return tuple(out)
+    """Every element of the group the maps ``names`` generate, as signed permutations
+    of Voigt components, the identity first, in a fixed order (so that a program is
+    the same from one call to the next)."""
+    return tuple(_voigt_of(M) for M in group3(tuple(names)))
 
 
 def average(x, names: tuple[str, ...]):
@@ -144,6 +130,9 @@ def programme_maps(sigma0, segments_rows) -> tuple[str, ...]:
 def group3(names: tuple[str, ...]) -> tuple:
     """The group the maps ``names`` generate, as 3 x 3 matrices (nested tuples, the
     identity first), for :func:`micromech.orientations.symmetric_part`."""
+    for n in names:
+        if n not in AXIS_MAPS:
+            raise ValueError(f"unknown symmetry {n!r}; allowed: {', '.join(AXIS_MAPS)}")
     gens = [AXIS_MAPS[n] for n in names]
     out = [np.eye(3)]
     frontier = [np.eye(3)]
@@ -169,6 +158,4 @@ def reduced_rule(rule: str, names: tuple[str, ...]):
 def rule_closed(rule: str, name: str) -> bool:
     """Whether the 3D rule ``rule`` is unchanged by the map ``name``: every normal's
     image (or its antipode) is a normal of the rule with the same weight."""
-    if name not in AXIS_MAPS:
-        raise ValueError(f"unknown symmetry {name!r}; allowed: {', '.join(AXIS_MAPS)}")
     return get_rule(rule).axisymmetric is False and reduced_rule(rule, (name,)) is not None
