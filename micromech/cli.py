@@ -22,6 +22,7 @@ import tempfile
 import time
 
 import jax
+import numpy as np
 
 EXIT_OK = 0
 EXIT_BAD_INPUT = 2
@@ -468,6 +469,24 @@ def range_text(name: str) -> str:
     return f"{'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"
 
 
+def _peak_text(res) -> str:
+    """The summary's quantities: for simple shear the shear stress, the normal stress on
+    the shear plane and the shear strain gamma = 2 eps_12 (its axial strain is held at
+    zero); otherwise the peak of q with its axial strain, and the final eps_vol."""
+    if res.scene == "simple-shear":
+        tau, gamma = res["sigma_12_kPa"], 2.0 * res["eps_12_pct"]
+        i = int(np.nanargmax(np.abs(tau)))
+        return (
+            f"peak tau {tau[i]:.4g} kPa at gamma {gamma[i]:.4g} % "
+            f"(sigma_22 {res['sigma_22_kPa'][i]:.4g} kPa); final p' {res['p_kPa'][-1]:.4g} kPa"
+        )
+    pk = res.peak()
+    return (
+        f"peak q {pk['q_kPa']:.4g} kPa at eps_axial {pk['eps_axial_pct']:.4g} %; "
+        f"final eps_vol {res['eps_vol_pct'][-1]:.4g} %"
+    )
+
+
 def _cmd_simulate(args) -> int:
     from .params import void_ratio_from_density_index
     from .simulate import simulate
@@ -482,11 +501,9 @@ def _cmd_simulate(args) -> int:
     )
     wall = time.perf_counter() - t0
     res.to_csv(args.out)
-    pk = res.peak()
     print(
         f"{res.scene}: status {res.status} ({res.message}); {len(res['q_kPa'])} rows; "
-        f"peak q {pk['q_kPa']:.4g} kPa at eps_axial {pk['eps_axial_pct']:.4g} %; "
-        f"final eps_vol {res['eps_vol_pct'][-1]:.4g} %; wall {wall:.1f} s; wrote {args.out}"
+        f"{_peak_text(res)}; wall {wall:.1f} s; wrote {args.out}"
     )
     if res.status != 0:
         print(

@@ -454,3 +454,19 @@ def test_calibrate_compile_cache_directory_choice(tmp_path):
     for off in ("0", "off", "", "no"):
         assert compile_cache_dir(None, {"MICROMECH_COMPILE_CACHE": off}) is None
     assert compile_cache_dir(None, {"XDG_CACHE_HOME": "/x"}) == Path("/x/micromech/jax")
+
+
+def test_simple_shear_summary_reads_its_own_quantities(tmp_path, capsys):
+    """Simple shear holds its axial strain at zero: the summary gives the shear stress,
+    the normal stress on the shear plane and gamma = 2 eps_12 at the peak of tau."""
+    out = tmp_path / "shear.csv"
+    argv = ["simulate", "--scene", "simple-shear", "--e0", "0.547", "--rule", "gauss-6x12"]
+    code, stdout, err = cli([*argv, "--steps", "40", "--out", out], capsys)
+    assert code == 0, err
+    cols = read(out)
+    i = int(np.argmax(np.abs(cols["sigma_12_kPa"])))
+    line = stdout.strip().splitlines()[0]
+    assert f"peak tau {cols['sigma_12_kPa'][i]:.4g} kPa" in line
+    assert f"at gamma {2 * cols['eps_12_pct'][i]:.4g} %" in line
+    assert f"(sigma_22 {cols['sigma_22_kPa'][i]:.4g} kPa)" in line
+    assert "eps_axial" not in line
