@@ -100,12 +100,7 @@ class Config:
                 f"{self.rule!r} is not (gauss-NxM with M even and bazant-oh-74 are)"
             )
         for name in self.symmetric:
-            if name not in symmetry.AXIS_MAPS:
-                raise ValueError(
-                    f"unknown symmetry {name!r} in symmetric; allowed: "
-                    f"{', '.join(symmetry.AXIS_MAPS)}"
-                )
-            if not symmetry.rule_closed(self.rule, name):
+            if not symmetry.rule_closed(self.rule, name):  # (an unknown name raises)
                 raise ValueError(
                     f"symmetric={self.symmetric!r} needs a 3D rule closed under {name}; "
                     f"{self.rule!r} is not"
@@ -134,8 +129,6 @@ class Config:
         """The rule integrated: the mirror half with ``mirror``, one orientation of each
         orbit with ``reduce``."""
         names = self.reduced_by
-        if names == ("mirror-3",):
-            return mirror_half(self.rule)
         return symmetry.reduced_rule(self.rule, names) if names else get_rule(self.rule)
 
     @property
@@ -378,16 +371,18 @@ def _frame(y: State, pk: _Packing, f, tg, mat, geo, cfg) -> Frame:
         k_n = 1.0 / contract("ad,ade,ae->a", geo.normals, tg.Ce, geo.normals)
         t_dir = _any_tangent(geo.normals)
         k_t = 1.0 / contract("ad,ade,ae->a", t_dir, tg.Ce, t_dir)
-        c1313 = jax.vmap(shear_compliance_1313, in_axes=(0, 0, 0, None))(
-            geo.normals, k_n, k_t, cfg.kinematics
-        )
+
+        def c1313_of(normals):
+            return jax.vmap(shear_compliance_1313, in_axes=(0, 0, 0, None))(
+                normals, k_n, k_t, cfg.kinematics
+            )
+
         if cfg.reduce:  # each orientation stands for its orbit: C_1313 of its images
-            c1313 = sum(
-                jax.vmap(shear_compliance_1313, in_axes=(0, 0, 0, None))(
-                    geo.normals @ jnp.asarray(M, geo.normals.dtype).T, k_n, k_t, cfg.kinematics
-                )
-                for M in symmetry.group3(cfg.reduced_by)
-            ) / len(symmetry.group3(cfg.reduced_by))
+            maps = symmetry.group3(cfg.reduced_by)
+            dt = geo.normals.dtype
+            c1313 = sum(c1313_of(geo.normals @ jnp.asarray(M, dt).T) for M in maps) / len(maps)
+        else:
+            c1313 = c1313_of(geo.normals)
         C = 9.0 / (pk.N_V * mat.sand.d50**2) * jnp.sum(geo.weights * c1313)
         G = 1.0 / (4.0 * C)
     if cfg.bonded:

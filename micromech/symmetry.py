@@ -23,7 +23,7 @@ import functools
 import jax.numpy as jnp
 import numpy as np
 
-from .orientations import get_rule, symmetric_part
+from .orientations import get_rule, mirror_half, symmetric_part
 
 #: The maps of the axes considered, as 3 x 3 orthogonal matrices.
 AXIS_MAPS: dict[str, np.ndarray] = {
@@ -40,9 +40,13 @@ _PAIRS = ((0, 0), (1, 1), (2, 2), (1, 2), (0, 2), (0, 1))
 def voigt_map(name: str) -> tuple[tuple[int, ...], tuple[float, ...]]:
     """(perm, signs) of the map ``name`` on Voigt components: Q sigma Q^T in Voigt form
     is ``signs * sigma[perm]``."""
+    _check(name)
+    return _voigt_of(tuple(map(tuple, AXIS_MAPS[name])))
+
+
+def _check(name: str) -> None:
     if name not in AXIS_MAPS:
         raise ValueError(f"unknown symmetry {name!r}; allowed: {', '.join(AXIS_MAPS)}")
-    return _voigt_of(tuple(map(tuple, AXIS_MAPS[name])))
 
 
 @functools.cache
@@ -131,8 +135,7 @@ def group3(names: tuple[str, ...]) -> tuple:
     """The group the maps ``names`` generate, as 3 x 3 matrices (nested tuples, the
     identity first), for :func:`micromech.orientations.symmetric_part`."""
     for n in names:
-        if n not in AXIS_MAPS:
-            raise ValueError(f"unknown symmetry {n!r}; allowed: {', '.join(AXIS_MAPS)}")
+        _check(n)
     gens = [AXIS_MAPS[n] for n in names]
     out = [np.eye(3)]
     frontier = [np.eye(3)]
@@ -150,7 +153,10 @@ def group3(names: tuple[str, ...]) -> tuple:
 
 def reduced_rule(rule: str, names: tuple[str, ...]):
     """One orientation of each orbit of the group of ``names`` on ``rule``, with the
-    orbit's weight (None if the rule is not closed under them)."""
+    orbit's weight (None if the rule is not closed under them); the mirror half for
+    mirror-3 alone."""
+    if tuple(names) == ("mirror-3",):
+        return mirror_half(rule)
     return symmetric_part(rule, group3(tuple(names)), "reduced by " + ", ".join(names))
 
 
