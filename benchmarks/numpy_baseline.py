@@ -195,6 +195,7 @@ class Baseline:
             f_ad=f_ad,
             k_n=k_n,
             k_t=k_t,
+            T=T,
         )
 
     def shear_modulus(self, pk, tg):
@@ -212,14 +213,16 @@ class Baseline:
         tg = self.tangent(f, state, pk["tau"])
         value = A_s @ sigma + A_e @ eps
         r = np.where(absolute, (target - value) * fraction, target * share)
-        Ce, m, g, H, c_tau = tg["Ce"], tg["m"], tg["g"], tg["H"], tg["c_tau"]
+        Ce, m0, g0, H, c_tau = tg["Ce"], tg["m"], tg["g"], tg["H"], tg["c_tau"]
         cf, gamma = pk["cf"], pk["gamma"]
         Cf = np.einsum("ade,ae->ad", Ce, f)
         CT = Ce @ self.T  # (N, 3, 6)
-        gT = np.einsum("ad,adk->ak", g, self.T)
-        gf = np.sum(g * f, axis=1)
 
-        def solve(w):
+        def solve(w, tv):
+            # tv: sliding direction of the contacts without a shear force (zero else)
+            m, g = m0 + tv, g0 + tv
+            gT = np.einsum("ad,adk->ak", g, self.T)
+            gf = np.sum(g * f, axis=1)
             inv_h = w / H  # each contact's plastic share of the step
             lin = cf * gT + c_tau[:, None] * pk["q_sig"][None, :]  # (N, 6)
             A = cf * CT + (inv_h[:, None] * m)[:, :, None] * lin[:, None, :]
@@ -235,14 +238,24 @@ class Baseline:
             num = np.sum(g * df, axis=1) + c_tau * dtau
             return dsigma, deps, df, num, inv_h * num, M
 
-        # elastic trial; plastic share of the step after the yield surface is reached;
-        # verification: contacts the coupled solve unloads are dropped, solved again
-        trial = solve(np.zeros(len(H)))[3]
+        # elastic trial; a contact without a shear force (apex of its yield cone)
+        # slides along its trial shear-force increment (unless that is round-off);
+        # plastic share of the step after the yield surface is reached; verification:
+        # contacts the coupled solve unloads are dropped, solved again
+        zero = np.zeros_like(m0)
+        _, _, df, trial, _, _ = solve(np.zeros(len(H)), zero)
+        df_n = np.sum(self.n * df, axis=1)
+        df_t = df - df_n[:, None] * self.n
+        size = np.linalg.norm(df_t, axis=1)
+        real = (tg["T"] <= 1e-15) & (size > 64 * np.finfo(float).eps * (np.abs(df_n) + size))
+        tv = np.where(real[:, None], df_t / np.where(real, size, 1.0)[:, None], 0.0)
+        trial = trial + np.sum(tv * df, axis=1)
         tol = YIELD_TOL * (tg["f_hat"] * pk["tau"] + 1e-30)
         pos = trial > 0
         w = np.where(pos, np.clip((tg["yield_f"] + tol + trial) / np.where(pos, trial, 1), 0, 1), 0)
-        w = np.where(solve(w)[3] > 0, w, 0.0)
-        dsigma, deps, df, num, _, M = solve(w)
+        w = np.where(solve(w, tv)[3] > 0, w, 0.0)
+        dsigma, deps, df, num, _, M = solve(w, tv)
+        m = m0 + tv
         dslip = w * np.maximum(num, 0.0) / H
         ddisp = np.einsum("ade,ae->ad", Ce, df) + m * dslip[:, None]
         dwp = pk["N_V"] * np.sum(self.w * np.sum(f * m, axis=1) * dslip)

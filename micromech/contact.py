@@ -60,6 +60,10 @@ class Tangent(NamedTuple):
     yield_f: jnp.ndarray  # F = T - f^_n kappa (N), ()
     f_hat: jnp.ndarray  # cohesive normal force f_n + f_ad (N), ()
     f_ad: jnp.ndarray  # adhesive force (N), ()
+    # no shear force (T below round-off), so no sliding direction of its own: m and g
+    # lack their tangential part t, which the integrator takes from the direction of
+    # the shear-force increment (yield cone's apex, docs/stability.md D11), ()
+    free: jnp.ndarray | bool = False
 
 
 def hardening(slip, f_hat, tan_p, k_p):
@@ -186,7 +190,7 @@ def tangent(
     h_min = H_FLOOR * k_p
     H = jnp.where(jnp.abs(H) < h_min, jnp.where(H < 0, -h_min, h_min), H)
     c_tau = -f_hat * k_tan
-    return Tangent(Ce, m, g, c_tau, H, yield_f, f_hat, f_ad)
+    return Tangent(Ce, m, g, c_tau, H, yield_f, f_hat, f_ad, T <= 0.0)
 
 
 def slip_for_ratio(ratio, f_hat, tan_p, k_p):

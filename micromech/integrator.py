@@ -56,9 +56,9 @@ STATUS_TEXT = {
     "beyond the peak strength, or a singular control)",
     CONTACT_LOST: "a contact went into tension beyond its adhesive strength "
     "(f_n + f_ad <= 0); the static hypothesis cannot carry it (in compression it is an "
-    "overshoot of an explicit step too coarse for the contact stiffnesses, seen with "
-    "k_p0 far below or k_n0 far above the presets: try twice the steps; mm.simulate "
-    "does so by itself, see its refine argument)",
+    "overshoot of an explicit step too coarse for the path, seen at the reversals of "
+    "cycles with a few steps each: try twice the steps; mm.simulate does so by itself, "
+    "see its refine argument)",
     VOID_RATIO: "the void ratio left (0, 1.66), where the coordination number is positive",
 }
 
@@ -279,15 +279,17 @@ def _increment(y: State, A_s, A_e, r, e0, mat, geo, cfg) -> tuple[_Increment, tu
     Tdsig_of = lambda ds: contract("adk,k->ad", geo.T, ds)  # noqa: E731
     zeros_k = jnp.zeros(kin.k, dtype)
 
-    def solve(w):
+    def solve(w, tv):
+        # tv: the sliding direction of the contacts without a shear force (tg.free),
+        # zero for the others, whose m and g have theirs
+        m = tg.m + tv
+        gT_ = gT + contract("ad,adk->ak", tv, geo.T)
         inv_h = w / tg.H  # w: each contact's plastic share of the step, in [0, 1]
         # d(delta)_a = A_a d sigma + beta_a d eps_v (see module docstring)
-        A = pk.cf * CT + inv_h[:, None, None] * tg.m[:, :, None] * (
-            pk.cf * gT[:, None, :] + tg.c_tau[:, None, None] * pk.q_sig[None, None, :]
+        A = pk.cf * CT + inv_h[:, None, None] * m[:, :, None] * (
+            pk.cf * gT_[:, None, :] + tg.c_tau[:, None, None] * pk.q_sig[None, None, :]
         )
-        beta = (
-            -pk.gamma * Cf + inv_h[:, None] * tg.m * (-pk.gamma * gf + tg.c_tau * pk.q_v)[:, None]
-        )
+        beta = -pk.gamma * Cf + inv_h[:, None] * m * (-pk.gamma * gf + tg.c_tau * pk.q_v)[:, None]
         D = contract("akd,adj->kj", wS, A)
         b = contract("akd,ad->k", wS, beta)
         D, b = symmetrised(D, cfg), symmetrised(b, cfg)
@@ -295,7 +297,7 @@ def _increment(y: State, A_s, A_e, r, e0, mat, geo, cfg) -> tuple[_Increment, tu
         deps_v = jnp.sum(vol * deps)
         df = pk.cf * Tdsig_of(dsigma) - pk.gamma * f * deps_v
         dtau = jnp.sum(pk.q_sig * dsigma) + pk.q_v * deps_v
-        num = contract("ad,ad->a", tg.g, df) + tg.c_tau * dtau
+        num = contract("ad,ad->a", tg.g + tv, df) + tg.c_tau * dtau
         return dsigma, deps, df, num, (D, b)
 
     # Active set in three passes of one solve (a loop, so the solve is compiled once):
@@ -313,22 +315,34 @@ def _increment(y: State, A_s, A_e, r, e0, mat, geo, cfg) -> tuple[_Increment, tu
     # gradients that calibration uses).
     tol = YIELD_TOL * (tg.f_hat * pk.tau + 1e-30)
 
-    def active_set(i, w):
-        num = solve(w)[3]
+    def active_set(i, carry):
+        w, tv = carry
+        _, _, df, num, _ = solve(w, tv)
+        # pass 0 (w = 0, the elastic response): a contact without a shear force sits on
+        # the apex of its yield cone |f_t| = f^_n kappa, where F grows by |df_t|; it
+        # slides along the direction of its shear-force increment, taken from this
+        # response (docs/stability.md D11)
+        # (a shear-force increment of round-off, as under isotropic loading, has none)
+        dfn = contract("ad,ad->a", geo.normals, df)
+        trial = cl.shear_force(dfn, df - dfn[:, None] * geo.normals)[1]
+        trial = jnp.where(tg.free[:, None], trial, 0.0)
+        tv = jnp.where(i == 0, trial, tv)
+        num = jnp.where(i == 0, num + contract("ad,ad->a", trial, df), num)
         pos = num > 0
         share = jnp.clip((tg.yield_f + tol + num) / jnp.where(pos, num, 1.0), 0.0, 1.0)
-        return jnp.where(i == 0, jnp.where(pos, share, 0.0), jnp.where(pos, w, 0.0))
+        return jnp.where(i == 0, jnp.where(pos, share, 0.0), jnp.where(pos, w, 0.0)), tv
 
-    # w starts at zero but as a function of H (0 for any finite or infinite H), so that
-    # jvp and vmap of the loop see a carry with a tangent and a batch axis from the
-    # start and transform its body once (the calibration program traces 0.4 s faster)
+    # w (and tv) start at zero but as functions of H (0 for any finite or infinite H),
+    # so that jvp and vmap of the loop see a carry with a tangent and a batch axis from
+    # the start and transform its body once (the calibration program traces 0.4 s faster)
     w0 = jnp.minimum(jnp.abs(tg.H), 0.0)
-    w = jax.lax.fori_loop(0, ACTIVE_SET_PASSES, active_set, w0)
-    sol = solve(w)
+    w, tv = jax.lax.fori_loop(0, ACTIVE_SET_PASSES, active_set, (w0, w0[:, None] * tg.m))
+    sol = solve(w, tv)
     dsigma, deps, df, num, tangent = sol
+    m = tg.m + tv
     dslip = w * jnp.maximum(num, 0.0) / tg.H
-    ddisp = contract("ade,ae->ad", tg.Ce, df) + tg.m * dslip[:, None]
-    fm = contract("ad,ad->a", f, tg.m)  # work of the force on the flow, per unit slip
+    ddisp = contract("ade,ae->ad", tg.Ce, df) + m * dslip[:, None]
+    fm = contract("ad,ad->a", f, m)  # work of the force on the flow, per unit slip
     if cfg.reloading:
         # ... at the yield surface, where the contact slides (T = f^_n kappa there):
         # with the surface's dilatancy and the start's T, the work of a contact that

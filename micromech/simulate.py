@@ -269,8 +269,8 @@ def simulate(
     stable response to a stress-driven step (``SINGULAR``) is run again with twice the
     steps, up to ``refine`` times, for as long as the finer run gets further through the
     programme: that failure was the overshoot of an explicit step too coarse for the
-    contact stiffnesses (k_p0 far below the presets, say) or for a stress path close to
-    the strength (stress cycles near it, defect D9 of docs/stability.md), not a property
+    path (a strain reversal with a few steps per cycle, say) or for a stress path close
+    to the strength (stress cycles near it, defect D9 of docs/stability.md), not a property
     of the material, and the result says so (``settings['refined_from']``, the
     message). A failure that the finer run meets at the same point (real tension:
     extension, unconfined loading of bonds; a stress beyond the strength) is returned as
@@ -305,7 +305,7 @@ def simulate(
         before = "; ".join(f"{n} stopped at step {k}" for n, k in tried[:-1])
         res.message = (
             f"{res.message} with {scene.steps} steps ({before}: the overshoot of an "
-            "explicit step too coarse for the contact stiffnesses, so the steps were doubled)"
+            "explicit step too coarse for the path, so the steps were doubled)"
         )
         res.settings["refined_from"] = tried[0][0]
     return res

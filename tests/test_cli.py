@@ -235,25 +235,28 @@ def test_stopped_run_writes_rows_and_exits_3(tmp_path, capsys):
 
 
 def test_refine_flag(tmp_path, capsys):
-    """Soft sliding contacts (k_p0 at 1 % of the preset): 50 steps overshoot into
-    tension; by default the command runs the test again with 100 steps and says so;
-    --refine 0 reports the stop (exit 3)."""
+    """Ten strain cycles in 82 steps (2 per quarter cycle) overshoot into tension at the
+    first reversal; by default the command runs the test again with 164 steps and says
+    so; --refine 0 reports the stop (exit 3)."""
     args = [
-        *TRIAX[:-1],
-        "50",
+        "simulate",
+        "--scene",
+        "cyclic-triaxial",
+        "--p0-kpa",
+        "100",
         "--material",
         "fontainebleau",
         "--e0",
-        "0.65",
-        "--axial-strain-pct",
-        "20",
+        "0.547",
+        "--cycles",
+        "10",
+        "--amplitude-pct",
+        "0.5",
         "--steps",
-        "50",
-        "--set",
-        "k_p0=135",
+        "82",
     ]
     code, stdout, _ = cli([*args, "--out", tmp_path / "a.csv"], capsys)
-    assert code == 0 and "101 rows" in stdout and "doubled" in stdout
+    assert code == 0 and "165 rows" in stdout and "doubled" in stdout
     code, stdout, err = cli([*args, "--refine", "0", "--out", tmp_path / "b.csv"], capsys)
     assert code == 3 and "status 2" in stdout
     code, _, err = cli([*args, "--refine", "-1", "--out", tmp_path / "c.csv"], capsys)

@@ -239,8 +239,11 @@ def test_strain_and_stress_targets_are_reached(dense_triaxial, stress_cycles):
 def test_near_zero_mean_stress_clean(clean, dense_triaxial):
     """Clean sand from p0 = 1 kPa: completes, finite; the peak stress ratio is that of
     100 kPa within 25 % (e_c is higher at low p', so a little higher) and G0 scales as
-    p'^n (eq. 3), i.e. G0(1 kPa) / G0(100 kPa) = 0.01 ** n."""
-    res = mm.simulate(S.drained_triaxial(1.0, 20.0), clean, DENSE)
+    p'^n (eq. 3), i.e. G0(1 kPa) / G0(100 kPa) = 0.01 ** n. At 1 kPa the peak comes at
+    0.27 % axial strain, so it needs finer steps than the default 0.2 % per step (there
+    the peak ratio was 2.7 % high before D11's fix and is 7.5 % low after it; 400 steps
+    are converged to 1e-5)."""
+    res = mm.simulate(S.drained_triaxial(1.0, 20.0, steps=400), clean, DENSE)
     assert res.status == 0
     assert all(np.all(np.isfinite(v)) for v in res.columns.values())
     low, high = res["stress_ratio"].max(), dense_triaxial["stress_ratio"].max()
@@ -403,23 +406,47 @@ def test_float32_isotropic_load_unload_is_elastic_and_reversible(clean):
 
 
 # ------------------------------------------------------------------ refinement
-def test_an_overshooting_coarse_step_is_refined_by_simulate():
-    """k_p0 at 1 % of the preset: 50 Heun steps overshoot (the axial stress of a
-    compression test falls into tension and a contact opens at step 11); simulate runs
-    the test again with 100 steps, which complete, and says so."""
+def test_soft_contacts_follow_the_converged_path_at_coarse_steps():
+    """D8 / D11: with k_p0 at 1 % of the preset, 50 Heun steps of a compression at 50 kPa
+    drove the axial stress into tension (q -57 kPa, a contact opened at step 11). The
+    cause was the first step from the isotropic state: a contact without a shear force
+    took it elastically, although it sits on the apex of its yield cone. Now q rises
+    from the first step and 20 and 50 steps follow the converged path."""
     pub = mm.to_public(mm.material())
     soft = mm.with_public(mm.material(), {"k_p0": 0.01 * pub["k_p0"]})
-    scene = S.drained_triaxial(50.0, 20.0)
-    coarse = mm.simulate(scene, soft, 0.65, refine=0)
-    assert coarse.status == itg.CONTACT_LOST and coarse.failed_step == 11
+    runs = {
+        n: mm.simulate(S.drained_triaxial(50.0, 20.0, steps=n), soft, 0.65, refine=0)
+        for n in (20, 50, 800)
+    }
+    fine = runs[800]
+    for n in (20, 50):
+        res = runs[n]
+        assert res.status == 0 and "refined_from" not in res.settings
+        assert np.all(np.diff(res["q_kPa"]) > 0)  # a loose sample hardens throughout
+        q_ref = np.interp(res["eps_axial_pct"], fine["eps_axial_pct"], fine["q_kPa"])
+        assert np.max(np.abs(res["q_kPa"] - q_ref)) < 0.01 * fine["q_kPa"].max()
+        assert abs(res["eps_vol_pct"][-1] - fine["eps_vol_pct"][-1]) < 0.02 * abs(
+            fine["eps_vol_pct"][-1]
+        )
+
+
+def test_an_overshooting_coarse_step_is_refined_by_simulate():
+    """Ten strain cycles of +-0.5 % in 82 steps (2 per quarter cycle): at the first
+    reversal the explicit step overshoots into tension (sigma_a < 0, a contact opens at
+    step 4); simulate runs the test again with twice the steps, which complete, and says
+    so."""
+    scene = S.cyclic_triaxial(100.0, 0.5, cycles=10, steps=100)
+    n = sum(seg.steps for seg in scene.segments)
+    coarse = mm.simulate(scene, mm.material(), DENSE, refine=0)
+    assert coarse.status == itg.CONTACT_LOST and coarse.failed_step == 4
     assert coarse["sigma_axial_kPa"][-1] < 0 < coarse["sigma_axial_kPa"][0]
-    res = mm.simulate(scene, soft, 0.65)
-    assert res.ok and res.settings["steps"] == 100 and res.settings["refined_from"] == 50
-    assert "50 stopped at step 11" in res.message and "doubled" in res.message
-    assert len(res["q_kPa"]) == 101 and res["q_kPa"].min() > -1e-9
-    assert res["eps_axial_pct"][-1] == pytest.approx(20.0, rel=1e-3)
+    res = mm.simulate(scene, mm.material(), DENSE)
+    assert res.ok and res.settings["steps"] == 2 * n and res.settings["refined_from"] == n
+    assert f"{n} stopped at step 4" in res.message and "doubled" in res.message
+    assert len(res["q_kPa"]) == 2 * n + 1 and np.all(res["sigma_axial_kPa"] > 0)
+    assert np.max(np.abs(res["eps_axial_pct"])) == pytest.approx(0.5, rel=1e-3)
     with pytest.raises(ValueError, match="refine=-1 is not allowed"):
-        mm.simulate(scene, soft, 0.65, refine=-1)
+        mm.simulate(scene, mm.material(), DENSE, refine=-1)
 
 
 def test_stress_driven_step_past_a_limit_point_is_refused(clean):

@@ -277,6 +277,45 @@ def fd_compare(bonded, pub, e0, p0, ea_end, rel_step=1e-6):
     return out
 
 
+# D11 (docs/stability.md): from an isotropic state every contact sits on the apex of its
+# yield cone (T = 0 and kappa = 0: F = |f_t|), so it slides as soon as it is sheared. The
+# first step took it elastically (no shear force, no sliding direction), and the step's
+# correction then left q a little above or below zero, which chose the branch. Near the
+# optimum of the KFSDB calibration (docs/calibration.md) 50 and 100 steps of a drained
+# compression went to negative q and back (path errors of 199 % and 82 % of the peak,
+# status 0) and 200 steps to q = -54 kPa, where a contact opened.
+KFSDB_NEAR_OPTIMUM = {
+    "d50_mm": 0.14,
+    "phi_mu_deg": 33.1,
+    "k_n0": 2.698e5,
+    "k_t0": 1.349e5,
+    "k_p0": 1383.0,
+    "phi_0_deg": 29.66,
+    "e_ref": 0.98742,
+    "lambda_csl": 0.02029,
+    "m": 2.0103,
+}
+
+
+def test_first_step_from_an_isotropic_state_slides_every_contact():
+    mat = mm.with_public(CLEAN, KFSDB_NEAR_OPTIMUM)
+    runs = {
+        n: mm.simulate(scenes.drained_triaxial(50.6, 27.44, steps=n), mat, 0.9961, refine=0)
+        for n in (50, 100, 200, 1600)
+    }
+    fine = runs.pop(1600)
+    errors = []
+    for n, res in runs.items():
+        assert res.status == 0
+        q = res["q_kPa"]
+        assert np.all(np.diff(q[: n // 4]) > 0)  # loose sand hardens from the start
+        q_ref = np.interp(res["eps_axial_pct"], fine["eps_axial_pct"], fine["q_kPa"])
+        assert q[1] == pytest.approx(q_ref[1], rel=1e-3)  # the first step's modulus
+        errors.append(np.max(np.abs(q - q_ref)) / fine["q_kPa"].max())
+    # measured 1.2e-3, 4.3e-4, 1.2e-4: second order, as Heun's scheme on a smooth path
+    assert errors[0] < 2e-3 and errors[1] < errors[0] / 2.5 and errors[2] < errors[1] / 2.5
+
+
 # The simulated path is piecewise smooth in the parameters (contacts join and leave the
 # loading set, the consistency correction's cap switches): jax.grad gives the slope of
 # the piece, so central differences agree only where no switch lies within the step.
