@@ -34,7 +34,8 @@ def test_a_tiny_karlsruhe_calibration_runs_and_reports(tmp_path):
     doc = run_config(cfg, str(tmp_path / "kfsdb.json"), max_iter=6, progress=lines.append)
     assert read_json(tmp_path / "kfsdb.json") == doc
     assert doc["params"]["d50_mm"] == 0.14
-    # k_t0 is tied to k_n0 at the preset's ratio
+    # the elastic stiffnesses stay at the preset (not identifiable from these tests)
+    assert "k_n0" not in doc["fitted"]
     assert doc["params"]["k_t0"] / doc["params"]["k_n0"] == np.float64(0.5)
     assert math.isfinite(doc["loss"]) and doc["iterations"] == 6
     assert doc["loss"] < doc["start_loss"], lines
