@@ -124,7 +124,7 @@ class Settings:
     grad_strain_pct: float = 10.0
     grad_steps: int = 100
     grad_scheme: str = "heun"  # as calibration uses
-    calib_steps: int = 100
+    calib_steps: int = 200  # the calibration default: at 100 the grouted response jumps (see bench_calibration)
     calib_points: int = 100
     calib_max_iter: int = 30
     scipy_max_nfev: int = 400

@@ -40,6 +40,7 @@ from .params import Material
 
 P_FLOOR = 1e-3  # MPa: p' used by the critical state line is held above 1 kPa
 YIELD_TOL = 1e-6
+SHEAR_ROUNDOFF = 64.0  # ulps of the force: a shear force below is round-off (contact.shear_force)
 UNSTABLE_TOL = 1e-6  # of |d sigma| |d eps|: round-off of a vanishing second-order work
 CORRECTION_CAP = 1.0  # the correction's slip is at most this times the step's own
 SATURATION_TAPER = 1e-2  # the correction fades out over this last part of T / f^ / tan phi_p
@@ -322,12 +323,20 @@ def _increment(y: State, A_s, A_e, r, e0, mat, geo, cfg) -> tuple[_Increment, tu
         # the apex of its yield cone |f_t| = f^_n kappa, where F grows by |df_t|; it
         # slides along the direction of its shear-force increment, taken from this
         # response (docs/stability.md D11)
-        # (a shear-force increment of round-off, as under isotropic loading, has none)
+        # (a shear-force increment of round-off, as under isotropic loading, has none:
+        # the threshold of contact.shear_force)
         dfn = contract("ad,ad->a", geo.normals, df)
-        trial = cl.shear_force(dfn, df - dfn[:, None] * geo.normals)[1]
-        trial = jnp.where(tg.free[:, None], trial, 0.0)
+        dft = df - dfn[:, None] * geo.normals
+        sq = contract("ad,ad->a", dft, dft)
+        size = jnp.sqrt(jnp.where(sq > 0, sq, 1.0))
+        real = (
+            tg.free
+            & (sq > 0)
+            & (size > SHEAR_ROUNDOFF * jnp.finfo(df.dtype).eps * (jnp.abs(dfn) + size))
+        )
+        trial = jnp.where(real[:, None], dft / size[:, None], 0.0)
         tv = jnp.where(i == 0, trial, tv)
-        num = jnp.where(i == 0, num + contract("ad,ad->a", trial, df), num)
+        num = jnp.where(i == 0, num + jnp.where(real, size, 0.0), num)  # + trial . df
         pos = num > 0
         share = jnp.clip((tg.yield_f + tol + num) / jnp.where(pos, num, 1.0), 0.0, 1.0)
         return jnp.where(i == 0, jnp.where(pos, share, 0.0), jnp.where(pos, w, 0.0)), tv
