@@ -124,7 +124,7 @@ class Settings:
     grad_strain_pct: float = 10.0
     grad_steps: int = 100
     grad_scheme: str = "heun"  # as calibration uses
-    calib_steps: int = 200  # the calibration default: at 100 the grouted response jumps (see bench_calibration)
+    calib_steps: int = 200  # the calibration's default (bench_calibration says why)
     calib_points: int = 100
     calib_max_iter: int = 30
     scipy_max_nfev: int = 400
@@ -908,7 +908,13 @@ def bench_batch(fw: Forward) -> None:
 # --------------------------------------------------------------------------- calibration
 def bench_calibration(fw: Forward) -> None:
     """The grout twin experiment: LM (calibrate), scipy least_squares with finite
-    differences, and GrainLearning's Bayesian filter (when installed)."""
+    differences, and GrainLearning's Bayesian filter (when installed).
+
+    200 steps per test (``calib_steps``), the calibration's own default: at 100 the
+    grouted response jumps between branches for tiny parameter changes
+    (docs/calibration.md section 5, item 1), and in session 9 LM stopped on such a
+    step at loss 480 where the optimum is 422 (identified-parameter error 3.9 % against
+    1.8 % at 200 steps; sessions 2-8 ran this benchmark at 100 steps)."""
     import peers
 
     s = fw.s
