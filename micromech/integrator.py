@@ -599,7 +599,11 @@ def step(y: State, ctrl_row, e0, mat: Material, geo: _Geometry, cfg: Config):
         # second-order weights for s >= 1/2 (1 - 1/(2s), 1/(2s)); the second tangent
         # alone below; Euler where the predictor is not admissible
         w2 = jnp.where(usable, jnp.where(sc >= 0.5, 0.5 / sc, 1.0), 0.0)
-        inc = jax.tree_util.tree_map(lambda a, b: (1.0 - w2) * a + w2 * b, inc1, inc2)
+        # an unusable second stage is dropped, not weighted by zero: it may hold NaN (a
+        # singular solve at the predicted state), and 0 * NaN would carry it into the
+        # state unseen (fuzz case 118 of docs/stability.md, section 1, session 9)
+        second = jax.tree_util.tree_map(lambda a, b: jnp.where(usable, b, a), inc1, inc2)
+        inc = jax.tree_util.tree_map(lambda a, b: (1.0 - w2) * a + w2 * b, inc1, second)
     else:
         inc, (pk, f, tg, bad, tangent) = _increment(y, A_s, A_e, r, e0, mat, geo, cfg)
     bad = bad | _unstable(inc, ctrl_row, r, cfg)
