@@ -63,7 +63,7 @@ class Tangent(NamedTuple):
     # no shear force (T below round-off), so no sliding direction of its own: m and g
     # lack their tangential part t, which the integrator takes from the direction of
     # the shear-force increment (yield cone's apex, docs/stability.md D11), ()
-    free: jnp.ndarray | bool = False
+    free: jnp.ndarray
 
 
 def hardening(slip, f_hat, tan_p, k_p):
@@ -128,6 +128,15 @@ def plastic_stiffness(f_star, sand: SandParams):
     return k_p, dk
 
 
+SHEAR_ROUNDOFF = 64.0  # ulps of the force: a shear force below is round-off
+
+
+def shear_is_real(f_n, T):
+    """Whether a shear force T (or its increment) beside the normal force f_n is more
+    than round-off."""
+    return T > SHEAR_ROUNDOFF * jnp.finfo(T.dtype).eps * (jnp.abs(f_n) + T)
+
+
 def shear_force(f_n, f_t):
     """T = |f_t| (eq. 5) and its direction t, with round-off taken as zero.
 
@@ -135,8 +144,7 @@ def shear_force(f_n, f_t):
     (|f_t| ~ 1e-7 f_n in float32) would give it a direction, and the contact would
     slide; a shear force below a few ulps of the force is treated as none."""
     T = safe_norm(f_t)
-    tol = 64.0 * jnp.finfo(f_t.dtype).eps * (jnp.abs(f_n) + T)
-    real = T > tol
+    real = shear_is_real(f_n, T)
     return jnp.where(real, T, 0.0), jnp.where(real[..., None], safe_unit(f_t), 0.0)
 
 

@@ -40,7 +40,6 @@ from .params import Material
 
 P_FLOOR = 1e-3  # MPa: p' used by the critical state line is held above 1 kPa
 YIELD_TOL = 1e-6
-SHEAR_ROUNDOFF = 64.0  # ulps of the force: a shear force below is round-off (contact.shear_force)
 UNSTABLE_TOL = 1e-6  # of |d sigma| |d eps|: round-off of a vanishing second-order work
 CORRECTION_CAP = 1.0  # the correction's slip is at most this times the step's own
 SATURATION_TAPER = 1e-2  # the correction fades out over this last part of T / f^ / tan phi_p
@@ -323,17 +322,12 @@ def _increment(y: State, A_s, A_e, r, e0, mat, geo, cfg) -> tuple[_Increment, tu
         # the apex of its yield cone |f_t| = f^_n kappa, where F grows by |df_t|; it
         # slides along the direction of its shear-force increment, taken from this
         # response (docs/stability.md D11)
-        # (a shear-force increment of round-off, as under isotropic loading, has none:
-        # the threshold of contact.shear_force)
+        # (a shear-force increment of round-off, as under isotropic loading, has none)
         dfn = contract("ad,ad->a", geo.normals, df)
         dft = df - dfn[:, None] * geo.normals
         sq = contract("ad,ad->a", dft, dft)
         size = jnp.sqrt(jnp.where(sq > 0, sq, 1.0))
-        real = (
-            tg.free
-            & (sq > 0)
-            & (size > SHEAR_ROUNDOFF * jnp.finfo(df.dtype).eps * (jnp.abs(dfn) + size))
-        )
+        real = tg.free & (sq > 0) & cl.shear_is_real(dfn, size)
         trial = jnp.where(real[:, None], dft / size[:, None], 0.0)
         tv = jnp.where(i == 0, trial, tv)
         num = jnp.where(i == 0, num + jnp.where(real, size, 0.0), num)  # + trial . df
@@ -602,8 +596,9 @@ def step(y: State, ctrl_row, e0, mat: Material, geo: _Geometry, cfg: Config):
         # an unusable second stage is dropped, not weighted by zero: it may hold NaN (a
         # singular solve at the predicted state), and 0 * NaN would carry it into the
         # state unseen (fuzz case 118 of docs/stability.md, section 1, session 9)
-        second = jax.tree_util.tree_map(lambda a, b: jnp.where(usable, b, a), inc1, inc2)
-        inc = jax.tree_util.tree_map(lambda a, b: (1.0 - w2) * a + w2 * b, inc1, second)
+        inc = jax.tree_util.tree_map(
+            lambda a, b: jnp.where(usable, (1.0 - w2) * a + w2 * b, a), inc1, inc2
+        )
     else:
         inc, (pk, f, tg, bad, tangent) = _increment(y, A_s, A_e, r, e0, mat, geo, cfg)
     bad = bad | _unstable(inc, ctrl_row, r, cfg)
