@@ -264,7 +264,9 @@ def control_increment(y: State, ctrl_row):
     return jnp.where(absolute, (target - value) * fraction, target * share)
 
 
-def _increment(y: State, A_s, A_e, r, e0, mat, geo, cfg) -> tuple[_Increment, tuple]:
+def _increment(
+    y: State, A_s, A_e, r, e0, mat, geo, cfg, loops: bool = True
+) -> tuple[_Increment, tuple]:
     kin = cfg.kinematics
     dtype = y.sigma.dtype
     pk = packing_state(y.sigma, y.eps, e0, mat, cfg)
@@ -300,7 +302,8 @@ def _increment(y: State, A_s, A_e, r, e0, mat, geo, cfg) -> tuple[_Increment, tu
         num = contract("ad,ad->a", tg.g + tv, df) + tg.c_tau * dtau
         return dsigma, deps, df, num, (D, b)
 
-    # Active set in three passes of one solve (a loop, so the solve is compiled once):
+    # Active set in three passes of one solve (a loop in the programs that differentiate
+    # the step, so that the solve is compiled once; unrolled in the others, see step):
     # 0. the elastic response; a contact whose yield function F it takes from F_0 <= 0
     #    through 0 (F_0 + trial > 0, also from slightly inside: the explicit steps leave
     #    contacts a little off the surface either way) loads plastically over the part
@@ -339,7 +342,13 @@ def _increment(y: State, A_s, A_e, r, e0, mat, geo, cfg) -> tuple[_Increment, tu
     # so that jvp and vmap of the loop see a carry with a tangent and a batch axis from
     # the start and transform its body once (the calibration program traces 0.4 s faster)
     w0 = jnp.minimum(jnp.abs(tg.H), 0.0)
-    w, tv = jax.lax.fori_loop(0, ACTIVE_SET_PASSES, active_set, (w0, w0[:, None] * tg.m))
+    carry = (w0, w0[:, None] * tg.m)
+    if loops:
+        w, tv = jax.lax.fori_loop(0, ACTIVE_SET_PASSES, active_set, carry)
+    else:
+        for i in range(ACTIVE_SET_PASSES):
+            carry = active_set(i, carry)
+        w, tv = carry
     sol = solve(w, tv)
     dsigma, deps, df, num, tangent = sol
     m = tg.m + tv
@@ -562,6 +571,52 @@ def _predictor_scale(y: State, inc: _Increment, pk: _Packing, f, tg, e0, geo, cf
 def step(y: State, ctrl_row, e0, mat: Material, geo: _Geometry, cfg: Config):
     """One load step: returns (new state, frame of the state at the start of the step).
 
+    Two programs of the same step (:func:`_step`): the value is computed with its two
+    small loops (Heun's two stages, the active set's passes) unrolled, and its
+    derivatives (jvp, and so jacfwd, grad, linearize) with them as loops. XLA:CPU runs
+    the unrolled step 25-30 % faster; the jvp of the unrolled step 15 % slower, since it
+    fuses the stages' tangent chains into their consumers and recomputes them there,
+    where a loop boundary materialises them once (docs/performance.md, session 10). The
+    two agree to round-off."""
+    return _step_fast(cfg, y, ctrl_row, e0, mat, geo)
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
+def _step_fast(cfg, y, ctrl_row, e0, mat, geo):
+    return _step(y, ctrl_row, e0, mat, geo, cfg, loops=False)
+
+
+def _step_fast_jvp(cfg, primals, tangents):
+    # the looped step's own jvp, over the inputs that have a tangent (symbolic zeros
+    # elsewhere: no tangent arithmetic for the controls, e0 or the geometry)
+    leaves, tree = jax.tree_util.tree_flatten(primals)
+    t_leaves = jax.tree_util.tree_leaves(tangents, is_leaf=_is_symbolic_zero)
+    live = [
+        not _is_symbolic_zero(t) and jax.dtypes.result_type(t) != jax.dtypes.float0
+        for t in t_leaves
+    ]
+
+    def looped(*live_leaves):
+        it = iter(live_leaves)
+        args = [next(it) if on else x for x, on in zip(leaves, live, strict=True)]
+        return _step(*jax.tree_util.tree_unflatten(tree, args), cfg, loops=True)
+
+    picked = [x for x, on in zip(leaves, live, strict=True) if on]
+    t_picked = [t for t, on in zip(t_leaves, live, strict=True) if on]
+    return jax.jvp(looped, picked, t_picked)
+
+
+_step_fast.defjvp(_step_fast_jvp, symbolic_zeros=True)
+
+
+def _is_symbolic_zero(x) -> bool:
+    return isinstance(x, jax.custom_derivatives.SymbolicZero)
+
+
+def _step(y: State, ctrl_row, e0, mat: Material, geo: _Geometry, cfg: Config, loops: bool):
+    """The step of :func:`step`; ``loops``: Heun's stages and the active set's passes as
+    loops (one compiled copy each) or unrolled.
+
     The start state is checked (a contact in tension, a void ratio out of range, a
     singular control): a failure freezes the state from there on.
 
@@ -577,18 +632,21 @@ def step(y: State, ctrl_row, e0, mat: Material, geo: _Geometry, cfg: Config):
     A_s, A_e = ctrl_row[0], ctrl_row[1]
     r = control_increment(y, ctrl_row)
     if cfg.scheme == "heun":
-        # both stages in a loop of two, so that _increment is compiled once
+        # both stages in a loop of two (with ``loops``), so that _increment is compiled once
         def stage(y_in, _):
-            inc, aux = _increment(y_in, A_s, A_e, r, e0, mat, geo, cfg)
+            inc, aux = _increment(y_in, A_s, A_e, r, e0, mat, geo, cfg, loops)
             pk_, f_, tg_ = aux[0], aux[1], aux[2]
             sc = _predictor_scale(y_in, inc, pk_, f_, tg_, e0, geo, cfg)
             return _apply(y, inc, sc, mat, geo, cfg), (inc, aux, sc, y_in)
 
-        _, (incs, auxs, scales, y_ins) = jax.lax.scan(stage, y, None, length=2)
-        first = lambda t: jax.tree_util.tree_map(lambda a: a[0], t)  # noqa: E731
-        second = lambda t: jax.tree_util.tree_map(lambda a: a[1], t)  # noqa: E731
-        inc1, (pk, f, tg, bad, tangent), sc = first(incs), first(auxs), scales[0]
-        inc2, (pk2, _, tg2, bad2, _), y_pred = second(incs), second(auxs), second(y_ins)
+        if loops:
+            _, outs = jax.lax.scan(stage, y, None, length=2)
+            first, second = (jax.tree_util.tree_map(lambda a: a[i], outs) for i in (0, 1))  # noqa: B023
+        else:
+            y_first, first = stage(y, None)
+            _, second = stage(y_first, None)
+        inc1, (pk, f, tg, bad, tangent), sc, _ = first
+        inc2, (pk2, _, tg2, bad2, _), _, y_pred = second
         usable = _check(y_pred._replace(status=jnp.int32(OK)), pk2, tg2, bad2) == OK
         # second-order weights for s >= 1/2 (1 - 1/(2s), 1/(2s)); the second tangent
         # alone below; Euler where the predictor is not admissible
@@ -600,7 +658,7 @@ def step(y: State, ctrl_row, e0, mat: Material, geo: _Geometry, cfg: Config):
             lambda a, b: jnp.where(usable, (1.0 - w2) * a + w2 * b, a), inc1, inc2
         )
     else:
-        inc, (pk, f, tg, bad, tangent) = _increment(y, A_s, A_e, r, e0, mat, geo, cfg)
+        inc, (pk, f, tg, bad, tangent) = _increment(y, A_s, A_e, r, e0, mat, geo, cfg, loops)
     bad = bad | _unstable(inc, ctrl_row, r, cfg)
     frame = _frame(y, pk, f, tg, mat, geo, cfg)
     status = _check(y, pk, tg, bad)
