@@ -11,8 +11,9 @@ from the integrator's own pieces (:func:`micromech.integrator.initial_state`,
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import jax
 import jax.numpy as jnp
@@ -115,7 +116,11 @@ class BatchedModel:
             if adjoint == "auto"
             else adjoint
         )
-        self._observe_fwd = _forward_adjoint(self._observe)
+        looped = functools.partial(self._observe, unroll=False)
+        self._observe_fwd = {
+            u: _forward_adjoint(functools.partial(self._observe, unroll=u), looped)
+            for u in (True, False)
+        }
         self.material = material
         self.ties = dict(ties or {})
         pub = to_public(material)
@@ -192,7 +197,12 @@ class BatchedModel:
         return jax.tree_util.tree_map(lambda x: jnp.asarray(x, self.dtype), mat)
 
     def observe(
-        self, theta, arrays: dict | None = None, *, adjoint: str | None = None
+        self,
+        theta,
+        arrays: dict | None = None,
+        *,
+        adjoint: str | None = None,
+        unroll: bool = True,
     ) -> list[dict]:
         """Observables of every test (model units, see :func:`micromech.observables.derive`).
 
@@ -206,6 +216,11 @@ class BatchedModel:
             This call's adjoint instead of :attr:`adjoint` (a program that only takes
             ``jax.jacfwd`` does best with 'reverse', JAX's own rules: the forward one
             adds a product of the Jacobian by the identity).
+        unroll : bool
+            The value from the step's unrolled program (``Config.unroll``, see
+            :func:`micromech.integrator.step`); False for a program that is only
+            ever differentiated: its derivatives take the looped program either way,
+            and it then traces one program of the step instead of two.
 
         Returns
         -------
@@ -218,14 +233,14 @@ class BatchedModel:
         if adjoint not in ADJOINTS[1:]:
             raise ValueError(f"adjoint={adjoint!r} is not allowed; allowed: forward, reverse")
         if adjoint == "forward" and self.names:
-            return self._observe_fwd(theta, arrays)
-        return self._observe(theta, arrays)
+            return self._observe_fwd[unroll](theta, arrays)
+        return self._observe(theta, arrays, unroll)
 
-    def _observe(self, theta, arrays: dict) -> list[dict]:
+    def _observe(self, theta, arrays: dict, unroll: bool = True) -> list[dict]:
         mat = self.material_for([theta[i] for i in range(len(self.names))], arrays["material"])
         out: list[dict | None] = [None] * len(self.specs)
         for g, (sigma0, controls, e0) in zip(self.groups, arrays["groups"], strict=True):
-            obs = _run_group(g, mat, sigma0, controls, e0, self.dtype)
+            obs = _run_group(g, mat, sigma0, controls, e0, self.dtype, unroll)
             for b, i in enumerate(g.indices):
                 out[i] = {k: v[b] for k, v in obs.items()}
         return out
@@ -235,15 +250,18 @@ class BatchedModel:
         return len(self.groups)
 
 
-def _forward_adjoint(fun):
+def _forward_adjoint(fun, differentiated=None):
     """``fun(theta, arrays)`` whose derivatives all come from its forward-mode Jacobian
-    in ``theta``.
+    in ``theta``; ``differentiated``: the same function, for the jvps of the rule (the
+    step's looped program, which the derivatives take anyway: one trace less).
 
     The JVP rule computes ``J = d out / d theta`` (P tangents in one vectorised jvp, the
     primal once) and returns ``J @ dtheta``: linear in the tangent through a product,
     so reverse mode transposes a product instead of the scan, and ``jax.jacfwd`` costs
     what it cost without the rule. Tangents of ``arrays`` (derivatives with respect to
     the data or a fixed parameter) take the plain jvp, so every derivative stays right."""
+
+    f_diff = fun if differentiated is None else differentiated
 
     @jax.custom_jvp
     def wrapped(theta, arrays):
@@ -254,8 +272,8 @@ def _forward_adjoint(fun):
         t_theta, t_arrays = tangents
         meta = {}
 
-        def split(th, arr):
-            leaves, treedef = jax.tree_util.tree_flatten(fun(th, arr))
+        def split(th, arr):  # (the rule runs only under differentiation)
+            leaves, treedef = jax.tree_util.tree_flatten(f_diff(th, arr))
             mask = tuple(bool(jnp.issubdtype(x.dtype, jnp.inexact)) for x in leaves)
             meta["treedef"], meta["mask"] = treedef, mask
             floats = [x for x, m in zip(leaves, mask, strict=True) if m]
@@ -305,8 +323,8 @@ def _instantiate(primal, tangent):
     return np.zeros(np.shape(primal), jax.dtypes.float0)
 
 
-def _run_group(group: _Group, mat: Material, sigma0, controls, e0, dtype) -> dict:
-    cfg = group.cfg
+def _run_group(group: _Group, mat: Material, sigma0, controls, e0, dtype, unroll) -> dict:
+    cfg = group.cfg if group.cfg.unroll == unroll else replace(group.cfg, unroll=unroll)
     kin = cfg.kinematics
 
     def one(sigma0, controls, e0):

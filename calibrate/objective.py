@@ -22,6 +22,7 @@ the point instead of fitting a frozen state.
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from dataclasses import dataclass, field
@@ -306,12 +307,13 @@ class Objective:
             jax.default_backend(),
         )
 
-    def residuals(self, z, arrays: dict | None = None):
-        """(r, (r, status, paths)) at ``z`` (jax-traceable; r is NaN if a test failed)."""
+    def residuals(self, z, arrays: dict | None = None, *, unroll: bool = True):
+        """(r, (r, status, paths)) at ``z`` (jax-traceable; r is NaN if a test failed).
+        ``unroll``: :meth:`BatchedModel.observe`'s (False in the Jacobian program)."""
         arrays = self.arrays() if arrays is None else arrays
         theta = self.transform.to_theta(z)
         # the Jacobian is jax.jacfwd of this: JAX's own forward-mode rules serve it best
-        obs = self.model.observe(theta, arrays["model"], adjoint="reverse")
+        obs = self.model.observe(theta, arrays["model"], adjoint="reverse", unroll=unroll)
         # The series of one test (and loading direction) share the model's strain path:
         # where each data strain falls on it is found once for all of them (one sorted
         # search of their strains together), then each quantity is interpolated there.
@@ -390,7 +392,8 @@ class Objective:
         compiled = _COMPILED.get(key)
         if compiled is None:
             z0 = jnp.zeros(self.n_params, self.model.dtype) if z0 is None else z0
-            fn = jax.jit(jax.jacfwd(self.residuals, has_aux=True))
+            # (the program is only ever differentiated: the step's looped program alone)
+            fn = jax.jit(jax.jacfwd(functools.partial(self.residuals, unroll=False), has_aux=True))
             lowered = fn.lower(jnp.asarray(z0, self.model.dtype), self.arrays())
             compiled = _compile(lowered, self.fast_compile)
             if len(_COMPILED) >= _CACHE_SIZE:

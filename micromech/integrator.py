@@ -91,6 +91,11 @@ class Config:
     # (their images carry the same state, as mirror pairs do): a quarter of a
     # gauss-NxM rule for simple shear
     reduce: bool = False
+    # the step's value from its unrolled program (step: 25-30 % faster forward runs);
+    # False: from the looped one, which its derivatives use either way, so that a
+    # program that is only ever differentiated (calibration's Jacobian) traces one
+    # program of the step instead of two (0.9 s of its trace)
+    unroll: bool = True
 
     def __post_init__(self):
         get_rule(self.rule)  # raises a clear ValueError for unknown rules
@@ -577,7 +582,9 @@ def step(y: State, ctrl_row, e0, mat: Material, geo: _Geometry, cfg: Config):
     the unrolled step 25-30 % faster; the jvp of the unrolled step 15 % slower, since it
     fuses the stages' tangent chains into their consumers and recomputes them there,
     where a loop boundary materialises them once (docs/performance.md, session 10). The
-    two agree to round-off."""
+    two agree to round-off. ``cfg.unroll=False``: the looped program for the value too."""
+    if not cfg.unroll:
+        return _step(y, ctrl_row, e0, mat, geo, cfg, loops=True)
     return _step_fast(cfg, y, ctrl_row, e0, mat, geo)
 
 

@@ -62,10 +62,7 @@ def test_the_forward_adjoint_gives_the_gradients_of_the_reverse_sweep():
         return mm.jit(lambda: jax.jvp(f, (s0,), (jnp.ones_like(s0),)))()
 
     (v_f, t_f), (v_r, t_r) = sigma0_jvp(m_f, a_f), sigma0_jvp(m_r, a_r)
-    # (the values to round-off only: the forward adjoint's comes from the step's
-    # unrolled program, the plain jvp's from its looped one, integrator.step)
-    np.testing.assert_allclose(v_f, v_r, rtol=1e-13)
-    assert abs(float(t_r)) > 0
+    assert float(v_f) == float(v_r) and abs(float(t_r)) > 0
     np.testing.assert_allclose(t_f, t_r, rtol=1e-12)
 
 

@@ -442,6 +442,71 @@ def test_packed_and_plain_paths_agree_to_rounding():
         np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-13 * np.max(np.abs(b)), err_msg=key)
 
 
+@pytest.mark.parametrize(
+    "scene,mat,e0",
+    [
+        (scenes.drained_triaxial(300.0, 10.0, steps=100), GROUTED, E_GROUTED),
+        (scenes.undrained_triaxial(100.0, 10.0, steps=60), CLEAN, E_LOOSE),
+        (scenes.drained_triaxial(100.0, 10.0, steps=40), CLEAN, E_DENSE),
+    ],
+    ids=["grouted-drained-heun", "clean-undrained-heun", "clean-drained-euler"],
+)
+def test_unrolled_and_looped_steps_are_one_computation(scene, mat, e0):
+    """integrator.step: the value from the unrolled program, the derivatives from the
+    looped one. Both programs give the same path to round-off, and the derivative of
+    the unrolled configuration is the looped one's (the same jvp)."""
+    scheme = "euler" if scene.steps == 40 else "heun"
+    cfg = mm.config_for(scene, mat, scheme=scheme)
+    runs = {}
+    for unroll in (True, False):
+        c = dataclasses.replace(cfg, unroll=unroll)
+        runs[unroll] = mm.make_simulator(scene, c)(mat, e0)
+    assert int(runs[True]["status"][-1]) == 0
+    for key in runs[True]:
+        a, b = np.asarray(runs[True][key]), np.asarray(runs[False][key])
+        scale = np.max(np.abs(b)) or 1.0
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12 * scale, err_msg=key)
+
+    def q_end(k_p0, unroll):
+        c = dataclasses.replace(cfg, unroll=unroll)
+        m = mm.with_public(mat, {"k_p0": k_p0})
+        return mm.make_simulator(scene, c)(m, e0)["q"][-1]
+
+    k = float(mm.to_public(mat)["k_p0"])
+    d = {u: jax.jvp(lambda x, u=u: q_end(x, u), (k,), (1.0,)) for u in (True, False)}
+    assert float(d[True][0]) == pytest.approx(float(d[False][0]), rel=1e-12)
+    assert float(d[True][1]) == pytest.approx(float(d[False][1]), rel=1e-12)
+    assert abs(float(d[True][1])) > 0
+
+
+def test_the_calibration_jacobian_traces_the_looped_step_alone(monkeypatch):
+    """A program that is only differentiated (calibrate.objective's Jacobian) takes
+    the step's looped program for its value too: the unrolled one is never traced."""
+    from calibrate import objective as obj_mod
+    from calibrate.model import BatchedModel, TestSpec
+
+    traced = []
+    step_impl = itg._step
+
+    def counting(*args, loops, **kw):
+        traced.append(loops)
+        return step_impl(*args, loops=loops, **kw)
+
+    monkeypatch.setattr(itg, "_step", counting)
+    specs = [TestSpec("tx", scenes.drained_triaxial(100.0, 2.0, steps=5), E_GROUTED)]
+    model = BatchedModel(specs, GROUTED, ("fad0_n", "beta"), scheme="euler", bender=False)
+    obs = model.observe(jnp.asarray([300.0, 2.0]))  # a plain forward: the unrolled step
+    assert traced == [False] and np.isfinite(np.asarray(obs[0]["q"])).all()
+    traced.clear()
+    from calibrate.transforms import Transform
+
+    series = obj_mod.Series(0, "q_kPa", np.array([0.5, 1.0, 2.0]), np.array([50.0, 90, 120]))
+    objective = obj_mod.Objective(model, [series], Transform.for_names(model.names))
+    obj_mod._COMPILED.clear()
+    objective.compile()
+    assert traced and all(traced), traced  # only loops=True: the looped step
+
+
 def test_default_steps_refined_only_for_bonded_materials():
     """A scene built without ``steps`` runs BONDED_STEP_FACTOR times its steps (at least
     BONDED_DEFAULT_STEPS) for a bonded material, as it was built for clean sand, and never
