@@ -706,10 +706,12 @@ GRAD_NAMES = ("fad0_n", "xi", "eta_b_mm", "delta_b_mm", "beta")
 GRAD_P0 = (100.0, 300.0, 800.0)
 
 
-def gradient_misfit(model, arrays):
+def gradient_misfit(model, arrays, unroll: bool = True):
     """(misfit(z), z0) of the gradient benchmark: half the mean squared error of q and
     eps_v, each over its largest magnitude, against the model's own paths at the preset
-    (z: log of the GRAD_NAMES parameters; z0 10-30 % off them)."""
+    (z: log of the GRAD_NAMES parameters; z0 10-30 % off them). ``unroll``: of
+    ``BatchedModel.observe`` (False: the step's looped program, which the derivatives
+    take either way)."""
     pub = mm.to_public(model.material)
     theta_true = np.array([pub[n] for n in GRAD_NAMES])
     truth = model.observe(jnp.asarray(theta_true), arrays)
@@ -717,7 +719,7 @@ def gradient_misfit(model, arrays):
     scales = [(float(np.max(np.abs(q))), float(np.max(np.abs(v))) or 1.0) for q, v in targets]
 
     def misfit(z):
-        obs = model.observe(jnp.exp(z), arrays)
+        obs = model.observe(jnp.exp(z), arrays, unroll=unroll)
         total = 0.0
         for o, (q_t, v_t), (sq, sv) in zip(obs, targets, scales, strict=True):
             total = total + jnp.mean(((o["q"] - q_t) / sq) ** 2)
@@ -764,6 +766,14 @@ def bench_gradients(fw: Forward) -> None:
     paired = paired_ratios(
         {"rev": lambda: rev(z0), "swp": lambda: swp(z0)}, lambda: fwd(z0), s.repeats
     )
+    # the same misfit with the step's looped program for the value (Config.unroll=False):
+    # the program whose jvp the derivatives are, so the ratio to it is the jvp's own cost
+    fwd_looped = mm.jit(gradient_misfit(model, arrays, unroll=False)[0])
+    tl = timed(lambda: fwd_looped(z0), s.repeats)
+    tl.pop("out")
+    paired_looped = paired_ratios(
+        {"rev": lambda: rev(z0), "swp": lambda: swp(z0)}, lambda: fwd_looped(z0), s.repeats
+    )
     common = {
         "tests": 3,
         "parameters": len(GRAD_NAMES),
@@ -774,6 +784,8 @@ def bench_gradients(fw: Forward) -> None:
         "forward_ms_min": tf["ms_min"],
         "forward_cpu_ms": tf["cpu_ms"],
         "forward_compile_ms": tf["first_ms"] - tf["ms"],
+        "forward_looped_ms": tl["ms"],
+        "forward_looped_ms_min": tl["ms_min"],
     }
 
     def record(name, t, g, adjoint=None, key=None):
@@ -785,6 +797,7 @@ def bench_gradients(fw: Forward) -> None:
             "ratio": t["ms"] / tf["ms"],
             "ratio_min": t["ms_min"] / tf["ms_min"],
             "ratio_paired": paired.get(key),
+            "ratio_paired_looped": paired_looped.get(key),
             "ratio_cpu": t["cpu_ms"] / tf["cpu_ms"],
             "compile_ms": t["first_ms"] - t["ms"],
             "finite": bool(np.all(np.isfinite(g))),
@@ -803,6 +816,9 @@ def bench_gradients(fw: Forward) -> None:
         tj = timed(lambda: jfw(z0), s.repeats)
         g_fwd = np.asarray(tj.pop("out"))
         paired.update(paired_ratios({"jfw": lambda: jfw(z0)}, lambda: fwd(z0), s.repeats))
+        paired_looped.update(
+            paired_ratios({"jfw": lambda: jfw(z0)}, lambda: fwd_looped(z0), s.repeats)
+        )
         scale = max(float(np.max(np.abs(g_fwd))), 1e-300)
         rec["reverse_vs_forward_mode"] = float(np.max(np.abs(g_rev - g_fwd)) / scale)
         fw.report.emit(rec)
@@ -963,6 +979,8 @@ def _lapack_solve_mixed(D, b, vol, A_s, A_e, y1, y2):
 PROFILE_VARIANTS = {
     "heun": ({"scheme": "heun"}, None, None),
     "euler": ({"scheme": "euler"}, None, None),
+    "heun-looped": ({"scheme": "heun", "unroll": False}, None, None),
+    "euler-looped": ({"scheme": "euler", "unroll": False}, None, None),
     "heun-no-correction": ({"scheme": "heun", "correct": False}, None, None),
     "heun-no-bender": ({"scheme": "heun", "bender": False}, None, None),
     "heun-lapack-solve": ({"scheme": "heun"}, _lapack_solve_mixed, None),
@@ -973,7 +991,8 @@ PROFILE_VARIANTS = {
 
 def bench_profile(fw: Forward) -> None:
     """Where the forward time goes: the default drained triaxial under variants of the
-    integrator: without the consistency correction or the bender G, and with the
+    integrator: the step's looped program for the value (``Config.unroll=False``, what
+    the derivatives take), without the consistency correction or the bender G, and with the
     closed-form block solve and fused contractions of ``micromech._linalg`` swapped back
     to the LAPACK solve of the assembled system and ``jnp.einsum`` (for this process
     only; the library's files are untouched), timed interleaved (rounds over all
@@ -1431,6 +1450,7 @@ def tables(summary: dict) -> str:
                     _f(r.get("ms")),
                     _f(r.get("ratio")),
                     _f(r.get("ratio_paired")),
+                    _f(r.get("ratio_paired_looped")),
                     _f(r.get("ratio_min")),
                     _f(r.get("ratio_cpu")),
                     _f(r.get("compile_ms")),
@@ -1446,6 +1466,7 @@ def tables(summary: dict) -> str:
                 "gradient ms",
                 "ratio",
                 "ratio (paired)",
+                "ratio (paired) to the looped forward",
                 "ratio (fastest)",
                 "ratio (CPU)",
                 "compile ms",
