@@ -91,7 +91,7 @@ class Config:
     # (their images carry the same state, as mirror pairs do): a quarter of a
     # gauss-NxM rule for simple shear
     reduce: bool = False
-    # the step's value from its unrolled program (step: 25-30 % faster forward runs);
+    # the step's value from its unrolled program (step: forward runs ~20 % faster);
     # False: from the looped one, which its derivatives use either way, so that a
     # program that is only ever differentiated (calibration's Jacobian) traces one
     # program of the step instead of two (0.9 s of its trace)
@@ -323,9 +323,9 @@ def _increment(
     # gradients that calibration uses).
     tol = YIELD_TOL * (tg.f_hat * pk.tau + 1e-30)
 
-    def active_set(i, carry):
+    def active_set(i, carry, sol=None):  # sol: solve(*carry), if computed already
         w, tv = carry
-        _, _, df, num, _ = solve(w, tv)
+        _, _, df, num, _ = solve(w, tv) if sol is None else sol
         # pass 0 (w = 0, the elastic response): a contact without a shear force sits on
         # the apex of its yield cone |f_t| = f^_n kappa, where F grows by |df_t|; it
         # slides along the direction of its shear-force increment, taken from this
@@ -349,12 +349,28 @@ def _increment(
     w0 = jnp.minimum(jnp.abs(tg.H), 0.0)
     carry = (w0, w0[:, None] * tg.m)
     if loops:
-        w, tv = jax.lax.fori_loop(0, ACTIVE_SET_PASSES, active_set, carry)
+        # the final solve in the loop too, as its last pass (which leaves w and tv): the
+        # jvp of the step is 5-10 % faster than with that solve after the loop, where
+        # XLA fuses its tangent into the consumers (docs/performance.md, session 10);
+        # its carry starts as zeros that depend on H, as w's does
+        sol0 = jax.tree_util.tree_map(
+            lambda z: jnp.zeros(z.shape, z.dtype) + (w0[0] * 0).astype(z.dtype),
+            jax.eval_shape(solve, *carry),
+        )
+
+        def solve_and_pass(i, c):
+            sol = solve(c[0], c[1])
+            w, tv = active_set(i, c[:2], sol)
+            last = i == ACTIVE_SET_PASSES
+            return jnp.where(last, c[0], w), jnp.where(last, c[1], tv), sol
+
+        init = (*carry, sol0)
+        w, tv, sol = jax.lax.fori_loop(0, ACTIVE_SET_PASSES + 1, solve_and_pass, init)
     else:
         for i in range(ACTIVE_SET_PASSES):
             carry = active_set(i, carry)
         w, tv = carry
-    sol = solve(w, tv)
+        sol = solve(w, tv)
     dsigma, deps, df, num, tangent = sol
     m = tg.m + tv
     dslip = w * jnp.maximum(num, 0.0) / tg.H
@@ -578,11 +594,13 @@ def step(y: State, ctrl_row, e0, mat: Material, geo: _Geometry, cfg: Config):
 
     Two programs of the same step (:func:`_step`): the value is computed with its two
     small loops (Heun's two stages, the active set's passes) unrolled, and its
-    derivatives (jvp, and so jacfwd, grad, linearize) with them as loops. XLA:CPU runs
-    the unrolled step 25-30 % faster; the jvp of the unrolled step 15 % slower, since it
-    fuses the stages' tangent chains into their consumers and recomputes them there,
-    where a loop boundary materialises them once (docs/performance.md, session 10). The
-    two agree to round-off. ``cfg.unroll=False``: the looped program for the value too."""
+    derivatives (jvp, and so jacfwd, grad, linearize) with them as loops. On XLA:CPU the
+    unrolled step takes about 20 % less time (no while loop left inside the scan's
+    body), but its jvp takes 12-16 % more than the looped one's: XLA fuses the stages'
+    tangent chains into their consumers and recomputes them there, where a loop
+    boundary materialises them once (benchmarks/unroll_ab.py, docs/performance.md,
+    session 10). The two agree to round-off. ``cfg.unroll=False``: the looped program
+    for the value too."""
     if not cfg.unroll:
         return _step(y, ctrl_row, e0, mat, geo, cfg, loops=True)
     return _step_fast(cfg, y, ctrl_row, e0, mat, geo)

@@ -462,9 +462,11 @@ def test_unrolled_and_looped_steps_are_one_computation(scene, mat, e0):
         c = dataclasses.replace(cfg, unroll=unroll)
         runs[unroll] = mm.make_simulator(scene, c)(mat, e0)
     assert int(runs[True]["status"][-1]) == 0
+    strain = np.max(np.abs(np.asarray(runs[False]["eps_axial"])))
     for key in runs[True]:
         a, b = np.asarray(runs[True][key]), np.asarray(runs[False][key])
-        scale = np.max(np.abs(b)) or 1.0
+        # (a strain against the path's strain: undrained, eps_vol is round-off of zero)
+        scale = strain if key.startswith("eps") else (np.max(np.abs(b)) or 1.0)
         np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12 * scale, err_msg=key)
 
     def q_end(k_p0, unroll):
