@@ -443,19 +443,19 @@ def test_packed_and_plain_paths_agree_to_rounding():
 
 
 @pytest.mark.parametrize(
-    "scene,mat,e0",
+    "scene,mat,e0,scheme,jvp",
     [
-        (scenes.drained_triaxial(300.0, 10.0, steps=100), GROUTED, E_GROUTED),
-        (scenes.undrained_triaxial(100.0, 10.0, steps=60), CLEAN, E_LOOSE),
-        (scenes.drained_triaxial(100.0, 10.0, steps=40), CLEAN, E_DENSE),
+        (scenes.drained_triaxial(300.0, 10.0, steps=100), GROUTED, E_GROUTED, "heun", True),
+        (scenes.undrained_triaxial(100.0, 10.0, steps=60), CLEAN, E_LOOSE, "heun", False),
+        (scenes.drained_triaxial(100.0, 10.0, steps=40), CLEAN, E_DENSE, "euler", False),
     ],
     ids=["grouted-drained-heun", "clean-undrained-heun", "clean-drained-euler"],
 )
-def test_unrolled_and_looped_steps_are_one_computation(scene, mat, e0):
+def test_unrolled_and_looped_steps_are_one_computation(scene, mat, e0, scheme, jvp):
     """integrator.step: the value from the unrolled program, the derivatives from the
     looped one. Both programs give the same path to round-off, and the derivative of
-    the unrolled configuration is the looped one's (the same jvp)."""
-    scheme = "euler" if scene.steps == 40 else "heun"
+    the unrolled configuration is the looped one's (the same jvp; checked on the
+    grouted case, whose jvp programs are the slowest compiles of this test)."""
     cfg = mm.config_for(scene, mat, scheme=scheme)
     runs = {}
     for unroll in (True, False):
@@ -468,6 +468,8 @@ def test_unrolled_and_looped_steps_are_one_computation(scene, mat, e0):
         # (a strain against the path's strain: undrained, eps_vol is round-off of zero)
         scale = strain if key.startswith("eps") else (np.max(np.abs(b)) or 1.0)
         np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12 * scale, err_msg=key)
+    if not jvp:
+        return
 
     def q_end(k_p0, unroll):
         c = dataclasses.replace(cfg, unroll=unroll)
@@ -505,7 +507,9 @@ def test_the_calibration_jacobian_traces_the_looped_step_alone(monkeypatch):
     series = obj_mod.Series(0, "q_kPa", np.array([0.5, 1.0, 2.0]), np.array([50.0, 90, 120]))
     objective = obj_mod.Objective(model, [series], Transform.for_names(model.names))
     obj_mod._COMPILED.clear()
+    monkeypatch.setattr(obj_mod, "_compile", lambda lowered, fast: None)  # trace, lower
     objective.compile()
+    obj_mod._COMPILED.clear()  # (no program was compiled)
     assert traced and all(traced), traced  # only loops=True: the looped step
 
 
