@@ -250,7 +250,7 @@ class BatchedModel:
         return len(self.groups)
 
 
-def _forward_adjoint(fun, differentiated=None):
+def _forward_adjoint(fun, differentiated):
     """``fun(theta, arrays)`` whose derivatives all come from its forward-mode Jacobian
     in ``theta``; ``differentiated``: the same function, for the jvps of the rule (the
     step's looped program, which the derivatives take anyway: one trace less).
@@ -260,8 +260,6 @@ def _forward_adjoint(fun, differentiated=None):
     so reverse mode transposes a product instead of the scan, and ``jax.jacfwd`` costs
     what it cost without the rule. Tangents of ``arrays`` (derivatives with respect to
     the data or a fixed parameter) take the plain jvp, so every derivative stays right."""
-
-    f_diff = fun if differentiated is None else differentiated
 
     @jax.custom_jvp
     def wrapped(theta, arrays):
@@ -273,7 +271,7 @@ def _forward_adjoint(fun, differentiated=None):
         meta = {}
 
         def split(th, arr):  # (the rule runs only under differentiation)
-            leaves, treedef = jax.tree_util.tree_flatten(f_diff(th, arr))
+            leaves, treedef = jax.tree_util.tree_flatten(differentiated(th, arr))
             mask = tuple(bool(jnp.issubdtype(x.dtype, jnp.inexact)) for x in leaves)
             meta["treedef"], meta["mask"] = treedef, mask
             floats = [x for x, m in zip(leaves, mask, strict=True) if m]
