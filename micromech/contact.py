@@ -50,9 +50,11 @@ class ContactState(NamedTuple):
 
 
 class Tangent(NamedTuple):
-    """Linearised contact response: d(delta) = Ce df + m dDp, dDp = (g.df + c_tau dtau)/H."""
+    """Linearised contact response: d(delta) = Ce df + m dDp, dDp = (g.df + c_tau dtau)/H,
+    with the elastic compliance Ce = c_n n n^T + c_t (I - n n^T) (:func:`compliance`)."""
 
-    Ce: jnp.ndarray  # elastic compliance (mm/N), (d, d)
+    c_n: jnp.ndarray  # normal compliance 1 / k_n (mm/N), ()
+    c_t: jnp.ndarray  # tangential compliance 1 / k_t (mm/N), ()
     m: jnp.ndarray  # plastic flow direction (tangential unit part + dilatancy), (d,)
     g: jnp.ndarray  # gradient of F along df, (d,)
     c_tau: jnp.ndarray  # dF / d tan(phi_p) (N), ()
@@ -168,7 +170,6 @@ def tangent(
     slides with the dilatancy of the surface, not that of its start (after a reversal
     the start's low ratio would give it far too much contraction).
     """
-    d = n.shape[0]
     f_n = jnp.sum(n * f)
     f_t = f - f_n * n
     T, t = shear_force(f_n, f_t)
@@ -181,8 +182,6 @@ def tangent(
         f_star = f_n + grout.xi * f_ad
     f_hat = f_n + f_ad
     k_n, k_t = stiffness(f_star, sand)
-    nn = jnp.outer(n, n)
-    Ce = nn / k_n + (jnp.eye(d, dtype=n.dtype) - nn) / k_t
 
     k_p, dkp_df = plastic_stiffness(f_star, sand)  # d f_n* / d f_n = 1
     kappa, k_slip, k_fhat, k_tan, k_kp = hardening(state.slip, f_hat, tan_p, k_p)
@@ -198,7 +197,20 @@ def tangent(
     h_min = H_FLOOR * k_p
     H = jnp.where(jnp.abs(H) < h_min, jnp.where(H < 0, -h_min, h_min), H)
     c_tau = -f_hat * k_tan
-    return Tangent(Ce, m, g, c_tau, H, yield_f, f_hat, f_ad, T <= 0.0)
+    return Tangent(1.0 / k_n, 1.0 / k_t, m, g, c_tau, H, yield_f, f_hat, f_ad, T <= 0.0)
+
+
+def compliance(n, c_n, c_t):
+    """The elastic compliance matrix Ce = c_n n n^T + c_t (I - n n^T) (d, d) of a contact
+    with normal ``n`` (d,)."""
+    nn = jnp.outer(n, n)
+    return c_n * nn + c_t * (jnp.eye(n.shape[-1], dtype=n.dtype) - nn)
+
+
+def elastic_displacement(n, c_n, c_t, df):
+    """Ce df without the matrix: c_t df + (c_n - c_t) (n . df) n (contact space, (..., d))."""
+    df_n = jnp.sum(n * df, axis=-1, keepdims=True)
+    return c_t[..., None] * df + (c_n - c_t)[..., None] * df_n * n
 
 
 def slip_for_ratio(ratio, f_hat, tan_p, k_p):

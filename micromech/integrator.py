@@ -11,7 +11,10 @@ the void ratio (contact density N_V(e) and interlocking tan(phi_p)(e, p')), whic
 what produces softening of dense sand. The loading/unloading state of each contact is
 found with a trial pass (the elastic response) followed by the pass with the contacts
 it takes to their yield surface, and verified by a third pass without the contacts that
-this solution unloads: three solves per stage, each in closed form (``_linalg``).
+this solution unloads: three solves per stage, each in closed form (``_linalg``). The
+homogenised compliance is assembled from moments of the geometry (its elastic part, a
+sum of two fixed matrices per orientation weighted by the contact compliances) and
+rank-one plastic terms, with no per-orientation matrix product.
 
 Schemes: ``euler`` (explicit, first order) and ``heun`` (explicit trapezoidal
 predictor-corrector, second order on smooth paths); the measured orders are in
@@ -186,13 +189,23 @@ class _Geometry(NamedTuple):
     weights: jnp.ndarray  # (N,)
     T: jnp.ndarray  # (N, d, k) traction matrices
     S: jnp.ndarray  # (N, k, d) strain matrices
+    # the moments of the elastic compliance: sum_a w_a S_a Ce_a T_a =
+    # sum_a (c_n,a P_a + c_t,a Q_a), with Ce_a = c_n n n^T + c_t (I - n n^T)
+    P: jnp.ndarray  # (N, k, k) w S n n^T T
+    Q: jnp.ndarray  # (N, k, k) w S (I - n n^T) T
 
 
 def geometry(rule: Rule, kin: Kinematics, dtype) -> _Geometry:
     n = jnp.asarray(rule.normals, dtype)
+    w = jnp.asarray(rule.weights, dtype)
     T = jax.vmap(lambda x: traction_matrix(x, kin))(n)
     S = jnp.swapaxes(T, 1, 2) / jnp.asarray(kin.W, dtype)[None, :, None]
-    return _Geometry(n, jnp.asarray(rule.weights, dtype), T, S)
+    wS = w[:, None, None] * S
+    Sn = contract("akd,ad->ak", wS, n)
+    nT = contract("ad,adk->ak", n, T)
+    P = Sn[:, :, None] * nT[:, None, :]
+    Q = contract("akd,adj->akj", wS, T) - P
+    return _Geometry(n, w, T, S, P, Q)
 
 
 class _Packing(NamedTuple):
@@ -277,42 +290,34 @@ def _increment(
     pk = packing_state(y.sigma, y.eps, e0, mat, cfg)
     f, tg = _tangents(y.sigma, y.contacts, pk, geo, mat, cfg)
     vol = jnp.asarray(kin.vol, dtype)
-    l = mat.sand.d50
-    Cf = contract("ade,ae->ad", tg.Ce, f)  # Ce @ f
-    CT = contract("ade,aek->adk", tg.Ce, geo.T)
-    gT = contract("ad,adk->ak", tg.g, geo.T)  # g . T
     gf = contract("ad,ad->a", tg.g, f)
-    wS = (3.0 / l) * geo.weights[:, None, None] * geo.S  # (N, k, d)
+    wS = (3.0 / mat.sand.d50) * geo.weights[:, None, None] * geo.S  # (N, k, d)
+    # the elastic part of the homogenised compliance from the geometry's moments (no
+    # per-orientation matrix products), and of b: sum_a wS_a Ce_a f_a = D_el sigma
+    D_el = (
+        (3.0 / mat.sand.d50)
+        * pk.cf
+        * (contract("a,akj->kj", tg.c_n, geo.P) + contract("a,akj->kj", tg.c_t, geo.Q))
+    )
+    b_el = symmetrised(-pk.gamma * contract("kj,j->k", D_el, y.sigma), cfg)
+    D_el = symmetrised(D_el, cfg)
     Tdsig_of = lambda ds: contract("adk,k->ad", geo.T, ds)  # noqa: E731
     zeros_k = jnp.zeros(kin.k, dtype)
 
-    def solve(w, tv):
-        # tv: the sliding direction of the contacts without a shear force (tg.free),
-        # zero for the others, whose m and g have theirs
-        m = tg.m + tv
-        gT_ = gT + contract("ad,adk->ak", tv, geo.T)
-        inv_h = w / tg.H  # w: each contact's plastic share of the step, in [0, 1]
-        # d(delta)_a = A_a d sigma + beta_a d eps_v (see module docstring)
-        A = pk.cf * CT + inv_h[:, None, None] * m[:, :, None] * (
-            pk.cf * gT_[:, None, :] + tg.c_tau[:, None, None] * pk.q_sig[None, None, :]
-        )
-        beta = -pk.gamma * Cf + inv_h[:, None] * m * (-pk.gamma * gf + tg.c_tau * pk.q_v)[:, None]
-        D = contract("akd,adj->kj", wS, A)
-        b = contract("akd,ad->k", wS, beta)
-        D, b = symmetrised(D, cfg), symmetrised(b, cfg)
+    def solve(D, b, g):
         dsigma, deps = solve_mixed(D, b, vol, A_s, A_e, zeros_k, r)
         deps_v = jnp.sum(vol * deps)
         df = pk.cf * Tdsig_of(dsigma) - pk.gamma * f * deps_v
         dtau = jnp.sum(pk.q_sig * dsigma) + pk.q_v * deps_v
-        num = contract("ad,ad->a", tg.g + tv, df) + tg.c_tau * dtau
+        num = contract("ad,ad->a", g, df) + tg.c_tau * dtau
         return dsigma, deps, df, num, (D, b)
 
-    # Active set in three passes of one solve (a loop in the programs that differentiate
-    # the step, so that the solve is compiled once; unrolled in the others, see step):
-    # 0. the elastic response; a contact whose yield function F it takes from F_0 <= 0
-    #    through 0 (F_0 + trial > 0, also from slightly inside: the explicit steps leave
-    #    contacts a little off the surface either way) loads plastically over the part
-    #    of the step after it reaches the surface, w = (F_0 + trial) / trial of it;
+    # Active set in three passes (MODEL.md section 5, docs/numerics.md):
+    # 0. the elastic response (D_el, b_el); a contact whose yield function F it takes
+    #    from F_0 <= 0 through 0 (F_0 + trial > 0, also from slightly inside: the
+    #    explicit steps leave contacts a little off the surface either way) loads
+    #    plastically over the part of the step after it reaches the surface,
+    #    w = (F_0 + trial) / trial of it;
     # 1. the elastic-plastic solve with those shares;
     # 2. verification: a contact of the plastic set whose coupled solution unloads it
     #    (num < 0) would get a negative slip and carry its (huge, near saturation)
@@ -320,61 +325,68 @@ def _increment(
     #    once more (defect D2 of docs/stability.md).
     # The shares make the step continuous in the state and the parameters where a
     # contact starts to slide (an all-or-nothing set would jump there, and with it the
-    # gradients that calibration uses).
+    # gradients that calibration uses). Pass 1 decides only which contacts stay in the
+    # set, a choice without a derivative: it is computed without tangents.
     tol = YIELD_TOL * (tg.f_hat * pk.tau + 1e-30)
+    _, _, df0, num0, _ = solve(D_el, b_el, tg.g)
+    # a contact without a shear force sits on the apex of its yield cone
+    # |f_t| = f^_n kappa, where F grows by |df_t|; it slides along the direction of its
+    # shear-force increment, taken from the elastic response (docs/stability.md D11)
+    # (a shear-force increment of round-off, as under isotropic loading, has none)
+    dfn = contract("ad,ad->a", geo.normals, df0)
+    dft = df0 - dfn[:, None] * geo.normals
+    sq = contract("ad,ad->a", dft, dft)
+    size = jnp.sqrt(jnp.where(sq > 0, sq, 1.0))
+    real = tg.free & (sq > 0) & cl.shear_is_real(dfn, size)
+    tv = jnp.where(real[:, None], dft / size[:, None], 0.0)  # zero for the others
+    num0 = num0 + jnp.where(real, size, 0.0)  # + tv . df
+    pos = num0 > 0
+    w1 = jnp.where(
+        pos, jnp.clip((tg.yield_f + tol + num0) / jnp.where(pos, num0, 1.0), 0.0, 1.0), 0.0
+    )
+    # the plastic parts of D and b as sums of rank-one terms u_a v_a^T: with
+    # d(delta)_a = A_a d sigma + beta_a d eps_v,
+    # A_a = cf Ce_a T_a + w_a m_a (cf g_a T_a + c_tau q_sig) / H_a and
+    # beta_a = -gamma Ce_a f_a + w_a m_a (-gamma g_a . f_a + c_tau q_v) / H_a,
+    # D = sum_a wS_a A_a = D_el + sum_a u_a v_a^T with u_a = w_a wS_a m_a / H_a
+    # (m and g with tv for the contacts without a shear force)
+    plastic = (
+        contract("akd,ad->ak", wS, tg.m + tv),
+        pk.cf * contract("ad,adk->ak", tg.g + tv, geo.T) + tg.c_tau[:, None] * pk.q_sig,
+        -pk.gamma * gf + tg.c_tau * pk.q_v,
+        tg.g + tv,
+        tg.H,
+    )
 
-    def active_set(i, carry, sol=None):  # sol: solve(*carry), if computed already
-        w, tv = carry
-        _, _, df, num, _ = solve(w, tv) if sol is None else sol
-        # pass 0 (w = 0, the elastic response): a contact without a shear force sits on
-        # the apex of its yield cone |f_t| = f^_n kappa, where F grows by |df_t|; it
-        # slides along the direction of its shear-force increment, taken from this
-        # response (docs/stability.md D11)
-        # (a shear-force increment of round-off, as under isotropic loading, has none)
-        dfn = contract("ad,ad->a", geo.normals, df)
-        dft = df - dfn[:, None] * geo.normals
-        sq = contract("ad,ad->a", dft, dft)
-        size = jnp.sqrt(jnp.where(sq > 0, sq, 1.0))
-        real = tg.free & (sq > 0) & cl.shear_is_real(dfn, size)
-        trial = jnp.where(real[:, None], dft / size[:, None], 0.0)
-        tv = jnp.where(i == 0, trial, tv)
-        num = jnp.where(i == 0, num + jnp.where(real, size, 0.0), num)  # + trial . df
-        pos = num > 0
-        share = jnp.clip((tg.yield_f + tol + num) / jnp.where(pos, num, 1.0), 0.0, 1.0)
-        return jnp.where(i == 0, jnp.where(pos, share, 0.0), jnp.where(pos, w, 0.0)), tv
+    def plastic_solve(w, wSm, v, s_v, g, H):
+        u = (w / H)[:, None] * wSm
+        D = symmetrised(D_el + contract("ak,aj->kj", u, v), cfg)
+        b = symmetrised(b_el + contract("ak,a->k", u, s_v), cfg)
+        return solve(D, b, g)
 
-    # w (and tv) start at zero but as functions of H (0 for any finite or infinite H),
-    # so that jvp and vmap of the loop see a carry with a tangent and a batch axis from
-    # the start and transform its body once (the calibration program traces 0.4 s faster)
-    w0 = jnp.minimum(jnp.abs(tg.H), 0.0)
-    carry = (w0, w0[:, None] * tg.m)
     if loops:
-        # the final solve in the loop too, as its last pass (which leaves w and tv): the
-        # jvp of the step is 5-10 % faster than with that solve after the loop, where
-        # XLA fuses its tangent into the consumers (docs/performance.md, session 10);
-        # its carry starts as zeros that depend on H, as w's does
+        # passes 1 and 2 as a loop of one solve (the programs that differentiate the
+        # step: the loop's boundary keeps XLA from fusing the tangent chains of its
+        # inputs into every consumer, where they would be computed again; pass 1's
+        # tangent is computed, unused); the solution's carry starts as zeros tied to w1,
+        # so that jvp and vmap transform the body once
+        def plastic_pass(i, carry):
+            sol = plastic_solve(carry[0], *plastic)
+            return jnp.where(i == 0, jnp.where(sol[3] > 0, carry[0], 0.0), carry[0]), sol
+
         sol0 = jax.tree_util.tree_map(
-            lambda z: jnp.zeros(z.shape, z.dtype) + (w0[0] * 0).astype(z.dtype),
-            jax.eval_shape(solve, *carry),
+            lambda z: jnp.zeros(z.shape, z.dtype) + (w1[0] * 0).astype(z.dtype),
+            jax.eval_shape(plastic_solve, w1, *plastic),
         )
-
-        def solve_and_pass(i, c):
-            sol = solve(c[0], c[1])
-            w, tv = active_set(i, c[:2], sol)
-            last = i == ACTIVE_SET_PASSES
-            return jnp.where(last, c[0], w), jnp.where(last, c[1], tv), sol
-
-        init = (*carry, sol0)
-        w, tv, sol = jax.lax.fori_loop(0, ACTIVE_SET_PASSES + 1, solve_and_pass, init)
+        w, sol = jax.lax.fori_loop(0, 2, plastic_pass, (w1, sol0))
     else:
-        for i in range(ACTIVE_SET_PASSES):
-            carry = active_set(i, carry)
-        w, tv = carry
-        sol = solve(w, tv)
+        num1 = plastic_solve(*jax.lax.stop_gradient((w1, *plastic)))[3]
+        w = jnp.where(num1 > 0, w1, 0.0)
+        sol = plastic_solve(w, *plastic)
     dsigma, deps, df, num, tangent = sol
     m = tg.m + tv
     dslip = w * jnp.maximum(num, 0.0) / tg.H
-    ddisp = contract("ade,ae->ad", tg.Ce, df) + m * dslip[:, None]
+    ddisp = cl.elastic_displacement(geo.normals, tg.c_n, tg.c_t, df) + m * dslip[:, None]
     fm = contract("ad,ad->a", f, m)  # work of the force on the flow, per unit slip
     if cfg.reloading:
         # ... at the yield surface, where the contact slides (T = f^_n kappa there):
@@ -415,9 +427,7 @@ def _apply(y: State, inc: _Increment, scale, mat, geo, cfg) -> State:
 def _frame(y: State, pk: _Packing, f, tg, mat, geo, cfg) -> Frame:
     G = bond = None
     if cfg.bender:
-        k_n = 1.0 / contract("ad,ade,ae->a", geo.normals, tg.Ce, geo.normals)
-        t_dir = _any_tangent(geo.normals)
-        k_t = 1.0 / contract("ad,ade,ae->a", t_dir, tg.Ce, t_dir)
+        k_n, k_t = 1.0 / tg.c_n, 1.0 / tg.c_t
 
         def c1313_of(normals):
             return jax.vmap(shear_compliance_1313, in_axes=(0, 0, 0, None))(
@@ -439,19 +449,6 @@ def _frame(y: State, pk: _Packing, f, tg, mat, geo, cfg) -> Frame:
         hist, force = y.contacts, f
         fad = tg.f_ad
     return Frame(y.sigma, y.eps, pk.e, y.w_plastic, y.status, G, bond, hist, force, fad)
-
-
-def _any_tangent(n):
-    """A unit vector orthogonal to each normal (for reading k_t back from Ce)."""
-    if n.shape[1] == 2:
-        return jnp.stack([-n[:, 1], n[:, 0]], axis=1)
-    ref = jnp.where(
-        jnp.abs(n[:, :1]) < 0.9,
-        jnp.array([[1.0, 0, 0]], n.dtype),
-        jnp.array([[0.0, 1, 0]], n.dtype),
-    )
-    t = ref - jnp.sum(ref * n, axis=1, keepdims=True) * n
-    return t / jnp.linalg.norm(t, axis=1, keepdims=True)
 
 
 def _unstable(inc: _Increment, ctrl_row, r, cfg: Config):
@@ -570,7 +567,6 @@ def consistency_correction(
 
 
 PREDICTOR_SCALES = (1.0, 0.5, 0.25, 0.125)
-ACTIVE_SET_PASSES = 2  # trial pass + plastic pass; the solve after them verifies
 
 
 def _predictor_scale(y: State, inc: _Increment, pk: _Packing, f, tg, e0, geo, cfg):
@@ -593,7 +589,7 @@ def step(y: State, ctrl_row, e0, mat: Material, geo: _Geometry, cfg: Config):
     """One load step: returns (new state, frame of the state at the start of the step).
 
     Two programs of the same step (:func:`_step`): the value is computed with its two
-    small loops (Heun's two stages, the active set's passes) unrolled, and its
+    small loops (Heun's two stages, the active set's plastic passes) unrolled, and its
     derivatives (jvp, and so jacfwd, grad, linearize) with them as loops. On XLA:CPU the
     unrolled step takes about 20 % less time (no while loop left inside the scan's
     body), but its jvp takes 12-16 % more than the looped one's: XLA fuses the stages'
@@ -639,8 +635,8 @@ def _is_symbolic_zero(x) -> bool:
 
 
 def _step(y: State, ctrl_row, e0, mat: Material, geo: _Geometry, cfg: Config, loops: bool):
-    """The step of :func:`step`; ``loops``: Heun's stages and the active set's passes as
-    loops (one compiled copy each) or unrolled.
+    """The step of :func:`step`; ``loops``: Heun's stages and the active set's two
+    plastic passes as loops (one compiled copy each) or unrolled.
 
     The start state is checked (a contact in tension, a void ratio out of range, a
     singular control): a failure freezes the state from there on.

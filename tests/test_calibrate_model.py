@@ -45,7 +45,8 @@ def test_the_forward_adjoint_gives_the_gradients_of_the_reverse_sweep():
     for theta in (THETA, 1.1 * THETA):
         np.testing.assert_allclose(g_f(theta, a_f), g_r(theta, a_r), rtol=1e-12)
     misfit = mm.jit(m_f)
-    assert float(misfit(THETA, a_f)) == float(mm.jit(m_r)(THETA, a_r))
+    # two compiled programs of one computation: the same value to round-off
+    assert float(misfit(THETA, a_f)) == pytest.approx(float(mm.jit(m_r)(THETA, a_r)), rel=1e-13)
     g = np.asarray(g_f(THETA, a_f))
     for i in (0, 1, 4):  # f_ad0, xi, beta: the well-constrained ones
         h = 1e-5 * float(THETA[i])
@@ -62,7 +63,7 @@ def test_the_forward_adjoint_gives_the_gradients_of_the_reverse_sweep():
         return mm.jit(lambda: jax.jvp(f, (s0,), (jnp.ones_like(s0),)))()
 
     (v_f, t_f), (v_r, t_r) = sigma0_jvp(m_f, a_f), sigma0_jvp(m_r, a_r)
-    assert float(v_f) == float(v_r) and abs(float(t_r)) > 0
+    assert float(v_f) == pytest.approx(float(v_r), rel=1e-13) and abs(float(t_r)) > 0
     np.testing.assert_allclose(t_f, t_r, rtol=1e-12)
 
 

@@ -241,7 +241,11 @@ def test_tangent_pieces_match_the_yield_function(grout, rho_max):
     k_n, k_t = cl.stiffness(0.02 + xi * f_ad, SAND)
     nn = np.outer(N3, N3)
     Ce = nn / float(k_n) + (np.eye(3) - nn) / float(k_t)
-    np.testing.assert_allclose(np.asarray(tg.Ce), Ce, rtol=1e-13)
+    np.testing.assert_allclose(np.asarray(cl.compliance(N3, tg.c_n, tg.c_t)), Ce, rtol=1e-13)
+    df = jnp.asarray([0.3, -0.2, 0.5])
+    np.testing.assert_allclose(
+        np.asarray(cl.elastic_displacement(N3, tg.c_n, tg.c_t, df)), Ce @ np.asarray(df), rtol=1e-13
+    )
     # F, its gradient g along df, c_tau = dF/dtan_p and H = -dF/dDp (f_ad held: damage
     # is explicit within a step)
     F = _yield(N3, f, slip, tan_p, SAND, f_ad, xi)
@@ -351,7 +355,7 @@ def test_flow_at_yield_takes_the_dilatancy_of_the_surface():
     tan0 = math.tan(SAND.phi_0)
     assert float(jnp.dot(at.m, N3)) == pytest.approx(tan0 - 0.2 * kappa, rel=1e-12)
     assert float(jnp.dot(ay.m, N3)) == pytest.approx(tan0 - kappa, rel=1e-12)
-    for name in ("Ce", "g", "c_tau", "H", "yield_f", "f_hat"):
+    for name in ("c_n", "c_t", "g", "c_tau", "H", "yield_f", "f_hat"):
         np.testing.assert_array_equal(getattr(at, name), getattr(ay, name))
     # on the surface (T = f_n kappa) both flow directions agree to rounding
     on = 0.02 * N3 + kappa * 0.02 * T3
