@@ -139,6 +139,7 @@ class Settings:
     check_reference: bool = True  # also run the reference's own convergence check
     baseline_same: bool = True  # also time JAX on the baseline's settings
     forward_mode: bool = True  # also time jax.jacfwd of the misfit
+    sweep: bool = True  # also time the reverse sweep (adjoint='reverse'; a long compile)
     groups: tuple = (
         "forward",
         "baseline",
@@ -209,6 +210,7 @@ MODES = {
         check_reference=False,
         baseline_same=False,
         forward_mode=False,
+        sweep=False,
         groups=("forward", "baseline", "first-call", "gradients", "batch", "calibration"),
     ),
 }
@@ -757,23 +759,22 @@ def bench_gradients(fw: Forward) -> None:
     swp = mm.jit(jax.value_and_grad(gradient_misfit(sweep, arrays)[0]))
     tf = timed(lambda: fwd(z0), s.repeats)
     tr = timed(lambda: rev(z0), s.repeats)
-    ts = timed(lambda: swp(z0), s.repeats)
     tf.pop("out")
     g_rev = np.asarray(tr.pop("out")[1])
-    g_swp = np.asarray(ts.pop("out")[1])
+    pairs = {"rev": lambda: rev(z0)}
+    if s.sweep:
+        ts = timed(lambda: swp(z0), s.repeats)
+        g_swp = np.asarray(ts.pop("out")[1])
+        pairs["swp"] = lambda: swp(z0)
     # the same programs called in turn, so that both see the same machine: the median
     # of the per-pair ratios (the blocks above can each meet a different load)
-    paired = paired_ratios(
-        {"rev": lambda: rev(z0), "swp": lambda: swp(z0)}, lambda: fwd(z0), s.repeats
-    )
+    paired = paired_ratios(pairs, lambda: fwd(z0), s.repeats)
     # the same misfit with the step's looped program for the value (Config.unroll=False):
     # the program whose jvp the derivatives are, so the ratio to it is the jvp's own cost
     fwd_looped = mm.jit(gradient_misfit(model, arrays, unroll=False)[0])
     tl = timed(lambda: fwd_looped(z0), s.repeats)
     tl.pop("out")
-    paired_looped = paired_ratios(
-        {"rev": lambda: rev(z0), "swp": lambda: swp(z0)}, lambda: fwd_looped(z0), s.repeats
-    )
+    paired_looped = paired_ratios(pairs, lambda: fwd_looped(z0), s.repeats)
     common = {
         "tests": 3,
         "parameters": len(GRAD_NAMES),
@@ -807,10 +808,12 @@ def bench_gradients(fw: Forward) -> None:
             rec["adjoint"] = adjoint
         return rec
 
-    scale = max(float(np.max(np.abs(g_swp))), 1e-300)
     rec = record("grad-reverse-3x5", tr, g_rev, model.adjoint, "rev")
-    rec["vs_reverse_sweep"] = float(np.max(np.abs(g_rev - g_swp)) / scale)
-    sweep_rec = record("grad-reverse-3x5-sweep", ts, g_swp, sweep.adjoint, "swp")
+    records = [rec]
+    if s.sweep:
+        scale = max(float(np.max(np.abs(g_swp))), 1e-300)
+        rec["vs_reverse_sweep"] = float(np.max(np.abs(g_rev - g_swp)) / scale)
+        records.append(record("grad-reverse-3x5-sweep", ts, g_swp, sweep.adjoint, "swp"))
     if s.forward_mode:
         jfw = mm.jit(jax.jacfwd(misfit))
         tj = timed(lambda: jfw(z0), s.repeats)
@@ -821,12 +824,9 @@ def bench_gradients(fw: Forward) -> None:
         )
         scale = max(float(np.max(np.abs(g_fwd))), 1e-300)
         rec["reverse_vs_forward_mode"] = float(np.max(np.abs(g_rev - g_fwd)) / scale)
-        fw.report.emit(rec)
-        fw.report.emit(sweep_rec)
-        fw.report.emit(record("grad-forward-3x5", tj, g_fwd, key="jfw"))
-    else:
-        fw.report.emit(rec)
-        fw.report.emit(sweep_rec)
+        records.append(record("grad-forward-3x5", tj, g_fwd, key="jfw"))
+    for r in records:
+        fw.report.emit(r)
 
 
 # --------------------------------------------------------------------------- batch
@@ -1643,6 +1643,13 @@ def main(argv=None) -> int:
         unknown = [g for g in groups if g not in BENCHMARKS]
         if unknown:
             ap.error(f"--only: unknown group(s) {unknown}; allowed: {', '.join(BENCHMARKS)}")
+    if args.tiny:
+        # a smoke run, whose timings mean nothing: every program of this process at XLA
+        # optimisation level 0 (about half the compile; the fresh processes it starts,
+        # first-call and the cached calibration, compile as a user's would)
+        from micromech import _compile
+
+        _compile.CPU_OPTIONS["xla_backend_optimization_level"] = 0
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     report = Report()

@@ -41,17 +41,19 @@ def test_the_forward_adjoint_gives_the_gradients_of_the_reverse_sweep():
     fwd, a_f = _model("forward")
     rev, a_r = _model("reverse")
     m_f, m_r = _misfit(fwd), _misfit(rev)
-    g_f, g_r = mm.jit(jax.grad(m_f)), mm.jit(jax.grad(m_r))
+    # value and gradient from one program each (the suite compiles four, not six)
+    vg_f, vg_r = mm.jit(jax.value_and_grad(m_f)), mm.jit(jax.value_and_grad(m_r))
     for theta in (THETA, 1.1 * THETA):
-        np.testing.assert_allclose(g_f(theta, a_f), g_r(theta, a_r), rtol=1e-12)
-    misfit = mm.jit(m_f)
-    # two compiled programs of one computation: the same value to round-off
-    assert float(misfit(THETA, a_f)) == pytest.approx(float(mm.jit(m_r)(THETA, a_r)), rel=1e-13)
-    g = np.asarray(g_f(THETA, a_f))
+        (v_f, g_f), (v_r, g_r) = vg_f(theta, a_f), vg_r(theta, a_r)
+        np.testing.assert_allclose(g_f, g_r, rtol=1e-12)
+        # two compiled programs of one computation: the same value to round-off
+        assert float(v_f) == pytest.approx(float(v_r), rel=1e-13)
+    g = np.asarray(vg_f(THETA, a_f)[1])
     for i in (0, 1, 4):  # f_ad0, xi, beta: the well-constrained ones
         h = 1e-5 * float(THETA[i])
         e = jnp.zeros_like(THETA).at[i].set(h)
-        fd = (float(misfit(THETA + e, a_f)) - float(misfit(THETA - e, a_f))) / (2 * h)
+        up, down = float(vg_f(THETA + e, a_f)[0]), float(vg_f(THETA - e, a_f)[0])
+        fd = (up - down) / (2 * h)
         assert abs(g[i] - fd) <= 1e-5 * abs(fd), (NAMES[i], g[i], fd)
 
     def sigma0_jvp(misfit, arrays):

@@ -97,8 +97,10 @@ def test_simple_shear_keeps_its_symmetric_path_through_the_bifurcation():
     """Constant-volume simple shear of dense sand from an isotropic start: sigma_11 =
     sigma_22 all along (swap-12). Near 1.2-1.6 % shear strain the homogenised response
     bifurcates (docs/stability.md D10): without the averaging, round-off of the rule's
-    normals grows into a split of about 1 % of sigma_22 at 800 steps (and less at fewer
-    steps); with it, the split stays round-off and the path converges in the steps."""
+    normals grows into a split of sigma_22 (0.57 % at 800 steps before session 11, 0.18 %
+    after it: the size depends on the round-off that seeds it; 1e-5 at 400 steps); with
+    it, the split stays round-off and the path converges in the steps (400 -> 800 moves
+    sigma_22 by 0.038 % of itself, the same before and after)."""
     mat, e0, rule = CLEAN, E_DENSE, "gauss-8x32"
     runs = {}
     for n in (400, 800):
@@ -114,14 +116,15 @@ def test_simple_shear_keeps_its_symmetric_path_through_the_bifurcation():
         k: np.max(np.abs(r["sigma_11_kPa"] - r["sigma_22_kPa"]) / r["sigma_22_kPa"])
         for k, r in runs.items()
     }
-    assert split[800, False] > 1e-3  # the other branch, from round-off
+    assert split[800, False] > 1e-4  # the other branch: round-off grown by 1e10
     assert split[400, True] < 1e-11 and split[800, True] < 1e-11
-    # on the symmetric path the steps converge: 400 -> 800 moves sigma_22 by far less
-    # than the branch splits it (both relative to sigma_22 where they are)
+    # on the symmetric path the steps converge: 400 -> 800 moves sigma_22 by less than
+    # 0.1 % of itself (a fixed bound: the split above, which
+    # this was once compared with, is round-off grown, not a property of the model)
     s22_400, s22_800 = runs[400, True]["sigma_22_kPa"], runs[800, True]["sigma_22_kPa"]
     assert len(s22_800) == 2 * len(s22_400) - 1  # frame j of 400 is frame 2j of 800
     moved = np.max(np.abs(s22_800[::2] - s22_400) / s22_400)
-    assert moved < 0.1 * split[800, False]
+    assert moved < 1e-3
 
 
 def test_a_configuration_is_refused_for_a_scene_without_its_symmetries():
