@@ -31,8 +31,9 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     twin = peers.TwinProblem(steps=args.steps, points=100, scheme="heun")
     with jax.enable_x64(True):
-        obj = twin.problem().objective
-        z0 = jnp.asarray(twin.problem().z0, obj.model.dtype)
+        problem = twin.problem()
+        obj = problem.objective
+        z0 = jnp.asarray(problem.z0, obj.model.dtype)
         fn = jax.jit(jax.jacfwd(functools.partial(obj.residuals, unroll=False), has_aux=True))
         t0 = time.perf_counter()
         traced = fn.trace(z0, obj.arrays())
