@@ -1,4 +1,5 @@
-"""Symmetries of programmes and rules, and the symmetric path they keep (D10)."""
+"""Symmetries of programmes and rules, the symmetric path they keep (D10), and the
+reduced rules they allow (a mirror half, one orientation of each orbit)."""
 
 import dataclasses
 import importlib
@@ -13,7 +14,9 @@ from micromech.scenes import Row, Scene, Segment
 
 SIM = importlib.import_module("micromech.simulate")
 CLEAN = mm.material("fontainebleau", "clean")
+GROUTED = mm.material("fontainebleau", "intra-j-0.175")
 E_DENSE = mm.void_ratio_from_density_index(0.9)
+E_GROUTED = mm.void_ratio_from_density_index(0.95)
 PAIRS = ((0, 0), (1, 1), (2, 2), (1, 2), (0, 2), (0, 1))
 
 
@@ -142,3 +145,55 @@ def test_a_configuration_is_refused_for_a_scene_without_its_symmetries():
     plain = dataclasses.replace(cfg, mirror=False, symmetric=(), reduce=False)
     out = mm.make_simulator(tilted, plain)(CLEAN, E_DENSE)
     assert np.all(np.isfinite(np.asarray(out["q"])))
+
+
+# ---------------------------------------------------------------------- mirror symmetry
+
+
+@pytest.mark.parametrize(
+    "scene,mat,e0,rule,rtol",
+    [
+        (scenes.simple_shear(steps=60), CLEAN, E_DENSE, "gauss-6x12", 1e-9),
+        (scenes.simple_shear(constant_volume=False, steps=60), CLEAN, E_DENSE, "gauss-6x12", 1e-9),
+        (scenes.simple_shear(steps=60), GROUTED, E_GROUTED, "gauss-8x16", 1e-9),
+        (scenes.drained_triaxial(100.0, 10.0, steps=40), GROUTED, E_GROUTED, "bazant-oh-74", 1e-9),
+    ],
+    ids=["shear-clean", "shear-constant-stress", "shear-grouted", "triaxial-74"],
+)
+def test_mirror_half_of_the_rule_is_the_whole_rule(scene, mat, e0, rule, rtol):
+    """A programme unchanged by the reflection x3 -> -x3 (Scene.mirror_symmetric) runs on
+    one orientation of each mirror pair (Config.mirror, the default there), and, where a
+    swap of axes leaves it unchanged too (Scene.symmetries: simple shear at constant
+    volume, swap-12; a triaxial, swap-23), on one orientation of each orbit of those
+    maps (Config.reduce): the same path as the whole rule, to rounding, for a half, a
+    quarter or less of the orientations."""
+    cfg = mm.config_for(scene, mat, rule=rule)
+    assert cfg.mirror and scene.mirror_symmetric
+    mirror_only = dataclasses.replace(cfg, reduce=False)
+    whole = dataclasses.replace(cfg, mirror=False, reduce=False)
+    n_part, n_half, n_whole = (itg.n_orientations(c) for c in (cfg, mirror_only, whole))
+    assert n_half < 0.7 * n_whole
+    if cfg.reduce:
+        assert n_part < 0.7 * n_half
+    b = SIM._simulate(scene, mat, e0, whole, "heun", False, None)
+    for part in (cfg, mirror_only) if cfg.reduce else (cfg,):
+        a = SIM._simulate(scene, mat, e0, part, "heun", False, None)
+        assert a.status == b.status
+        for col in ("q_kPa", "p_kPa", "sigma_axial_kPa", "eps_axial_pct", "G_MPa", "w_plastic_kPa"):
+            scale = np.max(np.abs(b[col]))
+            # (+ 1e-12: columns held at zero, eps_axial of simple shear, are round-off)
+            np.testing.assert_allclose(
+                a[col], b[col], rtol=0, atol=rtol * scale + 1e-12, err_msg=col
+            )
+
+
+def test_mirror_needs_a_symmetric_programme_and_rule():
+    shear = scenes.simple_shear(steps=20)
+    tilted = Scene(
+        "mixed", False, (0.1, 0.1, 0.1, 0.0, 0.01, 0.0), shear.segments
+    )  # a shear stress in 13 at the start
+    assert not tilted.mirror_symmetric
+    assert not mm.config_for(tilted, CLEAN).mirror
+    assert not mm.config_for(shear, CLEAN, history=True).mirror  # histories: every orientation
+    with pytest.raises(ValueError, match="closed under the reflection"):
+        itg.Config(rule="gauss-5x9", mirror=True)  # an odd number of azimuths
