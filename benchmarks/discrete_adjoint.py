@@ -11,18 +11,17 @@ step's program the vjp differentiates (the looped one of the derivatives, or the
 unrolled one of the value). The misfit is the gradient benchmark's (``benchmarks/run.py``,
 ``bench_gradients``: three drained grouted triaxials, 100 Heun steps, five grout
 parameters). Prints one JSON line: the paired ratios of both gradients to the forward
-run, their agreement, compile times and, with ``--kernels``, the kernel executions per
-call of the three programs (``jax.profiler``, as ``benchmarks/kernel_profile.py``).
+run, their agreement, compile times and, with ``--kernels``, the kernel events per call
+of the three programs (``jax.profiler``) and their thunks per loop body (static, from
+the compiled HLO: ``benchmarks/kernel_profile.py``).
 """
 
 from __future__ import annotations
 
 import argparse
 import functools
-import glob
 import json
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -34,12 +33,13 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+import kernel_profile  # noqa: E402
 import run as suite  # noqa: E402
 
 import micromech as mm  # noqa: E402
 from calibrate.model import BatchedModel, TestSpec  # noqa: E402
-from micromech import _compile, scenes  # noqa: E402
 from micromech import integrator as itg  # noqa: E402
+from micromech import scenes  # noqa: E402
 
 _INTEGRATE = itg.integrate
 
@@ -128,24 +128,11 @@ def adjoint_integrate(unrolled: bool):
     return integrate
 
 
-def kernels_per_call(fun, z0, calls: int = 5) -> float:
-    options = {**_compile.CPU_OPTIONS, "xla_cpu_enable_xprof_traceme": True}
-    compiled = _compile.compile_lowered(jax.jit(fun).lower(z0), options)
-    for _ in range(3):
-        jax.block_until_ready(compiled(z0))
-    with tempfile.TemporaryDirectory() as tmp:
-        with jax.profiler.trace(tmp):
-            for _ in range(calls):
-                jax.block_until_ready(compiled(z0))
-        data = jax.profiler.ProfileData.from_file(
-            glob.glob(f"{tmp}/**/*.xplane.pb", recursive=True)[0]
-        )
-    n = 0
-    for plane in data.planes:
-        for line in plane.lines:
-            if line.name.startswith("tf_XLAEigen"):
-                n += sum(not e.name.startswith(("ThunkExecutor", "while")) for e in line.events)
-    return n / calls
+def kernels(fun, z0, calls: int = 5) -> dict:
+    """Kernel events per call (the profiler's) and thunks per loop body (static)."""
+    compiled, events = kernel_profile.kernel_events(fun, z0, calls=calls)
+    static = kernel_profile.loop_thunks(compiled.as_text())
+    return {"events_per_call": len(events) / calls, "loop_thunks": [[d, n] for d, _, n in static]}
 
 
 def main(argv=None) -> int:
@@ -203,10 +190,10 @@ def main(argv=None) -> int:
         "compile_s": compile_s,
     }
     if args.kernels:
-        result["kernels_per_call"] = {}
+        result["kernels"] = {}
         for name, (on, fun) in programs.items():
             use["adjoint"] = on
-            result["kernels_per_call"][name] = kernels_per_call(fun, z0)
+            result["kernels"][name] = kernels(fun, z0)
     print(json.dumps(result))
     return 0
 

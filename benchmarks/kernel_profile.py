@@ -9,10 +9,13 @@ parameters) as ``forward`` or as ``value_and_grad`` (BatchedModel's default adjo
 with micromech's compile options plus ``xla_cpu_enable_xprof_traceme``, runs it under
 ``jax.profiler.trace`` and reads the trace back with ``jax.profiler.ProfileData``: every
 kernel XLA:CPU executes is an event on its ``tf_XLAEigen`` threads. Prints the kernel
-executions per call and the kernels with the largest time beyond the per-kernel overhead
-(the 5th percentile of the kernels' fastest executions), with their output shapes from
-the optimised HLO. The instrumentation costs about a microsecond a kernel, so read the
-numbers as shares, not as the program's time.
+events per call, the thunks of each loop body of the optimised HLO (static), and the
+kernels with the largest time beyond the per-kernel overhead (the 5th percentile of the
+kernels' fastest executions), with their output shapes. The instrumentation costs about
+a microsecond a kernel, so read the times as shares, not as the program's time. The
+event count of the forward program is not reproducible (9 300 to 46 500 per call in
+runs of the same program, session 12: the thread pool splits kernels into tasks by the
+load); the static count is.
 """
 
 from __future__ import annotations
@@ -49,6 +52,62 @@ def misfit_and_start():
     return suite.gradient_misfit(model, jax.tree_util.tree_map(jnp.asarray, model.arrays()))
 
 
+def kernel_events(fun, *args, calls: int = 10):
+    """(compiled program, [(kernel name, ns)] of ``calls`` calls of ``fun(*args)``)."""
+    options = {**_compile.CPU_OPTIONS, "xla_cpu_enable_xprof_traceme": True}
+    compiled = _compile.compile_lowered(jax.jit(fun).lower(*args), options)
+    for _ in range(5):
+        jax.block_until_ready(compiled(*args))
+    with tempfile.TemporaryDirectory() as tmp:
+        with jax.profiler.trace(tmp):
+            for _ in range(calls):
+                jax.block_until_ready(compiled(*args))
+        data = jax.profiler.ProfileData.from_file(
+            glob.glob(f"{tmp}/**/*.xplane.pb", recursive=True)[0]
+        )
+    events = [
+        (ev.name, ev.duration_ns)
+        for plane in data.planes
+        for line in plane.lines
+        if line.name.startswith("tf_XLAEigen")
+        for ev in line.events
+        if not ev.name.startswith(("ThunkExecutor", "while"))
+    ]
+    return compiled, events
+
+
+_NOT_THUNKS = ("parameter(", "get-tuple-element(", "tuple(", "constant(", "bitcast(")
+
+
+def loop_thunks(hlo: str) -> list[tuple[int, str, int]]:
+    """The thunks of a compiled program by loop body, statically: ``(depth, computation,
+    instructions)`` for the entry computation and every while body under it, counting
+    the instructions that run as kernels or calls (not parameters, tuples, constants or
+    bitcasts). Unlike the profiler's event counts (the thread pool splits some kernels
+    into several tasks, by the load), it is the same in every run."""
+    comps = {}
+    for block in re.split(r"\n\n", hlo):
+        lines = block.strip().split("\n")
+        m = re.match(r"(ENTRY )?%?([\w.\-]+) ", lines[0])
+        if m:
+            comps[m.group(2)] = (bool(m.group(1)), lines[1:])
+    bodies = {
+        name: re.findall(r" while\(.*body=%?([\w.\-]+)", "\n".join(lines))
+        for name, (_, lines) in comps.items()
+    }
+    out = []
+
+    def walk(name, depth):
+        lines = comps[name][1]
+        n = sum(" = " in ln and not any(x in ln for x in _NOT_THUNKS) for ln in lines)
+        out.append((depth, name, n))
+        for body in bodies.get(name, []):
+            walk(body, depth + 1)
+
+    walk(next(name for name, (entry, _) in comps.items() if entry), 0)
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--program", choices=("value_and_grad", "forward"), default="value_and_grad")
@@ -57,28 +116,12 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     misfit, z0 = misfit_and_start()
     fun = jax.value_and_grad(misfit) if args.program == "value_and_grad" else misfit
-    options = {**_compile.CPU_OPTIONS, "xla_cpu_enable_xprof_traceme": True}
-    compiled = _compile.compile_lowered(jax.jit(fun).lower(z0), options)
-    for _ in range(5):
-        jax.block_until_ready(compiled(z0))
-    with tempfile.TemporaryDirectory() as tmp:
-        with jax.profiler.trace(tmp):
-            for _ in range(args.calls):
-                jax.block_until_ready(compiled(z0))
-        data = jax.profiler.ProfileData.from_file(
-            glob.glob(f"{tmp}/**/*.xplane.pb", recursive=True)[0]
-        )
+    compiled, events = kernel_events(fun, z0, calls=args.calls)
     total, count, fastest = collections.Counter(), collections.Counter(), {}
-    for plane in data.planes:
-        for line in plane.lines:
-            if not line.name.startswith("tf_XLAEigen"):
-                continue
-            for ev in line.events:
-                if ev.name.startswith(("ThunkExecutor", "while")):
-                    continue
-                total[ev.name] += ev.duration_ns
-                count[ev.name] += 1
-                fastest[ev.name] = min(fastest.get(ev.name, np.inf), ev.duration_ns)
+    for name, ns in events:
+        total[name] += ns
+        count[name] += 1
+        fastest[name] = min(fastest.get(name, np.inf), ns)
     if not total:
         print("no kernel events in the trace (another XLA:CPU?)")
         return 1
@@ -92,9 +135,13 @@ def main(argv=None) -> int:
     n = args.calls
     excess = {k: total[k] - count[k] * overhead for k in total}
     print(
-        f"{args.program}: {sum(count.values()) / n:.0f} kernel executions per call, "
+        f"{args.program}: {sum(count.values()) / n:.0f} kernel events per call, "
         f"{hlo.count(' fusion(')} fusions; overhead {overhead:.0f} ns a kernel; "
         f"{sum(max(v, 0) for v in excess.values()) / 1e6 / n:.1f} ms beyond it per call"
+    )
+    print(
+        "thunks by loop body (static; depth: instructions): "
+        + ", ".join(f"{d}: {n}" for d, _, n in loop_thunks(hlo))
     )
     print("ms/call  runs/call  mean ns  kernel  shape")
     for k, v in sorted(excess.items(), key=lambda kv: -kv[1])[: args.top]:
