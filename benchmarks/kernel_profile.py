@@ -14,8 +14,8 @@ kernels with the largest time beyond the per-kernel overhead (the 5th percentile
 kernels' fastest executions), with their output shapes. The instrumentation costs about
 a microsecond a kernel, so read the times as shares, not as the program's time. The
 event count of the forward program is not reproducible (9 300 to 46 500 per call in
-runs of the same program, session 12: the thread pool splits kernels into tasks by the
-load); the static count is.
+runs of the same program, session 12; some kernels appear fewer times than the loop
+runs them, others as separate "end:" events); the static count is.
 """
 
 from __future__ import annotations
@@ -83,8 +83,8 @@ def loop_thunks(hlo: str) -> list[tuple[int, str, int]]:
     """The thunks of a compiled program by loop body, statically: ``(depth, computation,
     instructions)`` for the entry computation and every while body under it, counting
     the instructions that run as kernels or calls (not parameters, tuples, constants or
-    bitcasts). Unlike the profiler's event counts (the thread pool splits some kernels
-    into several tasks, by the load), it is the same in every run."""
+    bitcasts). Unlike the profiler's event counts, which vary between runs of the same
+    program, it is the same in every run."""
     comps = {}
     for block in re.split(r"\n\n", hlo):
         lines = block.strip().split("\n")
