@@ -37,9 +37,8 @@ import kernel_profile  # noqa: E402
 import run as suite  # noqa: E402
 
 import micromech as mm  # noqa: E402
-from calibrate.model import BatchedModel, TestSpec  # noqa: E402
+from calibrate.model import BatchedModel  # noqa: E402
 from micromech import integrator as itg  # noqa: E402
-from micromech import scenes  # noqa: E402
 
 _INTEGRATE = itg.integrate
 
@@ -55,12 +54,6 @@ def _float0(x):
 def adjoint_integrate(unrolled: bool):
     """``integrate`` with a discrete adjoint (see the module docstring)."""
 
-    def rows_of(controls):
-        rows = tuple(controls)  # as integrate: one null step for the final frame
-        null = tuple(c[-1:] for c in rows[:4]) + tuple(jnp.zeros_like(c[-1:]) for c in rows[4:])
-        rows = tuple(jnp.concatenate([c, z]) for c, z in zip(rows, null, strict=True))
-        return rows, jnp.arange(rows[0].shape[0]) == rows[0].shape[0] - 1
-
     def one(y, row, is_last, e0, mat, geo, cfg, vjp_program=False):
         if vjp_program:
             new, frame = itg._step(y, row, e0, mat, geo, cfg, loops=not unrolled)
@@ -74,7 +67,7 @@ def adjoint_integrate(unrolled: bool):
 
     def fwd(y0, controls, e0, mat, cfg):
         geo = itg.geometry(cfg.orientations, cfg.kinematics, y0.sigma.dtype)
-        rows, last = rows_of(controls)
+        rows, last = itg.scan_rows(controls)
 
         def body(y, xs):
             new, frame = one(y, xs[:-1], xs[-1], e0, mat, geo, cfg)
@@ -87,7 +80,7 @@ def adjoint_integrate(unrolled: bool):
         ys, controls, e0, mat, y0 = res
         ct_end, ct_frames = ct
         geo = itg.geometry(cfg.orientations, cfg.kinematics, y0.sigma.dtype)
-        rows, last = rows_of(controls)
+        rows, last = itg.scan_rows(controls)
         # integer leaves (status) travel as float32 zeros in the scan, float0 outside it
         carried = lambda c, x: c if _floating(x) else jnp.zeros(np.shape(x), jnp.float32)  # noqa: E731
         zero0 = lambda c, x: c if _floating(x) else _float0(x)  # noqa: E731
@@ -141,18 +134,14 @@ def main(argv=None) -> int:
     ap.add_argument("--pairs", type=int, default=30)
     ap.add_argument("--kernels", action="store_true")
     args = ap.parse_args(argv)
-    case = suite.CASES["drained-grouted"]
-    specs = [
-        TestSpec(f"tx{p:g}", scenes.drained_triaxial(p, 10.0, steps=100), case.e0)
-        for p in suite.GRAD_P0
-    ]
+    specs, material = kernel_profile.gradient_specs()
     # the adjoint is reverse mode: the model's own reverse rules (adjoint='reverse'),
     # which meet the custom_vjp of integrate
     use = {"adjoint": False}
     adjoint = adjoint_integrate(args.through == "unrolled")
     itg.integrate = lambda *a: (adjoint if use["adjoint"] else _INTEGRATE)(*a)
-    rev = BatchedModel(specs, case.material(), suite.GRAD_NAMES, scheme="heun", adjoint="reverse")
-    fwd_mode = BatchedModel(specs, case.material(), suite.GRAD_NAMES, scheme="heun")
+    rev = BatchedModel(specs, material, suite.GRAD_NAMES, scheme="heun", adjoint="reverse")
+    fwd_mode = BatchedModel(specs, material, suite.GRAD_NAMES, scheme="heun")
     arrays = jax.tree_util.tree_map(jnp.asarray, fwd_mode.arrays())
     misfit_adj, z0 = suite.gradient_misfit(rev, arrays)
     misfit, _ = suite.gradient_misfit(fwd_mode, arrays)

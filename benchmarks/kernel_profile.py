@@ -42,13 +42,19 @@ from calibrate.model import BatchedModel, TestSpec  # noqa: E402
 from micromech import _compile, scenes  # noqa: E402
 
 
-def misfit_and_start():
+def gradient_specs():
+    """The gradient benchmark's tests (its full settings) and their material."""
     case = suite.CASES["drained-grouted"]
     specs = [
         TestSpec(f"tx{p:g}", scenes.drained_triaxial(p, 10.0, steps=100), case.e0)
         for p in suite.GRAD_P0
     ]
-    model = BatchedModel(specs, case.material(), suite.GRAD_NAMES, scheme="heun")
+    return specs, case.material()
+
+
+def misfit_and_start():
+    specs, material = gradient_specs()
+    model = BatchedModel(specs, material, suite.GRAD_NAMES, scheme="heun")
     return suite.gradient_misfit(model, jax.tree_util.tree_map(jnp.asarray, model.arrays()))
 
 

@@ -748,7 +748,6 @@ def bench_gradients(fw: Forward) -> None:
         for p in GRAD_P0
     ]
     model = BatchedModel(specs, base, GRAD_NAMES, scheme=s.grad_scheme)
-    sweep = BatchedModel(specs, base, GRAD_NAMES, scheme=s.grad_scheme, adjoint="reverse")
     arrays = jax.tree_util.tree_map(jnp.asarray, model.arrays())
     misfit, z0 = gradient_misfit(model, arrays)
     # mm.jit: jax.jit with micromech's compile options, as the README tells users to.
@@ -756,13 +755,14 @@ def bench_gradients(fw: Forward) -> None:
     # forward mode for 5 parameters); ``swp`` the reverse sweep through the scan.
     fwd = mm.jit(misfit)
     rev = mm.jit(jax.value_and_grad(misfit))
-    swp = mm.jit(jax.value_and_grad(gradient_misfit(sweep, arrays)[0]))
     tf = timed(lambda: fwd(z0), s.repeats)
     tr = timed(lambda: rev(z0), s.repeats)
     tf.pop("out")
     g_rev = np.asarray(tr.pop("out")[1])
     pairs = {"rev": lambda: rev(z0)}
-    if s.sweep:
+    if s.sweep:  # (its misfit's targets are a simulation of their own: built only here)
+        sweep = BatchedModel(specs, base, GRAD_NAMES, scheme=s.grad_scheme, adjoint="reverse")
+        swp = mm.jit(jax.value_and_grad(gradient_misfit(sweep, arrays)[0]))
         ts = timed(lambda: swp(z0), s.repeats)
         g_swp = np.asarray(ts.pop("out")[1])
         pairs["swp"] = lambda: swp(z0)

@@ -730,10 +730,7 @@ def integrate(y0: State, controls: Controls, e0, mat: Material, cfg: Config):
     need a tangent evaluation and a concatenation of every field after the loop."""
     dtype = y0.sigma.dtype
     geo = geometry(cfg.orientations, cfg.kinematics, dtype)
-    rows = tuple(controls)
-    null = tuple(c[-1:] for c in rows[:4]) + tuple(jnp.zeros_like(c[-1:]) for c in rows[4:])
-    rows = tuple(jnp.concatenate([c, z]) for c, z in zip(rows, null, strict=True))
-    last = jnp.arange(rows[0].shape[0]) == rows[0].shape[0] - 1
+    rows, last = scan_rows(controls)
 
     def body(y, xs):
         row, is_last = xs[:-1], xs[-1]
@@ -743,6 +740,15 @@ def integrate(y0: State, controls: Controls, e0, mat: Material, cfg: Config):
 
     y_end, frames = jax.lax.scan(body, y0, (*rows, last))
     return y_end, frames
+
+
+def scan_rows(controls: Controls):
+    """The control rows :func:`integrate` scans: ``controls`` and the null final step
+    (the last row again, with zero shares), and a mask (N + 1,) true at that step."""
+    rows = tuple(controls)
+    null = tuple(c[-1:] for c in rows[:4]) + tuple(jnp.zeros_like(c[-1:]) for c in rows[4:])
+    rows = tuple(jnp.concatenate([c, z]) for c, z in zip(rows, null, strict=True))
+    return rows, jnp.arange(rows[0].shape[0]) == rows[0].shape[0] - 1
 
 
 def n_orientations(cfg: Config) -> int:
