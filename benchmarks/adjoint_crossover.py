@@ -6,7 +6,7 @@ with respect to the first P parameters of PARAMS, both adjoints, over the forwar
 
 Prints the compile-and-first-call time of each program and the median ratios of 9
 interleaved calls (one process). Sets ``calibrate.model.FORWARD_ADJOINT_MAX``
-(docs/performance.md, session 5).
+(docs/performance-history.md, session 5).
 """
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
 """A discrete adjoint of the scan, measured against the forward-mode gradient (A/B of a
-design that was tried and not kept; docs/performance.md, session 12).
+design that was tried and not kept; docs/performance-history.md, session 12).
 
     python benchmarks/discrete_adjoint.py [--through looped|unrolled] [--pairs 30] [--kernels]
 

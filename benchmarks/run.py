@@ -117,7 +117,7 @@ class Settings:
     repeats: int = 15
     # the default-settings forward runs, the headline number: a 2 ms call, so
     # many repeats cost nothing, and the median of 15 moved by half a millisecond
-    # between runs of the same code (docs/performance.md, session 5)
+    # between runs of the same code (docs/performance-history.md, session 5)
     forward_repeats: int = 101
     baseline_repeats: int = 3
     batch: int = 1024

@@ -31,7 +31,7 @@ __all__ = ["ADJOINTS", "FORWARD_ADJOINT_MAX", "BatchedModel", "TestSpec"]
 ADJOINTS = ("auto", "forward", "reverse")
 #: ``adjoint='auto'`` differentiates by forward mode up to this many fitted parameters.
 #: Measured on 3 drained grouted tests, 100 Heun steps (value and gradient over the
-#: forward run, one process; docs/performance.md session 5): 5 parameters 8.2-10.0x
+#: forward run, one process; docs/performance-history.md session 5): 5 parameters 8.2-10.0x
 #: against 11.9-12.6x for the sweep; 8 parameters 10.3x / 9.7x against 9.9x / 10.3x (two
 #: runs of benchmarks/adjoint_crossover.py), compiled in 5.1-5.2 s against 11.5-14.2 s and
 #: with nothing stored per step, so 8 is about the crossover.
@@ -91,7 +91,8 @@ class BatchedModel:
         every step's intermediates. ``'auto'`` (default): forward for at most
         :data:`FORWARD_ADJOINT_MAX` parameters, where it measured faster (3 tests, 5
         parameters: 8.2-10.0x the forward run against 11.9-12.6x, compile 6.3-7.4 s
-        against 12.3-16.7 s; docs/performance.md). Values are the same either way.
+        against 12.3-16.7 s; docs/performance-history.md, session 5). Values are the same
+        either way.
     """
 
     def __init__(

@@ -5,7 +5,8 @@ components per step). On CPU, XLA's newer fusion emitters spend most of the comp
 them without making the program faster; optimisation level 1 compiles faster than the
 default level and runs as fast. Measured on the default drained triaxial (one process,
 interleaved, ``benchmarks/run.py --only first-call`` for the cold-process figure):
-about 1.0 s instead of 1.9 s of compile for the same warm time (docs/performance.md).
+about 1.0 s instead of 1.9 s of compile for the same warm time
+(docs/performance-history.md, session 3).
 
 Nothing here changes JAX's global configuration: the options travel with each compile.
 On another backend (GPU) the programs are compiled with XLA's defaults.

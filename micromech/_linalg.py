@@ -79,7 +79,7 @@ def solve_mixed(D, b, vol, A_s, A_e, y1, y2):
     # and, in float32, the control rows (an undrained test's eps_v = 0) would hold only
     # to cond(K) x round-off without it. In float64 the refinement changed no residual
     # of the twin calibration in its last bit and cost 57 of its 567 kernels
-    # (docs/performance.md), so it is left out there.
+    # (docs/performance-history.md, session 5), so it is left out there.
     res1 = y1 + contract("ij,j->i", D, dsigma) - deps + b * jnp.sum(vol * deps)
     res2 = y2 - contract("ij,j->i", A_s, dsigma) - contract("ij,j->i", A_e, deps)
     c_sigma, c_eps = blocks(res1, res2)

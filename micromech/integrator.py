@@ -594,7 +594,7 @@ def step(y: State, ctrl_row, e0, mat: Material, geo: _Geometry, cfg: Config):
     unrolled step takes about 20 % less time (no while loop left inside the scan's
     body), but its jvp takes 12-16 % more than the looped one's: XLA fuses the stages'
     tangent chains into their consumers and recomputes them there, where a loop
-    boundary materialises them once (benchmarks/unroll_ab.py, docs/performance.md,
+    boundary materialises them once (benchmarks/unroll_ab.py, docs/performance-history.md,
     session 10). The two agree to round-off. ``cfg.unroll=False``: the looped program
     for the value too."""
     if not cfg.unroll:

@@ -307,7 +307,7 @@ DEFAULT_STEPS = {
 # reach their yield surfaces within a few steps, converges at first order in q (clean
 # dense sand, against axisym-512 extrapolated in the steps: 6.1 / 2.6 / 1.3 / 0.37 % at
 # 33 / 66 / 132 / 400 per quarter; eps_v 0.57 % already at 33, the rule's 0.2 % beyond;
-# benchmarks/scene_defaults.py, docs/numerics.md 2.3, docs/performance.md session 7)
+# benchmarks/scene_defaults.py, docs/numerics.md 2.3, docs/performance-history.md session 7)
 CYCLIC_STEPS_PER_QUARTER = DEFAULT_STEPS["cyclic-triaxial"] // 13
 
 # Monotonic shearing from an isotropic state: stress rises fastest at the start, so steps

@@ -28,7 +28,7 @@ DEFAULT_GENERAL_RULE = "gauss-6x12"
 # gauss-6x12 -10 %, 12x24 +6 %, 16x64 +1.0 %, 12x128 -0.55 %, 16x128 -0.36 %, 16x256
 # -0.18 %; the azimuths converge only from about 128 (12x96 -1.3 %, 12x64 +0.8 %). At
 # the default 200 steps gauss-16x128 is 0.41 % from gauss-32x256 with 1600, partly by a
-# cancellation: on fine rules the steps matter, not monotonically (docs/performance.md,
+# cancellation: on fine rules the steps matter, not monotonically (docs/performance-history.md,
 # session 7). Grouted, every rule from 12x128 on stops at 0.8 % shear strain with a
 # contact in tension (p' < 0), as the finest do; gauss-6x12 misses it and runs on to
 # 21 MPa (reproduce:

@@ -335,7 +335,7 @@ def test_reversal_of_a_stress_row_counts_from_the_initial_stress():
 
 def test_simple_shear_defaults_to_a_fine_3d_rule_and_calibration_to_the_cheap_one():
     """Simple shear's rule error is large on coarse 3D rules (peak q -10 % on
-    gauss-6x12 against gauss-32x256; docs/performance.md): mm.simulate runs it on
+    gauss-6x12 against gauss-32x256; docs/performance-history.md, session 7): mm.simulate runs it on
     SIM.SCENE_DEFAULT_RULES' rule, a calibration on the cheapest."""
     from calibrate.model import BatchedModel, TestSpec
 
