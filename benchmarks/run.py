@@ -1239,6 +1239,22 @@ def _table(header, rows) -> str:
     return "\n".join(lines)
 
 
+def merge_summaries(docs: list[dict]) -> dict:
+    """Several summary.json documents as one (the first's settings and machine): a
+    benchmark that a later run measured again replaces the earlier line in its place,
+    new ones are appended, and the distinct commands are joined. So a rerun of some
+    groups updates a full run's tables instead of adding a second row for each."""
+    merged = dict(docs[0])
+    by_name: dict[str, dict] = {}
+    for doc in docs:
+        for rec in doc["benchmarks"]:
+            by_name[rec["name"]] = rec  # (dicts keep the first position of a key)
+    merged["benchmarks"] = list(by_name.values())
+    commands = list(dict.fromkeys(doc["command"] for doc in docs))
+    merged["command"] = "` and `".join(commands)
+    return merged
+
+
 def tables(summary: dict) -> str:
     """The Markdown tables of docs/performance.md, from a summary.json."""
     recs = summary["benchmarks"]
@@ -1622,15 +1638,7 @@ def main(argv=None) -> int:
     )
     args = ap.parse_args(argv)
     if args.tables:
-        merged = None
-        for path in args.tables:
-            doc = json.loads(Path(path).read_text())
-            if merged is None:
-                merged = doc
-            else:
-                merged["benchmarks"] += doc["benchmarks"]
-                merged["command"] += "` and `" + doc["command"]
-        print(tables(merged))
+        print(tables(merge_summaries([json.loads(Path(p).read_text()) for p in args.tables])))
         return 0
     settings = MODES["tiny" if args.tiny else "quick" if args.quick else "full"]
     if args.repeats is not None:

@@ -269,3 +269,12 @@ def test_suite_runs_tiny(tmp_path):
     for png in summary["plots"]:
         assert (tmp_path / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert summary["plots"], "no plot written"
+    # --tables of a run merged with a rerun of it: the rerun's lines replace the run's
+    # (one row each in the tables, no second copy), in their places
+    run = _load("run")
+    rerun = json.loads(json.dumps(summary))
+    rerun["benchmarks"][0]["ms"] = -1.0  # tells the rerun's line from the run's
+    merged = run.merge_summaries([summary, rerun])
+    assert [r["name"] for r in merged["benchmarks"]] == [r["name"] for r in summary["benchmarks"]]
+    assert merged["benchmarks"][0]["ms"] == -1.0
+    assert run.tables(merged) == run.tables(rerun)
