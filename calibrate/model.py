@@ -11,6 +11,7 @@ from the integrator's own pieces (:func:`micromech.integrator.initial_state`,
 
 from __future__ import annotations
 
+import copy
 import functools
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
@@ -21,6 +22,7 @@ import numpy as np
 from jax.custom_derivatives import SymbolicZero
 
 from micromech import integrator as itg
+from micromech._safe import real_part
 from micromech.observables import derive
 from micromech.params import GROUT_NAMES, Material, to_public, with_public
 from micromech.scenes import Scene, build_controls, sigma0_reduced
@@ -81,7 +83,8 @@ class BatchedModel:
         ``target -> source``: the unfitted parameter ``target`` keeps its starting ratio
         to the fitted ``source`` (e.g. ``{"k_t0": "k_n0"}`` holds k_t0 / k_n0).
     dtype : dtype, optional
-        Floating type of the simulation (default: JAX's default float).
+        Floating type of the simulation (default: JAX's default float); a complex type
+        computes complex-step derivatives (:mod:`micromech.complex_step`).
     adjoint : {'auto', 'forward', 'reverse'}
         How :meth:`observe` is differentiated in reverse mode (``jax.grad``, ``vjp``).
         ``'forward'``: every derivative is built from the forward-mode Jacobian with
@@ -117,11 +120,7 @@ class BatchedModel:
             if adjoint == "auto"
             else adjoint
         )
-        looped = functools.partial(self._observe, unroll=False)
-        self._observe_fwd = {
-            u: _forward_adjoint(functools.partial(self._observe, unroll=u), looped)
-            for u in (True, False)
-        }
+        self._bind_adjoint()
         self.material = material
         self.ties = dict(ties or {})
         pub = to_public(material)
@@ -162,6 +161,21 @@ class BatchedModel:
             sigma0 = np.stack([sigma0_reduced(self.specs[i].scene, cfg.kinematics) for i in idx])
             e0 = np.array([self.specs[i].e0 for i in idx], float)
             self.groups.append(_Group(tuple(idx), cfg, drained, sigma0, controls, e0))
+
+    def _bind_adjoint(self) -> None:
+        looped = functools.partial(self._observe, unroll=False)
+        self._observe_fwd = {
+            u: _forward_adjoint(functools.partial(self._observe, unroll=u), looped)
+            for u in (True, False)
+        }
+
+    def astype(self, dtype) -> BatchedModel:
+        """The same model computing in ``dtype``: ``jnp.float32``, or ``jnp.complex128``
+        for the complex-step derivatives of :mod:`micromech.complex_step`."""
+        new = copy.copy(self)
+        new.dtype = jnp.dtype(dtype)
+        new._bind_adjoint()
+        return new
 
     def arrays(self) -> dict:
         """Every array the simulation reads: the fixed material and each group's initial
@@ -347,14 +361,14 @@ def _anchored(y0, mat: Material, e0):
     transformation; starting every carry "dependent" makes the first trace the fixed
     point (measured in docs/calibration.md)."""
     leaves = [jnp.asarray(x) for x in jax.tree_util.tree_leaves(mat)]
-    leaves = [x for x in leaves if jnp.issubdtype(x.dtype, jnp.floating)]
+    leaves = [x for x in leaves if jnp.issubdtype(x.dtype, jnp.inexact)]
     seed = jnp.asarray(e0) + sum(jnp.sum(x) for x in leaves)
     keep = jnp.isfinite(seed) | True  # always True, but traced through ``seed``
 
     def tie(x):
-        if jnp.issubdtype(x.dtype, jnp.floating):
+        if jnp.issubdtype(x.dtype, jnp.inexact):
             return jnp.where(keep, x, seed.astype(x.dtype))
-        return jnp.where(keep, x, seed.astype(x.dtype) * 0).astype(x.dtype)
+        return jnp.where(keep, x, real_part(seed).astype(x.dtype) * 0).astype(x.dtype)
 
     return jax.tree_util.tree_map(tie, y0)
 

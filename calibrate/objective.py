@@ -32,6 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from micromech import _compile as _compile_mod
+from micromech._safe import real_part
 from micromech.observables import CSV_COLUMNS
 
 from .model import BatchedModel
@@ -81,7 +82,10 @@ def interp_weights(x, xp):
     all pairs (``method='compare_all'``: a few hundred by a few hundred here), which
     compiles to one fused comparison instead of a loop."""
     n = xp.shape[0]
-    i = jnp.clip(jnp.searchsorted(xp, x, side="right", method="compare_all"), 1, n - 1)
+    # (on the real parts: a complex-step derivative, micromech.complex_step, finds the
+    # same interval)
+    found = jnp.searchsorted(real_part(xp), real_part(x), side="right", method="compare_all")
+    i = jnp.clip(found, 1, n - 1)
     dx = xp[i] - xp[i - 1]
     delta = x - xp[i - 1]
     dx0 = jnp.abs(dx) <= np.spacing(np.finfo(xp.dtype).eps)

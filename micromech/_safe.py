@@ -9,6 +9,33 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 
+def real_part(x):
+    """The real part of ``x`` (``x`` itself, untouched, for a real array)."""
+    return jnp.real(x) if jnp.iscomplexobj(x) else x
+
+
+# The two below are jnp.abs and jnp.clip for real arrays (the same program). For the
+# complex arrays of a complex-step derivative (micromech.complex_step) they follow the
+# branch the real part takes, so that the imaginary part carries the derivative:
+# jnp.abs would take the modulus, and jnp.clip refuses complex numbers.
+
+
+def abs_value(x):
+    """``|x|``; for complex ``x``, ``sign(Re x) x``."""
+    if jnp.iscomplexobj(x):
+        return jnp.where(jnp.real(x) < 0, -x, x)
+    return jnp.abs(x)
+
+
+def clip(x, lo, hi):
+    """``jnp.clip(x, lo, hi)``; for complex ``x`` the bounds are compared with its real
+    part."""
+    if jnp.iscomplexobj(x):
+        x = jnp.where(jnp.real(x) < real_part(jnp.asarray(lo)), lo, x)
+        return jnp.where(jnp.real(x) > real_part(jnp.asarray(hi)), hi, x)
+    return jnp.clip(x, lo, hi)
+
+
 def safe_norm(x, axis=-1, eps=1e-30):
     """Euclidean norm of ``x`` along ``axis``; 0 with zero gradient at x = 0."""
     sq = jnp.sum(x * x, axis=axis)
@@ -36,7 +63,7 @@ def safe_pow(x, a, floor):
 
 def safe_div(num, den, tiny):
     """``num / den`` with ``|den|`` kept at least ``tiny`` (sign preserved, 0 -> +tiny)."""
-    small = jnp.abs(den) < tiny
+    small = abs_value(den) < tiny
     den_safe = jnp.where(small, jnp.where(den < 0, -tiny, tiny), den)
     return num / den_safe
 

@@ -29,7 +29,7 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
-from ._safe import safe_norm, safe_pow, safe_sqrt, safe_unit
+from ._safe import abs_value, safe_norm, safe_pow, safe_sqrt, safe_unit
 from .params import GroutParams, SandParams
 
 # Smallest stiffness force f_n* (N) used in the power law (eq. 14); forces that would go
@@ -76,7 +76,7 @@ def hardening(slip, f_hat, tan_p, k_p):
 
     Returns (kappa, d kappa/d Dp, d kappa/d |f^_n|, d kappa/d tan(phi_p), d kappa/d k_p).
     """
-    a = jnp.abs(f_hat) * tan_p
+    a = abs_value(f_hat) * tan_p
     kd = k_p * slip
     den = a + kd
     den = jnp.where(den > 0, den, 1.0)  # Dp = 0 and f^ = 0 together: kappa = 0
@@ -136,7 +136,7 @@ SHEAR_ROUNDOFF = 64.0  # ulps of the force: a shear force below is round-off
 def shear_is_real(f_n, T):
     """Whether a shear force T (or its increment) beside the normal force f_n is more
     than round-off."""
-    return T > SHEAR_ROUNDOFF * jnp.finfo(T.dtype).eps * (jnp.abs(f_n) + T)
+    return T > SHEAR_ROUNDOFF * jnp.finfo(T.dtype).eps * (abs_value(f_n) + T)
 
 
 def shear_force(f_n, f_t):
@@ -195,7 +195,7 @@ def tangent(
     g = t - mu * n
     H = f_hat * k_slip
     h_min = H_FLOOR * k_p
-    H = jnp.where(jnp.abs(H) < h_min, jnp.where(H < 0, -h_min, h_min), H)
+    H = jnp.where(abs_value(H) < h_min, jnp.where(H < 0, -h_min, h_min), H)
     c_tau = -f_hat * k_tan
     return Tangent(1.0 / k_n, 1.0 / k_t, m, g, c_tau, H, yield_f, f_hat, f_ad, T <= 0.0)
 
@@ -218,6 +218,6 @@ def slip_for_ratio(ratio, f_hat, tan_p, k_p):
     contact's current sliding stiffness ``k_p`` (:func:`plastic_stiffness`).
 
     Used to start a test from an anisotropic stress state on the yield surface."""
-    a = jnp.abs(f_hat) * tan_p
+    a = abs_value(f_hat) * tan_p
     gap = jnp.maximum(tan_p - ratio, 1e-12 * tan_p)
     return jnp.maximum(a * ratio / (k_p * gap), 0.0)

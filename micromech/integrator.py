@@ -35,6 +35,7 @@ import numpy as np
 from . import contact as cl
 from . import symmetry
 from ._linalg import contract, solve_mixed
+from ._safe import clip
 from .homogenisation import AXISYM, VOIGT, Kinematics, shear_compliance_1313, traction_matrix
 from .orientations import Rule, get_rule, mirror_half
 from .packing import E_MAX_PACKING, contact_density, coordination_number, dlog_density_dvol
@@ -223,7 +224,7 @@ def packing_state(sigma, eps, e0, mat: Material, cfg: Config) -> _Packing:
     kin = cfg.kinematics
     sand = mat.sand
     e = void_ratio_of(e0, jnp.sum(jnp.asarray(kin.vol, eps.dtype) * eps))
-    e_ok = jnp.clip(e, 1e-6, E_MAX_PACKING - 1e-6)
+    e_ok = clip(e, 1e-6, E_MAX_PACKING - 1e-6)
     N_V = contact_density(e_ok, sand.d50, cfg.coordination)
     cf = 3.0 / (N_V * sand.d50)
     gamma = dlog_density_dvol(e_ok, cfg.coordination)
@@ -341,9 +342,7 @@ def _increment(
     tv = jnp.where(real[:, None], dft / size[:, None], 0.0)  # zero for the others
     num0 = num0 + jnp.where(real, size, 0.0)  # + tv . df
     pos = num0 > 0
-    w1 = jnp.where(
-        pos, jnp.clip((tg.yield_f + tol + num0) / jnp.where(pos, num0, 1.0), 0.0, 1.0), 0.0
-    )
+    w1 = jnp.where(pos, clip((tg.yield_f + tol + num0) / jnp.where(pos, num0, 1.0), 0.0, 1.0), 0.0)
     # the plastic parts of D and b as sums of rank-one terms u_a v_a^T: with
     # d(delta)_a = A_a d sigma + beta_a d eps_v,
     # A_a = cf Ce_a T_a + w_a m_a (cf g_a T_a + c_tau q_sig) / H_a and
@@ -536,9 +535,9 @@ def consistency_correction(
         if cfg.bonded
         else SATURATION_TAPER
     )
-    x = jnp.clip((1.0 - ratio / pk.tau) / width, 0.0, 1.0)
+    x = clip((1.0 - ratio / pk.tau) / width, 0.0, 1.0)
     taper = x * x * (3.0 - 2.0 * x)  # smoothstep: no kink where the fade starts or ends
-    extra = jnp.where(reachable, taper * jnp.clip(need - c.slip, 0.0, cap), 0.0)
+    extra = jnp.where(reachable, taper * clip(need - c.slip, 0.0, cap), 0.0)
     m = t + (jnp.tan(mat.sand.phi_0) - ratio)[:, None] * n
     dd = extra[:, None] * m
     extra_eps = (3.0 / mat.sand.d50) * contract("a,akd,ad->k", geo.weights, geo.S, dd)

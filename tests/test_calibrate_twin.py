@@ -10,16 +10,18 @@ import os
 from types import SimpleNamespace
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
 import micromech as mm
 from calibrate.cli import build_problem, run
 from calibrate.config import load_config
-from calibrate.objective import Evaluation
+from calibrate.objective import Evaluation, Objective
 from calibrate.optimise import OptimiseOptions, optimise
 from calibrate.result import read_json, write_json
 from calibrate.twin import TRUTH, twin_start, write_twin
+from micromech import complex_step
 from micromech.params import PARAM_NAMES
 
 
@@ -147,6 +149,25 @@ def test_the_jacobian_matches_finite_differences(twin):
             fd = (obj.evaluate(ev.z + e).r - obj.evaluate(ev.z - e).r) / (2 * h)
             err = np.linalg.norm(fd - ev.J[:, j]) / np.linalg.norm(ev.J[:, j])
             assert err < 1e-5, (name, err)
+
+
+def test_the_jacobian_matches_complex_steps(twin):
+    """The calibration's Jacobian (jax.jacfwd of the residuals, the interpolation onto
+    the data included) against complex steps, which take no differentiation rule: to
+    1e-9 of each column, where the finite differences above can show 1e-5."""
+    obj, ev = twin.problem.objective, twin.start
+    cobj = Objective(obj.model.astype(jnp.complex128), obj.series, obj.transform)
+    with jax.enable_x64(True):
+        arrays = cobj.arrays()
+
+        def residuals(z):
+            return cobj.residuals(z, arrays, unroll=False)[0]
+
+        r, J = mm.jit(lambda z: complex_step.jacobian(residuals, z))(jnp.asarray(ev.z))
+    np.testing.assert_allclose(r, ev.r, rtol=1e-11, atol=1e-11)
+    for j, name in enumerate(obj.transform.names):
+        err = np.linalg.norm(J[:, j] - ev.J[:, j]) / np.linalg.norm(ev.J[:, j])
+        assert err < 1e-9, (name, err)
 
 
 class NanRegion:

@@ -1,0 +1,72 @@
+"""Complex-step derivatives: a check of the model's autodiff that shares none of its rules.
+
+For a function that is real-analytic where it is evaluated,
+
+    f'(x) = Im f(x + i h) / h + O(h^2),
+
+and no difference is taken, so nothing cancels: with h = 1e-20 the derivative is exact
+to round-off (Squire & Trapp 1998; Martins, Sturdza & Alonso 2003). Finite differences
+reach about 1e-6 at best in float64; a complex step compares ``jax.jacfwd`` and
+``jax.grad`` with derivatives to 1e-13, and it does not go through JAX's
+differentiation rules at all, the project's own ``custom_jvp`` rules included
+(``integrator.step``, ``calibrate.model``).
+
+The model's arithmetic goes through complex numbers as it is written:
+
+- ``abs`` and ``clip`` follow the branch of the real part (``micromech._safe.abs_value``
+  and ``clip``; for real arrays they are ``jnp.abs`` and ``jnp.clip``, the same program);
+- comparisons, ``jnp.maximum`` and ``jnp.where`` order complex numbers as JAX does,
+  lexicographically: by the real part, except at an exact tie of the real parts, where
+  the derivative is a choice anyway (a kink);
+- the sorted search of ``calibrate.objective.interp_weights`` runs on the real parts.
+
+A model in complex arithmetic is ``BatchedModel(..., dtype=jnp.complex128)`` or
+``model.astype(jnp.complex128)``. This is a check, not a faster derivative: on the
+grout twin a Jacobian by complex steps evaluates about 3.4 times slower than
+``jax.jacfwd`` and compiles no faster (``benchmarks/derivative_alternatives.py``,
+docs/performance.md).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+__all__ = ["STEP", "jacobian"]
+
+#: The imaginary step. Any h far below the scale of x serves (the error is O(h^2));
+#: 1e-20 keeps h^2 below every number the model forms, and h f' above underflow.
+STEP = 1e-20
+
+
+def jacobian(fun, x, *, step: float = STEP):
+    """``(fun(x), d fun / d x)`` at a real 1-d ``x`` by one complex step per entry.
+
+    ``fun`` takes a complex array of ``x``'s shape and returns a pytree of arrays; the
+    steps are evaluated together (``jax.vmap``). Returns the value (real parts of the
+    floating leaves; other leaves as they are) and the Jacobian, a pytree of the same
+    structure whose floating leaves have shape ``leaf.shape + (len(x),)`` as
+    ``jax.jacfwd`` gives; the Jacobian of a non-floating leaf is zeros.
+    """
+    x = jnp.asarray(x)
+    if x.ndim != 1 or not jnp.issubdtype(x.dtype, jnp.floating):
+        raise ValueError(f"x must be a real 1-d array; got {x.dtype} of shape {x.shape}")
+    if not (np.isfinite(step) and step > 0):
+        raise ValueError(f"step={step!r} must be finite and > 0")
+    n = x.shape[0]
+    cdtype = jnp.result_type(x.dtype, jnp.complex64)
+    xs = x.astype(cdtype)[None, :] + (1j * step) * jnp.eye(n, dtype=x.dtype)
+    out = jax.vmap(fun)(xs)
+
+    def value(leaf):
+        return jnp.real(leaf[0]) if jnp.iscomplexobj(leaf) else leaf[0]
+
+    def derivative(leaf):
+        if jnp.iscomplexobj(leaf):
+            return jnp.moveaxis(jnp.imag(leaf), 0, -1) / step
+        if jnp.issubdtype(leaf.dtype, jnp.floating):  # no imaginary part: no dependence
+            return jnp.zeros(leaf.shape[1:] + (n,), leaf.dtype)
+        return jnp.zeros(leaf.shape[1:] + (n,), x.dtype)
+
+    return jax.tree_util.tree_map(value, out), jax.tree_util.tree_map(derivative, out)
