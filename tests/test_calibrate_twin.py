@@ -154,7 +154,7 @@ def test_the_jacobian_matches_finite_differences(twin):
 def test_the_jacobian_matches_complex_steps(twin):
     """The calibration's Jacobian (jax.jacfwd of the residuals, the interpolation onto
     the data included) against complex steps, which take no differentiation rule: to
-    1e-9 of each column, where the finite differences above can show 1e-5."""
+    1e-11 of each column, where the finite differences above can show 1e-5."""
     obj, ev = twin.problem.objective, twin.start
     cobj = Objective(obj.model.astype(jnp.complex128), obj.series, obj.transform)
     with jax.enable_x64(True):
@@ -167,7 +167,7 @@ def test_the_jacobian_matches_complex_steps(twin):
     np.testing.assert_allclose(r, ev.r, rtol=1e-11, atol=1e-11)
     for j, name in enumerate(obj.transform.names):
         err = np.linalg.norm(J[:, j] - ev.J[:, j]) / np.linalg.norm(ev.J[:, j])
-        assert err < 1e-9, (name, err)
+        assert err < 1e-11, (name, err)
 
 
 class NanRegion:

@@ -1,6 +1,7 @@
 """Complex-step derivatives (micromech.complex_step) against JAX's forward mode: the
 contact law and whole simulations, where the two share no differentiation rule. They
-must agree to round-off; finite differences (test_gradients.py) can only show 1e-6."""
+must agree to round-off (measured: 4e-16 for the law, 3e-13 for the simulations); finite
+differences (test_gradients.py) can only show 1e-6."""
 
 import jax
 import jax.numpy as jnp
@@ -87,7 +88,7 @@ def test_contact_law_derivatives_match_forward_mode(force, slip, rho_max):
         # where the function is quadratic, e.g. kappa near Dp = 0; in the units of the
         # law, N and mm, 1e-20 is nothing)
         scale = float(np.max(np.abs(ad[k])))
-        np.testing.assert_allclose(cs[k], ad[k], rtol=0, atol=1e-12 * scale + 1e-20, err_msg=k)
+        np.testing.assert_allclose(cs[k], ad[k], rtol=0, atol=1e-13 * scale + 1e-20, err_msg=k)
     assert float(np.max(np.abs(ad["f_ad"]))) > 0  # the bond parameters do enter
 
 
@@ -136,10 +137,10 @@ def test_simulation_jacobian_matches_forward_mode():
             size = float(np.max(np.abs(plain[i]["eps_axial" if "eps" in k else k])))
             for j, name in enumerate(NAMES):
                 a, c = np.asarray(ad[i][k])[..., j], np.asarray(cs[i][k])[..., j]
-                # 1e-9 of the largest derivative, or a sensitivity theta dy/dtheta of
+                # 1e-11 of the largest derivative, or a sensitivity theta dy/dtheta of
                 # 1e-12 of the path's size (a controlled path's derivatives are round-off
                 # in both)
-                tol = 1e-9 * float(np.max(np.abs(a))) + 1e-12 * size / float(theta[j])
+                tol = 1e-11 * float(np.max(np.abs(a))) + 1e-12 * size / float(theta[j])
                 np.testing.assert_allclose(c, a, rtol=0, atol=tol, err_msg=f"{where} {name}")
     # the bond parameters move the paths (the comparison is not one of zeros)
     assert float(np.max(np.abs(np.asarray(ad[0]["q"])[..., 0]))) > 0
