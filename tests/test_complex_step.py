@@ -1,6 +1,7 @@
 """Complex-step derivatives (micromech.complex_step) against JAX's forward mode: the
 contact law and whole simulations, where the two share no differentiation rule. They
-must agree to round-off (measured: 4e-16 for the law, 3e-13 for the simulations); finite
+must agree to round-off (measured: 4e-16 for the law, 1e-13 to 3e-13 for the simulations);
+finite
 differences (test_gradients.py) can only show 1e-6."""
 
 import jax
@@ -93,21 +94,41 @@ def test_contact_law_derivatives_match_forward_mode(force, slip, rho_max):
 
 
 BASE = mm.material("fontainebleau", "intra-j-0.175")
-SPECS = [
-    TestSpec("drained", scenes.drained_triaxial(100.0, 3.0, steps=20), 0.5285),
-    TestSpec("undrained", scenes.undrained_triaxial(300.0, 3.0, steps=20), 0.5285),
-]
 NAMES = (*GROUT_NAMES, "k_n0")  # the five grout parameters and a sand stiffness
+CASES = {
+    # a drained and an undrained group, axisymmetric rule
+    "triaxials": (
+        [
+            TestSpec("drained", scenes.drained_triaxial(100.0, 3.0, steps=20), 0.5285),
+            TestSpec("undrained", scenes.undrained_triaxial(300.0, 3.0, steps=20), 0.5285),
+        ],
+        None,
+    ),
+    # a 3D rule (Voigt kinematics, the mirror half and the averaging over the
+    # programme's symmetries) and reversals (the reloading flow direction)
+    "3d-cyclic": (
+        [
+            TestSpec(
+                "cyclic",
+                scenes.cyclic_triaxial(100.0, 0.2, cycles=1, steps=40),
+                0.5285,
+            )
+        ],
+        "gauss-4x8",
+    ),
+}
 
 
-def test_simulation_jacobian_matches_forward_mode():
-    """Two grouted tests (a drained and an undrained group), Heun: the Jacobian of every
-    observable path with respect to the grout parameters and k_n0, by jax.jacfwd of the
-    step's unrolled program (so through its custom jvp, integrator.step) and by complex
-    steps, which go through no differentiation rule. (The forward-mode adjoint of
-    BatchedModel is checked against the reverse sweep in test_calibrate_model.py, and
-    the calibration's Jacobian against complex steps in test_calibrate_twin.py.)"""
-    model = BatchedModel(SPECS, BASE, NAMES)
+@pytest.mark.parametrize("case", list(CASES))
+def test_simulation_jacobian_matches_forward_mode(case):
+    """Grouted tests, Heun: the Jacobian of every observable path with respect to the
+    grout parameters and k_n0, by jax.jacfwd of the step's unrolled program (so through
+    its custom jvp, integrator.step) and by complex steps, which go through no
+    differentiation rule. (The forward-mode adjoint of BatchedModel is checked against
+    the reverse sweep in test_calibrate_model.py, and the calibration's Jacobian against
+    complex steps in test_calibrate_twin.py.)"""
+    specs, rule = CASES[case]
+    model = BatchedModel(specs, BASE, NAMES, rule=rule)
     arrays = jax.tree_util.tree_map(jnp.asarray, model.arrays())
     cmodel = model.astype(jnp.complex128)
     carrays = jax.tree_util.tree_map(jnp.asarray, cmodel.arrays())
@@ -128,7 +149,7 @@ def test_simulation_jacobian_matches_forward_mode():
             lambda z: pick(cmodel.observe(z, carrays, unroll=False)), th
         )
     )(theta)
-    for i, spec in enumerate(SPECS):
+    for i, spec in enumerate(specs):
         assert int(status[i]) == 0
         for k in plain[i]:
             where = f"{spec.name}/{k}"
