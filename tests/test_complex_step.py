@@ -1,8 +1,7 @@
 """Complex-step derivatives (micromech.complex_step) against JAX's forward mode: the
 contact law and whole simulations, where the two share no differentiation rule. They
-must agree to round-off (measured: 4e-16 for the law, 1e-13 to 3e-13 for the simulations);
-finite
-differences (test_gradients.py) can only show 1e-6."""
+must agree to round-off (measured: 4e-16 for the law, 1e-13 to 3e-13 for the
+simulations); finite differences (test_gradients.py) can only show 1e-6."""
 
 import jax
 import jax.numpy as jnp
