@@ -5,24 +5,25 @@ For a function that is real-analytic where it is evaluated,
     f'(x) = Im f(x + i h) / h + O(h^2),
 
 and no difference is taken, so nothing cancels: with h = 1e-20 the derivative is exact
-to round-off (Squire & Trapp 1998; Martins, Sturdza & Alonso 2003). Finite differences
-reach about 1e-6 at best in float64; a complex step compares ``jax.jacfwd`` and
-``jax.grad`` with derivatives to 1e-13, and it does not go through JAX's
-differentiation rules at all, the project's own ``custom_jvp`` rules included
+to round-off (Squire & Trapp 1998; Martins, Sturdza & Alonso 2003). The project's
+central differences agree with ``jax.grad`` to 5e-9 to 5e-6 (docs/numerics.md section
+3); complex steps agree with ``jax.jacfwd`` to 1e-13, and they go through none of JAX's
+differentiation rules, the project's own ``custom_jvp`` rules included
 (``integrator.step``, ``calibrate.model``).
 
 The model's arithmetic goes through complex numbers as it is written:
 
 - ``abs`` and ``clip`` follow the branch of the real part (``micromech._safe.abs_value``
   and ``clip``; for real arrays they are ``jnp.abs`` and ``jnp.clip``, the same program);
-- comparisons, ``jnp.maximum`` and ``jnp.where`` order complex numbers as JAX does,
-  lexicographically: by the real part, except at an exact tie of the real parts, where
-  the derivative is a choice anyway (a kink);
+- comparisons and ``jnp.maximum`` order complex numbers as JAX does, lexicographically:
+  by the real part, except at an exact tie of the real parts. There (a kink, or the
+  boundary of a guard such as ``safe_sqrt``'s at 0) the two derivatives may take
+  different branches;
 - the sorted search of ``calibrate.objective.interp_weights`` runs on the real parts.
 
 A model in complex arithmetic is ``BatchedModel(..., dtype=jnp.complex128)`` or
 ``model.astype(jnp.complex128)``. This is a check, not a faster derivative: on the
-grout twin a Jacobian by complex steps evaluates about 3.4 times slower than
+grout twin a Jacobian by complex steps evaluates about 3 times slower than
 ``jax.jacfwd`` and compiles no faster (``benchmarks/derivative_alternatives.py``,
 docs/performance.md).
 """
