@@ -164,3 +164,43 @@ def test_simulation_jacobian_matches_forward_mode(case):
                 np.testing.assert_allclose(c, a, rtol=0, atol=tol, err_msg=f"{where} {name}")
     # the bond parameters move the paths (the comparison is not one of zeros)
     assert float(np.max(np.abs(np.asarray(ad[0]["q"])[..., 0]))) > 0
+
+
+SCENE_NAMES = ("phi_mu_deg", "k_n0", "fad0_n", "eta_b_mm", "beta")
+SCENE_CASES = {
+    # one-dimensional compression and unloading (a reversal, bonds intact)
+    "oedometer-unload": scenes.oedometer(10.0, 400.0, unload_to_kpa=50.0, steps=40),
+    # no confinement: the grout's cohesion carries the sample, and bonds break
+    "unconfined": scenes.unconfined(0.5, steps=30),
+}
+
+
+@pytest.mark.parametrize("case", list(SCENE_CASES))
+def test_scene_jacobian_matches_forward_mode(case):
+    """Through micromech.make_simulator (the path of mm.simulate and the fuzzing), on
+    scenes other than triaxials: jax.jacfwd against complex steps, for a sand friction
+    angle, a stiffness and three grout parameters."""
+    scene = SCENE_CASES[case]
+    cfg = mm.config_for(scene, BASE, bonded=True)
+    sim = mm.make_simulator(scene, cfg)
+    csim = mm.make_simulator(scene, cfg, dtype=jnp.complex128)
+    keys = ("q", "p", "eps_vol", "eps_axial", "G", "bond_ratio")
+    theta = jnp.asarray([mm.to_public(BASE)[n] for n in SCENE_NAMES])
+
+    def observed(th, simulator):
+        out = simulator(mm.with_public(BASE, dict(zip(SCENE_NAMES, th, strict=True))), 0.5285)
+        return {k: out[k] for k in keys}, out["status"][-1]
+
+    ad, (plain, status) = mm.jit(
+        jax.jacfwd(lambda th: (observed(th, sim)[0], observed(th, sim)), has_aux=True)
+    )(theta)
+    value, cs = mm.jit(lambda th: complex_step.jacobian(lambda z: observed(z, csim)[0], th))(theta)
+    assert int(status) == 0
+    for k in keys:
+        np.testing.assert_allclose(value[k], plain[k], rtol=1e-12, atol=1e-15, err_msg=k)
+        size = float(np.max(np.abs(plain["eps_axial" if "eps" in k else k])))
+        for j, name in enumerate(SCENE_NAMES):
+            a, c = np.asarray(ad[k])[..., j], np.asarray(cs[k])[..., j]
+            tol = 1e-11 * float(np.max(np.abs(a))) + 1e-12 * size / float(theta[j])
+            np.testing.assert_allclose(c, a, rtol=0, atol=tol, err_msg=f"{case}/{k} {name}")
+    assert float(np.max(np.abs(np.asarray(ad["eps_vol"])))) > 0
