@@ -34,14 +34,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["STEP", "jacobian"]
+__all__ = ["STEP", "STEP_FLOAT32", "jacobian"]
 
-#: The imaginary step. Any h far below the scale of x serves (the error is O(h^2));
-#: 1e-20 keeps h^2 below every number the model forms, and h f' above underflow.
+#: The imaginary step in float64. Any h far below the scale of x serves (the error is
+#: O(h^2)); 1e-20 keeps h^2 below every number the model forms, and h f' far above
+#: underflow. In float32 (complex64), whose smallest normal number is 1e-38, it is 1e-10.
 STEP = 1e-20
+STEP_FLOAT32 = 1e-10
 
 
-def jacobian(fun, x, *, step: float = STEP):
+def jacobian(fun, x, *, step: float | None = None):
     """``(fun(x), d fun / d x)`` at a real 1-d ``x`` by one complex step per entry.
 
     ``fun`` takes a complex array of ``x``'s shape and returns a pytree of arrays; the
@@ -53,6 +55,8 @@ def jacobian(fun, x, *, step: float = STEP):
     x = jnp.asarray(x)
     if x.ndim != 1 or not jnp.issubdtype(x.dtype, jnp.floating):
         raise ValueError(f"x must be a real 1-d array; got {x.dtype} of shape {x.shape}")
+    if step is None:
+        step = STEP if jnp.finfo(x.dtype).bits >= 64 else STEP_FLOAT32
     if not (np.isfinite(step) and step > 0):
         raise ValueError(f"step={step!r} must be finite and > 0")
     n = x.shape[0]

@@ -44,6 +44,11 @@ def test_jacobian_is_exact_on_a_known_function():
     )
     np.testing.assert_allclose(jac["b"], [2.5 * 0.7**1.5 / 1.3, -(0.7**2.5) / 1.3**2], rtol=1e-14)
     assert int(value["n"]) == 3 and np.all(np.asarray(jac["n"]) == 0)
+    # float32: complex64 and a larger step (1e-20 f' would approach underflow)
+    v32, j32 = complex_step.jacobian(f, x.astype(jnp.float32))
+    assert j32["a"].dtype == jnp.float32
+    np.testing.assert_allclose(j32["a"], jac["a"], rtol=1e-6)
+    np.testing.assert_allclose(j32["b"], jac["b"], rtol=1e-6)
     with pytest.raises(ValueError, match="real 1-d"):
         complex_step.jacobian(f, jnp.ones((2, 2)))
     with pytest.raises(ValueError, match="step"):
