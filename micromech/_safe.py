@@ -21,7 +21,8 @@ def real_part(x):
 
 
 def abs_value(x):
-    """``|x|``; for complex ``x``, ``sign(Re x) x``."""
+    """``|x|``; for complex ``x``, ``x`` or ``-x`` by the sign of its real part (at 0,
+    ``x``: slope 1, as jax.jvp of jnp.abs gives)."""
     if jnp.iscomplexobj(x):
         return jnp.where(jnp.real(x) < 0, -x, x)
     return jnp.abs(x)

@@ -25,8 +25,9 @@ def test_abs_and_clip_are_jnp_for_real_arrays_and_follow_the_real_branch():
     np.testing.assert_array_equal(abs_value(x), jnp.abs(x))
     np.testing.assert_array_equal(clip(x, -1.0, 1.0), jnp.clip(x, -1.0, 1.0))
     # d|x|/dx = sign(x) away from 0; d clip / dx = 1 inside the bounds, 0 outside
-    _, d_abs = complex_step.jacobian(abs_value, jnp.array([-2.0, 3.0]))
-    np.testing.assert_array_equal(d_abs, np.diag([-1.0, 1.0]))
+    _, d_abs = complex_step.jacobian(abs_value, jnp.array([-2.0, 3.0, 0.0]))
+    np.testing.assert_array_equal(d_abs, np.diag([-1.0, 1.0, 1.0]))  # at 0: jvp's 1
+    np.testing.assert_array_equal(jax.jacfwd(abs_value)(jnp.array([-2.0, 3.0, 0.0])), d_abs)
     v, d_clip = complex_step.jacobian(lambda z: clip(z, -1.0, 1.0), jnp.array([-2.0, 0.5, 4.0]))
     np.testing.assert_array_equal(v, [-1.0, 0.5, 1.0])
     np.testing.assert_array_equal(d_clip, np.diag([0.0, 1.0, 0.0]))
