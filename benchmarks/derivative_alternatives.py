@@ -41,12 +41,14 @@ def _first(fn, arg):
     return out, 1e3 * (time.perf_counter() - t0)
 
 
-def gradient_programs(repeats: int) -> list[dict]:
+def gradient_problem():
+    """The gradient benchmark of ``run.py`` (``grad-reverse-3x5``): (misfit, the same with
+    the step's looped program, the misfit of the model in complex arithmetic, the same
+    looped, z0)."""
     from run import CASES, GRAD_NAMES, GRAD_P0, gradient_misfit
 
-    import micromech as mm
     from calibrate.model import BatchedModel, TestSpec
-    from micromech import complex_step, scenes
+    from micromech import scenes
 
     case = CASES["drained-grouted"]
     specs = [
@@ -55,9 +57,45 @@ def gradient_programs(repeats: int) -> list[dict]:
     model = BatchedModel(specs, case.material(), GRAD_NAMES, scheme="heun")
     arrays = jax.tree_util.tree_map(jnp.asarray, model.arrays())
     misfit, z0 = gradient_misfit(model, arrays)
+    looped, _ = gradient_misfit(model, arrays, unroll=False)
     cmodel = model.astype(jnp.complex128)
     carrays = jax.tree_util.tree_map(jnp.asarray, cmodel.arrays())
     cmisfit, _ = gradient_misfit(cmodel, carrays)
+    cmisfit_looped, _ = gradient_misfit(cmodel, carrays, unroll=False)
+    return misfit, looped, cmisfit, cmisfit_looped, z0
+
+
+def compile_and_time(name: str, fn, z0, arrays, repeats: int = 5):
+    """(record, first output) of a jitted ``fn(z0, arrays)``: trace and lowering, XLA
+    compile with the calibration's options, median time of ``repeats`` calls, fusions."""
+    from calibrate import objective
+
+    t0 = time.perf_counter()
+    lowered = fn.trace(z0, arrays).lower()
+    t1 = time.perf_counter()
+    compiled = objective._compile(lowered, False)
+    t2 = time.perf_counter()
+    out = jax.block_until_ready(compiled(z0, arrays))
+    walls = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        jax.block_until_ready(compiled(z0, arrays))
+        walls.append(1e3 * (time.perf_counter() - t))
+    rec = {
+        "name": name,
+        "trace_lower_s": t1 - t0,
+        "compile_s": t2 - t1,
+        "ms": statistics.median(walls),
+        "fusions": compiled.as_text().count(" fusion("),
+    }
+    return rec, out
+
+
+def gradient_programs(repeats: int) -> list[dict]:
+    import micromech as mm
+    from micromech import complex_step
+
+    misfit, _, cmisfit, _, z0 = gradient_problem()
     h = 1e-7
 
     def fd_gradient(z):  # forward differences from one batch of 1 + 5 sets
@@ -115,7 +153,6 @@ def gradient_programs(repeats: int) -> list[dict]:
 def calibration_programs() -> list[dict]:
     import peers
 
-    from calibrate import objective
     from calibrate.objective import Objective
     from micromech import complex_step
 
@@ -140,27 +177,9 @@ def calibration_programs() -> list[dict]:
         }
         jacobians = {}
         for k, (fn, arrays) in builds.items():
-            t0 = time.perf_counter()
-            lowered = fn.trace(z0, arrays).lower()
-            t1 = time.perf_counter()
-            compiled = objective._compile(lowered, False)
-            t2 = time.perf_counter()
-            out = jax.block_until_ready(compiled(z0, arrays))
-            walls = []
-            for _ in range(5):
-                t = time.perf_counter()
-                jax.block_until_ready(compiled(z0, arrays))
-                walls.append(1e3 * (time.perf_counter() - t))
+            rec, out = compile_and_time(f"derivative-calibration-{k}", fn, z0, arrays)
             jacobians[k] = np.asarray(out[0] if k == "jacfwd" else out[1])
-            recs.append(
-                {
-                    "name": f"derivative-calibration-{k}",
-                    "trace_lower_s": t1 - t0,
-                    "compile_s": t2 - t1,
-                    "ms": statistics.median(walls),
-                    "fusions": compiled.as_text().count(" fusion("),
-                }
-            )
+            recs.append(rec)
         a, b = jacobians["jacfwd"], jacobians["complex-step"]
         recs[-1]["jacobian_difference"] = float(np.max(np.abs(a - b)) / np.max(np.abs(a)))
     return recs

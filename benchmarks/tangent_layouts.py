@@ -595,24 +595,12 @@ def _paired(programs, args, repeats):
 
 
 def gradient_layouts(repeats: int) -> list[dict]:
-    from run import CASES, GRAD_NAMES, GRAD_P0, gradient_misfit
+    from derivative_alternatives import gradient_problem
 
     import micromech as mm
-    from calibrate.model import BatchedModel, TestSpec
-    from micromech import complex_step, scenes
+    from micromech import complex_step
 
-    case = CASES["drained-grouted"]
-    specs = [
-        TestSpec(f"tx{p:g}", scenes.drained_triaxial(p, 10.0, steps=100), case.e0) for p in GRAD_P0
-    ]
-    model = BatchedModel(specs, case.material(), GRAD_NAMES, scheme="heun")
-    arrays = jax.tree_util.tree_map(jnp.asarray, model.arrays())
-    misfit, z0 = gradient_misfit(model, arrays)
-    looped, _ = gradient_misfit(model, arrays, unroll=False)
-    cmodel = model.astype(jnp.complex128)
-    cmisfit, _ = gradient_misfit(
-        cmodel, jax.tree_util.tree_map(jnp.asarray, cmodel.arrays()), unroll=False
-    )
+    misfit, looped, _, cmisfit, z0 = gradient_problem()
     programs = {
         "forward": mm.jit(misfit),
         "value-and-grad": mm.jit(jax.value_and_grad(misfit)),
@@ -643,8 +631,7 @@ def gradient_layouts(repeats: int) -> list[dict]:
 
 def calibration_layouts() -> list[dict]:
     import peers
-
-    from calibrate import objective
+    from derivative_alternatives import compile_and_time
 
     twin = peers.TwinProblem(steps=200, points=100, scheme="heun")
     recs, jacobians = [], {}
@@ -659,26 +646,9 @@ def calibration_layouts() -> list[dict]:
         }
         arrays = obj.arrays()
         for k, fn in builds.items():
-            t0 = time.perf_counter()
-            lowered = fn.trace(z0, arrays).lower()
-            t1 = time.perf_counter()
-            compiled = objective._compile(lowered, False)
-            t2 = time.perf_counter()
-            jacobians[k] = np.asarray(jax.block_until_ready(compiled(z0, arrays)))
-            walls = []
-            for _ in range(5):
-                t = time.perf_counter()
-                jax.block_until_ready(compiled(z0, arrays))
-                walls.append(1e3 * (time.perf_counter() - t))
-            recs.append(
-                {
-                    "name": f"tangent-layout-calibration-{k}",
-                    "trace_lower_s": t1 - t0,
-                    "compile_s": t2 - t1,
-                    "ms": statistics.median(walls),
-                    "fusions": compiled.as_text().count(" fusion("),
-                }
-            )
+            rec, out = compile_and_time(f"tangent-layout-calibration-{k}", fn, z0, arrays)
+            jacobians[k] = np.asarray(out)
+            recs.append(rec)
         a, b = jacobians["jacfwd"], jacobians["stacked"]
         recs[-1]["jacobian_difference"] = float(np.max(np.abs(a - b)) / np.max(np.abs(a)))
     return recs
