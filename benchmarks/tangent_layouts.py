@@ -85,16 +85,6 @@ def lift(v, S):
     return Stk(jnp.where(_e0(S, v.shape), full, jnp.zeros_like(full)))
 
 
-def _align(t, rank):
-    """tangent (P, *s) to broadcast against rank-`rank` arrays (s is () or full rank)."""
-    if t is None:
-        return None
-    r = t.ndim - 1
-    if r < rank:
-        t = t.reshape((t.shape[0],) + (1,) * (rank - r) + t.shape[1:])
-    return t
-
-
 def _shape_of(*vals):
     return tuple(np.broadcast_shapes(*[jnp.shape(p0(v)) for v in vals]))
 
@@ -119,14 +109,6 @@ def _pb(v, S, shape):
     """the primal of v broadcast to (S, *shape)."""
     x0 = p0(v)
     return jnp.broadcast_to(jnp.asarray(x0), (S,) + tuple(shape))
-
-
-def _tadd(a, b):
-    if a is None:
-        return b
-    if b is None:
-        return a
-    return a + b
 
 
 ZERO = {
@@ -196,7 +178,7 @@ def _vmap_bind(prim, params, vals):
     return out
 
 
-def _unary(f, df):
+def _unary(df):
     def rule(prim, params, x):
         S = x.a.shape[0]
         shape = jnp.shape(p0(x))
@@ -241,16 +223,17 @@ def _pow(prim, params, x, y):
 
 
 def _atan2(prim, params, y, x):
-    x0, y0 = p0(x), p0(y)
-    z0 = prim.bind(y0, x0, **params)
-    r = jnp.ndim(z0)
-    d = x0 * x0 + y0 * y0
-    t = None
-    if tan(y) is not None:
-        t = (x0 / d) * _align(tan(y), r)
-    if tan(x) is not None:
-        t = _tadd(t, (-y0 / d) * _align(tan(x), r))
-    return mk(z0, t)
+    S = (x if isinstance(x, Stk) else y).a.shape[0]
+    shape = _shape_of(x, y)
+    xb, yb = _pb(x, S, shape), _pb(y, S, shape)
+    zb = prim.bind(yb, xb, **params)
+    d = xb * xb + yb * yb
+    t = jnp.zeros_like(zb)
+    if isinstance(y, Stk):
+        t = t + (xb / d) * _full(y, S, shape)
+    if isinstance(x, Stk):
+        t = t - (yb / d) * _full(x, S, shape)
+    return Stk(jnp.where(_e0(S, shape), zb, t))
 
 
 def _max_min(op):
@@ -301,18 +284,18 @@ RULES = dict(
     min=_max_min(lax.min),
     reduce_max=_reduce_max,
     integer_pow=_integer_pow,
-    sqrt=_unary(lambda x: lax.sqrt(x), lambda x, z: 0.5 / z),
-    rsqrt=_unary(lambda x: lax.rsqrt(x), lambda x, z: -0.5 * z / x),
-    exp=_unary(lambda x, **k: lax.exp_p.bind(x, **k), lambda x, z, **k: z),
-    log=_unary(lambda x, **k: lax.log_p.bind(x, **k), lambda x, z, **k: 1 / x),
-    tan=_unary(lambda x, **k: lax.tan_p.bind(x, **k), lambda x, z, **k: 1 + z * z),
-    tanh=_unary(lambda x, **k: lax.tanh_p.bind(x, **k), lambda x, z, **k: 1 - z * z),
-    sin=_unary(lambda x, **k: lax.sin_p.bind(x, **k), lambda x, z, **k: jnp.cos(x)),
-    cos=_unary(lambda x, **k: lax.cos_p.bind(x, **k), lambda x, z, **k: -jnp.sin(x)),
-    log1p=_unary(lambda x, **k: lax.log1p_p.bind(x, **k), lambda x, z, **k: 1 / (1 + x)),
-    expm1=_unary(lambda x, **k: lax.expm1_p.bind(x, **k), lambda x, z, **k: z + 1),
-    logistic=_unary(lambda x, **k: lax.logistic_p.bind(x, **k), lambda x, z, **k: z * (1 - z)),
-    abs=_unary(lambda x: lax.abs(x), lambda x, z: jnp.sign(x)),
+    sqrt=_unary(lambda x, z: 0.5 / z),
+    rsqrt=_unary(lambda x, z: -0.5 * z / x),
+    exp=_unary(lambda x, z: z),
+    log=_unary(lambda x, z: 1 / x),
+    tan=_unary(lambda x, z: 1 + z * z),
+    tanh=_unary(lambda x, z: 1 - z * z),
+    sin=_unary(lambda x, z: jnp.cos(x)),
+    cos=_unary(lambda x, z: -jnp.sin(x)),
+    log1p=_unary(lambda x, z: 1 / (1 + x)),
+    expm1=_unary(lambda x, z: z + 1),
+    logistic=_unary(lambda x, z: z * (1 - z)),
+    abs=_unary(lambda x, z: jnp.sign(x)),
 )
 
 

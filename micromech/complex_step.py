@@ -70,8 +70,8 @@ def jacobian(fun, x, *, step: float | None = None):
     def derivative(leaf):
         if jnp.iscomplexobj(leaf):
             return jnp.moveaxis(jnp.imag(leaf), 0, -1) / step
-        if jnp.issubdtype(leaf.dtype, jnp.floating):  # no imaginary part: no dependence
-            return jnp.zeros(leaf.shape[1:] + (n,), leaf.dtype)
-        return jnp.zeros(leaf.shape[1:] + (n,), x.dtype)
+        # no imaginary part, so no dependence on x (integers: zeros of x's type)
+        real = jnp.issubdtype(leaf.dtype, jnp.floating)
+        return jnp.zeros(leaf.shape[1:] + (n,), leaf.dtype if real else x.dtype)
 
     return jax.tree_util.tree_map(value, out), jax.tree_util.tree_map(derivative, out)
