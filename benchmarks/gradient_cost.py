@@ -3,6 +3,7 @@ versions of the code in alternating fresh processes.
 
     python benchmarks/gradient_cost.py [--pairs 40] [--by function|line --top 20]
     PYTHONPATH=/path/to/other/checkout python /path/to/other/checkout/benchmarks/gradient_cost.py
+    python benchmarks/gradient_cost.py --xla xla_backend_optimization_level=3   # other options
 
 The misfit is the suite's (``benchmarks/run.py``, ``bench_gradients``: three drained
 grouted triaxials, 100 Heun steps, five grout parameters). Prints one JSON line:
@@ -38,6 +39,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import kernel_profile  # noqa: E402
 
 import micromech as mm  # noqa: E402
+from micromech import _compile  # noqa: E402
 
 MOVES = {
     "broadcast_in_dim", "reshape", "transpose", "squeeze", "convert_element_type", "slice",
@@ -93,17 +95,52 @@ def arithmetic(fun, *args, by: str = "function") -> collections.Counter:
     return cost
 
 
+def _option(text: str):
+    """``NAME=VALUE`` as a compile option: true/false, an integer, or the string."""
+    name, _, value = text.partition("=")
+    if value.lower() in ("true", "false"):
+        return name, value.lower() == "true"
+    try:
+        return name, int(value)
+    except ValueError:
+        return name, value
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--pairs", type=int, default=40)
     ap.add_argument("--by", choices=("function", "line"), default=None)
     ap.add_argument("--top", type=int, default=20)
+    ap.add_argument(
+        "--xla",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="an XLA compile option beside micromech's (repeatable), e.g. "
+        "xla_backend_optimization_level=3",
+    )
     args = ap.parse_args(argv)
+    extra = dict(_option(kv) for kv in args.xla)
     misfit, z0 = kernel_profile.misfit_and_start()
     vg = jax.value_and_grad(misfit)
     a_fwd = arithmetic(misfit, z0)
     a_vg = arithmetic(vg, z0, by=args.by or "function")
-    fwd, grad = mm.jit(misfit), mm.jit(vg)
+    if extra:  # compiled at the first call, as mm.jit does, so that the times compare
+        options = {**_compile.CPU_OPTIONS, **extra}
+
+        def compiled_at_first_call(f):
+            box = []
+
+            def call(z):
+                if not box:
+                    box.append(_compile.compile_lowered(jax.jit(f).lower(z), options))
+                return box[0](z)
+
+            return call
+
+        fwd, grad = compiled_at_first_call(misfit), compiled_at_first_call(vg)
+    else:
+        fwd, grad = mm.jit(misfit), mm.jit(vg)
     t0 = time.perf_counter()
     value = float(fwd(z0))
     t1 = time.perf_counter()
@@ -130,6 +167,7 @@ def main(argv=None) -> int:
         "ratio_paired": float(np.median(tg / tf)),
         "compile_forward_s": t1 - t0,
         "compile_grad_s": t2 - t1,
+        "xla_options": extra,
         "value": value,
         "gradient": np.asarray(g).tolist(),
     }

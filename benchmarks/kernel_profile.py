@@ -2,6 +2,7 @@
 
     python benchmarks/kernel_profile.py             # value_and_grad of the gradient misfit
     python benchmarks/kernel_profile.py --program forward --top 15
+    python benchmarks/kernel_profile.py --static    # counts of both programs, no profile
 
 Compiles the suite's 3-test gradient misfit (``benchmarks/run.py``, ``bench_gradients``:
 drained grouted triaxials at 100, 300 and 800 kPa, 10 %, 100 Heun steps, five grout
@@ -114,13 +115,81 @@ def loop_thunks(hlo: str) -> list[tuple[int, str, int]]:
     return out
 
 
+#: HLO instructions that move or name data rather than compute (not counted as arithmetic)
+_MOVES = {
+    "parameter", "constant", "bitcast", "broadcast", "reshape", "slice", "get-tuple-element",
+    "tuple", "transpose", "copy", "iota", "concatenate", "dynamic-slice",
+    "dynamic-update-slice", "pad", "convert", "reduce",
+}  # fmt: skip
+
+
+def _elements(shape: str) -> int:
+    total = 0
+    for m in re.finditer(r"\w+\[([\d,]*)\]", shape):
+        total += int(np.prod([int(x) for x in m.group(1).split(",") if x]))
+    return max(total, 1)
+
+
+def compiled_arithmetic(hlo: str) -> list[tuple[int, str, int, int]]:
+    """The arithmetic of a compiled program by loop body, statically: ``(depth,
+    computation, own, per_output)`` for the entry computation and every while body under
+    it, summed over the instructions inside its fusions (reductions and data movement
+    not counted):
+
+    - ``own``: each instruction once per element of its own shape. Against the count of
+      the jaxpr (benchmarks/gradient_cost.py) it shows what XLA recomputes in several
+      fusions;
+    - ``per_output``: each instruction once per element of its fusion's output, as the
+      fusion's loop evaluates it, but with no hoisting of the loop-invariant ones
+      (LLVM hoists a per-test scalar out of the inner loops), so an upper bound.
+    """
+    comps = {}
+    for block in re.split(r"\n\n", hlo):
+        lines = block.strip().split("\n")
+        m = re.match(r"(ENTRY )?%?([\w.\-]+) ", lines[0])
+        if m:
+            comps[m.group(2)] = lines[1:]
+    order = [(d, name) for d, name, _ in loop_thunks(hlo)]
+    out = []
+    for depth, name in order:
+        own = per_output = 0
+        for ln in comps[name]:
+            m = re.search(r"%[\w.\-]+ = (\S+) fusion\(.*calls=%?([\w.\-]+)", ln)
+            if not m:
+                continue
+            n_out = _elements(m.group(1))
+            for fl in comps.get(m.group(2), []):
+                op = re.search(r"= (\S+) ([\w\-]+)\(", fl)
+                if op and op.group(2) not in _MOVES:
+                    own += _elements(op.group(1))
+                    per_output += n_out
+        out.append((depth, name, own, per_output))
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--program", choices=("value_and_grad", "forward"), default="value_and_grad")
     ap.add_argument("--calls", type=int, default=10, help="profiled calls")
     ap.add_argument("--top", type=int, default=25, help="kernels to list")
+    ap.add_argument(
+        "--static",
+        action="store_true",
+        help="only the static counts (thunks and arithmetic by loop body) of both programs, "
+        "without running them",
+    )
     args = ap.parse_args(argv)
     misfit, z0 = misfit_and_start()
+    if args.static:
+        for name, fun in (("forward", misfit), ("value_and_grad", jax.value_and_grad(misfit))):
+            hlo = _compile.compile_lowered(jax.jit(fun).lower(z0)).as_text()
+            print(
+                f"{name}: thunks by loop body (depth: instructions) "
+                + ", ".join(f"{d}: {n}" for d, _, n in loop_thunks(hlo))
+                + "; element operations (depth: own shape / per output element) "
+                + ", ".join(f"{d}: {o} / {p}" for d, _, o, p in compiled_arithmetic(hlo))
+            )
+        return 0
     fun = jax.value_and_grad(misfit) if args.program == "value_and_grad" else misfit
     compiled, events = kernel_events(fun, z0, calls=args.calls)
     total, count, fastest = collections.Counter(), collections.Counter(), {}
@@ -148,6 +217,10 @@ def main(argv=None) -> int:
     print(
         "thunks by loop body (static; depth: instructions): "
         + ", ".join(f"{d}: {n}" for d, _, n in loop_thunks(hlo))
+    )
+    print(
+        "element operations by loop body (static; depth: own shape / per output element): "
+        + ", ".join(f"{d}: {o} / {p}" for d, _, o, p in compiled_arithmetic(hlo))
     )
     print("ms/call  runs/call  mean ns  kernel  shape")
     for k, v in sorted(excess.items(), key=lambda kv: -kv[1])[: args.top]:

@@ -3,6 +3,8 @@ contact law and whole simulations, where the two share no differentiation rule. 
 must agree to round-off (measured: 4e-16 for the law, 1e-13 to 3e-13 for the
 simulations); finite differences (test_gradients.py) can only show 1e-6."""
 
+from dataclasses import replace
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -70,6 +72,11 @@ def _law(v):
     return {k: x for k, x in tg._asdict().items() if k != "free"}
 
 
+# jitted once for the three points (run op by op, the first point took 10 s)
+_LAW, _LAW_AD = jax.jit(_law), jax.jit(jax.jacfwd(_law))
+_LAW_CS = jax.jit(lambda x: complex_step.jacobian(_law, x))
+
+
 def _law_point(force, slip, rho_max):
     g = GROUT
     return jnp.array([*force, slip, rho_max, 0.7, g.fad0, g.xi, g.eta_b, g.delta_b, g.beta])
@@ -85,9 +92,9 @@ def _law_point(force, slip, rho_max):
 )
 def test_contact_law_derivatives_match_forward_mode(force, slip, rho_max):
     x = _law_point(force, slip, rho_max)
-    value, cs = complex_step.jacobian(_law, x)
-    ad = jax.jacfwd(_law)(x)
-    plain = _law(x)
+    value, cs = _LAW_CS(x)
+    ad = _LAW_AD(x)
+    plain = _LAW(x)
     for k in plain:
         np.testing.assert_allclose(value[k], plain[k], rtol=1e-14, atol=0, err_msg=k)
         # (an exact zero of forward mode can read 1e-30 here: the step's O(h^2) error
@@ -189,7 +196,8 @@ def test_scene_jacobian_matches_forward_mode(case):
     scene = SCENE_CASES[case]
     cfg = mm.config_for(scene, BASE, bonded=True)
     sim = mm.make_simulator(scene, cfg)
-    csim = mm.make_simulator(scene, cfg, dtype=jnp.complex128)
+    # (the step's looped program in complex: the unrolled one takes twice its compile)
+    csim = mm.make_simulator(scene, replace(cfg, unroll=False), dtype=jnp.complex128)
     keys = ("q", "p", "eps_vol", "eps_axial", "G", "bond_ratio")
     theta = jnp.asarray([mm.to_public(BASE)[n] for n in SCENE_NAMES])
 
@@ -197,9 +205,11 @@ def test_scene_jacobian_matches_forward_mode(case):
         out = simulator(mm.with_public(BASE, dict(zip(SCENE_NAMES, th, strict=True))), 0.5285)
         return {k: out[k] for k in keys}, out["status"][-1]
 
-    ad, (plain, status) = mm.jit(
-        jax.jacfwd(lambda th: (observed(th, sim)[0], observed(th, sim)), has_aux=True)
-    )(theta)
+    def with_aux(th):  # (one simulation traced, its observables also as the aux)
+        out = observed(th, sim)
+        return out[0], out
+
+    ad, (plain, status) = mm.jit(jax.jacfwd(with_aux, has_aux=True))(theta)
     value, cs = mm.jit(lambda th: complex_step.jacobian(lambda z: observed(z, csim)[0], th))(theta)
     assert int(status) == 0
     for k in keys:
