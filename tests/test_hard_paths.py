@@ -465,3 +465,24 @@ def test_stress_driven_step_past_a_limit_point_is_refused(clean):
     assert _dissipation_ok(res)
     # no step of the run moved to a compressive strain under an extension load
     assert not np.any((res["eps_axial_pct"] > 1.0) & (q < 0))
+
+
+# D12 (docs/stability.md, found in session 15, open): a stress-controlled compression
+# that asks for more than the strength (the axial stress from 100 to 800 kPa, the others
+# held) goes on to q = 700 kPa with eps_a 1.4 %, status 0, where the strain-controlled
+# test of the same sample peaks at 325 kPa. From q = 330 kPa on, contacts carry up to
+# 1.56 times their friction f^_n tan(phi_p): no slip brings a contact beyond saturation
+# back to its surface, the active set takes it as elastic, and the sample stiffens. A
+# check of T > f^_n tan(phi_p) in stress-driven steps would refuse it, but it refuses
+# the converged stress cycles of test_stress_cycles_near_the_extension_strength too,
+# whose contacts reach 1.087 times their friction for three steps at each extension.
+@pytest.mark.xfail(strict=True, reason="D12: stress control past the strength goes on, stiffening")
+def test_stress_controlled_compression_past_the_strength_is_refused(clean):
+    e0 = 0.57
+    strain = mm.simulate(S.drained_triaxial(100.0, 5.0, steps=200), clean, e0, rule="gauss-6x12")
+    peak = float(np.max(strain["q_kPa"]))
+    scene = S.mixed_path(100.0, [{"steps": 200, "sigma_11_kpa": 800.0}])
+    res = mm.simulate(scene, clean, e0, refine=0)
+    assert res.settings["rule"] == "gauss-6x12"
+    assert np.max(res["q_kPa"]) < 1.05 * peak
+    assert res.status == itg.SINGULAR
