@@ -18,11 +18,11 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from micromech._atomic import atomic_write
 from micromech.params import to_public
 
 from .profile import describe, widen
@@ -55,21 +55,8 @@ def write_json(path: str | os.PathLike, doc: dict) -> None:
     """Write ``doc`` as JSON atomically (temporary file + ``os.replace``)."""
     path = Path(path)
     text = json.dumps(_clean(doc), indent=2, allow_nan=False) + "\n"
-    directory = path.resolve().parent
-    directory.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+    path.resolve().parent.mkdir(parents=True, exist_ok=True)
+    atomic_write(path, lambda fh: fh.write(text))
 
 
 def read_json(path: str | os.PathLike) -> dict:

@@ -22,6 +22,7 @@ import jax
 import numpy as np
 
 from micromech import scenes
+from micromech._atomic import atomic_write
 from micromech.params import GROUT_NAMES, INTRA_J, material, to_public
 
 from .config import STRAIN_MARGIN
@@ -141,9 +142,7 @@ def write_twin(
             f"steps = {steps}",
         ]
     path = directory / "calibrate.toml"
-    tmp = path.with_suffix(".toml.tmp")
-    tmp.write_text("\n".join(lines) + "\n", encoding="utf-8")
-    os.replace(tmp, path)
+    atomic_write(path, lambda fh: fh.write("\n".join(lines) + "\n"))
     return path
 
 

@@ -51,7 +51,6 @@ import json
 import math
 import os
 import sys
-import tempfile
 import time
 from collections import Counter, defaultdict
 from dataclasses import asdict, dataclass, field
@@ -62,6 +61,7 @@ import numpy as np
 
 from . import integrator as itg
 from . import scenes as sc
+from ._atomic import atomic_write
 from ._compile import jit
 from .observables import derive
 from .params import (
@@ -636,17 +636,8 @@ def hard_path_report() -> list[str]:
 
 # ------------------------------------------------------------------ the long job
 def _write_json_atomic(path: str, payload: dict) -> None:
-    directory = os.path.dirname(os.path.abspath(path))
-    os.makedirs(directory, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".json", dir=directory)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            json.dump(payload, fh, indent=1)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    atomic_write(path, lambda fh: json.dump(payload, fh, indent=1))
 
 
 # The modules whose code decides a case's outcome (the model and this study).

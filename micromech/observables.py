@@ -7,13 +7,12 @@ percent and MPa, with the unit in every name, and writes them as CSV.
 
 from __future__ import annotations
 
-import os
-import tempfile
 from dataclasses import dataclass, field
 
 import jax.numpy as jnp
 import numpy as np
 
+from ._atomic import atomic_write
 from ._safe import safe_sqrt
 from .homogenisation import Kinematics
 
@@ -125,22 +124,16 @@ def user_columns(obs: dict, *, bonded: bool) -> dict[str, np.ndarray]:
 
 def write_csv_atomic(path, columns: dict[str, np.ndarray], header_lines=()):
     """Write columns as CSV, whole or not at all (temp file + os.replace)."""
-    path = os.fspath(path)
-    directory = os.path.dirname(os.path.abspath(path))
     names = list(columns)
     data = np.column_stack([np.asarray(columns[k], float) for k in names])
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".csv", dir=directory)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            for line in header_lines:
-                fh.write(f"# {line}\n")
-            fh.write(",".join(names) + "\n")
-            np.savetxt(fh, data, delimiter=",", fmt="%.10g")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+
+    def write(fh):
+        for line in header_lines:
+            fh.write(f"# {line}\n")
+        fh.write(",".join(names) + "\n")
+        np.savetxt(fh, data, delimiter=",", fmt="%.10g")
+
+    atomic_write(path, write)
 
 
 @dataclass

@@ -108,13 +108,16 @@ def _parse(name: str) -> Rule:
     try:
         if name.startswith("gauss-"):
             parts = name[len("gauss-") :].split("x")
+            if len(parts) > 2 or not all(p.isdigit() for p in parts):
+                raise ValueError
             nt = int(parts[0])
             nphi = int(parts[1]) if len(parts) > 1 else None
             if nt < 1 or (nphi is not None and nphi < 1):
                 raise ValueError
             return gauss_product(nt, nphi)
         if name.startswith("axisym-"):
-            nt = int(name[len("axisym-") :])
+            digits = name[len("axisym-") :]
+            nt = int(digits) if digits.isdigit() else 0
             if nt < 1:
                 raise ValueError
             return axisymmetric(nt)

@@ -23,7 +23,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
 import time
 
 import numpy as np
@@ -31,6 +30,7 @@ import numpy as np
 from . import analysis as an
 from . import plotting as pl
 from . import scenes
+from ._atomic import atomic_write
 from .params import INTRA_J, Material, material, to_public, void_ratio_from_density_index
 from .simulate import simulate
 
@@ -180,17 +180,11 @@ def _envelope_dict(env: an.Envelope) -> dict:
 
 
 def _write_json(path, data):
-    directory = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".json", dir=directory)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            json.dump(data, fh, indent=2, allow_nan=True)
-            fh.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    def write(fh):
+        json.dump(data, fh, indent=2, allow_nan=True)
+        fh.write("\n")
+
+    atomic_write(path, write)
 
 
 def section9(summary: dict) -> dict:

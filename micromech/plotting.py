@@ -16,11 +16,12 @@ from __future__ import annotations
 import functools
 import math
 import os
-import tempfile
 
 import matplotlib
 import numpy as np
 from matplotlib.figure import Figure
+
+from ._atomic import atomic_write
 
 STYLE = {
     "font.size": 10,
@@ -94,18 +95,13 @@ def _line(c):
 def save_figure(fig: Figure, path) -> str:
     """Write ``fig`` as PNG at ``path``, whole or not at all (temp file + rename)."""
     path = os.fspath(path)
-    directory = os.path.dirname(os.path.abspath(path))
-    os.makedirs(directory, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".png", dir=directory)
-    os.close(fd)
-    try:
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+
+    def write(fh):
         with matplotlib.rc_context(STYLE):
-            fig.savefig(tmp, format="png")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+            fig.savefig(fh, format="png")
+
+    atomic_write(path, write, binary=True)
     return path
 
 

@@ -111,6 +111,7 @@ class Scene:
 
     def with_steps(self, steps: int) -> Scene:
         """Same programme with ``steps`` steps in total, shared in proportion."""
+        steps = _count("steps", steps, MAX_STEPS)
         if steps < len(self.segments):
             raise ValueError(
                 f"steps={steps} is too few for {len(self.segments)} segments (at least one each)"
@@ -238,6 +239,11 @@ def build_controls(scene: Scene, kin: Kinematics):
     """Per-step control arrays (numpy) for the integrator: A_sigma, A_eps, target,
     absolute, share, fraction (see integrator.Controls)."""
     A_s, A_e, tgt, ab, share, frac = [], [], [], [], [], []
+    total = sum(seg.steps for seg in scene.segments)
+    if total > MAX_STEPS:
+        raise ValueError(
+            f"scene {scene.name!r} has {total} steps; at most {MAX_STEPS} are allowed in a run"
+        )
     for seg in scene.segments:
         if seg.steps < 1:
             raise ValueError(f"a segment of scene {scene.name!r} has steps={seg.steps}; need >= 1")
@@ -289,6 +295,10 @@ def build_controls(scene: Scene, kin: Kinematics):
 # default rule, 50 graded steps keep the clean drained triaxial below 0.5 % (0.22 % dense
 # at 100 kPa; at 30 steps it is 1.7 %), the undrained and constant-p' paths need 100
 # (at 50: 0.69 % undrained loose, 2.3 % constant-p' dense).
+#: The most steps one run takes (a run of this many takes some minutes; beyond, a
+#: mistyped count would fill the memory before it started) and the most cycles.
+MAX_STEPS = 1_000_000
+MAX_CYCLES = 10_000
 DEFAULT_STEPS = {
     "drained-triaxial": 50,
     "undrained-triaxial": 100,
@@ -330,6 +340,13 @@ def _finite(name, value):
     return v
 
 
+def _below(name, value, v, other, other_value, w):
+    if not v < w:
+        raise ValueError(
+            f"{name}={value!r} is not allowed; an unloading must end below {other}={other_value!r}"
+        )
+
+
 def _nonzero_strain(axial_strain_pct):
     ea = float(axial_strain_pct) / 100
     if ea == 0 or not np.isfinite(ea):
@@ -351,11 +368,29 @@ def _marks_default_steps(builder):
     return wrapper
 
 
+def _count(name, value, most):
+    """A whole number from 1 to ``most`` (an integral float too; not a bool or a string)."""
+    ok = not isinstance(value, (bool, np.bool_)) and isinstance(
+        value, (int, float, np.integer, np.floating)
+    )
+    if not ok or not np.isfinite(value) or value != int(value) or not 1 <= value <= most:
+        raise ValueError(
+            f"{name}={value!r} is not allowed; it must be a whole number from 1 to {most}"
+        )
+    return int(value)
+
+
 def _steps(name, steps):
-    n = DEFAULT_STEPS[name] if steps is None else int(steps)
-    if n < 1:
-        raise ValueError(f"steps={steps!r} is not allowed; it must be >= 1")
-    return n
+    return DEFAULT_STEPS[name] if steps is None else _count("steps", steps, MAX_STEPS)
+
+
+def _number(name, value):
+    """A finite number, given as one (a TOML string or bool is refused, not converted)."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(
+        value, (int, float, np.integer, np.floating)
+    ):
+        raise ValueError(f"{name}={value!r} is not allowed; it must be a number")
+    return _finite(name, value)
 
 
 @_marks_default_steps
@@ -408,6 +443,7 @@ def isotropic(p0_kpa=10.0, stress_end_kpa=1000.0, unload_to_kpa=None, steps=None
     segs = [Segment((Row("sig_a", p1, True), Row("sig_r", p1, True)), n, graded(p0, p1))]
     if unload_to_kpa is not None:
         p2 = _pos("unload_to_kpa", unload_to_kpa) / 1000
+        _below("unload_to_kpa", unload_to_kpa, p2, "stress_end_kpa", stress_end_kpa, p1)
         segs.append(Segment((Row("sig_a", p2, True), Row("sig_r", p2, True)), n, graded(p1, p2)))
     return Scene("isotropic", True, (p0, p0), tuple(segs))
 
@@ -422,6 +458,7 @@ def oedometer(p0_kpa=10.0, stress_end_kpa=400.0, unload_to_kpa=None, steps=None)
     segs = [Segment((Row("sig_a", s1, True), Row("eps_r", 0.0)), n)]
     if unload_to_kpa is not None:
         s2 = _pos("unload_to_kpa", unload_to_kpa) / 1000
+        _below("unload_to_kpa", unload_to_kpa, s2, "stress_end_kpa", stress_end_kpa, s1)
         segs.append(Segment((Row("sig_a", s2, True), Row("eps_r", 0.0)), n))
     return Scene("oedometer", True, (p0, p0), tuple(segs))
 
@@ -450,9 +487,7 @@ def cyclic_triaxial(
     mean +- amplitude (control='strain'), or deviator q between +- q_amplitude
     (control='stress'), starting from the isotropic state."""
     p0 = _pos("p0_kpa", p0_kpa) / 1000
-    cycles = int(cycles)
-    if cycles < 1:
-        raise ValueError(f"cycles={cycles} must be >= 1")
+    cycles = _count("cycles", cycles, MAX_CYCLES)
     quarters = 4 * cycles + 1  # a quarter cycle first, then half cycles
     # the default is DEFAULT_STEPS' for the default three cycles, the same per cycle
     n = _steps(
@@ -522,26 +557,40 @@ def mixed_path(sigma0_kpa, segments) -> Scene:
     ``steps`` and, for any of the six components, either ``sigma_IJ_kpa`` (absolute
     target) or ``eps_IJ_pct`` (absolute target); components not named keep their stress.
     """
-    s0 = np.atleast_1d(np.asarray(sigma0_kpa, float)) / 1000
-    if not np.all(np.isfinite(s0)):
-        raise ValueError(f"sigma0_kpa={sigma0_kpa!r} is not allowed; it must be finite")
+    given = list(sigma0_kpa) if isinstance(sigma0_kpa, (list, tuple, np.ndarray)) else [sigma0_kpa]
+    s0 = np.array([_number("sigma0_kpa", x) for x in given]) / 1000
     if s0.size == 1:
+        if not s0[0] > 0:
+            raise ValueError(
+                f"sigma0_kpa={sigma0_kpa!r} is not allowed; an isotropic start needs a "
+                "compressive stress > 0"
+            )
         s0 = np.array([s0[0]] * 3 + [0.0] * 3)
     if s0.size != 6:
         raise ValueError(f"sigma0_kpa must have 1 or 6 components, got {s0.size}")
     segs = []
     for i, seg in enumerate(segments):
         seg = dict(seg)
-        steps = int(seg.pop("steps", DEFAULT_STEPS["mixed"]))
+        steps = seg.pop("steps", DEFAULT_STEPS["mixed"])
+        try:
+            steps = _count("steps", steps, MAX_STEPS)
+        except ValueError as exc:
+            raise ValueError(f"segment {i}: {exc}") from None
         rows = []
         for comp in ("11", "22", "33", "23", "13", "12"):
             s_key, e_key = f"sigma_{comp}_kpa", f"eps_{comp}_pct"
             if s_key in seg and e_key in seg:
                 raise ValueError(f"segment {i}: give {s_key} or {e_key}, not both")
             if e_key in seg:
-                rows.append(Row(f"eps_{comp}", _finite(e_key, seg.pop(e_key)) / 100, True))
+                rows.append(
+                    Row(f"eps_{comp}", _number(f"segment {i}: {e_key}", seg.pop(e_key)) / 100, True)
+                )
             elif s_key in seg:
-                rows.append(Row(f"sig_{comp}", _finite(s_key, seg.pop(s_key)) / 1000, True))
+                rows.append(
+                    Row(
+                        f"sig_{comp}", _number(f"segment {i}: {s_key}", seg.pop(s_key)) / 1000, True
+                    )
+                )
             else:
                 rows.append(Row(f"sig_{comp}", 0.0))
         if seg:

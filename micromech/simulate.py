@@ -18,7 +18,7 @@ from .observables import Result, derive, user_columns
 from .orientations import get_rule, mirror_half
 from .packing import E_MAX_PACKING
 from .params import Material, to_public, validate
-from .scenes import Scene, build_controls, sigma0_reduced
+from .scenes import MAX_STEPS, Scene, build_controls, sigma0_reduced
 
 DEFAULT_AXISYM_RULE = "axisym-32"
 DEFAULT_GENERAL_RULE = "gauss-6x12"
@@ -100,7 +100,8 @@ def config_for(
 ) -> itg.Config:
     if bonded is None:
         bonded = material is not None and float(np.asarray(material.grout.fad0)) > 0
-    rule = rule or default_rule(scene, bool(bonded))
+    # by its full name ('gauss-6' is gauss-6x12, '74' bazant-oh-74), as results record it
+    rule = get_rule(rule or default_rule(scene, bool(bonded))).name
     if get_rule(rule).axisymmetric and not scene.axisymmetric:
         raise ValueError(
             f"rule {rule!r} is axisymmetric but scene {scene.name!r} is not; "
@@ -288,12 +289,17 @@ def simulate(
     if not isinstance(refine, int) or isinstance(refine, bool) or refine < 0:
         raise ValueError(f"refine={refine!r} is not allowed; it must be an integer >= 0")
     if steps is not None:
-        scene = scene.with_steps(int(steps))
+        scene = scene.with_steps(steps)
     cfg = config_for(scene, material, rule=rule, scheme=scheme, history=history)
     scene = resolve_steps(scene, cfg)
     res = _simulate(scene, material, e0, cfg, scheme, history, dtype)
     tried = [(scene.steps, res.failed_step)]
-    while refine > 0 and res.status in (itg.CONTACT_LOST, itg.SINGULAR) and res.failed_step:
+    while (
+        refine > 0
+        and res.status in (itg.CONTACT_LOST, itg.SINGULAR)
+        and res.failed_step
+        and 2 * scene.steps <= MAX_STEPS
+    ):
         refine -= 1
         finer = scene.with_steps(2 * scene.steps)
         again = _simulate(finer, material, e0, cfg, scheme, history, dtype)

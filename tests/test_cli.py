@@ -359,6 +359,36 @@ def test_unwritable_output_checked_before_running(tmp_path, capsys):
     assert sorted(os.listdir(tmp_path)) == ["a_file"]
 
 
+def test_output_is_written_through_links_with_the_umask_mode_and_never_over_a_device(
+    tmp_path, capsys
+):
+    """The file written replaces its target (micromech._atomic): a symbolic link is kept
+    and its target written; the new file has the mode open() gives under the umask (not
+    the temporary file's 0600) or the mode of the file it replaces; a pipe (as a device,
+    /dev/full, would be) and an empty name are refused before the run."""
+    (tmp_path / "tgt").mkdir()
+    link = tmp_path / "link.csv"
+    link.symlink_to(tmp_path / "tgt" / "real.csv")
+    old = os.umask(0o027)
+    try:
+        code, _, _ = cli([*EXAMPLE, "--out", link, *STEPS], capsys)
+        assert code == 0 and link.is_symlink()
+        assert (tmp_path / "tgt" / "real.csv").stat().st_mode & 0o777 == 0o640
+        (tmp_path / "tgt" / "real.csv").chmod(0o604)
+        assert cli([*EXAMPLE, "--out", link, *STEPS], capsys)[0] == 0
+        assert (tmp_path / "tgt" / "real.csv").stat().st_mode & 0o777 == 0o604
+    finally:
+        os.umask(old)
+    assert len(read(link)["q_kPa"]) > 1
+    fifo = tmp_path / "pipe"
+    os.mkfifo(fifo)
+    for out, word in ((fifo, "not a regular file"), ("", "empty")):
+        code, stdout, err = cli([*EXAMPLE, "--out", out, *STEPS], capsys)
+        assert code == 2 and "--out" in err and word in err and stdout == ""
+    assert fifo.is_fifo()
+    assert sorted(os.listdir(tmp_path)) == ["link.csv", "pipe", "tgt"]
+
+
 @pytest.mark.skipif(os.geteuid() == 0, reason="root writes to read-only directories")
 def test_read_only_directory(tmp_path, capsys):
     ro = tmp_path / "ro"

@@ -149,8 +149,11 @@ def test_axisym_rule_with_azimuthal_average_reproduces_sphere_moments():
 
 @pytest.mark.parametrize(
     "name",
-    ["lebedev-74", "gauss-0x4", "gauss-3x0", "gauss-ax4", "gauss-", "axisym-0", "axisym-x", "74x"],
-)
+    [
+        "lebedev-74", "gauss-0x4", "gauss-3x0", "gauss-ax4", "gauss-", "axisym-0", "axisym-x",
+        "74x", "gauss-6x12x3", "gauss-6x", "gauss- 6x12", "axisym-+8",
+    ],
+)  # fmt: skip
 def test_unknown_rule_names_raise_naming_the_rule(name):
     with pytest.raises(ValueError) as err:
         get_rule(name)
@@ -178,3 +181,9 @@ def test_rules_are_cached_and_immutable_in_use():
     b = get_rule("gauss-4x8")
     assert a is b
     assert math.isclose(float(np.sum(a.weights)), 1.0, abs_tol=1e-14)
+
+
+def test_a_short_name_is_recorded_by_the_full_name_of_the_rule_it_means():
+    scene = mm.scenes.drained_triaxial(100.0, 5.0, steps=10)
+    assert mm.config_for(scene, mm.material(), rule="gauss-6").rule == "gauss-6x12"
+    assert mm.config_for(scene, mm.material(), rule="74").rule == "bazant-oh-74"

@@ -258,11 +258,47 @@ def test_zero_confinement_refused_for_clean_sand():
         (scenes.cyclic_triaxial, {"control": "mixed"}, "control"),
         (scenes.simple_shear, {"shear_strain_pct": float("inf")}, "shear_strain_pct"),
         (scenes.simple_shear, {"k0": 0.0}, "k0"),
+        # counts: whole numbers within the limits (a mistyped count would fill the memory
+        # or run for days before anything was written)
+        (scenes.drained_triaxial, {"steps": 2.7}, "steps=2.7"),
+        (scenes.drained_triaxial, {"steps": True}, "steps=True"),
+        (scenes.drained_triaxial, {"steps": 10**11}, "from 1 to 1000000"),
+        (scenes.cyclic_triaxial, {"cycles": 10**8}, "cycles=100000000"),
+        # an unloading that would load further
+        (scenes.oedometer, {"stress_end_kpa": 400.0, "unload_to_kpa": 500.0}, "unload_to_kpa"),
+        (scenes.isotropic, {"stress_end_kpa": 400.0, "unload_to_kpa": 400.0}, "unload_to_kpa"),
     ],
 )
 def test_bad_scene_arguments_name_the_field(builder, kwargs, field):
     with pytest.raises(ValueError, match=field):
         builder(**kwargs)
+
+
+@pytest.mark.parametrize(
+    "sigma0,segment,fragment",
+    [
+        (100, {"steps": "fifty", "eps_11_pct": 1}, "segment 0: steps='fifty'"),
+        (100, {"steps": 2.7, "eps_11_pct": 1}, "segment 0: steps=2.7"),
+        (100, {"steps": True, "eps_11_pct": 1}, "segment 0: steps=True"),
+        (100, {"steps": 5, "eps_11_pct": "x"}, "segment 0: eps_11_pct='x' is not allowed"),
+        (100, {"steps": 5, "sigma_22_kpa": False}, "segment 0: sigma_22_kpa=False"),
+        ("100", {"steps": 5, "eps_11_pct": 1}, "sigma0_kpa='100' is not allowed"),
+        (-100, {"steps": 5, "eps_11_pct": 1}, "sigma0_kpa=-100 is not allowed"),
+    ],
+)
+def test_mixed_path_takes_numbers_only(sigma0, segment, fragment):
+    """A TOML string or bool is refused, not converted, and a count is whole."""
+    with pytest.raises(ValueError) as info:
+        scenes.mixed_path(sigma0, [segment])
+    assert fragment in str(info.value)
+
+
+def test_a_programme_of_more_than_the_most_steps_is_refused():
+    """Segments each within the limit, their sum beyond it (before any array is made)."""
+    scene = scenes.drained_triaxial(100.0, 5.0, steps=scenes.MAX_STEPS // 2)
+    longer = Scene(scene.name, scene.axisymmetric, scene.sigma0, scene.segments * 3)
+    with pytest.raises(ValueError, match="1500000 steps; at most 1000000"):
+        build_controls(longer, AXISYM)
 
 
 def test_unknown_scene_refused_by_the_command_line(tmp_path, capsys):

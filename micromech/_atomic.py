@@ -1,0 +1,64 @@
+"""Output files written whole or not at all.
+
+Every file micromech writes (CSV, JSON, PNG, TOML) goes through :func:`atomic_write`: the
+content is written to a temporary file beside the target, which then replaces it in one
+step (``os.replace``), so a reader sees the previous file or the new one, never a part.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import os
+import stat
+import tempfile
+from collections.abc import Callable
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def write_target(path) -> str:
+    """The file that writing ``path`` replaces: a symbolic link's target (the link is
+    kept and written through). An existing path that is not a regular file (a directory,
+    a device, a pipe) raises a FileExistsError that names it: replacing /dev/null or a
+    directory with a CSV is never what was meant."""
+    text = os.fspath(path)
+    if not text:
+        raise FileNotFoundError(errno.ENOENT, "an empty path names no file", text)
+    final = os.path.realpath(text)
+    if os.path.exists(final) and not os.path.isfile(final):
+        raise FileExistsError(errno.EEXIST, "exists and is not a regular file", text)
+    return final
+
+
+def atomic_write(path, write: Callable, *, binary: bool = False) -> str:
+    """Write ``path`` whole or not at all: ``write(fh)`` fills a temporary file in the
+    same directory (opened for text in UTF-8, or ``binary``), which then replaces the
+    target (:func:`write_target`). The new file has the mode of the one it replaces, or
+    the mode a plain ``open`` gives (0o666 less the umask). On any error the temporary
+    file is removed and the target left as it was. Returns the path written."""
+    final = write_target(path)
+    directory = os.path.dirname(final)
+    fd, tmp = tempfile.mkstemp(prefix=f".{os.path.basename(final)}.", suffix=".tmp", dir=directory)
+    try:
+        try:
+            mode = stat.S_IMODE(os.stat(final).st_mode)
+        except FileNotFoundError:
+            mode = 0o666 & ~_umask()
+        os.fchmod(fd, mode)
+        with (
+            os.fdopen(fd, "wb") if binary else os.fdopen(fd, "w", encoding="utf-8", newline="\n")
+        ) as fh:
+            write(fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, final)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+    return final
