@@ -17,7 +17,7 @@ import pytest
 import micromech as mm
 from calibrate import data as data_mod
 from calibrate.data import DataError, LabTest, read_csv, write_csv
-from micromech import fuzzing, observables
+from micromech import _atomic, fuzzing, observables
 from micromech import scenes as S
 from micromech.observables import Result
 
@@ -123,7 +123,8 @@ SCENE_CASES = [
         "axial_strain_pct",
         "must be finite and nonzero",
     ),
-    (S.drained_triaxial, {"steps": 0}, "steps", "steps=0 is not allowed; it must be >= 1"),
+    (S.drained_triaxial, {"steps": 0}, "steps", "steps=0 is not allowed; it must be a whole"),
+    (S.drained_triaxial, {"steps": 2.5}, "steps", "steps=2.5 is not allowed; it must be a whole"),
     (S.undrained_triaxial, {"axial_strain_pct": 0.0}, "axial_strain_pct", "nonzero"),
     (S.constant_p, {"p0_kpa": -5.0}, "p0_kpa", "p0_kpa=-5.0 is not allowed"),
     (S.isotropic, {"stress_end_kpa": -5.0}, "stress_end_kpa", "stress_end_kpa=-5.0 is not allowed"),
@@ -136,7 +137,12 @@ SCENE_CASES = [
         "axial_strain_pct=-1.0 is not allowed",
     ),
     (S.unconfined, {"p0_kpa": -1.0}, "p0_kpa", "it must be finite and >= 0"),
-    (S.cyclic_triaxial, {"cycles": 0}, "cycles", "cycles=0 must be >= 1"),
+    (
+        S.cyclic_triaxial,
+        {"cycles": 0},
+        "cycles",
+        "cycles=0 is not allowed; it must be a whole number from 1 to 10000",
+    ),
     (S.cyclic_triaxial, {"control": "mixed"}, "control", "allowed: 'strain', 'stress'"),
     (
         S.cyclic_triaxial,
@@ -182,6 +188,12 @@ SCENE_CASES = [
         "give sigma_11_kpa or eps_11_pct, not both",
     ),
     (S.mixed_path, {"sigma0_kpa": 100, "segments": []}, "segments", "needs at least one segment"),
+    (
+        S.mixed_path,
+        {"sigma0_kpa": 100, "segments": [{"steps": 0, "eps_11_pct": 1}]},
+        "segments",
+        "segment 0: steps=0 is not allowed",
+    ),
 ]
 
 
@@ -229,8 +241,8 @@ STATE_CASES = [
     ("rule", "lebedev-74", "unknown orientation rule 'lebedev-74'; allowed:"),
     ("rule", "gauss-0x3", "unknown orientation rule 'gauss-0x3'"),
     ("scheme", "rk4", "unknown scheme 'rk4'; allowed: 'euler', 'heun'"),
-    ("steps", 0, "steps=0 is too few"),
-    ("steps", -3, "steps=-3 is too few"),
+    ("steps", 0, "steps=0 is not allowed; it must be a whole number"),
+    ("steps", -3, "steps=-3 is not allowed; it must be a whole number"),
 ]
 
 
@@ -261,7 +273,13 @@ def test_simulate_refuses(field, value, fragment):
             "intra-j-0.175",
             "the initial normal stresses must be >= 0",
         ),
-        (S.mixed_path(100, [{"steps": 0, "eps_11_pct": 1}]), "clean", "has steps=0; need >= 1"),
+        (
+            S.Scene(
+                "x", True, (0.1, 0.1), (S.Segment((S.Row("eps_a", 0.01, True), S.Row("sig_r")), 0),)
+            ),
+            "clean",
+            "has steps=0; need >= 1",
+        ),
         (
             S.Scene(
                 "x",
@@ -467,7 +485,7 @@ def test_result_to_csv_is_atomic(tmp_path, monkeypatch, failure):
     if failure == "write":
         monkeypatch.setattr(observables.np, "savetxt", _partial_savetxt)
     else:
-        monkeypatch.setattr(observables.os, "replace", _failing_replace)
+        monkeypatch.setattr(_atomic.os, "replace", _failing_replace)
     with pytest.raises(OSError):
         _result(9).to_csv(path)
     with pytest.raises(OSError):

@@ -83,6 +83,11 @@ def test_the_shipped_configs_parse():
         (lambda s: s + "\n[options]\nrobust = 'l1'\n", "options.robust", "huber"),
         (lambda s: s + "\n[options]\nrule = 'gauss-0'\n", "options.rule", "rule"),
         (
+            lambda s: s.replace('data = "tx.csv"', 'data = "tx.csv"\ne0 = 2.5'),
+            "tests[1].e0",
+            "e < 1.660",
+        ),
+        (
             lambda s: s.replace('scene = "drained-triaxial"', 'scene = "triaxial"'),
             "tests[1].scene",
             "drained-triaxial",
