@@ -164,7 +164,10 @@ class Result:
 
     def to_csv(self, path):
         lines = [f"micromech {self.scene}: {self.message}"]
-        lines += [f"{k} = {v}" for k, v in self.settings.items()]
+        lines += [
+            f"{k} = {v:.10g}" if isinstance(v, float) else f"{k} = {v}"
+            for k, v in self.settings.items()
+        ]
         lines += [f"{k} = {v:.10g}" for k, v in self.params.items()]
         order = list(REQUIRED_CSV) + [k for k in self.columns if k not in REQUIRED_CSV]
         write_csv_atomic(path, {k: self.columns[k] for k in order}, lines)

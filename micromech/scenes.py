@@ -69,6 +69,22 @@ class Scene:
     def steps(self) -> int:
         return sum(s.steps for s in self.segments)
 
+    def describe(self) -> str:
+        """The loading programme in one line, for a result's record: each segment's steps
+        and what its rows do, stresses in kPa and strains in %, e.g. ``50 steps: eps_a
+        to 20 %, sig_r held``."""
+
+        def row(r: Row) -> str:
+            stress = r.name.startswith("sig")
+            value = f"{r.value * (1000.0 if stress else 100.0):.6g} {'kPa' if stress else '%'}"
+            if r.absolute:
+                return f"{r.name} to {value}"
+            return f"{r.name} held" if r.value == 0 else f"{r.name} by {value}"
+
+        return "; ".join(
+            f"{seg.steps} steps: " + ", ".join(row(r) for r in seg.rows) for seg in self.segments
+        )
+
     @property
     def reverses(self) -> bool:
         """Whether a quantity the programme drives (an absolute row) changes direction

@@ -349,6 +349,9 @@ def _simulate(scene, material, e0, cfg, scheme, history, dtype) -> Result:
         "rule": cfg.rule,
         "scheme": scheme,
         "steps": scene.steps,
+        "sigma0_kpa": ", ".join(f"{1000.0 * x:.6g}" for x in scene.sigma0),
+        "drained": scene.drained,
+        "programme": scene.describe(),
     }
     names = cfg.averaged_over
     if names:  # the path kept symmetric under these maps, on this many orientations

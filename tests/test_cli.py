@@ -188,6 +188,14 @@ def test_stress_end_oedometer_and_unloading(scheme, tmp_path):
     assert sa.max() == pytest.approx(400.0, rel=1e-6)
     assert sa[-1] == pytest.approx(200.0, rel=1e-6)
     assert cols["eps_radial_pct"] == pytest.approx(0.0, abs=1e-9)
+    # the file says what was run: the start and the programme, not only the scene's name
+    meta = dict(
+        ln[2:].strip().split(" = ", 1) for ln in out.read_text().splitlines() if " = " in ln
+    )
+    assert meta["sigma0_kpa"] == "100, 100" and meta["e0"] == "0.57"
+    assert meta["programme"] == (
+        "30 steps: sig_a to 400 kPa, eps_r held; 30 steps: sig_a to 200 kPa, eps_r held"
+    )
 
 
 def test_mixed_path_from_toml(tmp_path):
