@@ -434,7 +434,19 @@ def build_material(args):
             values[name] = check_value(name, v)
         except ValueError as exc:
             raise UsageError(f"{GROUT_FLAGS[name]}: {exc}") from None
-    values.update(parse_set(args.set))
+    sets = parse_set(args.set)
+    others = [n for n in GROUT_FLAGS if n != "fad0_n"]
+    if sets.get("fad0_n", 0) > 0 and not (args.grout or args.params or flags):
+        missing = [n for n in others if n not in sets]
+        if missing:
+            # clean sand's grout constants are placeholders (xi 0, eta_b 1 mm, beta 0):
+            # a bond on them is no grout anyone meant
+            raise UsageError(
+                f"--set fad0_n={sets['fad0_n']:g} on clean sand leaves {', '.join(missing)} "
+                "at the clean preset's placeholders; use --fad0-n (the others then default "
+                f"to the {GROUT_FLAG_DEFAULTS} values), a --grout preset, or --set them all"
+            )
+    values.update(sets)
     return from_public(values, base)
 
 

@@ -131,6 +131,18 @@ def test_set_changes_result_and_is_recorded(example, tmp_path):
         assert "# k_p0 = 5000\n" in fh.read()
 
 
+def test_a_bond_set_on_clean_sand_needs_its_other_grout_constants(tmp_path, capsys):
+    """--set fad0_n alone on clean sand would bond it with the clean preset's
+    placeholders (xi 0, eta_b 1 mm, beta 0): refused, where --fad0-n fills them in."""
+    out = tmp_path / "r.csv"
+    code, _, err = cli([*EXAMPLE, "--set", "fad0_n=0.01", "--out", out, *STEPS], capsys)
+    assert code == 2 and "--set fad0_n=0.01" in err and "xi" in err and "--fad0-n" in err
+    assert not out.exists()
+    every = ["fad0_n=0.01", "xi=20", "eta_b_mm=0.004", "delta_b_mm=0", "beta=2"]
+    sets = [a for kv in every for a in ("--set", kv)]
+    assert cli([*EXAMPLE, *sets, "--out", out, *STEPS], capsys)[0] == 0
+
+
 def test_params_round_trip(grouted, tmp_path):
     params = tmp_path / "calibrated.json"
     pub = mm.to_public(mm.material("fontainebleau", "intra-j-0.175"))
