@@ -97,7 +97,7 @@ def profile(
             if progress is not None:
                 progress(
                     f"profile {name} = {p['value']:.4g}: loss {p['loss']:.6e} "
-                    f"(+{p['dloss']:.3g} s^2){'' if p['compatible'] else ', excluded'}"
+                    f"({p['dloss']:+.3g} s^2){'' if p['compatible'] else ', excluded'}"
                 )
             if not p["compatible"]:
                 bound = p["value"]

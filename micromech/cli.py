@@ -237,8 +237,9 @@ def _add_simulate(sub) -> None:
     n.add_argument(
         "--rule",
         metavar="NAME",
-        help="orientation rule: axisym-N, bazant-oh-74, gauss-NxM (default "
-        "axisym-32 for axisymmetric scenes, gauss-6x12 otherwise)",
+        help="orientation rule: axisym-N, bazant-oh-74, gauss-NxM (default: the scene's, "
+        "chosen for 0.5 %% accuracy and listed by 'micromech info': axisym-32 for most "
+        "axisymmetric scenes, finer for some grouted ones, gauss-6x12 or finer otherwise)",
     )
     n.add_argument(
         "--scheme",
@@ -627,6 +628,8 @@ def _cmd_calibrate(args) -> int:
     check_output_file(args.out)
     if args.plots:
         check_output_dir(args.plots, "--plots")
+    if args.compile_cache and not args.no_compile_cache:
+        check_output_dir(args.compile_cache, "--compile-cache")
     try:
         from calibrate.cli import enable_compile_cache, run
     except ModuleNotFoundError as exc:

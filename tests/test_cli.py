@@ -498,6 +498,16 @@ def test_calibrate_hook(tmp_path, capsys, monkeypatch):
     assert calls[-1][-1] is True and caches == [None]  # resumed; no cache asked for
 
 
+def test_a_compile_cache_that_is_a_file_is_refused_before_the_run(tmp_path, capsys):
+    a_file = tmp_path / "afile"
+    a_file.write_text("")
+    config = Path(__file__).resolve().parents[1] / "data" / "twin" / "calibrate.toml"
+    argv = ["calibrate", config, "--out", tmp_path / "r.json", "--compile-cache", a_file]
+    code, stdout, err = cli(argv, capsys)
+    assert code == 2 and "--compile-cache" in err and "not a directory" in err
+    assert stdout == "" and not (tmp_path / "r.json").exists()
+
+
 def test_calibrate_compile_cache_directory_choice(tmp_path):
     from calibrate.cli import compile_cache_dir
 
