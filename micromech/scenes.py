@@ -307,14 +307,15 @@ def build_controls(scene: Scene, kin: Kinematics):
 # --------------------------------------------------------------------------- builders
 # Stresses in kPa and strains in percent at this boundary, as users give them.
 
-# Chosen at the knee of run time against error (docs/performance.md): with Heun and the
-# default rule, 50 graded steps keep the clean drained triaxial below 0.5 % (0.22 % dense
-# at 100 kPa; at 30 steps it is 1.7 %), the undrained and constant-p' paths need 100
-# (at 50: 0.69 % undrained loose, 2.3 % constant-p' dense).
 #: The most steps one run takes (a run of this many takes some minutes; beyond, a
 #: mistyped count would fill the memory before it started) and the most cycles.
 MAX_STEPS = 1_000_000
 MAX_CYCLES = 10_000
+
+# Chosen at the knee of run time against error (docs/performance.md): with Heun and the
+# default rule, 50 graded steps keep the clean drained triaxial below 0.5 % (0.22 % dense
+# at 100 kPa; at 30 steps it is 1.7 %), the undrained and constant-p' paths need 100
+# (at 50: 0.69 % undrained loose, 2.3 % constant-p' dense).
 DEFAULT_STEPS = {
     "drained-triaxial": 50,
     "undrained-triaxial": 100,
