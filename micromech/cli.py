@@ -527,12 +527,31 @@ def _cmd_simulate(args) -> int:
         f"{res.scene}: status {res.status} ({res.message}); {len(res['q_kPa'])} rows; "
         f"{_peak_text(res)}; wall {wall:.1f} s; wrote {args.out}"
     )
+    default = _default_steps(scene, mat)
+    if args.steps is not None and args.steps < default / COARSE_FRACTION:
+        print(
+            f"micromech: note: --steps {args.steps} is fewer than 1/{COARSE_FRACTION} of this "
+            f"scene's default {default}, which keeps the path within 0.5 % of the converged "
+            "one (docs/performance.md); expect a larger error",
+            file=sys.stderr,
+        )
     if res.status != 0:
         print(
             f"micromech: simulation {res.message}; the CSV holds the rows computed", file=sys.stderr
         )
         return EXIT_STOPPED
     return EXIT_OK
+
+
+#: ``--steps`` under the scene's default divided by this gets a note (not an error)
+COARSE_FRACTION = 4
+
+
+def _default_steps(scene, mat) -> int:
+    """The steps the scene would run with by default (finer for bonded materials)."""
+    from .simulate import config_for, resolve_steps
+
+    return resolve_steps(scene, config_for(scene, mat)).steps
 
 
 def _cmd_info(args) -> int:

@@ -143,6 +143,13 @@ def test_a_bond_set_on_clean_sand_needs_its_other_grout_constants(tmp_path, caps
     assert cli([*EXAMPLE, *sets, "--out", out, *STEPS], capsys)[0] == 0
 
 
+def test_very_coarse_steps_get_a_note_and_still_run(tmp_path, capsys):
+    code, _, err = cli([*EXAMPLE, "--out", tmp_path / "r.csv", "--steps", "12"], capsys)
+    assert code == 0 and "note: --steps 12 is fewer than 1/4 of this scene's default 50" in err
+    code, _, err = cli([*EXAMPLE, "--out", tmp_path / "r.csv", *STEPS], capsys)
+    assert code == 0 and "note" not in err
+
+
 def test_params_round_trip(grouted, tmp_path):
     params = tmp_path / "calibrated.json"
     pub = mm.to_public(mm.material("fontainebleau", "intra-j-0.175"))
