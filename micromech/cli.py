@@ -597,6 +597,10 @@ def _cmd_info(args) -> int:
         f"  cyclic-triaxial: {CYCLIC_STEPS_PER_QUARTER} steps per quarter cycle "
         f"({DEFAULT_STEPS['cyclic-triaxial']} for the default 3 cycles)"
     )
+    print(
+        "  isotropic, oedometer: the steps are per segment, so with --unload-to-kpa the "
+        "run takes twice them (and --steps N gives N in all)"
+    )
     bonded = ", ".join(
         f"{name} {BONDED_DEFAULT_STEPS[name]} with {rule}"
         for name, rule in BONDED_DEFAULT_RULES.items()
