@@ -304,16 +304,20 @@ def check_output_file(path: str, flag: str = "--out") -> None:
     creating and removing a temporary file there), before any work is done. A symbolic
     link is written through, to its target; a device or a pipe is refused, since the
     file written replaces what is there (micromech._atomic)."""
+    from ._atomic import write_target
+
     if not path:
         raise UsageError(f"{flag} is empty; it must name a file")
     if os.path.isdir(path):
         raise UsageError(f"{flag} {path!r} is a directory; it must name a file")
-    if os.path.exists(os.path.realpath(path)) and not os.path.isfile(os.path.realpath(path)):
+    try:
+        final = write_target(path)
+    except OSError:
         raise UsageError(
             f"{flag} {path!r} exists and is not a regular file (a device or a pipe); "
             "it must name a file, which is written whole when the run ends"
-        )
-    directory = os.path.dirname(os.path.realpath(path))
+        ) from None
+    directory = os.path.dirname(final)
     _check_writable_dir(directory, f"{flag} {path!r}: the directory {directory!r}")
 
 
