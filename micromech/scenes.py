@@ -385,12 +385,17 @@ def _marks_default_steps(builder):
     return wrapper
 
 
-def _count(name, value, most):
-    """A whole number from 1 to ``most`` (an integral float too; not a bool or a string)."""
-    ok = not isinstance(value, (bool, np.bool_)) and isinstance(
+def _is_number(value) -> bool:
+    """An int or float (NumPy's too), not a bool or a string."""
+    return not isinstance(value, (bool, np.bool_)) and isinstance(
         value, (int, float, np.integer, np.floating)
     )
-    if not ok or not np.isfinite(value) or value != int(value) or not 1 <= value <= most:
+
+
+def _count(name, value, most):
+    """A whole number from 1 to ``most`` (an integral float too; not a bool or a string)."""
+    whole = _is_number(value) and np.isfinite(value) and value == int(value)
+    if not whole or not 1 <= value <= most:
         raise ValueError(
             f"{name}={value!r} is not allowed; it must be a whole number from 1 to {most}"
         )
@@ -403,9 +408,7 @@ def _steps(name, steps):
 
 def _number(name, value):
     """A finite number, given as one (a TOML string or bool is refused, not converted)."""
-    if isinstance(value, (bool, np.bool_)) or not isinstance(
-        value, (int, float, np.integer, np.floating)
-    ):
+    if not _is_number(value):
         raise ValueError(f"{name}={value!r} is not allowed; it must be a number")
     return _finite(name, value)
 
