@@ -45,6 +45,7 @@ from .params import Material
 P_FLOOR = 1e-3  # MPa: p' used by the critical state line is held above 1 kPa
 YIELD_TOL = 1e-6
 UNSTABLE_TOL = 1e-6  # of |d sigma| |d eps|: round-off of a vanishing second-order work
+PAST_STRENGTH_TOL = 1e-3  # of a contact's friction f^_n tan phi_p: see _past_strength
 CORRECTION_CAP = 1.0  # the correction's slip is at most this times the step's own
 SATURATION_TAPER = 1e-2  # the correction fades out over this last part of T / f^ / tan phi_p
 SATURATION_TAPER_BONDED = 0.2  # ... and over this much with bonds (consistency_correction)
@@ -399,7 +400,15 @@ def _increment(
     else:
         ddisp = dpath = None
     bad = ~(jnp.all(jnp.isfinite(dsigma)) & jnp.all(jnp.isfinite(deps)))
-    return _Increment(dsigma, deps, dslip, ddisp, dpath, dwp), (pk, f, tg, bad, tangent)
+    # no consistent active set: a contact that the plastic solution unloads (dropped in
+    # pass 2) is loaded by the solution without it. Under stress control that is a
+    # limit point (D12 of docs/stability.md): the plastic solution has crossed it and
+    # reverses every sliding contact, and the solution without them is the elastic
+    # response of a sample that is past its strength (the caller refuses such a
+    # stress-driven step, :func:`_stress_driven`)
+    dropped_loading = jnp.any((w1 > 0) & (w == 0) & (num > 0))
+    aux = (pk, f, tg, bad, tangent, dropped_loading)
+    return _Increment(dsigma, deps, dslip, ddisp, dpath, dwp), aux
 
 
 def _apply(y: State, inc: _Increment, scale, mat, geo, cfg) -> State:
@@ -450,21 +459,43 @@ def _frame(y: State, pk: _Packing, f, tg, mat, geo, cfg) -> Frame:
     return Frame(y.sigma, y.eps, pk.e, y.w_plastic, y.status, G, bond, hist, force, fad)
 
 
-def _unstable(inc: _Increment, ctrl_row, r, cfg: Config):
-    """Whether a stress-driven step (every row that moves is a stress row) has negative
-    second-order work, d sigma : d eps < 0: its load has passed a limit point, where no
-    stress-controlled path goes on, and the explicit step has crossed to a spurious
-    branch (defect D9 of docs/stability.md: q = -80 kPa reached with eps_a at +17 %).
-    The step is refused as SINGULAR, as a non-finite solve is. A strain-driven step
-    (softening under strain control) is never refused here."""
+def _stress_driven(ctrl_row, r):
+    """Whether every control row that moves in this step is a stress row (no strain in
+    it): a stress-controlled step, which has no solution past a limit point."""
     A_e = ctrl_row[1]
-    W = jnp.asarray(cfg.kinematics.W, inc.dsigma.dtype)
     moving = r != 0
     stress_row = jnp.all(A_e == 0, axis=1)
-    driven = jnp.any(moving) & jnp.all(jnp.where(moving, stress_row, True))
+    return jnp.any(moving) & jnp.all(jnp.where(moving, stress_row, True))
+
+
+def _unstable(inc: _Increment, cfg: Config):
+    """Whether a step has negative second-order work, d sigma : d eps < 0. In a
+    stress-driven step (:func:`_stress_driven`) its load has passed a limit point, where
+    no stress-controlled path goes on, and the explicit step has crossed to a spurious
+    branch (defect D9 of docs/stability.md: q = -80 kPa reached with eps_a at +17 %).
+    Such a step is refused as SINGULAR, as a non-finite solve is, and so is one without
+    a consistent active set (D12, :func:`_increment`). A strain-driven step (softening
+    under strain control) is never refused here."""
+    W = jnp.asarray(cfg.kinematics.W, inc.dsigma.dtype)
     work = jnp.sum(W * inc.dsigma * inc.deps)
     size = jnp.sqrt(jnp.sum(W * inc.dsigma**2) * jnp.sum(W * inc.deps**2))
-    return driven & (work < -UNSTABLE_TOL * size)
+    return work < -UNSTABLE_TOL * size
+
+
+def _past_strength(f, pk: _Packing, tg, geo: _Geometry, cfg: Config):
+    """Whether a contact of clean sand carries more than its friction at the start of
+    the step, T > f^_n tan(phi_p) (by more than PAST_STRENGTH_TOL of it). No slip can
+    bring it back (the hardening saturates at tan phi_p), so the stress is past the
+    strength of its plane: a stress-driven step that got there has crossed the limit
+    point within one step, too coarse for :func:`_increment`'s check to see it (D12).
+    With bonds such contacts are the model's own (bond damage lowers f^_n under a
+    sliding contact, :func:`consistency_correction`), and none is refused."""
+    if cfg.bonded:
+        return jnp.zeros((), bool)
+    n = geo.normals
+    f_n = contract("ad,ad->a", n, f)
+    T, _ = cl.shear_force(f_n, f - f_n[:, None] * n)
+    return jnp.any(T > (1.0 + PAST_STRENGTH_TOL) * tg.f_hat * pk.tau)
 
 
 def _check(y: State, pk: _Packing, tg, bad) -> jnp.ndarray:
@@ -665,8 +696,8 @@ def _step(y: State, ctrl_row, e0, mat: Material, geo: _Geometry, cfg: Config, lo
         else:
             y_first, first = stage(y, None)
             _, second = stage(y_first, None)
-        inc1, (pk, f, tg, bad, tangent), sc, _ = first
-        inc2, (pk2, _, tg2, bad2, _), _, y_pred = second
+        inc1, (pk, f, tg, bad, tangent, dropped), sc, _ = first
+        inc2, (pk2, _, tg2, bad2, _, _), _, y_pred = second
         usable = _check(y_pred._replace(status=jnp.int32(OK)), pk2, tg2, bad2) == OK
         # second-order weights for s >= 1/2 (1 - 1/(2s), 1/(2s)); the second tangent
         # alone below; Euler where the predictor is not admissible
@@ -678,8 +709,11 @@ def _step(y: State, ctrl_row, e0, mat: Material, geo: _Geometry, cfg: Config, lo
             lambda a, b: jnp.where(usable, (1.0 - w2) * a + w2 * b, a), inc1, inc2
         )
     else:
-        inc, (pk, f, tg, bad, tangent) = _increment(y, A_s, A_e, r, e0, mat, geo, cfg, loops)
-    bad = bad | _unstable(inc, ctrl_row, r, cfg)
+        inc, (pk, f, tg, bad, tangent, dropped) = _increment(
+            y, A_s, A_e, r, e0, mat, geo, cfg, loops
+        )
+    failing = _unstable(inc, cfg) | dropped | _past_strength(f, pk, tg, geo, cfg)
+    bad = bad | (_stress_driven(ctrl_row, r) & failing)
     frame = _frame(y, pk, f, tg, mat, geo, cfg)
     status = _check(y, pk, tg, bad)
     new = _apply(y, inc, 1.0, mat, geo, cfg)

@@ -205,23 +205,44 @@ def test_stress_reversals_unload_some_contacts_and_load_others(stress_cycles):
 
 
 def test_stress_cycles_near_the_extension_strength(clean):
-    """q = +-80 kPa: in extension close to the strength of the virgin sample (-77.7 kPa
-    at the strain-controlled plateau), reached because the first compression has
-    hardened the contacts. At 124 steps per half cycle the path is converged (the two
-    step treatments, Config.reloading or not, agree): the targets are met, the strain
-    stays bounded and shakes down, and the plastic work never decreases (no contact of
-    the plastic set keeps a negative slip: the active set is verified, defect D2).
-    Coarser runs are not: at 31 and 62 steps per half cycle the second extension jumps
-    to a spurious branch (eps_a +14 to +17 % at q = -80 kPa; docs/stability.md D8)."""
-    scene = S.cyclic_triaxial(100.0, control="stress", q_amplitude_kpa=80.0, cycles=3, steps=1600)
+    """q = +-75 kPa: in extension 3.5 % below the strength (-77.7 kPa at the
+    strain-controlled plateau). At 124 steps per half cycle the path is converged: the
+    targets are met, the strain stays bounded and its ratchet decays, and the plastic
+    work never decreases (no contact of the plastic set keeps a negative slip: the
+    active set is verified, defect D2)."""
+    scene = S.cyclic_triaxial(100.0, control="stress", q_amplitude_kpa=75.0, cycles=3, steps=1600)
     res = mm.simulate(scene, clean, DENSE)
     assert res.status == 0
     ends = np.cumsum([s.steps for s in scene.segments])
-    np.testing.assert_allclose(res["q_kPa"][ends], [80.0, -80.0] * 3 + [80.0], rtol=1e-3)
+    np.testing.assert_allclose(res["q_kPa"][ends], [75.0, -75.0] * 3 + [75.0], rtol=1e-3)
     ea = res["eps_axial_pct"]
     assert np.max(np.abs(ea)) < 2.0
-    # shakedown: the second and third cycles repeat the first's strain within 0.01 %
-    np.testing.assert_allclose(ea[ends[3:]], ea[ends[1:3]].tolist() * 2, atol=1e-2)
+    # so close to the strength every extension slides again, and the sample ratchets
+    # towards extension, by less each cycle (measured: -0.0067 % then -0.0041 % at the
+    # extensions; the compressions lag the same)
+    ratchet = [ea[ends[i + 2]] - ea[ends[i]] for i in (1, 3)]
+    assert -1e-2 < ratchet[0] < 0 and 0 < ratchet[1] / ratchet[0] < 0.75
+    assert _dissipation_ok(res)
+
+
+def test_stress_cycles_past_the_extension_strength_are_refused(clean):
+    """q = +-80 kPa asks for more than the extension strength, which the first
+    compression does not raise (the strength is set by tan phi_p, not by the contacts'
+    hardening). The run stops as SINGULAR in the first extension, where the
+    strain-controlled test of the same sample levels off. It used to go on (D12 of
+    docs/stability.md): the contacts past their friction were taken as elastic, and the
+    sample reached -80 kPa and shook down."""
+    ext = mm.simulate(S.drained_triaxial(100.0, -3.0, steps=800), clean, DENSE)
+    plateau = float(ext["q_kPa"].min())
+    assert -79.0 < plateau < -76.0
+    scene = S.cyclic_triaxial(100.0, control="stress", q_amplitude_kpa=80.0, cycles=3, steps=1600)
+    res = mm.simulate(scene, clean, DENSE, refine=0)
+    assert res.status == itg.SINGULAR
+    ends = np.cumsum([s.steps for s in scene.segments])
+    assert ends[0] < res.failed_step < ends[1]  # in the first extension
+    # the stress-controlled test stops within one step (0.65 kPa) of the strain-controlled
+    # plateau
+    assert plateau - 0.01 * abs(plateau) < res["q_kPa"].min() < plateau + 0.01 * abs(plateau)
     assert _dissipation_ok(res)
 
 
@@ -467,22 +488,27 @@ def test_stress_driven_step_past_a_limit_point_is_refused(clean):
     assert not np.any((res["eps_axial_pct"] > 1.0) & (q < 0))
 
 
-# D12 (docs/stability.md, found in session 15, open): a stress-controlled compression
-# that asks for more than the strength (the axial stress from 100 to 800 kPa, the others
-# held) goes on to q = 700 kPa with eps_a 1.4 %, status 0, where the strain-controlled
-# test of the same sample peaks at 325 kPa. From q = 330 kPa on, contacts carry up to
-# 1.56 times their friction f^_n tan(phi_p): no slip brings a contact beyond saturation
-# back to its surface, the active set takes it as elastic, and the sample stiffens. A
-# check of T > f^_n tan(phi_p) in stress-driven steps would refuse it, but it refuses
-# the converged stress cycles of test_stress_cycles_near_the_extension_strength too,
-# whose contacts reach 1.087 times their friction for three steps at each extension.
-@pytest.mark.xfail(strict=True, reason="D12: stress control past the strength goes on, stiffening")
-def test_stress_controlled_compression_past_the_strength_is_refused(clean):
-    e0 = 0.57
-    strain = mm.simulate(S.drained_triaxial(100.0, 5.0, steps=200), clean, e0, rule="gauss-6x12")
-    peak = float(np.max(strain["q_kPa"]))
-    scene = S.mixed_path(100.0, [{"steps": 200, "sigma_11_kpa": 800.0}])
-    res = mm.simulate(scene, clean, e0, refine=0)
+@pytest.fixture(scope="module")
+def peak_3d(clean):
+    """The strain-controlled peak q of the sample of the D12 test (e0 0.57, gauss-6x12)."""
+    strain = mm.simulate(S.drained_triaxial(100.0, 5.0, steps=200), clean, 0.57, rule="gauss-6x12")
+    return float(np.max(strain["q_kPa"]))
+
+
+@pytest.mark.parametrize("steps", [50, 200])
+def test_stress_controlled_compression_past_the_strength_is_refused(clean, peak_3d, steps):
+    """D12 (docs/stability.md, found in session 15): a stress-controlled compression that
+    asks for more than the strength (the axial stress from 100 to 800 kPa, the others
+    held) went on to q = 700 kPa with eps_a 1.4 %, status 0, where the strain-controlled
+    test of the same sample peaks at 325 kPa. Past the peak the plastic solution of a
+    step reverses every sliding contact, and the active set took them all as elastic:
+    the sample stiffened, with contacts carrying up to 1.56 times their friction. Such
+    a stress-driven step is now refused (no consistent active set, or a contact past
+    its friction at its start), so the run stops within one step of the peak."""
+    peak = peak_3d
+    scene = S.mixed_path(100.0, [{"steps": steps, "sigma_11_kpa": 800.0}])
+    res = mm.simulate(scene, clean, 0.57, refine=0)
     assert res.settings["rule"] == "gauss-6x12"
-    assert np.max(res["q_kPa"]) < 1.05 * peak
     assert res.status == itg.SINGULAR
+    # within one step (700 kPa / steps) of the peak
+    assert peak - 1.0 < np.max(res["q_kPa"]) < peak + 700.0 / steps + 1.0
