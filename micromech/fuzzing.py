@@ -567,7 +567,7 @@ def hard_path_report() -> list[str]:
                 f"{c['eps_vol_pct'][-1]:.2f} %; w_plastic {c['w_plastic_kPa'][-1]:.1f} "
                 f"kPa, smallest step change {np.min(np.diff(c['w_plastic_kPa'])):.3g}"
             )
-        for qa, steps in ((50.0, 400), (80.0, 1600)):
+        for qa, steps in ((50.0, 400), (75.0, 1600), (80.0, 1600)):
             scene = sc.cyclic_triaxial(
                 100.0, control="stress", q_amplitude_kpa=qa, cycles=3, steps=steps
             )

@@ -512,3 +512,19 @@ def test_stress_controlled_compression_past_the_strength_is_refused(clean, peak_
     assert res.status == itg.SINGULAR
     # within one step (700 kPa / steps) of the peak
     assert peak - 1.0 < np.max(res["q_kPa"]) < peak + 700.0 / steps + 1.0
+
+
+def test_grouted_stress_controlled_compression_stops_near_the_strength(grout):
+    """D12 with bonds: the axial stress of grouted sand raised to 3 MPa (q = 3000 kPa,
+    the radial stress held) went on to the target with status 0 (q 2900 kPa against a
+    strain-controlled peak of 1439 kPa). It now stops as SINGULAR. Bond damage enters
+    each step explicitly, outside the tangent that shows the limit point, so it stops
+    later than clean sand does: measured 1537.5 kPa at 400 steps (+6.9 %) and 1490.6 at
+    1600 (+4.1 %)."""
+    triaxial = S.drained_triaxial(100.0, 5.0, steps=400)
+    strain = mm.simulate(triaxial, grout, GROUTED, rule="axisym-32")
+    peak = float(np.max(strain["q_kPa"]))
+    scene = S.cyclic_triaxial(100.0, control="stress", q_amplitude_kpa=3000.0, cycles=1, steps=400)
+    res = mm.simulate(scene, grout, GROUTED, refine=0, rule="axisym-32")
+    assert res.status == itg.SINGULAR and res.failed_step < scene.segments[0].steps
+    assert peak < np.max(res["q_kPa"]) < 1.1 * peak
