@@ -84,13 +84,20 @@ def shear_compliance_1313(n, k_n, k_t, kin: Kinematics):
 
     Axial direction 1, radial direction 3. For a meridian contact the azimuthal average
     is taken in closed form."""
+    a, b = shear_1313_geometry(n, kin)
+    return (1.0 / k_n - 1.0 / k_t) * a + b / k_t
+
+
+def shear_1313_geometry(n, kin: Kinematics):
+    """(a, b) with a contact's C_1313 = (1 / k_n - 1 / k_t) a + b / k_t: functions of its
+    normal ``n`` (..., d) alone (NumPy or JAX arrays)."""
     if kin.name == "axisym":
-        c2 = n[0] ** 2
-        s2 = n[1] ** 2
-        return (1.0 / k_n - 1.0 / k_t) * c2 * s2 / 2.0 + (c2 + s2 / 2.0) / (4.0 * k_t)
-    a2 = n[0] ** 2
-    b2 = n[2] ** 2
-    return (1.0 / k_n - 1.0 / k_t) * a2 * b2 + (a2 + b2) / (4.0 * k_t)
+        c2 = n[..., 0] ** 2
+        s2 = n[..., 1] ** 2
+        return c2 * s2 / 2.0, (c2 + s2 / 2.0) / 4.0
+    a2 = n[..., 0] ** 2
+    b2 = n[..., 2] ** 2
+    return a2 * b2, (a2 + b2) / 4.0
 
 
 def to_tensor(x, kin: Kinematics):

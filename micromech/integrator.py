@@ -36,7 +36,7 @@ from . import contact as cl
 from . import symmetry
 from ._linalg import contract, solve_mixed
 from ._safe import clip
-from .homogenisation import AXISYM, VOIGT, Kinematics, shear_compliance_1313, traction_matrix
+from .homogenisation import AXISYM, VOIGT, Kinematics, shear_1313_geometry, traction_matrix
 from .orientations import Rule, get_rule, mirror_half
 from .packing import E_MAX_PACKING, contact_density, coordination_number, dlog_density_dvol
 from .packing import void_ratio as void_ratio_of
@@ -432,22 +432,25 @@ def _apply(y: State, inc: _Increment, scale, mat, geo, cfg) -> State:
     )
 
 
+@functools.cache
+def _orbit_1313_geometry(cfg: Config):
+    """homogenisation.shear_1313_geometry of each integrated orientation averaged over
+    the images of its orbit (``cfg.reduce``), in NumPy: constants of the program, one
+    term per orientation whatever the group's size."""
+    normals = np.asarray(cfg.orientations.normals, float)
+    maps = symmetry.group3(cfg.reduced_by)
+    parts = [shear_1313_geometry(normals @ np.asarray(M).T, cfg.kinematics) for M in maps]
+    return tuple(np.mean([p[i] for p in parts], axis=0) for i in (0, 1))
+
+
 def _frame(y: State, pk: _Packing, f, tg, mat, geo, cfg) -> Frame:
     G = bond = None
     if cfg.bender:
-        k_n, k_t = 1.0 / tg.c_n, 1.0 / tg.c_t
-
-        def c1313_of(normals):
-            return jax.vmap(shear_compliance_1313, in_axes=(0, 0, 0, None))(
-                normals, k_n, k_t, cfg.kinematics
-            )
-
         if cfg.reduce:  # each orientation stands for its orbit: C_1313 of its images
-            maps = symmetry.group3(cfg.reduced_by)
-            dt = geo.normals.dtype
-            c1313 = sum(c1313_of(geo.normals @ jnp.asarray(M, dt).T) for M in maps) / len(maps)
+            a, b = (jnp.asarray(x, geo.normals.dtype) for x in _orbit_1313_geometry(cfg))
         else:
-            c1313 = c1313_of(geo.normals)
+            a, b = shear_1313_geometry(geo.normals, cfg.kinematics)
+        c1313 = (tg.c_n - tg.c_t) * a + tg.c_t * b  # shear_compliance_1313 of each
         C = 9.0 / (pk.N_V * mat.sand.d50**2) * jnp.sum(geo.weights * c1313)
         G = 1.0 / (4.0 * C)
     if cfg.bonded:

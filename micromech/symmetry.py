@@ -74,23 +74,48 @@ def group(names: tuple[str, ...]) -> tuple[tuple[tuple[int, ...], tuple[float, .
 def average(x, names: tuple[str, ...]):
     """The mean of ``x`` (a Voigt vector or 6 x 6 matrix) over the images of the group
     of ``names``: (1/|G|) sum_g M_g x (vector) or M_g x M_g^T (matrix). ``x`` itself
-    when ``names`` is empty."""
-    elements = group(tuple(names))
-    if len(elements) == 1:
+    when ``names`` is empty.
+
+    One small product, whatever the group's size (:func:`_orbit_operator`): the mean of
+    one component of each orbit, copied with its sign to the others. So the result is
+    exactly symmetric (each orbit's sum is computed once, in one order), and the traced
+    program does not grow with the group: a sum of its 48 images (the isotropic start
+    on bazant-oh-74) took 22 s of a first call's compile, against 3.4 s."""
+    if len(group(tuple(names))) == 1:
         return x
-    total = None
-    for perm, signs in elements:
-        if perm == tuple(range(6)):
-            img = x
-        elif x.ndim == 2:
-            img = x[np.asarray(perm)][:, np.asarray(perm)]
-        else:
-            img = x[np.asarray(perm)]
-        if any(s != 1.0 for s in signs):
-            s = jnp.asarray(signs, x.dtype)
-            img = s[:, None] * img * s[None, :] if x.ndim == 2 else s * img
-        total = img if total is None else total + img
-    return (1.0 / len(elements)) * total
+    R, index, sign = _orbit_operator(tuple(names), x.ndim)
+    means = jnp.asarray(R, x.dtype) @ x.reshape(-1)
+    return (jnp.asarray(sign, x.dtype) * means[index]).reshape(x.shape)
+
+
+@functools.cache
+def _orbit_operator(names: tuple[str, ...], ndim: int):
+    """(R, index, sign) with mean(x) = sign * (R @ x.ravel())[index] for the group of
+    ``names`` on Voigt vectors (``ndim`` 1) or 6 x 6 matrices (2, row-major): R's rows
+    are the means of the orbits' first components, ``index`` the orbit of each
+    component and ``sign`` its sign relative to that first one (0 where the group forces
+    the component to zero)."""
+    images = []
+    for perm, signs in group(names):
+        P = np.zeros((6, 6))
+        P[np.arange(6), perm] = signs
+        images.append(P if ndim == 1 else np.kron(P, P))  # vec(P X P^T) = (P (x) P) vec(X)
+    A = sum(images) / len(images)
+    n = A.shape[0]
+    first, sign = np.arange(n), np.ones(n)
+    for i in range(n):
+        if not np.any(A[i]):
+            sign[i] = 0.0  # (its own image with the opposite sign)
+            continue
+        for M in images:  # the smallest component the group maps i to, with its sign
+            j = int(np.argmax(np.abs(M[i])))
+            if j < first[i]:
+                first[i], sign[i] = j, M[i, j]
+    orbits = sorted({int(f) for f, s in zip(first, sign, strict=True) if s != 0})
+    index = np.array(
+        [orbits.index(int(f)) if s != 0 else 0 for f, s in zip(first, sign, strict=True)]
+    )
+    return A[orbits], index, sign
 
 
 def _canonical(A_s, A_e, values, absolute) -> list:

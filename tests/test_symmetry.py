@@ -37,22 +37,32 @@ def test_voigt_map_is_the_map_of_the_stress_tensor(name):
     np.testing.assert_allclose(_tensor(np.asarray(signs) * x[list(perm)]), image, atol=1e-15)
 
 
+CUBIC = ("mirror-3", "swap-12", "swap-13", "swap-23")
+
+
 def test_groups_are_closed_and_averaging_projects_onto_the_invariants():
     assert len(symmetry.group(("mirror-3",))) == 2
     assert len(symmetry.group(("mirror-3", "swap-12"))) == 4
     assert len(symmetry.group(("swap-12", "swap-23"))) == 6  # the permutations of 3 axes
     assert len(symmetry.group(("mirror-3", "swap-23"))) == 8  # the square's symmetries
+    assert len(symmetry.group(CUBIC)) == 48  # the cube's symmetries
     rng = np.random.default_rng(2)
-    for names in (("mirror-3", "swap-12"), ("swap-12", "swap-23"), ("mirror-3", "swap-23")):
+    for names in (("mirror-3", "swap-12"), ("swap-12", "swap-23"), ("mirror-3", "swap-23"), CUBIC):
         x, m = rng.normal(size=6), rng.normal(size=(6, 6))
         ax, am = np.asarray(symmetry.average(x, names)), np.asarray(symmetry.average(m, names))
+        # the mean of the images, summed one by one
+        images = [(np.asarray(g), list(p)) for p, g in symmetry.group(names)]
+        np.testing.assert_allclose(ax, np.mean([s * x[p] for s, p in images], 0), atol=1e-15)
+        mean = np.mean([np.outer(s, s) * m[p][:, p] for s, p in images], 0)
+        np.testing.assert_allclose(am, mean, atol=1e-15)
         np.testing.assert_allclose(symmetry.average(ax, names), ax, atol=1e-15)
         np.testing.assert_allclose(symmetry.average(am, names), am, atol=1e-15)
-        for n in names:  # the average is invariant under every generator
-            perm, signs = symmetry.voigt_map(n)
+        for perm, signs in symmetry.group(names):
+            # the average is invariant under every element, exactly (each orbit's mean
+            # is computed once), so round-off cannot break a symmetric path
             s, p = np.asarray(signs), list(perm)
-            np.testing.assert_allclose(s * ax[p], ax, atol=1e-15)
-            np.testing.assert_allclose(np.outer(s, s) * am[p][:, p], am, atol=1e-15)
+            assert np.array_equal(s * ax[p], ax)
+            assert np.array_equal(np.outer(s, s) * am[p][:, p], am)
         # and a part that is already invariant is kept
         np.testing.assert_allclose(symmetry.average(x - ax, names), 0.0, atol=1e-14)
     assert symmetry.average(m, ()) is m
