@@ -4,19 +4,21 @@ over to the paper reproduction and the calibration.
 Units at this boundary are the user's: stresses in kPa, strains in percent, compression
 positive; every parameter carries its unit in its name (``micromech info`` lists them).
 
-Exit codes: 0 success; 2 bad input (a message ``micromech: error: ...`` names the field
-and what is allowed, no traceback); 3 the simulation stopped early (the rows computed
-so far are written, the reason is printed); 130 a calibration interrupted by Ctrl-C
-(its best result so far is on disk; ``--resume`` continues from it).
+Exit codes: 0 success; 2 bad input (a message ``micromech: error: ...`` names the flag,
+or the file and its field, and what is allowed, no traceback); 3 the simulation stopped
+early (the rows computed so far are written, the reason is printed); 130 a calibration
+interrupted by Ctrl-C (its best result so far is on disk; ``--resume`` continues from it).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import inspect
 import json
 import math
 import os
+import re
 import sys
 import tempfile
 import time
@@ -41,7 +43,8 @@ GROUT_FLAGS = {
 GROUT_FLAG_DEFAULTS = "intra-j-0.175"
 
 # Scene flags: builder keyword -> CLI flag. A flag is accepted for a scene whose builder
-# in micromech.scenes takes the keyword.
+# in micromech.scenes takes the keyword, and the builder's messages are reported with the
+# flag in place of the keyword (naming_flags).
 SCENE_FLAGS = {
     "p0_kpa": "--p0-kpa",
     "axial_strain_pct": "--axial-strain-pct",
@@ -78,6 +81,20 @@ MIXED = "mixed"
 
 class UsageError(ValueError):
     """Bad command-line input; main() prints it without a traceback."""
+
+
+@contextlib.contextmanager
+def naming_flags(flags: dict[str, str]):
+    """Report a ValueError of the library raised inside as a UsageError that names the
+    flags the user typed where the library's message names its keywords (``flags``:
+    keyword -> flag): ``amplitude_pct=0.0 is not allowed; ...`` becomes
+    ``--amplitude-pct=0.0 is not allowed; ...``. The library's own messages name the
+    keywords, as its Python callers write them."""
+    try:
+        yield
+    except ValueError as exc:
+        keyword = re.compile(r"\b(" + "|".join(map(re.escape, flags)) + r")=")
+        raise UsageError(keyword.sub(lambda m: f"{flags[m[1]]}=", str(exc))) from None
 
 
 # --------------------------------------------------------------------------- parsing
@@ -481,7 +498,8 @@ def build_scene(args):
         )
     if args.unload_to_kpa is not None and args.stress_end_kpa is None:
         raise UsageError("--unload-to-kpa needs --stress-end-kpa (the end of loading)")
-    return builder(**given)
+    with naming_flags(SCENE_FLAGS):
+        return builder(**given)
 
 
 # --------------------------------------------------------------------------- commands
@@ -515,12 +533,19 @@ def _peak_text(res) -> str:
 
 def _cmd_simulate(args) -> int:
     from .params import void_ratio_from_density_index
-    from .simulate import simulate
+    from .simulate import check_state, simulate
 
     check_output_file(args.out)
     mat = build_material(args)
     scene = build_scene(args)
     e0 = args.e0 if args.e0 is not None else void_ratio_from_density_index(args.density_index)
+    # simulate() checks these again; here its messages name the flags
+    if args.e0 is not None:
+        with naming_flags({"e0": "--e0"}):
+            check_state(scene, mat, e0)
+    if args.steps is not None:
+        with naming_flags({"steps": "--steps"}):
+            scene.with_steps(args.steps)  # a count out of range or too few for the segments
     t0 = time.perf_counter()
     res = simulate(
         scene, mat, e0, rule=args.rule, scheme=args.scheme, steps=args.steps, refine=args.refine

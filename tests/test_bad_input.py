@@ -396,9 +396,37 @@ CLI_CHECK_CASES = [  # the command's checks: exit 2 with "micromech: error: ..."
     (["--set", "foo=1"], "unknown parameter 'foo'"),
     (["--set", "k_n0"], "--set 'k_n0' is malformed; expected NAME=VALUE"),
     (["--set", "phi_mu_deg=abc"], "phi_mu_deg='abc' is not a number"),
-    (["--p0-kpa", "-5"], "p0_kpa=-5.0 is not allowed; it must be finite and > 0"),
-    (["--axial-strain-pct", "0"], "axial_strain_pct=0.0 must be finite and nonzero"),
-    (["--e0", "0"], "e0=0 is not allowed: the void ratio must be > 0"),
+    # the library's messages name its keywords (amplitude_pct=...), the CLI's the flags
+    (["--p0-kpa", "-5"], "error: --p0-kpa=-5.0 is not allowed; it must be finite and > 0"),
+    (["--axial-strain-pct", "0"], "error: --axial-strain-pct=0.0 must be finite and nonzero"),
+    (
+        ["--scene", "cyclic-triaxial", "--amplitude-pct", "0"],
+        "error: --amplitude-pct=0.0 is not allowed; it must be finite and > 0",
+    ),
+    (
+        ["--scene", "cyclic-triaxial", "--cycles", "20000"],
+        "error: --cycles=20000 is not allowed; it must be a whole number from 1 to 10000",
+    ),
+    (
+        ["--scene", "simple-shear", "--shear-strain-pct", "0"],
+        "error: --shear-strain-pct=0.0 is not allowed",
+    ),
+    (["--scene", "isotropic", "--stress-end-kpa", "0"], "error: --stress-end-kpa=0.0 is not"),
+    (
+        ["--scene", "oedometer", "--stress-end-kpa", "100", "--unload-to-kpa", "200"],
+        "error: --unload-to-kpa=200.0 is not allowed; an unloading must end below "
+        "--stress-end-kpa=100.0",
+    ),
+    (
+        ["--scene", "unconfined", "--grout", "intra-j-0.175", "--p0-kpa", "-1"],
+        "error: --p0-kpa=-1.0 is not allowed; it must be finite and >= 0",
+    ),
+    (["--steps", "2000000"], "error: --steps=2000000 is not allowed; it must be a whole number"),
+    (
+        ["--scene", "cyclic-triaxial", "--steps", "5"],
+        "error: --steps=5 is too few for 7 segments",
+    ),
+    (["--e0", "0"], "error: --e0=0 is not allowed: the void ratio must be > 0"),
     (["--e0", "1.7"], "needs e < 1.660"),
     (["--material", "granite"], "unknown material preset 'granite'"),
     (["--grout", "epoxy"], "unknown grout preset 'epoxy'"),

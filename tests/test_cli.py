@@ -7,6 +7,7 @@ scene shapes compile once) and, for the no-traceback checks, as ``python -m micr
 
 from __future__ import annotations
 
+import inspect
 import json
 import os
 import subprocess
@@ -18,7 +19,7 @@ import numpy as np
 import pytest
 
 import micromech as mm
-from micromech.cli import main
+from micromech.cli import SCENE_FLAGS, main
 from micromech.observables import REQUIRED_CSV
 from micromech.params import PARAM_NAMES
 from micromech.scenes import SCENES
@@ -312,7 +313,7 @@ def test_info_lists_presets_scenes_and_ranges(capsys):
 BAD_IN_PROCESS = [
     (["--e0", "0"], "e0"),
     (["--e0", "1.7"], "e0"),
-    (["--e0", "0.57", "--p0-kpa", "0"], "p0_kpa"),
+    (["--e0", "0.57", "--p0-kpa", "0"], "--p0-kpa=0.0"),
     (["--e0", "0.57", "--set", "phi_mu_deg=90"], "phi_mu_deg"),
     (["--e0", "0.57", "--set", "phi_0_deg=-5"], "phi_0_deg"),
     (["--e0", "0.57", "--set", "nonsense=1"], "nonsense"),
@@ -338,6 +339,38 @@ def test_bad_input_in_process(extra, field, tmp_path, capsys):
     assert field in err and "error" in err and "Traceback" not in err
     assert not out.exists()
     assert os.listdir(tmp_path) == []  # no temporary file left either
+
+
+# A value each scene flag refuses, whichever scene takes it (the unloading after a loading)
+BAD_SCENE_VALUES = {
+    "p0_kpa": ["-1"],
+    "axial_strain_pct": ["0"],
+    "stress_end_kpa": ["0"],
+    "unload_to_kpa": ["0", "--stress-end-kpa", "100"],
+    "shear_strain_pct": ["0"],
+    "cycles": ["20000"],
+    "amplitude_pct": ["0"],
+}
+FLAG_CASES = [
+    (scene, keyword)
+    for scene, builder in SCENES.items()
+    for keyword in SCENE_FLAGS
+    if keyword in inspect.signature(builder).parameters
+]
+
+
+@pytest.mark.parametrize(("scene", "keyword"), FLAG_CASES)
+def test_a_refused_scene_value_is_named_by_its_flag(scene, keyword, tmp_path, capsys):
+    """The builders' messages name their keywords (amplitude_pct=0.0, for Python); the
+    command line's name the flag typed (--amplitude-pct=0.0)."""
+    assert set(BAD_SCENE_VALUES) == set(SCENE_FLAGS)
+    flag = SCENE_FLAGS[keyword]
+    argv = ["simulate", "--scene", scene, "--e0", "0.57", "--out", tmp_path / "r.csv"]
+    code, out, err = cli([*argv, flag, *BAD_SCENE_VALUES[keyword]], capsys)
+    assert code == 2 and out == "" and "Traceback" not in err
+    assert err.startswith(f"micromech: error: {flag}={BAD_SCENE_VALUES[keyword][0]}")
+    assert f"{keyword}=" not in err.replace(f"{flag}=", "")
+    assert os.listdir(tmp_path) == []
 
 
 def test_unknown_scene_rejected(tmp_path, capsys):
