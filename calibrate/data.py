@@ -318,7 +318,8 @@ def read_csv(path: str | os.PathLike, *, name: str | None = None) -> LabTest:
     """Read a test from a comma-separated file.
 
     The first non-comment line holds the column names (see :data:`COLUMNS`),
-    each further line one row of numbers. Lines starting with ``#`` are
+    each further line one row of numbers, separated by commas (a semicolon-delimited
+    file is refused, and the message says so). Lines starting with ``#`` are
     comments; comments of the form ``# key = value`` go into ``meta`` (the
     value as float when it parses, else as string). Blank lines are ignored.
 
@@ -337,9 +338,10 @@ def read_csv(path: str | os.PathLike, *, name: str | None = None) -> LabTest:
     ------
     DataError
         If the file is missing or unreadable, has no header or no data rows,
-        an unknown, duplicated or missing (``eps_axial_pct``) column, a ragged
-        row, a non-numeric, NaN or infinite value, or a strain that is not
-        strictly increasing. The message names the line and column.
+        a header with ';' (semicolon-delimited), an unknown, duplicated or
+        missing (``eps_axial_pct``) column, a ragged row, a non-numeric, NaN or
+        infinite value, or a strain that is not strictly increasing. The message
+        names the line and column.
     """
     path = Path(path)
     where = str(path)
@@ -366,6 +368,13 @@ def read_csv(path: str | os.PathLike, *, name: str | None = None) -> LabTest:
             continue
         fields = [f.strip() for f in line.split(",")]
         if header is None:
+            if ";" in line:  # no column name holds one
+                raise DataError(
+                    f"{where}: line {lineno}: the header {line!r} holds ';'; the file looks "
+                    "semicolon-delimited (as spreadsheets set to a decimal comma export "
+                    "CSV); columns must be separated by commas, and numbers written with "
+                    "a decimal point (1.5)"
+                )
             header = fields
             seen: dict[str, int] = {}
             for i, col in enumerate(header):

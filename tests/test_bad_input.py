@@ -352,6 +352,22 @@ READER_CASES = [
     ("empty file", "", "empty file (no header line)"),
     ("header only", HEADER, "no data rows after the header"),
     ("meta twice", "# e0 = 0.6\n# e0 = 0.7\n" + HEADER + "0,1,0\n", "meta key 'e0' already given"),
+    (  # as spreadsheets set to a decimal comma export CSV (was: a hint about units)
+        "semicolons",
+        "eps_axial_pct;q_kPa;eps_vol_pct\n0;1;0\n1;2;0.1\n",
+        "line 1: the header 'eps_axial_pct;q_kPa;eps_vol_pct' holds ';'; the file looks "
+        "semicolon-delimited",
+    ),
+    (
+        "semicolons, decimal commas",
+        "# e0 = 0.6\nq_kPa;eps_axial_pct\n1,5;0\n",
+        "line 2: the header 'q_kPa;eps_axial_pct' holds ';'",
+    ),
+    (
+        "semicolon in one name",
+        "eps_axial_pct,q_kPa;eps_vol_pct\n0,1\n",
+        "columns must be separated by commas",
+    ),
 ]
 
 
