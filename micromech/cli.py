@@ -498,8 +498,23 @@ def build_scene(args):
         )
     if args.unload_to_kpa is not None and args.stress_end_kpa is None:
         raise UsageError("--unload-to-kpa needs --stress-end-kpa (the end of loading)")
-    with naming_flags(SCENE_FLAGS):
-        return builder(**given)
+    if args.steps is not None and "steps" in takes:
+        # built with them, so that a programme whose default steps would exceed the limit
+        # (cyclic-triaxial --cycles 1000) can run with fewer (simulate() applies them again)
+        given["steps"] = args.steps
+    try:
+        with naming_flags({**SCENE_FLAGS, "steps": "--steps"}):
+            return builder(**given)
+    except UsageError as exc:
+        default = re.match(r"--steps=(\d+) ", str(exc))
+        if "steps" in given or not default:
+            raise
+        from .scenes import MAX_STEPS
+
+        raise UsageError(
+            f"{args.scene}'s default steps for this programme, {default[1]}, are more than "
+            f"{MAX_STEPS}; give fewer with --steps"
+        ) from None
 
 
 # --------------------------------------------------------------------------- commands

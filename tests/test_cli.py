@@ -573,3 +573,18 @@ def test_simple_shear_summary_reads_its_own_quantities(tmp_path, capsys):
     assert f"at gamma {2 * cols['eps_12_pct'][i]:.4g} %" in line
     assert f"(sigma_22 {cols['sigma_22_kPa'][i]:.4g} kPa)" in line
     assert "eps_axial" not in line
+
+
+def test_steps_fewer_than_a_long_programmes_default_are_accepted(tmp_path, capsys):
+    """700 cycles at the default 400 steps a quarter would be 1.12 million steps, over
+    the limit of 10^6; with --steps the programme is built with those instead (it was
+    refused, naming a count the user never gave)."""
+    out = tmp_path / "r.csv"
+    argv = ["simulate", "--scene", "cyclic-triaxial", "--cycles", "700", "--e0", "0.57"]
+    code, _, err = cli([*argv, "--steps", "56020", "--out", out], capsys)  # 20 a quarter
+    assert code == 0, err
+    rows = [ln for ln in out.read_text().splitlines() if ln and not ln.startswith("#")]
+    assert len(rows) == 1 + 56020 + 1  # the header, the start and one row a step
+    code, _, err = cli([*argv, "--out", tmp_path / "s.csv"], capsys)
+    assert code == 2 and "default steps for this programme, 1120400, are more than 1000000" in err
+    assert "give fewer with --steps" in err
