@@ -586,7 +586,7 @@ def hard_path_report() -> list[str]:
                 f" sliding orientations per half-cycle {sliding}; smallest w_plastic "
                 f"step {np.min(np.diff(c['w_plastic_kPa'])):.3g} kPa"
             )
-        low = simulate(sc.drained_triaxial(1.0, 20.0), clean, dense)
+        low = simulate(sc.drained_triaxial(1.0, 20.0, steps=400), clean, dense)  # the test's
         out.append(
             f"p0 1 kPa: {low.message}; peak q/p' {low['stress_ratio'].max():.3f} "
             f"(100 kPa: {r['stress_ratio'].max():.3f}); G0 {low['G_MPa'][0]:.3f} / "
