@@ -76,36 +76,43 @@ def average(x, names: tuple[str, ...]):
     of ``names``: (1/|G|) sum_g M_g x (vector) or M_g x M_g^T (matrix). ``x`` itself
     when ``names`` is empty.
 
-    One small product, whatever the group's size (:func:`_orbit_operator`): the mean of
-    one component of each orbit, copied with its sign to the others. So the result is
-    exactly symmetric (each orbit's sum is computed once, in one order), and the traced
-    program does not grow with the group: a sum of its 48 images (the isotropic start
-    on bazant-oh-74) took 22 s of a first call's compile, against 3.4 s."""
+    Computed by orbits (:func:`_orbit_operator`): the mean of each orbit of components
+    (with their signs), copied with its sign to each member. So the result is exactly
+    symmetric (each orbit's sum is computed once, in one order), and the traced program
+    does not grow with the group: a sum of its 48 images (an isotropic start on
+    bazant-oh-74) took 11-22 s of a first call's compile, against 2.8-3.7 s. Where every
+    orbit is one component (mirror-3 alone) it is a mask."""
     if len(group(tuple(names))) == 1:
         return x
-    R, index, sign = _orbit_operator(tuple(names), x.ndim)
-    means = jnp.asarray(R, x.dtype) @ x.reshape(-1)
-    return (jnp.asarray(sign, x.dtype) * means[index]).reshape(x.shape)
+    members, coeff, index, sign = _orbit_operator(tuple(names), x.ndim)
+    sign = jnp.asarray(sign.reshape(x.shape), x.dtype)
+    if members.shape[1] == 1:  # each component its own orbit: kept or forced to zero
+        return sign * x
+    flat = x.reshape(-1)
+    means = jnp.sum(jnp.asarray(coeff, x.dtype) * flat[members], axis=1)
+    return sign * means[index].reshape(x.shape)
 
 
 @functools.cache
 def _orbit_operator(names: tuple[str, ...], ndim: int):
-    """(R, index, sign) with mean(x) = sign * (R @ x.ravel())[index] for the group of
-    ``names`` on Voigt vectors (``ndim`` 1) or 6 x 6 matrices (2, row-major): R's rows
-    are the means of the orbits' first components, ``index`` the orbit of each
-    component and ``sign`` its sign relative to that first one (0 where the group forces
-    the component to zero)."""
+    """(members, coeff, index, sign) with mean(x) = sign * m[index], m = sum over the
+    second axis of coeff * x.ravel()[members], for the group of ``names`` on Voigt
+    vectors (``ndim`` 1) or 6 x 6 matrices (2, row-major). Row o of ``members`` holds the
+    components of orbit o (padded with its first one, at ``coeff`` 0), ``coeff`` their
+    signs relative to its first over the orbit's size; ``index`` is the orbit of each
+    component and ``sign`` its sign relative to the orbit's first (0 where the group
+    forces the component to zero: it is its own image with the opposite sign)."""
     images = []
     for perm, signs in group(names):
         P = np.zeros((6, 6))
         P[np.arange(6), perm] = signs
         images.append(P if ndim == 1 else np.kron(P, P))  # vec(P X P^T) = (P (x) P) vec(X)
-    A = sum(images) / len(images)
+    A = sum(images) / len(images)  # the mean as a matrix: row i, the mean of component i
     n = A.shape[0]
     first, sign = np.arange(n), np.ones(n)
     for i in range(n):
         if not np.any(A[i]):
-            sign[i] = 0.0  # (its own image with the opposite sign)
+            sign[i] = 0.0
             continue
         for M in images:  # the smallest component the group maps i to, with its sign
             j = int(np.argmax(np.abs(M[i])))
@@ -115,7 +122,13 @@ def _orbit_operator(names: tuple[str, ...], ndim: int):
     index = np.array(
         [orbits.index(int(f)) if s != 0 else 0 for f, s in zip(first, sign, strict=True)]
     )
-    return A[orbits], index, sign
+    cols = [np.flatnonzero(A[o]) for o in orbits]
+    width = max(len(c) for c in cols)
+    members = np.array([np.pad(c, (0, width - len(c)), constant_values=c[0]) for c in cols])
+    coeff = np.array(
+        [np.pad(A[o, c], (0, width - len(c))) for o, c in zip(orbits, cols, strict=True)]
+    )
+    return members, coeff, index, sign
 
 
 def _canonical(A_s, A_e, values, absolute) -> list:
