@@ -472,7 +472,9 @@ def build_material(args):
     return from_public(values, base)
 
 
-def build_scene(args):
+def build_scene(args, steps: bool = True):
+    """The scene of the flags; ``steps``: built with --steps where given (otherwise
+    with the scene's defaults)."""
     from .scenes import SCENES
 
     given = {k: getattr(args, k) for k in SCENE_FLAGS if getattr(args, k) is not None}
@@ -498,7 +500,7 @@ def build_scene(args):
         )
     if args.unload_to_kpa is not None and args.stress_end_kpa is None:
         raise UsageError("--unload-to-kpa needs --stress-end-kpa (the end of loading)")
-    if args.steps is not None and "steps" in takes:
+    if steps and args.steps is not None and "steps" in takes:
         # built with them, so that a programme whose default steps would exceed the limit
         # (cyclic-triaxial --cycles 1000) can run with fewer (simulate() applies them again)
         given["steps"] = args.steps
@@ -571,8 +573,8 @@ def _cmd_simulate(args) -> int:
         f"{res.scene}: status {res.status} ({res.message}); {len(res['q_kPa'])} rows; "
         f"{_peak_text(res)}; wall {wall:.1f} s; wrote {args.out}"
     )
-    default = _default_steps(scene, mat)
-    if args.steps is not None and args.steps < default / COARSE_FRACTION:
+    default = _default_steps(args, mat) if args.steps is not None else None
+    if default is not None and args.steps < default / COARSE_FRACTION:
         print(
             f"micromech: note: --steps {args.steps} is fewer than 1/{COARSE_FRACTION} of this "
             f"scene's default {default}, which keeps the path within 0.5 % of the converged "
@@ -591,10 +593,15 @@ def _cmd_simulate(args) -> int:
 COARSE_FRACTION = 4
 
 
-def _default_steps(scene, mat) -> int:
-    """The steps the scene would run with by default (finer for bonded materials)."""
+def _default_steps(args, mat) -> float:
+    """The steps the flags' scene would run with by default (finer for bonded
+    materials); infinite where that default is over the limit of steps."""
     from .simulate import config_for, resolve_steps
 
+    try:
+        scene = build_scene(args, steps=False)
+    except UsageError:  # (cyclic-triaxial --cycles 1000)
+        return math.inf
     return resolve_steps(scene, config_for(scene, mat)).steps
 
 
