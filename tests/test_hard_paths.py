@@ -528,3 +528,26 @@ def test_grouted_stress_controlled_compression_stops_near_the_strength(grout):
     res = mm.simulate(scene, grout, GROUTED, refine=0, rule="axisym-32")
     assert res.status == itg.SINGULAR and res.failed_step < scene.segments[0].steps
     assert peak < np.max(res["q_kPa"]) < 1.1 * peak
+
+
+@pytest.mark.parametrize("steps", [100, 400])
+def test_stress_control_close_to_the_strength_is_not_refused(clean, steps):
+    """The other side of D12's refusal: a stress-controlled compression to 0.97 of the
+    strain-controlled peak completes (here as the first quarter of a cycle whose
+    extension, to -0.97 of the compression peak, is beyond the extension strength and is
+    refused within one step of it), and stress cycles at 0.9 of the extension strength
+    complete (measured at 200 kPa: peak 653.6 kPa, extension -154.7 kPa)."""
+    comp = mm.simulate(S.drained_triaxial(200.0, 10.0, steps=800), clean, DENSE)
+    ext = mm.simulate(S.drained_triaxial(200.0, -10.0, steps=800), clean, DENSE)
+    peak, plateau = float(comp["q_kPa"].max()), float(ext["q_kPa"].min())
+    scene = S.cyclic_triaxial(200.0, control="stress", q_amplitude_kpa=0.97 * peak, steps=steps)
+    res = mm.simulate(scene, clean, DENSE, refine=0)
+    ends = np.cumsum([s.steps for s in scene.segments])
+    assert res.status == itg.SINGULAR and ends[0] < res.failed_step < ends[1]
+    assert res["q_kPa"][ends[0]] == pytest.approx(0.97 * peak, rel=1e-3)
+    one_step = 2 * 0.97 * peak / scene.segments[1].steps
+    assert plateau - one_step < res["q_kPa"].min() < plateau
+    amp = 0.9 * abs(plateau)
+    cycles = S.cyclic_triaxial(200.0, control="stress", q_amplitude_kpa=amp, cycles=2, steps=steps)
+    res = mm.simulate(cycles, clean, DENSE, refine=0)
+    assert res.status == 0 and res["q_kPa"].min() == pytest.approx(-amp, rel=1e-3)
