@@ -244,9 +244,13 @@ def check_state(scene: Scene, material: Material, e0) -> None:
         )
     normal = s0[:2] if scene.axisymmetric else s0[:3]
     if not bonded and np.min(normal) <= 0:
+        # (a mixed path's start is its sigma0_kpa, the other scenes' their p0_kpa)
+        low = 1000 * float(np.min(normal))
+        mixed = scene.name == "mixed"
+        value = f"sigma0_kpa's normal stress {low:g}" if mixed else f"p0_kpa={low:g}"
         raise ValueError(
-            f"p0_kpa={1000 * float(np.min(normal)):g} is not allowed for clean sand: the "
-            "confining stress must be > 0 (contacts without force have no stiffness)"
+            f"{value} is not allowed for clean sand: the confining stress must be > 0 "
+            "(contacts without force have no stiffness)"
         )
     if np.min(normal) < 0:
         raise ValueError("the initial normal stresses must be >= 0 (compression positive)")

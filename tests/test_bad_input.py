@@ -266,7 +266,7 @@ def test_simulate_refuses(field, value, fragment):
         (
             S.mixed_path([-100, 100, 100, 0, 0, 0], [{"steps": 5, "eps_11_pct": 1}]),
             "clean",
-            "p0_kpa=-100 is not allowed for clean sand",
+            "sigma0_kpa's normal stress -100 is not allowed for clean sand",
         ),
         (
             S.mixed_path([-100, 100, 100, 0, 0, 0], [{"steps": 5, "eps_11_pct": 1}]),
