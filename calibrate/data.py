@@ -318,8 +318,8 @@ def read_csv(path: str | os.PathLike, *, name: str | None = None) -> LabTest:
     """Read a test from a comma-separated file.
 
     The first non-comment line holds the column names (see :data:`COLUMNS`),
-    each further line one row of numbers, separated by commas (a semicolon-delimited
-    file is refused, and the message says so). Lines starting with ``#`` are
+    each further line one row of numbers, separated by commas (a semicolon- or
+    tab-delimited file is refused, and the message says so). Lines starting with ``#`` are
     comments; comments of the form ``# key = value`` go into ``meta`` (the
     value as float when it parses, else as string). Blank lines are ignored.
 
@@ -338,7 +338,7 @@ def read_csv(path: str | os.PathLike, *, name: str | None = None) -> LabTest:
     ------
     DataError
         If the file is missing or unreadable, has no header or no data rows,
-        a header with ';' (semicolon-delimited), an unknown, duplicated or
+        a header with ';' or with tabs and no comma (another delimiter), an unknown, duplicated or
         missing (``eps_axial_pct``) column, a ragged row, a non-numeric, NaN or
         infinite value, or a strain that is not strictly increasing. The message
         names the line and column.
@@ -374,6 +374,11 @@ def read_csv(path: str | os.PathLike, *, name: str | None = None) -> LabTest:
                     "semicolon-delimited (as spreadsheets set to a decimal comma export "
                     "CSV); columns must be separated by commas, and numbers written with "
                     "a decimal point (1.5)"
+                )
+            if "\t" in line and "," not in line:  # ... nor a tab
+                raise DataError(
+                    f"{where}: line {lineno}: the header {line!r} holds tabs and no comma; "
+                    "the file looks tab-delimited; columns must be separated by commas"
                 )
             header = fields
             seen: dict[str, int] = {}

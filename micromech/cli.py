@@ -83,6 +83,19 @@ class UsageError(ValueError):
     """Bad command-line input; main() prints it without a traceback."""
 
 
+class DefaultStepsOverLimit(UsageError):
+    """A scene whose default steps (``steps``) are more than the limit of steps."""
+
+    def __init__(self, scene: str, steps: int):
+        from .scenes import MAX_STEPS
+
+        self.steps = steps
+        super().__init__(
+            f"{scene}'s default steps for this programme, {steps}, are more than "
+            f"{MAX_STEPS}; give fewer with --steps"
+        )
+
+
 @contextlib.contextmanager
 def naming_flags(flags: dict[str, str]):
     """Report a ValueError of the library raised inside as a UsageError that names the
@@ -511,12 +524,7 @@ def build_scene(args, steps: bool = True):
         default = re.match(r"--steps=(\d+) ", str(exc))
         if "steps" in given or not default:
             raise
-        from .scenes import MAX_STEPS
-
-        raise UsageError(
-            f"{args.scene}'s default steps for this programme, {default[1]}, are more than "
-            f"{MAX_STEPS}; give fewer with --steps"
-        ) from None
+        raise DefaultStepsOverLimit(args.scene, int(default[1])) from None
 
 
 # --------------------------------------------------------------------------- commands
@@ -555,6 +563,10 @@ def _cmd_simulate(args) -> int:
     check_output_file(args.out)
     mat = build_material(args)
     scene = build_scene(args)
+    if args.e0 is None and not 0 <= args.density_index <= 1:
+        raise UsageError(
+            f"--density-index={args.density_index:g} is not allowed; it must be within [0, 1]"
+        )
     e0 = args.e0 if args.e0 is not None else void_ratio_from_density_index(args.density_index)
     # simulate() checks these again; here its messages name the flags
     if args.e0 is not None:
@@ -593,15 +605,15 @@ def _cmd_simulate(args) -> int:
 COARSE_FRACTION = 4
 
 
-def _default_steps(args, mat) -> float:
+def _default_steps(args, mat) -> int:
     """The steps the flags' scene would run with by default (finer for bonded
-    materials); infinite where that default is over the limit of steps."""
+    materials), also where that default is over the limit of steps."""
     from .simulate import config_for, resolve_steps
 
     try:
         scene = build_scene(args, steps=False)
-    except UsageError:  # (cyclic-triaxial --cycles 1000)
-        return math.inf
+    except DefaultStepsOverLimit as exc:  # (cyclic-triaxial --cycles 1000)
+        return exc.steps
     return resolve_steps(scene, config_for(scene, mat)).steps
 
 

@@ -311,6 +311,7 @@ def build_controls(scene: Scene, kin: Kinematics):
 #: mistyped count would fill the memory before it started) and the most cycles.
 MAX_STEPS = 1_000_000
 MAX_CYCLES = 10_000
+MAX_AXIAL_STRAIN_PCT = 100.0  # the largest |axial strain| of a monotonic scene (exclusive)
 
 # Chosen at the knee of run time against error (docs/performance.md): with Heun and the
 # default rule, 50 graded steps keep the clean drained triaxial below 0.5 % (0.22 % dense
@@ -368,6 +369,18 @@ def _nonzero_strain(axial_strain_pct):
     ea = float(axial_strain_pct) / 100
     if ea == 0 or not np.isfinite(ea):
         raise ValueError(f"axial_strain_pct={axial_strain_pct!r} must be finite and nonzero")
+    return _axial_strain(axial_strain_pct, ea)
+
+
+def _axial_strain(axial_strain_pct, ea):
+    """``ea`` (a fraction), refused from 100 % on: a sample of no height (or twice its
+    own in extension), far outside what the small-strain kinematics describe."""
+    if not abs(ea) < MAX_AXIAL_STRAIN_PCT / 100:
+        raise ValueError(
+            f"axial_strain_pct={axial_strain_pct!r} is not allowed; it must be within "
+            f"(-{MAX_AXIAL_STRAIN_PCT:g}, {MAX_AXIAL_STRAIN_PCT:g}) % (a triaxial test ends "
+            "at 20-30 %)"
+        )
     return ea
 
 
@@ -487,7 +500,7 @@ def oedometer(p0_kpa=10.0, stress_end_kpa=400.0, unload_to_kpa=None, steps=None)
 def unconfined(axial_strain_pct=2.0, steps=None, p0_kpa=0.0) -> Scene:
     """Unconfined compression (sigma_3 = 0); meaningful only with adhesion."""
     p0 = _pos("p0_kpa", p0_kpa, allow_zero=True) / 1000
-    ea = _pos("axial_strain_pct", axial_strain_pct) / 100
+    ea = _axial_strain(axial_strain_pct, _pos("axial_strain_pct", axial_strain_pct) / 100)
     n = _steps("unconfined", steps)
     seg = Segment((Row("eps_a", ea, True), Row("sig_r", 0.0)), n, MONOTONIC_GRADING)
     return Scene("unconfined", True, (p0, p0), (seg,), needs_bonds=True)

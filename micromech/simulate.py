@@ -256,6 +256,45 @@ def check_state(scene: Scene, material: Material, e0) -> None:
         raise ValueError("the initial normal stresses must be >= 0 (compression positive)")
 
 
+def check_start(scene: Scene, material: Material, e0, cfg: itg.Config) -> None:
+    """Refuse an anisotropic initial stress (a mixed path's ``sigma0_kpa``) that some
+    contact plane cannot carry: a plane in tension beyond its adhesion, or one whose
+    shear force reaches its friction f^_n tan(phi_p) (the start would be past the
+    strength, where no slip is consistent: it used to run, with q held at its start)."""
+    s0 = np.asarray(scene.sigma0, float)
+    normal = s0[:2] if scene.axisymmetric else s0[:3]
+    if np.ptp(normal) == 0 and not np.any(s0[len(normal) :]):
+        return  # isotropic: no plane carries a shear force
+    dtype = jnp.result_type(float)
+    kin = cfg.kinematics
+    sigma0 = jnp.asarray(sigma0_reduced(scene, kin), dtype)
+    mat = cast_material(material, dtype)
+    geo = itg.geometry(cfg.orientations, kin, dtype)
+    pk = itg.packing_state(sigma0, jnp.zeros(kin.k, dtype), jnp.asarray(e0, dtype), mat, cfg)
+    f = np.asarray(itg.contact_forces(sigma0, pk, geo), float)
+    n = np.asarray(geo.normals, float)
+    f_n = np.sum(n * f, axis=-1)
+    shear = np.linalg.norm(f - f_n[:, None] * n, axis=-1)
+    f_hat = f_n + (float(material.grout.fad0) if cfg.bonded else 0.0)
+    given = "sigma0_kpa" if scene.name == "mixed" else "the initial stress"
+    kpa = "(" + ", ".join(f"{1000 * x:g}" for x in s0) + ") kPa"
+    if np.min(f_hat) <= 0:
+        raise ValueError(
+            f"{given}={kpa} is not allowed: it puts contact planes in tension beyond their "
+            "adhesion (a principal stress below zero for clean sand); the static hypothesis "
+            "cannot carry it"
+        )
+    tan_p = float(pk.tau)
+    worst = float(np.max(shear / f_hat)) / tan_p
+    if worst >= 1.0 - 1e-9:
+        raise ValueError(
+            f"{given}={kpa} is not allowed: it is past the strength of this sample at "
+            f"e0={float(e0):g} (the shear force on the most loaded contact plane is "
+            f"{worst:.3g} times its friction, tan(phi_p) = {tan_p:.4g}); start from a "
+            "smaller deviator and load to it"
+        )
+
+
 def simulate(
     scene: Scene,
     material: Material,
@@ -295,6 +334,7 @@ def simulate(
     if steps is not None:
         scene = scene.with_steps(steps)
     cfg = config_for(scene, material, rule=rule, scheme=scheme, history=history)
+    check_start(scene, material, e0, cfg)
     scene = resolve_steps(scene, cfg)
     res = _simulate(scene, material, e0, cfg, scheme, history, dtype)
     tried = [(scene.steps, res.failed_step)]

@@ -123,6 +123,15 @@ SCENE_CASES = [
         "axial_strain_pct",
         "must be finite and nonzero",
     ),
+    # 150 % ran with status 0 to a sample of negative height (session 16)
+    (
+        S.drained_triaxial,
+        {"axial_strain_pct": 150.0},
+        "axial_strain_pct",
+        "axial_strain_pct=150.0 is not allowed; it must be within (-100, 100) %",
+    ),
+    (S.constant_p, {"axial_strain_pct": -100.0}, "axial_strain_pct", "within (-100, 100) %"),
+    (S.unconfined, {"axial_strain_pct": 100.0}, "axial_strain_pct", "within (-100, 100) %"),
     (S.drained_triaxial, {"steps": 0}, "steps", "steps=0 is not allowed; it must be a whole"),
     (S.drained_triaxial, {"steps": 2.5}, "steps", "steps=2.5 is not allowed; it must be a whole"),
     (S.undrained_triaxial, {"axial_strain_pct": 0.0}, "axial_strain_pct", "nonzero"),
@@ -273,6 +282,19 @@ def test_simulate_refuses(field, value, fragment):
             "intra-j-0.175",
             "the initial normal stresses must be >= 0",
         ),
+        # a start past the strength (q/p' 2.36) used to run, q held at 550 kPa (session 16)
+        (
+            S.mixed_path([600, 50, 50, 0, 0, 0], [{"steps": 5, "eps_11_pct": 1}]),
+            "clean",
+            "is past the strength of this sample at e0=0.6 (the shear force on the most "
+            "loaded contact plane is 2",
+        ),
+        # principal stresses 600, -400 and 100 kPa: refused as CONTACT_LOST at step 1
+        (
+            S.mixed_path([100, 100, 100, 0, 0, 500], [{"steps": 5, "eps_11_pct": 1}]),
+            "clean",
+            "puts contact planes in tension beyond their adhesion",
+        ),
         (
             S.Scene(
                 "x", True, (0.1, 0.1), (S.Segment((S.Row("eps_a", 0.01, True), S.Row("sig_r")), 0),)
@@ -310,6 +332,8 @@ def test_simulate_refuses(field, value, fragment):
         "axisym-rule-3d",
         "tension-clean",
         "tension-grout",
+        "start-past-strength",
+        "start-in-tension",
         "zero-steps",
         "grading",
         "dependent-rows",
@@ -367,6 +391,11 @@ READER_CASES = [
         "semicolon in one name",
         "eps_axial_pct,q_kPa;eps_vol_pct\n0,1\n",
         "columns must be separated by commas",
+    ),
+    (  # (was: a hint about units, as for semicolons)
+        "tabs",
+        "eps_axial_pct\tq_kPa\teps_vol_pct\n0\t1\t0\n1\t2\t0.1\n",
+        "holds tabs and no comma; the file looks tab-delimited",
     ),
 ]
 

@@ -324,7 +324,7 @@ BAD_IN_PROCESS = [
     (["--e0", "0.57", "--xi", "10"], "--fad0-n"),
     (["--e0", "0.57", "--fad0-n", "-1"], "fad0_n"),
     (["--e0", "0.57", "--stress-end-kpa", "300"], "--stress-end-kpa"),
-    (["--density-index", "1.5"], "I_D"),
+    (["--density-index", "1.5"], "--density-index=1.5 is not allowed; it must be within [0, 1]"),
     (["--e0", "inf"], "--e0"),
     (["--e0", "0.57", "--steps", "0"], "--steps"),
 ]
@@ -585,6 +585,7 @@ def test_steps_fewer_than_a_long_programmes_default_are_accepted(tmp_path, capsy
     assert code == 0, err
     rows = [ln for ln in out.read_text().splitlines() if ln and not ln.startswith("#")]
     assert len(rows) == 1 + 56020 + 1  # the header, the start and one row a step
+    assert "fewer than 1/4 of this scene's default 1120400" in err  # (it said inf)
     code, _, err = cli([*argv, "--out", tmp_path / "s.csv"], capsys)
     assert code == 2 and "default steps for this programme, 1120400, are more than 1000000" in err
     assert "give fewer with --steps" in err

@@ -238,8 +238,8 @@ def test_zero_confinement_refused_for_clean_sand():
     with pytest.raises(ValueError, match="p0_kpa=0"):
         mm.simulate(Scene("triaxial", True, (0.0, 0.0), seg), CLEAN, E0)
     scene = scenes.mixed_path([0.0, 100.0, 100.0, 0.0, 0.0, 0.0], [{"steps": 4}])
-    with pytest.raises(ValueError, match="p0_kpa"):
-        mm.simulate(scene, CLEAN, E0)
+    with pytest.raises(ValueError, match="sigma0_kpa's normal stress 0 is not allowed"):
+        mm.simulate(scene, CLEAN, E0)  # (a mixed path's start is its sigma0_kpa)
     with pytest.raises(ValueError, match="p0_kpa"):
         scenes.drained_triaxial(0.0)
     with pytest.raises(ValueError, match="p0_kpa"):
