@@ -53,6 +53,7 @@ SCENE_FLAGS = {
     "shear_strain_pct": "--shear-strain-pct",
     "cycles": "--cycles",
     "amplitude_pct": "--amplitude-pct",
+    "q_amplitude_kpa": "--q-amplitude-kpa",
 }
 
 # Public parameter -> (unit, meaning), for `micromech info`.
@@ -247,6 +248,13 @@ def _add_simulate(sub) -> None:
     s.add_argument("--cycles", type=_positive_int, help="cyclic-triaxial: number of cycles")
     s.add_argument(
         "--amplitude-pct", type=_finite_float, help="cyclic-triaxial: axial strain amplitude (%%)"
+    )
+    s.add_argument(
+        "--q-amplitude-kpa",
+        type=_finite_float,
+        help="cyclic-triaxial under stress control: deviator amplitude, q between +- it "
+        "(kPa); beyond the strength in compression or extension the run stops there "
+        "(exit code 3)",
     )
     n = p.add_argument_group("numerics")
     n.add_argument(
@@ -513,6 +521,13 @@ def build_scene(args, steps: bool = True):
         )
     if args.unload_to_kpa is not None and args.stress_end_kpa is None:
         raise UsageError("--unload-to-kpa needs --stress-end-kpa (the end of loading)")
+    if "q_amplitude_kpa" in given:  # stress cycles
+        if "amplitude_pct" in given:
+            raise UsageError(
+                "give --amplitude-pct (strain cycles) or --q-amplitude-kpa (stress cycles), "
+                "not both"
+            )
+        given["control"] = "stress"
     if steps and args.steps is not None and "steps" in takes:
         # built with them, so that a programme whose default steps would exceed the limit
         # (cyclic-triaxial --cycles 1000) can run with fewer (simulate() applies them again)

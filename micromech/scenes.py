@@ -75,7 +75,7 @@ class Scene:
         to 20 %, sig_r held``."""
 
         def row(r: Row) -> str:
-            stress = r.name.startswith("sig")
+            stress = r.name.startswith("sig") or r.name in ("q", "mean")  # (others: strains)
             value = f"{r.value * (1000.0 if stress else 100.0):.6g} {'kPa' if stress else '%'}"
             if r.absolute:
                 return f"{r.name} to {value}"

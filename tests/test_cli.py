@@ -350,6 +350,7 @@ BAD_SCENE_VALUES = {
     "shear_strain_pct": ["0"],
     "cycles": ["20000"],
     "amplitude_pct": ["0"],
+    "q_amplitude_kpa": ["-5"],
 }
 FLAG_CASES = [
     (scene, keyword)
@@ -589,3 +590,23 @@ def test_steps_fewer_than_a_long_programmes_default_are_accepted(tmp_path, capsy
     code, _, err = cli([*argv, "--out", tmp_path / "s.csv"], capsys)
     assert code == 2 and "default steps for this programme, 1120400, are more than 1000000" in err
     assert "give fewer with --steps" in err
+
+
+def test_stress_cycles_from_the_command_line(tmp_path, capsys):
+    """--q-amplitude-kpa runs cyclic-triaxial under stress control: q meets +- the
+    amplitude at every reversal below the strength, and beyond the extension strength
+    the run stops there (exit 3, the rows so far written); with --amplitude-pct too it
+    is refused."""
+    base = ["simulate", "--scene", "cyclic-triaxial", "--e0", "0.547", "--cycles", "2"]
+    out = tmp_path / "s.csv"
+    code, _, err = cli([*base, "--q-amplitude-kpa", "50", "--steps", "400", "--out", out], capsys)
+    assert code == 0, err
+    text = out.read_text()
+    assert "q to 5 %" not in text and "q to -50 kPa" in text  # the programme in the header
+    q = read(out)["q_kPa"]
+    assert q.max() == pytest.approx(50.0, rel=1e-3) and q.min() == pytest.approx(-50.0, rel=1e-3)
+    code, _, err = cli([*base, "--q-amplitude-kpa", "90", "--steps", "400", "--out", out], capsys)
+    assert code == 3 and "no finite response" in err  # extension strength -77.7 kPa
+    both = ["--q-amplitude-kpa", "50", "--amplitude-pct", "0.5"]
+    code, _, err = cli([*base, *both, "--out", out], capsys)
+    assert code == 2 and "not both" in err

@@ -383,3 +383,11 @@ def test_simple_shear_defaults_to_a_fine_3d_rule_and_calibration_to_the_cheap_on
     # a general scene without its own default keeps the cheap rule
     mixed = Scene("mixed", False, (0.1,) * 3 + (0.0,) * 3, scene.segments)
     assert mm.config_for(mixed, CLEAN).rule == SIM.DEFAULT_GENERAL_RULE
+
+
+def test_describe_gives_stress_targets_in_kpa():
+    """Scene.describe (the CSV's programme line) printed a deviator target as a strain:
+    "q to 5 %" for stress cycles of q = +-50 kPa (session 16)."""
+    scene = scenes.cyclic_triaxial(100.0, control="stress", q_amplitude_kpa=50.0, steps=52)
+    assert scene.describe().startswith("4 steps: q to 50 kPa, sig_r held; 8 steps: q to -50 kPa")
+    assert "eps_a to 20 %" in scenes.drained_triaxial(100.0, 20.0).describe()
