@@ -85,7 +85,13 @@ def shear_compliance_1313(n, k_n, k_t, kin: Kinematics):
     Axial direction 1, radial direction 3. For a meridian contact the azimuthal average
     is taken in closed form."""
     a, b = shear_1313_geometry(n, kin)
-    return (1.0 / k_n - 1.0 / k_t) * a + b / k_t
+    return shear_1313_compliance(a, b, 1.0 / k_n, 1.0 / k_t)
+
+
+def shear_1313_compliance(a, b, c_n, c_t):
+    """A contact's C_1313 from its geometry's (a, b) (:func:`shear_1313_geometry`) and
+    its compliances c_n = 1 / k_n, c_t = 1 / k_t."""
+    return (c_n - c_t) * a + c_t * b
 
 
 def shear_1313_geometry(n, kin: Kinematics):

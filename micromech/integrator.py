@@ -36,7 +36,14 @@ from . import contact as cl
 from . import symmetry
 from ._linalg import contract, solve_mixed
 from ._safe import clip
-from .homogenisation import AXISYM, VOIGT, Kinematics, shear_1313_geometry, traction_matrix
+from .homogenisation import (
+    AXISYM,
+    VOIGT,
+    Kinematics,
+    shear_1313_compliance,
+    shear_1313_geometry,
+    traction_matrix,
+)
 from .orientations import Rule, get_rule, mirror_half
 from .packing import E_MAX_PACKING, contact_density, coordination_number, dlog_density_dvol
 from .packing import void_ratio as void_ratio_of
@@ -259,6 +266,14 @@ def contact_forces(sigma, pk: _Packing, geo: _Geometry):
     return pk.cf * contract("adk,k->ad", geo.T, sigma)
 
 
+def normal_and_shear(f, normals):
+    """(f_n, T, t) of every contact: normal force, shear force (round-off taken as none,
+    :func:`contact.shear_force`) and its direction, for forces ``f`` (N, d)."""
+    f_n = contract("ad,ad->a", normals, f)
+    T, t = cl.shear_force(f_n, f - f_n[:, None] * normals)
+    return f_n, T, t
+
+
 def _tangents(sigma, contacts, pk, geo, mat, cfg):
     f = contact_forces(sigma, pk, geo)
     law = functools.partial(cl.tangent, flow_at_yield=cfg.reloading)
@@ -450,7 +465,7 @@ def _frame(y: State, pk: _Packing, f, tg, mat, geo, cfg) -> Frame:
             a, b = (jnp.asarray(x, geo.normals.dtype) for x in _orbit_1313_geometry(cfg))
         else:
             a, b = shear_1313_geometry(geo.normals, cfg.kinematics)
-        c1313 = (tg.c_n - tg.c_t) * a + tg.c_t * b  # shear_compliance_1313 of each
+        c1313 = shear_1313_compliance(a, b, tg.c_n, tg.c_t)
         C = 9.0 / (pk.N_V * mat.sand.d50**2) * jnp.sum(geo.weights * c1313)
         G = 1.0 / (4.0 * C)
     if cfg.bonded:
@@ -495,9 +510,7 @@ def _past_strength(f, pk: _Packing, tg, geo: _Geometry, cfg: Config):
     sliding contact, :func:`consistency_correction`), and none is refused."""
     if cfg.bonded:
         return jnp.zeros((), bool)
-    n = geo.normals
-    f_n = contract("ad,ad->a", n, f)
-    T, _ = cl.shear_force(f_n, f - f_n[:, None] * n)
+    _, T, _ = normal_and_shear(f, geo.normals)
     return jnp.any(T > (1.0 + PAST_STRENGTH_TOL) * tg.f_hat * pk.tau)
 
 
@@ -532,9 +545,7 @@ def consistency_correction(
     pk = packing_state(y.sigma, y.eps, e0, mat, cfg)
     f = contact_forces(y.sigma, pk, geo)
     n = geo.normals
-    f_n = contract("ad,ad->a", n, f)
-    f_t = f - f_n[:, None] * n
-    T, t = cl.shear_force(f_n, f_t)
+    f_n, T, t = normal_and_shear(f, n)
     c = y.contacts
     f_ad = cl.adhesive_force(c.rho_max, mat.grout) if cfg.bonded else 0.0
     f_hat = f_n + f_ad
@@ -738,8 +749,7 @@ def initial_state(sigma0, e0, mat: Material, cfg: Config, dtype=None) -> State:
     eps0 = jnp.zeros(kin.k, dtype)
     pk = packing_state(sigma0, eps0, e0, mat, cfg)
     f = contact_forces(sigma0, pk, geo)
-    f_n = contract("ad,ad->a", geo.normals, f)
-    T, _ = cl.shear_force(f_n, f - f_n[:, None] * geo.normals)
+    f_n, T, _ = normal_and_shear(f, geo.normals)
     grout = _grout(mat, cfg)
     f_hat = f_n + (grout.fad0 if grout is not None else 0.0)
     f_hat_safe = jnp.where(f_hat > 0, f_hat, 1.0)

@@ -271,10 +271,8 @@ def check_start(scene: Scene, material: Material, e0, cfg: itg.Config) -> None:
     mat = cast_material(material, dtype)
     geo = itg.geometry(cfg.orientations, kin, dtype)
     pk = itg.packing_state(sigma0, jnp.zeros(kin.k, dtype), jnp.asarray(e0, dtype), mat, cfg)
-    f = np.asarray(itg.contact_forces(sigma0, pk, geo), float)
-    n = np.asarray(geo.normals, float)
-    f_n = np.sum(n * f, axis=-1)
-    shear = np.linalg.norm(f - f_n[:, None] * n, axis=-1)
+    forces = itg.normal_and_shear(itg.contact_forces(sigma0, pk, geo), geo.normals)
+    f_n, shear = (np.asarray(x, float) for x in forces[:2])
     f_hat = f_n + (float(material.grout.fad0) if cfg.bonded else 0.0)
     given = "sigma0_kpa" if scene.name == "mixed" else "the initial stress"
     kpa = "(" + ", ".join(f"{1000 * x:g}" for x in s0) + ") kPa"
