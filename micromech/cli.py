@@ -572,6 +572,7 @@ def _peak_text(res) -> str:
 
 
 def _cmd_simulate(args) -> int:
+    from .integrator import STATUS_NAME
     from .params import void_ratio_from_density_index
     from .simulate import check_state, simulate
 
@@ -597,7 +598,8 @@ def _cmd_simulate(args) -> int:
     wall = time.perf_counter() - t0
     res.to_csv(args.out)
     print(
-        f"{res.scene}: status {res.status} ({res.message}); {len(res['q_kPa'])} rows; "
+        f"{res.scene}: status {res.status} ({STATUS_NAME.get(res.status, '?')}), "
+        f"{res.message}; {len(res['q_kPa'])} rows, to step {int(res['step'][-1])}; "
         f"{_peak_text(res)}; wall {wall:.1f} s; wrote {args.out}"
     )
     default = _default_steps(args, mat) if args.steps is not None else None

@@ -73,6 +73,13 @@ STATUS_TEXT = {
     "see its refine argument)",
     VOID_RATIO: "the void ratio left (0, 1.66), where the coordination number is positive",
 }
+#: a short name of each status, for summaries
+STATUS_NAME = {
+    OK: "ok",
+    SINGULAR: "singular",
+    CONTACT_LOST: "contact lost",
+    VOID_RATIO: "void ratio",
+}
 
 
 @dataclass(frozen=True)

@@ -381,10 +381,16 @@ def _simulate(scene, material, e0, cfg, scheme, history, dtype) -> Result:
     msg = itg.STATUS_TEXT[final]
     if failed is not None:
         msg = f"stopped at step {failed}: {msg}"
+        # the rows up to the state the stopped step started from: a refused step (or
+        # one whose start state fails its check) leaves the state as it was, and the
+        # row of its frame, a copy of the one before it, is not written. (The last
+        # frame may also be a new state that fails the check made after the last step.)
+        same = failed > 0 and all(
+            np.array_equal(v[failed], v[failed - 1]) for k, v in cols.items() if k != "step"
+        )
+        rows = failed if same else failed + 1
         for k in cols:
-            if k != "step":
-                cols[k] = cols[k][: failed + 1]
-        cols["step"] = cols["step"][: failed + 1]
+            cols[k] = cols[k][:rows]
     settings = {
         "scene": scene.name,
         "e0": float(e0),

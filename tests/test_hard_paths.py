@@ -451,6 +451,27 @@ def test_soft_contacts_follow_the_converged_path_at_coarse_steps():
         )
 
 
+@pytest.mark.parametrize("case", ["contact lost", "singular"])
+def test_a_stopped_run_ends_with_the_state_it_stopped_at(case):
+    """A stopped run's rows end with the state its refused step started from, row
+    failed_step - 1. The refused step leaves the state as it was, and its frame, a copy
+    of that row, used to be written after it: the CSV's last two rows were the same
+    state under two step numbers (found in session 16's review)."""
+    if case == "contact lost":  # the coarse cycles of the next test: tension at step 4
+        scene = S.cyclic_triaxial(100.0, 0.5, cycles=10, steps=100)
+        status = itg.CONTACT_LOST
+    else:  # stress cycles past the extension strength
+        scene = S.cyclic_triaxial(
+            100.0, control="stress", q_amplitude_kpa=90.0, cycles=1, steps=400
+        )
+        status = itg.SINGULAR
+    res = mm.simulate(scene, mm.material(), DENSE, refine=0)
+    assert res.status == status and res.failed_step > 1
+    rows = np.column_stack([res[k] for k in res.columns if k != "step"])
+    assert len(rows) == res.failed_step and np.all(res["step"] == np.arange(res.failed_step))
+    assert np.any(rows[-1] != rows[-2])
+
+
 def test_an_overshooting_coarse_step_is_refined_by_simulate():
     """Ten strain cycles of +-0.5 % in 82 steps (2 per quarter cycle): at the first
     reversal the explicit step overshoots into tension (sigma_a < 0, a contact opens at
