@@ -1,7 +1,8 @@
 """The calibration program's compile, split: trace, lowering and XLA compile of
 ``jax.jit(jax.jacfwd(residuals))`` of the grout twin (``benchmarks/peers.py``,
 ``TwinProblem``: 3 tests, 5 parameters), as ``calibrate.objective.Objective.compile``
-does it, with the size of the compiled HLO. One JSON line; run it in fresh processes
+does it, with the size of the compiled HLO. One JSON line (``compile_cpu_s``: the compile's CPU time, all
+threads, steadier than its wall time on a busy machine); run it in fresh processes
 (alternating two checkouts with ``PYTHONPATH`` for an A/B).
 
     python benchmarks/calibration_compile.py [--steps 200]
@@ -40,8 +41,10 @@ def main(argv=None) -> int:
         t1 = time.perf_counter()
         lowered = traced.lower()
         t2 = time.perf_counter()
+        c2 = time.process_time()
         compiled = objective._compile(lowered, False)
         t3 = time.perf_counter()
+        c3 = time.process_time()
     text = compiled.as_text()
     print(
         json.dumps(
@@ -49,6 +52,7 @@ def main(argv=None) -> int:
                 "trace_s": t1 - t0,
                 "lower_s": t2 - t1,
                 "compile_s": t3 - t2,
+                "compile_cpu_s": c3 - c2,
                 "hlo_lines": text.count("\n"),
                 "fusions": text.count(" fusion("),
             }
