@@ -1,9 +1,9 @@
 """The calibration program's compile, split: trace, lowering and XLA compile of
 ``jax.jit(jax.jacfwd(residuals))`` of the grout twin (``benchmarks/peers.py``,
 ``TwinProblem``: 3 tests, 5 parameters), as ``calibrate.objective.Objective.compile``
-does it, with the size of the compiled HLO. One JSON line (``compile_cpu_s``: the compile's CPU time, all
-threads, steadier than its wall time on a busy machine); run it in fresh processes
-(alternating two checkouts with ``PYTHONPATH`` for an A/B).
+does it, with the size of the compiled HLO. One JSON line (``compile_cpu_s``: the
+compile's CPU time, all threads, steadier than its wall time on a busy machine); run it
+in fresh processes (alternating two checkouts with ``PYTHONPATH`` for an A/B).
 
     python benchmarks/calibration_compile.py [--steps 200]
 """

@@ -110,6 +110,10 @@ class Config:
     # (their images carry the same state, as mirror pairs do): a quarter of a
     # gauss-NxM rule for simple shear
     reduce: bool = False
+    # the programme can have stress-driven steps (``Scene.stress_controlled``): the step
+    # checks for a stress-controlled load past the strength (D12 of docs/stability.md);
+    # False, for a strain-driven programme, leaves those checks out of the program
+    stress_control: bool = True
     # the step's value from its unrolled program (step: forward runs ~20 % faster);
     # False: from the looped one, which its derivatives use either way, so that a
     # program that is only ever differentiated (calibration's Jacobian) traces one
@@ -518,7 +522,23 @@ def _past_strength(f, pk: _Packing, tg, geo: _Geometry, cfg: Config):
     if cfg.bonded:
         return jnp.zeros((), bool)
     _, T, _ = normal_and_shear(f, geo.normals)
-    return jnp.any(T > (1.0 + PAST_STRENGTH_TOL) * tg.f_hat * pk.tau)
+    return _beyond_friction(T, tg.f_hat, pk.tau)
+
+
+def _ends_past_strength(new: State, e0, mat: Material, geo: _Geometry, cfg: Config):
+    """:func:`_past_strength` of the state a step ends at (the check the next step
+    would make at its start, made one step earlier)."""
+    if cfg.bonded:
+        return jnp.zeros((), bool)
+    pk = packing_state(new.sigma, new.eps, e0, mat, cfg)
+    f_n, T, _ = normal_and_shear(contact_forces(new.sigma, pk, geo), geo.normals)
+    return _beyond_friction(T, f_n, pk.tau)
+
+
+def _beyond_friction(T, f_hat, tau):
+    """Whether a contact's shear force exceeds its friction f^_n tan(phi_p) by more than
+    PAST_STRENGTH_TOL of it (:func:`_past_strength`)."""
+    return jnp.any(T > (1.0 + PAST_STRENGTH_TOL) * f_hat * tau)
 
 
 def _check(y: State, pk: _Packing, tg, bad) -> jnp.ndarray:
@@ -733,13 +753,21 @@ def _step(y: State, ctrl_row, e0, mat: Material, geo: _Geometry, cfg: Config, lo
         inc, (pk, f, tg, bad, tangent, dropped) = _increment(
             y, A_s, A_e, r, e0, mat, geo, cfg, loops
         )
-    failing = _unstable(inc, cfg) | dropped | _past_strength(f, pk, tg, geo, cfg)
-    bad = bad | (_stress_driven(ctrl_row, r) & failing)
     frame = _frame(y, pk, f, tg, mat, geo, cfg)
-    status = _check(y, pk, tg, bad)
     new = _apply(y, inc, 1.0, mat, geo, cfg)
     if cfg.correct:
         new = consistency_correction(new, inc.dslip, tangent, (A_s, A_e), e0, mat, geo, cfg)
+    if cfg.stress_control:
+        # (a step that ends past the strength is the step that crossed it: refused, so
+        # that the state stays at the last one the model admits)
+        failing = (
+            _unstable(inc, cfg)
+            | dropped
+            | _past_strength(f, pk, tg, geo, cfg)
+            | _ends_past_strength(new, e0, mat, geo, cfg)
+        )
+        bad = bad | (_stress_driven(ctrl_row, r) & failing)
+    status = _check(y, pk, tg, bad)
     ok = status == OK
     new = jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), new, y)
     return new._replace(status=status), frame

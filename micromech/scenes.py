@@ -107,6 +107,20 @@ class Scene:
         return False
 
     @property
+    def stress_controlled(self) -> bool:
+        """Whether a step of the programme can be stress-driven, every row that moves in
+        it a stress row (``integrator._stress_driven``): some segment has a stress row
+        that moves (an absolute one, or a relative one with an increment). Only such
+        programmes carry the checks that refuse a stress-controlled step past the
+        strength (``Config(stress_control=True)``, D12 of docs/stability.md)."""
+        row_of = _axisym_row if self.axisymmetric else _voigt_row
+        return any(
+            not np.any(row_of(row)[1]) and (row.absolute or row.value != 0)
+            for seg in self.segments
+            for row in seg.rows
+        )
+
+    @property
     def symmetries(self) -> tuple[str, ...]:
         """The maps of the axes (``micromech.symmetry.AXIS_MAPS``: the reflection
         x3 -> -x3, swaps of two axes) under which the programme, in Voigt components, is

@@ -125,6 +125,7 @@ def config_for(
         symmetric=symmetric,
         # (and, without histories, one orientation of each orbit of those maps)
         reduce=bool(symmetric) and not history,
+        stress_control=scene.stress_controlled,
     )
 
 

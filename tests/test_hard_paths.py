@@ -525,14 +525,15 @@ def test_stress_controlled_compression_past_the_strength_is_refused(clean, peak_
     step reverses every sliding contact, and the active set took them all as elastic:
     the sample stiffened, with contacts carrying up to 1.56 times their friction. Such
     a stress-driven step is now refused (no consistent active set, or a contact past
-    its friction at its start), so the run stops within one step of the peak."""
+    its friction at its start or, since session 17, at its end), so the run stops at
+    its last state below the peak, within one step (700 kPa / steps) of it. (Before the
+    end check it stopped one step later, past the peak: 336 kPa at 50 steps.)"""
     peak = peak_3d
     scene = S.mixed_path(100.0, [{"steps": steps, "sigma_11_kpa": 800.0}])
     res = mm.simulate(scene, clean, 0.57, refine=0)
     assert res.settings["rule"] == "gauss-6x12"
     assert res.status == itg.SINGULAR
-    # within one step (700 kPa / steps) of the peak
-    assert peak - 1.0 < np.max(res["q_kPa"]) < peak + 700.0 / steps + 1.0
+    assert peak - 700.0 / steps - 1.0 < np.max(res["q_kPa"]) < peak + 1.0
 
 
 def test_grouted_stress_controlled_compression_stops_near_the_strength(grout):
@@ -555,9 +556,11 @@ def test_grouted_stress_controlled_compression_stops_near_the_strength(grout):
 def test_stress_control_close_to_the_strength_is_not_refused(clean, steps):
     """The other side of D12's refusal: a stress-controlled compression to 0.97 of the
     strain-controlled peak completes (here as the first quarter of a cycle whose
-    extension, to -0.97 of the compression peak, is beyond the extension strength and is
-    refused within one step of it), and stress cycles at 0.9 of the extension strength
-    complete (measured at 200 kPa: peak 653.6 kPa, extension -154.7 kPa)."""
+    extension, to -0.97 of the compression peak, is beyond the extension strength and
+    stops at its last state before it, within one step), and stress cycles at 0.9 of the
+    extension strength complete (measured at 200 kPa: peak 653.6 kPa, extension
+    -154.7 kPa). Before session 17 the extension stopped one step later, past the
+    strength (-181.1 kPa at 100 steps)."""
     comp = mm.simulate(S.drained_triaxial(200.0, 10.0, steps=800), clean, DENSE)
     ext = mm.simulate(S.drained_triaxial(200.0, -10.0, steps=800), clean, DENSE)
     peak, plateau = float(comp["q_kPa"].max()), float(ext["q_kPa"].min())
@@ -567,7 +570,7 @@ def test_stress_control_close_to_the_strength_is_not_refused(clean, steps):
     assert res.status == itg.SINGULAR and ends[0] < res.failed_step < ends[1]
     assert res["q_kPa"][ends[0]] == pytest.approx(0.97 * peak, rel=1e-3)
     one_step = 2 * 0.97 * peak / scene.segments[1].steps
-    assert plateau - one_step < res["q_kPa"].min() < plateau
+    assert plateau < res["q_kPa"].min() < plateau + one_step
     amp = 0.9 * abs(plateau)
     cycles = S.cyclic_triaxial(200.0, control="stress", q_amplitude_kpa=amp, cycles=2, steps=steps)
     res = mm.simulate(cycles, clean, DENSE, refine=0)
