@@ -24,7 +24,7 @@ from jax.custom_derivatives import SymbolicZero
 from micromech import integrator as itg
 from micromech._safe import real_part
 from micromech.observables import derive
-from micromech.params import GROUT_NAMES, Material, to_public, with_public
+from micromech.params import GROUT_NAMES, Material, check_material, to_public, with_public
 from micromech.scenes import Scene, build_controls, sigma0_reduced
 from micromech.simulate import config_for, default_rule
 
@@ -121,7 +121,7 @@ class BatchedModel:
             else adjoint
         )
         self._bind_adjoint()
-        self.material = material
+        self.material = check_material(material)
         self.ties = dict(ties or {})
         pub = to_public(material)
         for target, source in self.ties.items():

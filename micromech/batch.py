@@ -33,7 +33,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from . import integrator as itg
 from ._compile import jit
-from .params import Material
+from .params import Material, check_material
 from .scenes import Scene
 from .simulate import config_for, make_simulator
 
@@ -55,6 +55,8 @@ def stack(materials) -> Material:
     materials = list(materials)
     if not materials:
         raise ValueError("materials is empty: give at least one Material to stack")
+    for i, mat in enumerate(materials):
+        check_material(mat, f"materials[{i}]")
     return jax.tree_util.tree_map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *materials)
 
 
@@ -146,6 +148,7 @@ def simulate_batch(
         run's status codes (0: ok).
     """
     dtype = dtype or jnp.result_type(float)
+    check_material(materials_stacked, "materials_stacked")
     mats, e0, B = _broadcast(materials_stacked, e0s, dtype)
     if cfg is None:
         first = jax.tree_util.tree_map(lambda x: x[0], mats)

@@ -156,8 +156,30 @@ def check_value(name: str, value) -> float:
     return v
 
 
+def check_material(value, name: str = "material") -> Material:
+    """Return ``value`` if it is a :class:`Material`; else raise a TypeError naming the
+    argument ``name``, what was given and how to make one (a SandParams alone, say, used
+    to die with an AttributeError deep in :func:`to_public`). Every public entry point
+    that takes a material calls it."""
+    if isinstance(value, Material):
+        return value
+    if isinstance(value, SandParams):
+        got = "a SandParams (the sand alone, without its grout)"
+    elif isinstance(value, GroutParams):
+        got = "a GroutParams (the grout alone, without its sand)"
+    else:
+        got = f"a {type(value).__name__}"
+    raise TypeError(
+        f"{name} must be a Material (sand and grout), got {got}; make one with "
+        "micromech.material('fontainebleau') (presets by name, optionally a grout preset "
+        "such as 'intra-j-0.175'; or material(sand_params, grout_params)) or "
+        "micromech.Material(sand=..., grout=micromech.CLEAN)"
+    )
+
+
 def to_public(material: Material) -> dict[str, float]:
     """Every parameter under its public name and unit, as plain floats."""
+    check_material(material)
     out = {}
     for name, (group, field, factor) in _PUBLIC.items():
         out[name] = float(np.asarray(getattr(getattr(material, group), field))) / factor
@@ -167,7 +189,7 @@ def to_public(material: Material) -> dict[str, float]:
 def from_public(values: dict, base: Material | None = None, *, check: bool = True) -> Material:
     """Build a :class:`Material` from public names, starting from ``base`` (default clean
     Fontainebleau). Unknown names and out-of-range values raise ``ValueError``."""
-    base = base if base is not None else Material(FONTAINEBLEAU, CLEAN)
+    base = check_material(base, "base") if base is not None else Material(FONTAINEBLEAU, CLEAN)
     sand = base.sand._asdict()
     grout = base.grout._asdict()
     for name, value in values.items():
@@ -190,6 +212,7 @@ def public_to_internal(name: str, value):
 def with_public(material: Material, values: dict) -> Material:
     """Replace fields given by public name with (possibly traced) values; no checks.
     This is the differentiable path used by calibration and sensitivity studies."""
+    check_material(material)
     sand = material.sand._asdict()
     grout = material.grout._asdict()
     for name, value in values.items():
@@ -226,6 +249,15 @@ def material(
         if grout not in GROUT_PRESETS:
             raise ValueError(f"unknown grout preset {grout!r}; allowed: {', '.join(GROUT_PRESETS)}")
         grout = GROUT_PRESETS[grout]
+    for name, value, kind, presets in (
+        ("sand", sand, SandParams, SAND_PRESETS),
+        ("grout", grout, GroutParams, GROUT_PRESETS),
+    ):
+        if not isinstance(value, kind):
+            raise TypeError(
+                f"{name} must be a preset name (allowed: {', '.join(presets)}) or a "
+                f"{kind.__name__}, got a {type(value).__name__}"
+            )
     return from_public(overrides, Material(sand, grout))
 
 

@@ -17,7 +17,7 @@ from ._compile import jit
 from .observables import Result, derive, user_columns
 from .orientations import get_rule, mirror_half
 from .packing import E_MAX_PACKING
-from .params import Material, to_public, validate
+from .params import Material, check_material, to_public, validate
 from .scenes import MAX_STEPS, Scene, build_controls, sigma0_reduced
 
 DEFAULT_AXISYM_RULE = "axisym-32"
@@ -98,6 +98,8 @@ def config_for(
     history=False,
     bender=True,
 ) -> itg.Config:
+    if material is not None:
+        check_material(material)
     if bonded is None:
         bonded = material is not None and float(np.asarray(material.grout.fad0)) > 0
     # by its full name ('gauss-6' is gauss-6x12, '74' bazant-oh-74), as results record it
@@ -221,6 +223,7 @@ def make_simulator(scene: Scene, cfg: itg.Config, dtype=None):
     drained = jax.device_put(np.asarray(scene.drained))
 
     def simulator(material: Material, e0):
+        check_material(material)  # (a traced or vmapped Material is still one)
         return observe(sigma0, controls, e0, material, drained, cfg)[0]
 
     return simulator
@@ -326,7 +329,7 @@ def simulate(
     >>> res = simulate(scenes.drained_triaxial(100.0, 20.0), material(), e0=0.57)
     >>> res["q_kPa"].max()  # doctest: +SKIP
     """
-    validate(material)
+    validate(check_material(material))
     check_state(scene, material, e0)
     if not isinstance(refine, int) or isinstance(refine, bool) or refine < 0:
         raise ValueError(f"refine={refine!r} is not allowed; it must be an integer >= 0")

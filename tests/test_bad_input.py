@@ -17,11 +17,12 @@ import pytest
 import micromech as mm
 from calibrate import data as data_mod
 from calibrate.data import DataError, LabTest, read_csv, write_csv
-from micromech import _atomic, fuzzing, observables
+from micromech import _atomic, batch, fuzzing, observables
 from micromech import scenes as S
 from micromech.observables import Result
 
 NAN, INF = float("nan"), float("inf")
+SCENE_20 = S.drained_triaxial(100.0, 5.0, steps=20)
 
 # ------------------------------------------------------------------ parameters
 # (field, value, expected message fragment)
@@ -86,6 +87,76 @@ def test_validate_catches_a_material_built_around_the_checks():
         with pytest.raises(ValueError) as info:
             mm.simulate(scene, bad, 0.6)
         assert fragment in str(info.value) and "allowed range" in str(info.value)
+
+
+def _batched_model(mat):
+    from calibrate.model import BatchedModel, TestSpec
+
+    return BatchedModel([TestSpec("t", S.drained_triaxial(100.0, 5.0, steps=20), 0.6)], mat, ["xi"])
+
+
+# (entry point, the argument's name in the message); none of them compiles
+NOT_A_MATERIAL_CASES = [
+    (lambda m: mm.simulate(S.drained_triaxial(100.0, 5.0, steps=20), m, e0=0.547), "material"),
+    (lambda m: mm.config_for(S.drained_triaxial(100.0, 5.0, steps=20), m), "material"),
+    (
+        lambda m: mm.make_simulator(SCENE_20, mm.config_for(SCENE_20, mm.material()))(m, 0.6),
+        "material",
+    ),
+    (lambda m: batch.simulate_batch(SCENE_20, m, [0.6]), "materials_stacked"),
+    (lambda m: batch.stack([mm.material(), m]), "materials[1]"),
+    (_batched_model, "material"),
+    (mm.to_public, "material"),
+    (lambda m: mm.with_public(m, {"k_p0": 1.0}), "material"),
+    (lambda m: mm.from_public({}, base=m), "base"),
+]
+
+
+@pytest.mark.parametrize(
+    ("call", "name"),
+    NOT_A_MATERIAL_CASES,
+    ids=[
+        "simulate",
+        "config_for",
+        "make_simulator",
+        "simulate_batch",
+        "stack",
+        "BatchedModel",
+        "to_public",
+        "with_public",
+        "from_public",
+    ],
+)
+@pytest.mark.parametrize(
+    ("given", "what"),
+    [
+        (mm.FONTAINEBLEAU, "a SandParams (the sand alone"),
+        (mm.CLEAN, "a GroutParams (the grout alone"),
+        ({"k_p0": 1.0}, "a dict"),
+    ],
+    ids=["sand", "grout", "dict"],
+)
+def test_entry_points_refuse_what_is_not_a_material(call, name, given, what):
+    """mm.simulate(scene, mm.FONTAINEBLEAU, e0) died with AttributeError: 'SandParams'
+    object has no attribute 'sand', deep in params.to_public."""
+    with pytest.raises(TypeError) as info:
+        call(given)
+    msg = str(info.value)
+    assert msg.startswith(f"{name} must be a Material (sand and grout), got {what}")
+    assert "micromech.material('fontainebleau')" in msg and "Material(sand=" in msg
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "fragment"),
+    [
+        ({"sand": mm.material()}, "sand must be a preset name (allowed: fontainebleau) or a "),
+        ({"grout": mm.FONTAINEBLEAU}, "grout must be a preset name (allowed: clean, intra-j"),
+    ],
+)
+def test_material_refuses_the_wrong_parts(kwargs, fragment):
+    with pytest.raises(TypeError) as info:
+        mm.material(**kwargs)
+    assert fragment in str(info.value)
 
 
 def test_density_index_out_of_range():
