@@ -111,6 +111,20 @@ def naming_flags(flags: dict[str, str]):
         raise UsageError(keyword.sub(lambda m: f"{flags[m[1]]}=", str(exc))) from None
 
 
+@contextlib.contextmanager
+def in_path_file(path: str | None):
+    """Report a ValueError raised inside about a mixed path's start (its ``sigma0_kpa``)
+    as an error of the ``--path`` file, as :func:`read_path_file` reports the file's
+    other errors: ``--path 'path.toml': sigma0_kpa's normal stress -100 ...``. Without
+    a path file (``path`` None) the message is the library's."""
+    try:
+        yield
+    except ValueError as exc:
+        if path is None:
+            raise
+        raise UsageError(f"--path {path!r}: {exc}") from None
+
+
 # --------------------------------------------------------------------------- parsing
 
 
@@ -574,7 +588,13 @@ def _peak_text(res) -> str:
 def _cmd_simulate(args) -> int:
     from .integrator import STATUS_NAME
     from .params import void_ratio_from_density_index
-    from .simulate import check_state, simulate
+    from .simulate import (
+        check_initial_stress,
+        check_start,
+        check_void_ratio,
+        config_for,
+        simulate,
+    )
 
     check_output_file(args.out)
     mat = build_material(args)
@@ -584,10 +604,17 @@ def _cmd_simulate(args) -> int:
             f"--density-index={args.density_index:g} is not allowed; it must be within [0, 1]"
         )
     e0 = args.e0 if args.e0 is not None else void_ratio_from_density_index(args.density_index)
-    # simulate() checks these again; here its messages name the flags
+    # simulate() checks these again; here its messages name the flags, and a mixed
+    # path's start (sigma0_kpa) the --path file, as the file's other errors do
     if args.e0 is not None:
         with naming_flags({"e0": "--e0"}):
-            check_state(scene, mat, e0)
+            check_void_ratio(e0)
+    with in_path_file(args.path):
+        check_initial_stress(scene, mat)
+    if args.path is not None:  # (the other scenes start isotropic or at k0 > 0)
+        cfg = config_for(scene, mat, rule=args.rule, scheme=args.scheme)
+        with in_path_file(args.path):
+            check_start(scene, mat, e0, cfg)
     if args.steps is not None:
         with naming_flags({"steps": "--steps"}):
             scene.with_steps(args.steps)  # a count out of range or too few for the segments

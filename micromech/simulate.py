@@ -230,7 +230,14 @@ def make_simulator(scene: Scene, cfg: itg.Config, dtype=None):
 
 
 def check_state(scene: Scene, material: Material, e0) -> None:
-    """Refuse initial states the model cannot take, naming the field."""
+    """Refuse initial states the model cannot take, naming the field: the void ratio
+    (:func:`check_void_ratio`), then the initial stress (:func:`check_initial_stress`)."""
+    check_void_ratio(e0)
+    check_initial_stress(scene, material)
+
+
+def check_void_ratio(e0) -> None:
+    """Refuse an initial void ratio the model cannot take, naming ``e0``."""
     e0 = float(e0)
     if not np.isfinite(e0) or e0 <= 0:
         raise ValueError(f"e0={e0:g} is not allowed: the void ratio must be > 0")
@@ -239,6 +246,11 @@ def check_state(scene: Scene, material: Material, e0) -> None:
             f"e0={e0:g} is not allowed: the packing relation n_c = 13.28 - 8 e needs "
             f"e < {E_MAX_PACKING:.3f}"
         )
+
+
+def check_initial_stress(scene: Scene, material: Material) -> None:
+    """Refuse an initial stress the model cannot take (no confinement for clean sand,
+    tension), naming it: a mixed path's ``sigma0_kpa``, the other scenes' ``p0_kpa``."""
     bonded = float(material.grout.fad0) > 0
     s0 = np.asarray(scene.sigma0, float)
     if scene.needs_bonds and not bonded:
@@ -247,17 +259,20 @@ def check_state(scene: Scene, material: Material, e0) -> None:
             "strength without confinement"
         )
     normal = s0[:2] if scene.axisymmetric else s0[:3]
-    if not bonded and np.min(normal) <= 0:
-        # (a mixed path's start is its sigma0_kpa, the other scenes' their p0_kpa)
-        low = 1000 * float(np.min(normal))
-        mixed = scene.name == "mixed"
-        value = f"sigma0_kpa's normal stress {low:g}" if mixed else f"p0_kpa={low:g}"
+    # (a mixed path's start is its sigma0_kpa, the other scenes' their p0_kpa)
+    low = 1000 * float(np.min(normal))
+    mixed = scene.name == "mixed"
+    value = f"sigma0_kpa's normal stress {low:g}" if mixed else f"p0_kpa={low:g}"
+    if not bonded and low <= 0:
         raise ValueError(
             f"{value} is not allowed for clean sand: the confining stress must be > 0 "
             "(contacts without force have no stiffness)"
         )
-    if np.min(normal) < 0:
-        raise ValueError("the initial normal stresses must be >= 0 (compression positive)")
+    if low < 0:
+        raise ValueError(
+            f"{value} is not allowed: the initial normal stresses must be >= 0 "
+            "(compression positive)"
+        )
 
 
 def check_start(scene: Scene, material: Material, e0, cfg: itg.Config) -> None:

@@ -411,6 +411,34 @@ def test_bad_path_file(tmp_path, capsys):
     assert code == 2 and "eps_11" in err and "--path" in err
 
 
+@pytest.mark.parametrize("e0", [["--e0", "0.6"], ["--density-index", "0.9"]], ids=["e0", "I_D"])
+@pytest.mark.parametrize(
+    ("sigma0", "grout", "fragment"),
+    [
+        ("[-100, 100, 100, 0, 0, 0]", "clean", "sigma0_kpa's normal stress -100 is not allowed"),
+        (
+            "[-100, 100, 100, 0, 0, 0]",
+            "intra-j-0.175",
+            "sigma0_kpa's normal stress -100 is not allowed: the initial normal stresses "
+            "must be >= 0",
+        ),
+        ("[100, 100, 100, 0, 0, 500]", "clean", "sigma0_kpa=(100, 100, 100, 0, 0, 500) kPa is"),
+        ("[600, 50, 50, 0, 0, 0]", "clean", "sigma0_kpa=(600, 50, 50, 0, 0, 0) kPa is not"),
+    ],
+    ids=["tension-clean", "tension-grouted", "tension-principal", "past-strength"],
+)
+def test_bad_start_in_path_file_names_the_file(tmp_path, capsys, sigma0, grout, fragment, e0):
+    """A sign error in sigma0_kpa was reported without the file ('micromech: error:
+    sigma0_kpa's normal stress -100 ...'), where the file's other errors name it."""
+    path = tmp_path / "path.toml"
+    path.write_text(f"sigma0_kpa = {sigma0}\n[[segments]]\nsteps = 5\neps_11_pct = 1.0\n")
+    args = ["simulate", "--scene", "mixed", "--path", path, "--grout", grout, *e0]
+    code, stdout, err = cli([*args, "--out", tmp_path / "r.csv"], capsys)
+    assert code == 2 and stdout == "" and "Traceback" not in err
+    assert f"micromech: error: --path {str(path)!r}: {fragment}" in err
+    assert not (tmp_path / "r.csv").exists()
+
+
 def test_unwritable_output_checked_before_running(tmp_path, capsys):
     a_file = tmp_path / "a_file"
     a_file.write_text("")
