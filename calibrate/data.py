@@ -319,7 +319,7 @@ def read_csv(path: str | os.PathLike, *, name: str | None = None) -> LabTest:
 
     The first non-comment line holds the column names (see :data:`COLUMNS`),
     each further line one row of numbers, separated by commas (a semicolon- or
-    tab-delimited file is refused, and the message says so). Lines starting with ``#`` are
+    tab-delimited header or row is refused, and the message says so). Lines starting with ``#`` are
     comments; comments of the form ``# key = value`` go into ``meta`` (the
     value as float when it parses, else as string). Blank lines are ignored.
 
@@ -338,8 +338,9 @@ def read_csv(path: str | os.PathLike, *, name: str | None = None) -> LabTest:
     ------
     DataError
         If the file is missing or unreadable, has no header or no data rows,
-        a header with ';' or with tabs and no comma (another delimiter), an unknown, duplicated or
-        missing (``eps_axial_pct``) column, a ragged row, a non-numeric, NaN or
+        a header or a row with ';' or with tabs and no comma (another delimiter), an
+        unknown, duplicated or missing (``eps_axial_pct``) column, a ragged row, a
+        non-numeric, NaN or
         infinite value, or a strain that is not strictly increasing. The message
         names the line and column.
     """
@@ -381,6 +382,7 @@ def read_csv(path: str | os.PathLike, *, name: str | None = None) -> LabTest:
                     "the file looks tab-delimited; columns must be separated by commas"
                 )
             header = fields
+            header_line = lineno
             seen: dict[str, int] = {}
             for i, col in enumerate(header):
                 if col in seen:
@@ -397,6 +399,18 @@ def read_csv(path: str | os.PathLike, *, name: str | None = None) -> LabTest:
                     f"required (axial strain, %); header: {', '.join(header)}"
                 )
             continue
+        # a row in another delimiter under a comma-separated header (no number holds one)
+        other = None
+        if ";" in line:
+            other = "';'", "semicolon-delimited (as spreadsheets set to a decimal comma export)"
+        elif "\t" in line and "," not in line:
+            other = "tabs and no comma", "tab-delimited"
+        if other is not None:
+            raise DataError(
+                f"{where}: line {lineno}: the row {line!r} holds {other[0]} (the header, "
+                f"line {header_line}, is comma-separated); the row looks {other[1]}; columns "
+                "must be separated by commas, and numbers written with a decimal point (1.5)"
+            )
         if len(fields) != len(header):
             raise DataError(
                 f"{where}: line {lineno}: ragged row with {len(fields)} values; "

@@ -463,6 +463,30 @@ READER_CASES = [
         "eps_axial_pct,q_kPa;eps_vol_pct\n0,1\n",
         "columns must be separated by commas",
     ),
+    # a comma-separated header over rows with semicolons: was "ragged row with 2 values"
+    # or "'1;2' is not a number"
+    (
+        "semicolons in a row",
+        HEADER + "0,1,0\n1.0;2.0,0.1\n",
+        "line 3: the row '1.0;2.0,0.1' holds ';' (the header, line 1, is comma-separated); "
+        "the row looks semicolon-delimited",
+    ),
+    (
+        "semicolon-delimited rows",
+        "# e0 = 0.6\neps_axial_pct,q_kPa\n0;1\n1;2\n",
+        "line 3: the row '0;1' holds ';' (the header, line 2, is comma-separated)",
+    ),
+    (
+        "semicolon in a row, as many fields",
+        HEADER + "0,1,0\n1;5,2,0.1\n",
+        "line 3: the row '1;5,2,0.1' holds ';'",
+    ),
+    (
+        "tab-delimited rows",
+        HEADER + "0\t1\t0\n",
+        "line 2: the row '0\\t1\\t0' holds tabs and no comma (the header, line 1, is "
+        "comma-separated); the row looks tab-delimited",
+    ),
     (  # (was: a hint about units, as for semicolons)
         "tabs",
         "eps_axial_pct\tq_kPa\teps_vol_pct\n0\t1\t0\n1\t2\t0.1\n",
