@@ -49,7 +49,7 @@ import numpy as np
 import tomllib
 
 from micromech import params as P
-from micromech.packing import E_MAX_PACKING
+from micromech.packing import check_void_ratio
 from micromech.scenes import DEFAULT_STEPS as SCENE_STEPS
 from micromech.scenes import SCENES
 
@@ -327,12 +327,10 @@ def _test(ctx, i, table, options) -> TestConfig:
         e0 = float(data.meta["e0"])
     else:
         ctx.fail(f"{where}e0", "missing, and the data do not give it (meta e0)")
-    if not e0 < E_MAX_PACKING:  # (as mm.simulate refuses it, but before any compile)
-        ctx.fail(
-            f"{where}e0",
-            f"{e0:g} is not allowed: the packing relation n_c = 13.28 - 8 e needs "
-            f"e < {E_MAX_PACKING:.3f}",
-        )
+    try:  # (as mm.simulate refuses it, but before any compile)
+        check_void_ratio(e0)
+    except ValueError as exc:
+        ctx.fail(f"{where}e0", str(exc))
     # At least DEFAULT_STEPS even where micromech's own default is coarser: a gradient fit
     # needs a response continuous in the parameters (docs/calibration.md, section 5)
     default_steps = options["steps"] or max(SCENE_STEPS.get(scene, DEFAULT_STEPS), DEFAULT_STEPS)

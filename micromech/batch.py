@@ -33,6 +33,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from . import integrator as itg
 from ._compile import jit
+from .packing import E_MAX_PACKING, E_MIN_PACKING
 from .params import Material, check_material
 from .scenes import Scene
 from .simulate import config_for, make_simulator
@@ -86,8 +87,12 @@ def _broadcast(materials: Material, e0s, dtype):
                 f"e0s has {e0s.shape[0]} values but materials_stacked has batch size {B}; "
                 "give one initial void ratio per parameter set (or one for all)"
             )
-    if not np.all(np.isfinite(e0s)) or np.any(e0s <= 0):
-        raise ValueError(f"e0s={e0s!r} is not allowed: every void ratio must be finite and > 0")
+    if not np.all(np.isfinite(e0s) & (e0s >= E_MIN_PACKING) & (e0s < E_MAX_PACKING)):
+        raise ValueError(
+            f"e0s={e0s!r} is not allowed: every void ratio must be finite and within "
+            f"[{E_MIN_PACKING:.2f}, {E_MAX_PACKING:.3f}), where the packing relation "
+            "n_c = 13.28 - 8 e gives from 12 contacts per grain down to none"
+        )
     mats = jax.tree_util.tree_map(
         lambda x: jnp.broadcast_to(jnp.asarray(x, dtype), (B,)), materials
     )

@@ -194,7 +194,9 @@ def _add_simulate(sub) -> None:
         "and sigma_IJ_kpa or eps_IJ_pct targets",
     )
     state = p.add_mutually_exclusive_group(required=True)
-    state.add_argument("--e0", type=_finite_float, help="initial void ratio (-)")
+    state.add_argument(
+        "--e0", type=_finite_float, help="initial void ratio (-), within [0.16, 1.66)"
+    )
     state.add_argument(
         "--density-index",
         type=_finite_float,

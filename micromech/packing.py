@@ -14,6 +14,34 @@ def coordination_number(e):
 
 
 E_MAX_PACKING = 13.28 / 8.0  # n_c(e) = 0 there
+# n_c(e) = 12 there: below it a grain would touch more than 12 others, more than a sphere
+# can touch spheres of its size (the kissing number), and the model's grains are spheres
+# of one diameter, d50 (the branch length). The densest packing of such spheres has
+# e = 0.35; real sands, graded, go lower (well-graded ones to e_min of about 0.2-0.3), so
+# the bound is the relation's, not a sand's.
+E_MIN_PACKING = (13.28 - 12.0) / 8.0
+
+
+def check_void_ratio(e0) -> None:
+    """Refuse an initial void ratio the packing relation cannot represent, naming ``e0``:
+    not a finite number > 0, more than 12 contacts per grain (e < 0.16) or none
+    (e >= 1.66). A void ratio merely unusual for a sand (below its index e_min, which
+    dense samples pass, and which a Material does not carry) is allowed."""
+    e0 = float(e0)
+    if not math.isfinite(e0) or e0 <= 0:
+        raise ValueError(f"e0={e0:g} is not allowed: the void ratio must be > 0")
+    if e0 < E_MIN_PACKING:
+        raise ValueError(
+            f"e0={e0:g} is not allowed: the packing relation n_c = 13.28 - 8 e gives "
+            f"{13.28 - 8.0 * e0:.3g} contacts per grain, more than the 12 a sphere can have "
+            "with spheres of its size (the model's grains, of diameter d50); the void "
+            f"ratio must be within [{E_MIN_PACKING:.2f}, {E_MAX_PACKING:.3f})"
+        )
+    if e0 >= E_MAX_PACKING:
+        raise ValueError(
+            f"e0={e0:g} is not allowed: the packing relation n_c = 13.28 - 8 e needs "
+            f"e < {E_MAX_PACKING:.3f}"
+        )
 
 
 def contact_density(e, d50, coordination=coordination_number):

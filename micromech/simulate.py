@@ -16,7 +16,7 @@ from . import symmetry
 from ._compile import jit
 from .observables import Result, derive, user_columns
 from .orientations import get_rule, mirror_half
-from .packing import E_MAX_PACKING
+from .packing import check_void_ratio
 from .params import Material, check_material, to_public, validate
 from .scenes import MAX_STEPS, Scene, build_controls, sigma0_reduced
 
@@ -231,21 +231,10 @@ def make_simulator(scene: Scene, cfg: itg.Config, dtype=None):
 
 def check_state(scene: Scene, material: Material, e0) -> None:
     """Refuse initial states the model cannot take, naming the field: the void ratio
-    (:func:`check_void_ratio`), then the initial stress (:func:`check_initial_stress`)."""
+    (:func:`micromech.packing.check_void_ratio`), then the initial stress
+    (:func:`check_initial_stress`)."""
     check_void_ratio(e0)
     check_initial_stress(scene, material)
-
-
-def check_void_ratio(e0) -> None:
-    """Refuse an initial void ratio the model cannot take, naming ``e0``."""
-    e0 = float(e0)
-    if not np.isfinite(e0) or e0 <= 0:
-        raise ValueError(f"e0={e0:g} is not allowed: the void ratio must be > 0")
-    if e0 >= E_MAX_PACKING:
-        raise ValueError(
-            f"e0={e0:g} is not allowed: the packing relation n_c = 13.28 - 8 e needs "
-            f"e < {E_MAX_PACKING:.3f}"
-        )
 
 
 def check_initial_stress(scene: Scene, material: Material) -> None:

@@ -318,6 +318,15 @@ STATE_CASES = [
     ("e0", NAN, "e0=nan is not allowed"),
     ("e0", INF, "e0=inf is not allowed"),
     ("e0", 1.7, "needs e < 1.660"),
+    # n_c = 13.28 - 8 e > 12 contacts per grain: was accepted (e0 = 0.01 ran)
+    (
+        "e0",
+        0.1,
+        "e0=0.1 is not allowed: the packing relation n_c = 13.28 - 8 e gives 12.5 contacts "
+        "per grain, more than the 12 a sphere can have with spheres of its size (the model's "
+        "grains, of diameter d50); the void ratio must be within [0.16, 1.660)",
+    ),
+    ("e0", 0.159, "e0=0.159 is not allowed"),
     ("rule", "lebedev-74", "unknown orientation rule 'lebedev-74'; allowed:"),
     ("rule", "gauss-0x3", "unknown orientation rule 'gauss-0x3'"),
     ("scheme", "rk4", "unknown scheme 'rk4'; allowed: 'euler', 'heun'"),
@@ -332,6 +341,21 @@ def test_simulate_refuses(field, value, fragment):
     with pytest.raises(ValueError) as info:
         mm.simulate(SCENE, mm.material(), **kwargs)
     assert fragment in str(info.value)
+
+
+def test_unusual_void_ratios_pass_impossible_ones_do_not():
+    """Below Fontainebleau's e_min (0.51, the index of a standard procedure, which dense
+    samples pass; a Material carries none) is unusual, not impossible: it passes. Below
+    0.16 the packing relation gives more than 12 contacts per grain: refused, also by
+    the batch."""
+    from micromech.simulate import check_state
+
+    for e0 in (0.16, 0.3, 0.5, 1.65):
+        check_state(SCENE, mm.material(), e0)
+    with pytest.raises(ValueError, match=r"e0s=.* is not allowed: every void ratio must be"):
+        batch.simulate_batch(SCENE_20, batch.stack([mm.material()] * 2), [0.6, 0.1])
+    with pytest.raises(ValueError, match=r"within \[0.16, 1.660\)"):
+        batch.simulate_batch(SCENE_20, batch.stack([mm.material()] * 2), [0.6, 1.7])
 
 
 @pytest.mark.parametrize(
@@ -568,6 +592,7 @@ CLI_CHECK_CASES = [  # the command's checks: exit 2 with "micromech: error: ..."
     ),
     (["--e0", "0"], "error: --e0=0 is not allowed: the void ratio must be > 0"),
     (["--e0", "1.7"], "needs e < 1.660"),
+    (["--e0", "0.1"], "error: --e0=0.1 is not allowed: the packing relation n_c = 13.28"),
     (["--material", "granite"], "unknown material preset 'granite'"),
     (["--grout", "epoxy"], "unknown grout preset 'epoxy'"),
     (["--xi", "5"], "--xi without --grout or --params needs --fad0-n"),

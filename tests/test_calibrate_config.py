@@ -88,6 +88,11 @@ def test_the_shipped_configs_parse():
             "e < 1.660",
         ),
         (
+            lambda s: s.replace('data = "tx.csv"', 'data = "tx.csv"\ne0 = 0.1'),
+            "tests[1].e0",
+            "within [0.16, 1.660)",
+        ),
+        (
             lambda s: s.replace('scene = "drained-triaxial"', 'scene = "triaxial"'),
             "tests[1].scene",
             "drained-triaxial",

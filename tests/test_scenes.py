@@ -227,7 +227,7 @@ def test_build_controls_rejects_dependent_rows():
 # ---------------------------------------------------------------------- bad input
 
 
-@pytest.mark.parametrize("e0", [0.0, -0.3, 1.66, 1.7, float("nan")])
+@pytest.mark.parametrize("e0", [0.0, -0.3, 0.1, 1.66, 1.7, float("nan")])
 def test_bad_void_ratio_is_refused(e0):
     with pytest.raises(ValueError, match="e0="):
         mm.simulate(scenes.drained_triaxial(100.0, 1.0, steps=4), CLEAN, e0)
