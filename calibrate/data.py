@@ -57,6 +57,11 @@ COLUMNS: dict[str, str] = {
     "sigma_radial_kPa": "kPa",
     "eps_q_pct": "%",
     "stress_ratio": "-",
+    # the rest of what `micromech simulate` writes for the axisymmetric scenes, so that
+    # its CSV reads back as data
+    "phi_mob_deg": "deg",
+    "w_plastic_kPa": "kPa",
+    "step": "-",
 }
 
 STRAIN = "eps_axial_pct"
@@ -70,7 +75,7 @@ KFSDB_CITATION = (
     "doi:10.4121/086847a6-ba39-4d66-973b-6b93028c7ad8)."
 )
 
-_UNIT_SUFFIX = {"%": "pct", "kPa": "kPa", "MPa": "MPa", "-": ""}
+_UNIT_SUFFIX = {"%": "pct", "kPa": "kPa", "MPa": "MPa", "deg": "deg", "-": ""}
 _META_KEY = re.compile(r"[A-Za-z_][A-Za-z0-9_.\-]*\Z")
 
 

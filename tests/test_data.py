@@ -249,6 +249,23 @@ def test_write_csv_rejects_unwritable_meta(tmp_path, meta, match):
     assert list(tmp_path.iterdir()) == []
 
 
+def test_read_csv_reads_what_micromech_simulate_writes(tmp_path):
+    # every column of an axisymmetric scene's CSV (observables.CSV_COLUMNS, then step),
+    # with the comment lines simulate writes: a simulated test is usable as data
+    from micromech.observables import CSV_COLUMNS, Result
+
+    names = [name for name, _ in CSV_COLUMNS.values()]
+    cols = {name: np.array([0.0, 0.25, 0.5, 1.0]) for name in names}
+    cols["step"] = np.arange(4.0)
+    meta = {"e0": 0.57, "steps": 3, "sigma0_kpa": "200, 200"}
+    path = tmp_path / "sim.csv"
+    Result("drained-triaxial", cols, 0, "completed", None, {"k_n0": 2.7e4}, meta).to_csv(path)
+    back = read_csv(path)
+    assert list(back.columns) == [*names, "step"]
+    assert back.meta["e0"] == 0.57
+    np.testing.assert_array_equal(back.columns["phi_mob_deg"], cols["phi_mob_deg"])
+
+
 # ---------------------------------------------------------------- bundled KFSDB
 
 
@@ -267,6 +284,7 @@ def test_columns_registry():
         "void_ratio",
         "bond_ratio",
         "stress_ratio",
+        "step",
     }
 
 
