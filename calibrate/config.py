@@ -321,6 +321,22 @@ def _test(ctx, i, table, options) -> TestConfig:
         # A little beyond the data: explicit steps under absolute strain targets can end a
         # fraction of the last step short of the target.
         args["axial_strain_pct"] = float(np.max(data.strain)) * (1.0 + STRAIN_MARGIN)
+    elif "axial_strain_pct" in args:
+        # The model is read at the data's strains: a target short of them (or of the
+        # other sign) leaves readings beyond the simulated path. Said here, before any
+        # compile, rather than after the first evaluation.
+        target, strain = args["axial_strain_pct"], data.strain
+        sign = -1.0 if strain.size > 1 and strain[-1] < strain[0] else 1.0
+        far = float(np.max(sign * strain))
+        if far > sign * target * (1 + 1e-9) + 1e-12:
+            ctx.fail(
+                f"{where}axial_strain_pct",
+                f"value {target:g} is not allowed: the data ({data_path.name}) reach axial "
+                f"strain {sign * far:g} %, beyond the simulated path from 0 to {target:g} %; "
+                "give a target at or beyond the data's last strain, leave it out (default "
+                f"{1.0 + STRAIN_MARGIN:g} x the data's largest strain) or crop the data with "
+                "strain_range_pct",
+            )
     if "e0" in table:
         e0 = _number(ctx, f"{where}e0", table["e0"], kind="pos")
     elif "e0" in data.meta:

@@ -126,6 +126,16 @@ def test_the_shipped_configs_parse():
             "low < high",
         ),
         (lambda s: s + 'colour = "red"\n', "tests[1].colour", "unknown key"),
+        (
+            lambda s: s + "axial_strain_pct = 5.0\n",
+            "tests[1].axial_strain_pct",
+            "value 5 is not allowed: the data (tx.csv) reach axial strain 8 %",
+        ),
+        (
+            lambda s: s + "axial_strain_pct = -8.0\n",
+            "tests[1].axial_strain_pct",
+            "beyond the simulated path from 0 to -8 %",
+        ),
         (lambda s: s + "steps = 2\n", "tests[1].steps", ">= 4"),
         (
             lambda s: s.replace("fad0_n = 0.012", "fad0_n = -1.0"),
