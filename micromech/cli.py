@@ -754,6 +754,15 @@ def _cmd_reproduce_paper(args) -> int:
     return EXIT_OK
 
 
+def _file_stamp(path: str):
+    """(inode, size, mtime) of ``path``, None if absent: atomic writes replace the inode."""
+    try:
+        st = os.stat(path)
+    except OSError:
+        return None
+    return (st.st_ino, st.st_size, st.st_mtime_ns)
+
+
 def _cmd_calibrate(args) -> int:
     if not os.path.isfile(args.config):
         raise UsageError(f"CONFIG {args.config!r} does not exist or is not a file")
@@ -773,14 +782,23 @@ def _cmd_calibrate(args) -> int:
     cache = None if args.no_compile_cache else enable_compile_cache(args.compile_cache)
     if cache and not args.quiet:
         print(f"compilation cache: {cache} (--no-compile-cache to skip)")
+    before = _file_stamp(args.out)
     try:
         run(args.config, args.out, args.plots, args.max_iter, progress=progress, resume=args.resume)
     except KeyboardInterrupt:
-        print(
-            f"micromech calibrate: interrupted; the best result so far is in {args.out} "
-            "(continue with --resume)",
-            file=sys.stderr,
-        )
+        if _file_stamp(args.out) == before:  # stopped before the first result was written
+            kept = " (the file there is an earlier one, unchanged)" if before else ""
+            print(
+                "micromech calibrate: interrupted before the first evaluation; nothing was "
+                f"written to {args.out}{kept}",
+                file=sys.stderr,
+            )
+        else:
+            print(
+                f"micromech calibrate: interrupted; the best result so far is in {args.out} "
+                "(continue with --resume)",
+                file=sys.stderr,
+            )
         return EXIT_INTERRUPTED
     print(f"micromech calibrate: wrote {args.out}")
     return EXIT_OK

@@ -543,7 +543,10 @@ def test_calibrate_hook(tmp_path, capsys, monkeypatch):
     def run(config_path, out, plots, max_iter, progress=print, resume=False):
         calls.append((config_path, out, plots, max_iter, progress is print, resume))
         if max_iter == 1:
+            Path(out).write_text("{}")  # a checkpoint, then Ctrl-C
             raise KeyboardInterrupt
+        if max_iter == 2:
+            raise KeyboardInterrupt  # Ctrl-C during the compile: nothing written
         return {}
 
     caches = []
@@ -565,6 +568,14 @@ def test_calibrate_hook(tmp_path, capsys, monkeypatch):
     code, _, err = cli([*argv, "--resume"], capsys)
     assert code == 130 and "--resume" in err and str(result) in err and "Traceback" not in err
     assert calls[-1][-1] is True and caches == [None]  # resumed; no cache asked for
+    # Ctrl-C before the first checkpoint: the message does not point at a result
+    fresh = tmp_path / "fresh.json"
+    argv = ["calibrate", config, "--out", fresh, "--max-iter", "2", "--no-compile-cache"]
+    code, _, err = cli(argv, capsys)
+    assert code == 130 and "nothing was written" in err and "--resume" not in err
+    assert not fresh.exists() and "Traceback" not in err
+    code, _, err = cli(argv[:3] + [result] + argv[4:], capsys)  # an earlier result is kept
+    assert code == 130 and "earlier one, unchanged" in err and result.read_text() == "{}"
 
 
 def test_a_compile_cache_that_is_a_file_is_refused_before_the_run(tmp_path, capsys):
