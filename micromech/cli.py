@@ -749,9 +749,15 @@ def _cmd_reproduce_paper(args) -> int:
     except ModuleNotFoundError as exc:
         _missing_module(exc, ("micromech.paper",), "reproduce-paper")
     os.makedirs(args.out, exist_ok=True)
-    reproduce_paper(args.out, quick=args.quick, progress=print)
+    reproduce_paper(args.out, quick=args.quick, progress=_say)
     print(f"micromech reproduce-paper: results in {args.out}")
     return EXIT_OK
+
+
+def _say(*args, **kwargs) -> None:
+    """A progress line, flushed: a long run's lines reach a pipe or log as they come
+    (a redirected stdout is block-buffered, and they all arrived at the end)."""
+    print(*args, **kwargs, flush=True)
 
 
 def _file_stamp(path: str):
@@ -777,7 +783,7 @@ def _cmd_calibrate(args) -> int:
         _missing_module(exc, ("calibrate", "calibrate.cli"), "calibrate")
     if args.plots:
         os.makedirs(args.plots, exist_ok=True)
-    progress = (lambda *a, **k: None) if args.quiet else print
+    progress = (lambda *a, **k: None) if args.quiet else _say
     # The command owns the process, so it may set JAX's global compilation cache.
     cache = None if args.no_compile_cache else enable_compile_cache(args.compile_cache)
     if cache and not args.quiet:

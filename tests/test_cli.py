@@ -8,6 +8,7 @@ scene shapes compile once) and, for the no-traceback checks, as ``python -m micr
 from __future__ import annotations
 
 import inspect
+import io
 import json
 import os
 import subprocess
@@ -576,6 +577,33 @@ def test_calibrate_hook(tmp_path, capsys, monkeypatch):
     assert not fresh.exists() and "Traceback" not in err
     code, _, err = cli(argv[:3] + [result] + argv[4:], capsys)  # an earlier result is kept
     assert code == 130 and "earlier one, unchanged" in err and result.read_text() == "{}"
+
+
+def test_calibrate_progress_lines_are_flushed(tmp_path, monkeypatch):
+    # stdout to a pipe or a log file is block-buffered: unflushed, a long calibration's
+    # progress lines all arrived when it ended
+    class Stream(io.StringIO):
+        flushes = 0
+
+        def flush(self):
+            Stream.flushes += 1
+
+    seen = []
+    fake = types.ModuleType("calibrate.cli")
+
+    def run(config_path, out, plots, max_iter, progress=print, resume=False):
+        progress("lm start 0 iter   1")
+        seen.append((sys.stdout.getvalue(), Stream.flushes))
+        return {}
+
+    fake.run = run
+    fake.enable_compile_cache = lambda d=None: None
+    monkeypatch.setitem(sys.modules, "calibrate.cli", fake)
+    monkeypatch.setattr(sys, "stdout", Stream())
+    config = tmp_path / "fit.toml"
+    config.write_text("")
+    assert main(["calibrate", str(config), "--out", str(tmp_path / "r.json")]) == 0
+    assert seen == [("lm start 0 iter   1\n", 1)]
 
 
 def test_a_compile_cache_that_is_a_file_is_refused_before_the_run(tmp_path, capsys):
