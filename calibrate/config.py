@@ -461,6 +461,14 @@ def load_config(path: str | Path) -> CalibrationConfig:
     if not isinstance(tests_raw, list) or not tests_raw:
         ctx.fail("tests", "give at least one [[tests]] table")
     tests = [_test(ctx, i + 1, t, options) for i, t in enumerate(tests_raw)]
+    readings = sum(len(t.data) * len(t.columns) for t in tests)
+    if readings <= len(fit):
+        ctx.fail(
+            "fit",
+            f"{len(fit)} fitted parameters but the tests give {readings} reading(s); a fit "
+            "needs more readings than fitted parameters (for the noise estimate and the "
+            "standard errors): fit fewer parameters or give more data",
+        )
     bounds = {}
     for k, v in raw.get("bounds", {}).items():
         if k not in fit:

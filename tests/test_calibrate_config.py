@@ -138,6 +138,13 @@ def test_the_shipped_configs_parse():
         ),
         (lambda s: s + "steps = 2\n", "tests[1].steps", ">= 4"),
         (
+            lambda s: (
+                s.replace('["q_kPa", "G_MPa"]', '["q_kPa"]') + "strain_range_pct = [0.0, 0.6]\n"
+            ),
+            "fit",
+            "2 fitted parameters but the tests give 2 reading(s)",
+        ),
+        (
             lambda s: s.replace("fad0_n = 0.012", "fad0_n = -1.0"),
             "grout.fad0_n",
             "outside its allowed range",
