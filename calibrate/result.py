@@ -10,7 +10,8 @@ Keys: ``params`` (every model parameter under its public name: what
 ``micromech simulate --params result.json`` reads), ``fitted``, ``std`` (None where
 unidentifiable), ``std_z``, ``interval``, ``status``, ``correlation``, ``identifiability``,
 ``loss``, ``iterations``, ``evaluations``, ``wall_s``, ``compile_s``, ``converged``,
-``message``, ``tests`` (settings and fit metrics per test), ``settings``, ``start``.
+``message``, ``tests`` (settings and fit metrics per test), ``settings``, ``start``; every
+key is described in docs/calibration.md, "The result".
 """
 
 from __future__ import annotations

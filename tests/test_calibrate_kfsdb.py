@@ -1,6 +1,7 @@
 """The shipped Karlsruhe calibration, in a tiny version: two tests, few steps, 6 iterations."""
 
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -9,7 +10,8 @@ from calibrate.cli import run_config
 from calibrate.config import load_config
 from calibrate.result import read_json
 
-CONFIG = Path(__file__).resolve().parents[1] / "data" / "kfsdb" / "calibrate.toml"
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = ROOT / "data" / "kfsdb" / "calibrate.toml"
 
 
 def test_a_tiny_karlsruhe_calibration_runs_and_reports(tmp_path):
@@ -42,3 +44,9 @@ def test_a_tiny_karlsruhe_calibration_runs_and_reports(tmp_path):
     assert set(doc["tests"][0]["rms"]) == {"q_kPa", "eps_vol_pct"}
     assert set(doc["status"]) == set(cfg.fit)
     assert doc["identifiability"]["summary"]
+    # every field of the result is documented (docs/calibration.md, "The result")
+    text = (ROOT / "docs" / "calibration.md").read_text()
+    start = text.index("**The result**")
+    documented = set(re.findall(r"`([a-z_0-9]+)`", text[start : text.index("\n\n", start)]))
+    keys = {*doc, *doc["tests"][0], *doc["identifiability"], *doc["starts"][0]}
+    assert keys <= documented, sorted(keys - documented)
