@@ -781,8 +781,8 @@ def _cmd_calibrate(args) -> int:
         from calibrate.cli import enable_compile_cache, run
     except ModuleNotFoundError as exc:
         _missing_module(exc, ("calibrate", "calibrate.cli"), "calibrate")
-    if args.plots:
-        os.makedirs(args.plots, exist_ok=True)
+    # (--plots is created when the figures are written: a refused configuration leaves
+    # nothing behind)
     progress = (lambda *a, **k: None) if args.quiet else _say
     # The command owns the process, so it may set JAX's global compilation cache.
     cache = None if args.no_compile_cache else enable_compile_cache(args.compile_cache)

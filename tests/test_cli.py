@@ -606,6 +606,16 @@ def test_calibrate_progress_lines_are_flushed(tmp_path, monkeypatch):
     assert seen == [("lm start 0 iter   1\n", 1)]
 
 
+def test_a_refused_calibration_config_leaves_no_plots_directory(tmp_path, capsys):
+    config = tmp_path / "fit.toml"
+    config.write_text('fit = ["fad0"]\n[[tests]]\nscene = "drained-triaxial"\n')
+    plots = tmp_path / "plots"
+    argv = ["calibrate", config, "--out", tmp_path / "r.json", "--plots", plots]
+    code, _, err = cli([*argv, "--no-compile-cache"], capsys)
+    assert code == 2 and "key 'fit'" in err and "Traceback" not in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["fit.toml"]
+
+
 def test_a_compile_cache_that_is_a_file_is_refused_before_the_run(tmp_path, capsys):
     a_file = tmp_path / "afile"
     a_file.write_text("")
