@@ -13,6 +13,8 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
+from micromech._atomic import atomic_write
+
 __all__ = [
     "plot_correlation",
     "plot_fit",
@@ -145,8 +147,14 @@ def plot_path_sensitivity(strain_pct, sens: dict, params: list[str], *, title: s
     return fig
 
 
+def _save(fig: Figure, path: Path, dpi: int) -> None:
+    """``fig`` as PNG at ``path``, whole or not at all (temporary file, then rename)."""
+    atomic_write(path, lambda fh: fig.savefig(fh, format="png", dpi=dpi), binary=True)
+
+
 def save_calibration_plots(problem, ev, doc: dict, directory: str | os.PathLike) -> list[Path]:
-    """Write fit (all tests), correlation and singular-value figures to ``directory``."""
+    """Write fit (all tests), correlation and singular-value figures to ``directory``;
+    each file whole or not at all."""
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     cfg = problem.config
@@ -159,15 +167,15 @@ def save_calibration_plots(problem, ev, doc: dict, directory: str | os.PathLike)
     files = []
     fig = plot_fit(tests, quantities, title=f"loss {doc['loss']:.4g}")
     files.append(directory / "fit.png")
-    fig.savefig(files[-1], dpi=120)
+    _save(fig, files[-1], 120)
     for name, t in zip([t.name for t in cfg.tests], tests, strict=True):
         fig = plot_fit([t], quantities, title=name)
         files.append(directory / f"fit_{name}.png")
-        fig.savefig(files[-1], dpi=110)
+        _save(fig, files[-1], 110)
     fig = plot_correlation(doc["correlation"])
     files.append(directory / "correlation.png")
-    fig.savefig(files[-1], dpi=120)
+    _save(fig, files[-1], 120)
     fig = plot_singular_values(doc["identifiability"])
     files.append(directory / "singular_values.png")
-    fig.savefig(files[-1], dpi=120)
+    _save(fig, files[-1], 120)
     return files

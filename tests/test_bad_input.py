@@ -706,6 +706,44 @@ def test_result_to_csv_unwritable_value_leaves_old_file(tmp_path):
     assert _leftovers(tmp_path, {"res.csv"}) == []
 
 
+def test_calibration_plots_are_written_whole_or_not_at_all(tmp_path, monkeypatch):
+    from types import SimpleNamespace
+
+    from matplotlib.figure import Figure
+
+    from calibrate import plots
+
+    strain = np.array([0.0, 1.0, 2.0])
+    data = SimpleNamespace(strain=strain, columns={"q_kPa": np.array([0.0, 50.0, 60.0])})
+    problem = SimpleNamespace(
+        config=SimpleNamespace(tests=[SimpleNamespace(name="tx", columns=["q_kPa"], data=data)])
+    )
+    ev = SimpleNamespace(paths=[{"eps_axial_pct": strain, "q_kPa": np.array([0.0, 48.0, 61.0])}])
+    doc = {
+        "loss": 1.0,
+        "correlation": {"names": ["xi"], "matrix": [[1.0]]},
+        "identifiability": {"directions": [{"std": 0.01}], "thresholds": {"weak": 0.1}},
+    }
+    files = plots.save_calibration_plots(problem, ev, doc, tmp_path)
+    old = {f.name: f.read_bytes() for f in files}
+    assert sorted(old) == ["correlation.png", "fit.png", "fit_tx.png", "singular_values.png"]
+
+    def disk_full(self, target, **kwargs):  # part of the image written, then ENOSPC
+        if hasattr(target, "write"):
+            target.write(b"\x89PNG partial")
+        else:
+            with open(target, "wb") as fh:
+                fh.write(b"\x89PNG partial")
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(Figure, "savefig", disk_full)
+    with pytest.raises(OSError):
+        plots.save_calibration_plots(problem, ev, doc, tmp_path)
+    monkeypatch.undo()
+    assert {f.name: f.read_bytes() for f in files} == old  # the earlier figures intact
+    assert _leftovers(tmp_path, set(old)) == []  # no partial file, no temp file
+
+
 def test_labtest_write_csv_is_atomic(tmp_path, monkeypatch):
     path = tmp_path / "lab.csv"
     test = LabTest("t", {"eps_axial_pct": [0.0, 1.0, 2.0], "q_kPa": [0.0, 5.0, 7.0]}, {"e0": 0.6})
