@@ -23,6 +23,7 @@ import numpy as np
 from micromech.params import to_public
 from micromech.simulate import DEFAULT_AXISYM_RULE
 
+from . import discretisation
 from .config import CalibrationConfig, ConfigError, load_config
 from .model import BatchedModel, TestSpec
 from .objective import Objective, Series
@@ -435,6 +436,14 @@ def run_config(
         doc = document(best, res.converged, message, res.iterations, profiles)
         doc["starts"] = res.starts
         write_json(out_path, doc)
+        if o["discretisation_check"]:
+            say("checking the fit at micromech.simulate's default settings (the model's error)")
+            try:
+                doc["discretisation"] = discretisation.check(cfg, problem, best, doc)
+            except Exception as exc:  # the result is written already; say why and go on
+                doc["discretisation"] = {"checked": False, "summary": f"failed: {exc}"}
+            doc["wall_s"] = time.perf_counter() - t0
+            write_json(out_path, doc)
         say(
             f"{message}; loss {doc['loss']:.6e} after {res.iterations} iterations, "
             f"{obj.evaluations} evaluations, {doc['wall_s']:.1f} s; written to {out_path}"
@@ -442,6 +451,8 @@ def run_config(
         say(f"identifiability: {doc['identifiability']['summary']}")
         for text in doc["identifiability"]["weak_combinations"]:
             say(f"  {text}")
+        if "discretisation" in doc:
+            say(f"discretisation: {doc['discretisation']['summary']}")
         if plots:
             from .plots import save_calibration_plots
 

@@ -105,6 +105,7 @@ _OPTIONS = {
     "fast_compile": ("bool", False, None),
     "balance": ("choice", "none", ("none", "points")),
     "profile": ("bool", True, None),
+    "discretisation_check": ("bool", True, None),
     "profile_steps": ("int", 5, 1),
     "profile_step": ("pos", 1.0, None),
     "weak_std": ("pos", 0.1, None),

@@ -260,3 +260,61 @@ def test_resume_starts_from_the_file_on_disk(twin):
     again = run(str(config), str(out), max_iter=1, progress=None, resume=True)
     assert again["start"] == {n: first["params"][n] for n in first["fitted"]}
     assert again["start_loss"] == pytest.approx(first["loss"], rel=1e-9)
+
+
+def test_the_fit_is_checked_at_the_simulate_defaults(twin):
+    """The standard errors cover the data's noise, not the model's discretisation error.
+    The twin's data and its fit share 400 steps on axisym-32, so the fit recovers the
+    truth; the check simulates the fit again at micromech.simulate's defaults for a
+    grouted drained triaxial (1600 steps, axisym-512) and estimates, by one Gauss-Newton
+    step, where a fit there would move. That move must take away most of the loss the
+    finer settings add, and at 400 steps the model is coarse enough for it to exceed a standard
+    error (measured: eta_b +3.2, beta +5.7)."""
+    from calibrate import discretisation
+
+    d = twin.doc["discretisation"]
+    names = ["tx100", "tx300", "tx800"]
+    assert d["checked"] and d["finite"]
+    assert d["calibration"] == {"steps": dict.fromkeys(names, 400), "rule": "axisym-32"}
+    assert d["reference"] == {"steps": dict.fromkeys(names, 1600), "rule": "axisym-512"}
+    assert d["limits_fit"] and "calibrate at finer settings" in d["summary"]
+    assert twin.doc["status"]["delta_b_mm"] == "unidentifiable"
+    assert d["shift_std"]["delta_b_mm"] is None and d["shift"]["delta_b_mm"] is None
+    assert max(abs(v) for v in d["shift_std"].values() if v is not None) > 1.0
+    assert any(line.startswith("discretisation: ") for line in twin.lines)
+    on_disk = read_json(twin.folder / "result.json")
+    assert on_disk["discretisation"] == json.loads(json.dumps(d))
+    # the estimated move, checked at the reference settings
+    ref = discretisation.reference_problem(load_config(twin.path), twin.problem, twin.doc)
+    values = twin.doc["values"]
+    moved = [values[n] * (1.0 + (d["shift"][n] or 0.0)) for n in values]
+    with jax.enable_x64(True):
+        obj = ref.objective
+        fn = jax.jit(lambda z, a: obj.residuals(z, a)[0])
+
+        def loss(z):
+            return 0.5 * float(np.sum(np.asarray(fn(jnp.asarray(z), obj.arrays())) ** 2))
+
+        at_fit, at_moved = loss(ref.z0), loss(obj.transform.to_z(moved))
+    assert at_fit == pytest.approx(d["loss_reference"], rel=1e-9)
+    # the loss the coarser model leaves at the fit is the noise's: the finer model's is
+    # higher there (measured 494 against 423), and the move takes most of the excess
+    # away (to 447)
+    excess = at_fit - twin.doc["loss"]
+    assert excess > 0.05 * twin.doc["loss"]
+    assert at_moved - twin.doc["loss"] < 0.5 * excess
+
+
+def test_the_check_is_skipped_at_the_defaults_or_finer(twin):
+    from calibrate import discretisation
+
+    cfg = load_config(twin.path)
+    for t in cfg.tests:
+        t.steps = 1600
+    cfg.options["rule"] = "axisym-512"
+    with jax.enable_x64(True):
+        d = discretisation.check(cfg, twin.problem, None, twin.doc)
+    assert d["checked"] is False and "default settings or finer" in d["summary"]
+    cfg.options["rule"] = "axisym-128"  # a coarser rule is checked, at the finer one
+    _, rule, ref_steps, ref_rule = discretisation.reference_settings(cfg, bonded=True)
+    assert rule == "axisym-128" and ref_rule == "axisym-512" and set(ref_steps.values()) == {1600}

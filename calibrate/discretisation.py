@@ -1,0 +1,138 @@
+"""How far the calibration's model is from the converged one, at the optimum.
+
+A calibration simulates its tests at settings chosen for speed (by default the cheapest
+orientation rule and 200 steps: docs/calibration.md), coarser than those
+:func:`micromech.simulate` uses by default, which keep every scene within 0.5 % of its
+converged path (docs/performance.md). The standard errors of a fit cover the scatter of
+the data, not this error of the model. So :func:`check` simulates the best parameters
+again at the default settings (the finer of the two, test by test) and reports:
+
+- ``rms_difference``: the RMS change of the weighted residuals (each series in units of
+  its noise), and ``ratio``, that over the residuals' standard deviation;
+- ``shift`` and ``shift_std``: where the fit at the finer settings would move each
+  parameter, estimated by one Gauss-Newton step from the optimum with the calibration's
+  Jacobian, as a relative change and in standard errors (None for a parameter the data
+  do not identify). A shift of a standard error or more means the settings, not the
+  data, limit the result: calibrate at finer settings (``options.rule``, the tests'
+  ``steps``).
+
+It costs one compile of the residuals at the finer settings and one evaluation.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+
+import jax
+import numpy as np
+
+from micromech.orientations import get_rule
+from micromech.scenes import SCENES
+from micromech.simulate import config_for, default_rule, resolve_steps
+
+#: a shift beyond this many standard errors is reported as the settings limiting the fit
+SHIFT_LIMIT = 1.0
+
+
+def reference_settings(cfg, bonded: bool) -> tuple[dict[str, int], str, dict[str, int], str]:
+    """(steps by test, rule) of the calibration and of its reference: per test the finer
+    of the calibration's steps and micromech.simulate's default for its scene and
+    material, and the finest of the tests' rules."""
+    mat = cfg.material()
+    steps, ref_steps, rules, ref_rules = {}, {}, [], []
+    for t in cfg.tests:
+        scene = t.build_scene()
+        default = SCENES[t.scene](**t.scene_args)  # (built with its default steps)
+        ref_rules.append(default_rule(default, bonded))
+        default = resolve_steps(default, config_for(default, mat, bonded=bonded))
+        steps[t.name] = scene.steps
+        ref_steps[t.name] = max(scene.steps, default.steps)
+        rules.append(cfg.options["rule"] or default_rule(scene, cheap=True))
+    size = lambda name: len(np.asarray(get_rule(name).weights))  # noqa: E731
+    rule = max(rules, key=size)
+    ref_rule = max([rule, *ref_rules], key=size)
+    return steps, rule, ref_steps, ref_rule
+
+
+def reference_problem(cfg, problem, doc: dict):
+    """The calibration problem of ``cfg`` at its reference settings, started at the fit
+    ``doc`` (its ``z0`` is the fit's point)."""
+    from .cli import build_problem
+
+    _, _, ref_steps, ref_rule = reference_settings(cfg, problem.objective.model.bonded)
+    ref = copy.copy(cfg)
+    ref.tests = [dataclasses.replace(t, steps=ref_steps[t.name]) for t in cfg.tests]
+    ref.options = {**cfg.options, "rule": ref_rule}
+    return build_problem(ref, start=dict(doc["values"]))
+
+
+def check(cfg, problem, best, doc: dict) -> dict:
+    """The model error of the fit ``best`` (an Evaluation of ``problem``) with result
+    ``doc`` (see the module docstring). Call it with 64-bit floats enabled."""
+    obj = problem.objective
+    steps, rule, ref_steps, ref_rule = reference_settings(cfg, obj.model.bonded)
+    out = {
+        "calibration": {"steps": steps, "rule": rule},
+        "reference": {"steps": ref_steps, "rule": ref_rule},
+    }
+    if ref_steps == steps and get_rule(ref_rule).name == get_rule(rule).name:
+        out["checked"] = False
+        out["summary"] = (
+            "not checked: the calibration runs at micromech.simulate's default settings or finer"
+        )
+        return out
+    ref_obj = reference_problem(cfg, problem, doc).objective
+    fn = jax.jit(lambda z, arrays: ref_obj.residuals(z, arrays)[0])
+    r_ref = np.asarray(fn(np.asarray(best.z), ref_obj.arrays()), float)
+    out["checked"] = True
+    if not np.all(np.isfinite(r_ref)):
+        out["summary"] = "the simulation at the reference settings stopped early"
+        out["finite"] = False
+        return out
+    kind, scale = obj.robust, obj.robust_scale
+    r, J = best.weighted(kind, scale)
+    w = np.ones_like(r) if kind == "none" else r / np.where(best.r != 0, best.r, 1.0)
+    r_ref_w = w * r_ref
+    s = float(np.sqrt(doc["residual_variance"])) if doc["residual_variance"] else float("nan")
+    diff = float(np.sqrt(np.mean((r_ref_w - r) ** 2)))
+    dz = np.linalg.lstsq(J, -r_ref_w, rcond=1e-6)[0]
+    names = list(problem.transform.names)
+    theta = np.asarray(problem.transform.to_theta(best.z), float)
+    theta_ref = np.asarray(problem.transform.to_theta(np.asarray(best.z) + dz), float)
+    shift, shift_std = {}, {}
+    for i, n in enumerate(names):
+        known = doc["status"][n] != "unidentifiable" and doc["std_z"][n]
+        shift[n] = float(theta_ref[i] / theta[i] - 1.0) if known and theta[i] != 0 else None
+        shift_std[n] = float(dz[i] / doc["std_z"][n]) if known else None
+    out.update(
+        finite=True,
+        rms_difference=diff,
+        ratio=diff / s if s > 0 else None,
+        loss_reference=float(0.5 * np.sum(r_ref_w**2)),
+        shift=shift,
+        shift_std=shift_std,
+    )
+    big = {n: v for n, v in shift_std.items() if v is not None and abs(v) >= SHIFT_LIMIT}
+    settings = f"{'/'.join(str(v) for v in dict.fromkeys(ref_steps.values()))} steps, {ref_rule}"
+    own = f"{'/'.join(str(v) for v in dict.fromkeys(steps.values()))} steps, {rule}"
+    head = (
+        f"at {settings} (micromech.simulate's defaults) the fitted paths differ from the "
+        f"calibration's ({own}) by {diff:.3g} noise units RMS"
+        + (f", {diff / s:.2f} of the residuals' scatter" if s > 0 else "")
+    )
+    if big:
+        moves = ", ".join(f"{n} by {v:+.1f}" for n, v in big.items())
+        out["summary"] = (
+            f"{head}; a fit there would move {moves} standard errors, which the standard "
+            "errors do not include: calibrate at finer settings (options.rule, the tests' "
+            "steps)"
+        )
+    else:
+        largest = max((abs(v) for v in shift_std.values() if v is not None), default=0.0)
+        out["summary"] = (
+            f"{head}; a fit there would move no parameter by more than {largest:.2f} "
+            "standard errors"
+        )
+    out["limits_fit"] = bool(big)
+    return out
