@@ -6,7 +6,9 @@ for it, and the standard errors of the others, computed with it held fixed, are 
 conditional and can be far too small, because the others shift when it moves to a
 region where it matters again (the twin experiment has two nearly equal minima, with
 ``delta_b_mm`` about 1e-6 and 1e-4 mm). The profile fixes the parameter's coordinate
-at ``z_u +- k * step`` (a factor ``e**step`` per point for log-mapped parameters),
+at ``z_u +- k * step`` (a factor ``e**step`` per point for log-mapped parameters;
+``k`` = 1 ... ``max_steps``, then doubling up to ``extend`` times while no point is
+excluded),
 refits the others from the neighbouring point (Levenberg-Marquardt, coordinate frozen)
 and records the loss. Points with ``(loss - best) / s^2 <= threshold`` (1.92: the 95 %
 likelihood-ratio limit for one parameter) are compatible with the data:
@@ -39,6 +41,7 @@ def profile(
     *,
     step: float = 1.0,
     max_steps: int = 5,
+    extend: int = 3,
     max_iter: int = 8,
     threshold: float = THRESHOLD,
     stop: float = 50.0,
@@ -71,10 +74,18 @@ def profile(
     points = [point(best)]
     bounds = {}
     opts = OptimiseOptions("lm", max_iter, frozen=(index,), ftol=1e-6)
+    # the scan: max_steps points a step apart, then, on a side where all of them fit as
+    # well as the optimum, up to ``extend`` more at twice the distance each (a flat
+    # profile near the optimum can hide where the parameter matters again, and the
+    # others' errors would not be widened: session 17's review started the twin at
+    # delta_b = 1e-9 mm, scanned 2.5e-12 to 2e-8 and left f_ad0's error 9 times too small)
+    offsets = [*range(1, max_steps + 1), *(max_steps * 2**j for j in range(1, extend + 1))]
     for side in (1, -1):
         ev = best
         bound = None
-        for k in range(1, max_steps + 1):
+        for k in offsets:
+            if k > max_steps and bound is not None:
+                break  # the uniform scan found a bound on this side
             value_z = best.z[index] + side * k * step
             # two warm starts: the neighbouring profile point and the optimum (the
             # landscape can hold separate basins; the better refit is kept)

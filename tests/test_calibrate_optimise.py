@@ -240,3 +240,41 @@ def test_robust_loss_resists_an_outlier():
     robust = optimise(rob, np.zeros(1), OptimiseOptions("lm", 100, ftol=1e-12), progress=None)
     assert plain.best.z[0] == pytest.approx(np.mean(y))
     assert abs(robust.best.z[0] - 1.0) < 0.1 < abs(plain.best.z[0] - 1.0)
+
+
+def test_a_flat_profile_is_scanned_on_until_the_parameter_matters():
+    """A parameter whose effect vanishes near the optimum (b: a sigmoid that switches on
+    at b = 8) is unidentifiable there, and a profile that stays within a few steps of it
+    sees a flat loss with the other parameter (a) unmoved, so a's error would not be
+    widened. Past the uniform steps the scan doubles its distance (6, 12, 24 steps of
+    one) while every point fits as well, and reaches b = 12, where a must move by 1 to
+    compensate. (Found in session 17's review: the twin started at delta_b = 1e-9 mm.)"""
+    from types import SimpleNamespace
+
+    from calibrate.profile import profile
+
+    t = np.linspace(0.0, 1.0, 20)
+
+    def s(b):
+        return 1.0 / (1.0 + math.exp(-(b - 8.0)))
+
+    def fun(z):  # a + s(b) = 1 fits: b can compensate a wholly, far from b = 0
+        return (z[0] + s(z[1]) - 1.0) * (1.0 + t) / 0.01
+
+    def jac(z):
+        d = s(z[1]) * (1.0 - s(z[1]))
+        return np.stack([(1.0 + t) / 0.01, d * (1.0 + t) / 0.01], axis=1)
+
+    toy = Toy(fun, jac)
+    toy.transform = SimpleNamespace(names=("a", "b"), to_theta=lambda z: np.asarray(z))
+    # the optimum with b held where its effect has all but vanished (s(0) = 3e-4), as
+    # delta_b's has at the twin's 1e-6 mm
+    opts = OptimiseOptions("lm", 30, frozen=(1,))
+    best = optimise(toy, np.array([0.5, 0.0]), opts, progress=None).best
+    assert best.z[1] == 0.0 and best.z[0] == pytest.approx(1.0 - s(0.0), abs=1e-8)
+    near = profile(toy, best, 1, 1.0, step=1.0, max_steps=3, extend=0)
+    far = profile(toy, best, 1, 1.0, step=1.0, max_steps=3)
+    span = [np.ptp([p["z"][0] for p in prof["points"] if p["compatible"]]) for prof in (near, far)]
+    assert span[0] < 0.05  # a stays put within 3 steps of b = 0
+    assert span[1] > 0.9  # b = 12: a = 1 - s(12) = 0.018
+    assert far["scanned"] == [-24.0, 24.0] and far["lower"] is None and far["upper"] is None

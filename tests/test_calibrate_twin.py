@@ -269,7 +269,7 @@ def test_the_fit_is_checked_at_the_simulate_defaults(twin):
     grouted drained triaxial (1600 steps, axisym-512) and estimates, by one Gauss-Newton
     step, where a fit there would move. That move must take away most of the loss the
     finer settings add, and at 400 steps the model is coarse enough for it to exceed a standard
-    error (measured: eta_b +3.2, beta +5.7)."""
+    error (measured: xi -1.4, eta_b +2.3, beta +4.6)."""
     from calibrate import discretisation
 
     d = twin.doc["discretisation"]
