@@ -76,6 +76,13 @@ def check(cfg, problem, best, doc: dict) -> dict:
         "calibration": {"steps": steps, "rule": rule},
         "reference": {"steps": ref_steps, "rule": ref_rule},
     }
+    if len({t.build_scene().axisymmetric for t in cfg.tests}) > 1:
+        out["checked"] = False
+        out["summary"] = (
+            "not checked: the tests mix axisymmetric and 3D scenes, and the check runs "
+            "one rule for all"
+        )
+        return out
     if ref_steps == steps and get_rule(ref_rule).name == get_rule(rule).name:
         out["checked"] = False
         out["summary"] = (
