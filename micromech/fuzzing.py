@@ -586,6 +586,17 @@ def hard_path_report() -> list[str]:
                 f" sliding orientations per half-cycle {sliding}; smallest w_plastic "
                 f"step {np.min(np.diff(c['w_plastic_kPa'])):.3g} kPa"
             )
+        # D12: stress control past the strength stops at the last state below it
+        peak = simulate(sc.drained_triaxial(100.0, 5.0, steps=200), clean, 0.57, rule="gauss-6x12")
+        stops = []
+        for steps in (200, 100, 50, 25):
+            path = sc.mixed_path(100.0, [{"steps": steps, "sigma_11_kpa": 800.0}])
+            c = simulate(path, clean, 0.57, refine=0)
+            stops.append(f"{c['q_kPa'].max():.1f} ({steps}: step {c.failed_step})")
+        out.append(
+            f"stress-controlled compression 100 -> 800 kPa, gauss-6x12, e0 0.57: "
+            f"strain-controlled peak {peak['q_kPa'].max():.1f} kPa; stops at q " + ", ".join(stops)
+        )
         low = simulate(sc.drained_triaxial(1.0, 20.0, steps=400), clean, dense)  # the test's
         out.append(
             f"p0 1 kPa: {low.message}; peak q/p' {low['stress_ratio'].max():.3f} "
