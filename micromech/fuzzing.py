@@ -582,6 +582,7 @@ def hard_path_report() -> list[str]:
             out.append(
                 f"stress cycles +-{qa:g} kPa: {c.message}; q at reversals "
                 f"{np.round(c['q_kPa'][ends[ends < len(c['q_kPa'])]], 3).tolist()}; "
+                f"q {c['q_kPa'].min():.2f} .. {c['q_kPa'].max():.2f} kPa; "
                 f"eps_a {c['eps_axial_pct'].min():.3f} .. {c['eps_axial_pct'].max():.3f} %;"
                 f" sliding orientations per half-cycle {sliding}; smallest w_plastic "
                 f"step {np.min(np.diff(c['w_plastic_kPa'])):.3g} kPa"
