@@ -45,7 +45,13 @@ from .homogenisation import (
     traction_matrix,
 )
 from .orientations import Rule, get_rule, mirror_half
-from .packing import E_MAX_PACKING, contact_density, coordination_number, dlog_density_dvol
+from .packing import (
+    E_MAX_PACKING,
+    E_MIN_PACKING,
+    contact_density,
+    coordination_number,
+    dlog_density_dvol,
+)
 from .packing import void_ratio as void_ratio_of
 from .params import Material
 
@@ -71,7 +77,8 @@ STATUS_TEXT = {
     "overshoot of an explicit step too coarse for the path, seen at the reversals of "
     "cycles with a few steps each: try twice the steps; mm.simulate does so by itself, "
     "see its refine argument)",
-    VOID_RATIO: "the void ratio left (0, 1.66), where the coordination number is positive",
+    VOID_RATIO: "the void ratio left [0.16, 1.66), where the coordination number "
+    "13.28 - 8 e is between 12 (the most a sphere can have among spheres of its size) and 0",
 }
 #: a short name of each status, for summaries
 STATUS_NAME = {
@@ -544,7 +551,8 @@ def _beyond_friction(T, f_hat, tau):
 def _check(y: State, pk: _Packing, tg, bad) -> jnp.ndarray:
     status = jnp.where(bad, SINGULAR, OK)
     status = jnp.where(jnp.any(tg.f_hat <= 0.0), CONTACT_LOST, status)
-    status = jnp.where((pk.e <= 0.0) | (pk.e >= E_MAX_PACKING), VOID_RATIO, status)
+    # (below E_MIN_PACKING a grain would touch more than 12 others: packing.check_void_ratio)
+    status = jnp.where((pk.e < E_MIN_PACKING) | (pk.e >= E_MAX_PACKING), VOID_RATIO, status)
     return jnp.where(y.status != OK, y.status, status).astype(jnp.int32)
 
 
@@ -651,7 +659,7 @@ def _predictor_scale(y: State, inc: _Increment, pk: _Packing, f, tg, e0, geo, cf
     scale = jnp.asarray(PREDICTOR_SCALES[-1], y.sigma.dtype)
     for sc in PREDICTOR_SCALES[-2::-1]:
         e = void_ratio_of(e0, ev0 + sc * dev)
-        ok = jnp.all(tg.f_hat + sc * dfn > 0) & (e > 0) & (e < E_MAX_PACKING)
+        ok = jnp.all(tg.f_hat + sc * dfn > 0) & (e >= E_MIN_PACKING) & (e < E_MAX_PACKING)
         scale = jnp.where(ok, sc, scale)
     return scale
 

@@ -575,3 +575,17 @@ def test_stress_control_close_to_the_strength_is_not_refused(clean, steps):
     cycles = S.cyclic_triaxial(200.0, control="stress", q_amplitude_kpa=amp, cycles=2, steps=steps)
     res = mm.simulate(cycles, clean, DENSE, refine=0)
     assert res.status == 0 and res["q_kPa"].min() == pytest.approx(-amp, rel=1e-3)
+
+
+def test_compression_stops_where_a_grain_would_have_more_than_12_contacts():
+    """The packing relation n_c = 13.28 - 8 e gives a grain more than 12 contacts below
+    e = 0.16, more than a sphere can have among spheres of its size (the model's grains);
+    an initial e0 there is refused (packing.check_void_ratio), and since session 17 a
+    run that gets there stops with VOID_RATIO. Isotropic compression of dense sand to
+    10 GPa completed with e = 0.027 (n_c 13.06); 1 GPa (e 0.32) completes."""
+    res = mm.simulate(S.isotropic(100.0, 1e7), mm.material(), DENSE)
+    assert res.status == itg.VOID_RATIO and "[0.16, 1.66)" in res.message
+    e = res["void_ratio"]
+    assert np.all(e[:-1] >= 0.16) and 0.15 < e[-1] < 0.16  # the last row: the state refused
+    ok = mm.simulate(S.isotropic(100.0, 1e6), mm.material(), DENSE)
+    assert ok.status == 0 and ok["void_ratio"].min() == pytest.approx(0.321, abs=1e-3)
