@@ -462,6 +462,16 @@ def load_config(path: str | Path) -> CalibrationConfig:
     if not isinstance(tests_raw, list) or not tests_raw:
         ctx.fail("tests", "give at least one [[tests]] table")
     tests = [_test(ctx, i + 1, t, options) for i, t in enumerate(tests_raw)]
+    seen: dict[str, int] = {}
+    for i, t in enumerate(tests, start=1):
+        if t.name in seen:  # (the result's tests and the fit_<name>.png plots are by name)
+            ctx.fail(
+                f"tests[{i}].name",
+                f"{t.name!r} is the name of tests[{seen[t.name]}] too (from its data file "
+                "unless given); give each test a name of its own, e.g. name = "
+                f"'{t.name}-{i}'",
+            )
+        seen[t.name] = i
     readings = sum(len(t.data) * len(t.columns) for t in tests)
     if readings <= len(fit):
         ctx.fail(

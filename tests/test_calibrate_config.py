@@ -169,6 +169,11 @@ def test_the_shipped_configs_parse():
         (lambda s: s + "\n[bounds]\nxi = [1.0, 0.5]\n", "bounds", "xi"),
         (lambda s: s + "\n[bounds]\nbeta = [1.0, 5.0]\n", "bounds.beta", "not a fitted"),
         (lambda s: s + "\n[ties]\nk_t0 = 'k_n0'\n", "ties.k_t0", "fitted parameter"),
+        (  # two tests of one name: the result's tests and plots are by name
+            lambda s: s + s[s.index("[[tests]]") :],
+            "tests[2].name",
+            "'tx' is the name of tests[1] too",
+        ),
     ],
 )
 def test_bad_input_names_the_key(folder, edit, key, words):
