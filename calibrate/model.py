@@ -24,6 +24,7 @@ from jax.custom_derivatives import SymbolicZero
 from micromech import integrator as itg
 from micromech._safe import real_part
 from micromech.observables import derive
+from micromech.packing import check_void_ratio
 from micromech.params import GROUT_NAMES, Material, check_material, to_public, with_public
 from micromech.scenes import Scene, build_controls, sigma0_reduced
 from micromech.simulate import config_for, default_rule
@@ -142,6 +143,10 @@ class BatchedModel:
         groups: dict[tuple, list[int]] = {}
         cfgs = {}
         for i, spec in enumerate(self.specs):
+            try:
+                check_void_ratio(spec.e0)
+            except ValueError as exc:
+                raise ValueError(f"test {spec.name!r}: {exc}") from None
             cfg = config_for(
                 spec.scene,
                 material,

@@ -90,3 +90,12 @@ def test_auto_adjoint_is_forward_for_few_parameters_and_a_bad_name_is_refused():
         BatchedModel(SPECS, BASE, NAMES, adjoint="sideways")
     with pytest.raises(ValueError, match="adjoint='auto' is not allowed; allowed: forward"):
         BatchedModel(SPECS, BASE, NAMES).observe(THETA, adjoint="auto")
+
+
+@pytest.mark.parametrize("e0", [0.1, 1.7, float("nan")])
+def test_a_test_whose_void_ratio_the_model_cannot_take_is_refused(e0):
+    """As simulate's check: e0 within [0.16, 1.66) (the packing relation's 12 contacts a
+    grain down to none), naming the test (the model used to accept it)."""
+    bad = [SPECS[0], TestSpec("loose", SPECS[1].scene, e0)]
+    with pytest.raises(ValueError, match=r"test 'loose': e0=.* is not allowed"):
+        BatchedModel(bad, BASE, NAMES)
