@@ -24,9 +24,9 @@ from __future__ import annotations
 import copy
 import dataclasses
 
-import jax
 import numpy as np
 
+from micromech._compile import jit
 from micromech.orientations import get_rule
 from micromech.scenes import SCENES
 from micromech.simulate import config_for, default_rule, resolve_steps
@@ -58,12 +58,16 @@ def reference_settings(cfg, bonded: bool) -> tuple[dict[str, int], str, dict[str
 def reference_problem(cfg, problem, doc: dict):
     """The calibration problem of ``cfg`` at its reference settings, started at the fit
     ``doc`` (its ``z0`` is the fit's point)."""
+    _, _, ref_steps, ref_rule = reference_settings(cfg, problem.objective.model.bonded)
+    return _problem_at(cfg, ref_steps, ref_rule, doc)
+
+
+def _problem_at(cfg, steps: dict[str, int], rule: str, doc: dict):
     from .cli import build_problem
 
-    _, _, ref_steps, ref_rule = reference_settings(cfg, problem.objective.model.bonded)
     ref = copy.copy(cfg)
-    ref.tests = [dataclasses.replace(t, steps=ref_steps[t.name]) for t in cfg.tests]
-    ref.options = {**cfg.options, "rule": ref_rule}
+    ref.tests = [dataclasses.replace(t, steps=steps[t.name]) for t in cfg.tests]
+    ref.options = {**cfg.options, "rule": rule}
     return build_problem(ref, start=dict(doc["values"]))
 
 
@@ -89,8 +93,8 @@ def check(cfg, problem, best, doc: dict) -> dict:
             "not checked: the calibration runs at micromech.simulate's default settings or finer"
         )
         return out
-    ref_obj = reference_problem(cfg, problem, doc).objective
-    fn = jax.jit(lambda z, arrays: ref_obj.residuals(z, arrays)[0])
+    ref_obj = _problem_at(cfg, ref_steps, ref_rule, doc).objective
+    fn = jit(lambda z, arrays: ref_obj.residuals(z, arrays)[0])  # (micromech's XLA options)
     r_ref = np.asarray(fn(np.asarray(best.z), ref_obj.arrays()), float)
     out["checked"] = True
     if not np.all(np.isfinite(r_ref)):

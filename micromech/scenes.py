@@ -75,7 +75,7 @@ class Scene:
         to 20 %, sig_r held``."""
 
         def row(r: Row) -> str:
-            stress = r.name.startswith("sig") or r.name in ("q", "mean")  # (others: strains)
+            stress = _is_stress_row(r, self.axisymmetric)
             value = f"{r.value * (1000.0 if stress else 100.0):.6g} {'kPa' if stress else '%'}"
             if r.absolute:
                 return f"{r.name} to {value}"
@@ -113,9 +113,8 @@ class Scene:
         that moves (an absolute one, or a relative one with an increment). Only such
         programmes carry the checks that refuse a stress-controlled step past the
         strength (``Config(stress_control=True)``, D12 of docs/stability.md)."""
-        row_of = _axisym_row if self.axisymmetric else _voigt_row
         return any(
-            not np.any(row_of(row)[1]) and (row.absolute or row.value != 0)
+            _is_stress_row(row, self.axisymmetric) and (row.absolute or row.value != 0)
             for seg in self.segments
             for row in seg.rows
         )
@@ -166,6 +165,11 @@ def _symmetries(axisymmetric: bool, sigma0: tuple, row_sets: tuple) -> tuple[str
     probe = Scene("symmetries", axisymmetric, sigma0, tuple(Segment(r, 1) for r in row_sets))
     rows = [segment_rows(probe, seg, VOIGT) for seg in probe.segments]
     return programme_maps(sigma0_reduced(probe, VOIGT), rows)
+
+
+def _is_stress_row(row: Row, axisymmetric: bool) -> bool:
+    """Whether a control row holds a stress (no strain in it), from its matrices."""
+    return not np.any((_axisym_row if axisymmetric else _voigt_row)(row)[1])
 
 
 def _axisym_row(row: Row):
