@@ -310,6 +310,8 @@ def run_config(
     config_path = cfg.path
     out_path = Path(out)
     say = progress or (lambda line: None)
+    for line in cfg.warnings:  # units that look wrong (config._check_units)
+        say(f"warning: {line}")
     if max_iter is not None:
         if not isinstance(max_iter, int) or isinstance(max_iter, bool) or max_iter < 1:
             raise ConfigError(f"max_iter={max_iter!r} is not allowed; it must be an integer >= 1")

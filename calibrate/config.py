@@ -36,6 +36,10 @@ Layout (every key is checked; an error names the file and the key)::
 
 Option ``balance = "points"`` scales each series' weight by (mean points per series) /
 (its points), so that every test and quantity counts alike whatever its sampling.
+
+Data whose units look wrong (stresses in MPa under a kPa header, strains as fractions in a
+percent column) are refused where they cannot be physical and otherwise listed in
+``CalibrationConfig.warnings`` (docs/calibration.md, "Units that look wrong").
 """
 
 from __future__ import annotations
@@ -62,6 +66,29 @@ __all__ = ["CalibrationConfig", "ConfigError", "TestConfig", "load_config"]
 SCHEMES = ("heun", "euler")
 DEFAULT_STEPS = 200  # the least a test gets by default (micromech's, if finer)
 STRAIN_MARGIN = 0.03  # default simulated strain = 1.03 x the largest data strain
+# Units that look wrong (docs/calibration.md, "Units that look wrong"): a stress column
+# whose peak is below STRESS_SHARE of the test's stress (MPa under a kPa header: 1000
+# times too small) ...
+STRESS_SHARE = 0.05
+STRESS_STRAIN_PCT = 0.5  # ... q judged only where the data reach this axial strain
+# ... and axial strains in FRACTION_BAND reaching at most STRAIN_SHARE of a given
+# axial_strain_pct (fractions: 0.2 for 20 %; below 0.1 %: small-strain data, not judged)
+STRAIN_SHARE = 0.05
+FRACTION_BAND = (0.1, 1.0)
+# the test's stress for the stress check, and whether falling short of it is an error
+# (drained: the radial stress is held at p0, q of a sheared sand at least about half of
+# it) or a warning (undrained: liquefaction can take the effective stresses near zero;
+# isotropic and oedometer: the data may stop short of the simulated stress_end)
+_STRESS_SCALE = {
+    "drained-triaxial": ("p0_kpa", True),
+    "constant-p": ("p0_kpa", True),
+    "cyclic-triaxial": ("p0_kpa", True),
+    "undrained-triaxial": ("p0_kpa", False),
+    "isotropic": ("stress_end_kpa", False),
+    "oedometer": ("stress_end_kpa", False),
+}
+_STRESS_COLUMNS = ("q_kPa", "p_kPa", "sigma_axial_kPa", "sigma_radial_kPa")
+_MONOTONIC_SHEAR = ("drained-triaxial", "undrained-triaxial", "constant-p")
 _TOP_KEYS = (
     "material",
     "grout",
@@ -155,6 +182,8 @@ class CalibrationConfig:
     bounds: dict[str, tuple[float, float]] = field(default_factory=dict)
     ties: dict[str, str] = field(default_factory=dict)
     name: str = ""
+    #: suspicious data (units that look wrong), one line each; ``run`` says them
+    warnings: list[str] = field(default_factory=list)
 
     def material(self) -> P.Material:
         """The starting material (presets with the given values), validated."""
@@ -166,9 +195,13 @@ class CalibrationConfig:
 class _Ctx:
     def __init__(self, path: Path):
         self.path = path
+        self.warnings: list[str] = []
 
     def fail(self, key: str, text: str):
         raise ConfigError(f"{self.path}: key {key!r}: {text}")
+
+    def warn(self, key: str, text: str):
+        self.warnings.append(f"{self.path}: key {key!r}: {text}")
 
 
 def _is_number(v) -> bool:
@@ -244,6 +277,77 @@ def _read_data(ctx, key, path: Path) -> LabTest:
         ctx.fail(key, f"cannot use the data: {exc}")
 
 
+def _check_units(ctx, where, scene, args, raw: LabTest, data_path: Path, target) -> None:
+    """Refuse (ctx.fail) or warn about (ctx.warn) data whose units look wrong.
+
+    ``raw`` is the data as read (before strain_range_pct), ``target`` the
+    axial_strain_pct the configuration gives (None when defaulted from the data).
+    docs/calibration.md, "Units that look wrong": what is judged and why.
+    """
+    key, name = f"{where}data", data_path.name
+    strain = raw.strain
+    reach = float(np.max(np.abs(strain)))
+    if scene in _STRESS_SCALE:
+        ref_key, drained = _STRESS_SCALE[scene]
+        ref = float(args.get(ref_key, inspect.signature(SCENES[scene]).parameters[ref_key].default))
+        if scene in ("isotropic", "oedometer"):
+            why = f"the test is simulated to {ref_key}, and data below that leave most of it unread"
+        elif drained:
+            why = "the radial stress is held at p0_kpa, p and the axial stress start there"
+            if scene in _MONOTONIC_SHEAR:
+                why += (
+                    f", and q of a sand reaches about half of it or more beyond "
+                    f"{STRESS_STRAIN_PCT:g} % axial strain"
+                )
+        else:
+            why = "the effective stresses start at p0_kpa; only liquefaction takes them near zero"
+        for col in _STRESS_COLUMNS:
+            if col not in raw.columns:
+                continue
+            if col == "q_kPa" and not (
+                scene == "oedometer" or (scene in _MONOTONIC_SHEAR and reach >= STRESS_STRAIN_PCT)
+            ):
+                continue  # q ~ 0 (isotropic), small at small strains or amplitudes
+            peak = float(np.max(np.abs(raw.columns[col])))
+            if peak >= STRESS_SHARE * ref:
+                continue
+            text = (
+                f"{name}, column {col!r}: the largest value is {peak:.4g} kPa, {peak / ref:.2g} "
+                f"x {ref_key} = {ref:g} kPa; expected at least {STRESS_SHARE:g} x {ref_key} for "
+                f"scene {scene!r} ({why}). A column in MPa under a kPa header reads 1000 times "
+                f"too small: in kPa its largest value would be {peak * 1000:.4g} kPa"
+            )
+            if drained:
+                ctx.fail(key, text + "; give it in kPa")
+            ctx.warn(key, text)
+    lo, hi = FRACTION_BAND
+    if target is not None and lo <= reach < hi and reach <= STRAIN_SHARE * abs(target):
+        ctx.warn(
+            key,
+            f"{name}, column 'eps_axial_pct': the largest axial strain is {reach:.3g} %, "
+            f"{100 * reach / abs(target):.2g} % of the simulated path to axial_strain_pct = "
+            f"{target:g} %; expected data over most of it. Strains given as fractions (0.2 "
+            "for 20 %) in this percent column read like this: if so, multiply the column by "
+            "100; if the test stopped there, a smaller axial_strain_pct saves the rest",
+        )
+    if scene in _MONOTONIC_SHEAR and "q_kPa" in raw.columns and "G_MPa" in raw.columns:
+        q = raw.columns["q_kPa"]
+        g_max = float(np.max(raw.columns["G_MPa"]))
+        j = int(np.argmax(np.abs(q - q[0])))
+        dq, de = abs(float(q[j] - q[0])), abs(float(strain[j] - strain[0]))
+        secant = dq / (10.0 * de) if de > 0 else 0.0  # MPa (kPa per %)
+        if g_max > 0 and secant > 3.0 * g_max:
+            ctx.warn(
+                key,
+                f"{name}, columns 'q_kPa', 'eps_axial_pct' and 'G_MPa': q rises by {dq:.4g} "
+                f"kPa from {float(strain[0]):.3g} to {float(strain[j]):.3g} % axial strain, a "
+                f"secant stiffness of {secant:.4g} MPa; expected at most 3 x the largest G_MPa "
+                f"= {3.0 * g_max:.4g} MPa (the small-strain Young's modulus of an isotropic "
+                "sample, and a secant to the peak is far below it). Strains given as fractions "
+                "(0.2 for 20 %) in the percent column, or G_MPa in GPa, read like this",
+            )
+
+
 def _test(ctx, i, table, options) -> TestConfig:
     where = f"tests[{i}]."
     if not isinstance(table, dict):
@@ -257,6 +361,7 @@ def _test(ctx, i, table, options) -> TestConfig:
     _unknown(ctx, where, table, (*_TEST_KEYS, *builder_keys))
     data_path = (ctx.path.parent / _string(ctx, f"{where}data", table["data"])).resolve()
     data = _read_data(ctx, f"{where}data", data_path)
+    raw = data
     cols = table["columns"]
     if not isinstance(cols, list) or not cols or not all(isinstance(c, str) for c in cols):
         ctx.fail(f"{where}columns", f"value {cols!r} is not allowed; give a list of column names")
@@ -370,6 +475,8 @@ def _test(ctx, i, table, options) -> TestConfig:
         test.build_scene()
     except (TypeError, ValueError) as exc:
         ctx.fail(f"tests[{i}]", f"the scene cannot be built: {exc}")
+    target = args["axial_strain_pct"] if "axial_strain_pct" in table else None
+    _check_units(ctx, where, scene, args, raw, data_path, target)
     return test
 
 
@@ -510,6 +617,7 @@ def load_config(path: str | Path) -> CalibrationConfig:
         bounds,
         dict(ties),
         str(raw.get("name", "")),
+        ctx.warnings,
     )
     try:
         mat = cfg.material()

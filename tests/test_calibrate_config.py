@@ -67,6 +67,117 @@ def test_the_shipped_configs_parse():
         assert len(load_config(twin).tests) == 3
 
 
+def test_the_shipped_configs_raise_no_unit_warning():
+    paths = sorted((ROOT / "data").glob("**/calibrate*.toml"))
+    assert len(paths) >= 2
+    for path in paths:
+        assert load_config(path).warnings == [], path
+
+
+def triaxial(folder, strain, q, extra="", **more):
+    """A config of one test of `strain`, `q` (and more columns), p0 100 kPa."""
+    cols = {"eps_axial_pct": strain, "q_kPa": q, **more}
+    write_csv(folder / "tx.csv", LabTest("tx", cols, {"p0_kpa": 100.0, "e0": 0.55}))
+    return load_config(write(folder, BASE.replace('["q_kPa", "G_MPa"]', '["q_kPa"]') + extra))
+
+
+STRAIN = np.linspace(0.05, 20.0, 40)
+Q = 250.0 * STRAIN / (1.0 + STRAIN)  # peak q / sigma_3 = 2.4, as a loose sand
+
+
+@pytest.mark.parametrize("column", ["q_kPa", "p_kPa", "sigma_radial_kPa"])
+def test_stresses_in_mpa_under_a_kpa_header_are_refused(folder, column):
+    cols = {"q_kPa": Q, "p_kPa": 100.0 + Q / 3, "sigma_radial_kPa": np.full(40, 100.0)}
+    cols[column] = cols[column] / 1000  # MPa
+    q = cols.pop("q_kPa")
+    with pytest.raises(ConfigError) as err:
+        triaxial(folder, STRAIN, q, **cols)
+    text = str(err.value)
+    assert "key 'tests[1].data'" in text and f"tx.csv, column {column!r}" in text, text
+    peak = float(np.max(cols.get(column, q)))
+    assert f"the largest value is {peak:.4g} kPa" in text, text
+    assert "expected at least 0.05 x p0_kpa" in text and "MPa under a kPa header" in text
+    assert triaxial(folder, STRAIN, Q).warnings == []  # the same test in kPa
+
+
+def test_undrained_stresses_near_zero_are_a_warning_not_an_error(folder):
+    cols = {"eps_axial_pct": STRAIN, "q_kPa": Q / 1000}
+    write_csv(folder / "tx.csv", LabTest("tx", cols, {"p0_kpa": 100.0, "e0": 0.55}))
+    text = BASE.replace('["q_kPa", "G_MPa"]', '["q_kPa"]').replace(
+        "drained-triaxial", "undrained-triaxial"
+    )
+    (line,) = load_config(write(folder, text)).warnings
+    assert "key 'tests[1].data'" in line, line
+    assert "tx.csv, column 'q_kPa': the largest value is 0.2381 kPa" in line, line
+    assert "for scene 'undrained-triaxial'" in line and "liquefaction" in line, line
+
+
+def test_an_oedometer_stress_far_below_stress_end_is_a_warning(folder):
+    strain = np.linspace(0.01, 1.0, 20)
+    text = BASE.replace('["q_kPa", "G_MPa"]', '["sigma_axial_kPa"]').replace(
+        "drained-triaxial", "oedometer"
+    )
+    text += "stress_end_kpa = 400.0\n"
+    for factor, said in ((1.0, []), (1e-3, ["the largest value is 0.4 kPa, 0.001 x"])):
+        cols = {"eps_axial_pct": strain, "sigma_axial_kPa": factor * (10.0 + 390.0 * strain)}
+        write_csv(folder / "tx.csv", LabTest("tx", cols, {"p0_kpa": 10.0, "e0": 0.55}))
+        lines = load_config(write(folder, text)).warnings
+        assert len(lines) == len(said), lines
+        for line, words in zip(lines, said, strict=True):
+            assert "tx.csv, column 'sigma_axial_kPa'" in line and words in line, line
+            assert "stress_end_kpa = 400 kPa" in line, line
+
+
+def test_q_at_small_strains_is_not_judged(folder):
+    # bender-element and small-strain readings: q is a small share of sigma_3 there
+    strain = np.linspace(0.001, 0.05, 20)
+    cfg = triaxial(folder, strain, 150e3 * strain / 100, G_MPa=np.full(20, 80.0))
+    assert cfg.warnings == []
+    cfg = triaxial(folder, strain, 150e3 * strain / 100, "axial_strain_pct = 2.0\n")
+    assert cfg.warnings == []
+
+
+def test_strains_given_as_fractions_are_warned_about(folder):
+    fraction = STRAIN / 100  # 0.2 for 20 %
+    cfg = triaxial(folder, fraction, Q, "axial_strain_pct = 20.0\n")
+    (line,) = cfg.warnings
+    assert "key 'tests[1].data'" in line and "tx.csv, column 'eps_axial_pct'" in line, line
+    assert "the largest axial strain is 0.2 %, 1 % of the simulated path to " in line
+    assert "axial_strain_pct = 20 %" in line and "multiply the column by 100" in line
+    # the same data in percent: no warning
+    assert triaxial(folder, STRAIN, Q, "axial_strain_pct = 20.0\n").warnings == []
+    # with a measured G, the secant to the peak of q tells, without axial_strain_pct
+    # (where the peak comes early: a dense or grouted sand)
+    q = 450.0 * STRAIN * np.exp(1.0 - STRAIN)  # peak 450 kPa at 1 % (449 at the reading 1.07 %)
+    g = np.full(40, 100.0)
+    assert triaxial(folder, STRAIN, q, G_MPa=g).warnings == []  # secant 38 MPa
+    (line,) = triaxial(folder, STRAIN / 100, q, G_MPa=g).warnings
+    assert "tx.csv, columns 'q_kPa', 'eps_axial_pct' and 'G_MPa'" in line, line
+    assert "secant stiffness of 3819 MPa; expected at most 3 x the largest G_MPa = 300" in line
+    (line,) = triaxial(folder, STRAIN, q, G_MPa=g / 1000).warnings  # G in GPa
+    assert "secant stiffness of 38.19 MPa" in line and "or G_MPa in GPa" in line, line
+    assert triaxial(folder, fraction, Q, G_MPa=g).warnings == []  # a loose sand: not seen
+
+
+def test_the_warnings_are_said_before_the_run(folder):
+    from calibrate.cli import run_config
+
+    cfg = triaxial(folder, STRAIN / 100, Q, "axial_strain_pct = 20.0\n")
+    said = []
+
+    class Stop(Exception):
+        pass
+
+    def progress(line):
+        said.append(line)
+        raise Stop
+
+    with pytest.raises(Stop):
+        run_config(cfg, str(folder / "r.json"), progress=progress)
+    assert said == [f"warning: {cfg.warnings[0]}"]
+    assert not (folder / "r.json").exists()
+
+
 @pytest.mark.parametrize(
     "edit,key,words",
     [
