@@ -103,6 +103,16 @@ def _line_labels(line_nos: list[int]) -> RowLabel:
     return lambda i: f"line {line_nos[i]} (data row {i + 1})"
 
 
+def _count(n: int, noun: str) -> str:
+    """``1 value``, ``3 values``: a count with its noun in the right number."""
+    return f"{n} {noun}" if n == 1 else f"{n} {noun}s"
+
+
+def _ragged(where: str, lineno: int, n: int) -> str:
+    """The start of a ragged-row message: file, line and the row's number of values."""
+    return f"{where}: line {lineno}: ragged row with {_count(n, 'value')}"
+
+
 def _check_name(name: str, where: str) -> None:
     """Raise DataError unless `name` is a known column (with a hint if close)."""
     if name in COLUMNS:
@@ -418,8 +428,8 @@ def read_csv(path: str | os.PathLike, *, name: str | None = None) -> LabTest:
             )
         if len(fields) != len(header):
             raise DataError(
-                f"{where}: line {lineno}: ragged row with {len(fields)} values; "
-                f"the header has {len(header)} columns ({', '.join(header)})"
+                f"{_ragged(where, lineno, len(fields))}; "
+                f"the header has {_count(len(header), 'column')} ({', '.join(header)})"
             )
         rows.append([_to_float(f, where, lineno, c) for f, c in zip(fields, header, strict=True)])
         line_nos.append(lineno)
@@ -539,7 +549,7 @@ def _read_dat(
             continue
         if len(fields) != len(layout):
             raise DataError(
-                f"{where}: line {lineno}: ragged row with {len(fields)} values; "
+                f"{_ragged(where, lineno, len(fields))}; "
                 f"{len(layout)} are required ({' '.join(names)})"
             )
         rows.append([_to_float(f, where, lineno, n) for f, n in zip(fields, names, strict=True)])
@@ -600,8 +610,8 @@ def read_kfsdb_programme(path: str | os.PathLike | None = None) -> list[dict]:
             continue
         if len(fields) != len(header):
             raise DataError(
-                f"{where}: line {lineno}: ragged row with {len(fields)} values; "
-                f"the header has {len(header)} fields"
+                f"{_ragged(where, lineno, len(fields))}; "
+                f"the header has {_count(len(header), 'field')}"
             )
         row = dict(zip(header, fields, strict=True))
         entry: dict = {"test_id": row["test_id"]}

@@ -153,7 +153,8 @@ def test_read_csv_good_with_meta(tmp_path):
         ("eps_axial_pct,q_kPa\n0,1\n0.2,2\n0.1,3\n", "line 4 \\(data row 3\\).*0.1 follows 0.2"),
         ("eps_axial_pct,q_kPa\n0,1\n0.2,2\n0.2,3\n", "line 4 .*strictly increasing"),
         ("eps_axial_pct,q_kPa\n0,1\n0.2,2,5\n", "line 3: ragged row with 3 values"),
-        ("eps_axial_pct,q_kPa\n0,1\n0.2\n", "line 3: ragged row with 1 values"),
+        ("eps_axial_pct,q_kPa\n0,1\n0.2\n", "line 3: ragged row with 1 value; the header"),
+        ("eps_axial_pct\n0\n0.2,1\n", "2 values; the header has 1 column \\(eps_axial_pct\\)"),
         ("# a = 1\n# a = 2\neps_axial_pct\n0\n", "line 2: meta key 'a' already given on line 1"),
     ],
 )
@@ -337,6 +338,10 @@ def test_programme():
         ("test_id,sigma_r0_kPa,sigma_v0_kPa,e_0,Dr_0_pct\nA,1,2,x,4\n", "line 2, column 'e_0'"),
         ("test_id,sigma_r0_kPa,sigma_v0_kPa,e_0,Dr_0_pct\nA,1,2,3,4\nA,1,2,3,4\n", "repeats"),
         ("# nothing\n", "no programme rows"),
+        (
+            "test_id,sigma_r0_kPa,sigma_v0_kPa,e_0,Dr_0_pct\nA\n",
+            "line 2: ragged row with 1 value; the header has 5 fields",
+        ),
     ],
 )
 def test_programme_validation(tmp_path, text, match):
@@ -443,6 +448,9 @@ def test_drained_malformed(tmp_path):
         read_kfsdb_drained(path, programme=prog)
     path.write_text("\n".join(src[:5] + ["0.1 0.1 0.1"]))
     with pytest.raises(DataError, match="line 6: ragged row with 3 values"):
+        read_kfsdb_drained(path, programme=prog)
+    path.write_text("\n".join(src[:5] + ["0.1"]))
+    with pytest.raises(DataError, match="line 6: ragged row with 1 value; 8 are required"):
         read_kfsdb_drained(path, programme=prog)
     path.write_text("\n".join(src[:5] + ["0.1 0.1 0.1 0.1 0.9 nan 1 1"]))
     with pytest.raises(DataError, match="line 6 \\(data row 3\\), column 'q'"):
