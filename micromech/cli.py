@@ -613,13 +613,15 @@ def _cmd_simulate(args) -> int:
             check_void_ratio(e0)
     with in_path_file(args.path):
         check_initial_stress(scene, mat)
+    # --steps before --rule, as --help lists them (and as the other scenes, built with
+    # --steps, report them); the path's start check needs the rule, so it comes after both
+    if args.steps is not None:
+        with naming_flags({"steps": "--steps"}):
+            scene.with_steps(args.steps)  # a count out of range or too few for the segments
     if args.path is not None:  # (the other scenes start isotropic or at k0 > 0)
         cfg = config_for(scene, mat, rule=args.rule, scheme=args.scheme)
         with in_path_file(args.path):
             check_start(scene, mat, e0, cfg)
-    if args.steps is not None:
-        with naming_flags({"steps": "--steps"}):
-            scene.with_steps(args.steps)  # a count out of range or too few for the segments
     t0 = time.perf_counter()
     res = simulate(
         scene, mat, e0, rule=args.rule, scheme=args.scheme, steps=args.steps, refine=args.refine

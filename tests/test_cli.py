@@ -412,6 +412,25 @@ def test_bad_path_file(tmp_path, capsys):
     assert code == 2 and "eps_11" in err and "--path" in err
 
 
+@pytest.mark.parametrize("scene", ["mixed", "drained-triaxial"])
+def test_a_bad_steps_is_reported_before_a_bad_rule(tmp_path, capsys, scene):
+    """--help lists --steps before --rule; with --path, the rule was checked first."""
+    path = tmp_path / "path.toml"
+    path.write_text(
+        "sigma0_kpa = 100\n[[segments]]\nsteps = 10\neps_11_pct = 0.5\n"
+        "[[segments]]\nsteps = 10\nsigma_11_kpa = 100.0\n"
+    )
+    where = ["--path", path] if scene == "mixed" else []
+    args = ["simulate", "--scene", scene, *where, "--e0", "0.57", "--out", tmp_path / "r.csv"]
+    steps = "1" if scene == "mixed" else "2000000"
+    code, stdout, err = cli([*args, "--steps", steps, "--rule", "bogus"], capsys)
+    assert code == 2 and stdout == "" and "Traceback" not in err
+    assert f"micromech: error: --steps={steps} is" in err, err
+    code, _, err = cli([*args, "--rule", "bogus"], capsys)
+    assert code == 2 and "unknown orientation rule 'bogus'" in err, err
+    assert not (tmp_path / "r.csv").exists()
+
+
 @pytest.mark.parametrize("e0", [["--e0", "0.6"], ["--density-index", "0.9"]], ids=["e0", "I_D"])
 @pytest.mark.parametrize(
     ("sigma0", "grout", "fragment"),
