@@ -173,9 +173,9 @@ class CalibrationConfig:
 
     path: Path
     material_preset: str
-    material_values: dict[str, float]
-    grout_preset: str
-    grout_values: dict[str, float]
+    material_values: dict[str, float]  # the [material] values, laid over material_preset
+    grout_preset: str | None  # None: the [grout] table names none and gives all five values
+    grout_values: dict[str, float]  # the [grout] values, laid over grout_preset
     fit: list[str]
     tests: list[TestConfig]
     options: dict
@@ -187,7 +187,7 @@ class CalibrationConfig:
 
     def material(self) -> P.Material:
         """The starting material (presets with the given values), validated."""
-        mat = P.material(self.material_preset, self.grout_preset)
+        mat = P.material(self.material_preset, self.grout_preset or "clean")
         return P.from_public({**self.material_values, **self.grout_values}, mat)
 
 
@@ -553,7 +553,6 @@ def load_config(path: str | Path) -> CalibrationConfig:
                     "missing; a [grout] table without preset "
                     f"needs all of {', '.join(P.GROUT_NAMES)}",
                 )
-            g_preset = "clean"
     else:
         g_preset, g_values = "clean", {}
     fit = raw["fit"]

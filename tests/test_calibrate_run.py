@@ -1,0 +1,64 @@
+"""What a calibration run writes about itself: its settings and its paths.
+
+One tiny calibration (one grouted drained triaxial, 20 steps, two sand parameters; a few
+seconds to compile, then shared by every run of the module: same shapes).
+"""
+
+import numpy as np
+import pytest
+
+from calibrate.cli import run
+from calibrate.data import LabTest, write_csv
+
+GROUT = {"fad0_n": 0.012, "xi": 20.0, "eta_b_mm": 0.0042, "delta_b_mm": 6e-05, "beta": 56.0}
+
+CONFIG = """
+fit = ["phi_0_deg", "k_p0"]
+
+{tables}
+
+[options]
+max_iter = 30
+profile = false
+discretisation_check = false
+
+[[tests]]
+scene = "drained-triaxial"
+data = "tx.csv"
+columns = ["q_kPa", "eps_vol_pct"]
+steps = 20
+"""
+
+
+def grout_table(preset=None, **values):
+    lines = ["[grout]"] + ([f'preset = "{preset}"'] if preset else [])
+    return "\n".join(lines + [f"{k} = {v!r}" for k, v in values.items()])
+
+
+def write_config(folder, tables=None, name="cal.toml"):
+    folder.mkdir(parents=True, exist_ok=True)
+    strain = np.linspace(0.1, 8.0, 20)
+    cols = {"eps_axial_pct": strain, "q_kPa": 300 * np.sqrt(strain), "eps_vol_pct": 0.1 * strain}
+    write_csv(folder / "tx.csv", LabTest("tx", cols, {"p0_kpa": 300.0, "e0": 0.55}))
+    path = folder / name
+    path.write_text(CONFIG.format(tables=grout_table(**GROUT) if tables is None else tables))
+    return path
+
+
+def test_the_settings_say_what_grout_and_material_the_fit_started_from(tmp_path):
+    # a [grout] table of values and no preset: the settings said grout_preset "clean"
+    config = write_config(tmp_path / "custom")
+    doc = run(str(config), str(tmp_path / "custom.json"), max_iter=1, progress=None)
+    s = doc["settings"]
+    assert s["grout_preset"] is None and s["grout_values"] == GROUT
+    assert s["material_preset"] == "fontainebleau" and s["material_values"] == {}
+    assert {n: doc["params"][n] for n in GROUT} == GROUT
+    # a preset with a value laid over it
+    tables = grout_table("intra-j-0.175", fad0_n=0.012) + "\n[material]\nphi_mu_deg = 31.0"
+    config = write_config(tmp_path / "preset", tables)
+    doc = run(str(config), str(tmp_path / "preset.json"), max_iter=1, progress=None)
+    s = doc["settings"]
+    assert s["grout_preset"] == "intra-j-0.175" and s["grout_values"] == {"fad0_n": 0.012}
+    assert s["material_preset"] == "fontainebleau"
+    assert s["material_values"] == {"phi_mu_deg": 31.0}
+    assert doc["params"]["xi"] == pytest.approx(20.0)  # the preset's
