@@ -151,14 +151,22 @@ def build_problem(cfg: CalibrationConfig, *, start: dict | None = None) -> Probl
     return Problem(cfg, obj, tr, tr.to_z([values[n] for n in cfg.fit]), values)
 
 
+def _from_result(path: str | os.PathLike, out: Path) -> str:
+    """``path`` as the result at ``out`` records it: relative to the result's folder (a
+    result moves with its data and configuration), absolute only where no relative path
+    exists (another drive on Windows)."""
+    path = Path(path).resolve()
+    try:
+        return os.path.relpath(path, out.resolve().parent)
+    except ValueError:  # another drive on Windows
+        return str(path)
+
+
 def _extra(problem: Problem, config_path: Path, out: Path, method: str) -> dict:
     cfg = problem.config
     tests = []
     for t in cfg.tests:
-        try:
-            data = os.path.relpath(t.data_path, out.resolve().parent)
-        except ValueError:  # another drive on Windows
-            data = str(t.data_path)
+        data = _from_result(t.data_path, out)
         tests.append(
             {
                 "scene": t.scene,
@@ -188,7 +196,7 @@ def _extra(problem: Problem, config_path: Path, out: Path, method: str) -> dict:
             "balance": o["balance"],
             "robust_scale": o["robust_scale"],
         },
-        "config": str(config_path),
+        "config": _from_result(config_path, out),
     }
 
 
@@ -219,7 +227,7 @@ def _resume_point(out_path: Path, fit: list[str], say) -> tuple[dict | None, dic
         f"({old.get('message', '')})"
     )
     info = {k: old.get(k) for k in ("loss", "iterations", "evaluations", "message", "converged")}
-    return values, {"file": str(out_path), **info}
+    return values, {"file": _from_result(out_path, out_path), **info}
 
 
 def _profiles(obj, best, cfg, say, tracker) -> list[dict]:

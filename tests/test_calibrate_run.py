@@ -4,6 +4,9 @@ One tiny calibration (one grouted drained triaxial, 20 steps, two sand parameter
 seconds to compile, then shared by every run of the module: same shapes).
 """
 
+import os
+import shutil
+
 import numpy as np
 import pytest
 
@@ -62,3 +65,30 @@ def test_the_settings_say_what_grout_and_material_the_fit_started_from(tmp_path)
     assert s["material_preset"] == "fontainebleau"
     assert s["material_values"] == {"phi_mu_deg": 31.0}
     assert doc["params"]["xi"] == pytest.approx(20.0)  # the preset's
+
+
+def test_the_paths_in_a_result_are_relative_to_its_folder(tmp_path, monkeypatch):
+    # config and data in one folder, the result in another, run from a third: `config`
+    # was relative to the working directory, each test's `data` to the result's folder
+    config = write_config(tmp_path / "inputs" / "cfg")
+    (tmp_path / "cwd").mkdir()
+    monkeypatch.chdir(tmp_path / "cwd")
+    out = tmp_path / "results" / "run1" / "r.json"
+    given = os.path.relpath(config)  # ../inputs/cfg/cal.toml, as a user types it
+    doc = run(given, os.path.relpath(out), max_iter=1, progress=None)
+    assert doc["config"] == os.path.join("..", "..", "inputs", "cfg", "cal.toml")
+    assert doc["tests"][0]["data"] == os.path.join("..", "..", "inputs", "cfg", "tx.csv")
+    # the tree moves as a whole: both still name the files, read from the result's folder
+    moved = tmp_path / "elsewhere"
+    moved.mkdir()
+    shutil.move(tmp_path / "inputs", moved / "inputs")
+    shutil.move(tmp_path / "results", moved / "results")
+    folder = moved / "results" / "run1"
+    assert (folder / doc["config"]).resolve() == (moved / "inputs" / "cfg" / "cal.toml")
+    assert (folder / doc["tests"][0]["data"]).resolve() == (moved / "inputs" / "cfg" / "tx.csv")
+    # --resume reads the result where the command line names it, from any directory
+    monkeypatch.chdir(moved / "inputs")
+    again = run("cfg/cal.toml", "../results/run1/r.json", max_iter=1, progress=None, resume=True)
+    assert again["start"] == {n: doc["params"][n] for n in doc["fitted"]}
+    assert again["resumed_from"]["file"] == "r.json"  # itself, from its own folder
+    assert again["config"] == os.path.join("..", "..", "inputs", "cfg", "cal.toml")
