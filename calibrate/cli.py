@@ -367,7 +367,7 @@ def run_config(
             extra["resumed_from"] = resumed
         state = {"it": 0}
 
-        def document(ev, converged, message, iterations, profiles=None):
+        def document(ev, converged, message, iterations, profiles=None, not_at_optimum=None):
             return build_result(
                 obj,
                 ev,
@@ -380,6 +380,7 @@ def run_config(
                 weak=o["weak_std"],
                 unidentifiable=o["unidentifiable_std"],
                 profiles=profiles,
+                not_at_optimum=not_at_optimum,
             )
 
         def checkpoint(ev, iteration, start_index):
@@ -392,6 +393,7 @@ def run_config(
                     f"checkpoint: best so far (start {start_index}, iteration "
                     f"{iteration}); the fit is still running or was stopped",
                     iteration,
+                    not_at_optimum="a checkpoint, written during the fit: its best point so far",
                 ),
             )
 
@@ -404,6 +406,7 @@ def run_config(
             say(line)
 
         profiles: list[dict] = []
+        moved = None
         try:
             res = optimise(obj, problem.z0, options, progress=progress_line, tracker=tracker)
             best, message = res.best, res.message
@@ -412,6 +415,11 @@ def run_config(
                 if tracker.best.loss < best.loss * (1.0 - 1e-9):
                     best = tracker.best
                     message += "; a profile found a lower loss and the result moved there"
+                    moved = (
+                        "a profile found a lower loss than the optimiser's end point: the "
+                        "result is that profile point (a refit with one parameter held), "
+                        "not the end point of a fit"
+                    )
                     say(
                         f"a profile found a lower loss ({best.loss:.6e}): profiling again "
                         "from there, and judging every profile point against it"
@@ -430,9 +438,14 @@ def run_config(
                     False,
                     "interrupted (KeyboardInterrupt): best result so far",
                     counted["n"],
+                    not_at_optimum="the fit was interrupted (KeyboardInterrupt): its best "
+                    "point so far",
                 ),
             )
-            say(f"interrupted; best result so far written to {out_path}")
+            say(
+                f"interrupted; best result so far written to {out_path} (its standard errors "
+                "are those of that point, not of an optimum)"
+            )
             raise
         except Exception as exc:
             write_json(
@@ -442,10 +455,11 @@ def run_config(
                     False,
                     f"failed ({type(exc).__name__}: {exc}); best result so far",
                     counted["n"],
+                    not_at_optimum=f"the fit failed ({type(exc).__name__}): its best point so far",
                 ),
             )
             raise
-        doc = document(best, res.converged, message, res.iterations, profiles)
+        doc = document(best, res.converged, message, res.iterations, profiles, moved)
         doc["starts"] = res.starts
         write_json(out_path, doc)
         if o["discretisation_check"]:
@@ -460,6 +474,8 @@ def run_config(
             f"{message}; loss {doc['loss']:.6e} after {res.iterations} iterations, "
             f"{obj.evaluations} evaluations, {doc['wall_s']:.1f} s; written to {out_path}"
         )
+        if not doc["at_optimum"]:
+            say(f"not at an optimum: {doc['at_optimum_reason']}")
         say(f"identifiability: {doc['identifiability']['summary']}")
         for text in doc["identifiability"]["weak_combinations"]:
             say(f"  {text}")

@@ -10,7 +10,10 @@ Keys: ``params`` (every model parameter under its public name: what
 ``micromech simulate --params result.json`` reads), ``fitted``, ``std`` (None where
 unidentifiable), ``std_z``, ``interval``, ``status``, ``correlation``, ``identifiability``,
 ``loss``, ``iterations``, ``evaluations``, ``wall_s``, ``compile_s``, ``converged``,
-``message``, ``tests`` (settings and fit metrics per test), ``settings``, ``start``; every
+``message``, ``at_optimum`` and ``at_optimum_reason`` (false, and why, where the point is
+not an optimum: a checkpoint, an interrupted, failed or unconverged fit; the standard
+errors are then those of that point), ``tests`` (settings and fit metrics per test),
+``settings``, ``start``; every
 key is described in docs/calibration.md, "The result".
 """
 
@@ -91,8 +94,17 @@ def build_result(
     weak: float = 0.1,
     unidentifiable: float = 1.0,
     profiles: list[dict] | None = None,
+    not_at_optimum: str | None = None,
 ) -> dict:
-    """The result document at evaluation ``ev`` (see the module docstring)."""
+    """The result document at evaluation ``ev`` (see the module docstring).
+
+    ``not_at_optimum`` says why ``ev`` is not an optimum (a checkpoint, an interrupted or
+    failed fit); None for the end point of a fit, which is then an optimum if it
+    ``converged``. The document's ``at_optimum`` and ``at_optimum_reason`` carry it: the
+    standard errors are computed at ``ev`` whatever it is.
+    """
+    if not_at_optimum is None and not converged:
+        not_at_optimum = f"the fit ended without converging ({message})"
     tr = objective.transform
     model = objective.model
     theta = np.asarray(tr.to_theta(ev.z), float)
@@ -133,6 +145,11 @@ def build_result(
         "compile_cpu_s": float(objective.compile_cpu_s),
         "converged": bool(converged),
         "message": message,
+        "at_optimum": not_at_optimum is None,
+        "at_optimum_reason": None
+        if not_at_optimum is None
+        else f"{not_at_optimum}: the standard errors, correlations and identifiability are "
+        "those of this point, not of an optimum",
         "robust": objective.robust,
         "tests": metrics_by_test(objective, ev.r, [s.name for s in model.specs]),
     }

@@ -804,7 +804,8 @@ def _cmd_calibrate(args) -> int:
         else:
             print(
                 f"micromech calibrate: interrupted; the best result so far is in {args.out} "
-                "(continue with --resume)",
+                "(continue with --resume; its standard errors are those of that point, not of "
+                "an optimum)",
                 file=sys.stderr,
             )
         return EXIT_INTERRUPTED

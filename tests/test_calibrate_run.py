@@ -12,6 +12,7 @@ import pytest
 
 from calibrate.cli import run
 from calibrate.data import LabTest, write_csv
+from calibrate.result import read_json
 
 GROUT = {"fad0_n": 0.012, "xi": 20.0, "eta_b_mm": 0.0042, "delta_b_mm": 6e-05, "beta": 56.0}
 
@@ -92,3 +93,50 @@ def test_the_paths_in_a_result_are_relative_to_its_folder(tmp_path, monkeypatch)
     assert again["start"] == {n: doc["params"][n] for n in doc["fitted"]}
     assert again["resumed_from"]["file"] == "r.json"  # itself, from its own folder
     assert again["config"] == os.path.join("..", "..", "inputs", "cfg", "cal.toml")
+
+
+def test_a_result_says_whether_its_standard_errors_are_those_of_an_optimum(tmp_path):
+    config = write_config(tmp_path)
+    lines = []
+    doc = run(str(config), str(tmp_path / "done.json"), progress=lines.append)
+    assert doc["converged"] and doc["at_optimum"] is True and doc["at_optimum_reason"] is None
+    assert not [line for line in lines if "optimum" in line]
+    # a checkpoint (read while the fit runs), then Ctrl-C
+    out, seen, lines = tmp_path / "stopped.json", {}, []
+
+    def progress(line):
+        lines.append(line)
+        if line.startswith("lm start 0 iter   2"):
+            seen["checkpoint"] = read_json(out)
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run(str(config), str(out), progress=progress)
+    checkpoint, stopped = seen["checkpoint"], read_json(out)
+    assert checkpoint["message"].startswith("checkpoint") and checkpoint["std"]
+    assert checkpoint["at_optimum"] is False
+    assert checkpoint["at_optimum_reason"].startswith("a checkpoint, written during the fit")
+    assert stopped["at_optimum"] is False and "interrupted" in stopped["at_optimum_reason"]
+    assert "not of an optimum" in stopped["at_optimum_reason"] and stopped["std"]
+    assert "not of an optimum" in lines[-1] and lines[-1].startswith("interrupted")
+    # an error during the fit
+    out = tmp_path / "failed.json"
+
+    def fails(line):
+        if line.startswith("lm start 0 iter   2"):
+            raise RuntimeError("disk on fire")
+
+    with pytest.raises(RuntimeError):
+        run(str(config), str(out), progress=fails)
+    failed = read_json(out)
+    assert failed["at_optimum"] is False
+    assert failed["at_optimum_reason"].startswith("the fit failed (RuntimeError)")
+    # a finished fit that did not converge: the summary says so too
+    lines = []
+    doc = run(str(config), str(tmp_path / "short.json"), max_iter=1, progress=lines.append)
+    assert doc["converged"] is False and doc["at_optimum"] is False
+    reason = doc["at_optimum_reason"]
+    assert reason.startswith("the fit ended without converging (stopped: max_iter")
+    (said,) = [line for line in lines if line.startswith("not at an optimum: ")]
+    assert "not of an optimum" in said
+    assert lines.index(said) < lines.index(f"identifiability: {doc['identifiability']['summary']}")
