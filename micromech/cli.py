@@ -825,8 +825,31 @@ def _message(exc: BaseException) -> str:
     return str(exc)
 
 
+def leave_interrupted(code: int = EXIT_INTERRUPTED) -> None:
+    """End the process at once with ``code``, after flushing stdout and stderr.
+
+    For an interrupted calibration, once the interrupt has been reported and the best
+    result so far written (atomically, before this): a Ctrl-C during XLA's compile leaves
+    it in a state in which the interpreter's shutdown could crash (exit 139, a segfault,
+    after the right message). ``os._exit`` skips that shutdown, and nothing needed runs
+    there: the exit handlers registered are JAX's (wait for effect tokens, clear the
+    backends and caches), logging's (flush; micromech configures no handler) and
+    weakref finalizers; the persistent compilation cache is written right after each
+    compile, never at exit (an entry cut short by a Ctrl-C during that write is read by
+    a later run with a warning, and the program compiled again)."""
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    os._exit(code)
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Run the command line; returns the exit code (argparse exits 2 on usage errors)."""
+    """Run the command line; returns the exit code (argparse exits 2 on usage errors).
+
+    Without ``argv`` (the ``micromech`` script, ``python -m micromech``) it owns the
+    process: an interrupted calibration then ends it with :func:`leave_interrupted`
+    (exit 130) instead of returning. With ``argv`` (from Python, the tests) it returns.
+    """
     # The CLI owns the process, so it may choose float64; the library never does.
     jax.config.update("jax_enable_x64", True)
     parser = _parser()
@@ -835,10 +858,13 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help(sys.stderr)
         return EXIT_BAD_INPUT
     try:
-        return args.handler(args)
+        code = args.handler(args)
     except (ValueError, OSError, KeyError) as exc:  # DataError is a ValueError
         print(f"micromech: error: {_message(exc)}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    if code == EXIT_INTERRUPTED and argv is None:
+        leave_interrupted(code)
+    return code
 
 
 if __name__ == "__main__":  # pragma: no cover

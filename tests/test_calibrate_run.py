@@ -1,4 +1,5 @@
-"""What a calibration run writes about itself: its settings and its paths.
+"""What a calibration run writes about itself (its settings, its paths, whether its
+standard errors are those of an optimum) and how Ctrl-C ends the command.
 
 One tiny calibration (one grouted drained triaxial, 20 steps, two sand parameters; a few
 seconds to compile, then shared by every run of the module: same shapes).
@@ -6,6 +7,11 @@ seconds to compile, then shared by every run of the module: same shapes).
 
 import os
 import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -140,3 +146,49 @@ def test_a_result_says_whether_its_standard_errors_are_those_of_an_optimum(tmp_p
     (said,) = [line for line in lines if line.startswith("not at an optimum: ")]
     assert "not of an optimum" in said
     assert lines.index(said) < lines.index(f"identifiability: {doc['identifiability']['summary']}")
+
+
+ROOT = Path(__file__).resolve().parents[1]
+# what python -m micromech does, plus an exit handler that says whether the interpreter
+# shut down (leave_interrupted ends the process without)
+ENTRY = (
+    "import atexit, sys; atexit.register(print, 'exit handlers ran', file=sys.stderr); "
+    "from micromech.cli import main; raise SystemExit(main())"
+)
+
+
+def test_ctrl_c_during_the_compile_exits_130_without_a_shutdown(tmp_path):
+    """Ctrl-C in XLA's compile: the message came, then the interpreter's shutdown crashed
+    (exit 139 in a shell, -11 here; seen at 1-4 s into a 6 s compile). The compile is
+    found by JAX's own log line before it; the signal comes 0.5 s into it."""
+    config = write_config(tmp_path)
+    out = tmp_path / "r.json"
+    path = os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])
+    env = {**os.environ, "PYTHONPATH": path, "JAX_LOG_COMPILES": "1"}
+    argv = ["calibrate", str(config), "--out", str(out), "--no-compile-cache"]
+    proc = subprocess.Popen(
+        [sys.executable, "-c", ENTRY, *argv],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+        cwd=tmp_path,
+    )
+    try:
+        before = []
+        for line in proc.stderr:
+            before.append(line)
+            if line.startswith("Finished jaxpr to MLIR module conversion jit(residuals)"):
+                break
+        else:
+            pytest.fail(f"no compile log line: {''.join(before)}")
+        time.sleep(0.5)
+        proc.send_signal(signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=300)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130, (proc.returncode, stderr)
+    assert "interrupted before the first evaluation; nothing was written" in stderr
+    assert "Traceback" not in stderr
+    assert "exit handlers ran" not in stderr  # no interpreter shutdown to crash in
+    assert stdout.startswith("compiling residuals and Jacobian") and not out.exists()

@@ -598,6 +598,46 @@ def test_calibrate_hook(tmp_path, capsys, monkeypatch):
     assert code == 130 and "earlier one, unchanged" in err and result.read_text() == "{}"
 
 
+def test_an_interrupted_calibration_ends_the_process_once_it_has_reported(
+    tmp_path, capsys, monkeypatch
+):
+    # Without argv (the micromech script, python -m micromech) main owns the process:
+    # after the message, and with the result on disk, it leaves by os._exit(130) (a
+    # Ctrl-C in XLA's compile could crash the interpreter's shutdown: exit 139). With
+    # argv (from Python) it returns 130 as before.
+    from micromech import cli as cli_module
+
+    fake = types.ModuleType("calibrate.cli")
+
+    def run(config_path, out, plots, max_iter, progress=print, resume=False):
+        Path(out).write_text("{}")  # the best result so far, then Ctrl-C
+        raise KeyboardInterrupt
+
+    fake.run = run
+    fake.enable_compile_cache = lambda d=None: None
+    monkeypatch.setitem(sys.modules, "calibrate.cli", fake)
+
+    class Left(Exception):
+        pass
+
+    def leave(code):
+        left.append((code, capsys.readouterr().err, Path(out).read_text()))
+        raise Left
+
+    left = []
+    monkeypatch.setattr(cli_module.os, "_exit", leave)
+    config, out = tmp_path / "fit.toml", tmp_path / "result.json"
+    config.write_text("")
+    argv = ["calibrate", str(config), "--out", str(out), "--no-compile-cache"]
+    monkeypatch.setattr(sys, "argv", ["micromech", *argv])
+    with pytest.raises(Left):
+        main()
+    ((code, err, on_disk),) = left
+    assert code == 130 and on_disk == "{}"
+    assert "interrupted; the best result so far is in" in err and "Traceback" not in err
+    assert main(argv) == 130 and len(left) == 1  # from Python: returned, not left
+
+
 def test_calibrate_progress_lines_are_flushed(tmp_path, monkeypatch):
     # stdout to a pipe or a log file is block-buffered: unflushed, a long calibration's
     # progress lines all arrived when it ended
