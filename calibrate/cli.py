@@ -268,6 +268,7 @@ def run(
     progress: Callable[[str], None] | None = print,
     *,
     resume: bool = False,
+    warn: Callable[[str], None] | None = None,
 ) -> dict:
     """Calibrate as ``config_path`` says and write the result to ``out``.
 
@@ -287,6 +288,11 @@ def run(
         Start from the parameters in ``out`` (the best point of an earlier, possibly
         interrupted run: checkpoints are written there) if it exists and fits the same
         names; the result then records ``resumed_from``.
+    warn : callable, optional
+        Receives each warning about the data (units that look wrong,
+        ``CalibrationConfig.warnings``), before the run; default: ``progress``, as a line
+        ``warning: ...``. ``micromech calibrate`` sends them to stderr, even with
+        ``--quiet``.
 
     Returns
     -------
@@ -302,7 +308,8 @@ def run(
     KeyboardInterrupt
         Re-raised after the best result so far has been written.
     """
-    return run_config(load_config(config_path), out, plots, max_iter, progress, resume=resume)
+    cfg = load_config(config_path)
+    return run_config(cfg, out, plots, max_iter, progress, resume=resume, warn=warn)
 
 
 def run_config(
@@ -313,6 +320,7 @@ def run_config(
     progress: Callable[[str], None] | None = print,
     *,
     resume: bool = False,
+    warn: Callable[[str], None] | None = None,
 ) -> dict:
     """:func:`run` on an already loaded (and possibly edited) configuration."""
     t0 = time.perf_counter()
@@ -321,7 +329,7 @@ def run_config(
     out_path = Path(out)
     say = progress or (lambda line: None)
     for line in cfg.warnings:  # units that look wrong (config._check_units)
-        say(f"warning: {line}")
+        (warn or (lambda text: say(f"warning: {text}")))(line)
     if max_iter is not None:
         if not isinstance(max_iter, int) or isinstance(max_iter, bool) or max_iter < 1:
             raise ConfigError(f"max_iter={max_iter!r} is not allowed; it must be an integer >= 1")

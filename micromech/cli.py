@@ -771,6 +771,11 @@ def _file_stamp(path: str):
     return (st.st_ino, st.st_size, st.st_mtime_ns)
 
 
+def _warn(line: str) -> None:
+    """A warning of ``micromech calibrate`` about its data, on stderr."""
+    print(f"micromech calibrate: warning: {line}", file=sys.stderr, flush=True)
+
+
 def _cmd_calibrate(args) -> int:
     if not os.path.isfile(args.config):
         raise UsageError(f"CONFIG {args.config!r} does not exist or is not a file")
@@ -792,7 +797,15 @@ def _cmd_calibrate(args) -> int:
         print(f"compilation cache: {cache} (--no-compile-cache to skip)")
     before = _file_stamp(args.out)
     try:
-        run(args.config, args.out, args.plots, args.max_iter, progress=progress, resume=args.resume)
+        run(
+            args.config,
+            args.out,
+            args.plots,
+            args.max_iter,
+            progress=progress,
+            resume=args.resume,
+            warn=_warn,  # (data that look wrong: on stderr, --quiet or not)
+        )
     except KeyboardInterrupt:
         if _file_stamp(args.out) == before:  # stopped before the first result was written
             kept = " (the file there is an earlier one, unchanged)" if before else ""

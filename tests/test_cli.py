@@ -560,7 +560,7 @@ def test_calibrate_hook(tmp_path, capsys, monkeypatch):
     calls = []
     fake = types.ModuleType("calibrate.cli")
 
-    def run(config_path, out, plots, max_iter, progress=print, resume=False):
+    def run(config_path, out, plots, max_iter, progress=print, resume=False, warn=None):
         calls.append((config_path, out, plots, max_iter, progress is print, resume))
         if max_iter == 1:
             Path(out).write_text("{}")  # a checkpoint, then Ctrl-C
@@ -609,7 +609,7 @@ def test_an_interrupted_calibration_ends_the_process_once_it_has_reported(
 
     fake = types.ModuleType("calibrate.cli")
 
-    def run(config_path, out, plots, max_iter, progress=print, resume=False):
+    def run(config_path, out, plots, max_iter, progress=print, resume=False, warn=None):
         Path(out).write_text("{}")  # the best result so far, then Ctrl-C
         raise KeyboardInterrupt
 
@@ -650,7 +650,7 @@ def test_calibrate_progress_lines_are_flushed(tmp_path, monkeypatch):
     seen = []
     fake = types.ModuleType("calibrate.cli")
 
-    def run(config_path, out, plots, max_iter, progress=print, resume=False):
+    def run(config_path, out, plots, max_iter, progress=print, resume=False, warn=None):
         progress("lm start 0 iter   1")
         seen.append((sys.stdout.getvalue(), Stream.flushes))
         return {}
@@ -746,3 +746,34 @@ def test_stress_cycles_from_the_command_line(tmp_path, capsys):
     both = ["--q-amplitude-kpa", "50", "--amplitude-pct", "0.5"]
     code, _, err = cli([*base, *both, "--out", out], capsys)
     assert code == 2 and "not both" in err
+
+
+def test_data_warnings_reach_stderr_even_with_quiet(tmp_path, capsys, monkeypatch):
+    # strains given as fractions in a percent column: a warning about the data, which
+    # --quiet (no progress lines) must not hide; said before the run starts
+    import calibrate.cli
+    from calibrate.data import LabTest, write_csv
+
+    strain = np.linspace(0.05, 20.0, 40) / 100  # 0.2 for 20 %
+    cols = {"eps_axial_pct": strain, "q_kPa": 250.0 * strain / (1.0 + strain)}
+    write_csv(tmp_path / "tx.csv", LabTest("tx", cols, {"p0_kpa": 100.0, "e0": 0.55}))
+    config = tmp_path / "fit.toml"
+    config.write_text(
+        'material = "fontainebleau"\nfit = ["fad0_n", "xi"]\n[grout]\npreset = "intra-j-0.175"\n'
+        '[[tests]]\nscene = "drained-triaxial"\ndata = "tx.csv"\ncolumns = ["q_kPa"]\n'
+        "axial_strain_pct = 20.0\n"
+    )
+
+    def stop(*args, **kwargs):
+        raise KeyboardInterrupt  # the run stops at its first step, before any compile
+
+    monkeypatch.setattr(calibrate.cli, "build_problem", stop)
+    argv = ["calibrate", config, "--out", tmp_path / "r.json", "--no-compile-cache"]
+    for quiet in ([], ["--quiet"]):
+        code, out, err = cli([*argv, *quiet], capsys)
+        assert code == 130, err
+        lines = [ln for ln in err.splitlines() if ln.startswith("micromech calibrate: warning")]
+        assert len(lines) == 1, err
+        (line,) = lines
+        assert line.startswith("micromech calibrate: warning: ") and "fractions" in line, err
+        assert "warning:" not in out  # on stderr only, once
