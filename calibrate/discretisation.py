@@ -94,9 +94,9 @@ def check(cfg, problem, best, doc: dict) -> dict:
         )
         return out
     ref_obj = _problem_at(cfg, ref_steps, ref_rule, doc).objective
-    # (micromech's XLA options; the step's looped program: evaluated once, its compile
-    # is what counts, and it compiles in two thirds of the unrolled one's time for the
-    # same value to round-off)
+    # (micromech's XLA options; the step's looped program: evaluated once, so its compile
+    # is what counts, and it compiles faster than the unrolled one, for the same value
+    # to round-off: docs/performance.md, "One run per process")
     fn = jit(lambda z, arrays: ref_obj.residuals(z, arrays, unroll=False)[0])
     r_ref = np.asarray(fn(np.asarray(best.z), ref_obj.arrays()), float)
     out["checked"] = True

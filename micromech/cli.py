@@ -587,6 +587,12 @@ def _peak_text(res) -> str:
     )
 
 
+#: ``micromech simulate``'s choice of the step's program (``simulate(unroll=...)``): one
+#: run per process, so the looped program, which compiles faster (docs/performance.md,
+#: "One run per process")
+UNROLL = False
+
+
 def _cmd_simulate(args) -> int:
     from .integrator import STATUS_NAME
     from .params import void_ratio_from_density_index
@@ -624,7 +630,14 @@ def _cmd_simulate(args) -> int:
             check_start(scene, mat, e0, cfg)
     t0 = time.perf_counter()
     res = simulate(
-        scene, mat, e0, rule=args.rule, scheme=args.scheme, steps=args.steps, refine=args.refine
+        scene,
+        mat,
+        e0,
+        rule=args.rule,
+        scheme=args.scheme,
+        steps=args.steps,
+        refine=args.refine,
+        unroll=UNROLL,
     )
     wall = time.perf_counter() - t0
     res.to_csv(args.out)

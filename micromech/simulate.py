@@ -7,6 +7,8 @@ for calibration, sensitivity studies and ``vmap`` over parameter sets.
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -312,6 +314,7 @@ def simulate(
     history=False,
     dtype=None,
     refine=2,
+    unroll=True,
 ) -> Result:
     """Run one scene on one sample and return a :class:`Result` in user units.
 
@@ -327,6 +330,12 @@ def simulate(
     the first run found it, at the cost of one more run. ``refine=0`` returns every
     failure as it is.
 
+    ``unroll``: the step's value from its unrolled program (:attr:`Config.unroll`, the
+    default), or with ``False`` from its looped one, the same to round-off. The looped
+    program compiles faster and runs slower (the unrolled one is 20-27 % faster warm): the better
+    choice for a configuration called once or a few times (``micromech simulate`` uses
+    it; docs/performance.md, "One run per process").
+
     Examples
     --------
     >>> from micromech import material, simulate, scenes
@@ -337,9 +346,13 @@ def simulate(
     check_state(scene, material, e0)
     if not isinstance(refine, int) or isinstance(refine, bool) or refine < 0:
         raise ValueError(f"refine={refine!r} is not allowed; it must be an integer >= 0")
+    if not isinstance(unroll, bool):
+        raise ValueError(f"unroll={unroll!r} is not allowed; it must be True or False")
     if steps is not None:
         scene = scene.with_steps(steps)
     cfg = config_for(scene, material, rule=rule, scheme=scheme, history=history)
+    if not unroll:
+        cfg = dataclasses.replace(cfg, unroll=False)
     check_start(scene, material, e0, cfg)
     scene = resolve_steps(scene, cfg)
     res = _simulate(scene, material, e0, cfg, scheme, history, dtype)

@@ -332,6 +332,8 @@ STATE_CASES = [
     ("scheme", "rk4", "unknown scheme 'rk4'; allowed: 'euler', 'heun'"),
     ("steps", 0, "steps=0 is not allowed; it must be a whole number"),
     ("steps", -3, "steps=-3 is not allowed; it must be a whole number"),
+    ("refine", -1, "refine=-1 is not allowed; it must be an integer >= 0"),
+    ("unroll", "no", "unroll='no' is not allowed; it must be True or False"),
 ]
 
 

@@ -777,3 +777,30 @@ def test_data_warnings_reach_stderr_even_with_quiet(tmp_path, capsys, monkeypatc
         (line,) = lines
         assert line.startswith("micromech calibrate: warning: ") and "fractions" in line, err
         assert "warning:" not in out  # on stderr only, once
+
+
+def test_simulate_runs_the_looped_step_and_writes_what_the_library_computes(
+    tmp_path, capsys, monkeypatch
+):
+    # one run per process: the command takes the step's looped program (it compiles in
+    # about two thirds of the time); its rows are the library's default run to round-off
+    simulate_module = sys.modules["micromech.simulate"]  # (the module; mm.simulate is its function)
+
+    seen, library = [], simulate_module.simulate
+
+    def spy(*args, **kwargs):
+        seen.append(kwargs.get("unroll", True))
+        return library(*args, **kwargs)
+
+    monkeypatch.setattr(simulate_module, "simulate", spy)  # (the command imports it late)
+    out = tmp_path / "r.csv"
+    flags = ["--scene", "drained-triaxial", "--grout", "intra-j-0.175", "--e0", "0.55"]
+    flags += ["--p0-kpa", "100", "--axial-strain-pct", "5", "--steps", "40", "--rule", "axisym-32"]
+    code, _, err = cli(["simulate", *flags, "--out", out], capsys)
+    assert code == 0, err
+    assert seen == [False]
+    rows = read(out)
+    scene = mm.scenes.drained_triaxial(100.0, 5.0, steps=40)
+    ref = library(scene, mm.material("fontainebleau", "intra-j-0.175"), 0.55, rule="axisym-32")
+    for col in ("q_kPa", "eps_vol_pct", "G_MPa"):
+        np.testing.assert_allclose(rows[col], ref[col], rtol=1e-9, atol=1e-9 * np.ptp(ref[col]))
