@@ -11,6 +11,7 @@ exception propagates, so the file on disk is always a whole, usable result.
 
 from __future__ import annotations
 
+import math
 import os
 import time
 from collections.abc import Callable
@@ -27,7 +28,7 @@ from . import discretisation
 from .config import CalibrationConfig, ConfigError, load_config
 from .model import BatchedModel, TestSpec
 from .objective import Objective, Series
-from .optimise import OptimiseOptions, Tracker, optimise
+from .optimise import OptimiseOptions, Tracker, optimise, stationary
 from .profile import profile, rebase
 from .result import build_result, read_json, write_json
 from .transforms import Transform
@@ -426,7 +427,8 @@ def run_config(
                     moved = (
                         "a profile found a lower loss than the optimiser's end point: the "
                         "result is that profile point (a refit with one parameter held), "
-                        "not the end point of a fit"
+                        "and a Gauss-Newton step from it would still move the others by "
+                        f"more than {math.sqrt(2.0 * options.stol):.2g} standard errors"
                     )
                     say(
                         f"a profile found a lower loss ({best.loss:.6e}): profiling again "
@@ -435,6 +437,9 @@ def run_config(
                     again = _profiles(obj, best, cfg, say, tracker)
                     if tracker.best.loss < best.loss * (1.0 - 1e-9):
                         best = tracker.best  # a second move: no third round
+                    held = [cfg.fit.index(p["name"]) for p in (*profiles, *again)]
+                    if stationary(obj, best, options.stol, held):
+                        moved = None  # as converged in the others as the fit's end point
                     r, J = best.weighted(obj.robust, obj.robust_scale)
                     s2 = analyse(J, r, obj.transform, best.z)["residual_variance"]
                     profiles = rebase(profiles, best.loss, s2, again)

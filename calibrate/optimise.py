@@ -189,6 +189,25 @@ def _weighted(obj, ev):
     return ev.weighted(getattr(obj, "robust", "none"), getattr(obj, "robust_scale", 1.0))
 
 
+def stationary(obj, ev, stol: float, held=()) -> bool:
+    """Whether ``ev`` passes Levenberg-Marquardt's ``stol`` test undamped in the
+    coordinates not ``held``: the Gauss-Newton step from it would lower the loss by at
+    most ``stol s^2`` (it would move them by less than ``sqrt(2 stol)`` standard errors).
+    For a point the optimiser did not end at: a profile's refit, with the profiled
+    parameter ``held`` (its profile, not this test, says how the loss varies with it).
+    Directions the data do not determine (singular values below 1e-6 of the largest)
+    are left out."""
+    r, J = _weighted(obj, ev)
+    free = [j for j in range(J.shape[1]) if j not in set(held)]
+    dof = J.shape[0] - J.shape[1]
+    if dof <= 0 or not free:
+        return dof > 0
+    Jf = J[:, free]
+    step = Jf @ np.linalg.lstsq(Jf, -r, rcond=1e-6)[0]
+    pred = -(r @ step + 0.5 * float(step @ step))
+    return bool(pred <= stol * 2.0 * ev.loss / dof)
+
+
 def _clip(h, max_step):
     big = float(np.max(np.abs(h))) if h.size else 0.0
     return h * (max_step / big) if big > max_step else h

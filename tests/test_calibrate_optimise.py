@@ -278,3 +278,29 @@ def test_a_flat_profile_is_scanned_on_until_the_parameter_matters():
     assert span[0] < 0.05  # a stays put within 3 steps of b = 0
     assert span[1] > 0.9  # b = 12: a = 1 - s(12) = 0.018
     assert far["scanned"] == [-24.0, 24.0] and far["lower"] is None and far["upper"] is None
+
+
+def test_a_point_is_stationary_where_a_gauss_newton_step_would_not_move_it():
+    # the quadratic's residual variance s^2 = 2 loss / dof; stol 5e-3 allows a step of
+    # 0.1 standard errors
+    from calibrate.optimise import stationary
+
+    toy = quadratic()
+    at = toy.evaluate(Z_STAR)
+    assert stationary(toy, at, 5e-3)
+    cov = np.linalg.inv(A.T @ A) * (2.0 * at.loss / (len(B) - 2))
+    std = np.sqrt(np.diag(cov))
+    # 0.05 standard errors off: a step of 0.05 s.e. predicts a decrease below stol s^2
+    assert stationary(toy, toy.evaluate(Z_STAR + np.array([0.05 * std[0], 0.0])), 5e-3)
+    assert not stationary(toy, toy.evaluate(Z_STAR + np.array([0.5 * std[0], 0.0])), 5e-3)
+    # a direction the data do not determine (a zero column) is left out
+    A4, B4 = np.vstack([A, [1.0, -1.0]]), np.append(B, 0.3)
+    z4 = np.linalg.lstsq(A4, B4, rcond=None)[0]
+    flat = Toy(lambda z: A4 @ z[:2] - B4, lambda z: np.hstack([A4, np.zeros((4, 1))]))
+    assert stationary(flat, flat.evaluate(np.array([*z4, 7.0])), 5e-3)
+    off = flat.evaluate(np.array([z4[0] + 0.5, z4[1], 7.0]))
+    assert not stationary(flat, off, 5e-3)
+    # a held coordinate (a profile's) is not tested: only the others
+    assert stationary(flat, off, 5e-3, held=[0]) is False  # z[1] is off its refit too
+    refit = z4[1] + np.linalg.lstsq(A4[:, 1:], B4 - A4 @ [z4[0] + 0.5, z4[1]], rcond=None)[0][0]
+    assert stationary(flat, flat.evaluate(np.array([z4[0] + 0.5, refit, 7.0])), 5e-3, held=[0])

@@ -59,6 +59,17 @@ def test_identifiable_parameters_are_recovered_and_their_errors_cover_the_truth(
     assert all(abs(twin_start()[n] / TRUTH[n] - 1.0) == pytest.approx(0.4) for n in TRUTH)
 
 
+def test_the_twin_fit_ends_at_an_optimum(twin):
+    # the profile of the unidentifiable delta_b finds a loss lower than LM's end point by
+    # a few thousandths of s^2, and the result moves there: a refit of the others, from
+    # which a Gauss-Newton step moves nothing by a tenth of a standard error (stol), so
+    # its standard errors are those of an optimum
+    doc = twin.doc
+    assert "a profile found a lower loss and the result moved there" in doc["message"]
+    assert doc["at_optimum"] is True and doc["at_optimum_reason"] is None, doc["message"]
+    assert not any(line.startswith("not at an optimum") for line in twin.lines)
+
+
 def test_the_residuals_end_at_the_noise_level(twin):
     doc = twin.doc
     assert 0.8 < doc["residual_variance"] < 1.2  # the data carry 1 % noise, r = 1 is 1 %
