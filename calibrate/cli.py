@@ -371,6 +371,13 @@ def run_config(
                 "starting values in the configuration"
             )
         obj.check_coverage(first)
+        # the model-error check's program compiles in the background while the fit runs
+        prepared = None
+        if o["discretisation_check"]:
+            try:
+                prepared = discretisation.prepare(cfg, problem)
+            except Exception:  # (the check at the end then says why)
+                prepared = None
         extra["start_loss"] = first.loss
         if resumed is not None:
             extra["resumed_from"] = resumed
@@ -471,6 +478,8 @@ def run_config(
                     not_at_optimum=f"the fit failed ({type(exc).__name__}): its best point so far",
                 ),
             )
+            if prepared is not None:
+                prepared.wait()  # (no exit while XLA compiles in a thread)
             raise
         doc = document(best, res.converged, message, res.iterations, profiles, moved)
         doc["starts"] = res.starts
@@ -478,7 +487,7 @@ def run_config(
         if o["discretisation_check"]:
             say("checking the fit at micromech.simulate's default settings (the model's error)")
             try:
-                doc["discretisation"] = discretisation.check(cfg, problem, best, doc)
+                doc["discretisation"] = discretisation.check(cfg, problem, best, doc, prepared)
             except Exception as exc:  # the result is written already; say why and go on
                 doc["discretisation"] = {"checked": False, "summary": f"failed: {exc}"}
             doc["wall_s"] = time.perf_counter() - t0

@@ -17,16 +17,21 @@ again at the default settings (the finer of the two, test by test) and reports:
   ``steps``).
 
 It costs one compile of the residuals at the finer settings and one evaluation.
+:func:`prepare` starts that compile in a background thread while the fit runs (the
+command line starts it once the fit's own program is compiled), so that the check at
+the end waits only for what is left of it.
 """
 
 from __future__ import annotations
 
 import copy
 import dataclasses
+import threading
 
+import jax
 import numpy as np
 
-from micromech._compile import jit
+from micromech._compile import compile_lowered
 from micromech.orientations import get_rule
 from micromech.scenes import SCENES
 from micromech.simulate import config_for, default_rule, resolve_steps
@@ -71,34 +76,91 @@ def _problem_at(cfg, steps: dict[str, int], rule: str, doc: dict):
     return build_problem(ref, start=dict(doc["values"]))
 
 
-def check(cfg, problem, best, doc: dict) -> dict:
+def _unchecked(cfg, steps, rule, ref_steps, ref_rule) -> str | None:
+    """Why the check does not run (None: it runs)."""
+    if len({t.build_scene().axisymmetric for t in cfg.tests}) > 1:
+        return (
+            "not checked: the tests mix axisymmetric and 3D scenes, and the check runs "
+            "one rule for all"
+        )
+    if ref_steps == steps and get_rule(ref_rule).name == get_rule(rule).name:
+        return "not checked: the calibration runs at micromech.simulate's default settings or finer"
+    return None
+
+
+class Prepared:
+    """The reference residuals of a calibration, compiled in a background thread
+    (:func:`prepare`); :meth:`get` waits for them."""
+
+    def __init__(self, cfg, problem):
+        obj = problem.objective
+        self.settings = reference_settings(cfg, obj.model.bonded)
+        _, _, ref_steps, ref_rule = self.settings
+        self.skip = _unchecked(cfg, *self.settings)
+        self._value = self._error = None
+        self._thread = None
+        if self.skip is None:
+            z = np.asarray(problem.z0, obj.model.dtype)
+            x64 = bool(jax.config.jax_enable_x64)  # (a thread starts with the default)
+            self._thread = threading.Thread(
+                target=self._compile,
+                args=(cfg, ref_steps, ref_rule, z, x64),
+                name="micromech-discretisation-check",
+                daemon=True,  # (an interrupted run does not wait for it)
+            )
+            self._thread.start()
+
+    def _compile(self, cfg, ref_steps, ref_rule, z, x64):
+        try:
+            with jax.enable_x64(x64):
+                ref_obj = _problem_at(cfg, ref_steps, ref_rule, {"values": {}}).objective
+                arrays = ref_obj.arrays()
+                # (micromech's XLA options; the step's looped program: evaluated once, so
+                # its compile is what counts, and it compiles faster than the unrolled
+                # one, for the same value to round-off: docs/performance.md, "One run
+                # per process")
+                fn = jax.jit(lambda z, arrays: ref_obj.residuals(z, arrays, unroll=False)[0])
+                self._value = (compile_lowered(fn.lower(z, arrays)), arrays)
+        except Exception as exc:  # said by the check, which the caller reports
+            self._error = exc
+
+    def wait(self) -> None:
+        """Wait for the background compile to end, whatever its outcome (a process
+        should not exit while XLA compiles in one of its threads)."""
+        if self._thread is not None:
+            self._thread.join()
+
+    def get(self):
+        """(compiled residuals ``(z, arrays) -> r``, their arrays), once compiled."""
+        self.wait()
+        if self._error is not None:
+            raise self._error
+        return self._value
+
+
+def prepare(cfg, problem) -> Prepared:
+    """Start compiling the check's reference residuals in a background thread (nothing
+    is started where the check would not run); give the result to :func:`check`."""
+    return Prepared(cfg, problem)
+
+
+def check(cfg, problem, best, doc: dict, prepared: Prepared | None = None) -> dict:
     """The model error of the fit ``best`` (an Evaluation of ``problem``) with result
-    ``doc`` (see the module docstring). Call it with 64-bit floats enabled."""
+    ``doc`` (see the module docstring). Call it with 64-bit floats enabled.
+    ``prepared``: the reference residuals from :func:`prepare` (else compiled here)."""
     obj = problem.objective
-    steps, rule, ref_steps, ref_rule = reference_settings(cfg, obj.model.bonded)
+    prepared = Prepared(cfg, problem) if prepared is None else prepared
+    steps, rule, ref_steps, ref_rule = prepared.settings
     out = {
         "calibration": {"steps": steps, "rule": rule},
         "reference": {"steps": ref_steps, "rule": ref_rule},
     }
-    if len({t.build_scene().axisymmetric for t in cfg.tests}) > 1:
+    if prepared.skip is not None:
         out["checked"] = False
-        out["summary"] = (
-            "not checked: the tests mix axisymmetric and 3D scenes, and the check runs "
-            "one rule for all"
-        )
+        out["summary"] = prepared.skip
         return out
-    if ref_steps == steps and get_rule(ref_rule).name == get_rule(rule).name:
-        out["checked"] = False
-        out["summary"] = (
-            "not checked: the calibration runs at micromech.simulate's default settings or finer"
-        )
-        return out
-    ref_obj = _problem_at(cfg, ref_steps, ref_rule, doc).objective
-    # (micromech's XLA options; the step's looped program: evaluated once, so its compile
-    # is what counts, and it compiles faster than the unrolled one, for the same value
-    # to round-off: docs/performance.md, "One run per process")
-    fn = jit(lambda z, arrays: ref_obj.residuals(z, arrays, unroll=False)[0])
-    r_ref = np.asarray(fn(np.asarray(best.z), ref_obj.arrays()), float)
+    fn, arrays = prepared.get()
+    r_ref = np.asarray(fn(np.asarray(best.z, obj.model.dtype), arrays), float)
     out["checked"] = True
     if not np.all(np.isfinite(r_ref)):
         out["summary"] = "the simulation at the reference settings stopped early"

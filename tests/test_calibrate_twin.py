@@ -329,3 +329,26 @@ def test_the_check_is_skipped_at_the_defaults_or_finer(twin):
     cfg.options["rule"] = "axisym-128"  # a coarser rule is checked, at the finer one
     _, rule, ref_steps, ref_rule = discretisation.reference_settings(cfg, bonded=True)
     assert rule == "axisym-128" and ref_rule == "axisym-512" and set(ref_steps.values()) == {1600}
+
+
+def test_the_check_compiles_in_a_background_thread_and_says_why_it_failed(twin, monkeypatch):
+    # the command line starts the check's compile when the fit starts (prepare) and the
+    # check waits for it; a failure there is the check's, raised where it is asked for
+    from calibrate import discretisation
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("no reference model here")
+
+    monkeypatch.setattr(discretisation, "_problem_at", broken)
+    cfg = load_config(twin.path)
+    with jax.enable_x64(True):
+        prepared = discretisation.prepare(cfg, twin.problem)
+        assert prepared._thread.daemon and prepared.skip is None
+        with pytest.raises(RuntimeError, match="no reference model here"):
+            discretisation.check(cfg, twin.problem, None, twin.doc, prepared)
+    # where the check does not run, nothing is started
+    for t in cfg.tests:
+        t.steps = 1600
+    cfg.options["rule"] = "axisym-512"
+    skipped = discretisation.prepare(cfg, twin.problem)
+    assert skipped._thread is None and "default settings or finer" in skipped.skip
