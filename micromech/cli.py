@@ -888,6 +888,11 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, OSError, KeyError) as exc:  # DataError is a ValueError
         print(f"micromech: error: {_message(exc)}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except KeyboardInterrupt:  # (calibrate reports its own; simulate writes its one file
+        # at the end, atomically)
+        done = f"; nothing was written to {args.out}" if args.command == "simulate" else ""
+        print(f"micromech {args.command}: interrupted{done}", file=sys.stderr)
+        code = EXIT_INTERRUPTED
     if code == EXIT_INTERRUPTED and argv is None:
         leave_interrupted(code)
     return code

@@ -804,3 +804,20 @@ def test_simulate_runs_the_looped_step_and_writes_what_the_library_computes(
     ref = library(scene, mm.material("fontainebleau", "intra-j-0.175"), 0.55, rule="axisym-32")
     for col in ("q_kPa", "eps_vol_pct", "G_MPa"):
         np.testing.assert_allclose(rows[col], ref[col], rtol=1e-9, atol=1e-9 * np.ptp(ref[col]))
+
+
+def test_ctrl_c_in_simulate_says_so_without_a_traceback(tmp_path, capsys, monkeypatch):
+    # a Ctrl-C (during the compile, say) ends the command with 130 and one line, as an
+    # interrupted calibration does; no CSV is written
+    simulate_module = sys.modules["micromech.simulate"]
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(simulate_module, "simulate", interrupted)
+    out = tmp_path / "r.csv"
+    argv = ["simulate", "--scene", "drained-triaxial", "--e0", "0.57", "--out", out]
+    code, stdout, err = cli(argv, capsys)
+    assert code == 130 and "Traceback" not in err
+    assert err.strip() == f"micromech simulate: interrupted; nothing was written to {out}"
+    assert not out.exists() and stdout == ""
