@@ -106,7 +106,11 @@ class Prepared:
                 target=self._compile,
                 args=(cfg, ref_steps, ref_rule, z, x64),
                 name="micromech-discretisation-check",
-                daemon=True,  # (an interrupted run does not wait for it)
+                # not a daemon: the interpreter's shutdown waits for it (a daemon thread
+                # stopped there inside XLA aborts the process, 'FATAL: exception not
+                # rethrown', exit 134, after the error the process was leaving with); the
+                # command line's Ctrl-C leaves by os._exit, which does not wait
+                daemon=False,
             )
             self._thread.start()
 

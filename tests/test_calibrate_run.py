@@ -192,3 +192,52 @@ def test_ctrl_c_during_the_compile_exits_130_without_a_shutdown(tmp_path):
     assert "Traceback" not in stderr
     assert "exit handlers ran" not in stderr  # no interpreter shutdown to crash in
     assert stdout.startswith("compiling residuals and Jacobian") and not out.exists()
+
+
+# a process that ends (an error after the fit, a script's Ctrl-C) while the check's
+# program is traced and compiled in its background thread: it leaves `delay` seconds
+# after the thread has built the reference problem (a wrapper of _problem_at says when)
+EXIT_DURING_COMPILE = """
+import sys, threading, time
+import jax
+jax.config.update("jax_enable_x64", True)
+from calibrate import discretisation
+from calibrate.cli import build_problem
+from calibrate.config import load_config
+built, real = threading.Event(), discretisation._problem_at
+def _problem_at(*args, **kwargs):
+    out = real(*args, **kwargs)
+    built.set()
+    return out
+discretisation._problem_at = _problem_at
+cfg = load_config(sys.argv[1])
+prepared = discretisation.prepare(cfg, build_problem(cfg))
+assert built.wait(300)
+time.sleep(float(sys.argv[2]))
+print("leaving", prepared._thread.is_alive(), flush=True)
+sys.exit(2)
+"""
+
+
+def test_a_process_ending_while_the_check_compiles_exits_cleanly(tmp_path):
+    """The interpreter's shutdown with XLA tracing or compiling in a daemon thread
+    aborted the process ('FATAL: exception not rethrown', exit 134) after the error it
+    was leaving with, in about half the tries; the thread is no daemon, so the shutdown
+    waits for it. Four tries, 0-1.2 s into the trace."""
+    config = write_config(tmp_path)
+    config.write_text(
+        config.read_text().replace("discretisation_check = false", "discretisation_check = true")
+    )
+    path = os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])
+    for delay in ("0", "0.4", "0.8", "1.2"):
+        proc = subprocess.run(
+            [sys.executable, "-c", EXIT_DURING_COMPILE, str(config), delay],
+            capture_output=True,
+            text=True,
+            env={**os.environ, "PYTHONPATH": path},
+            cwd=tmp_path,
+            timeout=300,
+        )
+        assert proc.stdout.startswith("leaving"), (delay, proc.stdout, proc.stderr)
+        assert proc.returncode == 2, (delay, proc.returncode, proc.stderr)
+        assert "FATAL" not in proc.stderr and "Traceback" not in proc.stderr, proc.stderr

@@ -343,7 +343,7 @@ def test_the_check_compiles_in_a_background_thread_and_says_why_it_failed(twin, 
     cfg = load_config(twin.path)
     with jax.enable_x64(True):
         prepared = discretisation.prepare(cfg, twin.problem)
-        assert prepared._thread.daemon and prepared.skip is None
+        assert not prepared._thread.daemon and prepared.skip is None  # (shutdown waits)
         with pytest.raises(RuntimeError, match="no reference model here"):
             discretisation.check(cfg, twin.problem, None, twin.doc, prepared)
     # where the check does not run, nothing is started
