@@ -789,6 +789,16 @@ def _warn(line: str) -> None:
     print(f"micromech calibrate: warning: {line}", file=sys.stderr, flush=True)
 
 
+def _at_optimum(path: str) -> bool:
+    """Whether the calibration result at ``path`` says ``at_optimum`` (false where it
+    cannot be read)."""
+    try:
+        with open(path, encoding="utf-8") as f:
+            return json.load(f).get("at_optimum") is True
+    except (OSError, ValueError, AttributeError):
+        return False
+
+
 def _cmd_calibrate(args) -> int:
     if not os.path.isfile(args.config):
         raise UsageError(f"CONFIG {args.config!r} does not exist or is not a file")
@@ -825,6 +835,12 @@ def _cmd_calibrate(args) -> int:
             print(
                 "micromech calibrate: interrupted before the first evaluation; nothing was "
                 f"written to {args.out}{kept}",
+                file=sys.stderr,
+            )
+        elif _at_optimum(args.out):  # the finished fit's result: Ctrl-C in what follows it
+            print(
+                f"micromech calibrate: interrupted after the fit; its result is in {args.out} "
+                "(at an optimum; the model-error check or the plots after it did not finish)",
                 file=sys.stderr,
             )
         else:

@@ -596,6 +596,21 @@ def test_calibrate_hook(tmp_path, capsys, monkeypatch):
     assert not fresh.exists() and "Traceback" not in err
     code, _, err = cli(argv[:3] + [result] + argv[4:], capsys)  # an earlier result is kept
     assert code == 130 and "earlier one, unchanged" in err and result.read_text() == "{}"
+    # Ctrl-C after the finished fit's result was written (in the model-error check or
+    # the plots): it is at an optimum, and the message said its standard errors were not
+    done = tmp_path / "done.json"
+
+    def finished(config_path, out, plots, max_iter, progress=print, resume=False, warn=None):
+        Path(out).write_text('{"converged": true, "at_optimum": true}')
+        raise KeyboardInterrupt
+
+    fake.run = finished
+    code, _, err = cli(["calibrate", config, "--out", done, "--no-compile-cache"], capsys)
+    assert code == 130 and "Traceback" not in err
+    assert err.strip() == (
+        f"micromech calibrate: interrupted after the fit; its result is in {done} (at an "
+        "optimum; the model-error check or the plots after it did not finish)"
+    )
 
 
 def test_an_interrupted_calibration_ends_the_process_once_it_has_reported(
