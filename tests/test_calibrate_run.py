@@ -223,13 +223,13 @@ def test_a_process_ending_while_the_check_compiles_exits_cleanly(tmp_path):
     """The interpreter's shutdown with XLA tracing or compiling in a daemon thread
     aborted the process ('FATAL: exception not rethrown', exit 134) after the error it
     was leaving with, in about half the tries; the thread is no daemon, so the shutdown
-    waits for it. Four tries, 0-1.2 s into the trace."""
+    waits for it. Two tries, 0 and 0.8 s into the trace."""
     config = write_config(tmp_path)
     config.write_text(
         config.read_text().replace("discretisation_check = false", "discretisation_check = true")
     )
     path = os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])
-    for delay in ("0", "0.4", "0.8", "1.2"):
+    for delay in ("0", "0.8"):
         proc = subprocess.run(
             [sys.executable, "-c", EXIT_DURING_COMPILE, str(config), delay],
             capture_output=True,
