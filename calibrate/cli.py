@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 import os
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -261,6 +262,11 @@ def _profiles(obj, best, cfg, say, tracker) -> list[dict]:
     return out
 
 
+def _python_warning(text: str) -> None:
+    """A data warning for a caller without progress output: a UserWarning."""
+    warnings.warn(text, UserWarning, stacklevel=4)
+
+
 def run(
     config_path: str,
     out: str,
@@ -292,8 +298,8 @@ def run(
     warn : callable, optional
         Receives each warning about the data (units that look wrong,
         ``CalibrationConfig.warnings``), before the run; default: ``progress``, as a line
-        ``warning: ...``. ``micromech calibrate`` sends them to stderr, even with
-        ``--quiet``.
+        ``warning: ...``, or a ``UserWarning`` where ``progress`` is None. ``micromech
+        calibrate`` sends them to stderr, even with ``--quiet``.
 
     Returns
     -------
@@ -329,8 +335,10 @@ def run_config(
     config_path = cfg.path
     out_path = Path(out)
     say = progress or (lambda line: None)
+    if warn is None:  # the progress line, or (no progress either) a Python warning
+        warn = (lambda text: say(f"warning: {text}")) if progress else _python_warning
     for line in cfg.warnings:  # units that look wrong (config._check_units)
-        (warn or (lambda text: say(f"warning: {text}")))(line)
+        warn(line)
     if max_iter is not None:
         if not isinstance(max_iter, int) or isinstance(max_iter, bool) or max_iter < 1:
             raise ConfigError(f"max_iter={max_iter!r} is not allowed; it must be an integer >= 1")

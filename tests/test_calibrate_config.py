@@ -311,3 +311,22 @@ def test_strain_range_crops_the_data_and_the_simulated_strain(folder):
     (t,) = cfg.tests
     assert t.data.strain.max() <= 4.0 and len(t.data) < 20
     assert t.scene_args["axial_strain_pct"] == pytest.approx(t.data.strain.max() * 1.03)
+
+
+def test_without_progress_the_warnings_are_python_warnings(folder, monkeypatch):
+    # a library caller with progress=None and no warn still hears of them
+    import calibrate.cli
+    from calibrate.cli import run_config
+
+    class Stop(Exception):
+        pass
+
+    def stop(*args, **kwargs):
+        raise Stop
+
+    monkeypatch.setattr(calibrate.cli, "build_problem", stop)
+    cfg = triaxial(folder, STRAIN / 100, Q, "axial_strain_pct = 20.0\n")
+    with pytest.warns(UserWarning, match="Strains given as fractions") as caught:
+        with pytest.raises(Stop):
+            run_config(cfg, str(folder / "r.json"), progress=None)
+    assert [str(w.message) for w in caught] == cfg.warnings
