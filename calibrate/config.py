@@ -605,7 +605,7 @@ def load_config(path: str | Path) -> CalibrationConfig:
                 f"value {source!r} is not allowed; it must be a fitted parameter: {', '.join(fit)}",
             )
     cfg = CalibrationConfig(
-        path,
+        path.resolve(),  # (the result names it relative to itself, wherever run from)
         preset,
         values,
         g_preset,

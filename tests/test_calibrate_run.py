@@ -98,6 +98,16 @@ def test_the_paths_in_a_result_are_relative_to_its_folder(tmp_path, monkeypatch)
     again = run("cfg/cal.toml", "../results/run1/r.json", max_iter=1, progress=None, resume=True)
     assert again["start"] == {n: doc["params"][n] for n in doc["fitted"]}
     assert again["resumed_from"]["file"] == "r.json"  # itself, from its own folder
+    # a configuration loaded in one directory and run from another (a notebook that
+    # changes directory in between): still named from the result's folder
+    from calibrate.cli import run_config
+    from calibrate.config import load_config
+
+    cfg = load_config("cfg/cal.toml")
+    monkeypatch.chdir(tmp_path)
+    (moved / "results" / "run2").mkdir()
+    third = run_config(cfg, str(moved / "results" / "run2" / "r.json"), max_iter=1, progress=None)
+    assert third["config"] == os.path.join("..", "..", "inputs", "cfg", "cal.toml")
     assert again["config"] == os.path.join("..", "..", "inputs", "cfg", "cal.toml")
 
 
