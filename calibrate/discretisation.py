@@ -38,6 +38,10 @@ from micromech.simulate import config_for, default_rule, resolve_steps
 
 #: a shift beyond this many standard errors is reported as the settings limiting the fit
 SHIFT_LIMIT = 1.0
+#: compiled reference residuals by the reference objective's static key (a calibration
+#: run again in the same process, with other data or starting values, reuses them)
+_COMPILED: dict = {}
+_CACHE_SIZE = 4
 
 
 def reference_settings(cfg, bonded: bool) -> tuple[dict[str, int], str, dict[str, int], str]:
@@ -123,8 +127,15 @@ class Prepared:
                 # its compile is what counts, and it compiles faster than the unrolled
                 # one, for the same value to round-off: docs/performance.md, "One run
                 # per process")
-                fn = jax.jit(lambda z, arrays: ref_obj.residuals(z, arrays, unroll=False)[0])
-                self._value = (compile_lowered(fn.lower(z, arrays)), arrays)
+                key = ref_obj.static_key()
+                compiled = _COMPILED.get(key)
+                if compiled is None:
+                    fn = jax.jit(lambda z, arrays: ref_obj.residuals(z, arrays, unroll=False)[0])
+                    compiled = compile_lowered(fn.lower(z, arrays))
+                    if len(_COMPILED) >= _CACHE_SIZE:
+                        _COMPILED.pop(next(iter(_COMPILED)))
+                    _COMPILED[key] = compiled
+                self._value = (compiled, arrays)
         except Exception as exc:  # said by the check, which the caller reports
             self._error = exc
 

@@ -346,6 +346,12 @@ def test_the_check_compiles_in_a_background_thread_and_says_why_it_failed(twin, 
         assert not prepared._thread.daemon and prepared.skip is None  # (shutdown waits)
         with pytest.raises(RuntimeError, match="no reference model here"):
             discretisation.check(cfg, twin.problem, None, twin.doc, prepared)
+    # a second calibration of the same shapes in the process reuses the compiled program
+    monkeypatch.undo()
+    with jax.enable_x64(True):
+        first = discretisation.prepare(cfg, twin.problem).get()[0]
+        again = discretisation.prepare(cfg, twin.problem).get()[0]
+    assert again is first
     # where the check does not run, nothing is started
     for t in cfg.tests:
         t.steps = 1600
