@@ -809,8 +809,12 @@ def _cmd_calibrate(args) -> int:
         check_output_dir(args.compile_cache, "--compile-cache")
     try:
         from calibrate.cli import enable_compile_cache, run
+        from calibrate.config import load_config
     except ModuleNotFoundError as exc:
         _missing_module(exc, ("calibrate", "calibrate.cli"), "calibrate")
+    # a refused configuration exits here, before the cache is set up (no directory made,
+    # no cache line); run() reads it again, which costs milliseconds
+    load_config(args.config)
     # (--plots is created when the figures are written: a refused configuration leaves
     # nothing behind)
     progress = (lambda *a, **k: None) if args.quiet else _say

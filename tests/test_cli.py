@@ -33,6 +33,9 @@ STEPS = ["--steps", "60"]
 ISO = ["simulate", "--scene", "isotropic", "--e0", "0.57", "--p0-kpa", "100", *STEPS]
 
 
+TWIN = Path(__file__).resolve().parents[1] / "data" / "twin" / "calibrate.toml"
+
+
 def cli(argv, capsys):
     """(exit code, stdout, stderr) of an in-process run."""
     try:
@@ -573,8 +576,7 @@ def test_calibrate_hook(tmp_path, capsys, monkeypatch):
     fake.run = run
     fake.enable_compile_cache = lambda d=None: caches.append(d) or None
     monkeypatch.setitem(sys.modules, "calibrate.cli", fake)
-    config = tmp_path / "fit.toml"
-    config.write_text("")
+    config = TWIN  # (a valid configuration: the command reads it before the run)
     result = tmp_path / "result.json"
     argv = ["calibrate", config, "--out", result, "--max-iter", "7", "--quiet"]
     code, _, err = cli(argv, capsys)
@@ -641,8 +643,7 @@ def test_an_interrupted_calibration_ends_the_process_once_it_has_reported(
 
     left = []
     monkeypatch.setattr(cli_module.os, "_exit", leave)
-    config, out = tmp_path / "fit.toml", tmp_path / "result.json"
-    config.write_text("")
+    config, out = TWIN, tmp_path / "result.json"
     argv = ["calibrate", str(config), "--out", str(out), "--no-compile-cache"]
     monkeypatch.setattr(sys, "argv", ["micromech", *argv])
     with pytest.raises(Left):
@@ -674,8 +675,7 @@ def test_calibrate_progress_lines_are_flushed(tmp_path, monkeypatch):
     fake.enable_compile_cache = lambda d=None: None
     monkeypatch.setitem(sys.modules, "calibrate.cli", fake)
     monkeypatch.setattr(sys, "stdout", Stream())
-    config = tmp_path / "fit.toml"
-    config.write_text("")
+    config = TWIN  # (a valid configuration: the command reads it before the run)
     assert main(["calibrate", str(config), "--out", str(tmp_path / "r.json")]) == 0
     assert seen == [("lm start 0 iter   1\n", 1)]
 
@@ -688,13 +688,18 @@ def test_a_refused_calibration_config_leaves_no_plots_directory(tmp_path, capsys
     code, _, err = cli([*argv, "--no-compile-cache"], capsys)
     assert code == 2 and "key 'fit'" in err and "Traceback" not in err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["fit.toml"]
+    # nor a compilation cache: the configuration is read before the cache is set up
+    # (which would also set JAX's global cache directory in this process)
+    cache = tmp_path / "cache"
+    code, out, err = cli([*argv, "--compile-cache", cache], capsys)
+    assert code == 2 and "key 'fit'" in err
+    assert not cache.exists() and "compilation cache" not in out
 
 
 def test_a_compile_cache_that_is_a_file_is_refused_before_the_run(tmp_path, capsys):
     a_file = tmp_path / "afile"
     a_file.write_text("")
-    config = Path(__file__).resolve().parents[1] / "data" / "twin" / "calibrate.toml"
-    argv = ["calibrate", config, "--out", tmp_path / "r.json", "--compile-cache", a_file]
+    argv = ["calibrate", TWIN, "--out", tmp_path / "r.json", "--compile-cache", a_file]
     code, stdout, err = cli(argv, capsys)
     assert code == 2 and "--compile-cache" in err and "not a directory" in err
     assert stdout == "" and not (tmp_path / "r.json").exists()
