@@ -893,7 +893,7 @@ def main(argv: list[str] | None = None) -> int:
     """Run the command line; returns the exit code (argparse exits 2 on usage errors).
 
     Without ``argv`` (the ``micromech`` script, ``python -m micromech``) it owns the
-    process: an interrupted calibration then ends it with :func:`leave_interrupted`
+    process: an interrupted command (Ctrl-C) then ends it with :func:`leave_interrupted`
     (exit 130) instead of returning. With ``argv`` (from Python, the tests) it returns.
     """
     # The CLI owns the process, so it may choose float64; the library never does.
