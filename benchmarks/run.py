@@ -632,7 +632,7 @@ sys.path.insert(0, "benchmarks")
 import peers
 twin = peers.TwinProblem(steps=int(sys.argv[1]), points=int(sys.argv[2]), scheme=sys.argv[3])
 out = peers.run_lm(twin, max_iter=int(sys.argv[4]))
-print(json.dumps({k: out[k] for k in ("ms", "compile_ms", "evaluations", "error",
+print(json.dumps({k: out[k] for k in ("ms", "compile_ms", "lower_ms", "evaluations", "error",
                                        "error_identified")}))
 """
 

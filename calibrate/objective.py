@@ -270,6 +270,7 @@ class Objective:
         self.fast_compile = fast_compile
         self.evaluations = 0
         self.compile_s = 0.0
+        self.lower_s = 0.0  # (of compile_s: JAX's trace and lowering; the rest is XLA's)
         self.compile_cpu_s = 0.0
         self._compiled = None
         self._offsets = np.cumsum([0] + [len(s) for s in self.series])
@@ -399,6 +400,7 @@ class Objective:
             # (the program is only ever differentiated: the step's looped program alone)
             fn = jax.jit(jax.jacfwd(functools.partial(self.residuals, unroll=False), has_aux=True))
             lowered = fn.lower(jnp.asarray(z0, self.model.dtype), self.arrays())
+            self.lower_s = time.perf_counter() - t0
             compiled = _compile(lowered, self.fast_compile)
             if len(_COMPILED) >= _CACHE_SIZE:
                 _COMPILED.pop(next(iter(_COMPILED)))

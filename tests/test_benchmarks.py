@@ -263,6 +263,8 @@ def test_suite_runs_tiny(tmp_path):
             assert isinstance(rec.get(f), (int, float)) and math.isfinite(rec[f]), (name, f)
             assert rec[f] >= 0, (name, f)
     assert by_name["calibration-grout"]["evaluations"] >= 1
+    cal = by_name["calibration-grout"]  # the compile, and of it JAX's trace and lowering
+    assert 0 < cal["lower_ms"] < cal["compile_ms"] < cal["ms"]
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["mode"] == "tiny"
     assert {r["name"] for r in summary["benchmarks"]} >= set(NEEDS)
