@@ -229,7 +229,7 @@ def _resume_point(out_path: Path, fit: list[str], say) -> tuple[dict | None, dic
         f"({old.get('message', '')})"
     )
     info = {k: old.get(k) for k in ("loss", "iterations", "evaluations", "message", "converged")}
-    return values, {"file": _from_result(out_path, out_path), **info}
+    return values, {"file": out_path.name, **info}  # (itself, from its own folder)
 
 
 def _profiles(obj, best, cfg, say, tracker) -> list[dict]:
@@ -486,9 +486,7 @@ def run_config(
                     not_at_optimum=f"the fit failed ({type(exc).__name__}): its best point so far",
                 ),
             )
-            if prepared is not None:
-                prepared.wait()  # (no exit while XLA compiles in a thread)
-            raise
+            raise  # (a process leaving now waits for the check's compile: no daemon)
         doc = document(best, res.converged, message, res.iterations, profiles, moved)
         doc["starts"] = res.starts
         write_json(out_path, doc)

@@ -204,8 +204,13 @@ def stationary(obj, ev, stol: float, held=()) -> bool:
         return dof > 0
     Jf = J[:, free]
     step = Jf @ np.linalg.lstsq(Jf, -r, rcond=1e-6)[0]
-    pred = -(r @ step + 0.5 * float(step @ step))
-    return bool(pred <= stol * 2.0 * ev.loss / dof)
+    return _within_stol(-(r @ step + 0.5 * float(step @ step)), ev.loss, dof, stol)
+
+
+def _within_stol(pred: float, loss: float, dof: int, stol: float) -> bool:
+    """Whether a step's predicted decrease of the loss is at most ``stol s^2``, with
+    ``s^2 = 2 loss / dof`` the residual variance (the ``stol`` test)."""
+    return bool(pred <= stol * 2.0 * loss / dof)
 
 
 def _clip(h, max_step):
@@ -236,7 +241,7 @@ def _lm(run: _Run, ev, o: OptimiseOptions):
             return ev, True, "converged: step below xtol"
         pred = -(g @ h + 0.5 * h @ A @ h)
         dof = J.shape[0] - (J.shape[1] - len(o.frozen))  # no s^2 without residual dof
-        if dof > 0 and mu <= 1.0 and pred <= o.stol * 2.0 * ev.loss / dof:
+        if dof > 0 and mu <= 1.0 and _within_stol(pred, ev.loss, dof, o.stol):
             return (
                 ev,
                 True,
