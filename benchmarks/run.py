@@ -731,24 +731,74 @@ def gradient_misfit(model, arrays, unroll: bool = True):
     return misfit, jnp.log(jnp.asarray(theta_true * np.array([1.3, 0.8, 1.2, 0.9, 1.1])))
 
 
-def bench_gradients(fw: Forward) -> None:
-    """Misfit of three drained triaxial tests of grouted sand (100, 300, 800 kPa, one
-    vectorised simulation as in calibration) w.r.t. the five grout parameters (log
-    coordinates): forward, reverse mode (jax.value_and_grad) and forward mode
-    (jax.jacfwd), each one jitted program, timed in the same run."""
+def gradient_problem(s: Settings, adjoint: str = "forward"):
+    """(model, arrays, specs) of the gradient benchmark: three drained triaxial tests of
+    grouted sand at GRAD_P0 in one BatchedModel over the GRAD_NAMES parameters."""
     from calibrate.model import BatchedModel, TestSpec
 
-    s = fw.s
     case = CASES["drained-grouted"]
-    base = case.material()
     specs = [
         TestSpec(
             f"tx{p:g}", scenes.drained_triaxial(p, s.grad_strain_pct, steps=s.grad_steps), case.e0
         )
         for p in GRAD_P0
     ]
-    model = BatchedModel(specs, base, GRAD_NAMES, scheme=s.grad_scheme)
-    arrays = jax.tree_util.tree_map(jnp.asarray, model.arrays())
+    model = BatchedModel(specs, case.material(), GRAD_NAMES, scheme=s.grad_scheme, adjoint=adjoint)
+    return model, jax.tree_util.tree_map(jnp.asarray, model.arrays()), specs
+
+
+GRADIENT = r"""
+import json, sys
+sys.path.insert(0, sys.argv[1])
+import run as suite
+import jax
+import micromech as mm
+s = suite.MODES[sys.argv[2]]
+model, arrays, _ = suite.gradient_problem(s)
+misfit, z0 = suite.gradient_misfit(model, arrays)
+fwd, rev = mm.jit(misfit), mm.jit(jax.value_and_grad(misfit))
+tf = suite.timed(lambda: fwd(z0), s.repeats)
+tr = suite.timed(lambda: rev(z0), s.repeats)
+paired = suite.paired_ratios({"rev": lambda: rev(z0)}, lambda: fwd(z0), 2 * s.repeats)
+print(json.dumps({"forward_ms": tf["ms"], "ms": tr["ms"], "ratio_paired": paired["rev"]}))
+"""
+
+#: the thread settings of ``grad-reverse-3x5-processes``: XLA:CPU's default pool, and one
+#: thread (``PJRT_NPROC=1``, read when JAX creates its CPU client)
+THREADS = {"default": {}, "one_thread": {"PJRT_NPROC": "1"}}
+
+
+def bench_gradient_processes(fw: Forward) -> None:
+    """The gradient benchmark's paired ratio in fresh processes, alternating XLA:CPU's
+    default thread pool and one thread (docs/performance.md, "One process is one
+    draw"): the default pool runs the derivative program's independent kernels on both
+    cores, and its time is bimodal between processes (about 6.6x or 9.4x on this
+    machine), while one thread gives the same time in every process."""
+    s = fw.s
+    n = 1 if s.mode == "tiny" else 3
+    runs = {k: [] for k in THREADS}
+    for _ in range(n):
+        for k, env in THREADS.items():
+            runs[k].append(_run_script("gradient", GRADIENT, (HERE, s.mode), env))
+    rec = {"name": "grad-reverse-3x5-processes", "processes": n, "steps": s.grad_steps}
+    for k, outs in runs.items():
+        ratios = sorted(o["ratio_paired"] for o in outs)
+        sfx = "" if k == "default" else f"_{k}"
+        rec[f"ratio_paired{sfx}"] = statistics.median(ratios)
+        rec[f"ratios_paired{sfx}"] = ratios
+        rec[f"ms{sfx}"] = statistics.median(o["ms"] for o in outs)
+        rec[f"forward_ms{sfx}"] = statistics.median(o["forward_ms"] for o in outs)
+    fw.report.emit(rec)
+
+
+def bench_gradients(fw: Forward) -> None:
+    """Misfit of three drained triaxial tests of grouted sand (100, 300, 800 kPa, one
+    vectorised simulation as in calibration) w.r.t. the five grout parameters (log
+    coordinates): forward, reverse mode (jax.value_and_grad) and forward mode
+    (jax.jacfwd), each one jitted program, timed in the same run; then the same
+    gradient in fresh processes (:func:`bench_gradient_processes`)."""
+    s = fw.s
+    model, arrays, _ = gradient_problem(s)
     misfit, z0 = gradient_misfit(model, arrays)
     # mm.jit: jax.jit with micromech's compile options, as the README tells users to.
     # ``rev`` is what a user's jax.value_and_grad gets (BatchedModel's default adjoint,
@@ -761,7 +811,7 @@ def bench_gradients(fw: Forward) -> None:
     g_rev = np.asarray(tr.pop("out")[1])
     pairs = {"rev": lambda: rev(z0)}
     if s.sweep:  # (its misfit's targets are a simulation of their own: built only here)
-        sweep = BatchedModel(specs, base, GRAD_NAMES, scheme=s.grad_scheme, adjoint="reverse")
+        sweep = gradient_problem(s, adjoint="reverse")[0]
         swp = mm.jit(jax.value_and_grad(gradient_misfit(sweep, arrays)[0]))
         ts = timed(lambda: swp(z0), s.repeats)
         g_swp = np.asarray(ts.pop("out")[1])
@@ -827,6 +877,7 @@ def bench_gradients(fw: Forward) -> None:
         records.append(record("grad-forward-3x5", tj, g_fwd, key="jfw"))
     for r in records:
         fw.report.emit(r)
+    bench_gradient_processes(fw)
 
 
 # --------------------------------------------------------------------------- batch
@@ -1272,6 +1323,7 @@ def tables(summary: dict) -> str:
     fwd, base = t("forward-drained-default"), t("forward-numpy-baseline")
     grad, first, b = t("grad-reverse-3x5"), t("first-call"), t("batch-1024")
     sweep = t("grad-reverse-3x5-sweep")
+    gp = t("grad-reverse-3x5-processes")
     bs = t("batch-1024-sharded")
     cal, gl = t("calibration-grout"), t("calibration-grainlearning")
     cached = t("first-call-cached")
@@ -1310,7 +1362,14 @@ def tables(summary: dict) -> str:
             f"{_f(grad.get('ratio'))}x (paired {_f(grad.get('ratio_paired'))}x, fastest "
             f"{_f(grad.get('ratio_min'))}x, CPU {_f(grad.get('ratio_cpu'))}x; "
             f"{grad.get('adjoint', '?')} adjoint); "
-            f"reverse sweep {_f(sweep.get('ratio'))}x",
+            f"reverse sweep {_f(sweep.get('ratio'))}x"
+            + (
+                f"; paired in {gp.get('processes')} fresh processes each: "
+                f"{', '.join(_f(x) for x in gp.get('ratios_paired', []))}x, "
+                f"one thread {', '.join(_f(x) for x in gp.get('ratios_paired_one_thread', []))}x"
+                if gp
+                else ""
+            ),
         ),
         (
             "first call (compile included)",

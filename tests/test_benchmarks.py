@@ -229,6 +229,8 @@ NEEDS = {
     "forward-drained-default": ("ms", "error"),
     "forward-numpy-baseline": ("ms", "error"),
     "grad-reverse-3x5": ("ms", "ratio"),
+    # the same in fresh processes, XLA:CPU's default thread pool and one thread
+    "grad-reverse-3x5-processes": ("ratio_paired", "ratio_paired_one_thread"),
     "first-call": ("ms",),
     "batch-1024": ("ms",),
     "calibration-grout": ("ms", "evaluations", "error"),
