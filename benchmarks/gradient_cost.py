@@ -1,7 +1,7 @@
 """What the gradient benchmark's programs cost: arithmetic and time, for A/B runs of two
 versions of the code in alternating fresh processes.
 
-    python benchmarks/gradient_cost.py [--pairs 40] [--by function|line --top 20]
+    python benchmarks/gradient_cost.py [--pairs 40] [--rounds 1] [--by function|line --top 20]
     PYTHONPATH=/path/to/other/checkout python /path/to/other/checkout/benchmarks/gradient_cost.py
     python benchmarks/gradient_cost.py --xla xla_backend_optimization_level=3   # other options
 
@@ -115,6 +115,13 @@ def _option(text: str):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--pairs", type=int, default=40)
+    ap.add_argument(
+        "--rounds",
+        type=int,
+        default=1,
+        help="time the pairs this many times in the process and also print each round's "
+        "paired ratio (ratio_paired_rounds): does a process keep its speed?",
+    )
     ap.add_argument("--by", choices=("function", "line"), default=None)
     ap.add_argument("--top", type=int, default=20)
     ap.add_argument(
@@ -152,15 +159,18 @@ def main(argv=None) -> int:
     t1 = time.perf_counter()
     g = jax.block_until_ready(grad(z0))[1]
     t2 = time.perf_counter()
-    tf, tg = [], []
-    for _ in range(args.pairs):
-        a = time.perf_counter()
-        jax.block_until_ready(fwd(z0))
-        b = time.perf_counter()
-        jax.block_until_ready(grad(z0))
-        c = time.perf_counter()
-        tf.append(b - a)
-        tg.append(c - b)
+    tf, tg, rounds = [], [], []
+    for _ in range(max(args.rounds, 1)):
+        for _ in range(args.pairs):
+            a = time.perf_counter()
+            jax.block_until_ready(fwd(z0))
+            b = time.perf_counter()
+            jax.block_until_ready(grad(z0))
+            c = time.perf_counter()
+            tf.append(b - a)
+            tg.append(c - b)
+        last = slice(len(tf) - args.pairs, None)
+        rounds.append(float(np.median(np.array(tg[last]) / np.array(tf[last]))))
     tf, tg = 1e3 * np.array(tf), 1e3 * np.array(tg)
     out = {
         "micromech": str(Path(mm.__file__).resolve().parent),
@@ -171,6 +181,7 @@ def main(argv=None) -> int:
         "grad_ms": float(np.median(tg)),
         "grad_ms_min": float(tg.min()),
         "ratio_paired": float(np.median(tg / tf)),
+        "ratio_paired_rounds": rounds,
         "compile_forward_s": t1 - t0,
         "compile_grad_s": t2 - t1,
         "xla_options": extra,
