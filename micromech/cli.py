@@ -125,6 +125,16 @@ def in_path_file(path: str | None):
         raise UsageError(f"--path {path!r}: {exc}") from None
 
 
+@contextlib.contextmanager
+def of_flag(flag: str):
+    """Report a ValueError raised inside as an error of ``flag``, named first as the grout
+    flags' are: ``--rule: unknown orientation rule 'foo'; allowed: ...``."""
+    try:
+        yield
+    except ValueError as exc:
+        raise UsageError(f"{flag}: {exc}") from None
+
+
 # --------------------------------------------------------------------------- parsing
 
 
@@ -624,6 +634,9 @@ def _cmd_simulate(args) -> int:
     if args.steps is not None:
         with naming_flags({"steps": "--steps"}):
             scene.with_steps(args.steps)  # a count out of range or too few for the segments
+    if args.rule is not None:  # a name unknown, or an axisymmetric rule for a 3D scene
+        with of_flag("--rule"):
+            config_for(scene, rule=args.rule)
     if args.path is not None:  # (the other scenes start isotropic or at k0 > 0)
         cfg = config_for(scene, mat, rule=args.rule, scheme=args.scheme)
         with in_path_file(args.path):
@@ -784,6 +797,45 @@ def _file_stamp(path: str):
     return (st.st_ino, st.st_size, st.st_mtime_ns)
 
 
+def _output_stamps(args) -> dict:
+    """The stamps (:func:`_file_stamp`) of the files a command writes, taken before it
+    runs: simulate's --out; reproduce-paper's files in its --out directory and the
+    ``tests`` folder there (micromech.paper writes nowhere else)."""
+    if args.command == "simulate":
+        return {args.out: _file_stamp(args.out)}
+    stamps = {}
+    if args.command == "reproduce-paper":
+        for folder in (args.out, os.path.join(args.out, "tests")):
+            with contextlib.suppress(OSError):  # (not there yet)
+                for name in os.listdir(folder):
+                    path = os.path.join(folder, name)
+                    if os.path.isfile(path):
+                        stamps[path] = _file_stamp(path)
+    return stamps
+
+
+def _interrupted_text(args, before: dict) -> str:
+    """What an interrupted command left, from the stamps ``before`` it ran: its files
+    are written atomically, so each is the new one (written) or the earlier one."""
+    if args.command == "simulate":
+        if _file_stamp(args.out) != before[args.out]:  # (a Ctrl-C after the CSV's write)
+            return f" after the run; its CSV was written to {args.out}"
+        kept = " (the file there is an earlier one, unchanged)" if before[args.out] else ""
+        return f"; nothing was written to {args.out}{kept}"
+    if args.command == "reproduce-paper":
+        written = [p for p, st in _output_stamps(args).items() if before.get(p) != st]
+        summary = os.path.join(args.out, "summary.json")
+        if summary in written:  # (written last: a Ctrl-C in the lines after it)
+            return f" after the results were written; they are in {args.out}"
+        if written:
+            return (
+                f"; {len(written)} of its files were written to {args.out}, not summary.json "
+                "(the run did not finish)"
+            )
+        return f"; no file was written to {args.out}"
+    return ""
+
+
 def _warn(line: str) -> None:
     """A warning of ``micromech calibrate`` about its data, on stderr."""
     print(f"micromech calibrate: warning: {line}", file=sys.stderr, flush=True)
@@ -903,15 +955,17 @@ def main(argv: list[str] | None = None) -> int:
     if getattr(args, "handler", None) is None:
         parser.print_help(sys.stderr)
         return EXIT_BAD_INPUT
+    before = _output_stamps(args)
     try:
         code = args.handler(args)
     except (ValueError, OSError, KeyError) as exc:  # DataError is a ValueError
         print(f"micromech: error: {_message(exc)}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except KeyboardInterrupt:  # (calibrate reports its own; simulate writes its one file
-        # at the end, atomically)
-        done = f"; nothing was written to {args.out}" if args.command == "simulate" else ""
-        print(f"micromech {args.command}: interrupted{done}", file=sys.stderr)
+    except KeyboardInterrupt:  # (calibrate reports its own)
+        print(
+            f"micromech {args.command}: interrupted{_interrupted_text(args, before)}",
+            file=sys.stderr,
+        )
         code = EXIT_INTERRUPTED
     if code == EXIT_INTERRUPTED and argv is None:
         leave_interrupted(code)

@@ -841,3 +841,102 @@ def test_ctrl_c_in_simulate_says_so_without_a_traceback(tmp_path, capsys, monkey
     assert code == 130 and "Traceback" not in err
     assert err.strip() == f"micromech simulate: interrupted; nothing was written to {out}"
     assert not out.exists() and stdout == ""
+
+
+def test_ctrl_c_after_the_csv_was_written_says_it_was(tmp_path, capsys, monkeypatch):
+    # a Ctrl-C while the summary is printed, after the CSV's write: the message says the
+    # file was written (it is there, whole), not that nothing was
+    import micromech.cli as cli_module
+
+    def interrupted(res):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli_module, "_peak_text", interrupted)
+    out = tmp_path / "r.csv"
+    code, stdout, err = cli([*TRIAX, "--e0", "0.57", *STEPS, "--out", out], capsys)
+    assert code == 130 and "Traceback" not in err and stdout == ""
+    assert (
+        err.strip()
+        == f"micromech simulate: interrupted after the run; its CSV was written to {out}"
+    )
+    assert len(read(out)["q_kPa"]) == 61
+
+
+def test_ctrl_c_before_the_write_keeps_an_earlier_csv_and_says_so(tmp_path, capsys, monkeypatch):
+    simulate_module = sys.modules["micromech.simulate"]
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(simulate_module, "simulate", interrupted)
+    out = tmp_path / "r.csv"
+    out.write_text("an earlier run\n")
+    argv = ["simulate", "--scene", "drained-triaxial", "--e0", "0.57", "--out", out]
+    code, _, err = cli(argv, capsys)
+    assert code == 130
+    assert err.strip() == (
+        f"micromech simulate: interrupted; nothing was written to {out} "
+        "(the file there is an earlier one, unchanged)"
+    )
+    assert out.read_text() == "an earlier run\n"
+
+
+@pytest.mark.parametrize(
+    ("written", "said"),
+    [
+        ((), "interrupted; no file was written to {out}"),
+        (
+            ("tests/a.csv", "fig1.png"),
+            "interrupted; 2 of its files were written to {out}, not summary.json "
+            "(the run did not finish)",
+        ),
+        (
+            ("tests/a.csv", "summary.json"),
+            "interrupted after the results were written; they are in {out}",
+        ),
+    ],
+    ids=["none", "some", "all"],
+)
+def test_ctrl_c_in_reproduce_paper_says_what_was_written(
+    tmp_path, capsys, monkeypatch, written, said
+):
+    # its files are written one by one: the message says whether some, all or none were
+    # (an earlier run's file there, unchanged, is not counted)
+    target = tmp_path / "paper"
+    (target / "tests").mkdir(parents=True)
+    (target / "tests" / "old.csv").write_text("an earlier run\n")
+
+    def reproduce_paper(out_dir, quick=False, progress=print):
+        for name in written:
+            (target / name).write_text("x")
+        raise KeyboardInterrupt
+
+    fake = types.ModuleType("micromech.paper")
+    fake.reproduce_paper = reproduce_paper
+    monkeypatch.setitem(sys.modules, "micromech.paper", fake)
+    code, _, err = cli(["reproduce-paper", "--out", target], capsys)
+    assert code == 130 and "Traceback" not in err
+    assert err.strip() == f"micromech reproduce-paper: {said.format(out=target)}"
+
+
+@pytest.mark.parametrize(
+    ("scene", "rule", "fragment"),
+    [
+        ("drained-triaxial", "foo", "unknown orientation rule 'foo'; allowed: 'bazant-oh-74'"),
+        ("simple-shear", "foo", "unknown orientation rule 'foo'; allowed: 'bazant-oh-74'"),
+        ("simple-shear", "gauss-0x4", "unknown orientation rule 'gauss-0x4'; allowed: "),
+        ("drained-triaxial", "axisym-0", "unknown orientation rule 'axisym-0'; allowed: "),
+        ("simple-shear", "axisym-32", "rule 'axisym-32' is axisymmetric but scene 'simple-shear'"),
+        ("mixed", "axisym-32", "rule 'axisym-32' is axisymmetric but scene 'mixed'"),
+        ("mixed", "foo", "unknown orientation rule 'foo'; allowed: 'bazant-oh-74'"),
+    ],
+)
+def test_a_bad_rule_names_the_flag(tmp_path, capsys, scene, rule, fragment):
+    path = tmp_path / "path.toml"
+    path.write_text("sigma0_kpa = 100\n[[segments]]\nsteps = 10\neps_11_pct = 0.5\n")
+    where = ["--path", path] if scene == "mixed" else []
+    argv = ["simulate", "--scene", scene, *where, "--e0", "0.6", "--rule", rule]
+    code, stdout, err = cli([*argv, "--out", tmp_path / "r.csv"], capsys)
+    assert code == 2 and stdout == "" and "Traceback" not in err
+    assert err.strip().startswith(f"micromech: error: --rule: {fragment}"), err
+    assert not (tmp_path / "r.csv").exists()
