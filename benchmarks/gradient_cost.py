@@ -2,6 +2,7 @@
 versions of the code in alternating fresh processes.
 
     python benchmarks/gradient_cost.py [--pairs 40] [--rounds 1] [--by function|line --top 20]
+    python benchmarks/gradient_cost.py --adjoint reverse --residuals  # the reverse sweep
     PYTHONPATH=/path/to/other/checkout python /path/to/other/checkout/benchmarks/gradient_cost.py
     python benchmarks/gradient_cost.py --xla xla_backend_optimization_level=3   # other options
 
@@ -14,7 +15,10 @@ grouted triaxials, 100 Heun steps, five grout parameters). Prints one JSON line:
   trips). Deterministic, unlike times, and blind to what XLA fuses or recomputes;
 - ``forward_ms``, ``grad_ms`` (median and fastest of ``--pairs`` pairs of calls, the two
   programs called in turn) and ``ratio_paired``, the median of the per-pair ratios;
-- the compile seconds of both, the misfit and its gradient (to compare the results).
+- the compile seconds of both, the misfit and its gradient (to compare the results);
+- with ``--residuals``: ``vjp_ms`` (the forward run and the residuals it stores for the
+  pullback, one program), ``pullback_ms`` and the residuals' ``residual_arrays`` and
+  ``residual_bytes``.
 
 ``--by``: also list the largest shares of the value_and_grad's arithmetic by micromech
 function or source line.
@@ -101,6 +105,32 @@ def arithmetic(fun, *args, by: str = "function") -> collections.Counter:
     return cost
 
 
+def _halves(misfit, z0, pairs: int) -> dict:
+    """The gradient as its two halves: ``jax.vjp`` (the forward run with the residuals it
+    keeps for the pullback) and the pullback alone, each one program, and the residuals'
+    count and bytes (the pullback's leaves)."""
+    with_residuals = mm.jit(lambda z: jax.vjp(misfit, z))
+    _, pullback = with_residuals(z0)
+    back = mm.jit(lambda pb: pb(jax.numpy.ones(())))
+    jax.block_until_ready(back(pullback))
+
+    def median_ms(f, *a):
+        ts = []
+        for _ in range(pairs):
+            t0 = time.perf_counter()
+            jax.block_until_ready(f(*a))
+            ts.append(time.perf_counter() - t0)
+        return 1e3 * float(np.median(ts))
+
+    leaves = jax.tree_util.tree_leaves(pullback)
+    return {
+        "vjp_ms": median_ms(with_residuals, z0),
+        "pullback_ms": median_ms(back, pullback),
+        "residual_arrays": len(leaves),
+        "residual_bytes": int(sum(x.size * x.dtype.itemsize for x in leaves)),
+    }
+
+
 def _option(text: str):
     """``NAME=VALUE`` as a compile option: true/false, an integer, or the string."""
     name, _, value = text.partition("=")
@@ -122,6 +152,19 @@ def main(argv=None) -> int:
         help="time the pairs this many times in the process and also print each round's "
         "paired ratio (ratio_paired_rounds): does a process keep its speed?",
     )
+    ap.add_argument(
+        "--adjoint",
+        choices=("forward", "reverse"),
+        default="forward",
+        help="BatchedModel's adjoint: forward mode (the default) or JAX's reverse sweep "
+        "through the scan",
+    )
+    ap.add_argument(
+        "--residuals",
+        action="store_true",
+        help="also time the gradient's two halves, jax.vjp (the forward run and what it "
+        "stores for the pullback) and the pullback, and count what is stored",
+    )
     ap.add_argument("--by", choices=("function", "line"), default=None)
     ap.add_argument("--top", type=int, default=20)
     ap.add_argument(
@@ -134,7 +177,7 @@ def main(argv=None) -> int:
     )
     args = ap.parse_args(argv)
     extra = dict(_option(kv) for kv in args.xla)
-    misfit, z0 = kernel_profile.misfit_and_start()
+    misfit, z0 = kernel_profile.misfit_and_start(args.adjoint)
     vg = jax.value_and_grad(misfit)
     a_fwd = arithmetic(misfit, z0)
     a_vg = arithmetic(vg, z0, by=args.by or "function")
@@ -188,6 +231,8 @@ def main(argv=None) -> int:
         "value": value,
         "gradient": np.asarray(g).tolist(),
     }
+    if args.residuals:
+        out.update(_halves(misfit, z0, args.pairs))
     print(json.dumps(out))
     if args.by:
         total = sum(a_vg.values())

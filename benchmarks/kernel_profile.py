@@ -53,9 +53,9 @@ def gradient_specs():
     return specs, case.material()
 
 
-def misfit_and_start():
+def misfit_and_start(adjoint: str = "forward"):
     specs, material = gradient_specs()
-    model = BatchedModel(specs, material, suite.GRAD_NAMES, scheme="heun")
+    model = BatchedModel(specs, material, suite.GRAD_NAMES, scheme="heun", adjoint=adjoint)
     return suite.gradient_misfit(model, jax.tree_util.tree_map(jnp.asarray, model.arrays()))
 
 
