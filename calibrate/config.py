@@ -37,9 +37,10 @@ Layout (every key is checked; an error names the file and the key)::
 Option ``balance = "points"`` scales each series' weight by (mean points per series) /
 (its points), so that every test and quantity counts alike whatever its sampling.
 
-Data whose units look wrong (stresses in MPa under a kPa header, strains as fractions in a
-percent column) are refused where they cannot be physical and otherwise listed in
-``CalibrationConfig.warnings`` (docs/calibration.md, "Units that look wrong").
+Data whose units look wrong (stresses in MPa or Pa under a kPa header, p0_kpa in MPa,
+strains as fractions in a percent column) are refused where they cannot be physical and
+otherwise listed in ``CalibrationConfig.warnings`` (docs/calibration.md, "Units that look
+wrong").
 """
 
 from __future__ import annotations
@@ -75,6 +76,22 @@ STRESS_STRAIN_PCT = 0.5  # ... q judged only where the data reach this axial str
 # axial_strain_pct (fractions: 0.2 for 20 %; below 0.1 %: small-strain data, not judged)
 STRAIN_SHARE = 0.05
 FRACTION_BAND = (0.1, 1.0)
+# ... a stress column whose peak is above STRESS_EXCESS times the test's stress (Pa under
+# a kPa header, or p0_kpa / stress_end_kpa in MPa: 1000 times too large), or above
+# STRESS_EXCESS_GROUTED times where the material has grout (bonds carry q far above p0
+# at low confinement); refused only in a drained test of a material without grout
+STRESS_EXCESS = 100.0
+STRESS_EXCESS_GROUTED = 1000.0
+# ... and a confining p0_kpa below P0_LOW (MPa: 0.1 for 100 kPa) in a shearing scene
+# (isotropic and oedometer tests start from a seating stress, often below 1 kPa)
+P0_LOW = 1.0
+_P0_CONFINING = (
+    "drained-triaxial",
+    "undrained-triaxial",
+    "constant-p",
+    "cyclic-triaxial",
+    "simple-shear",
+)
 # the test's stress for the stress check, and whether falling short of it is an error
 # (drained: the radial stress is held at p0, q of a sheared sand at least about half of
 # it) or a warning (undrained: liquefaction can take the effective stresses near zero;
@@ -277,16 +294,22 @@ def _read_data(ctx, key, path: Path) -> LabTest:
         ctx.fail(key, f"cannot use the data: {exc}")
 
 
-def _check_units(ctx, where, scene, args, raw: LabTest, data_path: Path, target) -> None:
+def _check_units(
+    ctx, where, scene, args, raw: LabTest, data_path: Path, target, grouted: bool, p0_given: bool
+) -> None:
     """Refuse (ctx.fail) or warn about (ctx.warn) data whose units look wrong.
 
     ``raw`` is the data as read (before strain_range_pct), ``target`` the
-    axial_strain_pct the configuration gives (None when defaulted from the data).
+    axial_strain_pct the configuration gives (None when defaulted from the data),
+    ``grouted`` whether the material has grout (fad0_n > 0), ``p0_given`` whether
+    p0_kpa is the configuration's (else the data's meta p0_kpa).
     docs/calibration.md, "Units that look wrong": what is judged and why.
     """
     key, name = f"{where}data", data_path.name
     strain = raw.strain
     reach = float(np.max(np.abs(strain)))
+    above_p0 = False  # a stress column far above p0_kpa was said
+    p0_source = "" if p0_given else f" (from {name}'s meta p0_kpa)"
     if scene in _STRESS_SCALE:
         ref_key, drained = _STRESS_SCALE[scene]
         ref = float(args.get(ref_key, inspect.signature(SCENES[scene]).parameters[ref_key].default))
@@ -301,14 +324,59 @@ def _check_units(ctx, where, scene, args, raw: LabTest, data_path: Path, target)
                 )
         else:
             why = "the effective stresses start at p0_kpa; only liquefaction takes them near zero"
+        limit = STRESS_EXCESS_GROUTED if grouted and ref_key == "p0_kpa" else STRESS_EXCESS
+        if ref_key != "p0_kpa":
+            above = f"the test is simulated to {ref_key}, readings far above it off its path"
+        elif grouted:
+            above = (
+                "the grout's bonds can carry q far above p0_kpa at low confinement, but "
+                f"{limit:g} x p0_kpa takes a bond strength of as much"
+            )
+        elif drained:
+            above = (
+                "a material without grout, fad0_n = 0: the drained stresses of a sand without "
+                "bonds stay within about 15 x p0_kpa, q / sigma_3 = 2 sin(phi) / (1 - sin(phi)) "
+                "being 13 at a friction angle of 60 deg"
+            )
+        else:
+            above = (
+                "a material without grout, fad0_n = 0: dilation against a back pressure can "
+                f"raise the effective stresses of a sand to many times p0_kpa, hardly {limit:g} "
+                "times"
+            )
         for col in _STRESS_COLUMNS:
             if col not in raw.columns:
+                continue
+            peak = float(np.max(np.abs(raw.columns[col])))
+            if peak > limit * ref:
+                mpa = ref_key == "p0_kpa" and ref < P0_LOW
+                text = (
+                    f"{name}, column {col!r}: the largest value is {peak:.4g} kPa, "
+                    f"{peak / ref:.3g} x {ref_key} = {ref:g} kPa"
+                    f"{p0_source if ref_key == 'p0_kpa' else ''}; expected at most {limit:g} "
+                    f"x {ref_key} for scene {scene!r} ({above}). "
+                )
+                inpa = f"in kPa its largest value would be {peak / 1000:.4g} kPa"
+                inmpa = f"{ref_key} = {ref:g} for {ref * 1000:g} kPa"
+                if mpa:  # the likelier first
+                    text += (
+                        f"A {ref_key} in MPa reads like this ({inmpa}), and so does a column "
+                        f"in Pa under a kPa header ({inpa})"
+                    )
+                else:
+                    text += (
+                        f"A column in Pa under a kPa header reads like this ({inpa}), and so "
+                        f"does a {ref_key} in MPa ({inmpa})"
+                    )
+                if drained and not grouted:
+                    ctx.fail(f"{where}p0_kpa" if mpa else key, text + "; give both in kPa")
+                ctx.warn(f"{where}p0_kpa" if mpa else key, text)
+                above_p0 = ref_key == "p0_kpa"
                 continue
             if col == "q_kPa" and not (
                 scene == "oedometer" or (scene in _MONOTONIC_SHEAR and reach >= STRESS_STRAIN_PCT)
             ):
                 continue  # q ~ 0 (isotropic), small at small strains or amplitudes
-            peak = float(np.max(np.abs(raw.columns[col])))
             if peak >= STRESS_SHARE * ref:
                 continue
             text = (
@@ -320,6 +388,15 @@ def _check_units(ctx, where, scene, args, raw: LabTest, data_path: Path, target)
             if drained:
                 ctx.fail(key, text + "; give it in kPa")
             ctx.warn(key, text)
+    p0 = args.get("p0_kpa")
+    if scene in _P0_CONFINING and p0 is not None and p0 < P0_LOW and not above_p0:
+        ctx.warn(
+            f"{where}p0_kpa",
+            f"value {p0:g} kPa{p0_source} is below {P0_LOW:g} kPa; expected a confining "
+            f"pressure of at least {P0_LOW:g} kPa for scene {scene!r}: sand is sheared "
+            "below it only in rare low-pressure or microgravity tests. A p0_kpa in MPa "
+            f"reads like this (0.1 for 100 kPa): if so, give p0_kpa = {p0 * 1000:g}",
+        )
     lo, hi = FRACTION_BAND
     if target is not None and lo <= reach < hi and reach <= STRAIN_SHARE * abs(target):
         ctx.warn(
@@ -348,7 +425,7 @@ def _check_units(ctx, where, scene, args, raw: LabTest, data_path: Path, target)
             )
 
 
-def _test(ctx, i, table, options) -> TestConfig:
+def _test(ctx, i, table, options, grouted=True) -> TestConfig:
     where = f"tests[{i}]."
     if not isinstance(table, dict):
         ctx.fail(f"tests[{i}]", "each [[tests]] entry must be a table")
@@ -414,6 +491,7 @@ def _test(ctx, i, table, options) -> TestConfig:
                 ctx.fail(f"{where}{k}", f"value {v!r} is not allowed; it must be true or false")
             else:
                 args[k] = v
+    p0_given = "p0_kpa" in args
     if "p0_kpa" in builder_keys and "p0_kpa" not in args:
         if "p0_kpa" not in data.meta:
             ctx.fail(f"{where}p0_kpa", "missing, and the data do not give it (meta p0_kpa)")
@@ -476,7 +554,7 @@ def _test(ctx, i, table, options) -> TestConfig:
     except (TypeError, ValueError) as exc:
         ctx.fail(f"tests[{i}]", f"the scene cannot be built: {exc}")
     target = args["axial_strain_pct"] if "axial_strain_pct" in table else None
-    _check_units(ctx, where, scene, args, raw, data_path, target)
+    _check_units(ctx, where, scene, args, raw, data_path, target, grouted, p0_given)
     return test
 
 
@@ -567,7 +645,10 @@ def load_config(path: str | Path) -> CalibrationConfig:
     tests_raw = raw["tests"]
     if not isinstance(tests_raw, list) or not tests_raw:
         ctx.fail("tests", "give at least one [[tests]] table")
-    tests = [_test(ctx, i + 1, t, options) for i, t in enumerate(tests_raw)]
+    # with grout (fad0_n > 0) the stresses may lie far above p0 (_check_units)
+    fad0 = g_values.get("fad0_n", P.GROUT_PRESETS[g_preset].fad0 if g_preset else 0.0)
+    grouted = float(fad0) > 0
+    tests = [_test(ctx, i + 1, t, options, grouted) for i, t in enumerate(tests_raw)]
     seen: dict[str, int] = {}
     for i, t in enumerate(tests, start=1):
         if t.name in seen:  # (the result's tests and the fit_<name>.png plots are by name)

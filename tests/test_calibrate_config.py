@@ -70,8 +70,18 @@ def test_the_shipped_configs_parse():
 def test_the_shipped_configs_raise_no_unit_warning():
     paths = sorted((ROOT / "data").glob("**/calibrate*.toml"))
     assert len(paths) >= 2
+    ratios = []
     for path in paths:
-        assert load_config(path).warnings == [], path
+        cfg = load_config(path)
+        assert cfg.warnings == [], path
+        for t in cfg.tests:  # docs/calibration.md, "Units that look wrong": the margins
+            p0 = t.scene_args["p0_kpa"]
+            cols = [c for c in ("q_kPa", "p_kPa") if c in t.data.columns]
+            ratios += [float(np.max(np.abs(t.data.columns[c]))) / p0 for c in cols]
+    # q and p peak at 1.8-14.5 x p0 (clean KFSDB 1.8-4.3, the grouted twin to 14.5): far
+    # inside 100 x p0 (refused without grout) and 1000 x (said with grout); in Pa (or p0
+    # in MPa) they would read 1800-14500 x p0
+    assert 1.79 < min(ratios) and max(ratios) < 14.6, (min(ratios), max(ratios))
 
 
 def triaxial(folder, strain, q, extra="", **more):
@@ -98,6 +108,117 @@ def test_stresses_in_mpa_under_a_kpa_header_are_refused(folder, column):
     assert f"the largest value is {peak:.4g} kPa" in text, text
     assert "expected at least 0.05 x p0_kpa" in text and "MPa under a kPa header" in text
     assert triaxial(folder, STRAIN, Q).warnings == []  # the same test in kPa
+
+
+CLEAN = BASE.replace('fit = ["fad0_n", "xi"]', 'fit = ["k_p0"]').replace(
+    '[grout]\npreset = "intra-j-0.175"\nfad0_n = 0.012\n', ""
+)
+
+
+def one_test(folder, cols, p0_kpa=100.0, *, text=BASE, extra=""):
+    """A config of one test of `cols` (meta p0 `p0_kpa`), comparing q."""
+    write_csv(folder / "tx.csv", LabTest("tx", cols, {"p0_kpa": p0_kpa, "e0": 0.55}))
+    return load_config(write(folder, text.replace('["q_kPa", "G_MPa"]', '["q_kPa"]') + extra))
+
+
+@pytest.mark.parametrize("how", ["config", "meta"])
+def test_p0_in_mpa_is_refused_without_grout(folder, how):
+    cols = {"eps_axial_pct": STRAIN, "q_kPa": Q}  # q in kPa, p0 = 0.1 for 100 kPa
+    extra, meta = ("p0_kpa = 0.1\n", 100.0) if how == "config" else ("", 0.1)
+    assert "[grout]" not in CLEAN
+    with pytest.raises(ConfigError) as err:
+        one_test(folder, cols, meta, text=CLEAN, extra=extra)
+    text = str(err.value)
+    source = "" if how == "config" else " (from tx.csv's meta p0_kpa)"
+    assert "key 'tests[1].p0_kpa': tx.csv, column 'q_kPa'" in text, text
+    assert f"the largest value is 238.1 kPa, 2.38e+03 x p0_kpa = 0.1 kPa{source};" in text
+    assert "expected at most 100 x p0_kpa for scene 'drained-triaxial'" in text, text
+    assert "a material without grout, fad0_n = 0" in text, text
+    assert "A p0_kpa in MPa reads like this (p0_kpa = 0.1 for 100 kPa)" in text, text
+    assert text.endswith("; give both in kPa"), text
+    # the same test in kPa: nothing to say
+    assert one_test(folder, cols, text=CLEAN).warnings == []
+
+
+def test_p0_in_mpa_is_a_warning_with_grout(folder):
+    # bonds can lift q far above p0 at low confinement: only said, above 1000 x p0
+    cols = {"eps_axial_pct": STRAIN, "q_kPa": 6.0 * Q}  # a grouted peak, 14.3 x p0
+    assert one_test(folder, cols).warnings == []
+    (line,) = one_test(folder, cols, 0.1).warnings  # the p0 warning is not said as well
+    assert "key 'tests[1].p0_kpa': tx.csv, column 'q_kPa'" in line, line
+    assert "1.43e+04 x p0_kpa = 0.1 kPa (from tx.csv's meta p0_kpa)" in line, line
+    assert "expected at most 1000 x p0_kpa" in line and "bond strength" in line, line
+    assert "A p0_kpa in MPa reads like this (p0_kpa = 0.1 for 100 kPa)" in line, line
+    # 999 x p0: a strong grout at low confinement, not said
+    cols["q_kPa"] = Q * 999 / Q.max()
+    assert one_test(folder, cols, 1.0).warnings == []
+
+
+@pytest.mark.parametrize("column", ["q_kPa", "p_kPa", "sigma_axial_kPa", "sigma_radial_kPa"])
+def test_stresses_in_pa_under_a_kpa_header_are_refused_without_grout(folder, column):
+    cols = {
+        "eps_axial_pct": STRAIN,
+        "q_kPa": Q,
+        "p_kPa": 100.0 + Q / 3,
+        "sigma_axial_kPa": 100.0 + Q,
+        "sigma_radial_kPa": np.full(40, 100.0),
+    }
+    assert one_test(folder, dict(cols), text=CLEAN).warnings == []
+    cols[column] = cols[column] * 1000  # Pa
+    with pytest.raises(ConfigError) as err:
+        one_test(folder, cols, text=CLEAN)
+    text = str(err.value)
+    peak = float(np.max(cols[column]))
+    assert f"key 'tests[1].data': tx.csv, column {column!r}" in text, text
+    assert f"the largest value is {peak:.4g} kPa, {peak / 100:.3g} x p0_kpa = 100 kPa" in text
+    assert "expected at most 100 x p0_kpa" in text, text
+    assert "A column in Pa under a kPa header reads like this (in kPa its largest value " in text
+    assert f"would be {peak / 1000:.4g} kPa)" in text and text.endswith("give both in kPa")
+
+
+def test_stresses_in_pa_are_a_warning_with_grout_undrained_or_oedometer(folder):
+    cols = {"eps_axial_pct": STRAIN, "q_kPa": 1000 * Q}  # 2381 x p0
+    (line,) = one_test(folder, cols).warnings  # grouted, drained
+    assert "key 'tests[1].data'" in line and "2.38e+03 x p0_kpa = 100 kPa" in line, line
+    assert "expected at most 1000 x p0_kpa for scene 'drained-triaxial'" in line, line
+    undrained = CLEAN.replace("drained-triaxial", "undrained-triaxial")
+    (line,) = one_test(folder, cols, text=undrained).warnings  # no grout, undrained
+    assert "expected at most 100 x p0_kpa for scene 'undrained-triaxial'" in line, line
+    assert "back pressure" in line and "in kPa its largest value would be 238.1 kPa" in line
+    cols["q_kPa"] = 99 * Q / Q.max()  # dilation under a back pressure: not said
+    assert one_test(folder, cols, text=undrained).warnings == []
+    # an oedometer against its stress_end_kpa, loading to 407 kPa as the shipped OE*.dat
+    strain = np.linspace(0.0, 1.0, 20)
+    oed = BASE.replace('["q_kPa", "G_MPa"]', '["sigma_axial_kPa"]').replace(
+        "drained-triaxial", "oedometer"
+    )
+    sigma = 0.111 + 407.0 * strain**2
+    for end, factor, said in ((400.0, 1.0, None), (400.0, 1000.0, "Pa"), (0.4, 1.0, "MPa")):
+        cols = {"eps_axial_pct": strain, "sigma_axial_kPa": factor * sigma}
+        write_csv(folder / "tx.csv", LabTest("tx", cols, {"p0_kpa": 0.111, "e0": 0.55}))
+        lines = load_config(write(folder, oed + f"stress_end_kpa = {end!r}\n")).warnings
+        if said is None:  # a seating p0 of 0.111 kPa is not judged in an oedometer
+            assert lines == []
+            continue
+        (line,) = lines
+        assert "key 'tests[1].data': tx.csv, column 'sigma_axial_kPa'" in line, line
+        assert "1.02e+03 x stress_end_kpa" in line, line
+        assert "expected at most 100 x stress_end_kpa for scene 'oedometer'" in line, line
+        assert "and so does a stress_end_kpa in MPa (stress_end_kpa = " in line, line
+
+
+def test_a_p0_below_1_kpa_is_a_warning(folder):
+    # no stress far above it (q at small strains only): p0 alone is judged; sand is
+    # sheared below 1 kPa only in rare low-pressure or microgravity tests
+    strain = np.linspace(0.001, 0.05, 20)
+    cols = {"eps_axial_pct": strain, "q_kPa": 0.1 * strain / 0.05}  # q of p0 0.1 MPa, in MPa
+    (line,) = one_test(folder, cols, 0.1, text=CLEAN).warnings
+    assert "key 'tests[1].p0_kpa': value 0.1 kPa (from tx.csv's meta p0_kpa) is below 1 kPa" in line
+    assert "expected a confining pressure of at least 1 kPa for scene 'drained-triaxial'" in line
+    assert "if so, give p0_kpa = 100" in line, line
+    (line,) = one_test(folder, cols, 100.0, text=CLEAN, extra="p0_kpa = 0.5\n").warnings
+    assert line.split(": ", 1)[1].startswith("key 'tests[1].p0_kpa': value 0.5 kPa is below")
+    assert one_test(folder, cols, 1.0, text=CLEAN).warnings == []  # 1 kPa: not said
 
 
 def test_undrained_stresses_near_zero_are_a_warning_not_an_error(folder):

@@ -696,6 +696,26 @@ def test_a_refused_calibration_config_leaves_no_plots_directory(tmp_path, capsys
     assert not cache.exists() and "compilation cache" not in out
 
 
+def test_a_p0_in_mpa_is_refused_with_exit_2(tmp_path, capsys):
+    # a sand without grout whose q (kPa) is 2381 x p0_kpa = 0.1: p0 given in MPa
+    from calibrate.data import LabTest, write_csv
+
+    strain = np.linspace(0.05, 20.0, 40)
+    cols = {"eps_axial_pct": strain, "q_kPa": 250.0 * strain / (1.0 + strain)}
+    write_csv(tmp_path / "tx.csv", LabTest("tx", cols, {"p0_kpa": 100.0, "e0": 0.55}))
+    config = tmp_path / "fit.toml"
+    config.write_text(
+        'fit = ["k_p0"]\n[[tests]]\nscene = "drained-triaxial"\ndata = "tx.csv"\n'
+        'columns = ["q_kPa"]\np0_kpa = 0.1\n'
+    )
+    argv = ["calibrate", config, "--out", tmp_path / "r.json", "--no-compile-cache"]
+    code, out, err = cli(argv, capsys)
+    assert code == 2 and out == "" and "Traceback" not in err, err
+    assert "key 'tests[1].p0_kpa'" in err and "2.38e+03 x p0_kpa = 0.1 kPa" in err, err
+    assert "expected at most 100 x p0_kpa" in err and "give both in kPa" in err, err
+    assert not (tmp_path / "r.json").exists()
+
+
 def test_a_compile_cache_that_is_a_file_is_refused_before_the_run(tmp_path, capsys):
     a_file = tmp_path / "afile"
     a_file.write_text("")
