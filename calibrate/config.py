@@ -363,11 +363,13 @@ def _check_units(
                         f"A {ref_key} in MPa reads like this ({inmpa}), and so does a column "
                         f"in Pa under a kPa header ({inpa})"
                     )
-                else:
+                elif ref_key in args:
                     text += (
                         f"A column in Pa under a kPa header reads like this ({inpa}), and so "
                         f"does a {ref_key} in MPa ({inmpa})"
                     )
+                else:  # (the scene's default: not the user's to have given in MPa)
+                    text += f"A column in Pa under a kPa header reads like this ({inpa})"
                 if drained and not grouted:
                     ctx.fail(f"{where}p0_kpa" if mpa else key, text + "; give both in kPa")
                 ctx.warn(f"{where}p0_kpa" if mpa else key, text)
@@ -648,6 +650,13 @@ def load_config(path: str | Path) -> CalibrationConfig:
     # with grout (fad0_n > 0) the stresses may lie far above p0 (_check_units)
     fad0 = g_values.get("fad0_n", P.GROUT_PRESETS[g_preset].fad0 if g_preset else 0.0)
     grouted = float(fad0) > 0
+    if any(n in P.GROUT_NAMES for n in fit) and not grouted:  # (before the data's units
+        # are judged against a material without grout)
+        ctx.fail(
+            "fit",
+            "fits grout parameters but the material has no grout (fad0_n = 0); "
+            "add a [grout] table with starting values",
+        )
     tests = [_test(ctx, i + 1, t, options, grouted) for i, t in enumerate(tests_raw)]
     seen: dict[str, int] = {}
     for i, t in enumerate(tests, start=1):
@@ -703,12 +712,6 @@ def load_config(path: str | Path) -> CalibrationConfig:
         mat = cfg.material()
     except ValueError as exc:
         ctx.fail("material" if "grout" not in raw else "grout", str(exc))
-    if any(n in P.GROUT_NAMES for n in fit) and not float(mat.grout.fad0) > 0:
-        ctx.fail(
-            "fit",
-            "fits grout parameters but the material has no grout (fad0_n = 0); "
-            "add a [grout] table with starting values",
-        )
     from .transforms import Transform
 
     try:

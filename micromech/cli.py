@@ -827,12 +827,14 @@ def _interrupted_text(args, before: dict) -> str:
         summary = os.path.join(args.out, "summary.json")
         if summary in written:  # (written last: a Ctrl-C in the lines after it)
             return f" after the results were written; they are in {args.out}"
+        stale = " (the summary.json there is an earlier run's)" if before.get(summary) else ""
         if written:
+            n = len(written)
+            files = "1 of its files was" if n == 1 else f"{n} of its files were"
             return (
-                f"; {len(written)} of its files were written to {args.out}, not summary.json "
-                "(the run did not finish)"
+                f"; {files} written to {args.out}, not summary.json (the run did not finish){stale}"
             )
-        return f"; no file was written to {args.out}"
+        return f"; no file was written to {args.out}{stale}"
     return ""
 
 

@@ -102,6 +102,28 @@ def axisymmetric(n_theta: int) -> Rule:
     return Rule(f"axisym-{n_theta}", n, w, True, 4 * n_theta - 1)
 
 
+#: The largest N of axisym-N and gauss-NxM, and M of gauss-NxM: the nodes in theta are an
+#: eigenvalue problem of size 2N (numpy's leggauss: about 40 s at N = 2048 on a loaded
+#: 2-core machine, and memory as N squared); the suite's reference is axisym-2048, and
+#: axisym-1024 is within 0.02 % of its peak q (docs/performance.md)
+MAX_NODES = 4096
+MAX_AZIMUTHS = 65536
+
+
+def _too_large(name: str, nt: int, nphi: int | None = None) -> None:
+    if nt > MAX_NODES or (nphi is not None and nphi > MAX_AZIMUTHS):
+        limits = f"N <= {MAX_NODES}" + (f" and M <= {MAX_AZIMUTHS}" if nphi is not None else "")
+        raise _TooLarge(
+            f"orientation rule {name!r} is too large; allowed: {limits} (axisym-1024 is "
+            "within 0.02 % of axisym-2048, the suite's reference; the nodes of such rules "
+            "take tens of seconds, and memory grows as N squared)"
+        )
+
+
+class _TooLarge(ValueError):
+    pass
+
+
 def _parse(name: str) -> Rule:
     if name in ("bazant-oh-74", "paper-74", "74"):
         return bazant_oh_74()
@@ -114,13 +136,17 @@ def _parse(name: str) -> Rule:
             nphi = int(parts[1]) if len(parts) > 1 else None
             if nt < 1 or (nphi is not None and nphi < 1):
                 raise ValueError
+            _too_large(name, nt, 2 * nt if nphi is None else nphi)
             return gauss_product(nt, nphi)
         if name.startswith("axisym-"):
             digits = name[len("axisym-") :]
             nt = int(digits) if digits.isdigit() else 0
             if nt < 1:
                 raise ValueError
+            _too_large(name, nt)
             return axisymmetric(nt)
+    except _TooLarge:
+        raise
     except ValueError:
         pass
     raise ValueError(

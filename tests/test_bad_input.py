@@ -329,6 +329,9 @@ STATE_CASES = [
     ("e0", 0.159, "e0=0.159 is not allowed"),
     ("rule", "lebedev-74", "unknown orientation rule 'lebedev-74'; allowed:"),
     ("rule", "gauss-0x3", "unknown orientation rule 'gauss-0x3'"),
+    # a huge rule: was a numpy MemoryError (a traceback from the command line)
+    ("rule", "axisym-100000000", "'axisym-100000000' is too large; allowed: N <= 4096"),
+    ("rule", "gauss-8x100000", "'gauss-8x100000' is too large; allowed: N <= 4096 and M <="),
     ("scheme", "rk4", "unknown scheme 'rk4'; allowed: 'euler', 'heun'"),
     ("steps", 0, "steps=0 is not allowed; it must be a whole number"),
     ("steps", -3, "steps=-3 is not allowed; it must be a whole number"),
@@ -601,6 +604,7 @@ CLI_CHECK_CASES = [  # the command's checks: exit 2 with "micromech: error: ..."
     (["--grout", "intra-j-0.175", "--eta-b-mm", "0"], "eta_b_mm=0 is outside its allowed range"),
     (["--stress-end-kpa", "100"], "--stress-end-kpa does not apply to scene drained-triaxial"),
     (["--rule", "lebedev-74"], "unknown orientation rule 'lebedev-74'"),
+    (["--rule", "axisym-100000000"], "--rule: orientation rule 'axisym-100000000' is too large"),
     (["--scene", "unconfined"], "needs adhesion (fad0_n > 0)"),
     (["--scene", "mixed"], "--scene mixed needs --path PATH.toml"),
     (["--params", "{missing}"], "cannot read the file"),

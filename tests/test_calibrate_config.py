@@ -205,6 +205,12 @@ def test_stresses_in_pa_are_a_warning_with_grout_undrained_or_oedometer(folder):
         assert "1.02e+03 x stress_end_kpa" in line, line
         assert "expected at most 100 x stress_end_kpa for scene 'oedometer'" in line, line
         assert "and so does a stress_end_kpa in MPa (stress_end_kpa = " in line, line
+    # Pa data against the scene's default stress_end_kpa: no stress_end_kpa to blame
+    cols = {"eps_axial_pct": strain, "sigma_axial_kPa": 1000.0 * sigma}
+    write_csv(folder / "tx.csv", LabTest("tx", cols, {"p0_kpa": 0.111, "e0": 0.55}))
+    (line,) = load_config(write(folder, oed)).warnings
+    assert "1.02e+03 x stress_end_kpa = 400 kPa" in line, line
+    assert line.endswith("(in kPa its largest value would be 407.1 kPa)"), line
 
 
 def test_a_p0_below_1_kpa_is_a_warning(folder):
@@ -421,6 +427,12 @@ def test_grout_fit_without_grout_and_bad_toml_are_refused(folder):
     text = BASE.replace('[grout]\npreset = "intra-j-0.175"\nfad0_n = 0.012\n', "")
     with pytest.raises(ConfigError, match="no grout"):
         load_config(write(folder, text))
+    # grouted data (143 x p0, in kPa) fitted without a [grout] table: what is missing is
+    # said, not that the units look wrong for a material without grout
+    cols = {"eps_axial_pct": STRAIN, "q_kPa": 6.0 * Q}
+    with pytest.raises(ConfigError) as err:
+        one_test(folder, cols, 10.0, text=text)
+    assert "key 'fit'" in str(err.value) and "add a [grout] table" in str(err.value)
     with pytest.raises(ConfigError, match="not valid TOML"):
         load_config(write(folder, "fit = [\n"))
     with pytest.raises(ConfigError, match="file not found"):

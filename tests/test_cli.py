@@ -911,11 +911,16 @@ def test_ctrl_c_before_the_write_keeps_an_earlier_csv_and_says_so(tmp_path, caps
             "(the run did not finish)",
         ),
         (
+            ("fig1.png",),
+            "interrupted; 1 of its files was written to {out}, not summary.json "
+            "(the run did not finish)",
+        ),
+        (
             ("tests/a.csv", "summary.json"),
             "interrupted after the results were written; they are in {out}",
         ),
     ],
-    ids=["none", "some", "all"],
+    ids=["none", "some", "one", "all"],
 )
 def test_ctrl_c_in_reproduce_paper_says_what_was_written(
     tmp_path, capsys, monkeypatch, written, said
@@ -937,6 +942,16 @@ def test_ctrl_c_in_reproduce_paper_says_what_was_written(
     code, _, err = cli(["reproduce-paper", "--out", target], capsys)
     assert code == 130 and "Traceback" not in err
     assert err.strip() == f"micromech reproduce-paper: {said.format(out=target)}"
+    if "summary.json" in written:
+        return
+    # the same with an earlier run's summary.json there: not taken for this run's
+    (target / "summary.json").write_text("{}")
+    for name in written:
+        (target / name).unlink()
+    code, _, err = cli(["reproduce-paper", "--out", target], capsys)
+    assert code == 130
+    stale = " (the summary.json there is an earlier run's)"
+    assert err.strip() == f"micromech reproduce-paper: {said.format(out=target)}{stale}"
 
 
 @pytest.mark.parametrize(
