@@ -696,17 +696,26 @@ def test_a_refused_calibration_config_leaves_no_plots_directory(tmp_path, capsys
     assert not cache.exists() and "compilation cache" not in out
 
 
-def test_a_p0_in_mpa_is_refused_with_exit_2(tmp_path, capsys):
-    # a sand without grout whose q (kPa) is 2381 x p0_kpa = 0.1: p0 given in MPa
+def one_triaxial_config(folder, toml: str, strain_pct_per_pct: float = 1.0):
+    """``folder/fit.toml`` with text ``toml`` over ``folder/tx.csv``: a drained triaxial's
+    q = 250 eps / (1 + eps) kPa to eps = 20 % (p0 100 kPa), its strains in the percent
+    column times ``strain_pct_per_pct`` (0.01: given as fractions)."""
     from calibrate.data import LabTest, write_csv
 
     strain = np.linspace(0.05, 20.0, 40)
-    cols = {"eps_axial_pct": strain, "q_kPa": 250.0 * strain / (1.0 + strain)}
-    write_csv(tmp_path / "tx.csv", LabTest("tx", cols, {"p0_kpa": 100.0, "e0": 0.55}))
-    config = tmp_path / "fit.toml"
-    config.write_text(
+    cols = {"eps_axial_pct": strain * strain_pct_per_pct, "q_kPa": 250.0 * strain / (1.0 + strain)}
+    write_csv(folder / "tx.csv", LabTest("tx", cols, {"p0_kpa": 100.0, "e0": 0.55}))
+    config = folder / "fit.toml"
+    config.write_text(toml)
+    return config
+
+
+def test_a_p0_in_mpa_is_refused_with_exit_2(tmp_path, capsys):
+    # a sand without grout whose q (kPa) is 2381 x p0_kpa = 0.1: p0 given in MPa
+    config = one_triaxial_config(
+        tmp_path,
         'fit = ["k_p0"]\n[[tests]]\nscene = "drained-triaxial"\ndata = "tx.csv"\n'
-        'columns = ["q_kPa"]\np0_kpa = 0.1\n'
+        'columns = ["q_kPa"]\np0_kpa = 0.1\n',
     )
     argv = ["calibrate", config, "--out", tmp_path / "r.json", "--no-compile-cache"]
     code, out, err = cli(argv, capsys)
@@ -792,16 +801,13 @@ def test_data_warnings_reach_stderr_even_with_quiet(tmp_path, capsys, monkeypatc
     # strains given as fractions in a percent column: a warning about the data, which
     # --quiet (no progress lines) must not hide; said before the run starts
     import calibrate.cli
-    from calibrate.data import LabTest, write_csv
 
-    strain = np.linspace(0.05, 20.0, 40) / 100  # 0.2 for 20 %
-    cols = {"eps_axial_pct": strain, "q_kPa": 250.0 * strain / (1.0 + strain)}
-    write_csv(tmp_path / "tx.csv", LabTest("tx", cols, {"p0_kpa": 100.0, "e0": 0.55}))
-    config = tmp_path / "fit.toml"
-    config.write_text(
+    config = one_triaxial_config(  # (0.2 for 20 %)
+        tmp_path,
         'material = "fontainebleau"\nfit = ["fad0_n", "xi"]\n[grout]\npreset = "intra-j-0.175"\n'
         '[[tests]]\nscene = "drained-triaxial"\ndata = "tx.csv"\ncolumns = ["q_kPa"]\n'
-        "axial_strain_pct = 20.0\n"
+        "axial_strain_pct = 20.0\n",
+        strain_pct_per_pct=0.01,
     )
 
     def stop(*args, **kwargs):
@@ -846,9 +852,10 @@ def test_simulate_runs_the_looped_step_and_writes_what_the_library_computes(
         np.testing.assert_allclose(rows[col], ref[col], rtol=1e-9, atol=1e-9 * np.ptp(ref[col]))
 
 
-def test_ctrl_c_in_simulate_says_so_without_a_traceback(tmp_path, capsys, monkeypatch):
+@pytest.mark.parametrize("earlier", [False, True], ids=["no-file", "earlier-file"])
+def test_ctrl_c_in_simulate_says_so_without_a_traceback(tmp_path, capsys, monkeypatch, earlier):
     # a Ctrl-C (during the compile, say) ends the command with 130 and one line, as an
-    # interrupted calibration does; no CSV is written
+    # interrupted calibration does; no CSV is written, and an earlier one is kept
     simulate_module = sys.modules["micromech.simulate"]
 
     def interrupted(*args, **kwargs):
@@ -856,11 +863,17 @@ def test_ctrl_c_in_simulate_says_so_without_a_traceback(tmp_path, capsys, monkey
 
     monkeypatch.setattr(simulate_module, "simulate", interrupted)
     out = tmp_path / "r.csv"
+    if earlier:
+        out.write_text("an earlier run\n")
     argv = ["simulate", "--scene", "drained-triaxial", "--e0", "0.57", "--out", out]
     code, stdout, err = cli(argv, capsys)
-    assert code == 130 and "Traceback" not in err
-    assert err.strip() == f"micromech simulate: interrupted; nothing was written to {out}"
-    assert not out.exists() and stdout == ""
+    assert code == 130 and "Traceback" not in err and stdout == ""
+    kept = " (the file there is an earlier one, unchanged)" if earlier else ""
+    assert err.strip() == f"micromech simulate: interrupted; nothing was written to {out}{kept}"
+    if earlier:
+        assert out.read_text() == "an earlier run\n"
+    else:
+        assert not out.exists()
 
 
 def test_ctrl_c_after_the_csv_was_written_says_it_was(tmp_path, capsys, monkeypatch):
@@ -880,25 +893,6 @@ def test_ctrl_c_after_the_csv_was_written_says_it_was(tmp_path, capsys, monkeypa
         == f"micromech simulate: interrupted after the run; its CSV was written to {out}"
     )
     assert len(read(out)["q_kPa"]) == 61
-
-
-def test_ctrl_c_before_the_write_keeps_an_earlier_csv_and_says_so(tmp_path, capsys, monkeypatch):
-    simulate_module = sys.modules["micromech.simulate"]
-
-    def interrupted(*args, **kwargs):
-        raise KeyboardInterrupt
-
-    monkeypatch.setattr(simulate_module, "simulate", interrupted)
-    out = tmp_path / "r.csv"
-    out.write_text("an earlier run\n")
-    argv = ["simulate", "--scene", "drained-triaxial", "--e0", "0.57", "--out", out]
-    code, _, err = cli(argv, capsys)
-    assert code == 130
-    assert err.strip() == (
-        f"micromech simulate: interrupted; nothing was written to {out} "
-        "(the file there is an earlier one, unchanged)"
-    )
-    assert out.read_text() == "an earlier run\n"
 
 
 @pytest.mark.parametrize(
