@@ -11,7 +11,7 @@ Layout (every key is checked; an error names the file and the key)::
 
     [[tests]]
     scene = "drained-triaxial"
-    p0_kpa = 100.0                    # default: the data's meta p0_kpa
+    p0_kpa = 100.0                    # default: the data's meta p0_kpa (unconfined: 0)
     e0 = 0.548                        # default: the data's meta e0
     data = "tx100.csv"                # relative to this file; .dat = KFSDB drained test
     columns = ["q_kPa", "eps_vol_pct", "G_MPa"]
@@ -495,9 +495,12 @@ def _test(ctx, i, table, options, grouted=True) -> TestConfig:
                 args[k] = v
     p0_given = "p0_kpa" in args
     if "p0_kpa" in builder_keys and "p0_kpa" not in args:
-        if "p0_kpa" not in data.meta:
+        if "p0_kpa" in data.meta:
+            args["p0_kpa"] = float(data.meta["p0_kpa"])
+        elif scene == "unconfined":  # no confinement: the scene's p0 of 0 by its nature
+            args["p0_kpa"] = float(inspect.signature(builder).parameters["p0_kpa"].default)
+        else:
             ctx.fail(f"{where}p0_kpa", "missing, and the data do not give it (meta p0_kpa)")
-        args["p0_kpa"] = float(data.meta["p0_kpa"])
     if "axial_strain_pct" in builder_keys and "axial_strain_pct" not in args:
         if not float(np.max(data.strain)) > 0:
             ctx.fail(

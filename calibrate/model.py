@@ -150,7 +150,7 @@ class BatchedModel:
             cfg = config_for(
                 spec.scene,
                 material,
-                rule=rule or default_rule(spec.scene, cheap=True),
+                rule=default_rule(spec.scene, cheap=True) if rule is None else rule,
                 scheme=scheme,
                 bonded=bonded,
                 bender=bender,

@@ -105,7 +105,7 @@ def config_for(
     if bonded is None:
         bonded = material is not None and float(np.asarray(material.grout.fad0)) > 0
     # by its full name ('gauss-6' is gauss-6x12, '74' bazant-oh-74), as results record it
-    rule = get_rule(rule or default_rule(scene, bool(bonded))).name
+    rule = get_rule(default_rule(scene, bool(bonded)) if rule is None else rule).name
     if get_rule(rule).axisymmetric and not scene.axisymmetric:
         raise ValueError(
             f"rule {rule!r} is axisymmetric but scene {scene.name!r} is not; "

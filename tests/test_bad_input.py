@@ -329,6 +329,7 @@ STATE_CASES = [
     ("e0", 0.159, "e0=0.159 is not allowed"),
     ("rule", "lebedev-74", "unknown orientation rule 'lebedev-74'; allowed:"),
     ("rule", "gauss-0x3", "unknown orientation rule 'gauss-0x3'"),
+    ("rule", "", "unknown orientation rule ''"),  # (was the scene's default, unsaid)
     # a huge rule: was a numpy MemoryError (a traceback from the command line)
     ("rule", "axisym-100000000", "'axisym-100000000' is too large; allowed: N <= 4096"),
     ("rule", "gauss-8x100000", "'gauss-8x100000' is too large; allowed: N <= 4096 and M <="),
@@ -605,6 +606,7 @@ CLI_CHECK_CASES = [  # the command's checks: exit 2 with "micromech: error: ..."
     (["--stress-end-kpa", "100"], "--stress-end-kpa does not apply to scene drained-triaxial"),
     (["--rule", "lebedev-74"], "unknown orientation rule 'lebedev-74'"),
     (["--rule", "axisym-100000000"], "--rule: orientation rule 'axisym-100000000' is too large"),
+    (["--rule", ""], "--rule: unknown orientation rule ''; allowed:"),
     (["--scene", "unconfined"], "needs adhesion (fad0_n > 0)"),
     (["--scene", "mixed"], "--scene mixed needs --path PATH.toml"),
     (["--params", "{missing}"], "cannot read the file"),

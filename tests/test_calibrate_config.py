@@ -57,6 +57,22 @@ def test_a_minimal_config_takes_its_defaults_from_the_data(folder):
     assert scene.steps == 200
 
 
+def test_an_unconfined_test_needs_no_p0(folder):
+    # an unconfined compression test (UCS) has no confinement: its data need no meta
+    # p0_kpa, where a triaxial's must give one (or the configuration)
+    strain = np.linspace(0.01, 1.5, 30)
+    cols = {"eps_axial_pct": strain, "q_kPa": 900.0 * strain / (0.3 + strain)}
+    write_csv(folder / "ucs.csv", LabTest("ucs", cols, {"e0": 0.55}))
+    text = BASE.replace("drained-triaxial", "unconfined").replace("tx.csv", "ucs.csv")
+    cfg = load_config(write(folder, text.replace('["q_kPa", "G_MPa"]', '["q_kPa"]')))
+    (t,) = cfg.tests
+    assert t.scene_args["p0_kpa"] == 0.0 and cfg.warnings == []
+    assert t.build_scene().sigma0 == (0.0, 0.0)
+    triaxial = text.replace("unconfined", "drained-triaxial")
+    with pytest.raises(ConfigError, match=r"tests\[1\]\.p0_kpa'.*missing, and the data do not"):
+        load_config(write(folder, triaxial.replace('["q_kPa", "G_MPa"]', '["q_kPa"]')))
+
+
 def test_the_shipped_configs_parse():
     cfg = load_config(ROOT / "data" / "kfsdb" / "calibrate.toml")
     assert len(cfg.tests) == 8
