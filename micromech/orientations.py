@@ -108,11 +108,19 @@ def axisymmetric(n_theta: int) -> Rule:
 #: axisym-1024 is within 0.02 % of its peak q (docs/performance.md)
 MAX_NODES = 4096
 MAX_AZIMUTHS = 65536
+#: ... and of the N M orientations of gauss-NxM (gauss-8x16 has 128, bazant-oh-74 37)
+MAX_ORIENTATIONS = 2**20
 
 
 def _too_large(name: str, nt: int, nphi: int | None = None) -> None:
-    if nt > MAX_NODES or (nphi is not None and nphi > MAX_AZIMUTHS):
-        limits = f"N <= {MAX_NODES}" + (f" and M <= {MAX_AZIMUTHS}" if nphi is not None else "")
+    if (
+        nt > MAX_NODES
+        or (nphi is not None and nphi > MAX_AZIMUTHS)
+        or (nphi is not None and nt * nphi > MAX_ORIENTATIONS)
+    ):
+        limits = f"N <= {MAX_NODES}" + (
+            f", M <= {MAX_AZIMUTHS} and N M <= {MAX_ORIENTATIONS}" if nphi is not None else ""
+        )
         raise _TooLarge(
             f"orientation rule {name!r} is too large; allowed: {limits} (axisym-1024 is "
             "within 0.02 % of axisym-2048, the suite's reference; the nodes of such rules "

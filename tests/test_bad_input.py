@@ -332,7 +332,8 @@ STATE_CASES = [
     ("rule", "", "unknown orientation rule ''"),  # (was the scene's default, unsaid)
     # a huge rule: was a numpy MemoryError (a traceback from the command line)
     ("rule", "axisym-100000000", "'axisym-100000000' is too large; allowed: N <= 4096"),
-    ("rule", "gauss-8x100000", "'gauss-8x100000' is too large; allowed: N <= 4096 and M <="),
+    ("rule", "gauss-8x100000", "'gauss-8x100000' is too large; allowed: N <= 4096, M <="),
+    ("rule", "gauss-4096x65536", "and N M <= 1048576"),
     ("scheme", "rk4", "unknown scheme 'rk4'; allowed: 'euler', 'heun'"),
     ("steps", 0, "steps=0 is not allowed; it must be a whole number"),
     ("steps", -3, "steps=-3 is not allowed; it must be a whole number"),
