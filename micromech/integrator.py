@@ -317,13 +317,29 @@ def control_increment(y: State, ctrl_row):
     return jnp.where(absolute, (target - value) * fraction, target * share)
 
 
+def _materialised(fn, like):
+    """``fn()``, computed in a loop of two trips, in the programs that differentiate the
+    step: a loop's outputs are materialised once, where XLA would fuse their tangent
+    chains into every consumer and compute them again there. For the contact law
+    (``_tangents``) that made the gradient benchmark 13-20 % faster with one thread, for
+    the cost of evaluating the law twice (session 19, docs/performance.md). ``like``: a
+    traced scalar that ties the loop's zero start to the inputs, so that jvp and vmap
+    transform the body once."""
+    shapes = jax.eval_shape(fn)
+    init = jax.tree_util.tree_map(
+        lambda z: jnp.zeros(z.shape, z.dtype) + (like * 0).astype(z.dtype), shapes
+    )
+    return jax.lax.fori_loop(0, 2, lambda i, carry: fn(), init)
+
+
 def _increment(
     y: State, A_s, A_e, r, e0, mat, geo, cfg, loops: bool = True
 ) -> tuple[_Increment, tuple]:
     kin = cfg.kinematics
     dtype = y.sigma.dtype
     pk = packing_state(y.sigma, y.eps, e0, mat, cfg)
-    f, tg = _tangents(y.sigma, y.contacts, pk, geo, mat, cfg)
+    tangents = functools.partial(_tangents, y.sigma, y.contacts, pk, geo, mat, cfg)
+    f, tg = _materialised(tangents, y.sigma[0]) if loops else tangents()
     vol = jnp.asarray(kin.vol, dtype)
     gf = contract("ad,ad->a", tg.g, f)
     wS = (3.0 / mat.sand.d50) * geo.weights[:, None, None] * geo.S  # (N, k, d)
