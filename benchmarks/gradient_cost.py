@@ -27,7 +27,8 @@ For an A/B of two versions on a machine of two cores, give both one thread
 (``PJRT_NPROC=1 python benchmarks/gradient_cost.py``, or ``taskset -c 0``). With
 XLA:CPU's default pool the derivative program's time is bimodal between processes
 (docs/performance.md, "One process is one draw"): 22-23 ms in some and 34-36 ms in
-others for the same code, where one thread gave 25.5-28.5 ms in every process.
+others for the same code, where one thread gave 25.5-28.5 ms in every process (session 19,
+before the contact law's materialisation; 22.3-22.9 ms after it).
 """
 
 from __future__ import annotations
