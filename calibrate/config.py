@@ -427,7 +427,7 @@ def _check_units(
             )
 
 
-def _test(ctx, i, table, options, grouted=True) -> TestConfig:
+def _test(ctx, i, table, options, grouted: bool) -> TestConfig:
     where = f"tests[{i}]."
     if not isinstance(table, dict):
         ctx.fail(f"tests[{i}]", "each [[tests]] entry must be a table")

@@ -112,20 +112,6 @@ def naming_flags(flags: dict[str, str]):
 
 
 @contextlib.contextmanager
-def in_path_file(path: str | None):
-    """Report a ValueError raised inside about a mixed path's start (its ``sigma0_kpa``)
-    as an error of the ``--path`` file, as :func:`read_path_file` reports the file's
-    other errors: ``--path 'path.toml': sigma0_kpa's normal stress -100 ...``. Without
-    a path file (``path`` None) the message is the library's."""
-    try:
-        yield
-    except ValueError as exc:
-        if path is None:
-            raise
-        raise UsageError(f"--path {path!r}: {exc}") from None
-
-
-@contextlib.contextmanager
 def of_flag(flag: str):
     """Report a ValueError raised inside as an error of ``flag``, named first as the grout
     flags' are: ``--rule: unknown orientation rule 'foo'; allowed: ...``."""
@@ -133,6 +119,14 @@ def of_flag(flag: str):
         yield
     except ValueError as exc:
         raise UsageError(f"{flag}: {exc}") from None
+
+
+def in_path_file(path: str | None):
+    """Report a ValueError raised inside about a mixed path's start (its ``sigma0_kpa``)
+    as an error of the ``--path`` file, as :func:`read_path_file` reports the file's
+    other errors: ``--path 'path.toml': sigma0_kpa's normal stress -100 ...``. Without
+    a path file (``path`` None) the message is the library's."""
+    return contextlib.nullcontext() if path is None else of_flag(f"--path {path!r}")
 
 
 # --------------------------------------------------------------------------- parsing

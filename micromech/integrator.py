@@ -317,19 +317,23 @@ def control_increment(y: State, ctrl_row):
     return jnp.where(absolute, (target - value) * fraction, target * share)
 
 
-def _materialised(fn, like):
-    """``fn()``, computed in a loop of two trips, in the programs that differentiate the
-    step: a loop's outputs are materialised once, where XLA would fuse their tangent
-    chains into every consumer and compute them again there. For the contact law
-    (``_tangents``) that made the gradient benchmark 13-20 % faster with one thread, for
-    the cost of evaluating the law twice (session 19, docs/performance.md). ``like``: a
-    traced scalar that ties the loop's zero start to the inputs, so that jvp and vmap
-    transform the body once."""
-    shapes = jax.eval_shape(fn)
-    init = jax.tree_util.tree_map(
+def _tied_zeros(shapes, like):
+    """Zeros of ``shapes`` (a pytree of ShapeDtypeStructs) tied to the traced scalar
+    ``like``: a loop's carry that starts from them is traced like its inputs, so that
+    jvp and vmap transform the loop's body once."""
+    return jax.tree_util.tree_map(
         lambda z: jnp.zeros(z.shape, z.dtype) + (like * 0).astype(z.dtype), shapes
     )
-    return jax.lax.fori_loop(0, 2, lambda i, carry: fn(), init)
+
+
+def _materialised(fn, like):
+    """``fn()``, computed in a loop of two trips, as the step's looped program (the one
+    its derivatives take) does: a loop's outputs are materialised once, where XLA would
+    fuse their tangent chains into every consumer and compute them again there. For the
+    contact law (``_tangents``) that made the gradient benchmark 13-20 % faster with one
+    thread, for the cost of evaluating the law twice (session 19, docs/performance.md).
+    ``like``: a traced scalar (:func:`_tied_zeros`)."""
+    return jax.lax.fori_loop(0, 2, lambda i, carry: fn(), _tied_zeros(jax.eval_shape(fn), like))
 
 
 def _increment(
@@ -423,10 +427,7 @@ def _increment(
             sol = plastic_solve(carry[0], *plastic)
             return jnp.where(i == 0, jnp.where(sol[3] > 0, carry[0], 0.0), carry[0]), sol
 
-        sol0 = jax.tree_util.tree_map(
-            lambda z: jnp.zeros(z.shape, z.dtype) + (w1[0] * 0).astype(z.dtype),
-            jax.eval_shape(plastic_solve, w1, *plastic),
-        )
+        sol0 = _tied_zeros(jax.eval_shape(plastic_solve, w1, *plastic), w1[0])
         w, sol = jax.lax.fori_loop(0, 2, plastic_pass, (w1, sol0))
     else:
         num1 = plastic_solve(*jax.lax.stop_gradient((w1, *plastic)))[3]

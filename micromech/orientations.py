@@ -112,56 +112,46 @@ MAX_AZIMUTHS = 65536
 MAX_ORIENTATIONS = 2**20
 
 
-def _too_large(name: str, nt: int, nphi: int | None = None) -> None:
-    if (
-        nt > MAX_NODES
-        or (nphi is not None and nphi > MAX_AZIMUTHS)
-        or (nphi is not None and nt * nphi > MAX_ORIENTATIONS)
-    ):
-        limits = f"N <= {MAX_NODES}" + (
-            f", M <= {MAX_AZIMUTHS} and N M <= {MAX_ORIENTATIONS}" if nphi is not None else ""
-        )
-        raise _TooLarge(
-            f"orientation rule {name!r} is too large; allowed: {limits} (axisym-1024 is "
-            "within 0.02 % of axisym-2048, the suite's reference; the nodes of such rules "
-            "take tens of seconds, and memory grows as N squared)"
-        )
-
-
-class _TooLarge(ValueError):
-    pass
+def _sizes(name: str) -> tuple[int, int | None] | None:
+    """(N, M) of 'gauss-NxM' (M: 2 N where not given), (N, None) of 'axisym-N', None for a
+    name of neither form."""
+    if name.startswith("gauss-"):
+        parts, most = name[len("gauss-") :].split("x"), 2
+    elif name.startswith("axisym-"):
+        parts, most = [name[len("axisym-") :]], 1
+    else:
+        return None
+    if len(parts) > most or not all(p.isdecimal() and int(p) >= 1 for p in parts):
+        return None
+    nt = int(parts[0])
+    if most == 1:
+        return nt, None
+    return nt, int(parts[1]) if len(parts) > 1 else 2 * nt
 
 
 def _parse(name: str) -> Rule:
     if name in ("bazant-oh-74", "paper-74", "74"):
         return bazant_oh_74()
-    try:
-        if name.startswith("gauss-"):
-            parts = name[len("gauss-") :].split("x")
-            if len(parts) > 2 or not all(p.isdigit() for p in parts):
-                raise ValueError
-            nt = int(parts[0])
-            nphi = int(parts[1]) if len(parts) > 1 else None
-            if nt < 1 or (nphi is not None and nphi < 1):
-                raise ValueError
-            _too_large(name, nt, 2 * nt if nphi is None else nphi)
-            return gauss_product(nt, nphi)
-        if name.startswith("axisym-"):
-            digits = name[len("axisym-") :]
-            nt = int(digits) if digits.isdigit() else 0
-            if nt < 1:
-                raise ValueError
-            _too_large(name, nt)
-            return axisymmetric(nt)
-    except _TooLarge:
-        raise
-    except ValueError:
-        pass
-    raise ValueError(
-        f"unknown orientation rule {name!r}; allowed: 'bazant-oh-74' (the paper's), "
-        "'gauss-NxM' (positive product rule, e.g. gauss-8x16), 'axisym-N' (axisymmetric "
-        "scenes only, e.g. axisym-12)"
-    )
+    sizes = _sizes(name)
+    if sizes is None:
+        raise ValueError(
+            f"unknown orientation rule {name!r}; allowed: 'bazant-oh-74' (the paper's), "
+            "'gauss-NxM' (positive product rule, e.g. gauss-8x16), 'axisym-N' (axisymmetric "
+            "scenes only, e.g. axisym-12)"
+        )
+    nt, nphi = sizes
+    if nt > MAX_NODES or (
+        nphi is not None and (nphi > MAX_AZIMUTHS or nt * nphi > MAX_ORIENTATIONS)
+    ):
+        limits = f"N <= {MAX_NODES}" + (
+            f", M <= {MAX_AZIMUTHS} and N M <= {MAX_ORIENTATIONS}" if nphi is not None else ""
+        )
+        raise ValueError(
+            f"orientation rule {name!r} is too large; allowed: {limits} (axisym-1024 is "
+            "within 0.02 % of axisym-2048, the suite's reference; the nodes of such rules "
+            "take tens of seconds, and memory grows as N squared)"
+        )
+    return axisymmetric(nt) if nphi is None else gauss_product(nt, nphi)
 
 
 @functools.lru_cache(maxsize=64)
