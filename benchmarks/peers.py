@@ -117,6 +117,7 @@ def run_lm(twin: TwinProblem, *, max_iter: int = 30) -> dict:
         "ms": 1e3 * wall,
         "compile_ms": 1e3 * problem.objective.compile_s,
         "lower_ms": 1e3 * problem.objective.lower_s,  # (of compile_ms: trace and lowering)
+        "program_loaded": problem.objective.program_loaded,  # (calibrate.program_cache)
         "evaluations": res.evaluations,
         "iterations": res.iterations,
         "error": twin.parameter_error(theta),

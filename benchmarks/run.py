@@ -630,10 +630,13 @@ CALIBRATION = r"""
 import json, sys
 sys.path.insert(0, "benchmarks")
 import peers
+if len(sys.argv) > 5:  # the compiled programs kept there, as micromech calibrate does
+    from calibrate import program_cache
+    program_cache.set_directory(sys.argv[5])
 twin = peers.TwinProblem(steps=int(sys.argv[1]), points=int(sys.argv[2]), scheme=sys.argv[3])
 out = peers.run_lm(twin, max_iter=int(sys.argv[4]))
 print(json.dumps({k: out[k] for k in ("ms", "compile_ms", "lower_ms", "evaluations", "error",
-                                       "error_identified")}))
+                                       "error_identified", "program_loaded")}))
 """
 
 
@@ -989,17 +992,30 @@ def bench_calibration(fw: Forward) -> None:
     lm = peers.run_lm(problem, max_iter=s.calib_max_iter)
     fw.report.emit({"name": "calibration-grout", **lm})
     if s.mode != "tiny":
-        # a second process with JAX's persistent compilation cache filled by a first
-        # (what `micromech calibrate`, which switches the cache on, sees from its second
-        # run with the same shapes): trace and lowering remain, the XLA compile is read
+        # a second process with JAX's persistent compilation cache filled by a first:
+        # trace and lowering remain, the XLA compile is read; then with the compiled
+        # program kept too (calibrate.program_cache: what `micromech calibrate`, which
+        # switches both on, sees from its second run with the same shapes), nothing is
+        # traced
         args = (s.calib_steps, s.calib_points, s.grad_scheme, s.calib_max_iter)
         with tempfile.TemporaryDirectory() as cache:
             env = {"JAX_COMPILATION_CACHE_DIR": cache}
             _run_script("calibration", CALIBRATION, args, env)  # fills the cache
             cached = _run_script("calibration", CALIBRATION, args, env)
+        with tempfile.TemporaryDirectory() as cache:  # (a program JAX's cache served is
+            env = {"JAX_COMPILATION_CACHE_DIR": cache}  # not kept: program_cache)
+            programs = (*args, os.path.join(cache, "programs"))
+            _run_script("calibration", CALIBRATION, programs, env)  # keeps the program
+            loaded = _run_script("calibration", CALIBRATION, programs, env)
         cached["what"] = "calibration-grout in a second process, persistent cache filled"
         cached["method"] = "calibrate.optimise lm, persistent cache filled"
         fw.report.emit({"name": "calibration-grout-cached", **cached})
+        loaded["what"] = (
+            "calibration-grout in a later process, the compiled program kept "
+            "(calibrate.program_cache, as micromech calibrate does)"
+        )
+        loaded["method"] = "calibrate.optimise lm, compiled program loaded"
+        fw.report.emit({"name": "calibration-grout-program-cache", **loaded})
     try:
         sp = peers.run_scipy(problem, max_nfev=s.scipy_max_nfev)
         fw.report.emit({"name": "calibration-scipy-fd", **sp})
@@ -1394,7 +1410,8 @@ def tables(summary: dict) -> str:
             f"{_f(cal.get('ms'))} ms ({_f(cal.get('compile_ms'))} ms compiling), "
             f"{_f(cal.get('evaluations'))} evaluations, parameter error {_pct(cal.get('error'))} % "
             f"(identified parameters {_pct(cal.get('error_identified'))} %); with a filled "
-            f"persistent cache {_f(t('calibration-grout-cached').get('ms'))} ms",
+            f"persistent cache {_f(t('calibration-grout-cached').get('ms'))} ms; with the "
+            f"compiled program kept {_f(t('calibration-grout-program-cache').get('ms'))} ms",
         ),
         ("... against the Bayesian filter", ">= 10x fewer evaluations, better error", gl_text),
     ]
@@ -1593,6 +1610,7 @@ def tables(summary: dict) -> str:
     for name in (
         "calibration-grout",
         "calibration-grout-cached",
+        "calibration-grout-program-cache",
         "calibration-scipy-fd",
         "calibration-grainlearning",
     ):

@@ -25,7 +25,7 @@ import numpy as np
 from micromech.params import to_public
 from micromech.simulate import DEFAULT_AXISYM_RULE
 
-from . import discretisation
+from . import discretisation, program_cache
 from .config import CalibrationConfig, ConfigError, load_config
 from .model import BatchedModel, TestSpec
 from .objective import Objective, Series
@@ -46,6 +46,7 @@ __all__ = [
 
 CACHE_ENV = "MICROMECH_COMPILE_CACHE"  # a directory, or 0 / off / no / false / "" for none
 _OFF = ("", "0", "off", "no", "false", "none")
+PROGRAMS = "programs"  # the subdirectory of the compiled programs (program_cache)
 
 
 def compile_cache_dir(explicit: str | None = None, env=None) -> Path | None:
@@ -67,18 +68,23 @@ def compile_cache_dir(explicit: str | None = None, env=None) -> Path | None:
 
 
 def enable_compile_cache(explicit: str | None = None) -> Path | None:
-    """Switch on JAX's persistent compilation cache in :func:`compile_cache_dir`.
+    """Keep the calibration's compiled programs in :func:`compile_cache_dir`, in its
+    subdirectory ``programs`` (:mod:`calibrate.program_cache`), for the command line
+    (``micromech calibrate`` calls it; from Python, ``program_cache.set_directory``).
 
-    **Global JAX configuration, for the command line only** (``micromech calibrate``
-    calls it; the library never does). A second calibration with the same shapes (same
-    tests and step counts, same fitted names; any data, start or fixed values) then
-    loads the compiled residuals-and-Jacobian program instead of compiling it. A cache
-    directory already chosen through JAX's own ``JAX_COMPILATION_CACHE_DIR`` is kept.
-    Returns the directory in use, or None (switched off, or not writable: the run then
-    simply compiles).
+    A second calibration with the same shapes (same tests and step counts, same fitted
+    names; any data, start or fixed values) then loads its residuals-and-Jacobian
+    program, and the model-error check its reference program, without tracing or
+    compiling them. JAX's own persistent compilation cache is not switched on (before
+    session 20 it was, for the same purpose): a program that it serves cannot be kept
+    (:func:`program_cache.compile_and_keep`), so with it on, a program JAX had cached
+    before would never be. A directory chosen for it with ``JAX_COMPILATION_CACHE_DIR``
+    is kept, and the programs go beside its entries. Returns the directory in use, or
+    None (switched off, or not writable: the run then simply compiles).
     """
     current = jax.config.jax_compilation_cache_dir
     if current:
+        program_cache.set_directory(Path(current) / PROGRAMS)
         return Path(current)
     directory = compile_cache_dir(explicit)
     if directory is None:
@@ -89,7 +95,7 @@ def enable_compile_cache(explicit: str | None = None) -> Path | None:
             return None
     except OSError:
         return None
-    jax.config.update("jax_compilation_cache_dir", str(directory))
+    program_cache.set_directory(directory / PROGRAMS)
     return directory
 
 
@@ -370,7 +376,11 @@ def run_config(
             f"vectorised simulation(s), {obj.n_residuals} residuals, {obj.n_params} parameters"
         )
         first = obj.evaluate(problem.z0)
-        say(f"compiled in {obj.compile_s:.1f} s")
+        if obj.program_loaded:
+            where = program_cache.directory()
+            say(f"loaded the compiled program in {obj.compile_s:.1f} s (from {where})")
+        else:
+            say(f"compiled in {obj.compile_s:.1f} s")
         if not first.finite:
             failed = [problem.config.tests[i].name for i, s in enumerate(first.status) if s != 0]
             why = f"simulation stopped early in {', '.join(failed)}" if failed else "NaN"

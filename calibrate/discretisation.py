@@ -31,10 +31,12 @@ import threading
 import jax
 import numpy as np
 
-from micromech._compile import compile_lowered
+from micromech._compile import CPU_OPTIONS, compile_lowered
 from micromech.orientations import get_rule
 from micromech.scenes import SCENES
 from micromech.simulate import config_for, default_rule, resolve_steps
+
+from . import program_cache
 
 #: a shift beyond this many standard errors is reported as the settings limiting the fit
 SHIFT_LIMIT = 1.0
@@ -129,9 +131,17 @@ class Prepared:
                 # per process")
                 key = ref_obj.static_key()
                 compiled = _COMPILED.get(key)
-                if compiled is None:
-                    fn = jax.jit(lambda z, arrays: ref_obj.residuals(z, arrays, unroll=False)[0])
-                    compiled = compile_lowered(fn.lower(z, arrays))
+                if compiled is None:  # (or from an earlier process: program_cache)
+                    disk_key = program_cache.key("reference-residuals", key, CPU_OPTIONS)
+                    compiled = program_cache.load(disk_key)
+                    if compiled is None:
+                        fn = jax.jit(
+                            lambda z, arrays: ref_obj.residuals(z, arrays, unroll=False)[0]
+                        )
+                        lowered = fn.lower(z, arrays)
+                        compiled = program_cache.compile_and_keep(
+                            disk_key, lambda: compile_lowered(lowered)
+                        )
                     if len(_COMPILED) >= _CACHE_SIZE:
                         _COMPILED.pop(next(iter(_COMPILED)))
                     _COMPILED[key] = compiled

@@ -35,6 +35,7 @@ from micromech import _compile as _compile_mod
 from micromech._safe import real_part
 from micromech.observables import CSV_COLUMNS
 
+from . import program_cache
 from .model import BatchedModel
 from .transforms import Transform
 
@@ -272,6 +273,8 @@ class Objective:
         self.compile_s = 0.0
         self.lower_s = 0.0  # (of compile_s: JAX's trace and lowering; the rest is XLA's)
         self.compile_cpu_s = 0.0
+        #: whether the compiled program was loaded from :mod:`calibrate.program_cache`
+        self.program_loaded = False
         self._compiled = None
         self._offsets = np.cumsum([0] + [len(s) for s in self.series])
         self._quantities = tuple(
@@ -395,13 +398,22 @@ class Objective:
         c0 = time.process_time()
         key = self.static_key()
         compiled = _COMPILED.get(key)
+        disk_key = None
+        if compiled is None:  # another process may have compiled it (program_cache)
+            options = CPU_FAST_OPTIONS if self.fast_compile else CPU_OPTIONS
+            disk_key = program_cache.key("residuals-and-jacobian", key, options)
+            compiled = program_cache.load(disk_key)
+            self.program_loaded = compiled is not None
         if compiled is None:
             z0 = jnp.zeros(self.n_params, self.model.dtype) if z0 is None else z0
             # (the program is only ever differentiated: the step's looped program alone)
             fn = jax.jit(jax.jacfwd(functools.partial(self.residuals, unroll=False), has_aux=True))
             lowered = fn.lower(jnp.asarray(z0, self.model.dtype), self.arrays())
             self.lower_s = time.perf_counter() - t0
-            compiled = _compile(lowered, self.fast_compile)
+            compiled = program_cache.compile_and_keep(
+                disk_key, lambda: _compile(lowered, self.fast_compile)
+            )
+        if _COMPILED.get(key) is not compiled:
             if len(_COMPILED) >= _CACHE_SIZE:
                 _COMPILED.pop(next(iter(_COMPILED)))
             _COMPILED[key] = compiled

@@ -9,7 +9,8 @@ each improving iteration (``converged`` false, ``message`` saying so).
 Keys: ``params`` (every model parameter under its public name: what
 ``micromech simulate --params result.json`` reads), ``fitted``, ``std`` (None where
 unidentifiable), ``std_z``, ``interval``, ``status``, ``correlation``, ``identifiability``,
-``loss``, ``iterations``, ``evaluations``, ``wall_s``, ``compile_s``, ``converged``,
+``loss``, ``iterations``, ``evaluations``, ``wall_s``, ``compile_s``, ``program_loaded``,
+``converged``,
 ``message``, ``at_optimum`` and ``at_optimum_reason`` (false, and why, where the point is
 not an optimum: a checkpoint, an interrupted, failed or unconverged fit; the standard
 errors are then those of that point), ``tests`` (settings and fit metrics per test),
@@ -143,6 +144,7 @@ def build_result(
         "wall_s": float(wall_s),
         "compile_s": float(objective.compile_s),
         "compile_cpu_s": float(objective.compile_cpu_s),
+        "program_loaded": bool(objective.program_loaded),
         "converged": bool(converged),
         "message": message,
         "at_optimum": not_at_optimum is None,

@@ -346,8 +346,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--compile-cache",
         metavar="DIR",
-        help="JAX persistent compilation cache (default: $MICROMECH_COMPILE_CACHE, else "
-        "~/.cache/micromech/jax); a second run of the same shapes skips the XLA compile",
+        help="where the compiled programs are kept (default: $MICROMECH_COMPILE_CACHE, else "
+        "~/.cache/micromech/jax); a second run of the same shapes loads them instead of "
+        "tracing and compiling",
     )
     p.add_argument("--no-compile-cache", action="store_true", help="do not use a compilation cache")
     p.set_defaults(handler=_cmd_calibrate)
@@ -856,13 +857,13 @@ def _cmd_calibrate(args) -> int:
     if args.compile_cache and not args.no_compile_cache:
         check_output_dir(args.compile_cache, "--compile-cache")
     try:
-        from calibrate.cli import enable_compile_cache, run
+        from calibrate.cli import enable_compile_cache, run_config
         from calibrate.config import load_config
     except ModuleNotFoundError as exc:
         _missing_module(exc, ("calibrate", "calibrate.cli"), "calibrate")
-    # a refused configuration exits here, before the cache is set up (no directory made,
-    # no cache line); run() reads it again, which costs milliseconds
-    load_config(args.config)
+    # read once: a refused configuration exits here, before the cache is set up (no
+    # directory made, no cache line)
+    cfg = load_config(args.config)
     # (--plots is created when the figures are written: a refused configuration leaves
     # nothing behind)
     progress = (lambda *a, **k: None) if args.quiet else _say
@@ -872,8 +873,8 @@ def _cmd_calibrate(args) -> int:
         print(f"compilation cache: {cache} (--no-compile-cache to skip)")
     before = _file_stamp(args.out)
     try:
-        run(
-            args.config,
+        run_config(
+            cfg,
             args.out,
             args.plots,
             args.max_iter,

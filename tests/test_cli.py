@@ -563,8 +563,8 @@ def test_calibrate_hook(tmp_path, capsys, monkeypatch):
     calls = []
     fake = types.ModuleType("calibrate.cli")
 
-    def run(config_path, out, plots, max_iter, progress=print, resume=False, warn=None):
-        calls.append((config_path, out, plots, max_iter, progress is print, resume))
+    def run(cfg, out, plots, max_iter, progress=print, resume=False, warn=None):
+        calls.append((cfg.path, out, plots, max_iter, progress is print, resume))
         if max_iter == 1:
             Path(out).write_text("{}")  # a checkpoint, then Ctrl-C
             raise KeyboardInterrupt
@@ -573,7 +573,7 @@ def test_calibrate_hook(tmp_path, capsys, monkeypatch):
         return {}
 
     caches = []
-    fake.run = run
+    fake.run_config = run
     fake.enable_compile_cache = lambda d=None: caches.append(d) or None
     monkeypatch.setitem(sys.modules, "calibrate.cli", fake)
     config = TWIN  # (a valid configuration: the command reads it before the run)
@@ -581,7 +581,7 @@ def test_calibrate_hook(tmp_path, capsys, monkeypatch):
     argv = ["calibrate", config, "--out", result, "--max-iter", "7", "--quiet"]
     code, _, err = cli(argv, capsys)
     assert code == 0, err
-    assert calls == [(str(config), str(result), None, 7, False, False)]
+    assert calls == [(config, str(result), None, 7, False, False)]  # (read once, here)
     assert caches == [None]  # the cache is on by default, in its default place
     code, _, err = cli(["calibrate", config, "--out", tmp_path / "no" / "r.json"], capsys)
     assert code == 2 and "--out" in err and len(calls) == 1
@@ -602,11 +602,11 @@ def test_calibrate_hook(tmp_path, capsys, monkeypatch):
     # the plots): it is at an optimum, and the message said its standard errors were not
     done = tmp_path / "done.json"
 
-    def finished(config_path, out, plots, max_iter, progress=print, resume=False, warn=None):
+    def finished(cfg, out, plots, max_iter, progress=print, resume=False, warn=None):
         Path(out).write_text('{"converged": true, "at_optimum": true}')
         raise KeyboardInterrupt
 
-    fake.run = finished
+    fake.run_config = finished
     code, _, err = cli(["calibrate", config, "--out", done, "--no-compile-cache"], capsys)
     assert code == 130 and "Traceback" not in err
     assert err.strip() == (
@@ -626,11 +626,11 @@ def test_an_interrupted_calibration_ends_the_process_once_it_has_reported(
 
     fake = types.ModuleType("calibrate.cli")
 
-    def run(config_path, out, plots, max_iter, progress=print, resume=False, warn=None):
+    def run(cfg, out, plots, max_iter, progress=print, resume=False, warn=None):
         Path(out).write_text("{}")  # the best result so far, then Ctrl-C
         raise KeyboardInterrupt
 
-    fake.run = run
+    fake.run_config = run
     fake.enable_compile_cache = lambda d=None: None
     monkeypatch.setitem(sys.modules, "calibrate.cli", fake)
 
@@ -666,12 +666,12 @@ def test_calibrate_progress_lines_are_flushed(tmp_path, monkeypatch):
     seen = []
     fake = types.ModuleType("calibrate.cli")
 
-    def run(config_path, out, plots, max_iter, progress=print, resume=False, warn=None):
+    def run(cfg, out, plots, max_iter, progress=print, resume=False, warn=None):
         progress("lm start 0 iter   1")
         seen.append((sys.stdout.getvalue(), Stream.flushes))
         return {}
 
-    fake.run = run
+    fake.run_config = run
     fake.enable_compile_cache = lambda d=None: None
     monkeypatch.setitem(sys.modules, "calibrate.cli", fake)
     monkeypatch.setattr(sys, "stdout", Stream())

@@ -1,0 +1,244 @@
+"""Compiled calibration programs kept on disk between processes (opt-in).
+
+JAX's persistent compilation cache (``micromech calibrate`` switches it on) spares a
+second calibration of the same shapes XLA's compile, but not JAX's trace and lowering
+of the program, which its key is computed from: about 2 s of the 3 s such a run took on
+the twin calibration (docs/calibration.md, "Compilation cache"). This cache keeps the
+compiled executable itself (``jax.experimental.serialize_executable``), keyed by what
+the program is built from, so that a later process loads it without tracing: the twin
+calibration then takes about 1 s.
+
+What the key holds (:func:`key`): the objective's ``static_key`` (the shapes and the
+static configuration: what the in-process cache already keys by), the XLA options, the
+float64 setting, and a fingerprint of everything else the program could depend on: the
+source of the ``micromech`` and ``calibrate`` packages, the versions of Python, JAX,
+jaxlib and NumPy, JAX's configuration, ``XLA_FLAGS``, the devices and the host CPU's
+model and instruction-set flags (an executable compiled for one CPU may not run on
+another). A static key whose text is not the same in every process (an object shown by
+its address) gets no key, and the program is simply compiled.
+
+Off unless :func:`set_directory` names a directory (the command line does, beside JAX's
+cache; ``--no-compile-cache`` switches both off). An entry that cannot be read (cut
+short, another jaxlib) is ignored and compiled again; entries are written atomically,
+and the oldest are removed beyond :data:`MAX_ENTRIES`. The entries are pickles of
+executables, native code: the directory must be as trusted as JAX's own cache.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import functools
+import hashlib
+import inspect
+import os
+import pickle
+import platform
+import sys
+import threading
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from micromech._atomic import atomic_write
+
+#: entries kept (about 3 MB each for the twin calibration's Jacobian program)
+MAX_ENTRIES = 16
+SUFFIX = ".program"
+
+_directory: Path | None = None
+
+
+def set_directory(path) -> None:
+    """Keep compiled programs in ``path`` (None: switch the cache off)."""
+    global _directory
+    _directory = None if path is None else Path(path)
+
+
+def directory() -> Path | None:
+    """The directory in use, or None (off)."""
+    return _directory
+
+
+class _Unstable(Exception):
+    """A value whose text differs between processes."""
+
+
+def _stable(x) -> str:
+    """A text of ``x`` that is the same in every process that builds the same value."""
+    if x is None or isinstance(x, bool | int | float | str | bytes):
+        return repr(x)
+    if isinstance(x, np.dtype):
+        return f"dtype({x})"
+    if isinstance(x, tuple | list):
+        items = ",".join(_stable(v) for v in x)
+        if hasattr(x, "_fields"):  # a NamedTuple
+            return f"{type(x).__qualname__}({items})"
+        return f"({items})"
+    if isinstance(x, dict):
+        return "{" + ",".join(f"{_stable(k)}:{_stable(v)}" for k, v in sorted(x.items())) + "}"
+    if dataclasses.is_dataclass(x) and not isinstance(x, type):
+        fields = ",".join(f"{f.name}={_stable(getattr(x, f.name))}" for f in dataclasses.fields(x))
+        return f"{type(x).__module__}.{type(x).__qualname__}({fields})"
+    if inspect.isfunction(x) or inspect.isbuiltin(x):
+        if "<locals>" in x.__qualname__ or "<lambda>" in x.__qualname__:
+            raise _Unstable(x)
+        return f"{x.__module__}.{x.__qualname__}"
+    text = repr(x)
+    if " at 0x" in text:
+        raise _Unstable(x)
+    return f"{type(x).__module__}.{type(x).__qualname__}:{text}"
+
+
+def _package_sources() -> list[tuple[str, bytes]]:
+    import calibrate
+    import micromech
+
+    files = []
+    for pkg in (micromech, calibrate):
+        root = Path(pkg.__file__).resolve().parent
+        for path in sorted(root.rglob("*.py")):
+            files.append((f"{pkg.__name__}/{path.relative_to(root).as_posix()}", path.read_bytes()))
+    return files
+
+
+def _cpu() -> str:
+    """The host CPU's model and instruction-set flags (Linux), or what platform says."""
+    with contextlib.suppress(OSError):
+        with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as fh:
+            lines = [ln.strip() for ln in fh if ln.startswith(("model name", "flags"))]
+        if lines:
+            return "\n".join(sorted(set(lines)))
+    return f"{platform.processor()} {platform.machine()}"
+
+
+@functools.cache
+def _fingerprint() -> str:
+    """Everything but the program's own description that a compiled program depends on
+    (computed once per process)."""
+    import jaxlib
+
+    h = hashlib.sha256()
+    for name, data in _package_sources():
+        h.update(name.encode())
+        h.update(hashlib.sha256(data).digest())
+    config = {
+        k: v for k, v in jax.config.values.items() if "cache" not in k and " at 0x" not in repr(v)
+    }
+    devices = [(d.platform, d.device_kind) for d in jax.devices()]
+    for part in (
+        sys.version,
+        jax.__version__,
+        jaxlib.__version__,
+        np.__version__,
+        repr(sorted(config.items())),
+        os.environ.get("XLA_FLAGS", ""),
+        repr(devices),
+        _cpu(),
+    ):
+        h.update(b"\0" + part.encode())
+    return h.hexdigest()
+
+
+def key(what: str, static_key, options) -> str | None:
+    """The cache key of program ``what`` of an objective with ``static_key``, compiled
+    with the XLA ``options``; None where the cache is off or the key has no stable text."""
+    if _directory is None:
+        return None
+    try:
+        text = _stable((what, static_key, options, bool(jax.config.jax_enable_x64)))
+    except _Unstable:
+        return None
+    return hashlib.sha256(f"{_fingerprint()}\n{text}".encode()).hexdigest()
+
+
+def _path(k: str) -> Path:
+    return _directory / f"{k}{SUFFIX}"
+
+
+def load(k: str | None):
+    """The compiled program stored under key ``k``, or None (none there, or unreadable)."""
+    if k is None or _directory is None:
+        return None
+    from jax.experimental.serialize_executable import deserialize_and_load
+
+    path = _path(k)
+    try:
+        with open(path, "rb") as fh:
+            payload, in_tree, out_tree = pickle.load(fh)
+        compiled = deserialize_and_load(payload, in_tree, out_tree)
+    except FileNotFoundError:
+        return None
+    except Exception:  # cut short, or written by another jaxlib: compiled again
+        return None
+    with contextlib.suppress(OSError):
+        os.utime(path)  # (recently used: pruned last)
+    return compiled
+
+
+#: JAX's monitoring events of a compile that goes through its persistent cache
+_CACHE_REQUEST = "/jax/compilation_cache/compile_requests_use_cache"
+_CACHE_HIT = "/jax/compilation_cache/cache_hits"
+_watch = threading.local()
+_listening = threading.Lock()
+_listener: list = []
+
+
+def _record(event: str, **kwargs) -> None:
+    events = getattr(_watch, "events", None)
+    if events is not None:
+        events.append(event)
+
+
+def compile_and_keep(k: str | None, compile):
+    """``compile()``, and the program it returns stored under key ``k`` if XLA compiled
+    it in this call. A program that JAX read from its persistent compilation cache is
+    not stored: on XLA:CPU such an executable serialises without its kernels, and the
+    process that loaded it failed with "Function ... not found" (session 20). Where it
+    cannot be told which it was (JAX's cache on, but no event of it seen), nothing is
+    stored either."""
+    if k is None or _directory is None:
+        return compile()
+    with _listening:
+        if not _listener:
+            jax.monitoring.register_event_listener(_record)
+            _listener.append(_record)
+    _watch.events = []
+    try:
+        compiled = compile()
+        events = _watch.events
+    finally:
+        _watch.events = None
+    jax_cache = bool(jax.config.jax_compilation_cache_dir)
+    if _CACHE_HIT not in events and (_CACHE_REQUEST in events or not jax_cache):
+        save(k, compiled)
+    return compiled
+
+
+def save(k: str | None, compiled) -> bool:
+    """Store ``compiled`` under key ``k`` (whole or not at all; :func:`compile_and_keep`
+    decides whether it may be); False where it was not stored (cache off, no key, the
+    directory not writable, a program JAX cannot serialise). Never raises: the cache
+    only ever saves time."""
+    if k is None or _directory is None:
+        return False
+    from jax.experimental.serialize_executable import serialize
+
+    try:
+        blob = pickle.dumps(serialize(compiled), protocol=pickle.HIGHEST_PROTOCOL)
+        _directory.mkdir(parents=True, exist_ok=True)
+        atomic_write(_path(k), lambda fh: fh.write(blob), binary=True)
+    except Exception:
+        return False
+    _prune()
+    return True
+
+
+def _prune() -> None:
+    """Remove the least recently used entries beyond :data:`MAX_ENTRIES`."""
+    with contextlib.suppress(OSError):
+        entries = sorted(_directory.glob(f"*{SUFFIX}"), key=lambda p: p.stat().st_mtime)
+        for path in entries[: max(len(entries) - MAX_ENTRIES, 0)]:
+            with contextlib.suppress(OSError):
+                path.unlink()

@@ -1,0 +1,195 @@
+"""The on-disk cache of compiled calibration programs (``calibrate.program_cache``): a
+later process loads the program an earlier one compiled, without tracing it, and gets
+the same numbers; any change of what the program is built from is another key; an entry
+that cannot be read is compiled again; the cache stays bounded."""
+
+from __future__ import annotations
+
+import functools
+import os
+import subprocess
+import sys
+import types
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import calibrate.cli as cal_cli
+import calibrate.objective as obj_mod
+import micromech as mm
+from calibrate import program_cache
+from calibrate.model import BatchedModel, TestSpec
+from calibrate.transforms import Transform
+from micromech import scenes
+
+GROUTED = mm.material("fontainebleau", "intra-j-0.175")
+E0 = 0.57
+Z = np.log([300.0, 2.0])
+
+
+def _objective(steps: int = 5) -> obj_mod.Objective:
+    specs = [TestSpec("tx", scenes.drained_triaxial(100.0, 2.0, steps=steps), E0)]
+    model = BatchedModel(specs, GROUTED, ("fad0_n", "beta"), scheme="euler", bender=False)
+    series = obj_mod.Series(0, "q_kPa", np.array([0.5, 1.0, 2.0]), np.array([50.0, 90, 120]))
+    return obj_mod.Objective(model, [series], Transform.for_names(model.names))
+
+
+@pytest.fixture
+def cache_dir(tmp_path, monkeypatch):
+    """The cache on, in a fresh directory, and the in-process programs forgotten (as
+    in a fresh process)."""
+    monkeypatch.setattr(program_cache, "_directory", None)
+    monkeypatch.setattr(obj_mod, "_COMPILED", {})
+    program_cache.set_directory(tmp_path / "programs")
+    return tmp_path / "programs"
+
+
+def _no_compile(monkeypatch):
+    def refuse(*args, **kwargs):
+        raise AssertionError("compiled, where the program should have been loaded")
+
+    monkeypatch.setattr(obj_mod, "_compile", refuse)
+
+
+def test_a_later_process_loads_the_program_and_gets_the_same_numbers(cache_dir, monkeypatch):
+    first = _objective()
+    ev1 = first.evaluate(Z)
+    assert not first.program_loaded and len(list(cache_dir.glob("*.program"))) == 1
+    monkeypatch.setattr(obj_mod, "_COMPILED", {})  # a fresh process
+    _no_compile(monkeypatch)
+    second = _objective()
+    ev2 = second.evaluate(Z)
+    assert second.program_loaded
+    np.testing.assert_array_equal(ev2.r, ev1.r)
+    np.testing.assert_array_equal(ev2.J, ev1.J)
+    assert np.all(np.isfinite(ev1.J)) and np.any(ev1.J != 0)
+    # within the process the program is then shared as before, from memory
+    third = _objective()
+    third.evaluate(Z)
+    assert not third.program_loaded and third._compiled is second._compiled
+
+
+def test_another_shape_or_option_is_another_key(cache_dir):
+    obj = _objective()
+    opts = obj_mod.CPU_OPTIONS
+    k = program_cache.key("p", obj.static_key(), opts)
+    assert k == program_cache.key("p", _objective().static_key(), opts)  # stable text
+    assert k != program_cache.key("p", _objective(steps=6).static_key(), opts)
+    assert k != program_cache.key("p", obj.static_key(), obj_mod.CPU_FAST_OPTIONS)
+    assert k != program_cache.key("q", obj.static_key(), opts)
+    with jax.enable_x64(False):
+        assert k != program_cache.key("p", obj.static_key(), opts)
+    program_cache.set_directory(None)
+    assert program_cache.key("p", obj.static_key(), opts) is None  # off
+
+
+def test_a_change_of_the_source_is_another_key(cache_dir, monkeypatch):
+    static = _objective().static_key()
+    before = program_cache.key("p", static, {})
+    sources = program_cache._package_sources()
+    edited = [(n, d + b"\n# edited") if n == "micromech/contact.py" else (n, d) for n, d in sources]
+    assert any(n == "micromech/contact.py" for n, _ in sources)
+    monkeypatch.setattr(program_cache, "_package_sources", lambda: edited)
+    program_cache._fingerprint.cache_clear()
+    try:
+        assert program_cache.key("p", static, {}) != before
+    finally:
+        program_cache._fingerprint.cache_clear()
+
+
+def test_a_key_without_a_stable_text_is_not_cached(cache_dir):
+    def local():
+        pass
+
+    class Opaque:
+        pass
+
+    for bad in (local, lambda: None, Opaque(), functools.partial(local)):
+        assert program_cache.key("p", ("shapes", bad), {}) is None
+    # module-level functions, dataclasses and named tuples have one
+    assert program_cache.key("p", (np.dtype("float64"), mm.material(), print, jnp.sum), {})
+
+
+def test_an_entry_that_cannot_be_read_is_compiled_again(cache_dir, monkeypatch):
+    _objective().compile()
+    (entry,) = cache_dir.glob("*.program")
+    good = entry.read_bytes()
+    entry.write_bytes(good[: len(good) // 2])  # cut short
+    monkeypatch.setattr(obj_mod, "_COMPILED", {})
+    again = _objective()
+    ev = again.evaluate(Z)
+    assert not again.program_loaded and np.all(np.isfinite(ev.r))
+    assert program_cache.load(entry.stem) is not None  # written whole again
+
+
+def test_the_cache_keeps_the_most_recent_entries(cache_dir, monkeypatch):
+    monkeypatch.setattr(program_cache, "MAX_ENTRIES", 2)
+    keys = []
+    for i in range(3):
+        compiled = jax.jit(lambda x, i=i: x + i).lower(jnp.zeros(3)).compile()
+        keys.append(program_cache.key("toy", (i,), {}))
+        assert program_cache.save(keys[-1], compiled)
+    left = sorted(p.stem for p in cache_dir.glob("*.program"))
+    assert left == sorted(keys[1:])  # the oldest removed
+    loaded = program_cache.load(keys[2])
+    np.testing.assert_array_equal(np.asarray(loaded(jnp.zeros(3))), [2.0, 2.0, 2.0])
+    assert program_cache.load(keys[0]) is None
+
+
+def test_the_command_line_keeps_its_programs_and_leaves_jax_cache_alone(tmp_path, monkeypatch):
+    updates = []
+    config = types.SimpleNamespace(
+        jax_compilation_cache_dir=None, update=lambda k, v: updates.append((k, v))
+    )
+    monkeypatch.setattr(cal_cli, "jax", types.SimpleNamespace(config=config))
+    monkeypatch.setattr(program_cache, "_directory", None)
+    assert cal_cli.enable_compile_cache(str(tmp_path / "c")) == tmp_path / "c"
+    assert updates == []  # JAX's persistent cache not switched on: it would serve the
+    assert program_cache.directory() == tmp_path / "c" / "programs"  # programs unkept
+    # a directory JAX was given already is kept, and the programs go beside its entries
+    config.jax_compilation_cache_dir = str(tmp_path / "j")
+    cal_cli.enable_compile_cache(None)
+    assert program_cache.directory() == tmp_path / "j" / "programs"
+    # nowhere to keep it: off
+    program_cache.set_directory(None)
+    config.jax_compilation_cache_dir = None
+    monkeypatch.setenv(cal_cli.CACHE_ENV, "off")
+    assert cal_cli.enable_compile_cache(None) is None and program_cache.directory() is None
+
+
+KEEP = r"""
+import sys
+import jax, jax.numpy as jnp
+from calibrate import program_cache
+program_cache.set_directory(sys.argv[1])
+k = program_cache.key("toy", ("toy",), {})
+fn = jax.jit(lambda x: jnp.sin(x) * 2)
+c = program_cache.compile_and_keep(k, lambda: fn.lower(jnp.ones(4)).compile())
+print(float(c(jnp.ones(4)).sum()))
+"""
+
+
+def test_a_program_that_jax_cache_served_is_not_kept(tmp_path):
+    # On XLA:CPU an executable read from JAX's persistent cache serialises without its
+    # kernels: kept, it failed in the next process ("Function ... not found")
+    env = {
+        **os.environ,
+        "JAX_COMPILATION_CACHE_DIR": str(tmp_path / "jax"),
+        "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
+    }
+
+    def run(programs):
+        out = subprocess.run(
+            [sys.executable, "-c", KEEP, str(programs)], env=env, capture_output=True, text=True
+        )
+        assert out.returncode == 0, out.stderr
+        return float(out.stdout)
+
+    first = run(tmp_path / "p1")  # compiled by XLA (JAX's cache empty): kept
+    assert len(list((tmp_path / "p1").glob("*.program"))) == 1
+    assert any((tmp_path / "jax").iterdir())
+    second = run(tmp_path / "p2")  # served by JAX's cache: not kept
+    assert not (tmp_path / "p2").exists() or not any((tmp_path / "p2").iterdir())
+    assert run(tmp_path / "p1") == first == second  # the kept one loads and runs
