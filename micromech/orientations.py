@@ -130,6 +130,11 @@ def _sizes(name: str) -> tuple[int, int | None] | None:
 
 
 def _parse(name: str) -> Rule:
+    if not isinstance(name, str):  # (an int, say, died in str.startswith)
+        raise ValueError(
+            f"orientation rule {name!r} is not allowed; it must be a name such as "
+            "'bazant-oh-74', 'gauss-8x16' or 'axisym-12'"
+        )
     if name in ("bazant-oh-74", "paper-74", "74"):
         return bazant_oh_74()
     sizes = _sizes(name)

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 
 def coordination_number(e):
@@ -27,7 +29,14 @@ def check_void_ratio(e0) -> None:
     not a finite number > 0, more than 12 contacts per grain (e < 0.16) or none
     (e >= 1.66). A void ratio merely unusual for a sand (below its index e_min, which
     dense samples pass, and which a Material does not carry) is allowed."""
-    e0 = float(e0)
+    # one number: not None, a bool (float(True) is 1.0), a list or a batch of them
+    value = None
+    if not isinstance(e0, (bool, np.bool_)):
+        with contextlib.suppress(TypeError, ValueError):
+            value = float(e0)
+    if value is None:
+        raise ValueError(f"e0={e0!r} is not allowed: the void ratio must be one number > 0")
+    e0 = value
     if not math.isfinite(e0) or e0 <= 0:
         raise ValueError(f"e0={e0:g} is not allowed: the void ratio must be > 0")
     if e0 < E_MIN_PACKING:

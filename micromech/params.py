@@ -133,6 +133,11 @@ RANGES = {
 }
 
 
+#: The largest dilatancy angle, inside RANGES' (0, 90): eq. 4's tan(phi_0) grows without
+#: bound towards 90 degrees
+PHI_0_MAX_DEG = 89.9
+
+
 def _range_text(name):
     lo, hi, lo_open, hi_open = RANGES[name]
     left = "(" if lo_open else "["
@@ -144,8 +149,12 @@ def check_value(name: str, value) -> float:
     """Check one public parameter against its admissible range; return it as float."""
     if name not in RANGES:
         raise ValueError(f"unknown parameter {name!r}; allowed: {', '.join(PARAM_NAMES)}")
+    if isinstance(value, (bool, np.bool_)):  # (float(True) is 1.0: a slip, not a value)
+        raise ValueError(f"parameter {name}={value!r} is not a number")
     try:
         v = float(value)
+    except OverflowError:  # an int too large for a float: outside every range below
+        v = math.inf if value > 0 else -math.inf
     except (TypeError, ValueError):
         raise ValueError(f"parameter {name}={value!r} is not a number") from None
     lo, hi, lo_open, hi_open = RANGES[name]
@@ -153,6 +162,11 @@ def check_value(name: str, value) -> float:
     bad = bad or (lo_open and v == lo) or (hi_open and v == hi)
     if bad:
         raise ValueError(f"parameter {name}={v:g} is outside its allowed range {_range_text(name)}")
+    if name == "phi_0_deg" and v > PHI_0_MAX_DEG:
+        raise ValueError(
+            f"parameter phi_0_deg={v:g} must be below 90 by 0.1 at least; allowed: "
+            f"(0, {PHI_0_MAX_DEG:g}]"
+        )
     return v
 
 
@@ -223,11 +237,19 @@ def with_public(material: Material, values: dict) -> Material:
 
 def validate(material: Material) -> None:
     """Check every field of a concrete material; raise ValueError naming the field."""
+    for name, (group, field, _) in _PUBLIC.items():
+        value = getattr(getattr(material, group), field)
+        # (to_public would read a string as its number and a bool as 0 or 1, and the
+        # compiled model then fail on the string or run on the bool)
+        if value is None or isinstance(value, (str, bytes, bool, np.bool_)):
+            raise ValueError(f"parameter {name}={value!r} is not a number")
+        if np.ndim(value):
+            raise ValueError(
+                f"parameter {name} has the shape {np.shape(value)}; it must be one number "
+                "(one sample: micromech.batch.simulate_batch runs several)"
+            )
     for name, value in to_public(material).items():
         check_value(name, value)
-    pub = to_public(material)
-    if pub["phi_0_deg"] > 89.9:
-        raise ValueError(f"parameter phi_0_deg={pub['phi_0_deg']:g} must be below 90")
 
 
 def material(

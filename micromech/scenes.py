@@ -19,6 +19,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import inspect
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -361,8 +362,20 @@ CYCLIC_STEPS_PER_QUARTER = DEFAULT_STEPS["cyclic-triaxial"] // 13
 MONOTONIC_GRADING = 2.0
 
 
+def _float(name, value) -> float:
+    """``float(value)``, an integer too large for a float as an infinity of its sign (a
+    bound checked next refuses it by its value, where ``float`` raised OverflowError);
+    what is no number (None, a list, 'abc') refused by ``name``."""
+    try:
+        return float(value)
+    except OverflowError:
+        return math.inf if value > 0 else -math.inf
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}={value!r} is not allowed; it must be a number") from None
+
+
 def _pos(name, value, *, allow_zero=False):
-    v = float(value)
+    v = _float(name, value)
     if not np.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
         allowed = ">= 0" if allow_zero else "> 0"
         raise ValueError(f"{name}={value!r} is not allowed; it must be finite and {allowed}")
@@ -370,7 +383,7 @@ def _pos(name, value, *, allow_zero=False):
 
 
 def _finite(name, value):
-    v = float(value)
+    v = _float(name, value)
     if not np.isfinite(v):
         raise ValueError(f"{name}={value!r} is not allowed; it must be a finite number")
     return v
@@ -384,7 +397,7 @@ def _below(name, value, v, other, other_value, w):
 
 
 def _nonzero_strain(axial_strain_pct):
-    ea = float(axial_strain_pct) / 100
+    ea = _float("axial_strain_pct", axial_strain_pct) / 100
     if ea == 0 or not np.isfinite(ea):
         raise ValueError(f"axial_strain_pct={axial_strain_pct!r} must be finite and nonzero")
     return _axial_strain(axial_strain_pct, ea)
@@ -425,7 +438,8 @@ def _is_number(value) -> bool:
 
 def _count(name, value, most):
     """A whole number from 1 to ``most`` (an integral float too; not a bool or a string)."""
-    whole = _is_number(value) and np.isfinite(value) and value == int(value)
+    # (an int of any size: np.isfinite refused one too large for a float with a TypeError)
+    whole = _is_number(value) and math.isfinite(_float(name, value)) and value == int(value)
     if not whole or not 1 <= value <= most:
         raise ValueError(
             f"{name}={value!r} is not allowed; it must be a whole number from 1 to {most}"
@@ -619,6 +633,11 @@ def mixed_path(sigma0_kpa, segments) -> Scene:
         s0 = np.array([s0[0]] * 3 + [0.0] * 3)
     if s0.size != 6:
         raise ValueError(f"sigma0_kpa must have 1 or 6 components, got {s0.size}")
+    if not isinstance(segments, (list, tuple)) or not all(isinstance(s, dict) for s in segments):
+        raise ValueError(
+            f"segments={segments!r} is not allowed; it must be a list of dicts, each with "
+            "steps and sigma_IJ_kpa or eps_IJ_pct targets"
+        )
     segs = []
     for i, seg in enumerate(segments):
         seg = dict(seg)
@@ -652,6 +671,11 @@ def mixed_path(sigma0_kpa, segments) -> Scene:
         segs.append(Segment(tuple(rows), steps))
     if not segs:
         raise ValueError("a mixed path needs at least one segment")
+    total = sum(seg.steps for seg in segs)
+    if total > MAX_STEPS:  # (here, where a path file's reader names the file)
+        raise ValueError(
+            f"the segments' steps add up to {total}; at most {MAX_STEPS} are allowed in a run"
+        )
     return Scene("mixed", False, tuple(s0), tuple(segs))
 
 

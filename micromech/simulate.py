@@ -231,6 +231,24 @@ def make_simulator(scene: Scene, cfg: itg.Config, dtype=None):
     return simulator
 
 
+def check_scene(value) -> Scene:
+    """Return ``value`` if it is a :class:`Scene`; else raise a TypeError naming what was
+    given and how to build one (a scene's name or its builder used to die with an
+    AttributeError)."""
+    if isinstance(value, Scene):
+        return value
+    if callable(value):
+        got = f"the builder {getattr(value, '__name__', repr(value))}"
+    else:
+        got = f"a {type(value).__name__}" + (f" {value!r}" if isinstance(value, str) else "")
+    raise TypeError(
+        f"scene must be a Scene, got {got}; "
+        "build one with a function of micromech.scenes, e.g. "
+        "scenes.drained_triaxial(p0_kpa=100.0, axial_strain_pct=20.0) (scenes.SCENES "
+        "lists them by name), or scenes.mixed_path(...)"
+    )
+
+
 def check_state(scene: Scene, material: Material, e0) -> None:
     """Refuse initial states the model cannot take, naming the field: the void ratio
     (:func:`micromech.packing.check_void_ratio`), then the initial stress
@@ -342,12 +360,18 @@ def simulate(
     >>> res = simulate(scenes.drained_triaxial(100.0, 20.0), material(), e0=0.57)
     >>> res["q_kPa"].max()  # doctest: +SKIP
     """
+    check_scene(scene)
     validate(check_material(material))
     check_state(scene, material, e0)
-    if not isinstance(refine, int) or isinstance(refine, bool) or refine < 0:
+    if not isinstance(refine, (int, np.integer)) or isinstance(refine, bool) or refine < 0:
         raise ValueError(f"refine={refine!r} is not allowed; it must be an integer >= 0")
     if not isinstance(unroll, bool):
         raise ValueError(f"unroll={unroll!r} is not allowed; it must be True or False")
+    if dtype is not None and not _floating(dtype):  # (an int32 run died in JAX's scan)
+        raise ValueError(
+            f"dtype={dtype!r} is not allowed; it must be a floating type (jnp.float32 or "
+            "jnp.float64)"
+        )
     if steps is not None:
         scene = scene.with_steps(steps)
     cfg = config_for(scene, material, rule=rule, scheme=scheme, history=history)
@@ -378,6 +402,13 @@ def simulate(
         )
         res.settings["refined_from"] = tried[0][0]
     return res
+
+
+def _floating(dtype) -> bool:
+    try:
+        return bool(jnp.issubdtype(dtype, jnp.floating))
+    except TypeError:  # not a type at all ('bogus')
+        return False
 
 
 def _further(fine: Result, coarse: Result) -> bool:

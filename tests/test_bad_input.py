@@ -51,6 +51,12 @@ PARAMETER_CASES = [
     ("delta_b_mm", -1e-4, "delta_b_mm=-0.0001 is outside its allowed range [0, inf)"),
     ("beta", -1.0, "beta=-1 is outside its allowed range [0, inf)"),
     ("k_n", 1.0, "unknown parameter 'k_n'; allowed: d50_mm, k_n0"),
+    # a bool was read as 1.0 (k_p0=True ran); an int too large for a float was an
+    # OverflowError (a traceback from --params with a 400-digit number)
+    ("k_p0", True, "k_p0=True is not a number"),
+    ("k_p0", 10**400, "k_p0=inf is outside its allowed range (0, inf)"),
+    # 89.95 is below 90: the bound that refuses it is 89.9, now said
+    ("phi_0_deg", 89.95, "phi_0_deg=89.95 must be below 90 by 0.1 at least; allowed: (0, 89.9]"),
 ]
 
 
@@ -87,6 +93,43 @@ def test_validate_catches_a_material_built_around_the_checks():
         with pytest.raises(ValueError) as info:
             mm.simulate(scene, bad, 0.6)
         assert fragment in str(info.value) and "allowed range" in str(info.value)
+
+
+@pytest.mark.parametrize(
+    ("value", "fragment"),
+    [
+        ("5e3", "k_p0='5e3' is not a number"),  # (passed validate, then failed inside JAX)
+        (True, "k_p0=True is not a number"),  # (ran as k_p0 = 1)
+        (None, "k_p0=None is not a number"),
+        (np.array([1e4, 2e4]), "k_p0 has the shape (2,); it must be one number"),
+    ],
+    ids=["str", "bool", "None", "array"],
+)
+def test_validate_refuses_a_field_that_is_not_one_number(value, fragment):
+    clean = mm.material()
+    bad = clean._replace(sand=clean.sand._replace(k_p0=value))
+    with pytest.raises(ValueError) as info:
+        mm.simulate(SCENE_20, bad, 0.6)
+    assert fragment in str(info.value)
+
+
+@pytest.mark.parametrize(
+    ("given", "what"),
+    [
+        ("drained-triaxial", "a str 'drained-triaxial'"),
+        (S.drained_triaxial, "the builder drained_triaxial"),
+        (None, "a NoneType"),
+    ],
+    ids=["name", "builder", "None"],
+)
+def test_simulate_refuses_what_is_not_a_scene(given, what):
+    """mm.simulate('drained-triaxial', ...) died with AttributeError: 'str' object has
+    no attribute 'sigma0'."""
+    with pytest.raises(TypeError) as info:
+        mm.simulate(given, mm.material(), 0.6)
+    msg = str(info.value)
+    assert msg.startswith(f"scene must be a Scene, got {what}; build one with")
+    assert "scenes.drained_triaxial(" in msg
 
 
 def _batched_model(mat):
@@ -274,6 +317,38 @@ SCENE_CASES = [
         "segments",
         "segment 0: steps=0 is not allowed",
     ),
+    # counts and values too large for a float: were a TypeError of np.isfinite and an
+    # OverflowError
+    (S.drained_triaxial, {"steps": 10**30}, "steps", f"steps={10**30} is not allowed; it"),
+    (S.cyclic_triaxial, {"cycles": 10**30}, "cycles", f"cycles={10**30} is not allowed; it"),
+    (S.drained_triaxial, {"p0_kpa": 10**400}, "p0_kpa", "it must be finite and > 0"),
+    (S.drained_triaxial, {"axial_strain_pct": -(10**400)}, "axial_strain_pct", "must be finite"),
+    (
+        S.mixed_path,
+        {"sigma0_kpa": 10**400, "segments": [{"steps": 10, "eps_11_pct": 1}]},
+        "sigma0_kpa",
+        "it must be a finite number",
+    ),
+    (
+        S.mixed_path,
+        {"sigma0_kpa": 100, "segments": [{"steps": 10, "eps_11_pct": 10**400}]},
+        "eps_11_pct",
+        "it must be a finite number",
+    ),
+    # what is no number: was float()'s TypeError, without the field
+    (S.drained_triaxial, {"p0_kpa": None}, "p0_kpa", "p0_kpa=None is not allowed; it must be a"),
+    (S.isotropic, {"stress_end_kpa": [1, 2]}, "stress_end_kpa", "=[1, 2] is not allowed; it must"),
+    # segments not a list of tables: was dict()'s TypeError or ValueError
+    (S.mixed_path, {"sigma0_kpa": 100, "segments": None}, "segments", "segments=None is not"),
+    (S.mixed_path, {"sigma0_kpa": 100, "segments": [5]}, "segments", "it must be a list of dicts"),
+    # too many steps in all: said by simulate(), where the command line could not name
+    # the path file
+    (
+        S.mixed_path,
+        {"sigma0_kpa": 100, "segments": [{"steps": 600_000, "eps_11_pct": 1}] * 2},
+        "segments",
+        "the segments' steps add up to 1200000; at most 1000000 are allowed in a run",
+    ),
 ]
 
 
@@ -339,6 +414,18 @@ STATE_CASES = [
     ("steps", -3, "steps=-3 is not allowed; it must be a whole number"),
     ("refine", -1, "refine=-1 is not allowed; it must be an integer >= 0"),
     ("unroll", "no", "unroll='no' is not allowed; it must be True or False"),
+    # not one number: were float()'s TypeError or ValueError, without the field, or ran
+    # (e0=True as 1.0)
+    ("e0", None, "e0=None is not allowed: the void ratio must be one number > 0"),
+    ("e0", True, "e0=True is not allowed: the void ratio must be one number > 0"),
+    ("e0", "abc", "e0='abc' is not allowed: the void ratio must be one number > 0"),
+    ("e0", [0.6, 0.7], "e0=[0.6, 0.7] is not allowed: the void ratio must be one number"),
+    # was an AttributeError of str.startswith
+    ("rule", 32, "orientation rule 32 is not allowed; it must be a name such as"),
+    ("steps", 10**30, f"steps={10**30} is not allowed; it must be a whole number"),
+    # was a TypeError from inside JAX's scan
+    ("dtype", np.int32, "is not allowed; it must be a floating type (jnp.float32 or"),
+    ("dtype", "bogus", "dtype='bogus' is not allowed; it must be a floating type"),
 ]
 
 
@@ -348,6 +435,13 @@ def test_simulate_refuses(field, value, fragment):
     with pytest.raises(ValueError) as info:
         mm.simulate(SCENE, mm.material(), **kwargs)
     assert fragment in str(info.value)
+
+
+def test_a_numpy_integer_refine_is_an_integer():
+    """refine=np.int64(1) was refused as 'not an integer'; it is checked, and the next
+    argument's error comes."""
+    with pytest.raises(ValueError, match="unknown scheme 'rk4'"):
+        mm.simulate(SCENE, mm.material(), 0.6, refine=np.int64(1), scheme="rk4")
 
 
 def test_unusual_void_ratios_pass_impossible_ones_do_not():
