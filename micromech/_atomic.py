@@ -30,9 +30,18 @@ def write_target(path) -> str:
     if not text:
         raise FileNotFoundError(errno.ENOENT, "an empty path names no file", text)
     final = os.path.realpath(text)
+    if os.path.islink(final):  # (realpath stops at a link that leads back to itself)
+        raise OSError(errno.ELOOP, "is a symbolic link that leads back to itself", text)
     if os.path.exists(final) and not os.path.isfile(final):
         raise FileExistsError(errno.EEXIST, "exists and is not a regular file", text)
     return final
+
+
+def temporary_beside(final: str) -> tuple[int, str]:
+    """A new temporary file beside ``final`` (:func:`write_target`'s path), named after
+    it: (descriptor, path)."""
+    directory = os.path.dirname(final)
+    return tempfile.mkstemp(prefix=f".{os.path.basename(final)}.", suffix=".tmp", dir=directory)
 
 
 def atomic_write(path, write: Callable, *, binary: bool = False) -> str:
@@ -42,8 +51,7 @@ def atomic_write(path, write: Callable, *, binary: bool = False) -> str:
     the mode a plain ``open`` gives (0o666 less the umask). On any error the temporary
     file is removed and the target left as it was. Returns the path written."""
     final = write_target(path)
-    directory = os.path.dirname(final)
-    fd, tmp = tempfile.mkstemp(prefix=f".{os.path.basename(final)}.", suffix=".tmp", dir=directory)
+    fd, tmp = temporary_beside(final)
     try:
         try:
             mode = stat.S_IMODE(os.stat(final).st_mode)

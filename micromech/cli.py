@@ -363,26 +363,54 @@ def check_output_file(path: str, flag: str = "--out") -> None:
     creating and removing a temporary file there), before any work is done. A symbolic
     link is written through, to its target; a device or a pipe is refused, since the
     file written replaces what is there (micromech._atomic)."""
-    from ._atomic import write_target
+    from ._atomic import temporary_beside, write_target
 
     if not path:
         raise UsageError(f"{flag} is empty; it must name a file")
     if os.path.isdir(path):
         raise UsageError(f"{flag} {path!r} is a directory; it must name a file")
+    if path.endswith(os.sep) or (os.altsep and path.endswith(os.altsep)):
+        # (written as the file 'dir', without the separator)
+        raise UsageError(f"{flag} {path!r} ends with a separator; it must name a file")
     try:
         final = write_target(path)
-    except OSError:
+    except FileExistsError:
         raise UsageError(
             f"{flag} {path!r} exists and is not a regular file (a device or a pipe); "
             "it must name a file, which is written whole when the run ends"
         ) from None
+    except OSError as exc:  # (a link that loops)
+        raise UsageError(f"{flag} {path!r} {exc.strerror}; it must name a file") from None
     directory = os.path.dirname(final)
     _check_writable_dir(directory, f"{flag} {path!r}: the directory {directory!r}")
+    try:  # the temporary file the write starts with, whose name is longer than the file's
+        fd, probe = temporary_beside(final)
+    except OSError as exc:
+        raise UsageError(
+            f"{flag} {path!r}: no file of this name can be written ({exc.strerror})"
+        ) from None
+    os.close(fd)
+    os.unlink(probe)
+
+
+def check_not_an_input(out: str, inputs: dict[str, str | None], flag: str = "--out") -> None:
+    """Refuse an output file that is one of the command's input files (``inputs``: flag
+    -> path, None where not given), by name or through a link: the output would replace
+    it."""
+    for given, path in inputs.items():
+        with contextlib.suppress(OSError):  # (an input that is not there is refused later)
+            if path is not None and os.path.exists(out) and os.path.samefile(out, path):
+                raise UsageError(
+                    f"{flag} {out!r} is the {given} file; it must name another file (the "
+                    f"output would replace the input)"
+                )
 
 
 def check_output_dir(path: str, flag: str = "--out") -> None:
     """Refuse an output directory that cannot be created or written; the nearest
     existing ancestor must be a writable directory. Nothing is created here."""
+    if not path:
+        raise UsageError(f"{flag} is empty; it must name a directory")
     here = os.path.abspath(path)
     if os.path.exists(here) and not os.path.isdir(here):
         raise UsageError(f"{flag} {path!r} exists and is not a directory")
@@ -433,6 +461,8 @@ def read_params_file(path: str) -> dict[str, float]:
         raise UsageError(f"--params {path!r}: cannot read the file ({exc.strerror})") from None
     except (ValueError, UnicodeDecodeError) as exc:
         raise UsageError(f"--params {path!r}: not valid JSON ({exc})") from None
+    except RecursionError:
+        raise UsageError(f"--params {path!r}: not valid JSON (nested too deeply)") from None
     if not isinstance(doc, dict) or not isinstance(doc.get("params"), dict):
         raise UsageError(
             f'--params {path!r}: expected a JSON object with a "params" object '
@@ -479,9 +509,14 @@ def build_material(args):
     """Presets, then --params, then grout flags, then --set (later layers win)."""
     from .params import check_value, from_public, material, to_public
 
-    base = material(args.material or "fontainebleau", args.grout or "clean")
+    # (an empty --material, --grout or --params, from an unset variable, is refused by
+    # its name, not read as the default)
+    base = material(
+        "fontainebleau" if args.material is None else args.material,
+        "clean" if args.grout is None else args.grout,
+    )
     values = {}
-    if args.params:
+    if args.params is not None:
         values.update(read_params_file(args.params))
     flags = {n: getattr(args, f"g_{n}") for n in GROUT_FLAGS}
     flags = {n: v for n, v in flags.items() if v is not None}
@@ -568,9 +603,11 @@ def build_scene(args, steps: bool = True):
 
 def range_text(name: str) -> str:
     """The admissible range of a public parameter as an interval, e.g. ``(0, 90)``."""
-    from .params import RANGES
+    from .params import PHI_0_MAX_DEG, RANGES
 
     lo, hi, lo_open, hi_open = RANGES[name]
+    if name == "phi_0_deg":  # (check_value's bound, inside the range)
+        hi, hi_open = PHI_0_MAX_DEG, False
     return f"{'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"
 
 
@@ -610,6 +647,7 @@ def _cmd_simulate(args) -> int:
     )
 
     check_output_file(args.out)
+    check_not_an_input(args.out, {"--params": args.params, "--path": args.path})
     mat = build_material(args)
     scene = build_scene(args)
     if args.e0 is None and not 0 <= args.density_index <= 1:
@@ -771,7 +809,12 @@ def _cmd_reproduce_paper(args) -> int:
         from .paper import reproduce_paper
     except ModuleNotFoundError as exc:
         _missing_module(exc, ("micromech.paper",), "reproduce-paper")
-    os.makedirs(args.out, exist_ok=True)
+    try:
+        os.makedirs(args.out, exist_ok=True)
+    except OSError as exc:  # (a name too long, say: the checks above create nothing)
+        raise UsageError(
+            f"--out {args.out!r}: cannot create the directory ({exc.strerror})"
+        ) from None
     reproduce_paper(args.out, quick=args.quick, progress=_say)
     print(f"micromech reproduce-paper: results in {args.out}")
     return EXIT_OK

@@ -331,6 +331,11 @@ BAD_IN_PROCESS = [
     (["--density-index", "1.5"], "--density-index=1.5 is not allowed; it must be within [0, 1]"),
     (["--e0", "inf"], "--e0"),
     (["--e0", "0.57", "--steps", "0"], "--steps"),
+    # empty names (an unset variable): were read as the defaults
+    (["--e0", "0.57", "--material", ""], "unknown material preset ''; allowed: fontainebleau"),
+    (["--e0", "0.57", "--grout", ""], "unknown grout preset ''; allowed: clean"),
+    (["--e0", "0.57", "--params", ""], "--params '': cannot read the file"),
+    (["--e0", "0.57", "--set", "phi_0_deg=89.95"], "phi_0_deg=89.95 must be below 90 by 0.1"),
 ]
 
 
@@ -397,6 +402,13 @@ def test_unconfined_clean_sand_rejected(tmp_path, capsys):
         ("{not json", "JSON"),
         ('{"k_p0": 5}', '"params"'),
         ('{"params": {"phi_mu_deg": 99}}', "phi_mu_deg"),
+        # read as k_p0 = 1
+        ('{"params": {"k_p0": true}}', "k_p0=True is not a number"),
+        # tracebacks: an OverflowError, a RecursionError
+        ('{"params": {"k_p0": 1' + "0" * 400 + "}}", "k_p0=inf is outside its allowed range"),
+        ("[" * 100_000 + "]" * 100_000, "not valid JSON (nested too deeply)"),
+        # refused without the file's name, once every layer was merged
+        ('{"params": {"phi_0_deg": 89.95}}', "phi_0_deg=89.95 must be below 90 by 0.1"),
     ],
 )
 def test_bad_params_file(content, field, tmp_path, capsys):
@@ -413,6 +425,43 @@ def test_bad_path_file(tmp_path, capsys):
     args = ["simulate", "--scene", "mixed", "--path", path, "--e0", "0.57"]
     code, _, err = cli([*args, "--out", tmp_path / "r.csv"], capsys)
     assert code == 2 and "eps_11" in err and "--path" in err
+
+
+@pytest.mark.parametrize(
+    ("toml", "fragment"),
+    [
+        # a traceback (OverflowError), and np.isfinite's message in place of the rule
+        ("sigma0_kpa = 1" + "0" * 400, "sigma0_kpa=1" + "0" * 400 + " is not allowed; it must be"),
+        ("sigma0_kpa = 100\n[[segments]]\nsteps = " + "9" * 20, "segment 0: steps=99999"),
+        # said without the file, by simulate()
+        (
+            "sigma0_kpa = 100\n" + "[[segments]]\nsteps = 600000\neps_11_pct = 1\n" * 2,
+            "the segments' steps add up to 1200000; at most 1000000",
+        ),
+    ],
+    ids=["huge-sigma0", "huge-steps", "too-many-steps"],
+)
+def test_bad_numbers_in_path_file_name_the_file(toml, fragment, tmp_path, capsys):
+    path = tmp_path / "path.toml"
+    path.write_text(toml if "segments" in toml else toml + "\n[[segments]]\neps_11_pct = 1\n")
+    args = ["simulate", "--scene", "mixed", "--path", path, "--e0", "0.57"]
+    code, stdout, err = cli([*args, "--out", tmp_path / "r.csv"], capsys)
+    assert code == 2 and stdout == "" and "Traceback" not in err
+    assert err.startswith(f"micromech: error: --path {str(path)!r}: ") and fragment in err, err
+    assert os.listdir(tmp_path) == ["path.toml"]
+
+
+@pytest.mark.parametrize(
+    ("scene", "flag"), [("drained-triaxial", "--steps"), ("cyclic-triaxial", "--cycles")]
+)
+def test_huge_counts_are_refused_by_their_flag(scene, flag, tmp_path, capsys):
+    """A count too large for a float (10**23 steps or cycles) was a traceback
+    (np.isfinite's TypeError)."""
+    argv = ["simulate", "--scene", scene, "--e0", "0.57", flag, "9" * 23]
+    code, stdout, err = cli([*argv, "--out", tmp_path / "r.csv"], capsys)
+    assert code == 2 and stdout == "" and "Traceback" not in err
+    assert f"micromech: error: {flag}={'9' * 23} is not allowed; it must be a whole" in err
+    assert os.listdir(tmp_path) == []
 
 
 @pytest.mark.parametrize("scene", ["mixed", "drained-triaxial"])
@@ -499,6 +548,68 @@ def test_output_is_written_through_links_with_the_umask_mode_and_never_over_a_de
         assert code == 2 and "--out" in err and word in err and stdout == ""
     assert fifo.is_fifo()
     assert sorted(os.listdir(tmp_path)) == ["link.csv", "pipe", "tgt"]
+
+
+@pytest.mark.parametrize(
+    ("case", "fragment"),
+    [
+        ("dir", "ends with a separator"),
+        ("long", "no file of this name can be written"),
+        ("loop", "is a symbolic link that leads back to itself"),
+        ("params", "is the --params file; it must name another file"),
+        ("params-link", "is the --params file; it must name another file"),
+        ("path", "is the --path file; it must name another file"),
+    ],
+)
+def test_outputs_that_are_not_the_file_meant_are_refused_before_running(
+    case, fragment, tmp_path, capsys
+):
+    """'dir/' was written as the file 'dir'; a name too long for the temporary file
+    beside it, and a link that leads back to itself, failed after the run without the
+    flag ('micromech: error: File name too long ...'); --out naming the --params or
+    --path file (or a link to it) replaced the input with the CSV."""
+    params = tmp_path / "fitted.json"
+    params.write_text('{"params": {"k_p0": 5000}}')
+    path = tmp_path / "path.toml"
+    path.write_text("sigma0_kpa = 100\n[[segments]]\nsteps = 5\neps_11_pct = 1\n")
+    (tmp_path / "link.csv").symlink_to(params)
+    (tmp_path / "loop.csv").symlink_to(tmp_path / "loop.csv")
+    mixed = ["simulate", "--scene", "mixed", "--path", path, "--e0", "0.57"]
+    argv = {
+        "dir": [*EXAMPLE, *STEPS, "--out", f"{tmp_path / 'new'}{os.sep}"],
+        "long": [*EXAMPLE, *STEPS, "--out", tmp_path / ("x" * 250)],
+        "loop": [*EXAMPLE, *STEPS, "--out", tmp_path / "loop.csv"],
+        "params": [*EXAMPLE, *STEPS, "--params", params, "--out", params],
+        "params-link": [*EXAMPLE, *STEPS, "--params", params, "--out", tmp_path / "link.csv"],
+        "path": [*mixed, "--out", path],
+    }[case]
+    code, stdout, err = cli(argv, capsys)
+    assert code == 2 and stdout == "" and "Traceback" not in err
+    assert err.startswith("micromech: error: --out ") and fragment in err, err
+    assert sorted(os.listdir(tmp_path)) == ["fitted.json", "link.csv", "loop.csv", "path.toml"]
+    assert params.read_text() == '{"params": {"k_p0": 5000}}'
+    assert path.read_text().startswith("sigma0_kpa = 100")
+
+
+@pytest.mark.parametrize(
+    ("out", "fragment"),
+    [("", "--out is empty; it must name a directory"), ("x" * 300, "cannot create the directory")],
+    ids=["empty", "too-long"],
+)
+def test_reproduce_paper_refuses_a_directory_it_cannot_make(
+    out, fragment, tmp_path, capsys, monkeypatch
+):
+    """Were 'micromech: error: No such file or directory' and '... File name too long',
+    without the flag."""
+    calls = []
+    fake = types.ModuleType("micromech.paper")
+    fake.reproduce_paper = lambda out_dir, quick=False, progress=print: calls.append(out_dir)
+    monkeypatch.setitem(sys.modules, "micromech.paper", fake)
+    monkeypatch.chdir(tmp_path)
+    code, stdout, err = cli(["reproduce-paper", "--out", out], capsys)
+    assert code == 2 and stdout == "" and calls == [] and "Traceback" not in err
+    assert err.startswith("micromech: error: --out") and fragment in err, err
+    assert os.listdir(tmp_path) == []
 
 
 @pytest.mark.skipif(os.geteuid() == 0, reason="root writes to read-only directories")
