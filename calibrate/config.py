@@ -236,6 +236,17 @@ def _number(ctx, key, v, *, kind="any"):
     return v
 
 
+def _meta_number(ctx, key, data: LabTest, data_path: Path, name: str, kind: str) -> float:
+    """The data's meta ``name`` (p0_kpa, e0) standing in for a key not given."""
+    v, src = data.meta[name], f"{data_path.name}'s meta {name}"
+    if not _is_number(v) or not math.isfinite(float(v)):
+        ctx.fail(key, f"missing, and {src} = {v!r} is not a finite number; give {name} here")
+    if (kind == "pos" and not v > 0) or (kind == "nonneg" and v < 0):
+        rule = "> 0" if kind == "pos" else ">= 0"
+        ctx.fail(key, f"missing, and {src} = {v:g} is not allowed; it must be {rule}")
+    return float(v)
+
+
 def _integer(ctx, key, v, minimum):
     if not isinstance(v, int) or isinstance(v, bool) or v < minimum:
         ctx.fail(key, f"value {v!r} is not allowed; it must be an integer >= {minimum}")
@@ -310,6 +321,30 @@ def _check_units(
     reach = float(np.max(np.abs(strain)))
     above_p0 = False  # a stress column far above p0_kpa was said
     p0_source = "" if p0_given else f" (from {name}'s meta p0_kpa)"
+    if scene == "cyclic-triaxial" and args.get("control") == "stress" and "q_kPa" in raw.columns:
+        # q is held within +- q_amplitude_kpa: against it, not p0, a small amplitude's q in
+        # Pa shows (at 5 kPa and p0 100 kPa, 50 x p0 only)
+        amp = float(args["q_amplitude_kpa"])
+        peak = float(np.max(np.abs(raw.columns["q_kPa"])))
+        text = (
+            f"{name}, column 'q_kPa': the largest value is {peak:.4g} kPa, {peak / amp:.3g} x "
+            f"q_amplitude_kpa = {amp:g} kPa; a stress-controlled cyclic test holds q within "
+            "+- q_amplitude_kpa and reaches it in the first quarter cycle, so expected at "
+        )
+        if peak > STRESS_EXCESS * amp:
+            ctx.fail(
+                key,
+                f"{text}most {STRESS_EXCESS:g} x it. A column in Pa under a kPa header reads "
+                f"like this (in kPa its largest value would be {peak / 1000:.4g} kPa), and so "
+                f"does a q_amplitude_kpa in MPa ({amp:g} for {amp * 1000:g} kPa); give both in kPa",
+            )
+        if peak < STRESS_SHARE * amp:
+            ctx.warn(
+                key,
+                f"{text}least {STRESS_SHARE:g} x it. A column in MPa under a kPa header reads "
+                f"1000 times too small (in kPa its largest value would be {peak * 1000:.4g} "
+                "kPa), and so does a q_amplitude_kpa in Pa",
+            )
     if scene in _STRESS_SCALE:
         ref_key, drained = _STRESS_SCALE[scene]
         ref = float(args.get(ref_key, inspect.signature(SCENES[scene]).parameters[ref_key].default))
@@ -495,8 +530,9 @@ def _test(ctx, i, table, options, grouted: bool) -> TestConfig:
                 args[k] = v
     p0_given = "p0_kpa" in args
     if "p0_kpa" in builder_keys and "p0_kpa" not in args:
-        if "p0_kpa" in data.meta:
-            args["p0_kpa"] = float(data.meta["p0_kpa"])
+        if "p0_kpa" in data.meta:  # (the scenes' rule: unconfined >= 0, the others > 0)
+            kind = "nonneg" if scene == "unconfined" else "pos"
+            args["p0_kpa"] = _meta_number(ctx, f"{where}p0_kpa", data, data_path, "p0_kpa", kind)
         elif scene == "unconfined":  # no confinement: the scene's p0 of 0 by its nature
             args["p0_kpa"] = float(inspect.signature(builder).parameters["p0_kpa"].default)
         else:
@@ -529,18 +565,26 @@ def _test(ctx, i, table, options, grouted: bool) -> TestConfig:
     if "e0" in table:
         e0 = _number(ctx, f"{where}e0", table["e0"], kind="pos")
     elif "e0" in data.meta:
-        e0 = float(data.meta["e0"])
+        e0 = _meta_number(ctx, f"{where}e0", data, data_path, "e0", "pos")
     else:
         ctx.fail(f"{where}e0", "missing, and the data do not give it (meta e0)")
     try:  # (as mm.simulate refuses it, but before any compile)
         check_void_ratio(e0)
     except ValueError as exc:
-        ctx.fail(f"{where}e0", str(exc))
+        src = "" if "e0" in table else f" (from {data_path.name}'s meta e0)"
+        ctx.fail(f"{where}e0", f"{exc}{src}")
     # At least DEFAULT_STEPS even where micromech's own default is coarser: a gradient fit
     # needs a response continuous in the parameters (docs/calibration.md, section 5)
     default_steps = options["steps"] or max(SCENE_STEPS.get(scene, DEFAULT_STEPS), DEFAULT_STEPS)
     steps = _integer(ctx, f"{where}steps", table.get("steps", default_steps), 4)
     name = _string(ctx, f"{where}name", table.get("name", data.name))
+    if not name or "/" in name or "\\" in name or not name.isprintable():  # (fit_<name>.png)
+        ctx.fail(
+            f"{where}name",
+            f"value {name!r} is not allowed (from its data file unless given); the test's "
+            "plot is fit_<name>.png: give a name that is not empty, without '/', '\\' or "
+            "control characters",
+        )
     test = TestConfig(
         name,
         scene,
@@ -606,12 +650,18 @@ def load_config(path: str | Path) -> CalibrationConfig:
     path = Path(path)
     ctx = _Ctx(path)
     try:
-        raw = tomllib.loads(path.read_text(encoding="utf-8"))
+        raw = tomllib.loads(path.read_text(encoding="utf-8-sig"))  # (a BOM is no TOML)
     except FileNotFoundError:
         raise ConfigError(f"{path}: file not found") from None
+    except OSError as exc:  # (a directory, no permission)
+        raise ConfigError(f"{path}: cannot read the file ({exc.strerror or exc})") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: not UTF-8 text ({exc}); a TOML file must be") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML ({exc})") from None
     _unknown(ctx, "", raw, _TOP_KEYS)
+    if "description" in raw:
+        _string(ctx, "description", raw["description"])
     for req in ("fit", "tests"):
         if req not in raw:
             ctx.fail(req, "missing; a calibration needs 'fit' and at least one [[tests]]")
@@ -680,7 +730,10 @@ def load_config(path: str | Path) -> CalibrationConfig:
             "standard errors): fit fewer parameters or give more data",
         )
     bounds = {}
-    for k, v in raw.get("bounds", {}).items():
+    bounds_raw = raw.get("bounds", {})
+    if not isinstance(bounds_raw, dict):
+        ctx.fail("bounds", f"value {bounds_raw!r} is not allowed; give a table name = [low, high]")
+    for k, v in bounds_raw.items():
         if k not in fit:
             ctx.fail(f"bounds.{k}", f"not a fitted parameter; allowed: {', '.join(fit)}")
         if not (isinstance(v, list) and len(v) == 2 and all(_is_number(x) for x in v)):
@@ -708,7 +761,7 @@ def load_config(path: str | Path) -> CalibrationConfig:
         options,
         bounds,
         dict(ties),
-        str(raw.get("name", "")),
+        _string(ctx, "name", raw.get("name", "")),
         ctx.warnings,
     )
     try:

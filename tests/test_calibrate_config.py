@@ -423,6 +423,15 @@ def test_the_warnings_are_said_before_the_run(folder):
         (lambda s: s + "\n[bounds]\nxi = [1.0, 0.5]\n", "bounds", "xi"),
         (lambda s: s + "\n[bounds]\nbeta = [1.0, 5.0]\n", "bounds.beta", "not a fitted"),
         (lambda s: s + "\n[ties]\nk_t0 = 'k_n0'\n", "ties.k_t0", "fitted parameter"),
+        (lambda s: "bounds = [0.5, 2.0]\n" + s, "bounds", "give a table name = [low, high]"),
+        (lambda s: "name = 5\n" + s, "name", "value 5 is not allowed; it must be a string"),
+        (lambda s: "description = [1]\n" + s, "description", "it must be a string"),
+        (  # a test's name names its plot, fit_<name>.png, in the --plots directory
+            lambda s: s + 'name = "../tx"\n',
+            "tests[1].name",
+            "value '../tx' is not allowed",
+        ),
+        (lambda s: s + 'name = ""\n', "tests[1].name", "give a name that is not empty"),
         (  # two tests of one name: the result's tests and plots are by name
             lambda s: s + s[s.index("[[tests]]") :],
             "tests[2].name",
@@ -479,3 +488,62 @@ def test_without_progress_the_warnings_are_python_warnings(folder, monkeypatch):
         with pytest.raises(Stop):
             run_config(cfg, str(folder / "r.json"), progress=None)
     assert [str(w.message) for w in caught] == cfg.warnings
+
+
+@pytest.mark.parametrize(
+    "meta,key,words",
+    [
+        ({"p0_kpa": "high", "e0": 0.55}, "p0_kpa", "tx.csv's meta p0_kpa = 'high' is not a finite"),
+        ({"p0_kpa": float("nan"), "e0": 0.55}, "p0_kpa", "meta p0_kpa = nan is not a finite"),
+        ({"p0_kpa": -100.0, "e0": 0.55}, "p0_kpa", "p0_kpa = -100 is not allowed; it must be > 0"),
+        ({"p0_kpa": 300.0, "e0": "loose"}, "e0", "tx.csv's meta e0 = 'loose' is not a finite"),
+        ({"p0_kpa": 300.0, "e0": 2.5}, "e0", "e < 1.660 (from tx.csv's meta e0)"),
+    ],
+)
+def test_p0_and_e0_from_the_data_name_the_data(folder, meta, key, words):
+    # a p0_kpa or e0 left to the data's meta: a bad one is said as the data's, under the
+    # test's key, not as a bare ValueError of float() or as if the configuration gave it
+    cols = {"eps_axial_pct": STRAIN, "q_kPa": Q, "G_MPa": 900 - STRAIN}
+    write_csv(folder / "tx.csv", LabTest("tx", cols, meta))
+    with pytest.raises(ConfigError) as err:
+        load_config(write(folder, BASE))
+    assert f"key 'tests[1].{key}'" in str(err.value) and words in str(err.value), err.value
+
+
+def test_a_config_that_cannot_be_read_is_said_with_its_file(folder):
+    path = folder / "cal.toml"
+    path.write_bytes(b"\xff\xfe" + BASE.encode("utf-16-le"))  # (saved as UTF-16)
+    with pytest.raises(ConfigError, match="cal.toml: not UTF-8 text"):
+        load_config(path)
+    with pytest.raises(ConfigError, match="cannot read the file"):
+        load_config(folder)  # (a directory)
+    path.write_bytes(b"\xef\xbb\xbf" + BASE.encode())  # UTF-8 with a BOM (Notepad's)
+    assert load_config(path).fit == ["fad0_n", "xi"]
+
+
+@pytest.mark.parametrize("scale", [1.0, 1000.0, 0.001])
+def test_a_stress_controlled_cyclic_q_is_judged_against_its_amplitude(folder, scale):
+    # q of a small amplitude (5 kPa at p0 = 100 kPa) in Pa reads 50 x p0 only, within the
+    # p0 limits: against the amplitude the control holds it to, it reads 1000 x
+    n = 41
+    q = 5.0 * np.sin(np.linspace(0.0, 6.0 * np.pi, n)) * scale
+    cols = {"eps_axial_pct": 0.01 * q / scale, "q_kPa": q, "step": np.arange(n, dtype=float)}
+    meta = {"p0_kpa": 100.0, "e0": 0.55, "abscissa": "step"}
+    write_csv(folder / "cyc.csv", LabTest("cyc", cols, meta))
+    text = (
+        'fit = ["phi_mu_deg"]\n[[tests]]\nscene = "cyclic-triaxial"\ndata = "cyc.csv"\n'
+        'columns = ["q_kPa"]\ncontrol = "stress"\nq_amplitude_kpa = 5.0\n'
+    )
+    if scale > 1:
+        with pytest.raises(ConfigError) as err:
+            load_config(write(folder, text))
+        msg = str(err.value)
+        assert "key 'tests[1].data'" in msg and "cyc.csv, column 'q_kPa'" in msg, msg
+        assert "1e+03 x q_amplitude_kpa = 5 kPa" in msg and "in Pa under a kPa" in msg, msg
+        return
+    cfg = load_config(write(folder, text))
+    if scale == 1.0:
+        assert cfg.warnings == []
+    else:
+        (line,) = cfg.warnings
+        assert "0.001 x q_amplitude_kpa" in line and "in MPa under a kPa header" in line
