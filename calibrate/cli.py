@@ -11,6 +11,7 @@ exception propagates, so the file on disk is always a whole, usable result.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import time
@@ -208,7 +209,25 @@ def _extra(problem: Problem, config_path: Path, out: Path, method: str) -> dict:
     }
 
 
-def _resume_point(out_path: Path, fit: list[str], say) -> tuple[dict | None, dict | None]:
+def _refuse_input_as_out(cfg: CalibrationConfig, out_path: Path) -> None:
+    """Refuse an ``out`` that is the configuration or a test's data file: the checkpoints
+    written there would replace it."""
+    if not out_path.exists():
+        return
+    inputs = [("the configuration", cfg.path)]
+    inputs += [(f"the data of tests[{i}]", t.data_path) for i, t in enumerate(cfg.tests, 1)]
+    for what, path in inputs:
+        with contextlib.suppress(OSError):
+            if os.path.samefile(out_path, path):
+                raise ConfigError(
+                    f"--out {str(out_path)!r} is {what} ({path}); the result written there "
+                    "would replace it: write the result to a file of its own"
+                )
+
+
+def _resume_point(
+    out_path: Path, fit: list[str], bounds: dict, say
+) -> tuple[dict | None, dict | None]:
     """(start values, description) from the result or checkpoint at ``out_path``.
 
     The file holds the best point of the earlier run (it is rewritten after every
@@ -222,6 +241,9 @@ def _resume_point(out_path: Path, fit: list[str], say) -> tuple[dict | None, dic
         old = read_json(out_path)
         fitted, params = old["fitted"], old["params"]
         values = {n: float(params[n]) for n in fit} if fitted == fit else None
+        for n in fit if values is not None else ():  # (float() takes true for 1.0)
+            if isinstance(params[n], bool):
+                raise TypeError(f"params.{n} = {params[n]!r} is not a number")
     except (ValueError, KeyError, TypeError) as exc:
         raise ConfigError(
             f"--resume: {out_path} is not a calibration result ({type(exc).__name__}: {exc}); "
@@ -230,6 +252,13 @@ def _resume_point(out_path: Path, fit: list[str], say) -> tuple[dict | None, dic
     if values is None:
         say(f"not resuming: {out_path} fits {fitted}, not {fit}; starting from the configuration")
         return None, None
+    try:  # (a start the fit cannot take: out of range or of the [bounds], or not finite)
+        Transform.for_names(fit, bounds).to_z([values[n] for n in fit])
+    except ValueError as exc:
+        raise ConfigError(
+            f"--resume: {out_path} cannot start this fit: {exc} (the [bounds] of the "
+            "configuration, or the parameter's range); remove it or write the result elsewhere"
+        ) from None
     say(
         f"resuming from {out_path}: loss {old.get('loss')}, {old.get('iterations')} iterations "
         f"({old.get('message', '')})"
@@ -340,6 +369,7 @@ def run_config(
     c0 = time.process_time()
     config_path = cfg.path
     out_path = Path(out)
+    _refuse_input_as_out(cfg, out_path)
     say = progress or (lambda line: None)
     if warn is None:  # the progress line, or (no progress either) a Python warning
         warn = (lambda text: say(f"warning: {text}")) if progress else _python_warning
@@ -365,7 +395,7 @@ def run_config(
     )
     start, resumed = None, None
     if resume:
-        start, resumed = _resume_point(out_path, cfg.fit, say)
+        start, resumed = _resume_point(out_path, cfg.fit, cfg.bounds, say)
     with jax.enable_x64(True):
         problem = build_problem(cfg, start=start)
         obj = problem.objective

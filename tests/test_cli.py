@@ -1080,3 +1080,53 @@ def test_a_bad_rule_names_the_flag(tmp_path, capsys, scene, rule, fragment):
     assert code == 2 and stdout == "" and "Traceback" not in err
     assert err.strip().startswith(f"micromech: error: --rule: {fragment}"), err
     assert not (tmp_path / "r.csv").exists()
+
+
+FIT_KP0 = (
+    'fit = ["k_p0"]\n[[tests]]\nscene = "drained-triaxial"\ndata = "tx.csv"\ncolumns = ["q_kPa"]\n'
+)
+
+
+@pytest.mark.parametrize("target", ["fit.toml", "tx.csv", "link.json"])
+def test_calibrate_refuses_an_out_that_is_its_own_input(tmp_path, capsys, target):
+    # the checkpoints written to --out would replace the configuration or the data
+    config = one_triaxial_config(tmp_path, FIT_KP0)
+    (tmp_path / "link.json").symlink_to(tmp_path / "tx.csv")
+    before = {p.name: p.read_bytes() for p in (config, tmp_path / "tx.csv")}
+    argv = ["calibrate", config, "--out", tmp_path / target, "--quiet", "--no-compile-cache"]
+    code, out, err = cli(argv, capsys)
+    assert code == 2 and "Traceback" not in err, err
+    what = "the configuration" if target == "fit.toml" else "the data of tests[1]"
+    assert f"--out '{tmp_path / target}' is {what}" in err and "would replace it" in err, err
+    assert {p.name: p.read_bytes() for p in (config, tmp_path / "tx.csv")} == before
+
+
+@pytest.mark.parametrize(
+    "params,fragment",
+    [
+        ('{"k_p0": -5.0}', "starting value k_p0=-5 is not allowed"),
+        ('{"k_p0": NaN}', "starting value k_p0=nan is not allowed"),
+        ('{"k_p0": 5e6}', "strictly inside (10, 100000)"),  # outside the [bounds]
+        ('{"k_p0": true}', "params.k_p0 = True is not a number"),
+    ],
+)
+def test_resume_from_parameters_the_fit_cannot_start_from_names_the_file(
+    tmp_path, capsys, params, fragment
+):
+    config = one_triaxial_config(tmp_path, FIT_KP0 + "\n[bounds]\nk_p0 = [10.0, 1e5]\n")
+    result = tmp_path / "r.json"
+    result.write_text(f'{{"fitted": ["k_p0"], "params": {params}}}')
+    before = result.read_bytes()
+    argv = ["calibrate", config, "--out", result, "--resume", "--quiet", "--no-compile-cache"]
+    code, out, err = cli(argv, capsys)
+    assert code == 2 and "Traceback" not in err, err
+    assert f"--resume: {result}" in err and fragment in err, err
+    assert result.read_bytes() == before  # (left as it was)
+
+
+def test_bounds_that_are_not_a_table_exit_2_without_a_traceback(tmp_path, capsys):
+    config = one_triaxial_config(tmp_path, "bounds = [1.0, 2.0]\n" + FIT_KP0)
+    argv = ["calibrate", config, "--out", tmp_path / "r.json", "--no-compile-cache"]
+    code, out, err = cli(argv, capsys)
+    assert code == 2 and "key 'bounds'" in err and "give a table" in err, err
+    assert not (tmp_path / "r.json").exists()
