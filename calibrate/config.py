@@ -711,6 +711,18 @@ def load_config(path: str | Path) -> CalibrationConfig:
             "add a [grout] table with starting values",
         )
     tests = [_test(ctx, i + 1, t, options, grouted) for i, t in enumerate(tests_raw)]
+    if options["rule"] is not None:  # (as mm.simulate refuses it, but before any compile)
+        from micromech.orientations import get_rule
+
+        if get_rule(options["rule"]).axisymmetric:
+            for i, t in enumerate(tests, start=1):
+                if not t.build_scene().axisymmetric:
+                    ctx.fail(
+                        "options.rule",
+                        f"value {options['rule']!r} is not allowed: an axisymmetric rule, but "
+                        f"tests[{i}] is scene {t.scene!r}, which is not axisymmetric; use "
+                        "'bazant-oh-74' or 'gauss-NxM'",
+                    )
     seen: dict[str, int] = {}
     for i, t in enumerate(tests, start=1):
         if t.name in seen:  # (the result's tests and the fit_<name>.png plots are by name)

@@ -547,3 +547,15 @@ def test_a_stress_controlled_cyclic_q_is_judged_against_its_amplitude(folder, sc
     else:
         (line,) = cfg.warnings
         assert "0.001 x q_amplitude_kpa" in line and "in MPa under a kPa header" in line
+
+
+def test_an_axisymmetric_rule_for_a_3d_scene_names_options_rule(folder):
+    # simple shear is not axisymmetric: said with the file and key at load, not as the
+    # simulator's bare ValueError when the problem is built
+    text = BASE.replace("drained-triaxial", "simple-shear") + '\n[options]\nrule = "axisym-64"\n'
+    with pytest.raises(ConfigError) as err:
+        load_config(write(folder, text))
+    msg = str(err.value)
+    assert str(folder / "cal.toml") in msg and "key 'options.rule'" in msg, msg
+    assert "tests[1] is scene 'simple-shear', which is not axisymmetric" in msg, msg
+    assert load_config(write(folder, text.replace("axisym-64", "gauss-8x16"))).tests
