@@ -11,7 +11,6 @@ exception propagates, so the file on disk is always a whole, usable result.
 
 from __future__ import annotations
 
-import contextlib
 import math
 import os
 import time
@@ -27,7 +26,7 @@ from micromech.params import to_public
 from micromech.simulate import DEFAULT_AXISYM_RULE
 
 from . import discretisation, program_cache
-from .config import CalibrationConfig, ConfigError, load_config
+from .config import CalibrationConfig, ConfigError, load_config, refuse_input_as_out
 from .model import BatchedModel, TestSpec
 from .objective import Objective, Series
 from .optimise import OptimiseOptions, Tracker, optimise, stationary
@@ -209,22 +208,6 @@ def _extra(problem: Problem, config_path: Path, out: Path, method: str) -> dict:
     }
 
 
-def _refuse_input_as_out(cfg: CalibrationConfig, out_path: Path) -> None:
-    """Refuse an ``out`` that is the configuration or a test's data file: the checkpoints
-    written there would replace it."""
-    if not out_path.exists():
-        return
-    inputs = [("the configuration", cfg.path)]
-    inputs += [(f"the data of tests[{i}]", t.data_path) for i, t in enumerate(cfg.tests, 1)]
-    for what, path in inputs:
-        with contextlib.suppress(OSError):
-            if os.path.samefile(out_path, path):
-                raise ConfigError(
-                    f"--out {str(out_path)!r} is {what} ({path}); the result written there "
-                    "would replace it: write the result to a file of its own"
-                )
-
-
 def _resume_point(
     out_path: Path, fit: list[str], bounds: dict, say
 ) -> tuple[dict | None, dict | None]:
@@ -369,7 +352,7 @@ def run_config(
     c0 = time.process_time()
     config_path = cfg.path
     out_path = Path(out)
-    _refuse_input_as_out(cfg, out_path)
+    refuse_input_as_out(cfg, out_path)
     say = progress or (lambda line: None)
     if warn is None:  # the progress line, or (no progress either) a Python warning
         warn = (lambda text: say(f"warning: {text}")) if progress else _python_warning

@@ -45,8 +45,10 @@ wrong").
 
 from __future__ import annotations
 
+import contextlib
 import inspect
 import math
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -62,7 +64,7 @@ from .data import DataError, LabTest, read_csv, read_kfsdb_drained
 from .objective import QUANTITIES, ROBUST
 from .optimise import METHODS
 
-__all__ = ["CalibrationConfig", "ConfigError", "TestConfig", "load_config"]
+__all__ = ["CalibrationConfig", "ConfigError", "TestConfig", "load_config", "refuse_input_as_out"]
 
 SCHEMES = ("heun", "euler")
 DEFAULT_STEPS = 200  # the least a test gets by default (micromech's, if finer)
@@ -788,3 +790,20 @@ def load_config(path: str | Path) -> CalibrationConfig:
     except ValueError as exc:
         ctx.fail("bounds" if bounds else "fit", str(exc))
     return cfg
+
+
+def refuse_input_as_out(cfg: CalibrationConfig, out_path) -> None:
+    """Refuse an ``out`` that is the configuration or a test's data file: the checkpoints
+    written there would replace it."""
+    out_path = Path(out_path)
+    if not out_path.exists():
+        return
+    inputs = [("the configuration", cfg.path)]
+    inputs += [(f"the data of tests[{i}]", t.data_path) for i, t in enumerate(cfg.tests, 1)]
+    for what, path in inputs:
+        with contextlib.suppress(OSError):
+            if os.path.samefile(out_path, path):
+                raise ConfigError(
+                    f"--out {str(out_path)!r} is {what} ({path}); the result written there "
+                    "would replace it: write the result to a file of its own"
+                )

@@ -901,12 +901,13 @@ def _cmd_calibrate(args) -> int:
         check_output_dir(args.compile_cache, "--compile-cache")
     try:
         from calibrate.cli import enable_compile_cache, run_config
-        from calibrate.config import load_config
+        from calibrate.config import load_config, refuse_input_as_out
     except ModuleNotFoundError as exc:
         _missing_module(exc, ("calibrate", "calibrate.cli"), "calibrate")
     # read once: a refused configuration exits here, before the cache is set up (no
     # directory made, no cache line)
     cfg = load_config(args.config)
+    refuse_input_as_out(cfg, args.out)  # (before the cache is set up, as above)
     # (--plots is created when the figures are written: a refused configuration leaves
     # nothing behind)
     progress = (lambda *a, **k: None) if args.quiet else _say

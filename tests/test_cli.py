@@ -1093,12 +1093,14 @@ def test_calibrate_refuses_an_out_that_is_its_own_input(tmp_path, capsys, target
     config = one_triaxial_config(tmp_path, FIT_KP0)
     (tmp_path / "link.json").symlink_to(tmp_path / "tx.csv")
     before = {p.name: p.read_bytes() for p in (config, tmp_path / "tx.csv")}
-    argv = ["calibrate", config, "--out", tmp_path / target, "--quiet", "--no-compile-cache"]
+    cache = tmp_path / "cache"
+    argv = ["calibrate", config, "--out", tmp_path / target, "--quiet", "--compile-cache", cache]
     code, out, err = cli(argv, capsys)
     assert code == 2 and "Traceback" not in err, err
     what = "the configuration" if target == "fit.toml" else "the data of tests[1]"
     assert f"--out '{tmp_path / target}' is {what}" in err and "would replace it" in err, err
     assert {p.name: p.read_bytes() for p in (config, tmp_path / "tx.csv")} == before
+    assert not cache.exists()  # refused before the cache is set up, as a bad configuration
 
 
 @pytest.mark.parametrize(
