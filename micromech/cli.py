@@ -603,11 +603,9 @@ def build_scene(args, steps: bool = True):
 
 def range_text(name: str) -> str:
     """The admissible range of a public parameter as an interval, e.g. ``(0, 90)``."""
-    from .params import PHI_0_MAX_DEG, RANGES
+    from .params import RANGES
 
     lo, hi, lo_open, hi_open = RANGES[name]
-    if name == "phi_0_deg":  # (check_value's bound, inside the range)
-        hi, hi_open = PHI_0_MAX_DEG, False
     return f"{'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"
 
 

@@ -112,6 +112,8 @@ PARAM_NAMES = SAND_NAMES + GROUT_NAMES
 
 # Admissible ranges (public units), used by validate() and by the fuzzing study.
 # (low, high, low_open, high_open)
+#: The largest dilatancy angle (RANGES)
+PHI_0_MAX_DEG = 89.9
 RANGES = {
     "d50_mm": (0.0, 10.0, True, False),
     "k_n0": (0.0, math.inf, True, True),
@@ -123,7 +125,8 @@ RANGES = {
     "p_ref_kpa": (0.0, math.inf, True, True),
     "lambda_csl": (0.0, 0.5, False, False),
     "phi_mu_deg": (0.0, 90.0, True, True),
-    "phi_0_deg": (0.0, 90.0, True, True),
+    # (eq. 4's tan(phi_0) grows without bound towards 90 degrees)
+    "phi_0_deg": (0.0, PHI_0_MAX_DEG, True, False),
     "m": (0.0, 5.0, False, False),
     "fad0_n": (0.0, math.inf, False, True),
     "xi": (0.0, math.inf, False, True),
@@ -131,11 +134,6 @@ RANGES = {
     "delta_b_mm": (0.0, math.inf, False, True),
     "beta": (0.0, math.inf, False, True),
 }
-
-
-#: The largest dilatancy angle, inside RANGES' (0, 90): eq. 4's tan(phi_0) grows without
-#: bound towards 90 degrees
-PHI_0_MAX_DEG = 89.9
 
 
 def _range_text(name):
@@ -162,11 +160,6 @@ def check_value(name: str, value) -> float:
     bad = bad or (lo_open and v == lo) or (hi_open and v == hi)
     if bad:
         raise ValueError(f"parameter {name}={v:g} is outside its allowed range {_range_text(name)}")
-    if name == "phi_0_deg" and v > PHI_0_MAX_DEG:
-        raise ValueError(
-            f"parameter phi_0_deg={v:g} must be below 90 by 0.1 at least; allowed: "
-            f"(0, {PHI_0_MAX_DEG:g}]"
-        )
     return v
 
 

@@ -43,7 +43,7 @@ PARAMETER_CASES = [
     ("lambda_csl", 0.6, "lambda_csl=0.6 is outside its allowed range [0, 0.5]"),
     ("phi_mu_deg", 90.0, "phi_mu_deg=90 is outside its allowed range (0, 90)"),
     ("phi_mu_deg", 0.0, "phi_mu_deg=0 is outside its allowed range (0, 90)"),
-    ("phi_0_deg", 89.95, "phi_0_deg=89.95 must be below 90"),
+    ("phi_0_deg", 90.0, "phi_0_deg=90 is outside its allowed range (0, 89.9]"),
     ("m", 6.0, "m=6 is outside its allowed range [0, 5]"),
     ("fad0_n", -0.01, "fad0_n=-0.01 is outside its allowed range [0, inf)"),
     ("xi", -1.0, "xi=-1 is outside its allowed range [0, inf)"),
@@ -56,7 +56,7 @@ PARAMETER_CASES = [
     ("k_p0", True, "k_p0=True is not a number"),
     ("k_p0", 10**400, "k_p0=inf is outside its allowed range (0, inf)"),
     # 89.95 is below 90: the bound that refuses it is 89.9, now said
-    ("phi_0_deg", 89.95, "phi_0_deg=89.95 must be below 90 by 0.1 at least; allowed: (0, 89.9]"),
+    ("phi_0_deg", 89.95, "phi_0_deg=89.95 is outside its allowed range (0, 89.9]"),
 ]
 
 

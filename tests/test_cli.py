@@ -335,7 +335,7 @@ BAD_IN_PROCESS = [
     (["--e0", "0.57", "--material", ""], "unknown material preset ''; allowed: fontainebleau"),
     (["--e0", "0.57", "--grout", ""], "unknown grout preset ''; allowed: clean"),
     (["--e0", "0.57", "--params", ""], "--params '': cannot read the file"),
-    (["--e0", "0.57", "--set", "phi_0_deg=89.95"], "phi_0_deg=89.95 must be below 90 by 0.1"),
+    (["--e0", "0.57", "--set", "phi_0_deg=89.95"], "phi_0_deg=89.95 is outside its allowed range"),
 ]
 
 
@@ -408,7 +408,7 @@ def test_unconfined_clean_sand_rejected(tmp_path, capsys):
         ('{"params": {"k_p0": 1' + "0" * 400 + "}}", "k_p0=inf is outside its allowed range"),
         ("[" * 100_000 + "]" * 100_000, "not valid JSON (nested too deeply)"),
         # refused without the file's name, once every layer was merged
-        ('{"params": {"phi_0_deg": 89.95}}', "phi_0_deg=89.95 must be below 90 by 0.1"),
+        ('{"params": {"phi_0_deg": 89.95}}', "phi_0_deg=89.95 is outside its allowed range"),
     ],
 )
 def test_bad_params_file(content, field, tmp_path, capsys):

@@ -327,7 +327,8 @@ def test_unknown_preset_and_parameter():
 def test_friction_angles_must_lie_in_0_90(name, value):
     with pytest.raises(ValueError, match=name) as err:
         mm.material(**{name: value})
-    assert "(0, 90)" in str(err.value)
+    # (the dilatancy angle up to 89.9: tan(phi_0) grows without bound towards 90)
+    assert ("(0, 90)" if name == "phi_mu_deg" else "(0, 89.9]") in str(err.value)
 
 
 def test_parameter_ranges_are_enforced_by_simulate():
