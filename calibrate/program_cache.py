@@ -19,7 +19,9 @@ its address) gets no key, and the program is simply compiled.
 
 Off unless :func:`set_directory` names a directory (the command line does, beside JAX's
 cache; ``--no-compile-cache`` switches both off). An entry that cannot be read (cut
-short, another jaxlib) is ignored and compiled again; entries are written atomically,
+short, another jaxlib), or whose bytes are not those written for its key (each entry
+holds its key and a SHA-256 of its content), is ignored and compiled again; entries are
+written atomically,
 and the oldest are removed beyond :data:`MAX_ENTRIES`. The entries are pickles of
 executables, native code: the directory must be as trusted as JAX's own cache.
 """
@@ -157,6 +159,19 @@ def _path(k: str) -> Path:
     return _directory / f"{k}{SUFFIX}"
 
 
+#: an entry: this header with its key, the SHA-256 of the pickle, the pickle
+_MAGIC = b"micromech-program 1\n"
+_DIGEST = hashlib.sha256().digest_size
+
+
+def _header(k: str) -> bytes:
+    return _MAGIC + k.encode() + b"\n"
+
+
+def _digest(blob: bytes) -> bytes:
+    return hashlib.sha256(blob).digest()
+
+
 def load(k: str | None):
     """The compiled program stored under key ``k``, or None (none there, or unreadable)."""
     if k is None or _directory is None:
@@ -165,8 +180,15 @@ def load(k: str | None):
 
     path = _path(k)
     try:
-        with open(path, "rb") as fh:
-            payload, in_tree, out_tree = pickle.load(fh)
+        data = path.read_bytes()
+        # (an entry of another key, or whose bytes changed since they were written, is
+        # never loaded: an executable with one byte of its code changed deserialises
+        # and runs, and gave another number, or aborted the process in LLVM)
+        head = _header(k)
+        blob = data[len(head) + _DIGEST :]
+        if not data.startswith(head) or data[len(head) : len(head) + _DIGEST] != _digest(blob):
+            return None
+        payload, in_tree, out_tree = pickle.loads(blob)
         compiled = deserialize_and_load(payload, in_tree, out_tree)
     except FileNotFoundError:
         return None
@@ -227,8 +249,9 @@ def save(k: str | None, compiled) -> bool:
 
     try:
         blob = pickle.dumps(serialize(compiled), protocol=pickle.HIGHEST_PROTOCOL)
+        data = _header(k) + _digest(blob) + blob
         _directory.mkdir(parents=True, exist_ok=True)
-        atomic_write(_path(k), lambda fh: fh.write(blob), binary=True)
+        atomic_write(_path(k), lambda fh: fh.write(data), binary=True)
     except Exception:
         return False
     _prune()

@@ -193,3 +193,27 @@ def test_a_program_that_jax_cache_served_is_not_kept(tmp_path):
     second = run(tmp_path / "p2")  # served by JAX's cache: not kept
     assert not (tmp_path / "p2").exists() or not any((tmp_path / "p2").iterdir())
     assert run(tmp_path / "p1") == first == second  # the kept one loads and runs
+
+
+def test_an_entry_whose_bytes_changed_is_not_loaded(cache_dir):
+    # One byte of an executable's code changed (a disk error, a copy cut and mended)
+    # deserialised and ran: another number (13.2 for 15.4), or an abort in LLVM. Each
+    # entry holds its key and a digest of its content, checked before it is loaded.
+    fn = jax.jit(lambda x: jnp.sin(x) * 2 + jnp.cos(x).sum())
+    k = program_cache.key("toy", ("bytes",), {})
+    assert program_cache.save(k, fn.lower(jnp.ones(4)).compile())
+    entry = cache_dir / f"{k}.program"
+    good = entry.read_bytes()
+    for at in (len(good) // 3, len(good) // 2, 2 * len(good) // 3):
+        bad = bytearray(good)
+        bad[at] ^= 0x01
+        entry.write_bytes(bytes(bad))
+        assert program_cache.load(k) is None
+    # an entry under another key's name (renamed, copied) is not that key's program
+    other = program_cache.key("toy", ("other",), {})
+    (cache_dir / f"{other}.program").write_bytes(good)
+    assert program_cache.load(other) is None
+    entry.write_bytes(good)
+    np.testing.assert_allclose(
+        float(program_cache.load(k)(jnp.ones(4)).sum()), float(fn(jnp.ones(4)).sum())
+    )
