@@ -14,8 +14,10 @@ float64 setting, and a fingerprint of everything else the program could depend o
 source of the ``micromech`` and ``calibrate`` packages, the versions of Python, JAX,
 jaxlib and NumPy, JAX's configuration, ``XLA_FLAGS``, the devices and the host CPU's
 model and instruction-set flags (an executable compiled for one CPU may not run on
-another). A static key whose text is not the same in every process (an object shown by
-its address) gets no key, and the program is simply compiled.
+another). A static key with a part that has no text that is the same in every process
+and tells its values apart (an object shown by its address, an object of a type
+:func:`_stable` does not know, a function outside the keyed packages, whose code the key
+does not hold) gets no key, and the program is simply compiled.
 
 Off unless :func:`set_directory` names a directory (the command line does, beside JAX's
 cache; ``--no-compile-cache`` switches both off). An entry that cannot be read (cut
@@ -30,6 +32,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import enum
 import functools
 import hashlib
 import inspect
@@ -67,30 +70,51 @@ class _Unstable(Exception):
     """A value whose text differs between processes."""
 
 
+#: packages whose code is in the key (their source is in :func:`_fingerprint`, or their
+#: version): a function or an enum of any other module is known by its name only, which
+#: another script or an edit gives to other code
+_KEYED_PACKAGES = ("micromech", "calibrate", "builtins", "math", "jax", "jaxlib", "numpy")
+
+
+def _keyed(module) -> bool:
+    return isinstance(module, str) and module.split(".")[0] in _KEYED_PACKAGES
+
+
 def _stable(x) -> str:
-    """A text of ``x`` that is the same in every process that builds the same value."""
+    """A text of ``x`` that is the same in every process that builds the same value, and
+    differs for values that differ; :class:`_Unstable` where there is none."""
     if x is None or isinstance(x, bool | int | float | str | bytes):
         return repr(x)
     if isinstance(x, np.dtype):
         return f"dtype({x})"
+    if isinstance(x, np.ndarray):  # (its repr rounds to 8 digits and elides long arrays)
+        digest = hashlib.sha256(np.ascontiguousarray(x).tobytes()).hexdigest()
+        return f"ndarray({x.dtype},{x.shape},{digest})"
+    if isinstance(x, np.generic):  # (NumPy scalars: a round-trip repr with the type)
+        return f"{type(x).__module__}.{type(x).__qualname__}:{x!r}"
     if isinstance(x, tuple | list):
         items = ",".join(_stable(v) for v in x)
         if hasattr(x, "_fields"):  # a NamedTuple
-            return f"{type(x).__qualname__}({items})"
-        return f"({items})"
-    if isinstance(x, dict):
-        return "{" + ",".join(f"{_stable(k)}:{_stable(v)}" for k, v in sorted(x.items())) + "}"
+            return f"{type(x).__module__}.{type(x).__qualname__}({items})"
+        return f"({items})" if isinstance(x, tuple) else f"[{items}]"
+    if isinstance(x, dict):  # (sorted by the keys' text: keys of mixed types sort too)
+        items = sorted(f"{_stable(k)}:{_stable(v)}" for k, v in x.items())
+        return "{" + ",".join(items) + "}"
+    if isinstance(x, set | frozenset):  # (iteration order varies with string hashing)
+        return f"{type(x).__name__}({','.join(sorted(_stable(v) for v in x))})"
     if dataclasses.is_dataclass(x) and not isinstance(x, type):
         fields = ",".join(f"{f.name}={_stable(getattr(x, f.name))}" for f in dataclasses.fields(x))
         return f"{type(x).__module__}.{type(x).__qualname__}({fields})"
     if inspect.isfunction(x) or inspect.isbuiltin(x):
-        if "<locals>" in x.__qualname__ or "<lambda>" in x.__qualname__:
+        if "<locals>" in x.__qualname__ or "<lambda>" in x.__qualname__ or not _keyed(x.__module__):
             raise _Unstable(x)
         return f"{x.__module__}.{x.__qualname__}"
-    text = repr(x)
-    if " at 0x" in text:
-        raise _Unstable(x)
-    return f"{type(x).__module__}.{type(x).__qualname__}:{text}"
+    if isinstance(x, enum.Enum) and _keyed(type(x).__module__):
+        return f"{type(x).__module__}.{type(x).__qualname__}.{x.name}"
+    if isinstance(x, np.ufunc):
+        return f"numpy.ufunc:{x.__name__}"
+    # anything else (an object whose text may not say all its state): no key
+    raise _Unstable(x)
 
 
 def _package_sources() -> list[tuple[str, bytes]]:
@@ -117,24 +141,20 @@ def _cpu() -> str:
 
 @functools.cache
 def _fingerprint() -> str:
-    """Everything but the program's own description that a compiled program depends on
-    (computed once per process)."""
+    """Everything but the program's own description and JAX's configuration that a
+    compiled program depends on (computed once per process)."""
     import jaxlib
 
     h = hashlib.sha256()
     for name, data in _package_sources():
         h.update(name.encode())
         h.update(hashlib.sha256(data).digest())
-    config = {
-        k: v for k, v in jax.config.values.items() if "cache" not in k and " at 0x" not in repr(v)
-    }
     devices = [(d.platform, d.device_kind) for d in jax.devices()]
     for part in (
         sys.version,
         jax.__version__,
         jaxlib.__version__,
         np.__version__,
-        repr(sorted(config.items())),
         os.environ.get("XLA_FLAGS", ""),
         repr(devices),
         _cpu(),
@@ -152,7 +172,16 @@ def key(what: str, static_key, options) -> str | None:
         text = _stable((what, static_key, options, bool(jax.config.jax_enable_x64)))
     except _Unstable:
         return None
-    return hashlib.sha256(f"{_fingerprint()}\n{text}".encode()).hexdigest()
+    return hashlib.sha256(f"{_fingerprint()}\n{_jax_config()}\n{text}".encode()).hexdigest()
+
+
+def _jax_config() -> str:
+    """JAX's configuration now (not once per process: ``jax.config.update`` and its
+    context managers change it), less the caches' own settings."""
+    config = {
+        k: v for k, v in jax.config.values.items() if "cache" not in k and " at 0x" not in repr(v)
+    }
+    return repr(sorted(config.items()))
 
 
 def _path(k: str) -> Path:

@@ -217,3 +217,42 @@ def test_an_entry_whose_bytes_changed_is_not_loaded(cache_dir):
     np.testing.assert_allclose(
         float(program_cache.load(k)(jnp.ones(4)).sum()), float(fn(jnp.ones(4)).sum())
     )
+
+
+def test_the_text_of_a_key_tells_its_values_apart(cache_dir):
+    text = program_cache._stable
+    # arrays: their repr rounds to 8 digits and elides long ones
+    assert text(np.array([0.123456789012])) != text(np.array([0.123456789013]))
+    assert text(np.zeros(2000)) != text(np.concatenate([np.zeros(1000), [1.0], np.zeros(999)]))
+    assert text([1, 2]) != text((1, 2)) and text(-0.0) != text(0.0) and text(True) != text(1)
+    # a dict with keys of mixed types has a text (sorting its items raised a TypeError)
+    assert program_cache.key("p", ({1: 2, "a": 3},), {})
+    # a function of a script or of another package is known by its name only: no key
+    script = types.FunctionType((lambda: 1.0).__code__, {}, "coordination")
+    script.__qualname__, script.__module__ = "coordination", "__main__"
+    assert program_cache.key("p", (script,), {}) is None
+    assert program_cache.key("p", (mm.material, np.sin, jnp.sum), {})
+
+
+SET_TEXT = r"""
+from calibrate import program_cache
+print(program_cache._stable(frozenset({"alpha", "beta", "gamma", "delta", "epsilon"})))
+"""
+
+
+def test_the_text_of_a_set_is_that_of_every_process():
+    def text(seed):
+        env = {**os.environ, "PYTHONHASHSEED": str(seed)}
+        out = subprocess.run([sys.executable, "-c", SET_TEXT], env=env, capture_output=True)
+        assert out.returncode == 0, out.stderr
+        return out.stdout
+
+    assert text(1) == text(2) == text(3)
+
+
+def test_a_change_of_jax_configuration_is_another_key(cache_dir):
+    static = _objective().static_key()
+    before = program_cache.key("p", static, {})
+    with jax.default_matmul_precision("highest"):  # (after the first key of the process)
+        assert program_cache.key("p", static, {}) != before
+    assert program_cache.key("p", static, {}) == before
