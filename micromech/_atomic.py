@@ -12,13 +12,25 @@ import errno
 import os
 import stat
 import tempfile
+import threading
 from collections.abc import Callable
+
+_UMASK_LOCK = threading.Lock()
 
 
 def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
+    """The process's umask, read without changing it where Linux tells it (setting it
+    to 0 and back is not thread-safe: two threads doing so left it at 0, and every file
+    made after that writable by all); elsewhere set and restored under a lock."""
+    with contextlib.suppress(OSError, ValueError):
+        with open("/proc/self/status", encoding="ascii", errors="replace") as fh:
+            for line in fh:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    with _UMASK_LOCK:
+        mask = os.umask(0)
+        os.umask(mask)
+        return mask
 
 
 def write_target(path) -> str:

@@ -550,6 +550,35 @@ def test_output_is_written_through_links_with_the_umask_mode_and_never_over_a_de
     assert sorted(os.listdir(tmp_path)) == ["link.csv", "pipe", "tgt"]
 
 
+def test_the_umask_read_by_two_threads_at_once_is_left_as_it_was():
+    """The mode of a new file comes from the umask (micromech._atomic._umask): reading
+    it by setting it to 0 and back, two threads at once (the calibration's discretisation
+    thread keeping its compiled program while the main thread writes) left it at 0, so
+    every later file was writable by all."""
+    import threading
+
+    from micromech import _atomic
+
+    old, interval = os.umask(0o027), sys.getswitchinterval()
+    sys.setswitchinterval(1e-6)
+    try:
+        seen, start = [], threading.Barrier(2)
+
+        def read():
+            start.wait()
+            seen.extend(_atomic._umask() for _ in range(20000))
+
+        threads = [threading.Thread(target=read) for _ in range(2)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        assert os.umask(0o027) == 0o027 and set(seen) == {0o027}
+    finally:
+        sys.setswitchinterval(interval)
+        os.umask(old)
+
+
 @pytest.mark.parametrize(
     ("case", "fragment"),
     [
