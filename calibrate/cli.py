@@ -86,6 +86,7 @@ def enable_compile_cache(explicit: str | None = None) -> Path | None:
     if current:
         program_cache.set_directory(Path(current) / PROGRAMS)
         return Path(current)
+    program_cache.set_directory(None)  # (until it is known to be usable: not an earlier one)
     directory = compile_cache_dir(explicit)
     if directory is None:
         return None

@@ -20,7 +20,7 @@ and tells its values apart (an object shown by its address, an object of a type
 does not hold) gets no key, and the program is simply compiled.
 
 Off unless :func:`set_directory` names a directory (the command line does, beside JAX's
-cache; ``--no-compile-cache`` switches both off). An entry that cannot be read (cut
+cache directory; ``--no-compile-cache`` switches it off). An entry that cannot be read (cut
 short, another jaxlib), or whose bytes are not those written for its key (each entry
 holds its key and a SHA-256 of its content), is ignored and compiled again; entries are
 written atomically,

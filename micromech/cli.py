@@ -909,7 +909,12 @@ def _cmd_calibrate(args) -> int:
     # (--plots is created when the figures are written: a refused configuration leaves
     # nothing behind)
     progress = (lambda *a, **k: None) if args.quiet else _say
-    # The command owns the process, so it may set JAX's global compilation cache.
+    # The command owns the process, so it may set where its compiled programs are kept
+    # (--no-compile-cache: nowhere, also where an earlier command in the process had set it)
+    if args.no_compile_cache:
+        from calibrate import program_cache
+
+        program_cache.set_directory(None)
     cache = None if args.no_compile_cache else enable_compile_cache(args.compile_cache)
     if cache and not args.quiet:
         print(f"compilation cache: {cache} (--no-compile-cache to skip)")

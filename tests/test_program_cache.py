@@ -152,11 +152,32 @@ def test_the_command_line_keeps_its_programs_and_leaves_jax_cache_alone(tmp_path
     config.jax_compilation_cache_dir = str(tmp_path / "j")
     cal_cli.enable_compile_cache(None)
     assert program_cache.directory() == tmp_path / "j" / "programs"
-    # nowhere to keep it: off
-    program_cache.set_directory(None)
+    # nowhere to keep it: off, also where an earlier call had set a directory
     config.jax_compilation_cache_dir = None
     monkeypatch.setenv(cal_cli.CACHE_ENV, "off")
     assert cal_cli.enable_compile_cache(None) is None and program_cache.directory() is None
+    cal_cli.enable_compile_cache(str(tmp_path / "c"))
+    (tmp_path / "file").write_text("")
+    assert cal_cli.enable_compile_cache(str(tmp_path / "file" / "c")) is None
+    assert program_cache.directory() is None
+
+
+def test_no_compile_cache_is_no_cache_after_a_command_with_one(tmp_path, capsys, monkeypatch):
+    from micromech.cli import main
+
+    monkeypatch.setattr(program_cache, "_directory", None)
+    seen = []
+
+    def run(*args, **kwargs):
+        seen.append(program_cache.directory())
+
+    monkeypatch.setattr(cal_cli, "run_config", run)
+    twin = os.path.join(os.path.dirname(__file__), "..", "data", "twin", "calibrate.toml")
+    out = str(tmp_path / "r.json")
+    assert main(["calibrate", twin, "--out", out, "--compile-cache", str(tmp_path / "c")]) == 0
+    assert main(["calibrate", twin, "--out", out, "--no-compile-cache", "--quiet"]) == 0
+    capsys.readouterr()
+    assert seen == [tmp_path / "c" / "programs", None]
 
 
 KEEP = r"""
