@@ -275,6 +275,7 @@ class Objective:
         self.compile_cpu_s = 0.0
         #: whether the compiled program was loaded from :mod:`calibrate.program_cache`
         self.program_loaded = False
+        self._disk_key = None
         self._compiled = None
         self._offsets = np.cumsum([0] + [len(s) for s in self.series])
         self._quantities = tuple(
@@ -404,6 +405,7 @@ class Objective:
             disk_key = program_cache.key("residuals-and-jacobian", key, options)
             compiled = program_cache.load(disk_key)
             self.program_loaded = compiled is not None
+            self._disk_key = disk_key
         if compiled is None:
             z0 = jnp.zeros(self.n_params, self.model.dtype) if z0 is None else z0
             # (the program is only ever differentiated: the step's looped program alone)
@@ -428,7 +430,21 @@ class Objective:
         z = np.asarray(z, float)
         if self._compiled is None:
             self.compile(z)
-        J, (r, status, paths) = self._compiled(jnp.asarray(z, self.model.dtype), self._arrays)
+        try:
+            out = jax.block_until_ready(
+                self._compiled(jnp.asarray(z, self.model.dtype), self._arrays)
+            )
+        except jax.errors.JaxRuntimeError:
+            if not self.program_loaded:
+                raise
+            # a kept program that loads but does not run (program_cache: one that JAX's
+            # persistent cache had served, "Function ... not found"): compiled afresh
+            program_cache.discard(self._disk_key)
+            _COMPILED.pop(self.static_key(), None)
+            self._compiled, self.program_loaded = None, False
+            self.compile(z)
+            out = self._compiled(jnp.asarray(z, self.model.dtype), self._arrays)
+        J, (r, status, paths) = out
         self.evaluations += 1
         r = np.asarray(r, float)
         J = np.asarray(J, float)

@@ -287,6 +287,15 @@ def save(k: str | None, compiled) -> bool:
     return True
 
 
+def discard(k: str | None) -> None:
+    """Remove the entry of key ``k``, if there is one (a program that loaded and did not
+    run: :meth:`calibrate.objective.Objective.evaluate`)."""
+    if k is None or _directory is None:
+        return
+    with contextlib.suppress(OSError):
+        _path(k).unlink()
+
+
 def _prune() -> None:
     """Remove the least recently used entries beyond :data:`MAX_ENTRIES`."""
     with contextlib.suppress(OSError):

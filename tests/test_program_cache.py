@@ -277,3 +277,24 @@ def test_a_change_of_jax_configuration_is_another_key(cache_dir):
     with jax.default_matmul_precision("highest"):  # (after the first key of the process)
         assert program_cache.key("p", static, {}) != before
     assert program_cache.key("p", static, {}) == before
+
+
+def test_a_kept_program_that_does_not_run_is_compiled_afresh(cache_dir, monkeypatch):
+    # (one that JAX's persistent cache had served fails so: "Function ... not found")
+    good = _objective().evaluate(Z)
+    (entry,) = cache_dir.glob("*.program")
+    monkeypatch.setattr(obj_mod, "_COMPILED", {})
+
+    def broken(*args):
+        raise jax.errors.JaxRuntimeError("NOT_FOUND: Function broadcast_add_fusion not found")
+
+    monkeypatch.setattr(
+        program_cache, "load", lambda k: broken if k == entry.stem and entry.exists() else None
+    )
+    again = _objective()
+    ev = again.evaluate(Z)
+    assert not again.program_loaded  # compiled, and kept again
+    np.testing.assert_array_equal(ev.r, good.r)
+    np.testing.assert_array_equal(ev.J, good.J)
+    assert again._compiled is not broken and obj_mod._COMPILED  # in memory too
+    assert [p.name for p in cache_dir.glob("*.program")] == [entry.name]
