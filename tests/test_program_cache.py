@@ -46,6 +46,21 @@ def cache_dir(tmp_path, monkeypatch):
     return tmp_path / "programs"
 
 
+@pytest.fixture(scope="module")
+def stored(tmp_path_factory):
+    """One objective compiled with the cache on: (its entry's name, the entry's bytes,
+    its evaluation at Z), for the tests that load it (one compile for the module)."""
+    where = tmp_path_factory.mktemp("stored")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(program_cache, "_directory", where)
+        mp.setattr(obj_mod, "_COMPILED", {})
+        first = _objective()
+        ev = first.evaluate(Z)
+    assert not first.program_loaded
+    (entry,) = where.glob("*.program")
+    return entry.name, entry.read_bytes(), ev
+
+
 def _no_compile(monkeypatch):
     def refuse(*args, **kwargs):
         raise AssertionError("compiled, where the program should have been loaded")
@@ -53,11 +68,12 @@ def _no_compile(monkeypatch):
     monkeypatch.setattr(obj_mod, "_compile", refuse)
 
 
-def test_a_later_process_loads_the_program_and_gets_the_same_numbers(cache_dir, monkeypatch):
-    first = _objective()
-    ev1 = first.evaluate(Z)
-    assert not first.program_loaded and len(list(cache_dir.glob("*.program"))) == 1
-    monkeypatch.setattr(obj_mod, "_COMPILED", {})  # a fresh process
+def test_a_later_process_loads_the_program_and_gets_the_same_numbers(
+    cache_dir, stored, monkeypatch
+):
+    name, blob, ev1 = stored
+    cache_dir.mkdir()
+    (cache_dir / name).write_bytes(blob)  # kept by an earlier process
     _no_compile(monkeypatch)
     second = _objective()
     ev2 = second.evaluate(Z)
@@ -112,15 +128,16 @@ def test_a_key_without_a_stable_text_is_not_cached(cache_dir):
     assert program_cache.key("p", (np.dtype("float64"), mm.material(), print, jnp.sum), {})
 
 
-def test_an_entry_that_cannot_be_read_is_compiled_again(cache_dir, monkeypatch):
-    _objective().compile()
-    (entry,) = cache_dir.glob("*.program")
-    good = entry.read_bytes()
-    entry.write_bytes(good[: len(good) // 2])  # cut short
-    monkeypatch.setattr(obj_mod, "_COMPILED", {})
+def test_an_entry_that_cannot_be_read_is_compiled_again(cache_dir, stored):
+    name, blob, good = stored
+    cache_dir.mkdir()
+    entry = cache_dir / name
+    entry.write_bytes(blob[: len(blob) // 2])  # cut short
+    assert program_cache.load(entry.stem) is None
     again = _objective()
     ev = again.evaluate(Z)
-    assert not again.program_loaded and np.all(np.isfinite(ev.r))
+    assert not again.program_loaded
+    np.testing.assert_array_equal(ev.r, good.r)
     assert program_cache.load(entry.stem) is not None  # written whole again
 
 
@@ -279,11 +296,12 @@ def test_a_change_of_jax_configuration_is_another_key(cache_dir):
     assert program_cache.key("p", static, {}) == before
 
 
-def test_a_kept_program_that_does_not_run_is_compiled_afresh(cache_dir, monkeypatch):
+def test_a_kept_program_that_does_not_run_is_compiled_afresh(cache_dir, stored, monkeypatch):
     # (one that JAX's persistent cache had served fails so: "Function ... not found")
-    good = _objective().evaluate(Z)
-    (entry,) = cache_dir.glob("*.program")
-    monkeypatch.setattr(obj_mod, "_COMPILED", {})
+    name, blob, good = stored
+    cache_dir.mkdir()
+    entry = cache_dir / name
+    entry.write_bytes(blob)
 
     def broken(*args):
         raise jax.errors.JaxRuntimeError("NOT_FOUND: Function broadcast_add_fusion not found")
