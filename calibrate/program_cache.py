@@ -1,12 +1,14 @@
 """Compiled calibration programs kept on disk between processes (opt-in).
 
-JAX's persistent compilation cache (``micromech calibrate`` switches it on) spares a
-second calibration of the same shapes XLA's compile, but not JAX's trace and lowering
-of the program, which its key is computed from: about 2 s of the 3 s such a run took on
-the twin calibration (docs/calibration.md, "Compilation cache"). This cache keeps the
-compiled executable itself (``jax.experimental.serialize_executable``), keyed by what
-the program is built from, so that a later process loads it without tracing: the twin
-calibration then takes about 1 s.
+JAX's persistent compilation cache (which ``micromech calibrate`` switched on until
+session 20) spares a second calibration of the same shapes XLA's compile, but not JAX's
+trace and lowering of the program, which its key is computed from: about 2 s of the 3 s
+such a run took on the twin calibration (docs/calibration.md, "Compilation cache"). This
+cache keeps the compiled executable itself (``jax.experimental.serialize_executable``),
+keyed by what the program is built from, so that a later process loads it without
+tracing: the twin calibration then takes about 1 s. Only a program that XLA compiled in
+that process is kept (:func:`compile_and_keep`): on XLA:CPU one that JAX's persistent
+cache served serialises without its kernels.
 
 What the key holds (:func:`key`): the objective's ``static_key`` (the shapes and the
 static configuration: what the in-process cache already keys by), the XLA options, the
@@ -19,13 +21,13 @@ and tells its values apart (an object shown by its address, an object of a type
 :func:`_stable` does not know, a function outside the keyed packages, whose code the key
 does not hold) gets no key, and the program is simply compiled.
 
-Off unless :func:`set_directory` names a directory (the command line does, beside JAX's
-cache directory; ``--no-compile-cache`` switches it off). An entry that cannot be read (cut
+Off unless :func:`set_directory` names a directory (the command line does, in its cache
+directory; ``--no-compile-cache`` switches it off). An entry that cannot be read (cut
 short, another jaxlib), or whose bytes are not those written for its key (each entry
 holds its key and a SHA-256 of its content), is ignored and compiled again; entries are
-written atomically,
-and the oldest are removed beyond :data:`MAX_ENTRIES`. The entries are pickles of
-executables, native code: the directory must be as trusted as JAX's own cache.
+written atomically, and the least recently used are removed beyond :data:`MAX_ENTRIES`.
+The entries are pickles of executables, native code: the directory must be as trusted
+as JAX's own cache.
 """
 
 from __future__ import annotations
