@@ -25,9 +25,17 @@ from micromech import integrator as itg
 from micromech._safe import real_part
 from micromech.observables import derive
 from micromech.packing import check_void_ratio
-from micromech.params import GROUT_NAMES, Material, check_material, to_public, with_public
+from micromech.params import (
+    GROUT_NAMES,
+    PARAM_NAMES,
+    Material,
+    check_material,
+    to_public,
+    validate,
+    with_public,
+)
 from micromech.scenes import Scene, build_controls, sigma0_reduced
-from micromech.simulate import config_for, default_rule
+from micromech.simulate import check_scene, config_for, default_rule
 
 __all__ = ["ADJOINTS", "FORWARD_ADJOINT_MAX", "BatchedModel", "TestSpec"]
 
@@ -115,7 +123,25 @@ class BatchedModel:
         if adjoint not in ADJOINTS:
             raise ValueError(f"adjoint={adjoint!r} is not allowed; allowed: {', '.join(ADJOINTS)}")
         self.specs = tuple(specs)
+        for i, spec in enumerate(self.specs):
+            if not isinstance(spec, TestSpec):
+                raise TypeError(
+                    f"specs[{i}] must be a TestSpec(name, scene, e0), got a {type(spec).__name__}"
+                )
+            try:
+                check_scene(spec.scene)
+            except TypeError as exc:
+                raise TypeError(f"test {spec.name!r}: {exc}") from None
+        if isinstance(names, str):  # (tuple('xi') is ('x', 'i'))
+            raise TypeError(f"names={names!r} must be a sequence of names, e.g. [{names!r}]")
         self.names = tuple(names)
+        for name in self.names:
+            if name not in PARAM_NAMES:
+                raise ValueError(
+                    f"names: unknown parameter {name!r}; allowed: {', '.join(PARAM_NAMES)}"
+                )
+        if len(set(self.names)) != len(self.names):
+            raise ValueError(f"names={list(self.names)!r} names a parameter twice")
         self.adjoint = (
             ("forward" if len(self.names) <= FORWARD_ADJOINT_MAX else "reverse")
             if adjoint == "auto"
@@ -123,9 +149,15 @@ class BatchedModel:
         )
         self._bind_adjoint()
         self.material = check_material(material)
+        validate(material)  # (a fixed value out of range ran: k_p0 = -1 gave a q of GPa)
         self.ties = dict(ties or {})
         pub = to_public(material)
         for target, source in self.ties.items():
+            if target not in pub:
+                raise ValueError(
+                    f"tie {target} = {source!r} is not allowed: unknown parameter {target!r}; "
+                    f"allowed: {', '.join(PARAM_NAMES)}"
+                )
             if source not in self.names or target in self.names:
                 raise ValueError(
                     f"tie {target} = {source!r} is not allowed: {source!r} must be fitted "
@@ -249,6 +281,11 @@ class BatchedModel:
         """
         arrays = self.arrays() if arrays is None else arrays
         theta = jnp.asarray(theta, self.dtype)
+        if theta.shape != (len(self.names),):  # (a short one read its last value again)
+            raise ValueError(
+                f"theta has the shape {theta.shape}; it must be ({len(self.names)},), one "
+                f"value for each fitted parameter ({', '.join(self.names) or 'none'})"
+            )
         adjoint = self.adjoint if adjoint is None else adjoint
         if adjoint not in ADJOINTS[1:]:
             raise ValueError(f"adjoint={adjoint!r} is not allowed; allowed: forward, reverse")

@@ -169,7 +169,11 @@ class Series:
             sigma = np.broadcast_to(np.asarray(self.sigma, float), x.shape).copy()
             if not np.all(np.isfinite(sigma) & (sigma > 0)):
                 raise ValueError(f"{where}: noise must be finite and > 0, got {self.sigma!r}")
-        if not (math.isfinite(self.weight) and self.weight > 0):
+        w = self.weight
+        number = isinstance(w, (int, float, np.integer, np.floating)) and not isinstance(
+            w, (bool, np.bool_)
+        )
+        if not (number and math.isfinite(w) and w > 0):
             raise ValueError(f"{where}: weight={self.weight!r} must be finite and > 0")
         object.__setattr__(self, "strain_pct", x)
         object.__setattr__(self, "values", y)
@@ -260,7 +264,14 @@ class Objective:
         robust_rho(np.zeros(1), robust)  # validates the name
         if not (math.isfinite(robust_scale) and robust_scale > 0):
             raise ValueError(f"robust_scale={robust_scale!r} must be finite and > 0")
+        if not series:
+            raise ValueError("series is empty: give at least one Series to compare")
         for s in series:
+            if not isinstance(s.test, (int, np.integer)) or isinstance(s.test, bool):
+                raise ValueError(
+                    f"series {s.label!r}: test={s.test!r} is not allowed; it must be the "
+                    "integer index of a test in the model's spec list"
+                )
             if not 0 <= s.test < len(model.specs):
                 raise ValueError(f"series {s.label!r}: test index {s.test} out of range")
         self.model = model
@@ -386,6 +397,17 @@ class Objective:
         return r, (r, status, paths)
 
     # ------------------------------------------------------------------ numeric
+    def _check_z(self, z, name: str) -> np.ndarray:
+        """``z`` as floats, if it holds one coordinate per fitted parameter (another
+        length died in the compiled program's argument check, deep in JAX)."""
+        z = np.asarray(z, float)
+        if z.shape != (self.n_params,):
+            raise ValueError(
+                f"{name} has the shape {z.shape}; it must be ({self.n_params},), one "
+                f"coordinate for each fitted parameter ({', '.join(self.transform.names)})"
+            )
+        return z
+
     def compile(self, z0=None) -> float:
         """Trace and compile residuals + Jacobian once; return the seconds it took.
 
@@ -408,6 +430,7 @@ class Objective:
             self._disk_key = disk_key
         if compiled is None:
             z0 = jnp.zeros(self.n_params, self.model.dtype) if z0 is None else z0
+            self._check_z(z0, "z0")
             # (the program is only ever differentiated: the step's looped program alone)
             fn = jax.jit(jax.jacfwd(functools.partial(self.residuals, unroll=False), has_aux=True))
             lowered = fn.lower(jnp.asarray(z0, self.model.dtype), self.arrays())
@@ -427,7 +450,7 @@ class Objective:
 
     def evaluate(self, z) -> Evaluation:
         """Residuals, exact Jacobian and paths at ``z`` (compiles on first use)."""
-        z = np.asarray(z, float)
+        z = self._check_z(z, "z")
         if self._compiled is None:
             self.compile(z)
         try:

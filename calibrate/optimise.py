@@ -101,10 +101,20 @@ class OptimiseOptions:
                 raise ValueError(f"{name}={v!r} is not allowed; it must be an integer >= 1")
         for name in ("ftol", "xtol", "gtol", "stol", "max_step", "learning_rate", "spread"):
             v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+            ok = isinstance(v, (int, float)) and not isinstance(v, bool)
+            if not (ok and math.isfinite(v) and v >= 0):
                 raise ValueError(f"{name}={v!r} is not allowed; it must be a finite number >= 0")
         if self.max_step <= 0 or self.learning_rate <= 0:
             raise ValueError("max_step and learning_rate must be > 0")
+        frozen = self.frozen
+        if isinstance(frozen, (str, bytes)) or not all(
+            isinstance(i, (int, np.integer)) and not isinstance(i, bool) and i >= 0
+            for i in np.ravel(np.asarray(frozen, object))
+        ):
+            raise ValueError(
+                f"frozen={frozen!r} is not allowed; it must be a tuple of coordinate "
+                "indices (integers >= 0)"
+            )
         if self.frozen and self.method != "lm":
             raise ValueError("frozen coordinates are supported by method 'lm' only")
 
@@ -385,7 +395,20 @@ def optimise(
     ValueError
         If no start point gives a finite evaluation.
     """
-    o = options or OptimiseOptions()
+    o = OptimiseOptions() if options is None else options
+    if not isinstance(o, OptimiseOptions):
+        raise TypeError(
+            f"options must be an OptimiseOptions, got a {type(o).__name__}; e.g. "
+            "OptimiseOptions(max_iter=20)"
+        )
+    z0 = np.asarray(z0, float)
+    if z0.ndim != 1 or z0.size == 0:
+        raise ValueError(f"z0 has the shape {z0.shape}; it must be 1-d, one coordinate each")
+    if any(i >= z0.size for i in o.frozen):
+        raise ValueError(
+            f"frozen={o.frozen!r} is not allowed: z0 has {z0.size} coordinates, indices "
+            f"0 to {z0.size - 1}"
+        )
     tracker = tracker or Tracker()
     t0 = time.perf_counter()
     total_it = total_ev = 0

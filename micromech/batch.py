@@ -34,9 +34,9 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from . import integrator as itg
 from ._compile import jit
 from .packing import E_MAX_PACKING, E_MIN_PACKING
-from .params import Material, check_material
+from .params import Material, check_material, validate
 from .scenes import Scene
-from .simulate import config_for, make_simulator
+from .simulate import _floating, check_scene, config_for, make_simulator
 
 try:  # jax >= 0.6 exports it at the top level
     from jax import shard_map as _shard_map
@@ -76,7 +76,12 @@ def batch_size(materials: Material) -> int:
 
 def _broadcast(materials: Material, e0s, dtype):
     B = batch_size(materials)
-    e0s = np.asarray(e0s, float)
+    try:
+        if isinstance(e0s, (bool, np.bool_)) or np.asarray(e0s).dtype == bool:
+            raise TypeError  # (float(True) is 1.0: a slip, not a void ratio)
+        e0s = np.asarray(e0s, float)
+    except (TypeError, ValueError):
+        raise ValueError(f"e0s={e0s!r} is not allowed: the void ratios must be numbers") from None
     if e0s.ndim > 1:
         raise ValueError(f"e0s must be a number or a 1-d array, got shape {e0s.shape}")
     if e0s.ndim == 1:
@@ -87,6 +92,11 @@ def _broadcast(materials: Material, e0s, dtype):
                 f"e0s has {e0s.shape[0]} values but materials_stacked has batch size {B}; "
                 "give one initial void ratio per parameter set (or one for all)"
             )
+    if B == 0:
+        raise ValueError(
+            "the batch is empty (materials_stacked or e0s of length 0); give at least one "
+            "parameter set"
+        )
     if not np.all(np.isfinite(e0s) & (e0s >= E_MIN_PACKING) & (e0s < E_MAX_PACKING)):
         raise ValueError(
             f"e0s={e0s!r} is not allowed: every void ratio must be finite and within "
@@ -97,6 +107,17 @@ def _broadcast(materials: Material, e0s, dtype):
         lambda x: jnp.broadcast_to(jnp.asarray(x, dtype), (B,)), materials
     )
     return mats, jnp.broadcast_to(jnp.asarray(e0s, dtype), (B,)), B
+
+
+def _validate_members(mats: Material, B: int) -> None:
+    """Check every member's values as :func:`micromech.simulate` checks one sample's
+    (a negative stiffness ran, giving a q of thousands of MPa), naming its index."""
+    host = jax.tree_util.tree_map(np.asarray, mats)
+    for i in range(B):
+        try:
+            validate(jax.tree_util.tree_map(lambda x, i=i: float(x[i]), host))
+        except ValueError as exc:
+            raise ValueError(f"materials_stacked[{i}]: {exc}") from None
 
 
 @functools.lru_cache(maxsize=32)
@@ -152,9 +173,23 @@ def simulate_batch(
         fraction), with the batch as the leading axis; ``status`` (B, steps + 1) holds each
         run's status codes (0: ok).
     """
+    check_scene(scene)
+    if dtype is not None and not _floating(dtype):  # (an int32 run died in JAX's scan)
+        raise ValueError(
+            f"dtype={dtype!r} is not allowed; it must be a floating type (jnp.float32 or "
+            "jnp.float64)"
+        )
+    if not isinstance(shard, bool):
+        raise ValueError(f"shard={shard!r} is not allowed; it must be True or False")
+    if cfg is not None and not isinstance(cfg, itg.Config):
+        raise TypeError(
+            f"cfg must be a micromech.integrator.Config, got a {type(cfg).__name__}; make "
+            "one with micromech.config_for(scene, material), or leave it out"
+        )
     dtype = dtype or jnp.result_type(float)
     check_material(materials_stacked, "materials_stacked")
     mats, e0, B = _broadcast(materials_stacked, e0s, dtype)
+    _validate_members(mats, B)
     if cfg is None:
         first = jax.tree_util.tree_map(lambda x: x[0], mats)
         cfg = config_for(scene, first)

@@ -872,3 +872,144 @@ def test_fuzz_report_is_atomic(tmp_path, monkeypatch):
     assert path.read_bytes() == old
     assert _leftovers(tmp_path, {"fuzz.json"}) == []
     assert os.path.getsize(path) == len(old)
+
+
+# ------------------------------------------------------------------ the Python APIs
+# (what notebook users call besides mm.simulate; none of these compiles a simulation)
+def _spec():
+    from calibrate.model import TestSpec
+
+    return TestSpec("t", SCENE_20, 0.6)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "error", "fragment"),
+    [
+        (dict(materials_stacked=mm.material(), e0s=[]), ValueError, "the batch is empty"),
+        (dict(e0s=True), ValueError, "e0s=True is not allowed: the void ratios must be numbers"),
+        (dict(e0s=["a", "b"]), ValueError, "e0s=['a', 'b'] is not allowed"),
+        (dict(scene="drained-triaxial"), TypeError, "scene must be a Scene, got a str"),
+        (dict(cfg="axisym-32"), TypeError, "cfg must be a micromech.integrator.Config"),
+        (dict(dtype=np.int32), ValueError, "it must be a floating type"),
+        (dict(shard="no"), ValueError, "shard='no' is not allowed; it must be True or False"),
+        (
+            dict(materials_stacked="negative"),
+            ValueError,
+            "materials_stacked[0]: parameter k_p0=-5 is outside its allowed range (0, inf)",
+        ),
+    ],
+    ids=["empty", "bool-e0s", "str-e0s", "scene", "cfg", "dtype", "shard", "out-of-range"],
+)
+def test_simulate_batch_refuses_bad_input(kwargs, error, fragment):
+    """An empty batch died with an IndexError, a bool e0s ran as e0 = 1, a string scene
+    or cfg died with AttributeError, an int dtype in JAX's scan, shard='no' sharded, and
+    a member with k_p0 < 0 ran (q of GPa)."""
+    m = mm.material()
+    args = dict(scene=SCENE_20, materials_stacked=batch.stack([m, m]), e0s=0.6)
+    if kwargs.get("materials_stacked") == "negative":
+        kwargs = dict(
+            materials_stacked=mm.Material(m.sand._replace(k_p0=np.array([-5.0, 1.0])), m.grout)
+        )
+    args.update(kwargs)
+    with pytest.raises(error) as info:
+        batch.simulate_batch(**args)
+    assert fragment in str(info.value)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "error", "fragment"),
+    [
+        (dict(names="xi"), TypeError, "names='xi' must be a sequence of names"),
+        (dict(names=["bogus"]), ValueError, "names: unknown parameter 'bogus'; allowed: d50_mm"),
+        (dict(names=["xi", "xi"]), ValueError, "names=['xi', 'xi'] names a parameter twice"),
+        (dict(specs=[SCENE_20]), TypeError, "specs[0] must be a TestSpec(name, scene, e0)"),
+        (dict(ties={"bogus": "xi"}), ValueError, "unknown parameter 'bogus'"),
+        (
+            dict(material="negative"),
+            ValueError,
+            "parameter k_p0=-1 is outside its allowed range (0, inf)",
+        ),
+    ],
+    ids=["names-str", "names-unknown", "names-twice", "spec", "tie", "material"],
+)
+def test_batched_model_refuses_bad_input(kwargs, error, fragment):
+    """names='xi' was read as ('x', 'i'); unknown or repeated names, a tie's unknown
+    target (KeyError) and a fixed value out of range passed the constructor."""
+    from calibrate.model import BatchedModel
+
+    m = mm.material("fontainebleau", "intra-j-0.175")
+    if kwargs.get("material") == "negative":
+        kwargs = dict(material=mm.Material(m.sand._replace(k_p0=-1.0), m.grout))
+    args = dict(specs=[_spec()], material=m, names=["xi"])
+    args.update(kwargs)
+    with pytest.raises(error) as info:
+        BatchedModel(**args)
+    assert fragment in str(info.value)
+
+
+@pytest.mark.parametrize("theta", [[20.0], [20.0, 13500.0, 1.0], 20.0, [[20.0, 13500.0]]])
+def test_batched_model_refuses_theta_of_another_length(theta):
+    """A short theta read its last value again for the missing parameters (JAX clamps an
+    index), a long one had its extra values ignored: both returned a wrong result."""
+    from calibrate.model import BatchedModel
+
+    model = BatchedModel([_spec()], mm.material("fontainebleau", "intra-j-0.175"), ["xi", "k_p0"])
+    with pytest.raises(ValueError, match=r"theta has the shape .*; it must be \(2,\), one value"):
+        model.observe(theta)
+
+
+def _objective(series=None):
+    from calibrate.model import BatchedModel
+    from calibrate.objective import Objective, Series
+    from calibrate.transforms import Transform
+
+    model = BatchedModel([_spec()], mm.material(), ["k_p0"])
+    if series is None:
+        series = [Series(0, "q_kPa", [1.0, 2.0], [100.0, 150.0])]
+    return Objective(model, series, Transform.for_names(["k_p0"]))
+
+
+def test_objective_refuses_bad_series_and_z():
+    """No series died in np.concatenate, a float or bool test index passed (True as test
+    1), a bool weight counted as 1, and a z of another length died in the compiled
+    program's argument check (and in optimise, likewise)."""
+    from calibrate.objective import Series
+    from calibrate.optimise import OptimiseOptions, optimise
+
+    with pytest.raises(ValueError, match="series is empty"):
+        _objective([])
+    for test in (0.5, True):
+        with pytest.raises(ValueError, match=rf"test={test!r} is not allowed; it must be the"):
+            _objective([Series(test, "q_kPa", [1.0], [1.0])])
+    for weight in (True, "2"):
+        with pytest.raises(ValueError, match=rf"weight={weight!r} must be finite and > 0"):
+            Series(0, "q_kPa", [1.0], [1.0], weight=weight)
+    obj = _objective()
+    for z in ([], [1.0, 2.0]):
+        with pytest.raises(ValueError, match=r"z has the shape .*; it must be \(1,\)"):
+            obj.evaluate(z)
+    with pytest.raises(ValueError, match=r"z0 has the shape \(\); it must be 1-d"):
+        optimise(obj, 1.0, progress=None)
+    with pytest.raises(ValueError, match=r"frozen=\(3,\) is not allowed: z0 has 1 coordinates"):
+        optimise(obj, [1.0], OptimiseOptions(frozen=(3,)), progress=None)
+    with pytest.raises(TypeError, match="options must be an OptimiseOptions, got a dict"):
+        optimise(obj, [1.0], {"max_iter": 2}, progress=None)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "fragment"),
+    [
+        (dict(frozen=(-1,)), "frozen=(-1,) is not allowed"),
+        (dict(frozen="0"), "frozen='0' is not allowed"),
+        (dict(ftol=True), "ftol=True is not allowed"),
+    ],
+    ids=["frozen-negative", "frozen-str", "ftol-bool"],
+)
+def test_optimise_options_refuse_bad_values(kwargs, fragment):
+    """frozen=(-1,) froze the last coordinate, frozen='0' was read as the index 0 and
+    ftol=True as 1."""
+    from calibrate.optimise import OptimiseOptions
+
+    with pytest.raises(ValueError) as info:
+        OptimiseOptions(**kwargs)
+    assert fragment in str(info.value)
