@@ -34,7 +34,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from . import integrator as itg
 from ._compile import jit
 from .packing import E_MAX_PACKING, E_MIN_PACKING
-from .params import Material, check_material, validate
+from .params import Material, check_material, first_invalid, validate
 from .scenes import Scene
 from .simulate import _floating, check_scene, config_for, make_simulator
 
@@ -111,13 +111,17 @@ def _broadcast(materials: Material, e0s, dtype):
 
 def _validate_members(mats: Material, B: int) -> None:
     """Check every member's values as :func:`micromech.simulate` checks one sample's
-    (a negative stiffness ran, giving a q of thousands of MPa), naming its index."""
+    (a negative stiffness ran, giving a q of thousands of MPa), naming its index: one
+    vectorised check per field (a loop over 1024 members took longer than the batch),
+    then the first bad member's own message."""
+    i = first_invalid(mats)
+    if i is None:
+        return
     host = jax.tree_util.tree_map(np.asarray, mats)
-    for i in range(B):
-        try:
-            validate(jax.tree_util.tree_map(lambda x, i=i: float(x[i]), host))
-        except ValueError as exc:
-            raise ValueError(f"materials_stacked[{i}]: {exc}") from None
+    try:
+        validate(jax.tree_util.tree_map(lambda x: x[i].item(), host))
+    except ValueError as exc:
+        raise ValueError(f"materials_stacked[{i}]: {exc}") from None
 
 
 @functools.lru_cache(maxsize=32)

@@ -155,12 +155,37 @@ def check_value(name: str, value) -> float:
         v = math.inf if value > 0 else -math.inf
     except (TypeError, ValueError):
         raise ValueError(f"parameter {name}={value!r} is not a number") from None
-    lo, hi, lo_open, hi_open = RANGES[name]
-    bad = not math.isfinite(v) or v < lo or v > hi
-    bad = bad or (lo_open and v == lo) or (hi_open and v == hi)
-    if bad:
+    if not in_range(name, v):
         raise ValueError(f"parameter {name}={v:g} is outside its allowed range {_range_text(name)}")
     return v
+
+
+def in_range(name: str, values):
+    """Whether public ``values`` (a number or an array) of parameter ``name`` lie in its
+    admissible range, elementwise (finite, inside :data:`RANGES` with its open ends)."""
+    lo, hi, lo_open, hi_open = RANGES[name]
+    v = np.asarray(values, float)
+    with np.errstate(invalid="ignore"):
+        ok = np.isfinite(v) & (v >= lo) & (v <= hi)
+    if lo_open:
+        ok &= v != lo
+    if hi_open:
+        ok &= v != hi
+    return ok
+
+
+def first_invalid(stacked: Material) -> int | None:
+    """The index of the first member of a stacked material (every field an array with
+    the batch as its leading axis, or a number for all) with a value of a field that is
+    not a number or out of its range, or None: one check per field, not per member."""
+    bad = []
+    for name, (group, field, factor) in _PUBLIC.items():
+        raw = np.asarray(getattr(getattr(stacked, group), field))
+        if raw.dtype.kind not in "iuf":  # (bools, strings, objects: refused by validate)
+            return 0
+        bad.append(~np.atleast_1d(in_range(name, raw.astype(float) / factor)))
+    hits = np.flatnonzero(np.logical_or.reduce(np.broadcast_arrays(*bad)))
+    return int(hits[0]) if hits.size else None
 
 
 def check_material(value, name: str = "material") -> Material:

@@ -1013,3 +1013,20 @@ def test_optimise_options_refuse_bad_values(kwargs, fragment):
     with pytest.raises(ValueError) as info:
         OptimiseOptions(**kwargs)
     assert fragment in str(info.value)
+
+
+def test_simulate_batch_names_the_first_bad_member_of_many():
+    # (one check per field over the whole batch: a loop over 1024 members took 0.17 s,
+    # about the batch's own run time)
+    m = mm.material("fontainebleau", "intra-j-0.175")
+    k_p0 = np.full(1024, m.sand.k_p0)
+    k_p0[[700, 900]] = -5.0
+    xi = np.full(1024, m.grout.xi)
+    xi[800] = np.nan
+    stacked = mm.Material(m.sand._replace(k_p0=k_p0), m.grout._replace(xi=xi))
+    with pytest.raises(ValueError) as info:
+        batch.simulate_batch(SCENE_20, stacked, 0.6)
+    assert str(info.value).startswith("materials_stacked[700]: parameter k_p0=-5 is outside")
+    stacked = mm.Material(m.sand._replace(k_p0=np.abs(k_p0)), m.grout._replace(xi=xi))
+    with pytest.raises(ValueError, match=r"materials_stacked\[800\]: parameter xi=nan"):
+        batch.simulate_batch(SCENE_20, stacked, 0.6)
