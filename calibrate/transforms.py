@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from micromech.params import RANGES
+from micromech.params import RANGES, range_text
 
 __all__ = ["Transform"]
 
@@ -66,7 +66,7 @@ class Transform:
             if not (r_lo <= b_lo < b_hi <= r_hi) or math.isnan(b_lo) or math.isinf(b_lo):
                 raise ValueError(
                     f"bounds for {name} = [{b_lo:g}, {b_hi:g}] are not allowed; they must "
-                    f"satisfy lo < hi, lo finite, and lie inside {_range_text(name)}"
+                    f"satisfy lo < hi, lo finite, and lie inside {range_text(name)}"
                 )
             lo.append(b_lo)
             hi.append(b_hi)
@@ -136,8 +136,3 @@ class Transform:
         width = np.where(self.logit, np.subtract(self.hi, self.lo), 1.0)
         s = 1.0 / (1.0 + np.exp(-z))
         return np.where(self.logit, width * s * (1.0 - s), theta - lo)
-
-
-def _range_text(name: str) -> str:
-    lo, hi, lo_open, hi_open = RANGES[name]
-    return f"{'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"

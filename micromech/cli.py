@@ -601,14 +601,6 @@ def build_scene(args, steps: bool = True):
 # --------------------------------------------------------------------------- commands
 
 
-def range_text(name: str) -> str:
-    """The admissible range of a public parameter as an interval, e.g. ``(0, 90)``."""
-    from .params import RANGES
-
-    lo, hi, lo_open, hi_open = RANGES[name]
-    return f"{'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"
-
-
 def _peak_text(res) -> str:
     """The summary's quantities: for simple shear the shear stress, the normal stress on
     the shear plane and the shear strain gamma = 2 eps_12 (its axial strain is held at
@@ -733,6 +725,7 @@ def _cmd_info(args) -> int:
         SAND_PRESETS,
         Material,
         material,
+        range_text,
         to_public,
     )
     from .scenes import CYCLIC_STEPS_PER_QUARTER, DEFAULT_STEPS, SCENES

@@ -136,7 +136,8 @@ RANGES = {
 }
 
 
-def _range_text(name):
+def range_text(name: str) -> str:
+    """The admissible range of a public parameter as an interval, e.g. ``(0, 89.9]``."""
     lo, hi, lo_open, hi_open = RANGES[name]
     left = "(" if lo_open else "["
     right = ")" if hi_open else "]"
@@ -156,7 +157,7 @@ def check_value(name: str, value) -> float:
     except (TypeError, ValueError):
         raise ValueError(f"parameter {name}={value!r} is not a number") from None
     if not in_range(name, v):
-        raise ValueError(f"parameter {name}={v:g} is outside its allowed range {_range_text(name)}")
+        raise ValueError(f"parameter {name}={v:g} is outside its allowed range {range_text(name)}")
     return v
 
 
