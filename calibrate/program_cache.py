@@ -43,6 +43,7 @@ import pickle
 import platform
 import sys
 import threading
+import time
 from pathlib import Path
 
 import jax
@@ -298,10 +299,21 @@ def discard(k: str | None) -> None:
         _path(k).unlink()
 
 
+#: a temporary file of a write this much older than now was left by a writer that died
+STALE_TMP_S = 3600.0
+
+
 def _prune() -> None:
-    """Remove the least recently used entries beyond :data:`MAX_ENTRIES`."""
+    """Remove the least recently used entries beyond :data:`MAX_ENTRIES`, and the
+    temporary files that writers killed mid-write left (older than :data:`STALE_TMP_S`:
+    a younger one may be another process's write in progress)."""
     with contextlib.suppress(OSError):
         entries = sorted(_directory.glob(f"*{SUFFIX}"), key=lambda p: p.stat().st_mtime)
+        stale = time.time() - STALE_TMP_S
+        for path in _directory.glob(f".*{SUFFIX}.*.tmp"):
+            with contextlib.suppress(OSError):
+                if path.stat().st_mtime < stale:
+                    path.unlink()
         for path in entries[: max(len(entries) - MAX_ENTRIES, 0)]:
             with contextlib.suppress(OSError):
                 path.unlink()

@@ -150,6 +150,14 @@ def test_the_cache_keeps_the_most_recent_entries(cache_dir, monkeypatch):
         assert program_cache.save(keys[-1], compiled)
     left = sorted(p.stem for p in cache_dir.glob("*.program"))
     assert left == sorted(keys[1:])  # the oldest removed
+    # a temporary file a killed writer left is removed once it is old, not while young
+    old_tmp, young_tmp = (cache_dir / f".{keys[0]}.program.{s}.tmp" for s in ("ab", "cd"))
+    for tmp in (old_tmp, young_tmp):
+        tmp.write_bytes(b"cut short")
+    hour_ago = old_tmp.stat().st_mtime - 2 * program_cache.STALE_TMP_S
+    os.utime(old_tmp, (hour_ago, hour_ago))
+    program_cache.save(keys[2], compiled)
+    assert not old_tmp.exists() and young_tmp.exists()
     loaded = program_cache.load(keys[2])
     np.testing.assert_array_equal(np.asarray(loaded(jnp.zeros(3))), [2.0, 2.0, 2.0])
     assert program_cache.load(keys[0]) is None
