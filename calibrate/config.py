@@ -45,10 +45,8 @@ wrong").
 
 from __future__ import annotations
 
-import contextlib
 import inspect
 import math
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -56,6 +54,7 @@ import numpy as np
 import tomllib
 
 from micromech import params as P
+from micromech._atomic import input_named_by
 from micromech.packing import check_void_ratio
 from micromech.scenes import DEFAULT_STEPS as SCENE_STEPS
 from micromech.scenes import SCENES
@@ -795,15 +794,11 @@ def load_config(path: str | Path) -> CalibrationConfig:
 def refuse_input_as_out(cfg: CalibrationConfig, out_path) -> None:
     """Refuse an ``out`` that is the configuration or a test's data file: the checkpoints
     written there would replace it."""
-    out_path = Path(out_path)
-    if not out_path.exists():
-        return
-    inputs = [("the configuration", cfg.path)]
-    inputs += [(f"the data of tests[{i}]", t.data_path) for i, t in enumerate(cfg.tests, 1)]
-    for what, path in inputs:
-        with contextlib.suppress(OSError):
-            if os.path.samefile(out_path, path):
-                raise ConfigError(
-                    f"--out {str(out_path)!r} is {what} ({path}); the result written there "
-                    "would replace it: write the result to a file of its own"
-                )
+    inputs = {"the configuration": cfg.path}
+    inputs.update({f"the data of tests[{i}]": t.data_path for i, t in enumerate(cfg.tests, 1)})
+    what = input_named_by(out_path, inputs)
+    if what is not None:
+        raise ConfigError(
+            f"--out {str(Path(out_path))!r} is {what} ({inputs[what]}); the result written "
+            "there would replace it: write the result to a file of its own"
+        )

@@ -49,6 +49,19 @@ def write_target(path) -> str:
     return final
 
 
+def input_named_by(out, inputs: dict):
+    """The name (a key of ``inputs``: name -> path, None where not given) of the input
+    file that the output path ``out`` is, by name or through a link, or None: writing
+    ``out`` would replace that input. An input that is not there is none."""
+    if not os.path.exists(out):
+        return None
+    for name, path in inputs.items():
+        with contextlib.suppress(OSError):
+            if path is not None and os.path.samefile(out, path):
+                return name
+    return None
+
+
 def temporary_beside(final: str) -> tuple[int, str]:
     """A new temporary file beside ``final`` (:func:`write_target`'s path), named after
     it: (descriptor, path)."""

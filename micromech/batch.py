@@ -36,7 +36,7 @@ from ._compile import jit
 from .packing import E_MAX_PACKING, E_MIN_PACKING
 from .params import Material, check_material, first_invalid, validate
 from .scenes import Scene
-from .simulate import _floating, check_scene, config_for, make_simulator
+from .simulate import check_dtype, check_scene, config_for, make_simulator
 
 try:  # jax >= 0.6 exports it at the top level
     from jax import shard_map as _shard_map
@@ -178,11 +178,7 @@ def simulate_batch(
         run's status codes (0: ok).
     """
     check_scene(scene)
-    if dtype is not None and not _floating(dtype):  # (an int32 run died in JAX's scan)
-        raise ValueError(
-            f"dtype={dtype!r} is not allowed; it must be a floating type (jnp.float32 or "
-            "jnp.float64)"
-        )
+    check_dtype(dtype)
     if not isinstance(shard, bool):
         raise ValueError(f"shard={shard!r} is not allowed; it must be True or False")
     if cfg is not None and not isinstance(cfg, itg.Config):

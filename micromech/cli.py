@@ -397,13 +397,14 @@ def check_not_an_input(out: str, inputs: dict[str, str | None], flag: str = "--o
     """Refuse an output file that is one of the command's input files (``inputs``: flag
     -> path, None where not given), by name or through a link: the output would replace
     it."""
-    for given, path in inputs.items():
-        with contextlib.suppress(OSError):  # (an input that is not there is refused later)
-            if path is not None and os.path.exists(out) and os.path.samefile(out, path):
-                raise UsageError(
-                    f"{flag} {out!r} is the {given} file; it must name another file (the "
-                    f"output would replace the input)"
-                )
+    from ._atomic import input_named_by
+
+    given = input_named_by(out, inputs)  # (an input that is not there is refused later)
+    if given is not None:
+        raise UsageError(
+            f"{flag} {out!r} is the {given} file; it must name another file (the "
+            f"output would replace the input)"
+        )
 
 
 def check_output_dir(path: str, flag: str = "--out") -> None:

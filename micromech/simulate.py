@@ -367,11 +367,7 @@ def simulate(
         raise ValueError(f"refine={refine!r} is not allowed; it must be an integer >= 0")
     if not isinstance(unroll, bool):
         raise ValueError(f"unroll={unroll!r} is not allowed; it must be True or False")
-    if dtype is not None and not _floating(dtype):  # (an int32 run died in JAX's scan)
-        raise ValueError(
-            f"dtype={dtype!r} is not allowed; it must be a floating type (jnp.float32 or "
-            "jnp.float64)"
-        )
+    check_dtype(dtype)
     if steps is not None:
         scene = scene.with_steps(steps)
     cfg = config_for(scene, material, rule=rule, scheme=scheme, history=history)
@@ -404,11 +400,18 @@ def simulate(
     return res
 
 
-def _floating(dtype) -> bool:
+def check_dtype(dtype) -> None:
+    """Refuse a ``dtype`` (None: the default) that is not a floating type (an int32 run
+    died in JAX's scan; 'bogus' is no type at all)."""
     try:
-        return bool(jnp.issubdtype(dtype, jnp.floating))
-    except TypeError:  # not a type at all ('bogus')
-        return False
+        floating = dtype is None or bool(jnp.issubdtype(dtype, jnp.floating))
+    except TypeError:
+        floating = False
+    if not floating:
+        raise ValueError(
+            f"dtype={dtype!r} is not allowed; it must be a floating type (jnp.float32 or "
+            "jnp.float64)"
+        )
 
 
 def _further(fine: Result, coarse: Result) -> bool:
