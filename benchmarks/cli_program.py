@@ -10,6 +10,13 @@ the README's commands in fresh processes, alternating the two programs (by setti
 ``micromech.cli.UNROLL`` before ``main``), and prints one JSON line per process: the
 whole process's wall time (``s``, interpreter start and imports included) and the
 command's own ``wall`` for the simulation.
+
+    python benchmarks/cli_program.py --cache [--rounds 2]
+
+``--cache``: the command as it runs by default (the looped program, its compiled program
+kept in a cache directory, ``micromech.program_cache``): each case twice in a fresh
+cache, the first process compiling and keeping it (``cold``), the second loading it
+(``kept``). Without ``--cache`` the A/B runs with ``--no-compile-cache``.
 """
 
 from __future__ import annotations
@@ -42,27 +49,37 @@ PROGRAM = (
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--rounds", type=int, default=2)
+    ap.add_argument("--cache", action="store_true", help="cold and kept program (see above)")
     args = ap.parse_args(argv)
     root = Path(__file__).resolve().parents[1]
     with tempfile.TemporaryDirectory() as tmp:
+        out = ["--out", str(Path(tmp) / "r.csv")]
         for name, flags in CASES.items():
-            for _ in range(args.rounds):
+            for r in range(args.rounds):
+                if args.cache:
+                    cache = ["--compile-cache", str(Path(tmp) / f"cache-{name}-{r}")]
+                    for what in ("cold", "kept"):
+                        line = _run(root, "0", [*flags.split(), *out, *cache])
+                        print(json.dumps({"case": name, "program": what, **line}), flush=True)
+                    continue
                 for unroll in ("1", "0"):
-                    cmd = [sys.executable, "-c", PROGRAM, unroll, "simulate", *flags.split()]
-                    cmd += ["--out", str(Path(tmp) / "r.csv")]
-                    t0 = time.perf_counter()
-                    done = subprocess.run(cmd, capture_output=True, text=True, cwd=root)
-                    s = time.perf_counter() - t0
-                    wall = re.search(r"wall ([\d.]+) s", done.stdout)
-                    line = {
-                        "case": name,
-                        "program": "unrolled" if unroll == "1" else "looped",
-                        "s": round(s, 2),
-                        "wall_s": float(wall.group(1)) if wall else None,
-                        "rc": done.returncode,
-                    }
-                    print(json.dumps(line), flush=True)
+                    line = _run(root, unroll, [*flags.split(), *out, "--no-compile-cache"])
+                    program = "unrolled" if unroll == "1" else "looped"
+                    print(json.dumps({"case": name, "program": program, **line}), flush=True)
     return 0
+
+
+def _run(root: Path, unroll: str, flags: list[str]) -> dict:
+    cmd = [sys.executable, "-c", PROGRAM, unroll, "simulate", *flags]
+    t0 = time.perf_counter()
+    done = subprocess.run(cmd, capture_output=True, text=True, cwd=root)
+    s = time.perf_counter() - t0
+    wall = re.search(r"wall ([\d.]+) s", done.stdout)
+    return {
+        "s": round(s, 2),
+        "wall_s": float(wall.group(1)) if wall else None,
+        "rc": done.returncode,
+    }
 
 
 if __name__ == "__main__":

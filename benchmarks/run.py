@@ -613,6 +613,9 @@ import jax
 jax.config.update("jax_enable_x64", True)
 import micromech as mm
 from micromech import scenes
+if len(sys.argv) > 3:  # the compiled program kept there, as micromech simulate does
+    from micromech import program_cache
+    program_cache.set_directory(sys.argv[3])
 t1 = time.perf_counter()
 steps = None if sys.argv[1] == "default" else int(sys.argv[1])
 res = mm.simulate(scenes.drained_triaxial(100.0, float(sys.argv[2]), steps=steps),
@@ -621,8 +624,11 @@ t2 = time.perf_counter()
 res2 = mm.simulate(scenes.drained_triaxial(100.0, float(sys.argv[2]), steps=steps),
                    mm.material(), mm.void_ratio_from_density_index(0.9))
 t3 = time.perf_counter()
+import importlib
+loaded = importlib.import_module("micromech.simulate")._observe_packed.last_loaded
 print(json.dumps({"import_ms": 1e3 * (t1 - t0), "first_ms": 1e3 * (t2 - t1),
-                  "second_ms": 1e3 * (t3 - t2), "status": res.status}))
+                  "second_ms": 1e3 * (t3 - t2), "status": res.status,
+                  "program_loaded": loaded}))
 """
 
 
@@ -631,7 +637,7 @@ import json, sys
 sys.path.insert(0, "benchmarks")
 import peers
 if len(sys.argv) > 5:  # the compiled programs kept there, as micromech calibrate does
-    from calibrate import program_cache
+    from micromech import program_cache
     program_cache.set_directory(sys.argv[5])
 twin = peers.TwinProblem(steps=int(sys.argv[1]), points=int(sys.argv[2]), scheme=sys.argv[3])
 out = peers.run_lm(twin, max_iter=int(sys.argv[4]))
@@ -660,9 +666,10 @@ def _run_script(what: str, script: str, args, env=None) -> dict:
     return out
 
 
-def _first_call(fw: Forward, env=None) -> dict:
+def _first_call(fw: Forward, env=None, programs=None) -> dict:
     steps = "default" if fw.s.default_steps is None else str(fw.s.default_steps)
-    return _run_script("first-call", FIRST_CALL, (steps, fw.s.axial_strain_pct), env)
+    args = (steps, fw.s.axial_strain_pct) + (() if programs is None else (programs,))
+    return _run_script("first-call", FIRST_CALL, args, env)
 
 
 def bench_first_call(fw: Forward) -> None:
@@ -702,6 +709,21 @@ def bench_first_call(fw: Forward) -> None:
             "process_ms": out["process_ms"],
             "status": out["status"],
             "what": what + ", persistent compilation cache filled by an earlier process",
+        }
+    )
+    with tempfile.TemporaryDirectory() as programs:
+        _first_call(fw, programs=programs)  # compiles and keeps the program
+        out = _first_call(fw, programs=programs)
+    fw.report.emit(
+        {
+            "name": "first-call-program-cache",
+            "ms": out["first_ms"],
+            "import_ms": out["import_ms"],
+            "process_ms": out["process_ms"],
+            "status": out["status"],
+            "program_loaded": out["program_loaded"],
+            "what": what + ", the compiled program kept by an earlier process "
+            "(micromech.program_cache, as micromech simulate does)",
         }
     )
 
@@ -1390,7 +1412,8 @@ def tables(summary: dict) -> str:
         (
             "first call (compile included)",
             "< 3 s",
-            f"{_f(first.get('ms'))} ms; with a filled persistent cache {_f(cached.get('ms'))} ms "
+            f"{_f(first.get('ms'))} ms; with a filled persistent cache {_f(cached.get('ms'))} ms; "
+            f"the program kept {_f(t('first-call-program-cache').get('ms'))} ms "
             f"(import {_f(first.get('import_ms'))} ms apart)",
         ),
         (
@@ -1569,7 +1592,7 @@ def tables(summary: dict) -> str:
     ]
     rows = [
         [n, _f(t(n).get("ms")), _f(t(n).get("import_ms")), _f(t(n).get("process_ms"))]
-        for n in ("first-call", "first-call-cached")
+        for n in ("first-call", "first-call-cached", "first-call-program-cache")
         if t(n)
     ]
     out += [

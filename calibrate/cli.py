@@ -22,10 +22,17 @@ from pathlib import Path
 import jax
 import numpy as np
 
+from micromech import program_cache
 from micromech.params import to_public
+from micromech.program_cache import (  # (the command line's cache, shared with simulate)
+    CACHE_ENV,  # noqa: F401
+    PROGRAMS,  # noqa: F401
+    compile_cache_dir,
+    enable_compile_cache,
+)
 from micromech.simulate import DEFAULT_AXISYM_RULE
 
-from . import discretisation, program_cache
+from . import discretisation
 from .config import CalibrationConfig, ConfigError, load_config, refuse_input_as_out
 from .model import BatchedModel, TestSpec
 from .objective import Objective, Series
@@ -43,61 +50,6 @@ __all__ = [
     "run",
     "run_config",
 ]
-
-CACHE_ENV = "MICROMECH_COMPILE_CACHE"  # a directory, or 0 / off / no / false / "" for none
-_OFF = ("", "0", "off", "no", "false", "none")
-PROGRAMS = "programs"  # the subdirectory of the compiled programs (program_cache)
-
-
-def compile_cache_dir(explicit: str | None = None, env=None) -> Path | None:
-    """Where the command line keeps JAX's persistent compilation cache (None: nowhere).
-
-    ``explicit`` (``--compile-cache DIR``) first, then ``$MICROMECH_COMPILE_CACHE`` (a
-    directory, or ``0``/``off`` to switch the cache off), then
-    ``$XDG_CACHE_HOME/micromech/jax`` or ``~/.cache/micromech/jax``. Pure: reads ``env``
-    (default ``os.environ``), sets nothing.
-    """
-    env = os.environ if env is None else env
-    if explicit is not None:
-        return Path(explicit).expanduser()
-    if CACHE_ENV in env:
-        value = env[CACHE_ENV].strip()
-        return None if value.lower() in _OFF else Path(value).expanduser()
-    base = env.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(base) / "micromech" / "jax"
-
-
-def enable_compile_cache(explicit: str | None = None) -> Path | None:
-    """Keep the calibration's compiled programs in :func:`compile_cache_dir`, in its
-    subdirectory ``programs`` (:mod:`calibrate.program_cache`), for the command line
-    (``micromech calibrate`` calls it; from Python, ``program_cache.set_directory``).
-
-    A second calibration with the same shapes (same tests and step counts, same fitted
-    names; any data, start or fixed values) then loads its residuals-and-Jacobian
-    program, and the model-error check its reference program, without tracing or
-    compiling them. JAX's own persistent compilation cache is not switched on (before
-    session 20 it was, for the same purpose): a program that it serves cannot be kept
-    (:func:`program_cache.compile_and_keep`), so with it on, a program JAX had cached
-    before would never be. A directory chosen for it with ``JAX_COMPILATION_CACHE_DIR``
-    is kept, and the programs go beside its entries. Returns the directory in use, or
-    None (switched off, or not writable: the run then simply compiles).
-    """
-    current = jax.config.jax_compilation_cache_dir
-    if current:
-        program_cache.set_directory(Path(current) / PROGRAMS)
-        return Path(current)
-    program_cache.set_directory(None)  # (until it is known to be usable: not an earlier one)
-    directory = compile_cache_dir(explicit)
-    if directory is None:
-        return None
-    try:
-        directory.mkdir(parents=True, exist_ok=True)
-        if not os.access(directory, os.W_OK):
-            return None
-    except OSError:
-        return None
-    program_cache.set_directory(directory / PROGRAMS)
-    return directory
 
 
 @dataclass

@@ -31,12 +31,11 @@ import threading
 import jax
 import numpy as np
 
+from micromech import program_cache
 from micromech._compile import CPU_OPTIONS, compile_lowered
 from micromech.orientations import get_rule
 from micromech.scenes import SCENES
 from micromech.simulate import config_for, default_rule, resolve_steps
-
-from . import program_cache
 
 #: a shift beyond this many standard errors is reported as the settings limiting the fit
 SHIFT_LIMIT = 1.0

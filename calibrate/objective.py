@@ -32,10 +32,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from micromech import _compile as _compile_mod
+from micromech import program_cache
 from micromech._safe import real_part
 from micromech.observables import CSV_COLUMNS
 
-from . import program_cache
 from .model import BatchedModel
 from .transforms import Transform
 

@@ -18,6 +18,8 @@ import functools
 
 import jax
 
+from . import program_cache
+
 #: XLA:CPU compile options of every micromech program. No YNNPACK fusions: for large
 #: vectorised programs (a batch of 1024) XLA:CPU hands the broadcast multiply-sums to
 #: YNNPACK, which made the batch 4.8 times slower (1.76 s against 0.37 s) and, in
@@ -65,11 +67,16 @@ class LazyJit:
     Attribute access (``lower``, ``trace``, ``_cache_size``) goes to the jitted function;
     inside another transformation it is inlined as any jitted function is."""
 
-    def __init__(self, fun, **jit_kwargs):
+    def __init__(self, fun, keep: bool = False, **jit_kwargs):
         functools.update_wrapper(self, fun)
         self._fun, self._kw = fun, jit_kwargs
         self._jitted = None
         self._options: dict | None = None
+        self._keep = keep
+        self._programs: dict = {}  # key -> compiled program (the kept path)
+        self._keys: dict = {}  # what a key is computed from -> the key
+        #: whether the last call of the kept path loaded its program from the disk
+        self.last_loaded = False
 
     def _build(self):
         if self._jitted is None:
@@ -78,6 +85,10 @@ class LazyJit:
         return self._jitted
 
     def __call__(self, *args, **kwargs):
+        if self._keep and program_cache.directory() is not None:
+            out = self._kept_call(args, kwargs)
+            if out is not _PLAIN:
+                return out
         jitted = self._build()
         try:
             return jitted(*args, **kwargs)
@@ -88,10 +99,67 @@ class LazyJit:
             self._jitted = jax.jit(self._fun, compiler_options=self._options or None, **self._kw)
             return self._jitted(*args, **kwargs)
 
+    def _kept_call(self, args, kwargs):
+        """The call through a program kept on disk (:mod:`micromech.program_cache`),
+        keyed by the function, its static arguments and its arrays' shapes and types:
+        a later process with the same shapes loads it instead of tracing and compiling.
+        ``_PLAIN`` where there is no key (traced arguments: inside another
+        transformation the function is inlined as ever; a static argument without a
+        stable text)."""
+        static = self._kw.get("static_argnames", ())
+        static = (static,) if isinstance(static, str) else tuple(static)
+        dynamic = {k: v for k, v in kwargs.items() if k not in static}
+        if any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves((args, dynamic))):
+            return _PLAIN
+        self._build()
+        fixed = tuple(sorted((k, v) for k, v in kwargs.items() if k in static))
+        name = f"jit:{self._fun.__module__}.{self._fun.__qualname__}"
+        shapes = program_cache.signature((args, dynamic))
+        # (the key's text takes 0.5-0.7 ms: computed once per shapes and configuration)
+        memo = (fixed, shapes, tuple(sorted((self._options or {}).items())))
+        memo += (program_cache.jax_config(),)
+        k = self._keys.get(memo, _PLAIN)
+        if k is _PLAIN:
+            k = self._keys[memo] = program_cache.key(name, (fixed, shapes), self._options)
+        if k is None:
+            return _PLAIN
+
+        def compile_fresh():
+            lowered = self._jitted.lower(*args, **kwargs)
+            return program_cache.compile_and_keep(
+                k, lambda: compile_lowered(lowered, dict(self._options or {}))
+            )
+
+        compiled, loaded = self._programs.get(k), False
+        if compiled is None:
+            compiled = program_cache.load(k)
+            loaded = compiled is not None
+            if compiled is None:
+                compiled = compile_fresh()
+        try:
+            out = compiled(*args, **dynamic)
+        except jax.errors.JaxRuntimeError:
+            if not loaded:
+                raise
+            # a kept program that loads but does not run: compiled afresh
+            program_cache.discard(k)
+            compiled, loaded = compile_fresh(), False
+            out = compiled(*args, **dynamic)
+        if len(self._programs) >= _KEPT_IN_PROCESS:
+            self._programs.pop(next(iter(self._programs)))
+            self._keys.clear()
+        self._programs[k] = compiled
+        self.last_loaded = loaded
+        return out
+
     def __getattr__(self, name):
         if name.startswith("__"):
             raise AttributeError(name)
         return getattr(self._build(), name)
+
+
+_PLAIN = object()  # (LazyJit._kept_call: take the plain jitted call)
+_KEPT_IN_PROCESS = 32  # programs of the kept path held in a process, per function
 
 
 def jit(fun=None, **jit_kwargs):
@@ -99,7 +167,11 @@ def jit(fun=None, **jit_kwargs):
     ``micromech.jit``: use it for your own programs around the simulator (a ``vmap`` of
     :func:`micromech.make_simulator`, a gradient of a misfit), since an outer
     ``jax.jit`` inlines the simulator's own jit and with it these options. Decorator
-    form too: ``@jit`` or ``@jit(static_argnames=...)``."""
+    form too: ``@jit`` or ``@jit(static_argnames=...)``.
+
+    ``keep=True``: where :func:`micromech.program_cache.set_directory` names a
+    directory, a call outside any transformation takes its compiled program from there,
+    or compiles and keeps it there (``micromech simulate`` does this for its program)."""
     if fun is None:
         return functools.partial(jit, **jit_kwargs)
     return LazyJit(fun, **jit_kwargs)

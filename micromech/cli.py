@@ -305,7 +305,33 @@ def _add_simulate(sub) -> None:
         default="heun",
         help="time integration scheme (default heun)",
     )
+    _add_cache_flags(n, one=True)
     p.set_defaults(handler=_cmd_simulate)
+
+
+def _add_cache_flags(p, one: bool = False) -> None:
+    what = "program is" if one else "programs are"
+    them = "it" if one else "them"
+    p.add_argument(
+        "--compile-cache",
+        metavar="DIR",
+        help=f"where the compiled {what} kept (default: $MICROMECH_COMPILE_CACHE, else "
+        f"~/.cache/micromech/jax); a second run of the same shapes loads {them} instead of "
+        "tracing and compiling",
+    )
+    p.add_argument("--no-compile-cache", action="store_true", help="do not use a compilation cache")
+
+
+def _use_compile_cache(args):
+    """Set where the command's compiled programs are kept (micromech.program_cache), and
+    return that directory or None. The command owns the process, so it may
+    (--no-compile-cache: nowhere, also where an earlier command in the process had set it)."""
+    from . import program_cache
+
+    if args.no_compile_cache:
+        program_cache.set_directory(None)
+        return None
+    return program_cache.enable_compile_cache(args.compile_cache)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -343,14 +369,7 @@ def _parser() -> argparse.ArgumentParser:
         help="start from the parameters in --out (the best point of an interrupted or "
         "finished run) if that file exists and fits the same parameters",
     )
-    p.add_argument(
-        "--compile-cache",
-        metavar="DIR",
-        help="where the compiled programs are kept (default: $MICROMECH_COMPILE_CACHE, else "
-        "~/.cache/micromech/jax); a second run of the same shapes loads them instead of "
-        "tracing and compiling",
-    )
-    p.add_argument("--no-compile-cache", action="store_true", help="do not use a compilation cache")
+    _add_cache_flags(p)
     p.set_defaults(handler=_cmd_calibrate)
     return parser
 
@@ -639,6 +658,8 @@ def _cmd_simulate(args) -> int:
 
     check_output_file(args.out)
     check_not_an_input(args.out, {"--params": args.params, "--path": args.path})
+    if args.compile_cache and not args.no_compile_cache:
+        check_output_dir(args.compile_cache, "--compile-cache")
     mat = build_material(args)
     scene = build_scene(args)
     if args.e0 is None and not 0 <= args.density_index <= 1:
@@ -665,6 +686,7 @@ def _cmd_simulate(args) -> int:
         cfg = config_for(scene, mat, rule=args.rule, scheme=args.scheme)
         with in_path_file(args.path):
             check_start(scene, mat, e0, cfg)
+    _use_compile_cache(args)  # (after the checks: a refused input leaves no directory)
     t0 = time.perf_counter()
     res = simulate(
         scene,
@@ -892,7 +914,7 @@ def _cmd_calibrate(args) -> int:
     if args.compile_cache and not args.no_compile_cache:
         check_output_dir(args.compile_cache, "--compile-cache")
     try:
-        from calibrate.cli import enable_compile_cache, run_config
+        from calibrate.cli import run_config
         from calibrate.config import load_config, refuse_input_as_out
     except ModuleNotFoundError as exc:
         _missing_module(exc, ("calibrate", "calibrate.cli"), "calibrate")
@@ -903,13 +925,7 @@ def _cmd_calibrate(args) -> int:
     # (--plots is created when the figures are written: a refused configuration leaves
     # nothing behind)
     progress = (lambda *a, **k: None) if args.quiet else _say
-    # The command owns the process, so it may set where its compiled programs are kept
-    # (--no-compile-cache: nowhere, also where an earlier command in the process had set it)
-    if args.no_compile_cache:
-        from calibrate import program_cache
-
-        program_cache.set_directory(None)
-    cache = None if args.no_compile_cache else enable_compile_cache(args.compile_cache)
+    cache = _use_compile_cache(args)
     if cache and not args.quiet:
         print(f"compilation cache: {cache} (--no-compile-cache to skip)")
     before = _file_stamp(args.out)

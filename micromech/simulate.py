@@ -155,14 +155,14 @@ def _observe_impl(sigma0, controls, e0, material, drained, cfg):
     return obs, (frames if cfg.history else None)
 
 
-_observe = jit(_observe_impl, static_argnames=("cfg",))
+_observe = jit(_observe_impl, static_argnames=("cfg",), keep=True)
 _observe.__doc__ = """Integrate and derive the observables in one compiled program (one
 dispatch per run: deriving them outside the jit costs more than the integration itself).
 ``drained`` is traced, so drained and undrained scenes of the same shape share it.
 Returns (observables with ``status``, the frames if ``cfg.history`` else None)."""
 
 
-@jit(static_argnames=("cfg", "treedef"))
+@jit(static_argnames=("cfg", "treedef"), keep=True)
 def _observe_packed(sigma0, controls, packed, drained, cfg, treedef):
     """:func:`_observe` with the material's scalars and e0 in one array ``packed``."""
     n = packed.shape[0] - 1

@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 
 import micromech as mm
+from micromech import program_cache
 from micromech.cli import SCENE_FLAGS, main
 from micromech.observables import REQUIRED_CSV
 from micromech.params import PARAM_NAMES
@@ -714,7 +715,8 @@ def test_calibrate_hook(tmp_path, capsys, monkeypatch):
 
     caches = []
     fake.run_config = run
-    fake.enable_compile_cache = lambda d=None: caches.append(d) or None
+    # (the command line's cache: micromech.program_cache, shared with simulate)
+    monkeypatch.setattr(program_cache, "enable_compile_cache", lambda d=None: caches.append(d))
     monkeypatch.setitem(sys.modules, "calibrate.cli", fake)
     config = TWIN  # (a valid configuration: the command reads it before the run)
     result = tmp_path / "result.json"
@@ -771,7 +773,7 @@ def test_an_interrupted_calibration_ends_the_process_once_it_has_reported(
         raise KeyboardInterrupt
 
     fake.run_config = run
-    fake.enable_compile_cache = lambda d=None: None
+    monkeypatch.setattr(program_cache, "enable_compile_cache", lambda d=None: None)
     monkeypatch.setitem(sys.modules, "calibrate.cli", fake)
 
     class Left(Exception):
@@ -812,7 +814,7 @@ def test_calibrate_progress_lines_are_flushed(tmp_path, monkeypatch):
         return {}
 
     fake.run_config = run
-    fake.enable_compile_cache = lambda d=None: None
+    monkeypatch.setattr(program_cache, "enable_compile_cache", lambda d=None: None)
     monkeypatch.setitem(sys.modules, "calibrate.cli", fake)
     monkeypatch.setattr(sys, "stdout", Stream())
     config = TWIN  # (a valid configuration: the command reads it before the run)

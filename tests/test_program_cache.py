@@ -1,7 +1,8 @@
-"""The on-disk cache of compiled calibration programs (``calibrate.program_cache``): a
-later process loads the program an earlier one compiled, without tracing it, and gets
-the same numbers; any change of what the program is built from is another key; an entry
-that cannot be read is compiled again; the cache stays bounded."""
+"""The on-disk cache of compiled programs (``micromech.program_cache``, also
+``calibrate.program_cache``): a later process loads the program an earlier one compiled
+(a calibration's, a simulation's), without tracing it, and gets the same numbers; any
+change of what the program is built from is another key; an entry that cannot be read
+is compiled again; the cache stays bounded."""
 
 from __future__ import annotations
 
@@ -19,10 +20,9 @@ import pytest
 import calibrate.cli as cal_cli
 import calibrate.objective as obj_mod
 import micromech as mm
-from calibrate import program_cache
 from calibrate.model import BatchedModel, TestSpec
 from calibrate.transforms import Transform
-from micromech import scenes
+from micromech import program_cache, scenes
 
 GROUTED = mm.material("fontainebleau", "intra-j-0.175")
 E0 = 0.57
@@ -168,7 +168,7 @@ def test_the_command_line_keeps_its_programs_and_leaves_jax_cache_alone(tmp_path
     config = types.SimpleNamespace(
         jax_compilation_cache_dir=None, update=lambda k, v: updates.append((k, v))
     )
-    monkeypatch.setattr(cal_cli, "jax", types.SimpleNamespace(config=config))
+    monkeypatch.setattr(program_cache, "jax", types.SimpleNamespace(config=config))
     monkeypatch.setattr(program_cache, "_directory", None)
     assert cal_cli.enable_compile_cache(str(tmp_path / "c")) == tmp_path / "c"
     assert updates == []  # JAX's persistent cache not switched on: it would serve the
@@ -208,7 +208,7 @@ def test_no_compile_cache_is_no_cache_after_a_command_with_one(tmp_path, capsys,
 KEEP = r"""
 import sys
 import jax, jax.numpy as jnp
-from calibrate import program_cache
+from micromech import program_cache
 program_cache.set_directory(sys.argv[1])
 k = program_cache.key("toy", ("toy",), {})
 fn = jax.jit(lambda x: jnp.sin(x) * 2)
@@ -281,7 +281,7 @@ def test_the_text_of_a_key_tells_its_values_apart(cache_dir):
 
 
 SET_TEXT = r"""
-from calibrate import program_cache
+from micromech import program_cache
 print(program_cache._stable(frozenset({"alpha", "beta", "gamma", "delta", "epsilon"})))
 """
 
@@ -324,3 +324,96 @@ def test_a_kept_program_that_does_not_run_is_compiled_afresh(cache_dir, stored, 
     np.testing.assert_array_equal(ev.J, good.J)
     assert again._compiled is not broken and obj_mod._COMPILED  # in memory too
     assert [p.name for p in cache_dir.glob("*.program")] == [entry.name]
+
+
+# ---------------------------------------------------------------- a simulation's program
+def test_calibrate_program_cache_is_the_same_module():
+    import calibrate.program_cache as old_name
+
+    assert old_name is program_cache  # (setting its directory sets the one in use)
+
+
+def _sim_module():
+    import importlib
+
+    return importlib.import_module("micromech.simulate")
+
+
+@pytest.fixture
+def sim_cache(tmp_path, monkeypatch):
+    """The cache on in a fresh directory, and the simulation's kept programs forgotten
+    (as in a fresh process)."""
+    sim = _sim_module()
+    monkeypatch.setattr(program_cache, "_directory", None)
+    monkeypatch.setattr(sim._observe_packed, "_programs", {})
+    program_cache.set_directory(tmp_path / "programs")
+    return tmp_path / "programs"
+
+
+def _refuse_compile(monkeypatch):
+    from micromech import _compile
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("compiled, where the program should have been loaded")
+
+    monkeypatch.setattr(_compile, "compile_lowered", refuse)
+
+
+def test_a_simulation_loads_the_program_an_earlier_one_kept(sim_cache, monkeypatch):
+    sim = _sim_module()
+    scene = scenes.drained_triaxial(100.0, 5.0, steps=20)
+    plain = mm.simulate(scenes.drained_triaxial(300.0, 5.0, steps=20), GROUTED, 0.6)
+    first = mm.simulate(scene, GROUTED, E0)
+    assert not sim._observe_packed.last_loaded
+    (entry,) = sim_cache.glob("*.program")
+    monkeypatch.setattr(sim._observe_packed, "_programs", {})  # (a fresh process)
+    _refuse_compile(monkeypatch)
+    again = mm.simulate(scene, GROUTED, E0)
+    assert sim._observe_packed.last_loaded
+    for k in first.columns:
+        np.testing.assert_array_equal(again[k], first[k])
+    # one program serves every value of the same shapes: another p0, e0 and material
+    other = mm.simulate(scenes.drained_triaxial(300.0, 5.0, steps=20), GROUTED, 0.6)
+    assert list(sim_cache.glob("*.program")) == [entry]
+    np.testing.assert_allclose(other["q_kPa"], plain["q_kPa"], rtol=1e-12, atol=1e-9)
+    assert abs(other["q_kPa"][-1] - first["q_kPa"][-1]) > 10.0  # (not the same path)
+
+
+def test_another_shape_is_another_program_and_traced_calls_keep_nothing(sim_cache):
+    mm.simulate(scenes.drained_triaxial(100.0, 5.0, steps=20), mm.material(), E0)
+    mm.simulate(scenes.drained_triaxial(100.0, 5.0, steps=21), mm.material(), E0)
+    assert len(list(sim_cache.glob("*.program"))) == 2
+    # inside a transformation the simulation is inlined into the caller's program
+    scene = scenes.drained_triaxial(100.0, 2.0, steps=8)
+    sim = mm.make_simulator(scene, mm.config_for(scene))
+    out = jax.eval_shape(jax.grad(lambda e0: sim(mm.material(), e0)["q"][-1]), E0)
+    assert out.shape == ()
+    assert len(list(sim_cache.glob("*.program"))) == 2
+
+
+def test_the_simulate_command_keeps_its_program(tmp_path, capsys, monkeypatch):
+    from micromech.cli import main
+
+    sim = _sim_module()
+    monkeypatch.setattr(program_cache, "_directory", None)
+    monkeypatch.setattr(sim._observe_packed, "_programs", {})
+    cache, out = tmp_path / "c", tmp_path / "r.csv"
+    argv = ["simulate", "--scene", "drained-triaxial", "--p0-kpa", "100", "--e0", "0.6"]
+    argv += ["--axial-strain-pct", "5", "--steps", "20", "--out", str(out)]
+    assert main([*argv, "--compile-cache", str(cache)]) == 0
+    first = out.read_bytes()
+    assert len(list((cache / "programs").glob("*.program"))) == 1
+    monkeypatch.setattr(sim._observe_packed, "_programs", {})
+    _refuse_compile(monkeypatch)
+    assert main([*argv, "--compile-cache", str(cache)]) == 0
+    assert sim._observe_packed.last_loaded and out.read_bytes() == first
+    # --no-compile-cache: none, also after a command that had set one
+    monkeypatch.undo()
+    monkeypatch.setattr(sim._observe_packed, "_programs", {})
+    assert main([*argv, "--no-compile-cache"]) == 0
+    assert program_cache.directory() is None and out.read_bytes() == first
+    # a cache directory that cannot be one is refused before anything runs
+    (tmp_path / "file").write_text("")
+    code = main([*argv, "--compile-cache", str(tmp_path / "file")])
+    err = capsys.readouterr().err
+    assert code == 2 and "--compile-cache" in err and "not a directory" in err
