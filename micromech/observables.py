@@ -157,9 +157,24 @@ class Result:
         return self.status == 0
 
     def peak(self) -> dict:
-        """The state of largest |q| along the path (user units)."""
-        q = self.columns["q_kPa"]
-        i = int(np.nanargmax(np.abs(q)))
+        """The state of largest |q| along the path (user units).
+
+        A result with no q_kPa column, no rows, or no finite q is refused with a
+        ValueError that says so (NumPy's own error named none of it)."""
+        if "q_kPa" not in self.columns:
+            raise ValueError(
+                f"this {self.scene!r} result has no 'q_kPa' column, so no peak; its "
+                f"columns: {', '.join(self.columns) or 'none'}"
+            )
+        q = np.asarray(self.columns["q_kPa"], float)
+        if q.size == 0:
+            raise ValueError(f"this {self.scene!r} result has no rows ({self.message}): no peak")
+        if not np.any(np.isfinite(q)):
+            raise ValueError(
+                f"this {self.scene!r} result's q_kPa is not finite at any of its {q.size} "
+                f"rows ({self.message}): no peak"
+            )
+        i = int(np.nanargmax(np.where(np.isfinite(q), np.abs(q), np.nan)))
         return {k: float(v[i]) for k, v in self.columns.items()}
 
     def to_csv(self, path):

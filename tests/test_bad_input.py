@@ -10,6 +10,7 @@ these cases compiles a simulation, so the file runs in seconds.
 import json
 import math
 import os
+import re
 
 import numpy as np
 import pytest
@@ -789,6 +790,28 @@ def test_result_to_csv_is_atomic(tmp_path, monkeypatch, failure):
     monkeypatch.undo()
     assert path.read_bytes() == old  # the old file is intact
     assert _leftovers(tmp_path, {"res.csv"}) == []  # no partial new file, no temp file
+
+
+@pytest.mark.parametrize(
+    "columns, fragment",
+    [
+        # NumPy's own "All-NaN slice encountered" and "argmax of an empty sequence"
+        ({"q_kPa": np.full(3, NAN)}, "q_kPa is not finite at any of its 3 rows (completed)"),
+        ({"q_kPa": np.zeros(0)}, "this 'drained-triaxial' result has no rows (completed)"),
+        ({"p_kPa": np.ones(3)}, "has no 'q_kPa' column, so no peak; its columns: p_kPa"),
+    ],
+)
+def test_result_peak_of_no_rows_says_so(columns, fragment):
+    res = Result("drained-triaxial", columns, 0, "completed", None)
+    with pytest.raises(ValueError, match=re.escape(fragment)):
+        res.peak()
+
+
+def test_result_peak_skips_rows_without_a_finite_q():
+    res = _result()
+    res.columns["q_kPa"] = np.array([0.0, 2.0, NAN, INF, 1.0])
+    assert res.peak()["q_kPa"] == 2.0
+    assert res.peak()["step"] == 1.0
 
 
 def test_result_to_csv_missing_directory(tmp_path):
