@@ -26,6 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import scenes
+from .observables import Result
 from .params import (
     Material,
     fad0_from_cement_content,
@@ -53,12 +54,51 @@ class Envelope(NamedTuple):
     n: int  # number of peak states used
 
 
+def _short(x) -> str:
+    """``repr(x)``, cut to one line of reasonable length for a message."""
+    text = " ".join(repr(x).split())
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
+def _numbers(name, x) -> np.ndarray:
+    """``x`` as a float array; what holds no numbers (None, a string, a dict, booleans, a
+    Result, ragged lists) refused by ``name`` (NumPy's own errors named nothing, and a
+    string of digits or booleans were taken as numbers)."""
+    if isinstance(x, Result):
+        raise ValueError(
+            f"{name} is a Result; give one of its columns (an array of numbers), e.g. "
+            "result['eps_axial_pct']"
+        )
+    try:
+        raw = np.asarray(x) if not isinstance(x, (str, bytes, dict)) else None
+    except (TypeError, ValueError):
+        raw = None
+    if raw is None or raw.dtype.kind not in "iuf":
+        raise ValueError(f"{name}={_short(x)} is not allowed; it must be an array of numbers")
+    return raw.astype(float)
+
+
+def _number(name, value) -> float:
+    """One number (an int or float, NumPy's too, or an array of one number; not a bool
+    or a string), refused by name."""
+    kind = getattr(getattr(value, "dtype", None), "kind", None)
+    if getattr(value, "shape", None) == () and kind in ("i", "u", "f"):
+        return float(value)
+    if isinstance(value, (bool, np.bool_)) or not isinstance(
+        value, (int, float, np.integer, np.floating)
+    ):
+        raise ValueError(f"{name}={value!r} is not allowed; it must be a number")
+    return float(value)
+
+
 def _finite_1d(name, x):
-    a = np.atleast_1d(np.asarray(x, float))
+    a = np.atleast_1d(_numbers(name, x))
     if a.ndim != 1:
         raise ValueError(f"{name} must be one-dimensional, got shape {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"{name}={a!r} contains values that are not finite")
+    bad = np.nonzero(~np.isfinite(a))[0]
+    if bad.size:
+        i = int(bad[0])
+        raise ValueError(f"{name}[{i}]={a[i]:g} is not finite; every value must be")
     return a
 
 
@@ -88,6 +128,14 @@ def fit_envelope(sigma1_kpa, sigma3_kpa) -> Envelope:
         c (kPa), phi (deg), a (kPa), alpha (deg), r^2 of the s-t fit, n.
     """
     s, t = s_t(sigma1_kpa, sigma3_kpa)
+    below = np.nonzero(t < 0)[0]
+    if below.size:
+        i = int(below[0])
+        raise ValueError(
+            f"sigma1_kpa[{i}]={s[i] + t[i]:g} is below sigma3_kpa[{i}]={s[i] - t[i]:g}: "
+            "sigma1_kpa holds the major principal stresses, sigma3_kpa the minor ones "
+            "(compression positive)"
+        )
     if s.size < 2:
         raise ValueError(f"an envelope needs at least 2 peak states, got {s.size}")
     if np.ptp(s) <= 1e-9 * max(1.0, float(np.max(np.abs(s)))):
@@ -118,8 +166,21 @@ def peak_state(result) -> dict:
 
     Keys: q_kPa, p_kPa, eps_axial_pct, eps_vol_pct, sigma1_kPa, sigma3_kPa, s_kPa, t_kPa,
     phi_mob_deg, void_ratio, G_MPa, bond_ratio, step.
+
+    Refused (ValueError) where the largest q is no triaxial peak: a result with no
+    deviator (isotropic), one whose stress there is not axisymmetric about the axis
+    (simple shear: sigma_1' and sigma_3' are not its axial and radial stresses), and one
+    that stopped early (status != 0) with |q| still at its largest in its last row (a
+    stress-controlled test past its strength). A result that stopped after its peak
+    keeps that peak.
     """
+    if not isinstance(result, Result):
+        raise TypeError(
+            f"result must be a micromech Result (what simulate returns), got a "
+            f"{type(result).__name__}"
+        )
     pk = result.peak()
+    _check_peak(result, pk)
     s1 = max(pk["sigma_axial_kPa"], pk["sigma_radial_kPa"])
     s3 = min(pk["sigma_axial_kPa"], pk["sigma_radial_kPa"])
     keys = (
@@ -138,9 +199,58 @@ def peak_state(result) -> dict:
     return out
 
 
+def _check_peak(result, pk) -> None:
+    """Refuse a result whose largest q is no triaxial peak: one with no deviator (an
+    isotropic test), one whose stress at that row is not axisymmetric about the axis
+    (simple shear: sigma_1' and sigma_3' are not the axial and radial stresses there),
+    or one that stopped early while |q| was still rising (its last row)."""
+    q = np.abs(np.asarray(result.columns["q_kPa"], float))
+    last = np.isfinite(q[-1]) and q[-1] >= np.nanmax(np.where(np.isfinite(q), q, np.nan))
+    if result.status != 0 and last:
+        raise ValueError(
+            f"this {result.scene!r} result {result.message}, with |q| = {q[-1]:.4g} kPa "
+            "still at its largest in its last row: the test ended before its peak, so "
+            "that is no peak strength"
+        )
+    scale = max(1.0, abs(pk.get("p_kPa", 0.0)))
+    if not np.nanmax(q) > 1e-9 * scale:
+        raise ValueError(
+            f"this {result.scene!r} result has q_kPa = 0 at every row: a test with no "
+            "deviator has no peak"
+        )
+    if "sigma_12_kPa" in pk:
+        off = {
+            "sigma_12": pk["sigma_12_kPa"],
+            "sigma_13": pk["sigma_13_kPa"],
+            "sigma_23": pk["sigma_23_kPa"],
+            "sigma_22 - sigma_33": pk["sigma_22_kPa"] - pk["sigma_33_kPa"],
+        }
+        big = max(abs(pk[f"sigma_{c}_kPa"]) for c in ("11", "22", "33"))
+        name, worst = max(off.items(), key=lambda kv: abs(kv[1]))
+        if abs(worst) > 1e-6 * max(big, 1.0):
+            raise ValueError(
+                f"this {result.scene!r} result's stress at its largest q is not "
+                f"axisymmetric about axis 1 ({name} = {worst:.4g} kPa), so sigma_1' and "
+                "sigma_3' are not its axial and radial stresses: peak_state is for "
+                "triaxial results"
+            )
+
+
 def envelope_of(peaks) -> Envelope:
     """:func:`fit_envelope` of a sequence of :func:`peak_state` dicts."""
+    if isinstance(peaks, (Result, dict, str)) or not hasattr(peaks, "__iter__"):
+        raise TypeError(
+            f"peaks must be a sequence of peak_state dicts, got a {type(peaks).__name__}"
+        )
     peaks = list(peaks)
+    for i, p in enumerate(peaks):
+        if isinstance(p, Result):
+            raise TypeError(f"peaks[{i}] is a Result; give peak_state(result)")
+        if not isinstance(p, dict) or not {"sigma1_kPa", "sigma3_kPa"} <= set(p):
+            what = f"a {type(p).__name__}"
+            if isinstance(p, dict):
+                what = "a dict with no sigma1_kPa or sigma3_kPa"
+            raise TypeError(f"peaks[{i}] is {what}; each must be a peak_state dict")
     return fit_envelope([p["sigma1_kPa"] for p in peaks], [p["sigma3_kPa"] for p in peaks])
 
 
@@ -184,6 +294,11 @@ def stiffness_decay(eps_axial_pct, G_mpa):
     G = _finite_1d("G_mpa", G_mpa)
     if eps.size != G.size:
         raise ValueError(f"eps_axial_pct has {eps.size} values but G_mpa has {G.size}")
+    if G.size == 0:
+        raise ValueError("eps_axial_pct and G_mpa are empty: a stiffness decay needs rows")
+    if np.any(G < 0):
+        i = int(np.nonzero(G < 0)[0][0])
+        raise ValueError(f"G_mpa[{i}]={G[i]:g} is not allowed; a shear modulus is >= 0")
     if not G[0] > 0:
         raise ValueError(f"G0 = G_mpa[0] = {G[0]:g} must be > 0")
     return eps, G / G[0]
@@ -206,7 +321,7 @@ def damage_onset(eps_axial_pct, G_mpa, tol: float = 0.01) -> float:
 
     Linear interpolation between rows; nan if G never falls that far.
     """
-    if not 0.0 < tol < 1.0:
+    if not 0.0 < _number("tol", tol) < 1.0:
         raise ValueError(f"tol={tol!r} must be in (0, 1)")
     eps, ratio = stiffness_decay(eps_axial_pct, G_mpa)
     return _first_crossing(eps, ratio, 1.0 - tol)
@@ -222,8 +337,10 @@ def bond_break_onset(eps_axial_pct, bond_ratio, tol: float = 1e-6) -> float:
 
     Returns nan if the bonds never break (or if there are none).
     """
+    if not 0.0 <= _number("tol", tol) < 1.0:
+        raise ValueError(f"tol={tol!r} must be in [0, 1)")
     eps = _finite_1d("eps_axial_pct", eps_axial_pct)
-    br = np.asarray(bond_ratio, float)
+    br = np.atleast_1d(_numbers("bond_ratio", bond_ratio))
     if br.shape != eps.shape:
         raise ValueError(f"eps_axial_pct has {eps.size} values but bond_ratio has {br.size}")
     deficit = 1.0 - br
@@ -252,16 +369,24 @@ def bond_ratio(f_ad, weights, fad0) -> np.ndarray:
     fad0 : float
         Initial adhesive force f_ad0 (N), > 0.
     """
-    fad0 = float(fad0)
-    if not fad0 > 0:
-        raise ValueError(f"fad0={fad0:g} must be > 0: clean sand has no bonds")
-    w = np.asarray(weights, float)
-    return np.asarray(f_ad, float) @ (w / w.sum()) / fad0
+    fad0 = _number("fad0", fad0)
+    if not 0 < fad0 < math.inf:
+        raise ValueError(f"fad0={fad0:g} must be finite and > 0: clean sand has no bonds")
+    w = _finite_1d("weights", weights)
+    f = _numbers("f_ad", f_ad)
+    if f.ndim == 0 or f.shape[-1] != w.size:
+        raise ValueError(
+            f"f_ad has shape {f.shape} but weights has {w.size} values: the last axis of "
+            "f_ad is the orientations, one weight each"
+        )
+    if np.any(w < 0) or not w.sum() > 0:
+        raise ValueError(f"weights={_short(weights)}: each must be >= 0, their sum > 0")
+    return f @ (w / w.sum()) / fad0
 
 
 def fad0_from_zeta(zeta) -> np.ndarray:
     """Paper eq. 18, checked: f_ad0 = 0.15 zeta (N), zeta = e0 - e_f >= 0."""
-    z = np.asarray(zeta, float)
+    z = _numbers("zeta", zeta)
     if not np.all(np.isfinite(z)) or np.any(z < 0) or np.any(z >= 1.6):
         raise ValueError(f"zeta={zeta!r} is not allowed: cement contents must be in [0, 1.6)")
     return np.asarray(fad0_from_cement_content(z), float)
@@ -324,13 +449,21 @@ def grout_properties(
     """
 
     z = _finite_1d("zeta", zeta)
+    if z.size == 0:
+        raise ValueError("zeta is empty; give at least one cement content")
     if np.any(z <= 0):
         raise ValueError(f"zeta={zeta!r} is not allowed: every cement content must be > 0")
     fad0 = fad0_from_zeta(z)
     press = _finite_1d("pressures_kpa", pressures_kpa)
     if press.size < 2 or np.any(press <= 0):
         raise ValueError(f"pressures_kpa={pressures_kpa!r}: give at least 2 values, each > 0")
-    e0 = void_ratio_from_density_index(GROUTED_I_D) if e0 is None else float(e0)
+    strain = _number("axial_strain_pct", axial_strain_pct)
+    if not strain > 0:
+        raise ValueError(
+            f"axial_strain_pct={axial_strain_pct!r} is not allowed; the envelopes are of "
+            "triaxial compression, so it must be > 0"
+        )
+    e0 = void_ratio_from_density_index(GROUTED_I_D) if e0 is None else _number("e0", e0)
     base = material(sand, grout)
     mats = []
     for f in fad0:

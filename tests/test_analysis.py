@@ -1,6 +1,7 @@
 """micromech.analysis on inputs with known answers, and one small model run."""
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -131,3 +132,136 @@ def test_grout_properties_batched_equals_a_loop_and_grows_with_zeta():
     assert props.c_kpa[1] > props.c_kpa[0] > 0
     assert np.all(props.G0_mpa[1] > props.G0_mpa[0])
     assert np.all(props.fad0_n == pytest.approx([0.012, 0.03]))
+
+
+# ------------------------------------------------------------------ peak_state on results
+
+NAN, INF = float("nan"), float("inf")
+PEAKS = [(100.0, 420.0), (300.0, 1010.0), (800.0, 2480.0)]  # (sigma_3', q at peak), kPa
+
+
+def triaxial_result(q_kpa, *, p0=100.0, status=0, scene="drained-triaxial", **extra):
+    """A drained triaxial Result built by hand: radial stress p0, axial p0 + q."""
+    q = np.asarray(q_kpa, float)
+    n = q.size
+    cols = {
+        "eps_axial_pct": np.linspace(0.0, 5.0, n),
+        "eps_vol_pct": np.linspace(0.0, -1.0, n),
+        "q_kPa": q,
+        "p_kPa": p0 + q / 3.0,
+        "sigma_axial_kPa": p0 + q,
+        "sigma_radial_kPa": np.full(n, p0),
+        "void_ratio": np.full(n, 0.6),
+        "G_MPa": np.linspace(100.0, 60.0, n),
+        "bond_ratio": np.ones(n),
+        "step": np.arange(n, dtype=float),
+        **extra,
+    }
+    message = "completed" if status == 0 else f"stopped at step {n}: no finite response"
+    return mm.Result(scene, cols, status, message, None if status == 0 else n)
+
+
+def test_peak_state_is_the_row_of_largest_q_with_its_s_and_t():
+    res = triaxial_result([0.0, 120.0, 310.0, 290.0, 280.0])
+    pk = an.peak_state(res)
+    assert pk["step"] == 2 and pk["q_kPa"] == 310.0
+    assert pk["sigma1_kPa"] == 410.0 and pk["sigma3_kPa"] == 100.0
+    assert pk["s_kPa"] == pytest.approx((410.0 + 100.0) / 2)
+    assert pk["t_kPa"] == pytest.approx((410.0 - 100.0) / 2)
+    assert pk["p_kPa"] == pytest.approx(100.0 + 310.0 / 3)
+    # extension: the largest |q| is negative; sigma_1' is then the radial stress
+    ext = an.peak_state(triaxial_result([0.0, -40.0, -70.0, -60.0]))
+    assert ext["sigma1_kPa"] == 100.0 and ext["sigma3_kPa"] == 30.0 and ext["t_kPa"] == 35.0
+    # a test that stopped after its peak still has that peak
+    late = an.peak_state(triaxial_result([0.0, 300.0, 250.0], status=2))
+    assert late["q_kPa"] == 300.0
+
+
+def test_envelope_of_peak_states_equals_fit_envelope_of_their_stresses():
+    peaks = [an.peak_state(triaxial_result([0.0, q, 0.9 * q], p0=p)) for p, q in PEAKS]
+    env = an.envelope_of(peaks)
+    s1 = [p + q for p, q in PEAKS]
+    s3 = [p for p, _ in PEAKS]
+    assert env == an.fit_envelope(s1, s3)
+    # by hand: t = a + s tan(alpha), least squares through the three (s, t)
+    s = np.array([(a + b) / 2 for a, b in zip(s1, s3, strict=True)])
+    t = np.array([(a - b) / 2 for a, b in zip(s1, s3, strict=True)])
+    slope, a = np.polyfit(s, t, 1)
+    assert env.phi_deg == pytest.approx(math.degrees(math.asin(slope)))
+    assert env.c_kpa == pytest.approx(a / math.cos(math.asin(slope)))
+
+
+def simple_shear_result():
+    n = 4
+    tau = np.array([0.0, 40.0, 70.0, 80.0])
+    cols = triaxial_result(np.array([0.0, 5.0, 9.0, 10.0])).columns
+    cols.update(
+        {f"sigma_{c}_kPa": np.full(n, 100.0) for c in ("11", "22", "33")},
+        sigma_12_kPa=tau,
+        sigma_13_kPa=np.zeros(n),
+        sigma_23_kPa=np.zeros(n),
+    )
+    return mm.Result("simple-shear", cols, 0, "completed", None)
+
+
+@pytest.mark.parametrize(
+    "given, error, fragment",
+    [
+        ({"q_kPa": [1.0]}, TypeError, "result must be a micromech Result (what simulate"),
+        (None, TypeError, "got a NoneType"),
+        # q rising to the last row of a stopped test: a stress-controlled test past its
+        # strength gave the load it stopped at as its 'peak'
+        (
+            triaxial_result([0.0, 100.0, 200.0, 300.0], status=1, scene="cyclic-triaxial"),
+            ValueError,
+            "with |q| = 300 kPa still at its largest in its last row: the test ended before",
+        ),
+        # no deviator: an isotropic test's 'peak' was its first row
+        (triaxial_result(np.zeros(4), scene="isotropic"), ValueError, "q_kPa = 0 at every row"),
+        # simple shear: sigma_1' is not the 'axial' stress (it was given as 110 kPa here,
+        # where the principal stresses are 100 +- 80 kPa)
+        (simple_shear_result(), ValueError, "not axisymmetric about axis 1 (sigma_12 = 80 kPa)"),
+        (triaxial_result([]), ValueError, "this 'drained-triaxial' result has no rows"),
+        (triaxial_result([NAN, NAN]), ValueError, "q_kPa is not finite at any of its 2 rows"),
+    ],
+)
+def test_peak_state_refuses_what_has_no_triaxial_peak(given, error, fragment):
+    with pytest.raises(error, match=re.escape(fragment)):
+        an.peak_state(given)
+
+
+@pytest.mark.parametrize(
+    "call, error, fragment",
+    [
+        (lambda: an.envelope_of([triaxial_result([0.0, 1.0])] * 2), TypeError, "give peak_state"),
+        (lambda: an.envelope_of({"sigma1_kPa": 1.0}), TypeError, "got a dict"),
+        (lambda: an.envelope_of([{"q_kPa": 1.0}] * 2), TypeError, "peaks[0] is a dict with no"),
+        # strings and booleans were read as numbers; None as nan
+        (lambda: an.fit_envelope("400", [100.0]), ValueError, "sigma1_kpa='400' is not allowed"),
+        (lambda: an.fit_envelope(None, [1.0]), ValueError, "sigma1_kpa=None is not allowed"),
+        (lambda: an.linear_fit([True, False], [1.0, 2.0]), ValueError, "x=[True, False]"),
+        # swapped arguments (or tension positive) gave a negative friction angle
+        (
+            lambda: an.fit_envelope([100.0, 300.0], [400.0, 1200.0]),
+            ValueError,
+            "sigma1_kpa[0]=100 is below sigma3_kpa[0]=400",
+        ),
+        (lambda: an.stiffness_decay([], []), ValueError, "are empty: a stiffness decay needs"),
+        (lambda: an.stiffness_decay([0, 1], [1, -1]), ValueError, "G_mpa[1]=-1 is not allowed"),
+        (lambda: an.damage_onset([0, 1], [1, 0.5], tol="0.1"), ValueError, "tol='0.1' is not"),
+        # a negative tol put the onset at the first row
+        (lambda: an.bond_break_onset([0, 1], [1, 0.5], tol=-1), ValueError, "tol=-1 must be"),
+        (lambda: an.bond_break_onset([0, 1], "ab"), ValueError, "bond_ratio='ab' is not"),
+        (lambda: an.bond_ratio([[1.0, 1.0]], [1.0, 1.0, 1.0], 1.0), ValueError, "weights has 3"),
+        (lambda: an.bond_ratio([[1.0, 1.0]], [1.0, -1.0], 1.0), ValueError, "each must be >= 0"),
+        (lambda: an.bond_ratio([[1.0, 1.0]], [1.0, 1.0], INF), ValueError, "fad0=inf must be"),
+        (lambda: an.fad0_from_zeta("a"), ValueError, "zeta='a' is not allowed"),
+        (lambda: an.grout_properties([]), ValueError, "zeta is empty"),
+        # an extension gave q = 0 'peaks' and a zero envelope
+        (lambda: an.grout_properties([0.1], axial_strain_pct=-5.0), ValueError, "must be > 0"),
+        (lambda: an.grout_properties([0.1], e0="0.6"), ValueError, "e0='0.6' is not allowed"),
+    ],
+)
+def test_analysis_refuses_bad_arguments_by_name(call, error, fragment):
+    with pytest.raises(error, match=re.escape(fragment)):
+        call()
