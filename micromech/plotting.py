@@ -13,6 +13,8 @@ A *curve* is a dict with ``label`` and the columns it needs, in user units
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import functools
 import math
 import os
@@ -22,6 +24,8 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from ._atomic import atomic_write
+from .analysis import Envelope, InjectionProfile, LinearFit, _number, _numbers
+from .observables import Result
 
 STYLE = {
     "font.size": 10,
@@ -53,6 +57,8 @@ Q_KPA = r"deviator $q = \sigma_1' - \sigma_3'$ (kPa)"
 
 def pressure_colour(p_kpa: float) -> str:
     """Colour of a confining stress (kPa); others from a fixed cycle."""
+    if not math.isfinite(_number("p_kpa", p_kpa)):
+        raise ValueError(f"p_kpa={p_kpa!r} is not allowed; it must be a finite number")
     if float(p_kpa) in PRESSURE_COLOURS:
         return PRESSURE_COLOURS[float(p_kpa)]
     cycle = ["#9467bd", "#8c564b", "#e377c2", "#17becf", "#bcbd22"]
@@ -61,8 +67,12 @@ def pressure_colour(p_kpa: float) -> str:
 
 def sequential_colours(n: int, cmap: str = "viridis"):
     """n colours from a sequential colour map (dark to light stops short of yellow)."""
+    if isinstance(n, (bool, np.bool_)) or not isinstance(n, (int, np.integer)) or n < 0:
+        raise ValueError(f"n={n!r} is not allowed; it must be a whole number >= 0")
+    if cmap not in matplotlib.colormaps:
+        raise ValueError(f"cmap={cmap!r} is not a matplotlib colour map (e.g. 'viridis')")
     cm = matplotlib.colormaps[cmap]
-    return [cm(x) for x in np.linspace(0.0, 0.85, max(n, 1))]
+    return [cm(x) for x in np.linspace(0.0, 0.85, n)]
 
 
 def _styled(func):
@@ -80,8 +90,70 @@ def _figure(ncols=1, nrows=1, size=(6.0, 4.5), **kw):
     return fig, axes
 
 
+def _column(where: str, values) -> np.ndarray:
+    """A curve's column: a one-dimensional array of numbers with a finite value."""
+    a = np.atleast_1d(_numbers(where, values))
+    if a.ndim != 1 or a.size == 0:
+        raise ValueError(f"{where} has shape {a.shape}; it must be one-dimensional, not empty")
+    if not np.any(np.isfinite(a)):
+        raise ValueError(f"{where} has no finite value: nothing to draw")
+    return a
+
+
+def _items(name: str, items, what: str) -> list:
+    """``items`` (a list or tuple, not one dict or a Result) as a non-empty list."""
+    if isinstance(items, (dict, str, Result)) or not isinstance(items, (list, tuple)):
+        raise TypeError(f"{name} must be a list of {what}, got a {type(items).__name__}")
+    if not items:
+        raise ValueError(f"{name} is empty; it must be a non-empty list of {what}")
+    return list(items)
+
+
+def _check_curves(name: str, curves, needed: tuple) -> list:
+    """Refuse what is not a list of curve dicts with a label and the columns ``needed``,
+    all of one length (a Result, a missing column and an empty one named)."""
+    curves = _items(name, curves, "curve dicts (plotting.curve(result, label))")
+    for i, c in enumerate(curves):
+        if isinstance(c, Result):
+            raise TypeError(f"{name}[{i}] is a Result; give plotting.curve(result, label)")
+        if not isinstance(c, dict):
+            raise TypeError(f"{name}[{i}] must be a curve dict, got a {type(c).__name__}")
+        missing = [k for k in ("label", *needed) if k not in c]
+        if missing:
+            raise ValueError(
+                f"{name}[{i}] has no {', '.join(missing)}; this figure needs "
+                f"{', '.join(('label', *needed))}"
+            )
+        sizes = {k: _column(f"{name}[{i}][{k!r}]", c[k]).size for k in needed}
+        if len(set(sizes.values())) > 1:
+            raise ValueError(
+                f"{name}[{i}] ({c['label']!r}) has columns of different lengths: "
+                + ", ".join(f"{k} {n}" for k, n in sizes.items())
+            )
+    return curves
+
+
+def _optional_positive(name: str, value):
+    """None, or a finite number > 0."""
+    if value is not None and not 0 < _number(name, value) < math.inf:
+        raise ValueError(f"{name}={value!r} is not allowed; it must be None or finite and > 0")
+    return value
+
+
+def _span(curves, key: str) -> tuple[float, float]:
+    """The finite range of a column over all curves, with 0 in it."""
+    values = np.concatenate([np.asarray(c[key], float).ravel() for c in curves])
+    values = values[np.isfinite(values)]
+    return min(0.0, float(values.min())), max(0.0, float(values.max()))
+
+
 def curve(result, label: str, **style) -> dict:
     """A curve dict from a :class:`Result` (its columns) with a label and line style."""
+    if not isinstance(result, Result):
+        raise TypeError(
+            f"result must be a micromech Result (what simulate returns), got a "
+            f"{type(result).__name__}"
+        )
     out = {k: np.asarray(v) for k, v in result.columns.items()}
     out["label"] = label
     out.update(style)
@@ -93,15 +165,39 @@ def _line(c):
 
 
 def save_figure(fig: Figure, path) -> str:
-    """Write ``fig`` as PNG at ``path``, whole or not at all (temp file + rename)."""
+    """Write ``fig`` as PNG at ``path`` (a name ending in .png), whole or not at all
+    (temp file + rename). Missing folders on the way are made, and removed again if the
+    write fails."""
+    if not isinstance(fig, Figure):
+        raise TypeError(f"fig must be a matplotlib Figure, got a {type(fig).__name__}")
     path = os.fspath(path)
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    if os.path.splitext(path)[1].lower() != ".png":
+        raise ValueError(
+            f"path={path!r} is not allowed; save_figure writes PNG, so the name must end in .png"
+        )
+    folder = os.path.dirname(os.path.abspath(path))
+    made = []  # the folders this call makes, removed again if the write fails
+    while not os.path.exists(folder):
+        made.append(folder)
+        folder = os.path.dirname(folder)
+    if not os.path.isdir(folder):
+        raise NotADirectoryError(
+            errno.ENOTDIR, f"is not a folder, so {path!r} cannot be written", folder
+        )
 
     def write(fh):
         with matplotlib.rc_context(STYLE):
             fig.savefig(fh, format="png")
 
-    atomic_write(path, write, binary=True)
+    try:
+        for d in reversed(made):
+            os.mkdir(d)
+        atomic_write(path, write, binary=True)
+    except BaseException:
+        for d in made:
+            with contextlib.suppress(OSError):
+                os.rmdir(d)
+        raise
     return path
 
 
@@ -115,7 +211,12 @@ def triaxial_figure(
     legend_title: str | None = None,
     max_strain_pct: float | None = None,
 ) -> Figure:
-    """Drained triaxial curves: q against eps_a (left) and eps_v against eps_a (right)."""
+    """Drained triaxial curves: q against eps_a (left) and eps_v against eps_a (right).
+
+    The axes start at 0 and reach the curves' largest values (their smallest too where
+    negative: extension), the strain axis to ``max_strain_pct`` if given."""
+    curves = _check_curves("curves", curves, ("eps_axial_pct", "q_kPa", "eps_vol_pct"))
+    _optional_positive("max_strain_pct", max_strain_pct)
     fig, axes = _figure(2, size=(10.5, 4.8))
     ax_q, ax_v = axes[0]
     for c in curves:
@@ -124,9 +225,13 @@ def triaxial_figure(
     ax_q.set(xlabel=EPS_A, ylabel=Q_KPA)
     ax_v.set(xlabel=EPS_A, ylabel=EPS_V)
     ax_v.axhline(0.0, color="k", linewidth=0.6)
+    lo, hi = _span(curves, "eps_axial_pct")
+    if max_strain_pct is not None:
+        lo, hi = 0.0, float(max_strain_pct)
     for ax in (ax_q, ax_v):
-        ax.set_xlim(0, max_strain_pct or max(float(np.max(c["eps_axial_pct"])) for c in curves))
-    ax_q.set_ylim(bottom=0)
+        if hi > lo:
+            ax.set_xlim(lo, hi)
+    ax_q.set_ylim(bottom=_span(curves, "q_kPa")[0])
     # below the panels: inside, it would sit on some curve of a dense family
     ncol = min(len(curves), 3)
     fig.legend(title=legend_title, loc="outside lower center", ncol=ncol)
@@ -146,9 +251,29 @@ def envelope_figure(materials, title: str | None = None) -> Figure:
     (:class:`~micromech.analysis.Envelope`) and optional ``color``. The fitted c and phi
     of each material are printed in the legend.
     """
+    materials = _items("materials", materials, "material dicts")
+    for i, m in enumerate(materials):
+        if not isinstance(m, dict):
+            raise TypeError(f"materials[{i}] must be a dict, got a {type(m).__name__}")
+        missing = [k for k in ("label", "s_kPa", "t_kPa", "envelope") if k not in m]
+        if missing:
+            raise ValueError(
+                f"materials[{i}] has no {', '.join(missing)}; each needs label, s_kPa, "
+                "t_kPa and envelope"
+            )
+        if not isinstance(m["envelope"], Envelope):
+            raise TypeError(
+                f"materials[{i}]['envelope'] must be an analysis.Envelope (fit_envelope's), "
+                f"got a {type(m['envelope']).__name__}"
+            )
+        s, t = _column(f"materials[{i}]['s_kPa']", m["s_kPa"]), m["t_kPa"]
+        if _column(f"materials[{i}]['t_kPa']", t).size != s.size:
+            raise ValueError(f"materials[{i}] has {s.size} s_kPa values but {np.size(t)} t_kPa")
     fig, axes = _figure(1, size=(7.0, 5.0))
     ax = axes[0, 0]
-    s_max = max(float(np.max(m["s_kPa"])) for m in materials) * 1.08
+    s_max = max(float(np.nanmax(m["s_kPa"])) for m in materials) * 1.08
+    if not s_max > 0:
+        raise ValueError("the peak states' s_kPa are all <= 0: nothing to draw on s >= 0")
     s_line = np.linspace(0.0, s_max, 50)
     for m in materials:
         env = m["envelope"]
@@ -181,8 +306,26 @@ def envelope_figure(materials, title: str | None = None) -> Figure:
 def stiffness_decay_figure(curves, title: str | None = None) -> Figure:
     """Bender-element G / G0 (left) and bond ratio (right) against axial strain (log).
 
-    A curve may carry ``onset_pct`` (strain where G starts to fall), marked with a dot.
+    A curve may carry ``onset_pct`` (strain where G starts to fall), marked with a dot,
+    and ``bond_onset_pct`` (strain where the first bond breaks), a triangle. Only rows
+    with eps_a > 0 appear on the log axis.
     """
+    curves = _check_curves("curves", curves, ("eps_axial_pct", "G_MPa", "bond_ratio"))
+    for i, c in enumerate(curves):
+        g0 = float(np.asarray(c["G_MPa"], float).ravel()[0])
+        if not 0 < g0 < math.inf:
+            raise ValueError(
+                f"curves[{i}] ({c['label']!r}) has G_MPa[0]={g0:g}; G / G0 needs a finite "
+                "G0 > 0 (a result without G?)"
+            )
+        if not np.any(np.asarray(c["eps_axial_pct"], float) > 0):
+            raise ValueError(
+                f"curves[{i}] ({c['label']!r}) has no eps_axial_pct > 0 to draw on the log "
+                "axis (an extension test?)"
+            )
+        for key in ("onset_pct", "bond_onset_pct"):
+            if c.get(key) is not None:
+                _number(f"curves[{i}][{key!r}]", c[key])
     fig, axes = _figure(2, size=(10.5, 4.8))
     ax_g, ax_b = axes[0]
     for c in curves:
@@ -202,7 +345,8 @@ def stiffness_decay_figure(curves, title: str | None = None) -> Figure:
             ax_b.plot([onset], [1.0], "v", color=c.get("color"), markersize=6)
     ax_g.set(xlabel=EPS_A + " (log scale)", ylabel=r"$G / G_0$ (bender element)")
     ax_b.set(xlabel=EPS_A + " (log scale)", ylabel=r"bond ratio mean($f_{ad}$) / $f_{ad}^0$")
-    if any(np.isfinite(c.get("bond_onset_pct", np.nan)) for c in curves):
+    bond = [c.get("bond_onset_pct") for c in curves]
+    if any(b is not None and np.isfinite(b) for b in bond):
         ax_b.text(
             0.03,
             0.04,
@@ -227,9 +371,21 @@ def cement_content_figure(
 ) -> Figure:
     """Cohesion (left) and peak deviator at ``p_kpa`` (right) against cement content,
     each with its straight-line fit (``LinearFit``) and r^2 in the legend."""
+    z = _column("zeta", zeta)
+    for name, y in (("c_kpa", c_kpa), ("q_peak_kpa", q_peak_kpa)):
+        if _column(name, y).size != z.size:
+            raise ValueError(f"zeta has {z.size} values but {name} has {np.size(y)}")
+    for name, fit in (("c_fit", c_fit), ("q_fit", q_fit)):
+        if not isinstance(fit, LinearFit):
+            raise TypeError(
+                f"{name} must be an analysis.LinearFit (linear_fit's), got a {type(fit).__name__}"
+            )
+    if not math.isfinite(_number("p_kpa", p_kpa)):
+        raise ValueError(f"p_kpa={p_kpa!r} is not allowed; it must be a finite number")
+    if not np.nanmax(z) > 0:
+        raise ValueError("zeta has no value > 0: nothing to draw on zeta >= 0")
     fig, axes = _figure(2, size=(10.5, 4.8))
-    z = np.asarray(zeta, float)
-    zz = np.linspace(0.0, z.max() * 1.08, 20)
+    zz = np.linspace(0.0, np.nanmax(z) * 1.08, 20)
     for ax, y, fit, ylab in (
         (axes[0, 0], c_kpa, c_fit, "cohesion c (kPa)"),
         (axes[0, 1], q_peak_kpa, q_fit, f"peak deviator q at σ3' = {p_kpa:.0f} kPa (kPa)"),
@@ -255,6 +411,11 @@ def injection_figure(
 ) -> Figure:
     """Cement content, cohesion, friction angle and small-strain G against distance
     (an :class:`~micromech.analysis.InjectionProfile`)."""
+    if not isinstance(profile, InjectionProfile):
+        raise TypeError(
+            "profile must be an analysis.InjectionProfile (injection_profile's), got a "
+            f"{type(profile).__name__}"
+        )
     props = profile.properties
     d = profile.distance
     fig, axes = _figure(2, 2, size=(10.0, 7.0), sharex=True)
@@ -285,10 +446,21 @@ def critical_state_figure(
     curves, e_ref: float, p_ref_kpa: float, lambda_csl: float, title: str | None = None
 ) -> Figure:
     """Void ratio against p' (log) for each curve, with the critical state line
-    e_c = e_ref - lambda ln(p' / p_ref) (eq. 8). Start points are squares, ends dots."""
+    e_c = e_ref - lambda ln(p' / p_ref) (eq. 8). Start points are squares, ends dots.
+    Only rows with p' > 0 appear on the log axis."""
+    curves = _check_curves("curves", curves, ("p_kPa", "void_ratio"))
+    if not math.isfinite(_number("e_ref", e_ref)):
+        raise ValueError(f"e_ref={e_ref!r} is not allowed; it must be a finite number")
+    if not 0 < _number("p_ref_kpa", p_ref_kpa) < math.inf:
+        raise ValueError(f"p_ref_kpa={p_ref_kpa!r} is not allowed; it must be finite and > 0")
+    if not 0 <= _number("lambda_csl", lambda_csl) < math.inf:
+        raise ValueError(f"lambda_csl={lambda_csl!r} is not allowed; it must be finite, >= 0")
+    p_all = np.concatenate([np.asarray(c["p_kPa"], float).ravel() for c in curves])
+    p_all = p_all[np.isfinite(p_all) & (p_all > 0)]
+    if p_all.size == 0:
+        raise ValueError("no curve has a p_kPa > 0 to draw on the log axis")
     fig, axes = _figure(1, size=(10.0, 5.0))
     ax = axes[0, 0]
-    p_all = np.concatenate([np.asarray(c["p_kPa"], float) for c in curves])
     pp = np.geomspace(p_all.min() * 0.7, p_all.max() * 1.4, 50)
     ax.semilogx(
         pp,
@@ -314,8 +486,15 @@ def sweep_figure(rows, title: str | None = None, max_strain_pct: float | None = 
     """One row per swept parameter: q against eps_a (left) and G / G0 against eps_a (right).
 
     ``rows``: list of (parameter label, list of curves); each curve needs eps_axial_pct,
-    q_kPa and G_MPa.
+    q_kPa and G_MPa. Each row's strain axis reaches the largest strain of its curves
+    (``max_strain_pct`` if given).
     """
+    rows = _items("rows", rows, "(parameter label, curves) pairs")
+    for i, row in enumerate(rows):
+        if not isinstance(row, (list, tuple)) or len(row) != 2:
+            raise TypeError(f"rows[{i}] must be a (parameter label, list of curves) pair")
+        _check_curves(f"rows[{i}] curves", row[1], ("eps_axial_pct", "q_kPa", "G_MPa"))
+    _optional_positive("max_strain_pct", max_strain_pct)
     n = len(rows)
     fig, axes = _figure(2, n, size=(10.0, 2.7 * n + 0.5))
     for i, (name, curves) in enumerate(rows):
@@ -330,7 +509,7 @@ def sweep_figure(rows, title: str | None = None, max_strain_pct: float | None = 
             ax_g.semilogx(eps[eps > 0], ratio[eps > 0], color=col)
             top = max(top, 1.05 * float(np.nanmax(ratio)))
         ax_q.set(ylabel=Q_KPA)
-        ax_q.set_xlim(0, max_strain_pct or float(np.max(eps)))
+        ax_q.set_xlim(0, max_strain_pct or _span(curves, "eps_axial_pct")[1] or None)
         ax_q.set_ylim(bottom=0)
         ax_g.set(ylabel=r"$G / G_0$", ylim=(0, top))
         ax_q.legend(title=name, loc="lower right", ncols=2)

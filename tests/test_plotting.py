@@ -1,0 +1,223 @@
+"""micromech.plotting: what each figure draws, bad input refused by
+name, and PNG files written whole or not at all.
+
+The figures are matplotlib Figure objects (no pyplot, so no global backend): drawing and
+saving them goes through Agg. Every curve is built by hand, so no test compiles a
+simulation.
+"""
+
+import re
+
+import numpy as np
+import pytest
+from matplotlib.figure import Figure
+
+import micromech as mm
+from micromech import analysis as an
+from micromech import plotting as pl
+
+NAN = float("nan")
+
+
+def result(eps, q, *, p0=100.0, G=None):
+    """A triaxial Result by hand: radial stress p0, axial p0 + q."""
+    eps, q = np.asarray(eps, float), np.asarray(q, float)
+    n = eps.size
+    cols = {
+        "eps_axial_pct": eps,
+        "q_kPa": q,
+        "eps_vol_pct": -0.2 * eps,
+        "p_kPa": p0 + q / 3.0,
+        "void_ratio": np.linspace(0.6, 0.62, n),
+        "G_MPa": np.linspace(120.0, 80.0, n) if G is None else np.asarray(G, float),
+        "bond_ratio": np.linspace(1.0, 0.5, n),
+        "sigma_axial_kPa": p0 + q,
+        "sigma_radial_kPa": np.full(n, p0),
+        "step": np.arange(n, dtype=float),
+    }
+    return mm.Result("drained-triaxial", cols, 0, "completed", None)
+
+
+COMPRESSION = result([0.0, 1.0, 2.0, 4.0], [0.0, 200.0, 300.0, 280.0])
+EXTENSION = result([0.0, -0.5, -1.0, -2.0], [0.0, -40.0, -70.0, -65.0])
+
+
+def drawn(ax):
+    """The (x, y) arrays of an axes' lines, in order."""
+    return [
+        (np.asarray(ln.get_xdata(), float), np.asarray(ln.get_ydata(), float)) for ln in ax.lines
+    ]
+
+
+def test_triaxial_figure_draws_the_columns_and_shows_an_extension():
+    fig = pl.triaxial_figure([pl.curve(COMPRESSION, "c"), pl.curve(EXTENSION, "e")])
+    ax_q, ax_v = fig.axes[:2]
+    (x0, y0), (x1, y1) = drawn(ax_q)
+    assert x0.tolist() == [0.0, 1.0, 2.0, 4.0] and y0.tolist() == [0.0, 200.0, 300.0, 280.0]
+    assert y1.tolist() == [0.0, -40.0, -70.0, -65.0]
+    # the extension curve was drawn outside the axes (x from 0, q from 0): now in view
+    assert ax_q.get_xlim() == (-2.0, 4.0) and ax_v.get_xlim() == (-2.0, 4.0)
+    assert ax_q.get_ylim()[0] == -70.0
+    # compression only: the axes start at 0 as before
+    fig = pl.triaxial_figure([pl.curve(COMPRESSION, "c")], max_strain_pct=3.0)
+    assert fig.axes[0].get_xlim() == (0.0, 3.0) and fig.axes[0].get_ylim()[0] == 0.0
+
+
+def test_sweep_figure_strain_axis_reaches_every_curve():
+    # the axis ended at the last curve's strain, cutting off a longer one before it
+    long, short = result([0.0, 2.0, 8.0], [0.0, 100.0, 90.0]), result([0.0, 1.0], [0.0, 50.0])
+    fig = pl.sweep_figure([("xi", [pl.curve(long, "8 %"), pl.curve(short, "1 %")])])
+    assert fig.axes[0].get_xlim() == (0.0, 8.0)
+
+
+def test_stiffness_decay_figure_draws_G_over_G0_on_positive_strains():
+    res = result([0.0, 0.1, 1.0], [0.0, 50.0, 90.0], G=[200.0, 150.0, 50.0])
+    fig = pl.stiffness_decay_figure([pl.curve(res, "g", onset_pct=0.05)])
+    (x, y), (ox, oy) = drawn(fig.axes[0])
+    assert x.tolist() == [0.1, 1.0] and y.tolist() == [0.75, 0.25]
+    assert ox.tolist() == [0.05] and oy[0] == pytest.approx(1.0 - 0.25 * 0.5)
+
+
+def test_figures_are_written_whole_by_save_figure(tmp_path):
+    path = tmp_path / "a" / "b" / "fig.png"
+    assert pl.save_figure(pl.triaxial_figure([pl.curve(COMPRESSION, "c")]), path) == str(path)
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert sorted(p.name for p in path.parent.iterdir()) == ["fig.png"]
+
+
+@pytest.mark.parametrize(
+    "name, error, fragment",
+    [
+        ("fig.pdf", ValueError, "save_figure writes PNG, so the name must end in .png"),
+        ("fig", ValueError, "the name must end in .png"),
+        ("", ValueError, "path='' is not allowed"),
+        ("a_file/fig.png", NotADirectoryError, "is not a folder"),
+        ("a_folder.png", FileExistsError, "exists and is not a regular file"),
+    ],
+)
+def test_save_figure_refuses_paths_it_cannot_write(tmp_path, monkeypatch, name, error, fragment):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "a_file").write_text("x")
+    (tmp_path / "a_folder.png").mkdir()
+    before = sorted(p.name for p in tmp_path.iterdir())
+    with pytest.raises(error, match=re.escape(fragment)):
+        pl.save_figure(pl.triaxial_figure([pl.curve(COMPRESSION, "c")]), name)
+    assert sorted(p.name for p in tmp_path.iterdir()) == before
+
+
+def test_save_figure_failing_leaves_no_file_and_no_new_folder(tmp_path, monkeypatch):
+    def disk_full(self, target, **kwargs):  # part of the image written, then ENOSPC
+        target.write(b"\x89PNG partial")
+        raise OSError(28, "No space left on device")
+
+    fig = pl.triaxial_figure([pl.curve(COMPRESSION, "c")])
+    monkeypatch.setattr(Figure, "savefig", disk_full)
+    with pytest.raises(OSError, match="No space left"):
+        pl.save_figure(fig, tmp_path / "new" / "deeper" / "fig.png")
+    with pytest.raises(TypeError, match="fig must be a matplotlib Figure, got a NoneType"):
+        pl.save_figure(None, tmp_path / "other" / "fig.png")
+    assert list(tmp_path.iterdir()) == []  # the folders it made are gone again
+
+
+CURVE = pl.curve(COMPRESSION, "c")
+ENV = an.fit_envelope([400.0, 1200.0, 3000.0], [100.0, 300.0, 800.0])
+FIT = an.linear_fit([0.1, 0.2, 0.3], [10.0, 20.0, 31.0])
+MATERIAL = {"label": "m", "s_kPa": [250.0, 750.0], "t_kPa": [150.0, 450.0], "envelope": ENV}
+
+
+@pytest.mark.parametrize(
+    "call, error, fragment",
+    [
+        (lambda: pl.curve({"q_kPa": [1.0]}, "x"), TypeError, "result must be a micromech Result"),
+        (lambda: pl.triaxial_figure([]), ValueError, "curves is empty"),
+        (lambda: pl.triaxial_figure(CURVE), TypeError, "curves must be a list of curve dicts"),
+        (lambda: pl.triaxial_figure([COMPRESSION]), TypeError, "curves[0] is a Result; give"),
+        (
+            lambda: pl.triaxial_figure([{"label": "x", "q_kPa": [1.0]}]),
+            ValueError,
+            "curves[0] has no eps_axial_pct, eps_vol_pct; this figure needs label",
+        ),
+        (
+            lambda: pl.triaxial_figure([dict(CURVE, q_kPa=[1.0, 2.0])]),
+            ValueError,
+            "curves[0] ('c') has columns of different lengths: eps_axial_pct 4, q_kPa 2",
+        ),
+        (
+            lambda: pl.triaxial_figure([dict(CURVE, eps_axial_pct=np.full(4, NAN))]),
+            ValueError,
+            "curves[0]['eps_axial_pct'] has no finite value",
+        ),
+        # 0 was taken as 'not given', a negative one turned the axis round
+        (lambda: pl.triaxial_figure([CURVE], max_strain_pct=0), ValueError, "max_strain_pct=0"),
+        (lambda: pl.triaxial_figure([CURVE], max_strain_pct="5"), ValueError, "'5' is not"),
+        (lambda: pl.envelope_figure([]), ValueError, "materials is empty"),
+        (
+            lambda: pl.envelope_figure([dict(MATERIAL, envelope=(1.0, 30.0))]),
+            TypeError,
+            "materials[0]['envelope'] must be an analysis.Envelope",
+        ),
+        (
+            lambda: pl.envelope_figure([dict(MATERIAL, t_kPa=[1.0])]),
+            ValueError,
+            "materials[0] has 2 s_kPa values but 1 t_kPa",
+        ),
+        # G0 = 0 drew infinite ratios, an extension or a result without G an empty panel
+        (
+            lambda: pl.stiffness_decay_figure([dict(CURVE, G_MPa=np.zeros(4))]),
+            ValueError,
+            "curves[0] ('c') has G_MPa[0]=0; G / G0 needs a finite G0 > 0",
+        ),
+        (
+            lambda: pl.stiffness_decay_figure([pl.curve(EXTENSION, "e")]),
+            ValueError,
+            "curves[0] ('e') has no eps_axial_pct > 0 to draw on the log axis",
+        ),
+        (
+            lambda: pl.stiffness_decay_figure([dict(CURVE, onset_pct="0.1")]),
+            ValueError,
+            "curves[0]['onset_pct']='0.1' is not allowed",
+        ),
+        (
+            lambda: pl.cement_content_figure([0.1, 0.2], [1.0, 2.0, 3.0], FIT, [1, 2], FIT, 100),
+            ValueError,
+            "zeta has 2 values but c_kpa has 3",
+        ),
+        (
+            lambda: pl.cement_content_figure([0.1, 0.2], [1, 2], (1.0, 0.0), [1, 2], FIT, 100),
+            TypeError,
+            "c_fit must be an analysis.LinearFit",
+        ),
+        (
+            lambda: pl.cement_content_figure([0.1, 0.2], [1, 2], FIT, [1, 2], FIT, "100"),
+            ValueError,
+            "p_kpa='100' is not allowed",
+        ),
+        (lambda: pl.injection_figure(None), TypeError, "profile must be an analysis.Injection"),
+        (lambda: pl.critical_state_figure([], 0.9, 100.0, 0.1), ValueError, "curves is empty"),
+        (
+            lambda: pl.critical_state_figure([CURVE], 0.9, 0.0, 0.1),
+            ValueError,
+            "p_ref_kpa=0.0 is not allowed; it must be finite and > 0",
+        ),
+        (
+            lambda: pl.critical_state_figure([dict(CURVE, p_kPa=-np.ones(4))], 0.9, 100.0, 0.1),
+            ValueError,
+            "no curve has a p_kPa > 0 to draw on the log axis",
+        ),
+        (lambda: pl.sweep_figure([]), ValueError, "rows is empty"),
+        (lambda: pl.sweep_figure(("xi", [CURVE])), TypeError, "rows[0] must be a (parameter"),
+        (lambda: pl.sweep_figure([("xi", [])]), ValueError, "rows[0] curves is empty"),
+        (lambda: pl.pressure_colour(NAN), ValueError, "p_kpa=nan is not allowed"),
+        # n <= 0 gave one colour
+        (lambda: pl.sequential_colours(-1), ValueError, "n=-1 is not allowed"),
+        (lambda: pl.sequential_colours(3, "nope"), ValueError, "cmap='nope' is not a matplotlib"),
+    ],
+)
+def test_figures_refuse_bad_input_by_name(call, error, fragment):
+    with pytest.raises(error, match=re.escape(fragment)):
+        call()
+
+
+def test_sequential_colours_of_none_is_none():
+    assert pl.sequential_colours(0) == []
+    assert len(pl.sequential_colours(3)) == 3
