@@ -40,6 +40,29 @@ def _label(q: str) -> str:
     return LABELS.get(q, q)
 
 
+def _names(name: str, names) -> list[str]:
+    """A non-empty list of strings (one string is refused: it is no list of names)."""
+    if isinstance(names, str) or not isinstance(names, (list, tuple)):
+        raise TypeError(f"{name}={names!r} is not allowed; it must be a list of names")
+    if not names or not all(isinstance(n, str) for n in names):
+        raise ValueError(f"{name}={names!r} is not allowed; it must be a non-empty list of names")
+    return list(names)
+
+
+def _array(name: str, values, shape: tuple) -> np.ndarray:
+    """``values`` as a float array of ``shape`` (None: any length there)."""
+    try:
+        a = np.asarray(values, float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} is not allowed; it must be an array of numbers") from None
+    if a.ndim != len(shape) or any(
+        n is not None and k != n for k, n in zip(a.shape, shape, strict=True)
+    ):
+        want = " x ".join("n" if n is None else str(n) for n in shape)
+        raise ValueError(f"{name} has shape {a.shape}; it must be {want}")
+    return a
+
+
 def plot_fit(tests: list[dict], quantities: list[str], *, title: str = "") -> Figure:
     """Data (points) and model (lines) of several tests, one panel per quantity.
 
@@ -49,8 +72,31 @@ def plot_fit(tests: list[dict], quantities: list[str], *, title: str = "") -> Fi
         Each ``{"name": str, "data": {col: array, "eps_axial_pct": array},
         "model": {col: array, "eps_axial_pct": array}}``.
     quantities : list of str
-        Columns to draw.
+        Columns to draw; each must be in some test's data or model.
     """
+    quantities = _names("quantities", quantities)
+    if not isinstance(tests, (list, tuple)) or not tests:
+        raise ValueError(
+            "tests must be a non-empty list of test dicts, got "
+            + ("an empty one" if isinstance(tests, (list, tuple)) else f"a {type(tests).__name__}")
+        )
+    for i, t in enumerate(tests):
+        if not isinstance(t, dict) or not isinstance(t.get("name"), str):
+            raise ValueError(f"tests[{i}] must be a dict with a 'name' (a string)")
+        for part in ("data", "model"):
+            cols = t.get(part, {})
+            if not isinstance(cols, dict):
+                raise ValueError(f"tests[{i}]['{part}'] must be a dict of columns")
+            drawn = [q for q in quantities if q in cols]
+            if drawn and "eps_axial_pct" not in cols:
+                raise ValueError(f"tests[{i}]['{part}'] has {drawn[0]} but no eps_axial_pct")
+            if drawn:
+                x = _array(f"tests[{i}]['{part}']['eps_axial_pct']", cols["eps_axial_pct"], (None,))
+                for q in drawn:
+                    _array(f"tests[{i}]['{part}'][{q!r}]", cols[q], x.shape)
+    for q in quantities:
+        if not any(q in t.get(part, {}) for t in tests for part in ("data", "model")):
+            raise ValueError(f"quantity {q!r} is in no test's data or model: nothing to draw")
     n = len(quantities)
     fig = Figure(figsize=(4.2 * n, 3.4), layout="constrained")
     axes = fig.subplots(1, n, squeeze=False)[0]
@@ -73,9 +119,16 @@ def plot_fit(tests: list[dict], quantities: list[str], *, title: str = "") -> Fi
 
 def plot_correlation(correlation: dict) -> Figure:
     """The correlation matrix of a result (``{"names": [...], "matrix": [[...]]}``)."""
-    names = correlation["names"]
-    m = np.array(
-        [[np.nan if v is None else v for v in row] for row in correlation["matrix"]], float
+    if not isinstance(correlation, dict) or not {"names", "matrix"} <= set(correlation):
+        raise ValueError("correlation must be a dict with 'names' and 'matrix' (a result's)")
+    names = _names("correlation['names']", correlation["names"])
+    rows = correlation["matrix"]
+    if not isinstance(rows, (list, tuple)) or not all(isinstance(r, (list, tuple)) for r in rows):
+        raise ValueError("correlation['matrix'] must be a list of rows (lists of numbers)")
+    m = _array(
+        "correlation['matrix']",
+        [[np.nan if v is None else v for v in row] for row in rows],
+        (len(names), len(names)),
     )
     fig = Figure(figsize=(1.0 + 0.8 * len(names), 0.6 + 0.7 * len(names)), layout="constrained")
     ax = fig.subplots()
@@ -91,8 +144,18 @@ def plot_correlation(correlation: dict) -> Figure:
 
 
 def plot_singular_values(identifiability: dict, *, weak: float | None = None) -> Figure:
-    """Standard deviation along each singular direction (log scale), weak ones marked."""
-    dirs = identifiability["directions"]
+    """Standard deviation along each singular direction (log scale), weak ones marked.
+
+    The dashed line is at ``weak`` if given, else at the result's own weak threshold."""
+    dirs = identifiability.get("directions") if isinstance(identifiability, dict) else None
+    if not isinstance(dirs, (list, tuple)) or not dirs:
+        raise ValueError(
+            "identifiability must be a dict with a non-empty 'directions' list (a result's)"
+        )
+    if weak is not None and not (
+        isinstance(weak, (int, float)) and not isinstance(weak, bool) and 0 < weak < np.inf
+    ):
+        raise ValueError(f"weak={weak!r} is not allowed; it must be None or finite and > 0")
     std = np.array([np.inf if d["std"] is None else d["std"] for d in dirs], float)
     fig = Figure(figsize=(5.5, 3.2), layout="constrained")
     ax = fig.subplots()
@@ -101,7 +164,9 @@ def plot_singular_values(identifiability: dict, *, weak: float | None = None) ->
     ax.set_yscale("log")
     ax.set_xticks(range(len(std)), [f"v{k + 1}" for k in range(len(std))])
     ax.set_ylabel("std along direction (z units)")
-    thr = identifiability.get("thresholds", {})
+    thr = dict(identifiability.get("thresholds", {}))
+    if weak is not None:
+        thr["weak"] = weak
     for key, style in (("weak", "--"), ("unidentifiable", ":")):
         if key in thr:
             ax.axhline(thr[key], color="k", ls=style, lw=0.8, label=f"{key} ({thr[key]:g})")
@@ -114,7 +179,8 @@ def plot_sensitivity_map(
     matrix, tests: list[str], params: list[str], *, title: str = "normalised sensitivity"
 ) -> Figure:
     """Test x parameter map of sensitivities (see :func:`calibrate.sensitivity.sensitivity_map`)."""
-    m = np.asarray(matrix, float)
+    tests, params = _names("tests", tests), _names("params", params)
+    m = _array("matrix", matrix, (len(tests), len(params)))
     fig = Figure(figsize=(1.5 + 0.9 * len(params), 0.8 + 0.45 * len(tests)), layout="constrained")
     ax = fig.subplots()
     im = ax.imshow(np.log10(np.maximum(m, 1e-6)), cmap="viridis", aspect="auto")
@@ -130,6 +196,12 @@ def plot_sensitivity_map(
 
 def plot_path_sensitivity(strain_pct, sens: dict, params: list[str], *, title: str = "") -> Figure:
     """d(quantity)/d log(parameter) along the path, one panel per quantity."""
+    params = _names("params", params)
+    x = _array("strain_pct", strain_pct, (None,))
+    if not isinstance(sens, dict) or not sens:
+        raise ValueError("sens must be a non-empty dict: quantity -> (rows x params) array")
+    for q, v in sens.items():
+        _array(f"sens[{q!r}]", v, (x.size, len(params)))
     quantities = list(sens)
     fig = Figure(figsize=(4.2 * len(quantities), 3.3), layout="constrained")
     axes = fig.subplots(1, len(quantities), squeeze=False)[0]

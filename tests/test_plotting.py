@@ -1,4 +1,4 @@
-"""micromech.plotting: what each figure draws, bad input refused by
+"""micromech.plotting and calibrate.plots: what each figure draws, bad input refused by
 name, and PNG files written whole or not at all.
 
 The figures are matplotlib Figure objects (no pyplot, so no global backend): drawing and
@@ -13,6 +13,7 @@ import pytest
 from matplotlib.figure import Figure
 
 import micromech as mm
+from calibrate import plots
 from micromech import analysis as an
 from micromech import plotting as pl
 
@@ -221,3 +222,77 @@ def test_figures_refuse_bad_input_by_name(call, error, fragment):
 def test_sequential_colours_of_none_is_none():
     assert pl.sequential_colours(0) == []
     assert len(pl.sequential_colours(3)) == 3
+
+
+# ------------------------------------------------------------------ calibrate.plots
+
+STRAIN = np.linspace(0.0, 5.0, 6)
+TEST = {
+    "name": "tx",
+    "data": {"eps_axial_pct": STRAIN, "q_kPa": 10.0 * STRAIN},
+    "model": {"eps_axial_pct": STRAIN, "q_kPa": 9.0 * STRAIN},
+}
+CORR = {"names": ["a", "b"], "matrix": [[1.0, 0.5], [0.5, 1.0]]}
+
+
+def test_plot_fit_draws_data_and_model():
+    fig = plots.plot_fit([TEST], ["q_kPa"])
+    (xd, yd), (xm, ym) = drawn(fig.axes[0])
+    assert xd.tolist() == STRAIN.tolist() and yd.tolist() == (10.0 * STRAIN).tolist()
+    assert ym.tolist() == (9.0 * STRAIN).tolist()
+
+
+def test_plot_singular_values_draws_weak_where_asked():
+    # weak= was accepted and ignored
+    ident = {"directions": [{"std": 0.01}, {"std": 2.0}], "thresholds": {"weak": 0.1}}
+    (line,) = plots.plot_singular_values(ident, weak=0.5).axes[0].lines
+    assert np.asarray(line.get_ydata()).tolist() == [0.5, 0.5]
+    (line,) = plots.plot_singular_values(ident).axes[0].lines
+    assert np.asarray(line.get_ydata()).tolist() == [0.1, 0.1]
+
+
+@pytest.mark.parametrize(
+    "call, fragment",
+    [
+        # a string was read as the list of its letters: one panel per character
+        (lambda: plots.plot_fit([TEST], "q_kPa"), "quantities='q_kPa' is not allowed"),
+        (lambda: plots.plot_fit([TEST], []), "quantities=[] is not allowed"),
+        # a quantity no test has drew an empty panel
+        (lambda: plots.plot_fit([TEST], ["G_MPa"]), "quantity 'G_MPa' is in no test's data"),
+        (lambda: plots.plot_fit([], ["q_kPa"]), "tests must be a non-empty list of test dicts"),
+        (lambda: plots.plot_fit(TEST, ["q_kPa"]), "got a dict"),
+        (
+            lambda: plots.plot_fit([dict(TEST, model={"q_kPa": STRAIN})], ["q_kPa"]),
+            "tests[0]['model'] has q_kPa but no eps_axial_pct",
+        ),
+        (
+            lambda: plots.plot_fit(
+                [dict(TEST, model={"eps_axial_pct": STRAIN, "q_kPa": STRAIN[:3]})], ["q_kPa"]
+            ),
+            "tests[0]['model']['q_kPa'] has shape (3,); it must be 6",
+        ),
+        # a matrix of another size than the names was drawn mislabelled, or an IndexError
+        (
+            lambda: plots.plot_correlation(dict(CORR, names=["a"])),
+            "correlation['matrix'] has shape (2, 2); it must be 1 x 1",
+        ),
+        (lambda: plots.plot_correlation({}), "correlation must be a dict with 'names'"),
+        (lambda: plots.plot_singular_values({"directions": []}), "non-empty 'directions'"),
+        (
+            lambda: plots.plot_singular_values({"directions": [{"std": 1.0}]}, weak=-1.0),
+            "weak=-1.0 is not allowed",
+        ),
+        (
+            lambda: plots.plot_sensitivity_map(np.ones((2, 3)), ["t"], ["a", "b", "c"]),
+            "matrix has shape (2, 3); it must be 1 x 3",
+        ),
+        (
+            lambda: plots.plot_path_sensitivity(STRAIN, {"q_kPa": np.ones((6, 2))}, ["a"]),
+            "sens['q_kPa'] has shape (6, 2); it must be 6 x 1",
+        ),
+        (lambda: plots.plot_path_sensitivity(STRAIN, {}, ["a"]), "sens must be a non-empty"),
+    ],
+)
+def test_calibration_plots_refuse_bad_input_by_name(call, fragment):
+    with pytest.raises((ValueError, TypeError), match=re.escape(fragment)):
+        call()
