@@ -2,7 +2,7 @@
 
 Only matplotlib. Figures are built as :class:`matplotlib.figure.Figure` objects, not
 through ``pyplot``, so this module needs no display, never changes the global backend
-and never calls ``plt.show``: save them with :func:`save_figure` (atomic PNG) or let a
+and never calls ``plt.show``: save them with :func:`save_figure` (atomic PNG, PDF or SVG) or let a
 notebook display them. Every function returns the figure.
 
 A *curve* is a dict with ``label`` and the columns it needs, in user units
@@ -164,16 +164,22 @@ def _line(c):
     return {k: c[k] for k in ("color", "linestyle", "linewidth", "alpha", "marker") if k in c}
 
 
+#: the formats :func:`save_figure` writes, by the path's suffix
+FIGURE_FORMATS = ("png", "pdf", "svg")
+
+
 def save_figure(fig: Figure, path) -> str:
-    """Write ``fig`` as PNG at ``path`` (a name ending in .png), whole or not at all
-    (temp file + rename). Missing folders on the way are made, and removed again if the
-    write fails."""
+    """Write ``fig`` at ``path`` in the format its suffix names (:data:`FIGURE_FORMATS`:
+    .png, .pdf or .svg), whole or not at all (temp file + rename). Missing folders on
+    the way are made, and removed again if the write fails."""
     if not isinstance(fig, Figure):
         raise TypeError(f"fig must be a matplotlib Figure, got a {type(fig).__name__}")
     path = os.fspath(path)
-    if os.path.splitext(path)[1].lower() != ".png":
+    fmt = os.path.splitext(path)[1].lower().lstrip(".")
+    if fmt not in FIGURE_FORMATS:
         raise ValueError(
-            f"path={path!r} is not allowed; save_figure writes PNG, so the name must end in .png"
+            f"path={path!r} is not allowed; the name must end in "
+            f"{', '.join('.' + f for f in FIGURE_FORMATS)} (the format written)"
         )
     folder = os.path.dirname(os.path.abspath(path))
     made = []  # the folders this call makes, removed again if the write fails
@@ -187,7 +193,7 @@ def save_figure(fig: Figure, path) -> str:
 
     def write(fh):
         with matplotlib.rc_context(STYLE):
-            fig.savefig(fh, format="png")
+            fig.savefig(fh, format=fmt)
 
     try:
         for d in reversed(made):

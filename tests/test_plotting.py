@@ -84,12 +84,16 @@ def test_figures_are_written_whole_by_save_figure(tmp_path):
     assert pl.save_figure(pl.triaxial_figure([pl.curve(COMPRESSION, "c")]), path) == str(path)
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert sorted(p.name for p in path.parent.iterdir()) == ["fig.png"]
+    # the format the suffix names (a .pdf held PNG bytes before session 21)
+    for name, magic in (("fig.pdf", b"%PDF"), ("FIG.SVG", b"<?xml")):
+        pl.save_figure(pl.triaxial_figure([pl.curve(COMPRESSION, "c")]), path.parent / name)
+        assert (path.parent / name).read_bytes()[:5].startswith(magic)
 
 
 @pytest.mark.parametrize(
     "name, error, fragment",
     [
-        ("fig.pdf", ValueError, "save_figure writes PNG, so the name must end in .png"),
+        ("fig.jpeg", ValueError, "the name must end in .png, .pdf, .svg (the format written)"),
         ("fig", ValueError, "the name must end in .png"),
         ("", ValueError, "path='' is not allowed"),
         ("a_file/fig.png", NotADirectoryError, "is not a folder"),
