@@ -104,8 +104,8 @@ class LazyJit:
         keyed by the function, its static arguments and its arrays' shapes and types:
         a later process with the same shapes loads it instead of tracing and compiling.
         ``_PLAIN`` where there is no key (traced arguments: inside another
-        transformation the function is inlined as ever; a static argument without a
-        stable text)."""
+        transformation the function is inlined as ever; a function or a static argument
+        without a stable text, :func:`micromech.program_cache.key`)."""
         static = self._kw.get("static_argnames", ())
         static = (static,) if isinstance(static, str) else tuple(static)
         dynamic = {k: v for k, v in kwargs.items() if k not in static}
@@ -113,14 +113,16 @@ class LazyJit:
             return _PLAIN
         self._build()
         fixed = tuple(sorted((k, v) for k, v in kwargs.items() if k in static))
-        name = f"jit:{self._fun.__module__}.{self._fun.__qualname__}"
         shapes = program_cache.signature((args, dynamic))
         # (the key's text takes 0.5-0.7 ms: computed once per shapes and configuration)
         memo = (fixed, shapes, tuple(sorted((self._options or {}).items())))
         memo += (program_cache.jax_config(),)
         k = self._keys.get(memo, _PLAIN)
         if k is _PLAIN:
-            k = self._keys[memo] = program_cache.key(name, (fixed, shapes), self._options)
+            # (the function itself: a closure, a lambda or a function outside micromech's
+            # packages has no key, since its name does not say what it computes)
+            k = program_cache.key("jit", (self._fun, fixed, shapes), self._options)
+            self._keys[memo] = k
         if k is None:
             return _PLAIN
 

@@ -355,6 +355,7 @@ def _parser() -> argparse.ArgumentParser:
         "--out", required=True, metavar="DIR", help="output directory (created if missing)"
     )
     p.add_argument("--quick", action="store_true", help="fewer steps, for a smoke run")
+    _add_cache_flags(p)
     p.set_defaults(handler=_cmd_reproduce_paper)
 
     p = sub.add_parser("calibrate", help="fit parameters to laboratory tests")
@@ -819,6 +820,8 @@ def _missing_module(exc: ModuleNotFoundError, modules: tuple[str, ...], command:
 
 def _cmd_reproduce_paper(args) -> int:
     check_output_dir(args.out)
+    if args.compile_cache and not args.no_compile_cache:
+        check_output_dir(args.compile_cache, "--compile-cache")
     try:
         from .paper import reproduce_paper
     except ModuleNotFoundError as exc:
@@ -829,6 +832,7 @@ def _cmd_reproduce_paper(args) -> int:
         raise UsageError(
             f"--out {args.out!r}: cannot create the directory ({exc.strerror})"
         ) from None
+    _use_compile_cache(args)
     reproduce_paper(args.out, quick=args.quick, progress=_say)
     print(f"micromech reproduce-paper: results in {args.out}")
     return EXIT_OK

@@ -692,6 +692,17 @@ def test_reproduce_paper_hook(tmp_path, capsys, monkeypatch):
     target = tmp_path / "out" / "paper"
     code, out, _ = cli(["reproduce-paper", "--out", target, "--quick"], capsys)
     assert code == 0 and calls == [(str(target), True)] and target.is_dir()
+    # its simulations keep their programs where the cache is (micromech.program_cache)
+    fake.reproduce_paper = lambda out_dir, quick=False, progress=print: calls.append(
+        program_cache.directory()
+    )
+    monkeypatch.setattr(program_cache, "_directory", None)
+    argv = ["reproduce-paper", "--out", target, "--compile-cache", tmp_path / "c"]
+    assert cli(argv, capsys)[0] == 0 and calls[-1] == tmp_path / "c" / "programs"
+    assert cli([*argv, "--no-compile-cache"], capsys)[0] == 0 and calls[-1] is None
+    (tmp_path / "f").write_text("")
+    code, _, err = cli([*argv[:3], "--compile-cache", tmp_path / "f"], capsys)
+    assert code == 2 and "--compile-cache" in err and len(calls) == 3
 
 
 def test_missing_hook_module_is_a_clear_error(tmp_path, capsys, monkeypatch):

@@ -417,3 +417,11 @@ def test_the_simulate_command_keeps_its_program(tmp_path, capsys, monkeypatch):
     code = main([*argv, "--compile-cache", str(tmp_path / "file")])
     err = capsys.readouterr().err
     assert code == 2 and "--compile-cache" in err and "not a directory" in err
+
+
+def test_a_function_its_name_does_not_describe_is_not_kept(sim_cache):
+    scale = jnp.asarray(3.0)
+    for fn in (lambda x: x * 2.0, lambda x: x * scale):  # (a lambda, a closure)
+        kept = mm.jit(fn, keep=True)
+        np.testing.assert_allclose(kept(jnp.ones(3)), fn(jnp.ones(3)))
+    assert not sim_cache.exists()  # nothing kept, nothing made
