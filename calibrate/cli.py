@@ -337,8 +337,9 @@ def run_config(
         obj = problem.objective
         extra = _extra(problem, config_path, out_path, options.method)
         n_groups = obj.model.n_compiled_groups()
+        verb = "loading the kept" if obj.program_kept() else "compiling"
         say(
-            f"compiling residuals and Jacobian: {len(cfg.tests)} tests in {n_groups} "
+            f"{verb} residuals and Jacobian: {len(cfg.tests)} tests in {n_groups} "
             f"vectorised simulation(s), {obj.n_residuals} residuals, {obj.n_params} parameters"
         )
         first = obj.evaluate(problem.z0)

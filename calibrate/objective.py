@@ -408,6 +408,17 @@ class Objective:
             )
         return z
 
+    def program_kept(self) -> bool:
+        """Whether :meth:`compile` will find its program compiled already: in this
+        process, or kept on disk by an earlier one (:mod:`micromech.program_cache`; an
+        entry that turns out unreadable is compiled after all)."""
+        if self._compiled is not None or self.static_key() in _COMPILED:
+            return True
+        options = CPU_FAST_OPTIONS if self.fast_compile else CPU_OPTIONS
+        return program_cache.exists(
+            program_cache.key("residuals-and-jacobian", self.static_key(), options)
+        )
+
     def compile(self, z0=None) -> float:
         """Trace and compile residuals + Jacobian once; return the seconds it took.
 

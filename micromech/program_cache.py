@@ -230,6 +230,11 @@ def _digest(blob: bytes) -> bytes:
     return hashlib.sha256(blob).digest()
 
 
+def exists(k: str | None) -> bool:
+    """Whether an entry is stored under key ``k`` (not whether it will load)."""
+    return k is not None and _directory is not None and _path(k).is_file()
+
+
 def load(k: str | None):
     """The compiled program stored under key ``k``, or None (none there, or unreadable)."""
     if k is None or _directory is None:

@@ -76,6 +76,7 @@ def test_a_later_process_loads_the_program_and_gets_the_same_numbers(
     (cache_dir / name).write_bytes(blob)  # kept by an earlier process
     _no_compile(monkeypatch)
     second = _objective()
+    assert second.program_kept() and not _objective(steps=6).program_kept()
     ev2 = second.evaluate(Z)
     assert second.program_loaded
     np.testing.assert_array_equal(ev2.r, ev1.r)
