@@ -35,7 +35,7 @@ from micromech.params import (
     with_public,
 )
 from micromech.scenes import Scene, build_controls, sigma0_reduced
-from micromech.simulate import check_scene, config_for, default_rule
+from micromech.simulate import check_dtype, check_scene, config_for, default_rule
 
 __all__ = ["ADJOINTS", "FORWARD_ADJOINT_MAX", "BatchedModel", "TestSpec"]
 
@@ -167,6 +167,7 @@ class BatchedModel:
                 raise ValueError(f"tie {target} = {source!r} needs {source} > 0 at the start")
         # target = ratio * source, the ratio of the starting values
         self._tie_ratio = tuple((t, s, pub[t] / pub[s]) for t, s in self.ties.items())
+        check_dtype(dtype)  # (an integer type died in the scan, naming its carries)
         self.dtype = dtype or jnp.result_type(float)
         bonded = float(np.asarray(material.grout.fad0)) > 0 or any(
             n in GROUT_NAMES for n in self.names

@@ -77,8 +77,10 @@ def batch_size(materials: Material) -> int:
 def _broadcast(materials: Material, e0s, dtype):
     B = batch_size(materials)
     try:
-        if isinstance(e0s, (bool, np.bool_)) or np.asarray(e0s).dtype == bool:
-            raise TypeError  # (float(True) is 1.0: a slip, not a void ratio)
+        kind = np.asarray(e0s).dtype.kind
+        if isinstance(e0s, (bool, np.bool_)) or kind not in "iuf":
+            # (float(True) is 1.0: a slip, not a void ratio; "0.6" a text, read as 0.6)
+            raise TypeError
         e0s = np.asarray(e0s, float)
     except (TypeError, ValueError):
         raise ValueError(f"e0s={e0s!r} is not allowed: the void ratios must be numbers") from None

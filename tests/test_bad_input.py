@@ -911,6 +911,8 @@ def _spec():
         (dict(materials_stacked=mm.material(), e0s=[]), ValueError, "the batch is empty"),
         (dict(e0s=True), ValueError, "e0s=True is not allowed: the void ratios must be numbers"),
         (dict(e0s=["a", "b"]), ValueError, "e0s=['a', 'b'] is not allowed"),
+        (dict(e0s="0.6"), ValueError, "e0s='0.6' is not allowed: the void ratios must be"),
+        (dict(e0s=["0.6", "0.7"]), ValueError, "e0s=['0.6', '0.7'] is not allowed"),
         (dict(scene="drained-triaxial"), TypeError, "scene must be a Scene, got a str"),
         (dict(cfg="axisym-32"), TypeError, "cfg must be a micromech.integrator.Config"),
         (dict(dtype=np.int32), ValueError, "it must be a floating type"),
@@ -921,12 +923,23 @@ def _spec():
             "materials_stacked[0]: parameter k_p0=-5 is outside its allowed range (0, inf)",
         ),
     ],
-    ids=["empty", "bool-e0s", "str-e0s", "scene", "cfg", "dtype", "shard", "out-of-range"],
+    ids=[
+        "empty",
+        "bool-e0s",
+        "str-e0s",
+        "number-text-e0s",
+        "number-texts-e0s",
+        "scene",
+        "cfg",
+        "dtype",
+        "shard",
+        "out-of-range",
+    ],
 )
 def test_simulate_batch_refuses_bad_input(kwargs, error, fragment):
-    """An empty batch died with an IndexError, a bool e0s ran as e0 = 1, a string scene
-    or cfg died with AttributeError, an int dtype in JAX's scan, shard='no' sharded, and
-    a member with k_p0 < 0 ran (q of GPa)."""
+    """An empty batch died with an IndexError, a bool e0s ran as e0 = 1, a text e0s
+    ("0.6") ran as its number, a string scene or cfg died with AttributeError, an int
+    dtype in JAX's scan, shard='no' sharded, and a member with k_p0 < 0 ran (q of GPa)."""
     m = mm.material()
     args = dict(scene=SCENE_20, materials_stacked=batch.stack([m, m]), e0s=0.6)
     if kwargs.get("materials_stacked") == "negative":
@@ -947,17 +960,19 @@ def test_simulate_batch_refuses_bad_input(kwargs, error, fragment):
         (dict(names=["xi", "xi"]), ValueError, "names=['xi', 'xi'] names a parameter twice"),
         (dict(specs=[SCENE_20]), TypeError, "specs[0] must be a TestSpec(name, scene, e0)"),
         (dict(ties={"bogus": "xi"}), ValueError, "unknown parameter 'bogus'"),
+        (dict(dtype=np.int32), ValueError, "it must be a floating type (jnp.float32 or"),
         (
             dict(material="negative"),
             ValueError,
             "parameter k_p0=-1 is outside its allowed range (0, inf)",
         ),
     ],
-    ids=["names-str", "names-unknown", "names-twice", "spec", "tie", "material"],
+    ids=["names-str", "names-unknown", "names-twice", "spec", "tie", "dtype", "material"],
 )
 def test_batched_model_refuses_bad_input(kwargs, error, fragment):
     """names='xi' was read as ('x', 'i'); unknown or repeated names, a tie's unknown
-    target (KeyError) and a fixed value out of range passed the constructor."""
+    target (KeyError), an integer dtype (which died in the scan, naming its carries) and
+    a fixed value out of range passed the constructor."""
     from calibrate.model import BatchedModel
 
     m = mm.material("fontainebleau", "intra-j-0.175")
