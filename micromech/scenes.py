@@ -365,7 +365,10 @@ MONOTONIC_GRADING = 2.0
 def _float(name, value) -> float:
     """``float(value)``, an integer too large for a float as an infinity of its sign (a
     bound checked next refuses it by its value, where ``float`` raised OverflowError);
-    what is no number (None, a list, 'abc') refused by ``name``."""
+    what is no number (None, a list, 'abc', and a number's text '5' or a bool, which
+    ``float`` would read as one) refused by ``name``."""
+    if isinstance(value, (str, bytes, bool, np.bool_)):
+        raise ValueError(f"{name}={value!r} is not allowed; it must be a number")
     try:
         return float(value)
     except OverflowError:

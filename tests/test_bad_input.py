@@ -338,6 +338,11 @@ SCENE_CASES = [
     ),
     # what is no number: was float()'s TypeError, without the field
     (S.drained_triaxial, {"p0_kpa": None}, "p0_kpa", "p0_kpa=None is not allowed; it must be a"),
+    # a number's text or a bool: float() read them as numbers, and the scene ran
+    (S.drained_triaxial, {"axial_strain_pct": "5"}, "axial_strain_pct", "='5' is not allowed"),
+    (S.drained_triaxial, {"p0_kpa": "100"}, "p0_kpa", "p0_kpa='100' is not allowed; it must"),
+    (S.drained_triaxial, {"p0_kpa": True}, "p0_kpa", "p0_kpa=True is not allowed; it must be"),
+    (S.oedometer, {"p0_kpa": "10"}, "p0_kpa", "p0_kpa='10' is not allowed; it must be a number"),
     (S.isotropic, {"stress_end_kpa": [1, 2]}, "stress_end_kpa", "=[1, 2] is not allowed; it must"),
     # segments not a list of tables: was dict()'s TypeError or ValueError
     (S.mixed_path, {"sigma0_kpa": 100, "segments": None}, "segments", "segments=None is not"),
