@@ -489,6 +489,11 @@ def read_params_file(path: str) -> dict[str, float]:
             f'--params {path!r}: expected a JSON object with a "params" object '
             "{public_name: value}"
         )
+    for name, v in doc["params"].items():
+        if isinstance(v, str):  # (a number's text, "5e3": a hand edit, not a JSON number)
+            raise UsageError(
+                f"--params {path!r}: parameter {name}={v!r} is a text; give it as a JSON number"
+            )
     try:
         return {name: check_value(name, v) for name, v in doc["params"].items()}
     except ValueError as exc:

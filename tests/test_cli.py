@@ -405,6 +405,8 @@ def test_unconfined_clean_sand_rejected(tmp_path, capsys):
         ('{"params": {"phi_mu_deg": 99}}', "phi_mu_deg"),
         # read as k_p0 = 1
         ('{"params": {"k_p0": true}}', "k_p0=True is not a number"),
+        # read as k_p0 = 5000
+        ('{"params": {"k_p0": "5e3"}}', "k_p0='5e3' is a text; give it as a JSON number"),
         # tracebacks: an OverflowError, a RecursionError
         ('{"params": {"k_p0": 1' + "0" * 400 + "}}", "k_p0=inf is outside its allowed range"),
         ("[" * 100_000 + "]" * 100_000, "not valid JSON (nested too deeply)"),
