@@ -21,14 +21,36 @@ import jax.numpy as jnp
 import numpy as np
 
 from micromech._compile import jit
-from micromech.params import Material, to_public
+from micromech.params import PARAM_NAMES, Material, check_material, in_range, range_text, to_public
 
+from . import _checks
 from .model import BatchedModel, TestSpec
 from .objective import QUANTITIES
 
 __all__ = ["evaluate_batch", "path_sensitivity", "sensitivity_map"]
 
 DEFAULT_QUANTITIES = ("q_kPa", "eps_vol_pct", "G_MPa")
+
+
+def _arguments(names, quantities) -> tuple[list[str], list[str]]:
+    """``names`` and ``quantities`` checked: sequences (not a string) of distinct known
+    names, neither empty."""
+    names = _checks.names("names", names, PARAM_NAMES)
+    quantities = _checks.names("quantities", quantities, QUANTITIES, what="quantity")
+    return names, quantities
+
+
+def _positive_at(material, names) -> None:
+    """A sensitivity per unit log(theta) needs theta > 0 (at 0 it is 0, whatever the
+    model: a clean sand's xi = 0 gave zeros, not the influence of the grout)."""
+    pub = to_public(check_material(material))
+    for n in names:
+        if not pub[n] > 0:
+            raise ValueError(
+                f"names: {n}={pub[n]:g} in the material; a sensitivity to log({n}) needs "
+                f"{n} > 0 (set it in the material, e.g. a grout preset for the grout's "
+                "parameters)"
+            )
 
 
 def _outputs(obs: dict, quantities: Sequence[str]) -> dict:
@@ -84,9 +106,11 @@ def path_sensitivity(
         ``eps_axial_pct`` (N+1,), ``values`` {q: (N+1,)}, ``sensitivity``
         {q: (N+1, P)} in the unit of q per unit log(theta), ``names``, ``status``.
     """
+    names, quantities = _arguments(names, quantities)
+    _positive_at(material, names)
     with jax.enable_x64(True):
         J, outs = _log_jacobian(
-            [TestSpec("test", scene, e0)], material, list(names), list(quantities), rule, scheme
+            [TestSpec("test", scene, e0)], material, names, quantities, rule, scheme
         )
     o = outs[0]
     return {
@@ -120,9 +144,13 @@ def sensitivity_map(
         ``paths`` (per test: strain and values), ``jacobians`` (per test: {q: (N+1, P)},
         d q / d log theta along the path), ``status`` (T,).
     """
-    names, quantities = list(names), list(quantities)
+    names, quantities = _arguments(names, quantities)
+    specs = list(specs)
+    if not specs:
+        raise ValueError("specs is empty; give at least one TestSpec(name, scene, e0)")
+    _positive_at(material, names)
     with jax.enable_x64(True):
-        J, outs = _log_jacobian(list(specs), material, names, quantities, rule, scheme)
+        J, outs = _log_jacobian(specs, material, names, quantities, rule, scheme)
     by_q = np.zeros((len(specs), len(quantities), len(names)))
     for t in range(len(specs)):
         for k, q in enumerate(quantities):
@@ -156,19 +184,35 @@ def evaluate_batch(
     Parameters
     ----------
     values : array (S, P)
-        Values of ``names`` (public units), one row per set.
+        Values of ``names`` (public units), one row per set; each within its range
+        (:data:`micromech.params.RANGES`).
 
     Returns
     -------
     dict
         ``eps_axial_pct`` and each quantity as (S, N+1) arrays, ``status`` (S,).
     """
-    names, quantities = list(names), list(quantities)
-    values = np.asarray(values, float)
+    names, quantities = _arguments(names, quantities)
+    raw = np.asarray(values)
+    if raw.dtype.kind not in "iuf":  # (bools, strings, objects; float(True) is 1.0)
+        raise ValueError(
+            f"values of dtype {raw.dtype} are not allowed; they must be numbers, one row of "
+            f"{len(names)} per set (names {names})"
+        )
+    values = raw.astype(float)
     if values.ndim != 2 or values.shape[1] != len(names):
         raise ValueError(
             f"values must have shape (sets, {len(names)}) for names {names}; got {values.shape}"
         )
+    if values.shape[0] == 0:
+        raise ValueError(f"values has no rows; give at least one set of {len(names)} values")
+    for j, n in enumerate(names):  # (one vectorised check per parameter)
+        bad = np.flatnonzero(~in_range(n, values[:, j]))
+        if bad.size:
+            raise ValueError(
+                f"values[{bad[0]}, {j}]: parameter {n}={values[bad[0], j]:g} is outside its "
+                f"allowed range {range_text(n)}"
+            )
     with jax.enable_x64(True):
         model = BatchedModel(
             [TestSpec("test", scene, e0)],

@@ -1073,3 +1073,68 @@ def test_simulate_batch_names_the_first_bad_member_of_many():
     stacked = mm.Material(m.sand._replace(k_p0=np.abs(k_p0)), m.grout._replace(xi=xi))
     with pytest.raises(ValueError, match=r"materials_stacked\[800\]: parameter xi=nan"):
         batch.simulate_batch(SCENE_20, stacked, 0.6)
+
+
+# ------------------------------------------------------------------ calibrate.sensitivity
+GROUT = mm.material("fontainebleau", "intra-j-0.175")
+SENSITIVITY_CASES = [
+    # (function, keyword arguments, error, expected message fragment)
+    ("path", dict(names="xi"), TypeError, "names='xi' must be a sequence of names, e.g. ['xi']"),
+    ("path", dict(names=[]), ValueError, "names is empty; give at least one parameter"),
+    ("path", dict(quantities=["q"]), ValueError, "quantities: unknown quantity 'q'; allowed: "),
+    ("path", dict(quantities="q_kPa"), TypeError, "quantities='q_kPa' must be a sequence"),
+    ("path", dict(quantities=[]), ValueError, "quantities is empty; give at least one quantity"),
+    (
+        "path",
+        dict(quantities=["q_kPa", "q_kPa"]),
+        ValueError,
+        "quantities=['q_kPa', 'q_kPa'] names a quantity twice",
+    ),
+    (
+        "path",
+        dict(material=mm.material("fontainebleau")),
+        ValueError,
+        "names: xi=0 in the material; a sensitivity to log(xi) needs xi > 0",
+    ),
+    ("map", dict(specs=[]), ValueError, "specs is empty; give at least one TestSpec"),
+    ("map", dict(quantities=["G"]), ValueError, "quantities: unknown quantity 'G'"),
+    (
+        "batch",
+        dict(values=[[NAN]]),
+        ValueError,
+        "values[0, 0]: parameter xi=nan is outside its allowed range [0, inf)",
+    ),
+    (
+        "batch",
+        dict(values=[[12.0], [-1.0]]),
+        ValueError,
+        "values[1, 0]: parameter xi=-1 is outside its allowed range [0, inf)",
+    ),
+    ("batch", dict(values=[[True]]), ValueError, "values of dtype bool are not allowed"),
+    ("batch", dict(values=[["12"]]), ValueError, "values of dtype <U2 are not allowed"),
+    ("batch", dict(values=np.zeros((0, 1))), ValueError, "values has no rows"),
+    ("batch", dict(names="xi"), TypeError, "names='xi' must be a sequence of names"),
+    ("batch", dict(quantities=["q"]), ValueError, "quantities: unknown quantity 'q'"),
+]
+
+
+@pytest.mark.parametrize(("function", "kwargs", "error", "fragment"), SENSITIVITY_CASES)
+def test_sensitivity_functions_refuse_bad_input(function, kwargs, error, fragment):
+    """names='xi' was read as ['x', 'i'] ('unknown parameter 'x''), an unknown or string
+    quantity died with KeyError 'q', no quantities gave a NaN map, a clean sand's xi = 0
+    gave sensitivities of zero (log(0)), and evaluate_batch ran NaN, negative and True
+    values (xi = NaN: q of 1.8 kPa with status 0)."""
+    from calibrate.model import TestSpec
+    from calibrate.sensitivity import evaluate_batch, path_sensitivity, sensitivity_map
+
+    args = dict(material=GROUT, names=["xi"], quantities=["q_kPa"])
+    if function == "path":
+        call, args = path_sensitivity, dict(scene=SCENE_20, e0=0.6, **args)
+    elif function == "map":
+        call, args = sensitivity_map, dict(specs=[TestSpec("t", SCENE_20, 0.6)], **args)
+    else:
+        call, args = evaluate_batch, dict(scene=SCENE_20, e0=0.6, values=[[12.0]], **args)
+    args.update(kwargs)
+    with pytest.raises(error) as info:
+        call(**args)
+    assert fragment in str(info.value)
