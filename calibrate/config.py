@@ -630,6 +630,12 @@ def _options(ctx, table) -> dict:
             out[key] = v
         else:
             out[key] = _number(ctx, k, v, kind=kind)
+    if out["weak_std"] > out["unidentifiable_std"]:  # (refused by uncertainty.analyse)
+        ctx.fail(
+            "options.weak_std",
+            f"value {out['weak_std']:g} is not allowed; it must be <= options."
+            f"unidentifiable_std ({out['unidentifiable_std']:g})",
+        )
     if out["rule"] is not None:
         from micromech.orientations import get_rule
 

@@ -30,6 +30,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from . import _checks
 from .transforms import Transform
 
 __all__ = ["analyse", "describe_direction", "summarise"]
@@ -107,7 +108,16 @@ def analyse(
     weak, unidentifiable : float
         Thresholds on standard deviations in z (see the module docstring).
     dof : int, optional
-        Degrees of freedom of the residual variance; default ``m - P``.
+        Degrees of freedom of the residual variance, 1 to m; default ``m - P`` (at most
+        0 where there are no more residuals than parameters: every parameter is then
+        unidentifiable).
+
+    Raises
+    ------
+    ValueError
+        If the shapes do not agree with ``transform.names``, ``J`` has no rows, a
+        value is not finite, the thresholds are not finite with
+        ``0 < weak <= unidentifiable``, or ``dof`` is not a whole number from 1 to m.
 
     Returns
     -------
@@ -119,23 +129,24 @@ def analyse(
         directions with their std, weak combinations in words, summary) and
         ``residual_variance``.
     """
-    J = np.asarray(J, float)
-    r = np.asarray(r, float)
-    z = np.asarray(z, float)
+    J, r, z, dof = _arguments(J, r, transform, z, weak, unidentifiable, dof)
     m, P = J.shape
     names = list(transform.names)
-    dof = m - P if dof is None else dof
     s2 = float(r @ r) / dof if dof > 0 else math.inf
     s = math.sqrt(s2)
-    U, S, Vt = np.linalg.svd(J, full_matrices=False)
+    # fewer residuals than parameters: the zero rows added give J^T J unchanged and the
+    # P - m directions of its null space their singular value 0 (the reduced SVD of the
+    # m x P matrix has m only: the others were missing, so not reported as undetermined)
+    padded = np.concatenate([J, np.zeros((max(P - m, 0), P))])
+    U, S, Vt = np.linalg.svd(padded, full_matrices=False)
     tol = (S[0] if S.size else 0.0) * max(m, P) * np.finfo(float).eps
-    inv = np.where(S > tol, 1.0 / np.where(S > tol, S, 1.0), np.inf)
-    dir_std = s * inv
+    dir_std = np.full(S.shape, np.inf)  # (s / S where S > tol: never 0 * inf)
+    dir_std[S > tol] = s / S[S > tol]
     # Directions the data do not determine are left out of the covariance: the standard
     # errors of the other parameters are then conditional on those combinations.
     free = ~(dir_std < unidentifiable)
-    kept = np.where(free, 0.0, inv)
-    cov = s2 * (Vt.T * kept**2) @ Vt
+    kept = np.where(free, 0.0, dir_std)
+    cov = (Vt.T * kept**2) @ Vt
     std_z = np.sqrt(np.diag(cov))
     loading = np.max(np.abs(Vt[free]), axis=0) if free.any() else np.zeros(P)
     lost = (loading >= SIGNIFICANT) | ~(std_z < unidentifiable)
@@ -200,6 +211,58 @@ def analyse(
             "summary": summarise(status, conditional=bool(free.any())),
         },
     }
+
+
+def _arguments(J, r, transform, z, weak, unidentifiable, dof):
+    """The arguments of :func:`analyse`, checked: shapes that agree with the transform's
+    names, finite numbers, 0 < weak <= unidentifiable, dof a whole number from 1 to m."""
+    if not isinstance(transform, Transform):
+        raise TypeError(
+            f"transform must be a calibrate.transforms.Transform, got a {type(transform).__name__};"
+            " make one with Transform.for_names(names)"
+        )
+    P = len(transform.names)
+    arrays = {}
+    for name, value, shape, what in (
+        ("J", J, "(m, P)", "the Jacobian of the residuals"),
+        ("r", r, "(m,)", "the residuals"),
+        ("z", z, "(P,)", "the optimum's coordinates"),
+    ):
+        try:
+            a = np.asarray(value, float)
+        except (TypeError, ValueError):
+            raise ValueError(f"{name} must be an array of numbers {shape}, {what}") from None
+        arrays[name] = a
+    J, r, z = arrays["J"], arrays["r"], arrays["z"]
+    if J.ndim != 2 or J.shape[1] != P:
+        raise ValueError(
+            f"J has the shape {J.shape}; it must be (m, {P}), one column per fitted "
+            f"parameter ({', '.join(transform.names)})"
+        )
+    m = J.shape[0]
+    if m == 0:
+        raise ValueError("J has no rows: there are no residuals to analyse")
+    if r.shape != (m,):
+        raise ValueError(f"r has the shape {r.shape}; it must be ({m},), one per row of J")
+    if z.shape != (P,):
+        raise ValueError(f"z has the shape {z.shape}; it must be ({P},), one per parameter")
+    for name, a in (("J", J), ("r", r), ("z", z)):
+        bad = np.argwhere(~np.isfinite(a))
+        if bad.size:
+            at = ", ".join(str(int(i)) for i in bad[0])
+            raise ValueError(
+                f"{name}[{at}] = {a[tuple(bad[0])]} is not allowed; the uncertainty needs "
+                f"finite numbers (a NaN or inf {name} is not an optimum's)"
+            )
+    weak = _checks.positive("weak", weak)
+    unidentifiable = _checks.positive("unidentifiable", unidentifiable)
+    if weak > unidentifiable:
+        raise ValueError(
+            f"weak={weak:g} is not allowed with unidentifiable={unidentifiable:g}; "
+            "it must be <= unidentifiable"
+        )
+    dof = m - P if dof is None else _checks.whole("dof", dof, 1, m)
+    return J, r, z, dof
 
 
 def summarise(status: dict, *, conditional: bool) -> str:

@@ -334,6 +334,11 @@ def test_the_warnings_are_said_before_the_run(folder):
         (lambda s: s + "\n[options]\noptimiser = 'newton'\n", "options.optimiser", "lm, adam"),
         (lambda s: s + "\n[options]\nmax_iter = 0\n", "options.max_iter", ">= 1"),
         (lambda s: s + "\n[options]\nmaxiter = 5\n", "options.maxiter", "unknown key"),
+        (  # (accepted, then refused by uncertainty.analyse at the end of the fit)
+            lambda s: s + "\n[options]\nweak_std = 2.0\n",
+            "options.weak_std",
+            "value 2 is not allowed; it must be <= options.unidentifiable_std (1)",
+        ),
         (lambda s: s + "\n[options]\nrobust = 'l1'\n", "options.robust", "huber"),
         (lambda s: s + "\n[options]\nrule = 'gauss-0'\n", "options.rule", "rule"),
         (

@@ -1,5 +1,7 @@
 """Standard errors and identifiability on linear least squares, where they are known."""
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -132,3 +134,82 @@ def test_profile_points_of_a_worse_basin_stop_counting_once_a_better_optimum_is_
     unc = analyse(X, r, tr, np.array([1.0, 0.0]))
     wide = widen(unc, [prof], tr, np.array([1.0, 0.0]), weak=0.1, unidentifiable=1.0)
     assert wide["std_z"]["xi"] == pytest.approx(np.hypot(unc["std_z"]["xi"], 0.01))
+
+
+def test_fewer_residuals_than_parameters_leave_the_rest_undetermined():
+    """The reduced SVD of an m x P Jacobian with m < P has m singular values only: the
+    null space's directions were missing, and a parameter without any influence came out
+    identified with a standard error of 0 (with dof given; with no rows at all, for
+    every parameter). They are now singular values 0: unidentifiable."""
+    tr = Transform.for_names(NAMES)
+    r = np.array([0.01, -0.01])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # (no 0 * inf on the way)
+        out = analyse(np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]), r, tr, np.zeros(3), dof=1)
+        assert out["status"] == {"k_p0": "identified", "k_n0": "identified", "xi": "unidentifiable"}
+        assert out["std"]["xi"] is None
+        assert out["std"]["k_p0"] == pytest.approx(np.sqrt(r @ r))  # s^2 = |r|^2 / 1
+        assert out["identifiability"]["singular_values"] == [1.0, 1.0, 0.0]
+        assert out["identifiability"]["weak_combinations"] == [
+            "xi is not constrained by these data (log(xi) unbounded)"
+        ]
+        mixed = analyse(np.array([[1.0, 1.0, 0.5], [0.0, 1.0, 2.0]]), r, tr, np.zeros(3), dof=1)
+        assert set(mixed["status"].values()) == {"unidentifiable"}
+        # the default dof, m - P = -1: no residual variance, nothing determined
+        out = analyse(np.eye(3)[:2], r, tr, np.zeros(3))
+        assert out["residual_variance"] is None and out["dof"] == -1
+        assert set(out["status"].values()) == {"unidentifiable"}
+        # a perfect fit (s = 0) of a rank-deficient J: the missing direction stays undetermined
+        X = np.column_stack([np.ones(5), np.arange(5.0), np.arange(5.0)])
+        out = analyse(X, np.zeros(5), tr, np.zeros(3))
+        assert out["status"] == {
+            "k_p0": "identified",
+            "k_n0": "unidentifiable",
+            "xi": "unidentifiable",
+        }
+
+
+X3 = design(m=20)
+R3 = 0.01 * np.ones(20)
+ANALYSE_CASES = [
+    # (argument changes, error, expected message fragment)
+    (dict(J=X3[:, :2]), "J has the shape (20, 2); it must be (m, 3), one column per fitted"),
+    (dict(J=X3[:, 0]), "J has the shape (20,); it must be (m, 3)"),
+    (dict(J=np.zeros((0, 3)), r=np.zeros(0)), "J has no rows: there are no residuals"),
+    (dict(J="J"), "J must be an array of numbers (m, P)"),
+    (dict(r=R3[:5]), "r has the shape (5,); it must be (20,), one per row of J"),
+    (dict(z=np.zeros(2)), "z has the shape (2,); it must be (3,), one per parameter"),
+    (dict(J=np.where(np.eye(20, 3) == 1, np.nan, X3)), "J[0, 0] = nan is not allowed"),
+    (dict(J=np.where(np.eye(20, 3) == 1, np.inf, X3)), "J[0, 0] = inf is not allowed"),
+    (dict(r=np.r_[R3[:19], np.nan]), "r[19] = nan is not allowed; the uncertainty needs finite"),
+    (dict(z=[0.0, np.nan, 0.0]), "z[1] = nan is not allowed"),
+    (dict(weak=np.nan), "weak=nan is not allowed; it must be a finite number > 0"),
+    (dict(weak=-0.1), "weak=-0.1 is not allowed"),
+    (dict(unidentifiable=0.0), "unidentifiable=0.0 is not allowed"),
+    (dict(unidentifiable=np.inf), "unidentifiable=inf is not allowed"),
+    (dict(weak=2.0), "weak=2 is not allowed with unidentifiable=1; it must be <= unidentifiable"),
+    (dict(dof=0), "dof=0 is not allowed; it must be a whole number from 1 to 20"),
+    (dict(dof=2.5), "dof=2.5 is not allowed"),
+    (dict(dof=True), "dof=True is not allowed"),
+    (dict(dof=10**9), "dof=1000000000 is not allowed"),
+]
+
+
+@pytest.mark.parametrize(("change", "fragment"), ANALYSE_CASES)
+def test_analyse_refuses_bad_input(change, fragment):
+    """A NaN in J died in the SVD ('SVD did not converge'), an inf made every parameter
+    'not identifiable from these data', a NaN z gave std NaN with the status
+    'identified', a short r gave a wrong residual variance, other shapes died with
+    IndexError or broadcasting errors, J without rows reported every parameter identified
+    with std 0, a NaN or negative threshold silently classed all parameters alike, and
+    dof = 2.5 or True was used as given."""
+    args = dict(J=X3, r=R3, transform=Transform.for_names(NAMES), z=np.zeros(3))
+    args.update(change)
+    with pytest.raises(ValueError) as info:
+        analyse(**args)
+    assert fragment in str(info.value)
+
+
+def test_analyse_refuses_what_is_not_a_transform():
+    with pytest.raises(TypeError, match="transform must be a calibrate.transforms.Transform"):
+        analyse(X3, R3, NAMES, np.zeros(3))
