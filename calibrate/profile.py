@@ -26,6 +26,8 @@ from collections.abc import Callable
 
 import numpy as np
 
+from . import _checks
+from .objective import Evaluation
 from .optimise import OptimiseOptions, Tracker, optimise
 
 __all__ = ["THRESHOLD", "describe", "profile", "rebase", "widen"]
@@ -50,6 +52,22 @@ def profile(
 ) -> dict:
     """Profile coordinate ``index`` around the evaluation ``best``.
 
+    ``s2`` is the residual variance, the unit of ``dloss`` (None, 0 or inf, as
+    :func:`calibrate.uncertainty.analyse` gives it for a perfect fit or no degrees of
+    freedom: the loss itself is the unit). ``step`` (finite, > 0) is the distance in the
+    coordinate between points, ``max_steps`` (>= 1) the points a step apart on each side,
+    ``extend`` (>= 0) the further points at twice the distance each, ``threshold``
+    (finite, > 0) the largest ``dloss`` of a compatible point, and ``stop`` (> 0) the
+    ``dloss`` past which a side's scan ends.
+
+    Raises
+    ------
+    TypeError
+        If ``best`` is not an :class:`calibrate.objective.Evaluation`.
+    ValueError
+        If ``best`` is not finite, ``index`` is not a coordinate's or a setting is out
+        of its range above.
+
     Returns
     -------
     dict
@@ -58,6 +76,7 @@ def profile(
         for "none within the scan"), ``scanned`` ([lowest, highest] value tried).
     """
     tr = objective.transform
+    index = _check(tr, best, index, s2, step, max_steps, extend, threshold, stop)
     name = tr.names[index]
     s2 = s2 if s2 and math.isfinite(s2) and s2 > 0 else 1.0
 
@@ -117,6 +136,45 @@ def profile(
         bounds[side] = bound
     prof = {"name": name, "points": points, "threshold": threshold, "limits": bounds}
     return _with_bounds(prof)
+
+
+def _check(tr, best, index, s2, step, max_steps, extend, threshold, stop) -> int:
+    """The arguments of :func:`profile`, checked (see its docstring); the index."""
+    if not isinstance(best, Evaluation):
+        raise TypeError(
+            f"best must be an Evaluation (objective.evaluate(z) at the optimum), got a "
+            f"{type(best).__name__}"
+        )
+    if not best.finite:
+        raise ValueError(
+            "best is not finite (NaN residuals or Jacobian): a profile starts from an optimum"
+        )
+    P = len(tr.names)
+    index = _checks.whole("index", index, 0, P - 1)
+    if np.shape(best.z) != (P,):
+        raise ValueError(f"best.z has the shape {np.shape(best.z)}; it must be ({P},)")
+    if s2 is not None and not (_checks.is_number(s2) and float(s2) >= 0):
+        raise ValueError(
+            f"s2={s2!r} is not allowed; it must be the residual variance, a number >= 0 "
+            "(None, 0 or inf: the loss itself is the unit)"
+        )
+    _checks.positive("step", step)
+    _checks.whole("max_steps", max_steps, 1)
+    _checks.whole("extend", extend, 0)
+    far = step * max_steps * 2.0**extend  # the farthest point from the optimum
+    z = np.array(best.z, float)
+    z[index] += far
+    with np.errstate(over="ignore"):
+        top = float(np.asarray(tr.to_theta(z))[index])
+    if not math.isfinite(far) or not math.isfinite(top):
+        raise ValueError(
+            f"step={step!r}, max_steps={max_steps!r} and extend={extend!r} are not allowed "
+            f"together: the farthest point, {far:g} from the optimum in "
+            f"{tr.coordinate_label(index)}, puts {tr.names[index]} at {top:g}"
+        )
+    _checks.positive("threshold", threshold)
+    _checks.positive("stop", stop, inf=True)
+    return index
 
 
 def _with_bounds(prof: dict) -> dict:

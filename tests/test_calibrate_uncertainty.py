@@ -213,3 +213,118 @@ def test_analyse_refuses_bad_input(change, fragment):
 def test_analyse_refuses_what_is_not_a_transform():
     with pytest.raises(TypeError, match="transform must be a calibrate.transforms.Transform"):
         analyse(X3, R3, NAMES, np.zeros(3))
+
+
+class Linear:
+    """A linear least-squares objective r = X z - y (what profile and optimise use)."""
+
+    robust, robust_scale = "none", 1.0
+
+    def __init__(self, X, y, names):
+        self.X, self.y, self.transform = X, y, Transform.for_names(names)
+
+    def evaluate(self, z):
+        from calibrate.objective import Evaluation
+
+        z = np.asarray(z, float)
+        r = self.X @ z - self.y
+        return Evaluation(z, r, self.X.copy(), [], np.zeros(1), 0.5 * float(r @ r), True)
+
+
+def linear_problem():
+    rng = np.random.default_rng(0)
+    X = rng.standard_normal((40, 2))
+    X[:, 1] += 0.8 * X[:, 0]  # correlated: the refit of the other moves along the profile
+    y = X @ np.array([0.3, -0.2]) + 0.5 * rng.standard_normal(40)
+    obj = Linear(X, y, ["k_p0", "xi"])
+    best = obj.evaluate(np.linalg.lstsq(X, y, rcond=None)[0])
+    s2 = float(best.r @ best.r) / 38
+    return obj, best, s2, s2 * np.linalg.inv(X.T @ X)
+
+
+def test_the_profile_of_a_linear_problem_is_its_marginal_likelihood():
+    """Moving z_0 by d and refitting z_1 raises the loss by d^2 / (2 C_00) (in units of
+    s^2) and moves z_1 by C_10 / C_00 d; the optimum is the profile's minimum, and the
+    bounds are the nearest points beyond the 1.92 limit (|d| > 1.96 sqrt(C_00))."""
+    from calibrate.profile import describe, profile
+
+    obj, best, s2, C = linear_problem()
+    prof = profile(obj, best, 0, s2, step=0.05, max_steps=5, max_iter=20)
+    d = np.array([p["z"][0] for p in prof["points"]]) - best.z[0]
+    np.testing.assert_allclose(d, 0.05 * np.arange(-5, 6), atol=1e-12)
+    dloss = np.array([p["dloss"] for p in prof["points"]])
+    # the refits stop at a relative change of the loss of 1e-6 (profile's ftol): never
+    # below the exact profile, above it by at most that
+    exact = d**2 / (2 * C[0, 0])
+    assert np.all(dloss >= exact - 1e-12)
+    assert np.all(dloss <= exact + 1e-6 * best.loss / s2)
+    other = np.array([p["z"][1] for p in prof["points"]])
+    slack = np.sqrt(2e-6 * best.loss / (obj.X[:, 1] @ obj.X[:, 1]))  # (from that loss)
+    np.testing.assert_allclose(other, best.z[1] + C[1, 0] / C[0, 0] * d, rtol=0, atol=slack)
+    assert min(dloss) == 0.0 and prof["points"][5]["z"] == best.z.tolist()
+    inside = np.abs(d) <= np.sqrt(2 * 1.92 * C[0, 0])
+    assert [p["compatible"] for p in prof["points"]] == inside.tolist()
+    assert prof["lower"] == pytest.approx(np.exp(best.z[0] - 0.25))
+    assert prof["upper"] == pytest.approx(np.exp(best.z[0] + 0.25))
+    assert describe(prof) == f"{prof['lower']:.3g} < k_p0 < {prof['upper']:.3g} (profile, 95 %)"
+
+
+PROFILE_CASES = [
+    # (argument changes, error, expected message fragment)
+    (dict(index=2), ValueError, "index=2 is not allowed; it must be a whole number from 0 to 1"),
+    (dict(index=-1), ValueError, "index=-1 is not allowed"),
+    (dict(index=True), ValueError, "index=True is not allowed"),
+    (dict(index="xi"), ValueError, "index='xi' is not allowed"),
+    (dict(step=0.0), ValueError, "step=0.0 is not allowed; it must be a finite number > 0"),
+    (dict(step=-1.0), ValueError, "step=-1.0 is not allowed"),
+    (dict(step=np.nan), ValueError, "step=nan is not allowed"),
+    (dict(max_steps=0), ValueError, "max_steps=0 is not allowed; it must be a whole number >= 1"),
+    (dict(max_steps=2.5), ValueError, "max_steps=2.5 is not allowed"),
+    (dict(extend=-1), ValueError, "extend=-1 is not allowed; it must be a whole number >= 0"),
+    (
+        dict(extend=60),
+        ValueError,
+        "extend=60 are not allowed together: the farthest point, 1.15292e+18 from the optimum "
+        "in log(k_p0), puts k_p0 at inf",
+    ),
+    (dict(threshold=np.nan), ValueError, "threshold=nan is not allowed"),
+    (dict(threshold=-1.0), ValueError, "threshold=-1.0 is not allowed"),
+    (dict(stop=0.0), ValueError, "stop=0.0 is not allowed; it must be a number > 0"),
+    (dict(s2=-1.0), ValueError, "s2=-1.0 is not allowed; it must be the residual variance"),
+    (dict(s2=np.nan), ValueError, "s2=nan is not allowed"),
+    (dict(best="z"), TypeError, "best must be an Evaluation (objective.evaluate(z) at the"),
+    (dict(best="nan"), ValueError, "best is not finite (NaN residuals or Jacobian)"),
+]
+
+
+@pytest.mark.parametrize(("change", "error", "fragment"), PROFILE_CASES)
+def test_profile_refuses_bad_input(change, error, fragment):
+    """step = 0 scanned the optimum 17 times and said 'every value scanned from 1.27 to
+    1.27 fits the data as well', as max_steps = 0 did; a NaN threshold or a NaN best
+    left no point compatible, which read the same ('no bound within the scan'); a NaN
+    step gave NaN bounds, extend = 60 bounds of 0 and inf; an index out of range died
+    with IndexError, -1 with a message about frozen=(-1,), a negative s2 was taken as 1."""
+    from calibrate.objective import Evaluation
+    from calibrate.profile import profile
+
+    obj, best, s2, _ = linear_problem()
+    if change.get("best") == "nan":
+        change = dict(
+            best=Evaluation(best.z, best.r * np.nan, best.J, [], best.status, np.nan, False)
+        )
+    args = dict(objective=obj, best=best, index=0, s2=s2, max_steps=1, extend=0, max_iter=2)
+    args.update(change)
+    with pytest.raises(error) as info:
+        profile(**args)
+    assert fragment in str(info.value)
+
+
+def test_profile_takes_the_residual_variance_analyse_gives_for_no_dof():
+    from calibrate.profile import profile
+
+    obj, best, _, _ = linear_problem()
+    for s2 in (None, 0.0, np.inf):  # (the loss itself is the unit)
+        prof = profile(obj, best, 0, s2, step=0.5, max_steps=1, extend=0, max_iter=5)
+        np.testing.assert_allclose(
+            [p["dloss"] for p in prof["points"]], [p["loss"] - best.loss for p in prof["points"]]
+        )
