@@ -15,6 +15,8 @@ experiment tests the estimator and its uncertainty, not the time discretisation.
 
 from __future__ import annotations
 
+import errno
+import math
 import os
 from pathlib import Path
 
@@ -23,8 +25,9 @@ import numpy as np
 
 from micromech import scenes
 from micromech._atomic import atomic_write
-from micromech.params import GROUT_NAMES, INTRA_J, material, to_public
+from micromech.params import GROUT_NAMES, INTRA_J, PARAM_NAMES, check_value, material, to_public
 
+from . import _checks
 from .config import STRAIN_MARGIN
 from .data import LabTest, write_csv
 from .model import BatchedModel, TestSpec
@@ -41,8 +44,21 @@ assert INTRA_J["intra-j-0.175"].fad0 == TRUTH["fad0_n"]
 
 
 def twin_start(truth: dict | None = None, off: float = 0.4) -> dict[str, float]:
-    """Starting values ``off`` away from the truth, alternately above and below."""
-    truth = truth or TRUTH
+    """Starting values ``off`` away from the truth, alternately above and below.
+
+    ``truth`` maps public names to values in their ranges (default :data:`TRUTH`);
+    ``off`` is a fraction from 0 to below 1 (at 1 the values below would be 0)."""
+    truth = TRUTH if truth is None else truth
+    if not isinstance(truth, dict):
+        raise TypeError(
+            f"truth must be a dict of public name -> value, got a {type(truth).__name__}"
+        )
+    try:
+        truth = {n: check_value(n, v) for n, v in truth.items()}
+    except ValueError as exc:
+        raise ValueError(f"truth: {exc}") from None
+    if not (_checks.is_number(off) and 0.0 <= off < 1.0):
+        raise ValueError(f"off={off!r} is not allowed; it must be a number from 0 to below 1")
     return {
         n: v * (1.0 + off if i % 2 == 0 else 1.0 - off) for i, (n, v) in enumerate(truth.items())
     }
@@ -58,13 +74,33 @@ def twin_tests(
     strains_pct=None,
     scheme: str = "heun",
 ) -> list[LabTest]:
-    """Noisy synthetic tests (see the module docstring); float64 inside."""
+    """Noisy synthetic tests (see the module docstring); float64 inside.
+
+    ``points`` (1 to :data:`micromech.scenes.MAX_STEPS`) readings from 0.1 % to 10 %, or
+    the strains ``strains_pct`` (within 0 to 10 %, the simulated compression); ``noise``
+    (>= 0) a fraction of each series' largest magnitude; ``seed`` a whole number >= 0;
+    ``p0_kpa`` one or more confining stresses, one test each (named ``tx<p0>``)."""
+    points = _checks.whole("points", points, 1, scenes.MAX_STEPS)
+    if not (_checks.is_number(noise) and math.isfinite(noise) and noise >= 0):
+        raise ValueError(f"noise={noise!r} is not allowed; it must be a finite number >= 0")
+    seed = _checks.whole("seed", seed, 0)
+    shape_ok = not isinstance(p0_kpa, (str, bytes)) and np.ndim(p0_kpa) == 1
+    if not shape_ok or len(p0_kpa) == 0 or not all(_checks.is_number(p) for p in p0_kpa):
+        raise ValueError(
+            f"p0_kpa={p0_kpa!r} is not allowed; it must be a sequence of one or more "
+            "confining stresses (kPa), e.g. (100.0, 300.0)"
+        )
+    names = [f"tx{p:g}" for p in p0_kpa]
+    for i, n in enumerate(names):
+        if n in names[:i]:
+            raise ValueError(
+                f"p0_kpa={list(p0_kpa)!r} is not allowed: two tests would be named {n}"
+            )
     mat = material("fontainebleau", "intra-j-0.175")
-    strains = (
-        np.linspace(0.1, AXIAL_STRAIN_PCT, points)
-        if strains_pct is None
-        else np.asarray(strains_pct, float)
-    )
+    if strains_pct is None:
+        strains = np.linspace(0.1, AXIAL_STRAIN_PCT, points)
+    else:
+        strains = _strains(strains_pct)
     rng = np.random.default_rng(seed)
     sim_strain = AXIAL_STRAIN_PCT * (1.0 + STRAIN_MARGIN)  # as the config's default
     specs = [
@@ -97,6 +133,27 @@ def twin_tests(
     return tests
 
 
+def _strains(strains_pct) -> np.ndarray:
+    """Reading strains within the simulated compression (interpolation there clamped
+    past its end: readings at 20 % repeated the q of 10.3 %)."""
+    try:
+        strains = np.asarray(strains_pct, float)
+    except (TypeError, ValueError):
+        raise ValueError(f"strains_pct={strains_pct!r} must be numbers (axial strain, %)") from None
+    if strains.ndim != 1 or strains.size == 0:
+        raise ValueError(
+            f"strains_pct has the shape {strains.shape}; it must be a 1-d sequence of one or "
+            "more axial strains (%)"
+        )
+    bad = np.flatnonzero(~((strains >= 0.0) & (strains <= AXIAL_STRAIN_PCT)))
+    if bad.size:
+        raise ValueError(
+            f"strains_pct[{bad[0]}]={strains[bad[0]]:g} is not allowed; the readings must lie "
+            f"within [0, {AXIAL_STRAIN_PCT:g}] % (the twin's compression)"
+        )
+    return strains
+
+
 def write_twin(
     directory: str | os.PathLike,
     *,
@@ -108,10 +165,20 @@ def write_twin(
     fit=GROUT_NAMES,
     scheme: str = "heun",
 ) -> Path:
-    """Write the twin data and ``calibrate.toml`` into ``directory``; return the TOML path."""
+    """Write the twin data and ``calibrate.toml`` into ``directory`` (made if missing);
+    return the TOML path. ``fit``: distinct public names; ``max_iter`` >= 1."""
     directory = Path(directory)
-    directory.mkdir(parents=True, exist_ok=True)
+    if directory.exists() and not directory.is_dir():
+        raise NotADirectoryError(
+            errno.ENOTDIR,
+            "is not a directory: write_twin writes the twin's CSV files and calibrate.toml "
+            "into a directory (made if missing)",
+            str(directory),
+        )
+    fit = _checks.names("fit", fit, PARAM_NAMES)
+    max_iter = _checks.whole("max_iter", max_iter, 1)
     tests = twin_tests(steps=steps, points=points, noise=noise, seed=seed, scheme=scheme)
+    directory.mkdir(parents=True, exist_ok=True)
     start = twin_start()
     lines = [
         "# Twin experiment: data simulated from Intra-J C/W 0.175 (truth in the CSV headers)",
@@ -238,10 +305,13 @@ def main(argv=None) -> int:
     parser.add_argument("--design", action="store_true", help="print the design study")
     parser.add_argument("--steps", type=int, default=400)
     args = parser.parse_args(argv)
-    if args.write:
-        print(f"wrote {write_twin(args.write, steps=args.steps)}")
-    if args.design:
-        out = design_study(steps=args.steps)
+    try:
+        if args.write:
+            print(f"wrote {write_twin(args.write, steps=args.steps)}")
+        out = design_study(steps=args.steps) if args.design else None
+    except (ValueError, OSError) as exc:  # (no traceback for a bad --steps or --write)
+        parser.error(str(exc))
+    if out is not None:
         print("std of log(parameter) at the truth, 1 % noise; status", out["status"])
         print("| design | " + " | ".join(out["names"]) + " |")
         print("|---" * (len(out["names"]) + 1) + "|")

@@ -24,6 +24,8 @@ from calibrate.twin import TRUTH, twin_start, write_twin
 from micromech import complex_step
 from micromech.params import PARAM_NAMES
 
+NAN = float("nan")
+
 
 @pytest.fixture(scope="module")
 def twin(tmp_path_factory):
@@ -358,3 +360,78 @@ def test_the_check_compiles_in_a_background_thread_and_says_why_it_failed(twin, 
     cfg.options["rule"] = "axisym-512"
     skipped = discretisation.prepare(cfg, twin.problem)
     assert skipped._thread is None and "default settings or finer" in skipped.skip
+
+
+TWIN_CASES = [
+    # (function, keyword arguments, error, expected message fragment); none simulates
+    ("tests", dict(points=0), ValueError, "points=0 is not allowed; it must be a whole number"),
+    ("tests", dict(points=-3), ValueError, "points=-3 is not allowed"),
+    ("tests", dict(points=10**10), ValueError, "points=10000000000 is not allowed"),
+    ("tests", dict(noise=NAN), ValueError, "noise=nan is not allowed; it must be a finite"),
+    ("tests", dict(noise=-0.01), ValueError, "noise=-0.01 is not allowed"),
+    ("tests", dict(seed=-1), ValueError, "seed=-1 is not allowed; it must be a whole number >= 0"),
+    ("tests", dict(p0_kpa=()), ValueError, "p0_kpa=() is not allowed; it must be a sequence"),
+    ("tests", dict(p0_kpa=100.0), ValueError, "p0_kpa=100.0 is not allowed"),
+    (
+        "tests",
+        dict(p0_kpa=(100.0, 100.0)),
+        ValueError,
+        "p0_kpa=[100.0, 100.0] is not allowed: two tests would be named tx100",
+    ),
+    (
+        "tests",
+        dict(strains_pct=[1.0, 12.0]),
+        ValueError,
+        "strains_pct[1]=12 is not allowed; the readings must lie within [0, 10] %",
+    ),
+    ("tests", dict(strains_pct=[-5.0, 1.0]), ValueError, "strains_pct[0]=-5 is not allowed"),
+    ("tests", dict(strains_pct=[1.0, NAN]), ValueError, "strains_pct[1]=nan is not allowed"),
+    ("tests", dict(strains_pct=[]), ValueError, "strains_pct has the shape (0,); it must be"),
+    ("start", dict(off=1.0), ValueError, "off=1.0 is not allowed; it must be a number from 0"),
+    ("start", dict(off=NAN), ValueError, "off=nan is not allowed"),
+    ("start", dict(truth={"bogus": 1.0}), ValueError, "truth: unknown parameter 'bogus'"),
+    ("start", dict(truth={"xi": -1.0}), ValueError, "truth: parameter xi=-1 is outside"),
+    ("write", dict(fit="xi"), TypeError, "fit='xi' must be a sequence of names, e.g. ['xi']"),
+    ("write", dict(fit=["xi", "xi"]), ValueError, "fit=['xi', 'xi'] names a parameter twice"),
+    ("write", dict(fit=["bogus"]), ValueError, "fit: unknown parameter 'bogus'"),
+    ("write", dict(max_iter=0), ValueError, "max_iter=0 is not allowed; it must be a whole"),
+    ("write", dict(points=0), ValueError, "points=0 is not allowed"),
+    ("write", dict(directory="a file"), NotADirectoryError, "is not a directory: write_twin"),
+]
+
+
+@pytest.mark.parametrize(("function", "kwargs", "error", "fragment"), TWIN_CASES)
+def test_the_twin_refuses_bad_input(tmp_path, function, kwargs, error, fragment):
+    """points=0 died in NumPy ('zero-size array to reduction operation maximum'), -3 and
+    10**10 likewise or with a MemoryError, a negative noise and p0_kpa=() were taken, a
+    repeated p0 gave two tests named tx100, strains beyond the simulated 10.3 % read the
+    last q again (np.interp clamps), off=1 gave starting values 0 or below, and
+    write_twin wrote fit names and a max_iter that the configuration then refused (fit
+    'xi' as ['x', 'i']), a directory that is a file gave 'File exists'; nothing written."""
+    from calibrate.twin import twin_tests
+
+    if function == "tests":
+        call, args = twin_tests, dict(steps=20, points=3)
+    elif function == "start":
+        call, args = twin_start, {}
+    else:
+        (tmp_path / "a file").write_text("x")
+        call, args = write_twin, dict(directory=tmp_path / "twin", steps=20, points=3)
+        if "directory" in kwargs:
+            kwargs = dict(directory=tmp_path / kwargs["directory"])
+    args.update(kwargs)
+    with pytest.raises(error) as info:
+        call(**args)
+    assert fragment in str(info.value)
+    assert sorted(p.name for p in tmp_path.iterdir()) == (["a file"] if function == "write" else [])
+
+
+def test_python_m_calibrate_twin_reports_bad_input_without_a_traceback(tmp_path, capsys):
+    from calibrate.twin import main
+
+    with pytest.raises(SystemExit) as info:
+        main(["--write", str(tmp_path / "twin"), "--steps", "0"])
+    assert info.value.code == 2
+    err = capsys.readouterr().err
+    assert "python -m calibrate.twin: error: steps=0 is not allowed" in err
+    assert "Traceback" not in err and list(tmp_path.iterdir()) == []
