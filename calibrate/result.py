@@ -65,8 +65,33 @@ def write_json(path: str | os.PathLike, doc: dict) -> None:
 
 
 def read_json(path: str | os.PathLike) -> dict:
-    """Read a result (or checkpoint) file."""
-    return json.loads(Path(path).read_text(encoding="utf-8"))
+    """Read a result (or checkpoint) file.
+
+    Raises
+    ------
+    ValueError
+        Naming the file, where it is not valid UTF-8 JSON (a truncated file, or one
+        edited by hand: the position is given) or is not a JSON object. (NaN and
+        Infinity, which :func:`write_json` never writes, are read as Python's json
+        reads them: the readers of the values refuse them, naming the parameter.)
+    OSError
+        Where the file cannot be read.
+    """
+    try:
+        doc = json.loads(Path(path).read_text(encoding="utf-8"))
+    except RecursionError:
+        raise ValueError(f"{os.fspath(path)!r}: not valid JSON (nested too deeply)") from None
+    except ValueError as exc:  # (JSONDecodeError, UnicodeDecodeError)
+        raise ValueError(
+            f"{os.fspath(path)!r}: not valid JSON ({exc}); micromech writes a result whole, "
+            "so the file was cut short or changed since, or is not a result"
+        ) from None
+    if not isinstance(doc, dict):
+        raise ValueError(
+            f"{os.fspath(path)!r}: a calibration result is a JSON object, this file holds "
+            f"a {type(doc).__name__}"
+        )
+    return doc
 
 
 def metrics_by_test(objective, r, names: list[str]) -> list[dict]:

@@ -435,3 +435,33 @@ def test_python_m_calibrate_twin_reports_bad_input_without_a_traceback(tmp_path,
     err = capsys.readouterr().err
     assert "python -m calibrate.twin: error: steps=0 is not allowed" in err
     assert "Traceback" not in err and list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize(
+    ("content", "fragment"),
+    [
+        (None, "not valid JSON (Unterminated string starting at: line "),  # cut short
+        ("", "not valid JSON (Expecting value: line 1 column 1 (char 0))"),
+        (b"\xff\xfe{}", "not valid JSON ('utf-8' codec can't decode byte 0xff"),
+        ("[" * 100000 + "]" * 100000, "not valid JSON (nested too deeply)"),
+        ("[1, 2]", "a calibration result is a JSON object, this file holds a list"),
+    ],
+    ids=["truncated", "empty", "not-utf8", "deep", "list"],
+)
+def test_read_json_names_the_file_it_cannot_read(tmp_path, content, fragment):
+    """A result cut short or edited by hand raised json's JSONDecodeError without the
+    file's name (or UnicodeDecodeError, RecursionError), and a list was returned as a
+    result."""
+    path = tmp_path / "result.json"
+    write_json(path, {"format": "micromech-calibration/1", "params": {"xi": 1.0}})
+    if content is None:
+        text = path.read_text()
+        path.write_text(text[: len(text) // 2])
+    elif isinstance(content, bytes):
+        path.write_bytes(content)
+    else:
+        path.write_text(content)
+    with pytest.raises(ValueError) as info:
+        read_json(path)
+    assert str(info.value).startswith(f"{str(path)!r}: ")
+    assert fragment in str(info.value)
