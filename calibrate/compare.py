@@ -15,6 +15,7 @@ import time
 
 import jax
 
+from . import _checks
 from .cli import build_problem
 from .config import load_config
 from .objective import _COMPILED
@@ -26,8 +27,20 @@ BUDGET = {"lm": 25, "lbfgs": 80, "adam": 300}
 
 
 def compare(config_path, budget: dict | None = None, *, learning_rate: float = 0.05) -> dict:
-    """Run each optimiser on the configuration; return the compile time and one row each."""
+    """Run each optimiser on the configuration; return the compile time and one row each.
+
+    ``budget`` maps optimisers (lm, lbfgs, adam) to iteration counts (>= 1), replacing
+    those of :data:`BUDGET`; checked, with ``learning_rate``, before the compile."""
+    if budget is not None and not isinstance(budget, dict):
+        raise TypeError(
+            f"budget must be a dict optimiser -> iterations, got a {type(budget).__name__}"
+        )
     budget = {**BUDGET, **(budget or {})}
+    for method, iters in budget.items():
+        try:
+            OptimiseOptions(method, iters, learning_rate=learning_rate)
+        except ValueError as exc:
+            raise ValueError(f"budget {method!r}: {exc}") from None
     cfg = load_config(config_path)
     with jax.enable_x64(True):
         problem = build_problem(cfg)
@@ -73,7 +86,10 @@ def compare(config_path, budget: dict | None = None, *, learning_rate: float = 0
 
 
 def compile_cost(config_path, repeats: int = 3) -> list[dict]:
-    """Compile time (wall, CPU) and time per evaluation, fast_compile on and off."""
+    """Compile time (wall, CPU) and time per evaluation, fast_compile on and off.
+
+    ``repeats``: evaluations timed (>= 1)."""
+    repeats = _checks.whole("repeats", repeats, 1)
     rows = []
     for fast in (True, False):
         cfg = load_config(config_path)
@@ -111,19 +127,26 @@ def main(argv=None) -> int:
     )
     args = parser.parse_args(argv)
     if args.compile:
+        try:
+            rows = compile_cost(args.config)
+        except ValueError as exc:  # (a bad configuration: no traceback)
+            parser.error(str(exc))
         print(
             "| fast_compile | compile wall (s) | compile CPU (s) | evaluation wall (s) | "
             "evaluation CPU (s) |"
         )
         print("|---|---|---|---|---|")
-        for r in compile_cost(args.config):
+        for r in rows:
             print(
                 f"| {r['fast_compile']} | {r['compile_s']:.1f} | {r['compile_cpu_s']:.1f} | "
                 f"{r['evaluation_s']:.3f} | {r['evaluation_cpu_s']:.3f} |"
             )
         return 0
     budget = {m: getattr(args, f"{m}_iter") for m in BUDGET}
-    out = compare(args.config, budget)
+    try:
+        out = compare(args.config, budget)
+    except ValueError as exc:  # (a bad --lm-iter or configuration: no traceback)
+        parser.error(str(exc))
     print(f"compile {out['compile_s']:.1f} s (shared); best loss {out['best_loss']:.6g}")
     print(
         "| optimiser | iterations | evaluations | wall (s) | CPU (s) | final loss | "

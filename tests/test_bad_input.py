@@ -1138,3 +1138,43 @@ def test_sensitivity_functions_refuse_bad_input(function, kwargs, error, fragmen
     with pytest.raises(error) as info:
         call(**args)
     assert fragment in str(info.value)
+
+
+# ------------------------------------------------------------------ calibrate.compare
+@pytest.mark.parametrize(
+    ("call", "fragment"),
+    [
+        (dict(budget={"newton": 5}), "budget 'newton': optimiser='newton' is not allowed"),
+        (dict(budget={"lm": 0}), "budget 'lm': max_iter=0 is not allowed"),
+        (dict(budget={"adam": 2.5}), "budget 'adam': max_iter=2.5 is not allowed"),
+        (dict(learning_rate=-1.0), "budget 'lm': learning_rate=-1.0 is not allowed"),
+        (dict(repeats=0), "repeats=0 is not allowed; it must be a whole number >= 1"),
+    ],
+    ids=["method", "zero-iterations", "float-iterations", "learning-rate", "repeats"],
+)
+def test_compare_refuses_bad_settings_before_the_compile(tmp_path, call, fragment):
+    """An unknown optimiser or 0 iterations was refused by optimise only after the
+    problem had compiled (a minute for the twin), and compile_cost(repeats=0) divided
+    by zero after two compiles: they are refused before the configuration is read."""
+    from calibrate.compare import compare, compile_cost
+
+    config = tmp_path / "absent.toml"  # (never read)
+    with pytest.raises(ValueError) as info:
+        if "repeats" in call:
+            compile_cost(config, **call)
+        else:
+            compare(config, **call)
+    assert fragment in str(info.value)
+
+
+def test_python_m_calibrate_compare_reports_bad_input_without_a_traceback(tmp_path, capsys):
+    from calibrate.compare import main
+
+    with pytest.raises(SystemExit) as info:
+        main([str(tmp_path / "absent.toml"), "--lm-iter", "0"])
+    assert info.value.code == 2
+    err = capsys.readouterr().err
+    assert "python -m calibrate.compare: error: budget 'lm': max_iter=0" in err, err
+    with pytest.raises(SystemExit):
+        main([str(tmp_path / "absent.toml")])
+    assert "absent.toml" in capsys.readouterr().err
