@@ -504,7 +504,12 @@ def _frame(y: State, pk: _Packing, f, tg, mat, geo, cfg) -> Frame:
         C = 9.0 / (pk.N_V * mat.sand.d50**2) * jnp.sum(geo.weights * c1313)
         G = 1.0 / (4.0 * C)
     if cfg.bonded:
-        bond = jnp.sum(geo.weights * tg.f_ad) / mat.grout.fad0
+        # (no bonds, f_ad0 = 0, as in the clean members of a batch run with bond
+        # arithmetic: 0, as for clean sand (observables.user_columns), where 0 / 0 was NaN)
+        has = mat.grout.fad0 > 0
+        bond = jnp.where(
+            has, jnp.sum(geo.weights * tg.f_ad) / jnp.where(has, mat.grout.fad0, 1.0), 0.0
+        )
     hist = force = fad = None
     if cfg.history:
         hist, force = y.contacts, f

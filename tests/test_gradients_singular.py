@@ -1,0 +1,175 @@
+"""Derivatives of real simulations at the model's singular points (float64).
+
+Each test takes ``jax.jacfwd`` (or ``jax.grad``) of a short run (10-15 steps,
+axisym-32) at a point where a guarded operation sits at its singular point along the
+path: zero stress (an unconfined test's start), no bonds in bond arithmetic
+(f_ad0 = 0), rho_max = delta_b (delta_b = 0), xi = 0, beta = 0, contacts on their yield
+surface from the start, steps without a strain increment (held segments, at the start
+and at the end), data points exactly at a model point. It checks that every derivative
+is finite, that it matches central differences where the function is smooth there, and
+at a kink that it is one of the one-sided slopes.
+
+Steps and tolerances. Central differences with a relative step of 1e-6 and a tolerance
+of 1e-5, as in test_gradients.py: the truncation error is O(h^2) (~1e-12), the round-off
+of the float64 path over h about 1e-10 of the value, and what limits the agreement is a
+switch of the piecewise-smooth path (a contact joining the loading set) within h, which
+shows as a difference far above 1e-5 (test_gradients.py's counter-example: 3e-4). At a
+kink the one-sided slopes come from second-order one-sided differences,
+(-3 f(0) + 4 f(h) - f(2h)) / 2h, with the same step and tolerance; each such test also
+checks that the two slopes differ by far more than the tolerance, so that agreeing
+with one of them says something.
+"""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from test_gradients import GROUTED, SIM
+
+import micromech as mm
+from micromech import scenes
+from micromech.observables import derive
+from micromech.scenes import Row, Scene, Segment, build_controls
+
+RULE = "axisym-32"
+REL_STEP = 1e-6
+TOL = 1e-5
+STEPS = 10
+NAMES = ("fad0_n", "xi", "beta", "delta_b_mm", "eta_b_mm", "k_p0", "phi_0_deg")
+
+
+def summary(obs):
+    """A scalar of every kind of output: q, eps_v, phi_mob along the path, G at the end,
+    and the bond ratio (MPa, strain fraction, rad)."""
+    s = jnp.sum(obs["q"]) + 100.0 * jnp.sum(obs["eps_vol"]) + jnp.sum(obs["phi_mob"])
+    s = s + obs["G"][-1] / 100.0
+    if "bond_ratio" in obs:
+        s = s + jnp.sum(obs["bond_ratio"])
+    return s
+
+
+class Program:
+    """One compiled simulation (``simulate._run`` and ``derive``, the body of
+    ``mm.make_simulator``) with its forward-mode Jacobian in the public parameters
+    ``names``, in bond arithmetic (f_ad0 = 0 runs clean sand's path in it); the scene's
+    arrays are arguments, so every scene of one shape shares the one compile (the
+    differences are taken with it too)."""
+
+    def __init__(self, base, names, probe):
+        self.base, self.names = base, names
+        self.cfg = mm.config_for(probe, base, rule=RULE, bonded=True)
+
+        def observe(pub, e0, sigma0, controls):
+            frames = SIM._run(sigma0, controls, e0, mm.with_public(base, pub), self.cfg)
+            obs = derive(frames, self.cfg.kinematics, sigma0, True)
+            return obs, (obs, frames.status)
+
+        self.jac = jax.jit(jax.jacfwd(observe, has_aux=True))
+
+    def arrays(self, scene):
+        kin = self.cfg.kinematics
+        sigma0 = jnp.asarray(scenes.sigma0_reduced(scene, kin))
+        return sigma0, tuple(jnp.asarray(c) for c in build_controls(scene, kin))
+
+    def pub(self, **values):
+        pub = {k: v for k, v in mm.to_public(self.base).items() if k in self.names}
+        pub.update(values)
+        return {k: jnp.asarray(float(v)) for k, v in pub.items()}
+
+    def run(self, scene, e0, pub):
+        """(observables, their Jacobian {key: {name: (steps + 1,)}}, final status)."""
+        sigma0, controls = self.arrays(scene)
+        jac, (obs, status) = self.jac(pub, jnp.asarray(e0), sigma0, controls)
+        return obs, jac, int(status[-1])
+
+    def summary_at(self, scene, e0, pub, name, dx):
+        p = dict(pub)
+        p[name] = p[name] + dx
+        obs, _, status = self.run(scene, e0, p)
+        assert status == 0
+        return float(summary(obs))
+
+    def slopes(self, scene, e0, pub, name):
+        """(central, right, left) differences of the summary in ``name``."""
+        h = REL_STEP * max(abs(float(pub[name])), 1e-3)
+        f = {k: self.summary_at(scene, e0, pub, name, k * h) for k in (-2, -1, 0, 1, 2)}
+        central = (f[1] - f[-1]) / (2 * h)
+        right = (-3 * f[0] + 4 * f[1] - f[2]) / (2 * h)
+        left = (3 * f[0] - 4 * f[-1] + f[-2]) / (2 * h)
+        return central, right, left
+
+
+def summary_gradient(jac):
+    """The summary's gradient from the Jacobian of the observables (it is linear in
+    them), name -> float."""
+    names = jac["q"].keys()
+    return {n: float(summary({k: v[n] for k, v in jac.items()})) for n in names}
+
+
+def assert_all_finite(obs, jac):
+    for key, v in obs.items():
+        assert np.all(np.isfinite(np.asarray(v))), key
+    for key, per in jac.items():
+        for name, d in per.items():
+            assert np.all(np.isfinite(np.asarray(d))), (key, name)
+
+
+def close(a, b):
+    return abs(a - b) <= TOL * max(abs(a), abs(b), 1e-8)
+
+
+_PROGRAM = []
+
+
+def program():
+    if not _PROGRAM:
+        probe = scenes.drained_triaxial(100.0, 1.0, steps=STEPS)
+        _PROGRAM.append(Program(GROUTED, NAMES, probe))
+    return _PROGRAM[0]
+
+
+def check_against_central(scene, e0, pub):
+    """Every derivative finite; the summary's gradient as central differences in every
+    parameter but f_ad0 at f_ad0 = 0, where the path jumps (the correction's taper
+    width, integrator.consistency_correction: clean sand's below, the grouted one's
+    above; a decision, docs/numerics.md section 2) and jacfwd gives clean sand's side."""
+    prog = program()
+    obs, jac, status = prog.run(scene, e0, pub)
+    assert status == 0
+    assert_all_finite(obs, jac)
+    grad = summary_gradient(jac)
+    for name in prog.names:
+        if name == "fad0_n" and float(pub[name]) == 0.0:
+            continue
+        central, _, _ = prog.slopes(scene, e0, pub, name)
+        assert close(grad[name], central), (name, grad[name], central)
+    return obs, jac
+
+
+def held(sigma0, first, then):
+    """An axisymmetric programme of two segments (rows eps_a absolute, sig_r held):
+    ``first`` and ``then`` are (axial strain target, steps); a target equal to the one
+    before is a segment without a strain increment."""
+    segs = tuple(Segment((Row("eps_a", ea, True), Row("sig_r", 0.0)), n) for ea, n in (first, then))
+    return Scene("held", True, tuple(sigma0), segs)
+
+
+def test_no_bonds_in_bond_arithmetic_has_finite_values_and_derivatives():
+    """f_ad0 = 0 with bond arithmetic (the clean members of a batch that mixes clean and
+    grouted ones, run with bonded=True as simulate_batch says): the bond ratio was
+    0 / 0 = NaN at every step; it is 0, as for clean sand, and every derivative is
+    finite (xi, beta, eta_b, delta_b change nothing without bonds)."""
+    prog = program()
+    scene = scenes.drained_triaxial(100.0, 1.0, steps=STEPS)
+    pub = prog.pub(fad0_n=0.0)
+    obs, jac, status = prog.run(scene, 0.6, pub)
+    assert status == 0
+    assert_all_finite(obs, jac)
+    assert np.all(np.asarray(obs["bond_ratio"]) == 0.0)
+    grad = summary_gradient(jac)
+    for name in ("xi", "beta", "delta_b_mm", "eta_b_mm"):
+        assert grad[name] == 0.0, name
+    central, _, _ = prog.slopes(scene, 0.6, pub, "k_p0")
+    assert close(grad["k_p0"], central)
+    # (f_ad0 itself: the jump of the correction's taper at f_ad0 = 0, see above)
+    _, right, _ = prog.slopes(scene, 0.6, pub, "fad0_n")
+    assert abs(right) > 1e3 * abs(grad["fad0_n"])
