@@ -43,7 +43,12 @@ def derive(frames, kin: Kinematics, sigma0, drained) -> dict:
     p = (sa + 2.0 * sr) / 3.0
     big = jnp.maximum(sa, sr)
     small = jnp.minimum(sa, sr)
-    phi = jnp.arctan2(big - small, 2.0 * safe_sqrt(big * small))
+    # sin phi = (big - small) / (big + small); at zero stress (an unconfined test's
+    # start) both arguments are 0, where arctan2's derivative is 0 / 0: phi = 0 there,
+    # with a zero derivative (the stress is zero whatever the parameters)
+    num, den = big - small, 2.0 * safe_sqrt(big * small)
+    some = (num > 0) | (den > 0)
+    phi = jnp.arctan2(jnp.where(some, num, 0.0), jnp.where(some, den, 1.0))
     ok = jnp.abs(p) > 1e-12
     ratio = jnp.where(ok, q / jnp.where(ok, p, 1.0), 0.0)
     u = jnp.where(drained, 0.0, sr0 - sr)  # drained may be traced

@@ -23,9 +23,12 @@ with one of them says something.
 import jax
 import jax.numpy as jnp
 import numpy as np
-from test_gradients import GROUTED, SIM
+from test_gradients import E_GROUTED, GROUTED, SIM
 
 import micromech as mm
+from calibrate.model import BatchedModel, TestSpec
+from calibrate.objective import Objective, Series
+from calibrate.transforms import Transform
 from micromech import scenes
 from micromech.observables import derive
 from micromech.scenes import Row, Scene, Segment, build_controls
@@ -153,6 +156,19 @@ def held(sigma0, first, then):
     return Scene("held", True, tuple(sigma0), segs)
 
 
+def test_unconfined_start_at_zero_stress_has_finite_derivatives():
+    """An unconfined test starts at sigma = 0, where phi_mob = arctan2(0, 0): the
+    derivative of arctan2 there is 0 / 0, and jax.jacfwd gave NaN for phi_mob at the
+    first frame (the stress is zero whatever the parameters: the derivative is 0).
+    Through BatchedModel's forward adjoint that NaN reached every reverse-mode
+    gradient of a function of phi_mob (0 x NaN in the transposed product)."""
+    scene = scenes.unconfined(1.0, steps=STEPS)
+    obs, jac = check_against_central(scene, E_GROUTED, program().pub())
+    assert float(obs["phi_mob"][0]) == 0.0 and float(obs["sigma_axial"][0]) == 0.0
+    for name in NAMES:
+        assert float(jac["phi_mob"][name][0]) == 0.0
+
+
 def test_no_bonds_in_bond_arithmetic_has_finite_values_and_derivatives():
     """f_ad0 = 0 with bond arithmetic (the clean members of a batch that mixes clean and
     grouted ones, run with bonded=True as simulate_batch says): the bond ratio was
@@ -173,3 +189,54 @@ def test_no_bonds_in_bond_arithmetic_has_finite_values_and_derivatives():
     # (f_ad0 itself: the jump of the correction's taper at f_ad0 = 0, see above)
     _, right, _ = prog.slopes(scene, 0.6, pub, "fad0_n")
     assert abs(right) > 1e3 * abs(grad["fad0_n"])
+
+
+def test_objective_at_data_points_on_model_points():
+    """Objective.residuals' Jacobian (jax.jacfwd, the optimiser's) on a grouted
+    oedometer from zero stress (stress-driven: the model's axial strains move with the
+    parameters).
+
+    - q at an interior model strain sits on a kink of the interpolant in the parameters,
+      and q at the model's last strain on the end of the path (data ending exactly at a
+      model point): the Jacobian is one of the one-sided slopes there;
+    - phi_mob at 0 % (the first model point, at zero stress, where jacfwd was NaN) and
+      inside the first interval: smooth, central differences agree.
+    """
+    seg = Segment((Row("sig_a", 0.4, True), Row("eps_r", 0.0)), STEPS)
+    oedo = Scene("oedometer", True, (0.0, 0.0), (seg,))
+    names = ("k_n0", "k_p0", "fad0_n")
+    model = BatchedModel([TestSpec("oedo", oedo, E_GROUTED)], GROUTED, names, rule=RULE)
+    tr = Transform.for_names(names)
+    pub = mm.to_public(GROUTED)
+    z0 = tr.to_z([pub[n] for n in names])
+
+    def objective(x_q, x_phi, values):
+        series = [
+            Series(0, "q_kPa", x_q, values[:2]),
+            Series(0, "phi_mob_deg", x_phi, values[2:]),
+        ]
+        return Objective(model, series, tr, fast_compile=True)  # (half the compile)
+
+    # the model's path at z0, from the program the objective below reuses
+    path = objective(np.array([0.1, 0.2]), np.array([0.0, 0.1]), np.ones(4)).evaluate(z0).paths[0]
+    x, q, phi = path["eps_axial_pct"], path["q_kPa"], path["phi_mob_deg"]
+    values = np.array([1.02 * q[4], 1.02 * q[STEPS], 0.5 * phi[1], 1.02 * phi[1]])
+    obj = objective(x[[4, STEPS]], np.array([0.0, 0.5 * x[1]]), values)
+    ev = obj.evaluate(z0)
+    assert ev.finite and np.all(np.isfinite(ev.J))
+    h = REL_STEP
+    eye = np.eye(len(names))
+    r = {k: np.stack([obj.evaluate(z0 + k * h * e).r for e in eye], 1) for k in (-2, -1, 1, 2)}
+    central = (r[1] - r[-1]) / (2 * h)
+    right = (-3 * ev.r[:, None] + 4 * r[1] - r[2]) / (2 * h)
+    left = (3 * ev.r[:, None] - 4 * r[-1] + r[-2]) / (2 * h)
+    scale = np.maximum(np.abs(right), np.abs(left)) + 1e-8
+    for i in (0, 1):  # q on model points: one of the one-sided slopes
+        for j, name in enumerate(names):
+            on_right = abs(ev.J[i, j] - right[i, j]) <= TOL * scale[i, j]
+            on_left = abs(ev.J[i, j] - left[i, j]) <= TOL * scale[i, j]
+            assert on_right or on_left, (i, name, ev.J[i, j], right[i, j], left[i, j])
+    assert np.all(np.abs(right[0] - left[0]) > 100 * TOL * scale[0]), (right[0], left[0])
+    for i in (2, 3):  # phi_mob: smooth
+        for j, name in enumerate(names):
+            assert close(ev.J[i, j], central[i, j]), (i, name, ev.J[i, j], central[i, j])
