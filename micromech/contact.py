@@ -90,8 +90,13 @@ def hardening(slip, f_hat, tan_p, k_p):
 
 def adhesive_force(rho_max, grout: GroutParams):
     """Eq. 16 with eta_b a decay length: f_ad0 until rho_max > delta_b, then
-    f_ad0 exp(-(rho_max - delta_b) / eta_b)."""
-    excess = jnp.maximum(rho_max - grout.delta_b, 0.0)
+    f_ad0 exp(-(rho_max - delta_b) / eta_b).
+
+    At rho_max = delta_b (every contact at the start of a test with delta_b = 0) the
+    derivatives are those of the intact side: jnp.maximum would give the mean of the two
+    one-sided slopes there, which neither side has (and delta_b < 0 is not admissible)."""
+    over = rho_max > grout.delta_b
+    excess = jnp.where(over, rho_max - grout.delta_b, 0.0)
     return grout.fad0 * jnp.exp(-excess / grout.eta_b)
 
 

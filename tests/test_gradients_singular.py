@@ -169,6 +169,23 @@ def test_unconfined_start_at_zero_stress_has_finite_derivatives():
         assert float(jac["phi_mob"][name][0]) == 0.0
 
 
+def test_delta_b_zero_takes_the_slope_of_the_admissible_side():
+    """delta_b = 0: every contact starts at rho_max = 0 = delta_b, a kink of the
+    adhesive force. jnp.maximum gave the mean of the two one-sided slopes there (what
+    central differences give: measured 6628.6 against 6449.4 and 6807.8); the
+    derivative is now the slope towards delta_b > 0 (delta_b < 0 is not admissible)."""
+    prog = program()
+    scene = scenes.drained_triaxial(100.0, 1.0, steps=STEPS)
+    pub = prog.pub(delta_b_mm=0.0)
+    obs, jac, status = prog.run(scene, E_GROUTED, pub)
+    assert status == 0
+    assert_all_finite(obs, jac)
+    grad = summary_gradient(jac)["delta_b_mm"]
+    central, right, left = prog.slopes(scene, E_GROUTED, pub, "delta_b_mm")
+    assert abs(right - left) > 100 * TOL * abs(right)  # a real kink
+    assert close(grad, right), (grad, right, left, central)
+
+
 def test_no_bonds_in_bond_arithmetic_has_finite_values_and_derivatives():
     """f_ad0 = 0 with bond arithmetic (the clean members of a batch that mixes clean and
     grouted ones, run with bonded=True as simulate_batch says): the bond ratio was
