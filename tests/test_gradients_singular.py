@@ -1,6 +1,6 @@
 """Derivatives of real simulations at the model's singular points (float64).
 
-Each test takes ``jax.jacfwd`` (or ``jax.grad``) of a short run (10-15 steps,
+Each test takes ``jax.jacfwd`` (the calibration's mode) of a short run (10 steps,
 axisym-32) at a point where a guarded operation sits at its singular point along the
 path: zero stress (an unconfined test's start), no bonds in bond arithmetic
 (f_ad0 = 0), rho_max = delta_b (delta_b = 0), xi = 0, beta = 0, contacts on their yield
@@ -23,6 +23,7 @@ with one of them says something.
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 from test_gradients import E_GROUTED, GROUTED, SIM
 
 import micromech as mm
@@ -186,6 +187,14 @@ def test_delta_b_zero_takes_the_slope_of_the_admissible_side():
     assert close(grad, right), (grad, right, left, central)
 
 
+@pytest.mark.parametrize("name", ["xi", "beta"])
+def test_xi_and_beta_zero_match_central_differences(name):
+    """xi = 0 (no adhesive stiffening) and beta = 0 (opening does not damage bonds):
+    smooth there, jax.jacfwd matches central differences in every parameter."""
+    scene = scenes.drained_triaxial(300.0, 1.0, steps=STEPS)
+    check_against_central(scene, E_GROUTED, program().pub(**{name: 0.0}))
+
+
 def test_no_bonds_in_bond_arithmetic_has_finite_values_and_derivatives():
     """f_ad0 = 0 with bond arithmetic (the clean members of a batch that mixes clean and
     grouted ones, run with bonded=True as simulate_batch says): the bond ratio was
@@ -206,6 +215,40 @@ def test_no_bonds_in_bond_arithmetic_has_finite_values_and_derivatives():
     # (f_ad0 itself: the jump of the correction's taper at f_ad0 = 0, see above)
     _, right, _ = prog.slopes(scene, 0.6, pub, "fad0_n")
     assert abs(right) > 1e3 * abs(grad["fad0_n"])
+
+
+@pytest.mark.parametrize("fad0", [GROUTED.grout.fad0, 0.0])
+def test_held_segment_at_the_end_changes_no_derivative(fad0):
+    """Steps with no strain increment after a compression (r = 0 up to round-off): every
+    derivative finite, the derivatives of the held state those of the state it holds,
+    and central differences agree (grouted, and clean sand's path: f_ad0 = 0)."""
+    scene = held((0.1, 0.1), (0.005, 6), (0.005, STEPS - 6))
+    obs, jac = check_against_central(scene, 0.6, program().pub(fad0_n=fad0))
+    q = np.asarray(obs["q"])
+    assert np.all(np.abs(q[6:] - q[6]) <= 1e-12 * q[6])
+    for name in NAMES:
+        dq = np.asarray(jac["q"][name])
+        assert np.all(np.abs(dq[6:] - dq[6]) <= 1e-9 * np.abs(dq).max()), name
+
+
+@pytest.mark.parametrize("fad0", [GROUTED.grout.fad0, 0.0])
+def test_held_isotropic_start_then_first_step_from_rest(fad0):
+    """Held steps at the isotropic start (every contact at the apex of its yield cone,
+    T = 0, and a zero increment: no sliding direction at all), then the first loading
+    steps from rest: finite, and as central differences."""
+    scene = held((0.1, 0.1), (0.0, 4), (0.005, STEPS - 4))
+    obs, jac = check_against_central(scene, 0.6, program().pub(fad0_n=fad0))
+    assert np.all(np.asarray(obs["q"])[:5] == 0.0)
+    for name in NAMES:
+        assert np.all(np.asarray(jac["q"][name])[:5] == 0.0)
+
+
+def test_anisotropic_start_on_the_yield_surface():
+    """sigma0 = (150, 100) kPa: the initial slip puts every contact exactly on its yield
+    surface (T = f^_n kappa); the derivatives of the compression from there are finite
+    and match central differences."""
+    scene = held((0.15, 0.1), (0.005, 6), (0.005, STEPS - 6))
+    check_against_central(scene, E_GROUTED, program().pub())
 
 
 def test_objective_at_data_points_on_model_points():
