@@ -621,11 +621,11 @@ steps = None if sys.argv[1] == "default" else int(sys.argv[1])
 res = mm.simulate(scenes.drained_triaxial(100.0, float(sys.argv[2]), steps=steps),
                   mm.material(), mm.void_ratio_from_density_index(0.9))
 t2 = time.perf_counter()
+import importlib
+loaded = importlib.import_module("micromech.simulate")._observe_packed.last_loaded
 res2 = mm.simulate(scenes.drained_triaxial(100.0, float(sys.argv[2]), steps=steps),
                    mm.material(), mm.void_ratio_from_density_index(0.9))
 t3 = time.perf_counter()
-import importlib
-loaded = importlib.import_module("micromech.simulate")._observe_packed.last_loaded
 print(json.dumps({"import_ms": 1e3 * (t1 - t0), "first_ms": 1e3 * (t2 - t1),
                   "second_ms": 1e3 * (t3 - t2), "status": res.status,
                   "program_loaded": loaded}))
