@@ -24,7 +24,8 @@ model and instruction-set flags (an executable compiled for one CPU may not run 
 another). A static key with a part that has no text that is the same in every process
 and tells its values apart (an object shown by its address, an object of a type
 :func:`_stable` does not know, a function outside the keyed packages, whose code the key
-does not hold) gets no key, and the program is simply compiled.
+does not hold, a closure, a function given another's name by ``functools.wraps``) gets no
+key, and the program is simply compiled.
 
 Off unless :func:`set_directory` names a directory (the command line does, in its cache
 directory; ``--no-compile-cache`` switches it off). An entry that cannot be read (cut
@@ -117,6 +118,8 @@ def _stable(x) -> str:
     if inspect.isfunction(x) or inspect.isbuiltin(x):
         if "<locals>" in x.__qualname__ or "<lambda>" in x.__qualname__ or not _keyed(x.__module__):
             raise _Unstable(x)
+        if inspect.isfunction(x) and not _named_by_its_code(x):
+            raise _Unstable(x)
         return f"{x.__module__}.{x.__qualname__}"
     if isinstance(x, enum.Enum) and _keyed(type(x).__module__):
         return f"{type(x).__module__}.{type(x).__qualname__}.{x.name}"
@@ -129,6 +132,20 @@ def _stable(x) -> str:
         return f"PyTreeDef:{text}"
     # anything else (an object whose text may not say all its state): no key
     raise _Unstable(x)
+
+
+def _named_by_its_code(fn) -> bool:
+    """Whether function ``fn`` is the one its name says: no closure (the values of its
+    cells are in no source) and the name and module of its own code (a wrapper given
+    another function's name by ``functools.wraps``, or a script's function given a
+    keyed module's, has that function's text and computes something else)."""
+    code = fn.__code__
+    return (
+        fn.__closure__ is None
+        and code.co_name == fn.__name__
+        and getattr(code, "co_qualname", fn.__qualname__) == fn.__qualname__
+        and _keyed(fn.__globals__.get("__name__"))
+    )
 
 
 def _package_sources() -> list[tuple[str, bytes]]:

@@ -6,6 +6,7 @@ is compiled again; the cache stays bounded."""
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import os
 import subprocess
@@ -426,3 +427,34 @@ def test_a_function_its_name_does_not_describe_is_not_kept(sim_cache):
         kept = mm.jit(fn, keep=True)
         np.testing.assert_allclose(kept(jnp.ones(3)), fn(jnp.ones(3)))
     assert not sim_cache.exists()  # nothing kept, nothing made
+
+
+def _scaled_coordination(s):
+    from micromech.packing import coordination_number
+
+    @functools.wraps(coordination_number)
+    def scaled(e):
+        return s * coordination_number(e)
+
+    return scaled
+
+
+def test_a_function_given_another_ones_name_is_not_that_function(sim_cache):
+    # functools.wraps gives a closure the name and module of micromech's coordination
+    # number: its text was that function's, and the default configuration after it was
+    # served the scaled one's program (q 0.2946 for 0.3058)
+    from micromech.packing import coordination_number
+
+    assert program_cache.key("p", (coordination_number,), {})
+    renamed = functools.wraps(coordination_number)(lambda e: 2.0 * coordination_number(e))
+    for fn in (_scaled_coordination(1.5), renamed):
+        assert program_cache.key("p", (fn,), {}) is None
+    scene = scenes.drained_triaxial(100.0, 2.0, steps=8)
+    cfg = mm.config_for(scene, mm.material())
+    scaled = dataclasses.replace(cfg, coordination=_scaled_coordination(1.5))
+    q_scaled = mm.make_simulator(scene, scaled)(mm.material(), 0.6)["q"][-1]
+    q = mm.make_simulator(scene, cfg)(mm.material(), 0.6)["q"][-1]
+    program_cache.set_directory(None)
+    q_plain = mm.make_simulator(scene, cfg)(mm.material(), 0.6)["q"][-1]
+    np.testing.assert_allclose(q, q_plain, rtol=1e-12)
+    assert abs(q_scaled - q_plain) > 0.01 * abs(q_plain)  # (not the same program)
