@@ -15,6 +15,7 @@ On another backend (GPU) the programs are compiled with XLA's defaults.
 from __future__ import annotations
 
 import functools
+import inspect
 
 import jax
 
@@ -75,6 +76,7 @@ class LazyJit:
         self._keep = keep
         self._programs: dict = {}  # key -> compiled program (the kept path)
         self._keys: dict = {}  # what a key is computed from -> the key
+        self._first_static: float | None = None  # (_static_position)
         #: whether the last call of the kept path loaded its program from the disk
         self.last_loaded = False
 
@@ -108,6 +110,10 @@ class LazyJit:
         without a stable text, :func:`micromech.program_cache.key`)."""
         static = self._kw.get("static_argnames", ())
         static = (static,) if isinstance(static, str) else tuple(static)
+        if len(args) > self._static_position(static):
+            # (a static argument given by position: as an array of its shape it would
+            # not be in the key, and the program, compiled without it, refuses the call)
+            return _PLAIN
         dynamic = {k: v for k, v in kwargs.items() if k not in static}
         if any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves((args, dynamic))):
             return _PLAIN
@@ -154,6 +160,26 @@ class LazyJit:
         self.last_loaded = loaded
         return out
 
+    def _static_position(self, static) -> float:
+        """The position of the first static parameter (``static_argnames``), where it
+        can be given by position; -1 with ``static_argnums``, whose static arguments the
+        kept path does not tell apart (computed once)."""
+        if self._first_static is None:
+            first = float("inf")
+            if self._kw.get("static_argnums") not in (None, (), []):
+                first = -1
+            elif static:
+                try:
+                    params = list(inspect.signature(self._fun).parameters.values())
+                except (TypeError, ValueError):
+                    params = []
+                    first = 0
+                kinds = (inspect.Parameter.POSITIONAL_ONLY, inspect.Parameter.POSITIONAL_OR_KEYWORD)
+                at = [i for i, p in enumerate(params) if p.kind in kinds and p.name in static]
+                first = min(at, default=first)
+            self._first_static = first
+        return self._first_static
+
     def __getattr__(self, name):
         if name.startswith("__"):
             raise AttributeError(name)
@@ -173,7 +199,9 @@ def jit(fun=None, **jit_kwargs):
 
     ``keep=True``: where :func:`micromech.program_cache.set_directory` names a
     directory, a call outside any transformation takes its compiled program from there,
-    or compiles and keeps it there (``micromech simulate`` does this for its program)."""
+    or compiles and keeps it there (``micromech simulate`` does this for its program);
+    a call that gives a static argument by position, or a function jitted with
+    ``static_argnums``, is compiled as by ``jax.jit`` (give static arguments by name)."""
     if fun is None:
         return functools.partial(jit, **jit_kwargs)
     return LazyJit(fun, **jit_kwargs)

@@ -458,3 +458,21 @@ def test_a_function_given_another_ones_name_is_not_that_function(sim_cache):
     q_plain = mm.make_simulator(scene, cfg)(mm.material(), 0.6)["q"][-1]
     np.testing.assert_allclose(q, q_plain, rtol=1e-12)
     assert abs(q_scaled - q_plain) > 0.01 * abs(q_plain)  # (not the same program)
+
+
+def test_a_static_argument_given_by_position_is_compiled_as_by_jit(sim_cache):
+    # axis given by position was taken for an array argument of its shape: the kept
+    # program (axis 0) was stored under a key without the axis, and refused the call
+    # with a TypeError (its input pytree), where jax.jit sums along the axis asked for
+    x = jnp.arange(6.0).reshape(2, 3)
+    by_name = mm.jit(jnp.sum, static_argnames=("axis",), keep=True)
+    by_number = mm.jit(jnp.sum, static_argnums=(1,), keep=True)
+    for axis in (0, 1):
+        want = np.asarray(x).sum(axis)
+        np.testing.assert_array_equal(by_name(x, axis), want)
+        np.testing.assert_array_equal(by_number(x, axis), want)
+        np.testing.assert_array_equal(by_number(x, axis=axis), want)
+    assert not sim_cache.exists()  # nothing kept under a key that misses the axis
+    for axis in (0, 1):  # by name: kept, one program per axis
+        np.testing.assert_array_equal(by_name(x, axis=axis), np.asarray(x).sum(axis))
+    assert len(list(sim_cache.glob("*.program"))) == 2
