@@ -121,7 +121,9 @@ class LazyJit:
         fixed = tuple(sorted((k, v) for k, v in kwargs.items() if k in static))
         shapes = program_cache.signature((args, dynamic))
         # (the key's text takes 0.5-0.7 ms: computed once per shapes and configuration)
-        memo = (fixed, shapes, tuple(sorted((self._options or {}).items())))
+        # (with the static values' types: 1 == 1.0, which jax.jit tells apart)
+        memo = (fixed, tuple(type(v) for _, v in fixed), shapes)
+        memo += (tuple(sorted((self._options or {}).items())),)
         memo += (program_cache.jax_config(),)
         k = self._keys.get(memo, _PLAIN)
         if k is _PLAIN:

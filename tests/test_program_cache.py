@@ -476,3 +476,13 @@ def test_a_static_argument_given_by_position_is_compiled_as_by_jit(sim_cache):
     for axis in (0, 1):  # by name: kept, one program per axis
         np.testing.assert_array_equal(by_name(x, axis=axis), np.asarray(x).sum(axis))
     assert len(list(sim_cache.glob("*.program"))) == 2
+
+
+def test_static_values_equal_across_types_are_other_programs(sim_cache):
+    # 1 == 1.0: the in-process memo of keys served the integer program to fill_value=1.0
+    full = mm.jit(jnp.full, static_argnames=("shape", "fill_value"), keep=True)
+    plain = jax.jit(jnp.full, static_argnames=("shape", "fill_value"))
+    for value, dtype in ((1, jnp.int64), (1.0, jnp.float64), (1, jnp.int64)):
+        assert plain(shape=2, fill_value=value).dtype == dtype  # (jax.jit's two programs)
+        assert full(shape=2, fill_value=value).dtype == dtype
+    assert len(list(sim_cache.glob("*.program"))) == 2
