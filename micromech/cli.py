@@ -664,7 +664,7 @@ def _cmd_simulate(args) -> int:
 
     check_output_file(args.out)
     check_not_an_input(args.out, {"--params": args.params, "--path": args.path})
-    if args.compile_cache and not args.no_compile_cache:
+    if args.compile_cache is not None and not args.no_compile_cache:
         check_output_dir(args.compile_cache, "--compile-cache")
     mat = build_material(args)
     scene = build_scene(args)
@@ -825,7 +825,7 @@ def _missing_module(exc: ModuleNotFoundError, modules: tuple[str, ...], command:
 
 def _cmd_reproduce_paper(args) -> int:
     check_output_dir(args.out)
-    if args.compile_cache and not args.no_compile_cache:
+    if args.compile_cache is not None and not args.no_compile_cache:
         check_output_dir(args.compile_cache, "--compile-cache")
     try:
         from .paper import reproduce_paper
@@ -920,7 +920,7 @@ def _cmd_calibrate(args) -> int:
     check_output_file(args.out)
     if args.plots:
         check_output_dir(args.plots, "--plots")
-    if args.compile_cache and not args.no_compile_cache:
+    if args.compile_cache is not None and not args.no_compile_cache:
         check_output_dir(args.compile_cache, "--compile-cache")
     try:
         from calibrate.cli import run_config

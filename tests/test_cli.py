@@ -889,6 +889,30 @@ def test_a_compile_cache_that_is_a_file_is_refused_before_the_run(tmp_path, caps
     assert stdout == "" and not (tmp_path / "r.json").exists()
 
 
+@pytest.mark.parametrize("command", ["simulate", "reproduce-paper", "calibrate"])
+def test_an_empty_compile_cache_is_refused(tmp_path, capsys, monkeypatch, command):
+    # an empty --compile-cache skipped the check (its text is false) and was the working
+    # directory: the programs went to ./programs
+    import calibrate.cli as cal_cli
+
+    ran = []
+    fake = types.ModuleType("micromech.paper")
+    fake.reproduce_paper = lambda *a, **k: ran.append(a) or {}
+    monkeypatch.setitem(sys.modules, "micromech.paper", fake)
+    monkeypatch.setattr(cal_cli, "run_config", lambda *a, **k: ran.append(a))
+    monkeypatch.setattr(program_cache, "_directory", None)
+    monkeypatch.chdir(tmp_path)
+    argv = {
+        "simulate": ["simulate", "--scene", "drained-triaxial", "--p0-kpa", "100", "--e0"]
+        + ["0.6", "--axial-strain-pct", "2", "--steps", "8", "--out", "r.csv"],
+        "reproduce-paper": ["reproduce-paper", "--out", "paper", "--quick"],
+        "calibrate": ["calibrate", TWIN, "--out", "r.json"],
+    }[command]
+    code, _, err = cli([*argv, "--compile-cache", ""], capsys)
+    assert code == 2 and "--compile-cache is empty; it must name a directory" in err, err
+    assert ran == [] and list(tmp_path.iterdir()) == [] and program_cache.directory() is None
+
+
 def test_calibrate_compile_cache_directory_choice(tmp_path):
     from calibrate.cli import compile_cache_dir
 
