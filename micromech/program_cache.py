@@ -248,8 +248,14 @@ def _digest(blob: bytes) -> bytes:
 
 
 def exists(k: str | None) -> bool:
-    """Whether an entry is stored under key ``k`` (not whether it will load)."""
-    return k is not None and _directory is not None and _path(k).is_file()
+    """Whether an entry is stored under key ``k`` (not whether it will load); False
+    where the directory cannot be read (as :func:`load` finds nothing there)."""
+    if k is None or _directory is None:
+        return False
+    try:
+        return _path(k).is_file()
+    except OSError:  # (is_file raises all but 'no such file': a directory not searchable)
+        return False
 
 
 def load(k: str | None):

@@ -143,6 +143,18 @@ def test_an_entry_that_cannot_be_read_is_compiled_again(cache_dir, stored):
     assert program_cache.load(entry.stem) is not None  # written whole again
 
 
+def test_a_directory_that_cannot_be_read_is_no_entry(cache_dir):
+    # Path.is_file raises for all but 'no such file' (a directory without search
+    # permission, a name too long): program_kept() raised, and the calibration stopped
+    # on it, where load() finds nothing and the program is compiled
+    cache_dir.mkdir()
+    program_cache.set_directory(cache_dir / ("x" * 300))  # (ENAMETOOLONG, also as root)
+    obj = _objective()
+    k = program_cache.key("residuals-and-jacobian", obj.static_key(), obj_mod.CPU_OPTIONS)
+    assert k is not None and program_cache.load(k) is None
+    assert not program_cache.exists(k) and not obj.program_kept()
+
+
 def test_the_cache_keeps_the_most_recent_entries(cache_dir, monkeypatch):
     monkeypatch.setattr(program_cache, "MAX_ENTRIES", 2)
     keys = []
