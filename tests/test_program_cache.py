@@ -498,3 +498,31 @@ def test_static_values_equal_across_types_are_other_programs(sim_cache):
         assert plain(shape=2, fill_value=value).dtype == dtype  # (jax.jit's two programs)
         assert full(shape=2, fill_value=value).dtype == dtype
     assert len(list(sim_cache.glob("*.program"))) == 2
+
+
+ISOLATION = """
+from micromech import program_cache
+
+
+def test_keeps_programs():
+    assert program_cache.enable_compile_cache() is None  # (the shell's directory: not here)
+    program_cache.set_directory({where!r})
+
+
+def test_after_it():
+    assert program_cache.directory() is None
+"""
+
+
+def test_a_test_that_keeps_programs_keeps_them_for_itself(tmp_path):
+    # the conftest left a $MICROMECH_COMPILE_CACHE of the shell in place (setdefault),
+    # and a directory set by a test (an in-process command) stayed set for the later ones
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    (tmp_path / "conftest.py").write_text('pytest_plugins = ["tests.conftest"]\n')
+    (tmp_path / "test_isolation.py").write_text(ISOLATION.format(where=str(tmp_path / "p")))
+    env = {**os.environ, "MICROMECH_COMPILE_CACHE": str(tmp_path / "shell"), "PYTHONPATH": root}
+    env.pop("JAX_COMPILATION_CACHE_DIR", None)
+    argv = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", str(tmp_path)]
+    out = subprocess.run(argv, env=env, cwd=tmp_path, capture_output=True, text=True)
+    assert out.returncode == 0 and "2 passed" in out.stdout, out.stdout + out.stderr
+    assert not (tmp_path / "shell").exists()
