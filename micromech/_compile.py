@@ -129,7 +129,9 @@ class LazyJit:
         if k is _PLAIN:
             # (the function itself: a closure, a lambda or a function outside micromech's
             # packages has no key, since its name does not say what it computes)
-            k = program_cache.key("jit", (self._fun, fixed, shapes), self._options)
+            # (with jax.jit's own arguments: a program that donates its inputs is not
+            # one that leaves them)
+            k = program_cache.key("jit", (self._fun, self._kw, fixed, shapes), self._options)
             self._keys[memo] = k
         if k is None:
             return _PLAIN

@@ -526,3 +526,18 @@ def test_a_test_that_keeps_programs_keeps_them_for_itself(tmp_path):
     out = subprocess.run(argv, env=env, cwd=tmp_path, capture_output=True, text=True)
     assert out.returncode == 0 and "2 passed" in out.stdout, out.stdout + out.stderr
     assert not (tmp_path / "shell").exists()
+
+
+def test_jit_arguments_are_in_the_key(sim_cache):
+    # the same function jitted without donate_argnums loaded the program of one jitted
+    # with it, which deleted the caller's array ("Array has been deleted" at its next use)
+    donating = mm.jit(jnp.roll, keep=True, donate_argnums=0)
+    x = jnp.arange(4.0)
+    np.testing.assert_array_equal(donating(x, 1), [3.0, 0.0, 1.0, 2.0])
+    assert x.is_deleted()  # (donated, as with jax.jit)
+    plain = mm.jit(jnp.roll, keep=True)
+    y = jnp.arange(4.0)
+    np.testing.assert_array_equal(plain(y, 1), [3.0, 0.0, 1.0, 2.0])
+    assert not plain.last_loaded and not y.is_deleted()
+    np.testing.assert_array_equal(y + 1.0, [1.0, 2.0, 3.0, 4.0])
+    assert len(list(sim_cache.glob("*.program"))) == 2
