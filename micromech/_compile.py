@@ -108,6 +108,10 @@ class LazyJit:
         ``_PLAIN`` where there is no key (traced arguments: inside another
         transformation the function is inlined as ever; a function or a static argument
         without a stable text, :func:`micromech.program_cache.key`)."""
+        if jax.config.jax_disable_jit:
+            # (op by op, as jax.jit runs then: a compiled program refuses to run,
+            # 'Disable jit is not supported in the AOT path')
+            return _PLAIN
         static = self._kw.get("static_argnames", ())
         static = (static,) if isinstance(static, str) else tuple(static)
         if len(args) > self._static_position(static):

@@ -541,3 +541,14 @@ def test_jit_arguments_are_in_the_key(sim_cache):
     assert not plain.last_loaded and not y.is_deleted()
     np.testing.assert_array_equal(y + 1.0, [1.0, 2.0, 3.0, 4.0])
     assert len(list(sim_cache.glob("*.program"))) == 2
+
+
+def test_with_jit_disabled_a_kept_function_runs_op_by_op(sim_cache):
+    # (JAX_DISABLE_JIT=1 micromech simulate: 'Disable jit is not supported in the AOT
+    # path', exit 2, where the command without its cache ran)
+    kept = mm.jit(jnp.roll, keep=True)
+    with jax.disable_jit():
+        np.testing.assert_array_equal(kept(jnp.arange(4.0), 1), [3.0, 0.0, 1.0, 2.0])
+    assert not sim_cache.exists()
+    np.testing.assert_array_equal(kept(jnp.arange(4.0), 1), [3.0, 0.0, 1.0, 2.0])
+    assert len(list(sim_cache.glob("*.program"))) == 1  # (compiled and kept once jitted)
