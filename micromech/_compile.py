@@ -123,7 +123,11 @@ class LazyJit:
             return _PLAIN
         self._build()
         fixed = tuple(sorted((k, v) for k, v in kwargs.items() if k in static))
-        shapes = program_cache.signature((args, dynamic))
+        try:
+            shapes = program_cache.signature((args, dynamic))
+            hash(fixed)
+        except TypeError:  # (an argument jax.jit refuses, with its error that names it:
+            return _PLAIN  # a leaf that is no array, a static value without a hash)
         # (the key's text takes 0.5-0.7 ms: computed once per shapes and configuration)
         # (with the static values' types: 1 == 1.0, which jax.jit tells apart)
         memo = (fixed, tuple(type(v) for _, v in fixed), shapes)

@@ -552,3 +552,14 @@ def test_with_jit_disabled_a_kept_function_runs_op_by_op(sim_cache):
     assert not sim_cache.exists()
     np.testing.assert_array_equal(kept(jnp.arange(4.0), 1), [3.0, 0.0, 1.0, 2.0])
     assert len(list(sim_cache.glob("*.program"))) == 1  # (compiled and kept once jitted)
+
+
+def test_an_argument_jit_refuses_gets_jit_error(sim_cache):
+    # (the kept path raised its own TypeError, "unhashable type: 'numpy.ndarray'",
+    # where jax.jit's ValueError names the static value)
+    kept = mm.jit(jnp.sum, static_argnames=("axis",), keep=True)
+    with pytest.raises(ValueError, match=r"Non-hashable static arguments.*numpy.ndarray"):
+        kept(jnp.ones((2, 3)), axis=np.array([0]))
+    with pytest.raises(TypeError, match="was passed to the function at path a"):
+        kept("1, 2, 3")
+    assert not sim_cache.exists()
