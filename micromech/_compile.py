@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import functools
 import inspect
+import threading
 
 import jax
 
@@ -165,10 +166,11 @@ class LazyJit:
             program_cache.discard(k)
             compiled, loaded = compile_fresh(), False
             out = compiled(*args, **dynamic)
-        if len(self._programs) >= _KEPT_IN_PROCESS:
-            self._programs.pop(next(iter(self._programs)))
-            self._keys.clear()
-        self._programs[k] = compiled
+        with _KEPT_LOCK:  # (two threads past the bound at once: one eviction each)
+            if len(self._programs) >= _KEPT_IN_PROCESS:
+                self._programs.pop(next(iter(self._programs)), None)
+                self._keys.clear()
+            self._programs[k] = compiled
         self.last_loaded = loaded
         return out
 
@@ -200,6 +202,7 @@ class LazyJit:
 
 _PLAIN = object()  # (LazyJit._kept_call: take the plain jitted call)
 _KEPT_IN_PROCESS = 32  # programs of the kept path held in a process, per function
+_KEPT_LOCK = threading.Lock()
 
 
 def jit(fun=None, **jit_kwargs):
