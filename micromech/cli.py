@@ -322,6 +322,12 @@ def _add_cache_flags(p, one: bool = False) -> None:
     p.add_argument("--no-compile-cache", action="store_true", help="do not use a compilation cache")
 
 
+def _check_compile_cache(args) -> None:
+    """Refuse a --compile-cache that cannot be a directory, before the command runs."""
+    if args.compile_cache is not None and not args.no_compile_cache:
+        check_output_dir(args.compile_cache, "--compile-cache")
+
+
 def _use_compile_cache(args):
     """Set where the command's compiled programs are kept (micromech.program_cache), and
     return that directory or None. The command owns the process, so it may
@@ -664,8 +670,7 @@ def _cmd_simulate(args) -> int:
 
     check_output_file(args.out)
     check_not_an_input(args.out, {"--params": args.params, "--path": args.path})
-    if args.compile_cache is not None and not args.no_compile_cache:
-        check_output_dir(args.compile_cache, "--compile-cache")
+    _check_compile_cache(args)
     mat = build_material(args)
     scene = build_scene(args)
     if args.e0 is None and not 0 <= args.density_index <= 1:
@@ -825,8 +830,7 @@ def _missing_module(exc: ModuleNotFoundError, modules: tuple[str, ...], command:
 
 def _cmd_reproduce_paper(args) -> int:
     check_output_dir(args.out)
-    if args.compile_cache is not None and not args.no_compile_cache:
-        check_output_dir(args.compile_cache, "--compile-cache")
+    _check_compile_cache(args)
     try:
         from .paper import reproduce_paper
     except ModuleNotFoundError as exc:
@@ -920,8 +924,7 @@ def _cmd_calibrate(args) -> int:
     check_output_file(args.out)
     if args.plots:
         check_output_dir(args.plots, "--plots")
-    if args.compile_cache is not None and not args.no_compile_cache:
-        check_output_dir(args.compile_cache, "--compile-cache")
+    _check_compile_cache(args)
     try:
         from calibrate.cli import run_config
         from calibrate.config import load_config, refuse_input_as_out
