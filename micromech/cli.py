@@ -323,9 +323,11 @@ def _add_cache_flags(p, one: bool = False) -> None:
 
 
 def _check_compile_cache(args) -> None:
-    """Refuse a --compile-cache that cannot be a directory, before the command runs."""
+    """Refuse a --compile-cache that cannot be a directory, before the command runs (as
+    it is used: with a leading ~ expanded, program_cache.compile_cache_dir)."""
     if args.compile_cache is not None and not args.no_compile_cache:
-        check_output_dir(args.compile_cache, "--compile-cache")
+        path = os.path.expanduser(args.compile_cache) if args.compile_cache else ""
+        check_output_dir(path, "--compile-cache")
 
 
 def _use_compile_cache(args):

@@ -563,3 +563,20 @@ def test_an_argument_jit_refuses_gets_jit_error(sim_cache):
     with pytest.raises(TypeError, match="was passed to the function at path a"):
         kept("1, 2, 3")
     assert not sim_cache.exists()
+
+
+def test_a_compile_cache_under_home_is_checked_where_it_is_used(tmp_path, capsys, monkeypatch):
+    """A quoted --compile-cache '~/c' was checked as the relative directory '~/c' (which
+    could be made) and used as $HOME/c: a file there made the run go on without the
+    cache, where a --compile-cache that cannot be one is refused before anything runs."""
+    from micromech.cli import main
+
+    monkeypatch.setenv("HOME", str(tmp_path))
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "c").write_text("")
+    argv = ["simulate", "--scene", "drained-triaxial", "--e0", "0.6", "--steps", "5"]
+    argv += ["--axial-strain-pct", "1", "--out", str(tmp_path / "r.csv")]
+    code = main([*argv, "--compile-cache", "~/c"])
+    err = capsys.readouterr().err
+    assert code == 2 and "--compile-cache" in err and "not a directory" in err
+    assert not (tmp_path / "~").exists() and not (tmp_path / "r.csv").exists()
