@@ -8,39 +8,16 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
-
-def is_number(value) -> bool:
-    """An int or float (NumPy's too), not a bool or a string."""
-    return not isinstance(value, (bool, np.bool_)) and isinstance(
-        value, (int, float, np.integer, np.floating)
-    )
-
-
-def _float(value) -> float:
-    try:
-        return float(value)
-    except OverflowError:  # an int too large for a float
-        return math.inf if value > 0 else -math.inf
-
-
-def whole(name: str, value, lo: int, hi: int | None = None) -> int:
-    """A whole number from ``lo`` to ``hi`` (an integral float too; not a bool or a string)."""
-    ok = is_number(value) and math.isfinite(_float(value)) and value == int(value)
-    if not ok or value < lo or (hi is not None and value > hi):
-        allowed = f"from {lo} to {hi}" if hi is not None else f">= {lo}"
-        raise ValueError(f"{name}={value!r} is not allowed; it must be a whole number {allowed}")
-    return int(value)
+from micromech._checks import as_float, is_number, whole  # noqa: F401 (shared)
 
 
 def positive(name: str, value, *, inf: bool = False) -> float:
     """A number > 0, finite unless ``inf`` (not a bool, a string or NaN)."""
-    ok = is_number(value) and _float(value) > 0 and (inf or math.isfinite(_float(value)))
+    ok = is_number(value) and as_float(value) > 0 and (inf or math.isfinite(as_float(value)))
     if not ok:
         what = "a number > 0" if inf else "a finite number > 0"
         raise ValueError(f"{name}={value!r} is not allowed; it must be {what}")
-    return _float(value)
+    return as_float(value)
 
 
 def names(name: str, value, allowed, *, what: str = "parameter") -> list[str]:

@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ._checks import is_number, whole
 from .homogenisation import VOIGT, Kinematics
 from .symmetry import programme_maps
 
@@ -432,22 +433,9 @@ def _marks_default_steps(builder):
     return wrapper
 
 
-def _is_number(value) -> bool:
-    """An int or float (NumPy's too), not a bool or a string."""
-    return not isinstance(value, (bool, np.bool_)) and isinstance(
-        value, (int, float, np.integer, np.floating)
-    )
-
-
 def _count(name, value, most):
     """A whole number from 1 to ``most`` (an integral float too; not a bool or a string)."""
-    # (an int of any size: np.isfinite refused one too large for a float with a TypeError)
-    whole = _is_number(value) and math.isfinite(_float(name, value)) and value == int(value)
-    if not whole or not 1 <= value <= most:
-        raise ValueError(
-            f"{name}={value!r} is not allowed; it must be a whole number from 1 to {most}"
-        )
-    return int(value)
+    return whole(name, value, 1, most)
 
 
 def _steps(name, steps):
@@ -456,7 +444,7 @@ def _steps(name, steps):
 
 def _number(name, value):
     """A finite number, given as one (a TOML string or bool is refused, not converted)."""
-    if not _is_number(value):
+    if not is_number(value):
         raise ValueError(f"{name}={value!r} is not allowed; it must be a number")
     return _finite(name, value)
 
