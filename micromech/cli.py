@@ -483,9 +483,22 @@ def read_params_file(path: str) -> dict[str, float]:
     """The ``"params"`` object of a calibration result JSON, checked by name and range."""
     from .params import check_value
 
+    def unique(pairs):  # (a key given twice was silently the last one's value)
+        keys = [k for k, _ in pairs]
+        twice = sorted({k for k in keys if keys.count(k) > 1})
+        if twice:
+            raise UsageError(
+                f"--params {path!r}: {', '.join(map(repr, twice))} given more than once in "
+                "one object; give each once"
+            )
+        return dict(pairs)
+
     try:
-        with open(path, encoding="utf-8") as fh:
-            doc = json.load(fh)
+        # utf-8-sig: a BOM, as some Windows editors write, is no JSON but no error either
+        with open(path, encoding="utf-8-sig") as fh:
+            doc = json.load(fh, object_pairs_hook=unique)
+    except UsageError:
+        raise
     except OSError as exc:
         raise UsageError(f"--params {path!r}: cannot read the file ({exc.strerror})") from None
     except (ValueError, UnicodeDecodeError) as exc:
@@ -518,9 +531,15 @@ def read_path_file(path: str):
 
     try:
         with open(path, "rb") as fh:
-            doc = tomllib.load(fh)
+            raw = fh.read()
+        # (a BOM, as some Windows editors write, is no TOML: read past it, as calibrate does)
+        doc = tomllib.loads(raw.decode("utf-8-sig"))
     except OSError as exc:
         raise UsageError(f"--path {path!r}: cannot read the file ({exc.strerror})") from None
+    except UnicodeDecodeError as exc:
+        raise UsageError(
+            f"--path {path!r}: not UTF-8 text ({exc.reason} at byte {exc.start})"
+        ) from None
     except tomllib.TOMLDecodeError as exc:
         raise UsageError(f"--path {path!r}: not valid TOML ({exc})") from None
     unknown = sorted(set(doc) - {"sigma0_kpa", "segments", "description"})

@@ -332,6 +332,10 @@ def build_controls(scene: Scene, kin: Kinematics):
 MAX_STEPS = 1_000_000
 MAX_CYCLES = 10_000
 MAX_AXIAL_STRAIN_PCT = 100.0  # the largest |axial strain| of a monotonic scene (exclusive)
+# the largest |stress| a scene takes (kPa; 1 GPa). Sand's grains crush at some tens of MPa,
+# which the model does not represent; far above it, at 1e200 kPa, a strain increment's
+# stress change was lost to round-off and a drained triaxial "completed" with q = 0.
+MAX_STRESS_KPA = 1e6
 
 # Chosen at the knee of run time against error (docs/performance.md): with Heun and the
 # default rule, 50 graded steps keep the clean drained triaxial below 0.5 % (0.22 % dense
@@ -384,6 +388,23 @@ def _pos(name, value, *, allow_zero=False):
         allowed = ">= 0" if allow_zero else "> 0"
         raise ValueError(f"{name}={value!r} is not allowed; it must be finite and {allowed}")
     return v
+
+
+def _stress(name, value, *, allow_zero=False):
+    """A stress in kPa: finite, > 0 (>= 0 with ``allow_zero``) and at most
+    :data:`MAX_STRESS_KPA`."""
+    v = _pos(name, value, allow_zero=allow_zero)
+    _at_most_max_stress(name, value, v)
+    return v
+
+
+def _at_most_max_stress(name, value, v):
+    if abs(v) > MAX_STRESS_KPA:
+        raise ValueError(
+            f"{name}={value!r} is not allowed; a stress must be at most {MAX_STRESS_KPA:g} kPa "
+            "in magnitude (1 GPa: sand's grains crush at some tens of MPa, which the model "
+            "does not represent)"
+        )
 
 
 def _finite(name, value):
@@ -453,7 +474,7 @@ def _number(name, value):
 def drained_triaxial(p0_kpa=100.0, axial_strain_pct=20.0, steps=None) -> Scene:
     """Drained triaxial compression (axial strain > 0) or extension (< 0) from an
     isotropic state, radial stress held at p0."""
-    p0 = _pos("p0_kpa", p0_kpa) / 1000
+    p0 = _stress("p0_kpa", p0_kpa) / 1000
     ea = _nonzero_strain(axial_strain_pct)
     n = _steps("drained-triaxial", steps)
     seg = Segment((Row("eps_a", ea, True), Row("sig_r", 0.0)), n, MONOTONIC_GRADING)
@@ -464,7 +485,7 @@ def drained_triaxial(p0_kpa=100.0, axial_strain_pct=20.0, steps=None) -> Scene:
 def undrained_triaxial(p0_kpa=100.0, axial_strain_pct=20.0, steps=None) -> Scene:
     """Undrained (constant volume) triaxial compression or extension; total radial
     stress constant, so u = p0 - sigma'_r."""
-    p0 = _pos("p0_kpa", p0_kpa) / 1000
+    p0 = _stress("p0_kpa", p0_kpa) / 1000
     ea = _nonzero_strain(axial_strain_pct)
     n = _steps("undrained-triaxial", steps)
     seg = Segment((Row("eps_a", ea, True), Row("vol", 0.0)), n, MONOTONIC_GRADING)
@@ -474,7 +495,7 @@ def undrained_triaxial(p0_kpa=100.0, axial_strain_pct=20.0, steps=None) -> Scene
 @_marks_default_steps
 def constant_p(p0_kpa=100.0, axial_strain_pct=20.0, steps=None) -> Scene:
     """Drained shear at constant mean effective stress p'."""
-    p0 = _pos("p0_kpa", p0_kpa) / 1000
+    p0 = _stress("p0_kpa", p0_kpa) / 1000
     ea = _nonzero_strain(axial_strain_pct)
     n = _steps("constant-p", steps)
     seg = Segment((Row("eps_a", ea, True), Row("mean", 0.0)), n, MONOTONIC_GRADING)
@@ -484,8 +505,8 @@ def constant_p(p0_kpa=100.0, axial_strain_pct=20.0, steps=None) -> Scene:
 @_marks_default_steps
 def isotropic(p0_kpa=10.0, stress_end_kpa=1000.0, unload_to_kpa=None, steps=None) -> Scene:
     """Isotropic compression from p0 to stress_end (and unloading to unload_to)."""
-    p0 = _pos("p0_kpa", p0_kpa) / 1000
-    p1 = _pos("stress_end_kpa", stress_end_kpa) / 1000
+    p0 = _stress("p0_kpa", p0_kpa) / 1000
+    p1 = _stress("stress_end_kpa", stress_end_kpa) / 1000
     n = _steps("isotropic", steps)
 
     # graded as monotonic shearing is, with the small steps where p' is low (first when
@@ -498,7 +519,7 @@ def isotropic(p0_kpa=10.0, stress_end_kpa=1000.0, unload_to_kpa=None, steps=None
 
     segs = [Segment((Row("sig_a", p1, True), Row("sig_r", p1, True)), n, graded(p0, p1))]
     if unload_to_kpa is not None:
-        p2 = _pos("unload_to_kpa", unload_to_kpa) / 1000
+        p2 = _stress("unload_to_kpa", unload_to_kpa) / 1000
         _below("unload_to_kpa", unload_to_kpa, p2, "stress_end_kpa", stress_end_kpa, p1)
         segs.append(Segment((Row("sig_a", p2, True), Row("sig_r", p2, True)), n, graded(p1, p2)))
     return Scene("isotropic", True, (p0, p0), tuple(segs))
@@ -508,12 +529,12 @@ def isotropic(p0_kpa=10.0, stress_end_kpa=1000.0, unload_to_kpa=None, steps=None
 def oedometer(p0_kpa=10.0, stress_end_kpa=400.0, unload_to_kpa=None, steps=None) -> Scene:
     """Oedometric (K0) loading in axial stress to stress_end, zero radial strain, and
     optional unloading to unload_to."""
-    p0 = _pos("p0_kpa", p0_kpa) / 1000
-    s1 = _pos("stress_end_kpa", stress_end_kpa) / 1000
+    p0 = _stress("p0_kpa", p0_kpa) / 1000
+    s1 = _stress("stress_end_kpa", stress_end_kpa) / 1000
     n = _steps("oedometer", steps)
     segs = [Segment((Row("sig_a", s1, True), Row("eps_r", 0.0)), n)]
     if unload_to_kpa is not None:
-        s2 = _pos("unload_to_kpa", unload_to_kpa) / 1000
+        s2 = _stress("unload_to_kpa", unload_to_kpa) / 1000
         _below("unload_to_kpa", unload_to_kpa, s2, "stress_end_kpa", stress_end_kpa, s1)
         segs.append(Segment((Row("sig_a", s2, True), Row("eps_r", 0.0)), n))
     return Scene("oedometer", True, (p0, p0), tuple(segs))
@@ -522,7 +543,7 @@ def oedometer(p0_kpa=10.0, stress_end_kpa=400.0, unload_to_kpa=None, steps=None)
 @_marks_default_steps
 def unconfined(axial_strain_pct=2.0, steps=None, p0_kpa=0.0) -> Scene:
     """Unconfined compression (sigma_3 = 0); meaningful only with adhesion."""
-    p0 = _pos("p0_kpa", p0_kpa, allow_zero=True) / 1000
+    p0 = _stress("p0_kpa", p0_kpa, allow_zero=True) / 1000
     ea = _axial_strain(axial_strain_pct, _pos("axial_strain_pct", axial_strain_pct) / 100)
     n = _steps("unconfined", steps)
     seg = Segment((Row("eps_a", ea, True), Row("sig_r", 0.0)), n, MONOTONIC_GRADING)
@@ -542,7 +563,7 @@ def cyclic_triaxial(
     """Drained cyclic triaxial loading with reversals: axial strain between
     mean +- amplitude (control='strain'), or deviator q between +- q_amplitude
     (control='stress'), starting from the isotropic state."""
-    p0 = _pos("p0_kpa", p0_kpa) / 1000
+    p0 = _stress("p0_kpa", p0_kpa) / 1000
     cycles = _count("cycles", cycles, MAX_CYCLES)
     quarters = 4 * cycles + 1  # a quarter cycle first, then half cycles
     # the default is DEFAULT_STEPS' for the default three cycles, the same per cycle
@@ -554,6 +575,12 @@ def cyclic_triaxial(
     if control == "strain":
         a = _pos("amplitude_pct", amplitude_pct) / 100
         m = _finite("mean_pct", mean_pct) / 100
+        if not abs(m) + a < MAX_AXIAL_STRAIN_PCT / 100:
+            raise ValueError(
+                f"amplitude_pct={amplitude_pct!r} with mean_pct={mean_pct!r} is not allowed; "
+                f"|mean_pct| + amplitude_pct must be below {MAX_AXIAL_STRAIN_PCT:g} % (a "
+                "cyclic test reaches a few %)"
+            )
         targets = [m + a] + [m - a, m + a] * cycles
         first = Segment((Row("eps_a", targets[0], True), Row("sig_r", 0.0)), per)
         segs.append(first)
@@ -562,7 +589,7 @@ def cyclic_triaxial(
     elif control == "stress":
         if q_amplitude_kpa is None:
             raise ValueError("control='stress' needs q_amplitude_kpa")
-        qa = _pos("q_amplitude_kpa", q_amplitude_kpa) / 1000
+        qa = _stress("q_amplitude_kpa", q_amplitude_kpa) / 1000
         targets = [qa] + [-qa, qa] * cycles
         segs.append(Segment((Row("q", targets[0], True), Row("sig_r", 0.0)), per))
         for t in targets[1:]:
@@ -581,9 +608,19 @@ def simple_shear(
     constant_volume: all normal strains held (undrained-like, the normal stress varies);
     otherwise the normal stress sigma_22 is held and eps_11 = eps_33 = 0. Starts from
     sigma_22 = p0 and sigma_11 = sigma_33 = k0 p0 (k0 = 1: isotropic)."""
-    p0 = _pos("p0_kpa", p0_kpa) / 1000
+    p0 = _stress("p0_kpa", p0_kpa) / 1000
     g = _pos("shear_strain_pct", shear_strain_pct) / 100
-    k0 = _pos("k0", k0)
+    if not g < MAX_AXIAL_STRAIN_PCT / 100:
+        raise ValueError(
+            f"shear_strain_pct={shear_strain_pct!r} is not allowed; it must be below "
+            f"{MAX_AXIAL_STRAIN_PCT:g} % (a simple shear test ends at 10-30 %)"
+        )
+    k0_in, k0 = k0, _pos("k0", k0)
+    if k0 * p0 * 1000 > MAX_STRESS_KPA:
+        raise ValueError(
+            f"k0={k0_in!r} with p0_kpa={p0_kpa!r} is not allowed; k0 * p0_kpa, the initial "
+            f"sigma_11 and sigma_33, must be at most {MAX_STRESS_KPA:g} kPa"
+        )
     n = _steps("simple-shear", steps)
     normal = Row("eps_22", 0.0) if constant_volume else Row("sig_22", 0.0)
     rows = (
@@ -614,7 +651,10 @@ def mixed_path(sigma0_kpa, segments) -> Scene:
     target) or ``eps_IJ_pct`` (absolute target); components not named keep their stress.
     """
     given = list(sigma0_kpa) if isinstance(sigma0_kpa, (list, tuple, np.ndarray)) else [sigma0_kpa]
-    s0 = np.array([_number("sigma0_kpa", x) for x in given]) / 1000
+    s0 = np.array([_number("sigma0_kpa", x) for x in given])
+    for x in s0:
+        _at_most_max_stress("sigma0_kpa", sigma0_kpa, x)
+    s0 = s0 / 1000
     if s0.size == 1:
         if not s0[0] > 0:
             raise ValueError(
@@ -643,15 +683,19 @@ def mixed_path(sigma0_kpa, segments) -> Scene:
             if s_key in seg and e_key in seg:
                 raise ValueError(f"segment {i}: give {s_key} or {e_key}, not both")
             if e_key in seg:
-                rows.append(
-                    Row(f"eps_{comp}", _number(f"segment {i}: {e_key}", seg.pop(e_key)) / 100, True)
-                )
-            elif s_key in seg:
-                rows.append(
-                    Row(
-                        f"sig_{comp}", _number(f"segment {i}: {s_key}", seg.pop(s_key)) / 1000, True
+                name, value = f"segment {i}: {e_key}", seg.pop(e_key)
+                eps = _number(name, value)
+                if not abs(eps) < MAX_AXIAL_STRAIN_PCT:
+                    raise ValueError(
+                        f"{name}={value!r} is not allowed; a strain target must be within "
+                        f"(-{MAX_AXIAL_STRAIN_PCT:g}, {MAX_AXIAL_STRAIN_PCT:g}) %"
                     )
-                )
+                rows.append(Row(f"eps_{comp}", eps / 100, True))
+            elif s_key in seg:
+                name, value = f"segment {i}: {s_key}", seg.pop(s_key)
+                sig = _number(name, value)
+                _at_most_max_stress(name, value, sig)
+                rows.append(Row(f"sig_{comp}", sig / 1000, True))
             else:
                 rows.append(Row(f"sig_{comp}", 0.0))
         if seg:

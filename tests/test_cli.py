@@ -412,13 +412,18 @@ def test_unconfined_clean_sand_rejected(tmp_path, capsys):
         ("[" * 100_000 + "]" * 100_000, "not valid JSON (nested too deeply)"),
         # refused without the file's name, once every layer was merged
         ('{"params": {"phi_0_deg": 89.95}}', "phi_0_deg=89.95 is outside its allowed range"),
+        # the first k_p0 was silently dropped for the last
+        (
+            '{"params": {"k_p0": 5000, "m": 0.5, "k_p0": 6000}}',
+            "--params '{path}': 'k_p0' given more than once in one object; give each once",
+        ),
     ],
 )
 def test_bad_params_file(content, field, tmp_path, capsys):
     params = tmp_path / "bad.json"
     params.write_text(content)
     code, _, err = cli([*EXAMPLE, "--params", params, "--out", tmp_path / "r.csv"], capsys)
-    assert code == 2 and field in err and "--params" in err
+    assert code == 2 and field.replace("{path}", str(params)) in err and "--params" in err
     assert not (tmp_path / "r.csv").exists()
 
 
@@ -428,6 +433,40 @@ def test_bad_path_file(tmp_path, capsys):
     args = ["simulate", "--scene", "mixed", "--path", path, "--e0", "0.57"]
     code, _, err = cli([*args, "--out", tmp_path / "r.csv"], capsys)
     assert code == 2 and "eps_11" in err and "--path" in err
+
+
+def test_files_saved_with_a_byte_order_mark_are_read(tmp_path, capsys):
+    """Windows editors write UTF-8 with a BOM: the path TOML was refused as "not valid
+    TOML (Invalid statement (at line 1, column 1))" and the params JSON as invalid, where
+    calibrate's TOML was read."""
+    bom = b"\xef\xbb\xbf"
+    path = tmp_path / "path.toml"
+    path.write_bytes(bom + b"sigma0_kpa = 100\n[[segments]]\nsteps = 60\neps_11_pct = 0.5\n")
+    params = tmp_path / "p.json"
+    params.write_bytes(bom + b'{"params": {"k_p0": 6543.0}}')
+    argv = ["simulate", "--scene", "mixed", "--path", path, "--e0", "0.57", "--params", params]
+    code, _, err = cli([*argv, "--out", tmp_path / "r.csv"], capsys)
+    assert code == 0, err
+    text = (tmp_path / "r.csv").read_text()
+    assert "# k_p0 = 6543\n" in text
+    assert read(tmp_path / "r.csv")["eps_11_pct"][-1] == pytest.approx(0.5)
+
+
+def test_a_path_file_that_is_not_utf8_is_refused_by_name(tmp_path, capsys):
+    path = tmp_path / "path.toml"
+    path.write_bytes(b"\xff\xfesigma0_kpa = 100\n")
+    args = ["simulate", "--scene", "mixed", "--path", path, "--e0", "0.57"]
+    code, stdout, err = cli([*args, "--out", tmp_path / "r.csv"], capsys)
+    assert code == 2 and stdout == "" and "Traceback" not in err
+    assert f"--path {str(path)!r}: not UTF-8 text (invalid start byte at byte 0)" in err
+
+
+def test_a_stress_far_beyond_grain_crushing_is_refused_by_its_flag(tmp_path, capsys):
+    """--p0-kpa 1e200 ran to "completed" with q = 0 all the way to 20 % (round-off)."""
+    code, stdout, err = cli([*EXAMPLE, "--p0-kpa", "1e200", "--out", tmp_path / "r.csv"], capsys)
+    assert code == 2 and stdout == "" and "Traceback" not in err
+    assert "--p0-kpa=1e+200 is not allowed; a stress must be at most 1e+06 kPa" in err
+    assert os.listdir(tmp_path) == []
 
 
 @pytest.mark.parametrize(

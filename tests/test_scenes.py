@@ -293,6 +293,55 @@ def test_mixed_path_takes_numbers_only(sigma0, segment, fragment):
     assert fragment in str(info.value)
 
 
+@pytest.mark.parametrize(
+    "builder,kwargs,fragment",
+    [
+        (scenes.drained_triaxial, {"p0_kpa": 1e200}, "p0_kpa=1e+200 is not allowed"),
+        (scenes.undrained_triaxial, {"p0_kpa": 1.0000001e6}, "p0_kpa=1000000.1"),
+        (scenes.isotropic, {"stress_end_kpa": 2e6}, "stress_end_kpa=2000000.0"),
+        (scenes.oedometer, {"stress_end_kpa": 5e6}, "stress_end_kpa=5000000.0"),
+        (scenes.unconfined, {"p0_kpa": 1e7}, "p0_kpa=10000000.0"),
+        (
+            scenes.cyclic_triaxial,
+            {"control": "stress", "q_amplitude_kpa": 1e9},
+            "q_amplitude_kpa=1000000000.0",
+        ),
+        (scenes.simple_shear, {"k0": 1e5}, "k0=100000.0 with p0_kpa=100.0"),
+        (scenes.simple_shear, {"shear_strain_pct": 100.0}, "shear_strain_pct=100.0"),
+        (scenes.cyclic_triaxial, {"amplitude_pct": 60, "mean_pct": -40}, "amplitude_pct=60"),
+    ],
+)
+def test_stresses_and_strains_beyond_what_a_sample_takes_are_refused(builder, kwargs, fragment):
+    """Far beyond grain crushing the model's numbers are round-off: at p0 = 1e200 kPa a
+    drained triaxial to 20 % reported q = 0 as "completed" (session 22)."""
+    with pytest.raises(ValueError) as info:
+        builder(**kwargs)
+    assert fragment in str(info.value)
+
+
+@pytest.mark.parametrize(
+    "sigma0,segment,fragment",
+    [
+        ([100, 100, 100, 0, 0, -2e6], {"steps": 5, "eps_11_pct": 1}, "sigma0_kpa=[100"),
+        (100, {"steps": 5, "sigma_11_kpa": -1.5e6}, "segment 0: sigma_11_kpa=-1500000.0"),
+        (100, {"steps": 5, "eps_22_pct": -100.0}, "segment 0: eps_22_pct=-100.0"),
+    ],
+)
+def test_a_mixed_path_beyond_what_a_sample_takes_is_refused(sigma0, segment, fragment):
+    with pytest.raises(ValueError) as info:
+        scenes.mixed_path(sigma0, [segment])
+    assert fragment in str(info.value)
+
+
+def test_the_largest_stress_and_strain_are_still_taken():
+    """The bounds are inclusive of 1 GPa and exclusive of 100 % strain."""
+    assert scenes.drained_triaxial(p0_kpa=scenes.MAX_STRESS_KPA).sigma0 == (1000.0, 1000.0)
+    assert scenes.simple_shear(p0_kpa=1e5, k0=10.0).sigma0[0] == pytest.approx(1000.0)
+    assert scenes.cyclic_triaxial(amplitude_pct=49.0, mean_pct=-50.0).segments
+    path = scenes.mixed_path(100, [{"steps": 5, "sigma_11_kpa": -1e6, "eps_22_pct": 99.9}])
+    assert path.segments[0].rows[0].value == pytest.approx(-1000.0)
+
+
 def test_a_programme_of_more_than_the_most_steps_is_refused():
     """Segments each within the limit, their sum beyond it (before any array is made)."""
     scene = scenes.drained_triaxial(100.0, 5.0, steps=scenes.MAX_STEPS // 2)
