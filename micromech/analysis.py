@@ -412,6 +412,9 @@ class GroutProperties(NamedTuple):
     phi_deg: np.ndarray  # friction angle of the fitted envelope (degrees), (n,)
     r2: np.ndarray  # r^2 of each envelope fit, (n,)
     status: np.ndarray  # integrator status per test (0 ok), (n, m)
+    # A test that stopped (status != 0) before its peak has NaN in peak_q_kpa,
+    # sigma1_kpa and peak_strain_pct and is left out of its envelope; an envelope of
+    # fewer than 2 peaks is NaN (c_kpa, phi_deg, r2).
 
 
 def _stack_materials(mats):
@@ -486,30 +489,34 @@ def grout_properties(
         obs = jax.vmap(sim)(stacked, e0s)
         qq = np.asarray(obs["q"]) * 1000.0
         st = np.asarray(obs["status"])
-        # rows after a failure are frozen copies; the peak is taken on the valid part
-        valid = np.cumsum(st != 0, axis=1) == 0
-        qv = np.where(valid, qq, -np.inf)
-        i = np.argmax(qv, axis=1)
+        i, reached = _peak_rows(qq, st)
         rows = np.arange(n)
-        q[:, j] = qq[rows, i]
-        s1[:, j] = np.asarray(obs["sigma_axial"])[rows, i] * 1000.0
-        ea[:, j] = np.asarray(obs["eps_axial"])[rows, i] * 100.0
+        q[:, j] = np.where(reached, qq[rows, i], np.nan)
+        s1[:, j] = np.where(reached, np.asarray(obs["sigma_axial"])[rows, i] * 1000.0, np.nan)
+        ea[:, j] = np.where(reached, np.asarray(obs["eps_axial"])[rows, i] * 100.0, np.nan)
         G0[:, j] = np.asarray(obs["G"])[:, 0]
         status[:, j] = st[:, -1]
-    envs = [fit_envelope(s1[i], press) for i in range(n)]
-    return GroutProperties(
-        z,
-        fad0,
-        press,
-        q,
-        s1,
-        ea,
-        G0,
-        np.array([e.c_kpa for e in envs]),
-        np.array([e.phi_deg for e in envs]),
-        np.array([e.r2 for e in envs]),
-        status,
-    )
+    c, phi, r2 = np.full(n, np.nan), np.full(n, np.nan), np.full(n, np.nan)
+    for row in range(n):
+        ok = np.isfinite(s1[row])
+        if ok.sum() >= 2:
+            env = fit_envelope(s1[row, ok], press[ok])
+            c[row], phi[row], r2[row] = env.c_kpa, env.phi_deg, env.r2
+    return GroutProperties(z, fad0, press, q, s1, ea, G0, c, phi, r2, status)
+
+
+def _peak_rows(q, status):
+    """Row of each run's peak q, and whether the run reached it: (n,) ints, (n,) bools.
+
+    Rows after a failure are frozen copies, so the peak is sought on the valid part. A
+    run that stopped (status != 0) while q was still rising, its largest q in its last
+    valid row, has not shown its peak: that q is the load it stopped at, not a strength,
+    and an envelope fitted to it would be too low."""
+    q, status = np.asarray(q), np.asarray(status)
+    valid = np.cumsum(status != 0, axis=1) == 0
+    i = np.argmax(np.where(valid, q, -np.inf), axis=1)
+    last = np.maximum(valid.sum(axis=1) - 1, 0)
+    return i, (status[:, -1] == 0) | (i < last)
 
 
 class InjectionProfile(NamedTuple):

@@ -3,6 +3,7 @@
 import math
 import re
 
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -132,6 +133,52 @@ def test_grout_properties_batched_equals_a_loop_and_grows_with_zeta():
     assert props.c_kpa[1] > props.c_kpa[0] > 0
     assert np.all(props.G0_mpa[1] > props.G0_mpa[0])
     assert np.all(props.fad0_n == pytest.approx([0.012, 0.03]))
+
+
+def test_peak_rows_tell_a_peak_from_the_load_a_run_stopped_at():
+    q = np.array(
+        [
+            [0.0, 5.0, 9.0, 7.0, 7.0],  # completed, peak inside
+            [0.0, 5.0, 9.0, 7.0, 7.0],  # stopped at row 4, after its peak at row 2
+            [0.0, 5.0, 9.0, 9.0, 9.0],  # stopped at row 3 while rising: no peak
+            [0.0, 5.0, 9.0, 12.0, 12.0],  # completed, peak in the last row
+            [3.0, 3.0, 3.0, 3.0, 3.0],  # stopped at its first step
+        ]
+    )
+    status = np.array([[0] * 5, [0, 0, 0, 0, 2], [0, 0, 0, 1, 1], [0] * 5, [0, 2, 2, 2, 2]])
+    i, reached = an._peak_rows(q, status)
+    assert i.tolist() == [2, 2, 2, 3, 0]
+    assert reached.tolist() == [True, True, False, True, False]
+
+
+def test_a_test_stopped_before_its_peak_is_left_out_of_the_envelope(monkeypatch):
+    """Its q at the stop is no strength: the envelope is that of the others (it was
+    fitted with it, and came out too low)."""
+    real = an.make_simulator
+
+    def stopping_at_400_kpa(scene, cfg):
+        sim = real(scene, cfg)
+        if scene.sigma0[0] != 0.4:
+            return sim
+
+        def stopped(mat, e0):  # status 2 from step 5 on, well before the peak
+            obs = sim(mat, e0)
+            late = jnp.arange(obs["status"].shape[-1]) >= 5
+            return {**obs, "status": jnp.where(late, 2, obs["status"])}
+
+        return stopped
+
+    monkeypatch.setattr(an, "make_simulator", stopping_at_400_kpa)
+    kw = {"steps": 40, "axial_strain_pct": 6.0}
+    props = an.grout_properties([0.1], pressures_kpa=(100.0, 200.0, 400.0), **kw)
+    assert props.status.tolist() == [[0, 0, 2]]
+    assert np.isnan(props.peak_q_kpa[0, 2]) and np.isnan(props.sigma1_kpa[0, 2])
+    two = an.grout_properties([0.1], pressures_kpa=(100.0, 200.0), **kw)
+    assert props.c_kpa[0] == pytest.approx(two.c_kpa[0], rel=1e-12)
+    assert props.phi_deg[0] == pytest.approx(two.phi_deg[0], rel=1e-12)
+    assert props.peak_q_kpa[0, :2] == pytest.approx(two.peak_q_kpa[0], rel=1e-12)
+    one = an.grout_properties([0.1], pressures_kpa=(400.0, 100.0), **kw)
+    assert np.isnan(one.c_kpa[0]) and np.isnan(one.phi_deg[0])  # one peak: no envelope
 
 
 # ------------------------------------------------------------------ peak_state on results
