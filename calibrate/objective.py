@@ -515,15 +515,30 @@ class Objective:
         return [r[a:b] for a, b in zip(self._offsets[:-1], self._offsets[1:], strict=True)]
 
     def check_coverage(self, ev: Evaluation) -> None:
-        """Raise ValueError if a series' strains reach beyond its test's model path."""
+        """Raise ValueError if a series' strains reach beyond its test's model path, or
+        lie wholly before its start (read at the simulation's initial state)."""
         for s in self.series:
             x = s.sign * ev.paths[s.test]["eps_axial_pct"]
             far = float(np.max(s.sign * s.strain_pct))
+            name = s.label or s.test
             if far > float(np.max(x)) * (1 + 1e-9) + 1e-12:
                 raise ValueError(
-                    f"test {s.label or s.test}: data reach axial strain {s.sign * far:g} % "
+                    f"test {name}: data reach axial strain {s.sign * far:g} % "
                     f"but the simulation stops at {s.sign * float(np.max(x)):g} %; raise "
                     "axial_strain_pct or drop the data beyond it"
+                )
+            if far < float(x[0]) - 1e-12:  # (an unloading branch: strains of the loading)
+                way = "decreases" if s.sign < 0 else "increases"
+                side = "extension, at strains below" if s.sign < 0 else "compression, above"
+                lo, hi = float(s.strain_pct[0]), float(s.strain_pct[-1])
+                raise ValueError(
+                    f"test {name}: the data's axial strain {way} ({lo:g} to {hi:g} %), so "
+                    f"they are read as {side} the simulated path's start "
+                    f"({s.sign * float(x[0]):g} %); none lies there, and every reading would "
+                    "be compared with the initial state. The model is read at the data's "
+                    "axial strains: a branch that goes back over strains reached before (an "
+                    "unloading) cannot be compared; give the loading branch, or data whose "
+                    "strain moves away from 0 the way the test loads"
                 )
 
     def metrics(self, r) -> list[dict]:

@@ -158,6 +158,29 @@ def test_a_result_says_whether_its_standard_errors_are_those_of_an_optimum(tmp_p
     assert lines.index(said) < lines.index(f"identifiability: {doc['identifiability']['summary']}")
 
 
+def test_data_that_go_back_over_the_loading_are_refused(tmp_path):
+    # an unloading branch (axial strain falling from 8 to 0.1 %, the file indexed by
+    # another column) of a test simulated in compression: read as extension, every
+    # reading fell before the path's start and was compared with the initial state; the
+    # fit "converged" at its start (gradient 0) with the data nowhere near the model
+    config = write_config(tmp_path)
+    strain = np.linspace(8.0, 0.1, 20)
+    cols = {"eps_axial_pct": strain, "q_kPa": 300 * np.sqrt(strain), "eps_vol_pct": 8.1 - strain}
+    meta = {"p0_kpa": 300.0, "e0": 0.55, "abscissa": "eps_vol_pct"}
+    write_csv(tmp_path / "tx.csv", LabTest("tx", cols, meta))
+    with pytest.raises(ValueError) as err:
+        run(str(config), str(tmp_path / "r.json"), max_iter=1, progress=None)
+    text = str(err.value)
+    assert text.startswith("test tx: the data's axial strain decreases (8 to 0.1 %)"), text
+    assert "below the simulated path's start (0 %); none lies there" in text, text
+    assert not (tmp_path / "r.json").exists()
+    # the same data loading (strain rising from 0.1 to 8 %) are read
+    loading = {k: v[::-1] for k, v in cols.items()}
+    write_csv(tmp_path / "tx.csv", LabTest("tx", loading, {"p0_kpa": 300.0, "e0": 0.55}))
+    doc = run(str(config), str(tmp_path / "r.json"), max_iter=1, progress=None)
+    assert doc["tests"][0]["points"] == {"q_kPa": 20, "eps_vol_pct": 20}
+
+
 ROOT = Path(__file__).resolve().parents[1]
 # what python -m micromech does, plus an exit handler that says whether the interpreter
 # shut down (leave_interrupted ends the process without)
