@@ -23,6 +23,7 @@ import jax
 import numpy as np
 
 from micromech import program_cache
+from micromech._checks import is_number
 from micromech.params import to_public
 from micromech.program_cache import (  # (the command line's cache, shared with simulate)
     CACHE_ENV,  # noqa: F401
@@ -177,8 +178,8 @@ def _resume_point(
         old = read_json(out_path)
         fitted, params = old["fitted"], old["params"]
         values = {n: float(params[n]) for n in fit} if fitted == fit else None
-        for n in fit if values is not None else ():  # (float() takes true for 1.0)
-            if isinstance(params[n], bool):
+        for n in fit if values is not None else ():  # (float() takes true, "5e3")
+            if not is_number(params[n]):
                 raise TypeError(f"params.{n} = {params[n]!r} is not a number")
     except (ValueError, KeyError, TypeError) as exc:
         raise ConfigError(

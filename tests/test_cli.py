@@ -1217,6 +1217,7 @@ def test_calibrate_refuses_an_out_that_is_its_own_input(tmp_path, capsys, target
         ('{"k_p0": NaN}', "starting value k_p0=nan is not allowed"),
         ('{"k_p0": 5e6}', "strictly inside (10, 100000)"),  # outside the [bounds]
         ('{"k_p0": true}', "params.k_p0 = True is not a number"),
+        ('{"k_p0": "5e3"}', "params.k_p0 = '5e3' is not a number"),  # (was read as 5000)
     ],
 )
 def test_resume_from_parameters_the_fit_cannot_start_from_names_the_file(
