@@ -516,6 +516,29 @@ def _test(ctx, i, table, options, grouted: bool) -> TestConfig:
                 f"keeps {int(keep.sum())} data rows; at least 2 are needed",
             )
         data = LabTest(data.name, {k: v[keep] for k, v in data.columns.items()}, data.meta)
+    # (as the objective's series refuse them, but naming the file and the key, before any
+    # compile)
+    within = " within strain_range_pct" if rng is not None else ""
+    step = np.diff(data.strain)
+    if step.size and not (np.all(step > 0) or np.all(step < 0)):
+        j = int(np.flatnonzero(step * np.sign(step[0]) <= 0)[0])  # (the first wrong step)
+        reading = int(np.flatnonzero(keep)[j + 1]) + 1 if rng is not None else j + 2
+        ctx.fail(
+            f"{where}data",
+            f"{data_path.name}: the axial strain (eps_axial_pct) goes from "
+            f"{data.strain[j]:g} to {data.strain[j + 1]:g} % at reading {reading} of the file"
+            f"{within}; it must be strictly monotone, since the model is read at the data's "
+            "axial strains (one value at each): keep a branch of one direction "
+            "(strain_range_pct, or an edited file)",
+        )
+    for c in cols:
+        if c not in noise and not np.any(data.columns[c]):
+            ctx.fail(
+                f"{where}columns",
+                f"column {c!r} of {data_path.name} is 0 at every reading{within}, so its "
+                "default noise (1 % of its largest magnitude) would be 0; give its noise in "
+                f"its unit (noise = {{{c} = ...}}) or leave the column out",
+            )
     args = {}
     defaults = inspect.signature(builder).parameters
     for k in builder_keys:

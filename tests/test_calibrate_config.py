@@ -515,6 +515,36 @@ def test_p0_and_e0_from_the_data_name_the_data(folder, meta, key, words):
     assert f"key 'tests[1].{key}'" in str(err.value) and words in str(err.value), err.value
 
 
+def test_series_the_objective_cannot_read_are_refused_naming_file_and_key(folder):
+    # refused only when the run built its series, as "series tx/G_MPa: ..." (no file,
+    # no key, no reading): a column 0 throughout (its default noise 0) ...
+    cols = {"eps_axial_pct": STRAIN, "q_kPa": Q, "G_MPa": np.zeros(40)}
+    write_csv(folder / "tx.csv", LabTest("tx", cols, {"p0_kpa": 100.0, "e0": 0.55}))
+    with pytest.raises(ConfigError) as err:
+        load_config(write(folder, BASE))
+    assert "key 'tests[1].columns': column 'G_MPa' of tx.csv is 0 at every reading" in str(
+        err.value
+    ), err.value
+    cfg = load_config(write(folder, BASE + "noise = {G_MPa = 5.0}\n"))  # (its noise given)
+    assert cfg.tests[0].noise == {"G_MPa": 5.0}
+    # ... and an axial strain that is not strictly monotone (a file indexed by another
+    # column: the model is read at the data's strains)
+    strain = STRAIN.copy()
+    strain[5] = strain[4]
+    cols = {"eps_axial_pct": strain, "q_kPa": Q, "G_MPa": 900 - strain, "p_kPa": 100 + Q / 3}
+    meta = {"p0_kpa": 100.0, "e0": 0.55, "abscissa": "p_kPa"}
+    write_csv(folder / "tx.csv", LabTest("tx", cols, meta))
+    with pytest.raises(ConfigError) as err:
+        load_config(write(folder, BASE))
+    text = str(err.value)
+    assert "key 'tests[1].data': tx.csv: the axial strain (eps_axial_pct) goes from" in text
+    assert f"from {strain[4]:g} to {strain[5]:g} % at reading 6 of the file; it must" in text
+    with pytest.raises(ConfigError, match="at reading 6 of the file within strain_range_pct"):
+        load_config(write(folder, BASE + "strain_range_pct = [1.0, 20.0]\n"))
+    cfg = load_config(write(folder, BASE + "strain_range_pct = [3.0, 20.0]\n"))  # (cut out)
+    assert len(cfg.tests[0].data) == 34
+
+
 def test_a_config_that_cannot_be_read_is_said_with_its_file(folder):
     path = folder / "cal.toml"
     path.write_bytes(b"\xff\xfe" + BASE.encode("utf-16-le"))  # (saved as UTF-16)
@@ -530,8 +560,10 @@ def test_a_config_that_cannot_be_read_is_said_with_its_file(folder):
 def test_a_stress_controlled_cyclic_q_is_judged_against_its_amplitude(folder, scale):
     # q of a small amplitude (5 kPa at p0 = 100 kPa) in Pa reads 50 x p0 only, within the
     # p0 limits: against the amplitude the control holds it to, it reads 1000 x
+    # (the first quarter cycle: later ones go back over its strains, at which the model
+    # is read, and are refused)
     n = 41
-    q = 5.0 * np.sin(np.linspace(0.0, 6.0 * np.pi, n)) * scale
+    q = 5.0 * np.sin(np.linspace(0.0, 0.5 * np.pi, n)) * scale
     cols = {"eps_axial_pct": 0.01 * q / scale, "q_kPa": q, "step": np.arange(n, dtype=float)}
     meta = {"p0_kpa": 100.0, "e0": 0.55, "abscissa": "step"}
     write_csv(folder / "cyc.csv", LabTest("cyc", cols, meta))
