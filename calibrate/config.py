@@ -248,6 +248,21 @@ def _meta_number(ctx, key, data: LabTest, data_path: Path, name: str, kind: str)
     return float(v)
 
 
+def _against_meta(ctx, key, given: float, data: LabTest, data_path: Path, name: str) -> None:
+    """Warn where the configuration gives ``name`` (p0_kpa, e0) and the data's meta another
+    value: the configuration's is used, and the data's said nowhere else."""
+    v = data.meta.get(name)
+    if not _is_number(v) or not math.isfinite(float(v)):
+        return
+    if not math.isclose(given, float(v), rel_tol=1e-6, abs_tol=1e-12):
+        ctx.warn(
+            key,
+            f"value {given:g} is used, but {data_path.name}'s meta {name} = {float(v):g}; the "
+            "configuration's value wins. A [[tests]] table copied from another test and "
+            f"given other data reads like this: if the data's is right, leave {name} out here",
+        )
+
+
 def _integer(ctx, key, v, minimum):
     if not isinstance(v, int) or isinstance(v, bool) or v < minimum:
         ctx.fail(key, f"value {v!r} is not allowed; it must be an integer >= {minimum}")
@@ -553,6 +568,8 @@ def _test(ctx, i, table, options, grouted: bool) -> TestConfig:
             else:
                 args[k] = v
     p0_given = "p0_kpa" in args
+    if p0_given:
+        _against_meta(ctx, f"{where}p0_kpa", args["p0_kpa"], data, data_path, "p0_kpa")
     if "p0_kpa" in builder_keys and "p0_kpa" not in args:
         if "p0_kpa" in data.meta:  # (the scenes' rule: unconfined >= 0, the others > 0)
             kind = "nonneg" if scene == "unconfined" else "pos"
@@ -588,6 +605,7 @@ def _test(ctx, i, table, options, grouted: bool) -> TestConfig:
             )
     if "e0" in table:
         e0 = _number(ctx, f"{where}e0", table["e0"], kind="pos")
+        _against_meta(ctx, f"{where}e0", e0, data, data_path, "e0")
     elif "e0" in data.meta:
         e0 = _meta_number(ctx, f"{where}e0", data, data_path, "e0", "pos")
     else:

@@ -238,8 +238,9 @@ def test_a_p0_below_1_kpa_is_a_warning(folder):
     assert "key 'tests[1].p0_kpa': value 0.1 kPa (from tx.csv's meta p0_kpa) is below 1 kPa" in line
     assert "expected a confining pressure of at least 1 kPa for scene 'drained-triaxial'" in line
     assert "if so, give p0_kpa = 100" in line, line
-    (line,) = one_test(folder, cols, 100.0, text=CLEAN, extra="p0_kpa = 0.5\n").warnings
+    other, line = one_test(folder, cols, 100.0, text=CLEAN, extra="p0_kpa = 0.5\n").warnings
     assert line.split(": ", 1)[1].startswith("key 'tests[1].p0_kpa': value 0.5 kPa is below")
+    assert "value 0.5 is used, but tx.csv's meta p0_kpa = 100" in other, other
     assert one_test(folder, cols, 1.0, text=CLEAN).warnings == []  # 1 kPa: not said
 
 
@@ -543,6 +544,22 @@ def test_series_the_objective_cannot_read_are_refused_naming_file_and_key(folder
         load_config(write(folder, BASE + "strain_range_pct = [1.0, 20.0]\n"))
     cfg = load_config(write(folder, BASE + "strain_range_pct = [3.0, 20.0]\n"))  # (cut out)
     assert len(cfg.tests[0].data) == 34
+
+
+def test_p0_and_e0_given_against_other_values_in_the_data_are_said(folder):
+    # tx.csv says p0 300 kPa and e0 0.55; a [[tests]] table copied from the 100 kPa test
+    # ran at 100 kPa, the data's 300 said nowhere
+    cfg = load_config(write(folder, BASE + "p0_kpa = 100.0\ne0 = 0.61\n"))
+    assert cfg.tests[0].scene_args["p0_kpa"] == 100.0 and cfg.tests[0].e0 == 0.61
+    p0, e0 = cfg.warnings
+    assert "key 'tests[1].p0_kpa': value 100 is used, but tx.csv's meta p0_kpa = 300" in p0
+    assert "key 'tests[1].e0': value 0.61 is used, but tx.csv's meta e0 = 0.55" in e0
+    assert "leave e0 out here" in e0, e0
+    # the data's own values, given again, or no meta to contradict: nothing said
+    assert load_config(write(folder, BASE + "p0_kpa = 300.0\ne0 = 0.55\n")).warnings == []
+    cols = {"eps_axial_pct": STRAIN, "q_kPa": 3 * Q, "G_MPa": 900 - STRAIN}
+    write_csv(folder / "tx.csv", LabTest("tx", cols, {}))
+    assert load_config(write(folder, BASE + "p0_kpa = 100.0\ne0 = 0.61\n")).warnings == []
 
 
 def test_a_config_that_cannot_be_read_is_said_with_its_file(folder):
