@@ -36,7 +36,7 @@ from ._compile import jit
 from .packing import E_MAX_PACKING, E_MIN_PACKING
 from .params import Material, check_material, first_invalid, validate
 from .scenes import Scene
-from .simulate import check_dtype, check_scene, config_for, make_simulator
+from .simulate import check_bonds, check_dtype, check_scene, config_for, make_simulator
 
 try:  # jax >= 0.6 exports it at the top level
     from jax import shard_map as _shard_map
@@ -164,8 +164,9 @@ def simulate_batch(
     e0s : float or array (B,)
         Initial void ratios.
     cfg : Config, optional
-        Static settings; default ``config_for(scene, first material)``. Give
-        ``bonded=True`` when the batch mixes clean and grouted parameter sets.
+        Static settings; default ``config_for(scene, first material)``, with bond
+        arithmetic where any member is grouted. A given ``cfg`` without it
+        (``bonded=False``) refuses a grouted member.
     shard : bool
         Split the batch across ``jax.devices()`` when there are several (padding it to a
         multiple of the device count); the result does not depend on it.
@@ -193,8 +194,11 @@ def simulate_batch(
     mats, e0, B = _broadcast(materials_stacked, e0s, dtype)
     _validate_members(mats, B)
     if cfg is None:
+        # (with bonds if any member has them: the first member's alone ran the grouted
+        # members of a batch that starts with a clean one as clean sand)
         first = jax.tree_util.tree_map(lambda x: x[0], mats)
-        cfg = config_for(scene, first)
+        cfg = config_for(scene, first, bonded=bool(np.any(np.asarray(mats.grout.fad0) > 0)))
+    check_bonds(mats.grout.fad0, cfg, "materials_stacked")
     n_dev = len(jax.devices()) if shard else 1
     n_dev = max(1, min(n_dev, B))
     fn, sharding = _batched(scene, cfg, jnp.dtype(dtype), n_dev)

@@ -216,9 +216,31 @@ def _arrays(scene: Scene, cfg: itg.Config, dtype):
     return sigma0, controls
 
 
+def check_bonds(fad0, cfg: itg.Config, name: str = "material") -> None:
+    """Refuse a grouted material (f_ad0 > 0, where its value is known: not traced) on a
+    configuration without bond arithmetic (``cfg.bonded`` False), which leaves the bonds
+    out: it ran as the clean sand, silently (a batch of a clean and a grouted member
+    without ``cfg`` took the first member's configuration)."""
+    if cfg.bonded or isinstance(fad0, jax.core.Tracer):
+        return
+    values = np.atleast_1d(np.asarray(fad0, float))
+    hits = np.flatnonzero(values > 0)
+    if hits.size:
+        at = f"{name}[{int(hits[0])}]" if np.ndim(fad0) else name
+        raise ValueError(
+            f"{at} is grouted (fad0_n={values[hits[0]]:g}) but cfg.bonded is False, which "
+            "leaves its bonds out (it would run as clean sand); make cfg with "
+            "micromech.config_for(scene, material, bonded=True)"
+        )
+
+
 def make_simulator(scene: Scene, cfg: itg.Config, dtype=None):
     """Pure function ``(material, e0) -> dict of observables`` (model units) for a fixed
-    scene and configuration. Differentiable; ``vmap`` it over materials or e0."""
+    scene and configuration. Differentiable; ``vmap`` it over materials or e0.
+
+    A grouted material needs a configuration with bond arithmetic (``cfg.bonded``, as
+    ``config_for`` gives it for that material, or ``bonded=True``): with a concrete
+    f_ad0 > 0 on one without, the function refuses it (a traced f_ad0 cannot be told)."""
     dtype = dtype or jnp.result_type(float)
     scene = resolve_steps(scene, cfg)
     sigma0, controls = _arrays(scene, cfg, dtype)
@@ -226,6 +248,7 @@ def make_simulator(scene: Scene, cfg: itg.Config, dtype=None):
 
     def simulator(material: Material, e0):
         check_material(material)  # (a traced or vmapped Material is still one)
+        check_bonds(material.grout.fad0, cfg)
         return observe(sigma0, controls, e0, material, drained, cfg)[0]
 
     return simulator

@@ -143,6 +143,26 @@ def test_batch_equals_loop():
     assert batch._batched.cache_info().hits == n + 1
 
 
+def test_a_batch_of_clean_and_grouted_members_keeps_the_bonds():
+    """A batch whose first member is clean took its configuration, without bond
+    arithmetic, for every member: the grouted one ran as clean sand (q 301 kPa for its
+    865 kPa). Without ``cfg`` each member now equals its own run; a ``cfg`` without
+    bonds refuses a grouted member, as make_simulator's function does."""
+    scene = scenes.drained_triaxial(100.0, 2.0, steps=10)
+    clean, grouted = mm.material(), mm.material("fontainebleau", "intra-j-0.175")
+    out = batch.simulate_batch(scene, batch.stack([clean, grouted]), 0.6, shard=False)
+    for i, mat in enumerate((clean, grouted)):
+        one = mm.make_simulator(scene, mm.config_for(scene, mat))(mat, 0.6)
+        np.testing.assert_allclose(np.asarray(out["q"][i]), np.asarray(one["q"]), rtol=1e-12)
+    q = np.asarray(out["q"])[:, -1]
+    assert q[1] > 2.0 * q[0]  # the bonds carry load
+    clean_cfg = mm.config_for(scene, clean)
+    with pytest.raises(ValueError, match=r"materials_stacked\[1\] is grouted \(fad0_n=0.01\)"):
+        batch.simulate_batch(scene, batch.stack([clean, grouted]), 0.6, clean_cfg)
+    with pytest.raises(ValueError, match="material is grouted .* cfg.bonded is False"):
+        mm.make_simulator(scene, clean_cfg)(grouted, 0.6)
+
+
 def test_batch_rejects_bad_input():
     scene = scenes.drained_triaxial(100.0, 5.0, steps=20)
     mats, _ = _batch_inputs()
