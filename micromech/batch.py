@@ -34,7 +34,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from . import integrator as itg
 from ._compile import jit
 from .packing import E_MAX_PACKING, E_MIN_PACKING
-from .params import Material, check_material, first_invalid, validate
+from .params import Material, check_fields, check_material, first_invalid, validate
 from .scenes import Scene
 from .simulate import check_bonds, check_dtype, check_scene, config_for, make_simulator
 
@@ -58,6 +58,8 @@ def stack(materials) -> Material:
         raise ValueError("materials is empty: give at least one Material to stack")
     for i, mat in enumerate(materials):
         check_material(mat, f"materials[{i}]")
+        # (a field of another shape or type died in jnp.stack, naming neither)
+        check_fields(mat, f"materials[{i}]", one=True)
     return jax.tree_util.tree_map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *materials)
 
 
@@ -191,6 +193,7 @@ def simulate_batch(
         )
     dtype = dtype or jnp.result_type(float)
     check_material(materials_stacked, "materials_stacked")
+    check_fields(materials_stacked, "materials_stacked")  # (before the cast to dtype)
     mats, e0, B = _broadcast(materials_stacked, e0s, dtype)
     _validate_members(mats, B)
     if cfg is None:

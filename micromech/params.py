@@ -189,6 +189,28 @@ def first_invalid(stacked: Material) -> int | None:
     return int(hits[0]) if hits.size else None
 
 
+def check_fields(material: Material, name: str = "material", *, one: bool = False) -> None:
+    """Refuse a field of ``material`` that holds no number (None, a string, a bool, or an
+    array of such: :func:`micromech.batch.simulate_batch` cast a bool array to 1.0 and 0.0
+    and ran it), naming ``name`` and the parameter; arrays, traced ones too, are judged by
+    their dtype. With ``one``, also a field that is not a single number."""
+    for field, (group, attr, _) in _PUBLIC.items():
+        value = getattr(getattr(material, group), attr)
+        dtype = getattr(value, "dtype", None)
+        if dtype is None:
+            dtype = np.asarray(value).dtype if value is not None else np.dtype(object)
+        if isinstance(value, (bool, np.bool_)) or np.dtype(dtype).kind not in "iuf":
+            raise ValueError(
+                f"{name}: parameter {field}={value!r} is not allowed ({dtype}); every "
+                "parameter must be a number (an array of numbers for a batch)"
+            )
+        if one and np.ndim(value):
+            raise ValueError(
+                f"{name}: parameter {field} has the shape {np.shape(value)}; it must be one "
+                "number (one parameter set)"
+            )
+
+
 def check_material(value, name: str = "material") -> Material:
     """Return ``value`` if it is a :class:`Material`; else raise a TypeError naming the
     argument ``name``, what was given and how to make one (a SandParams alone, say, used

@@ -927,6 +927,11 @@ def _spec():
             ValueError,
             "materials_stacked[0]: parameter k_p0=-5 is outside its allowed range (0, inf)",
         ),
+        (
+            dict(materials_stacked="bools"),
+            ValueError,
+            "materials_stacked: parameter fad0_n=array([ True, False]) is not allowed (bool)",
+        ),
     ],
     ids=[
         "empty",
@@ -939,21 +944,45 @@ def _spec():
         "dtype",
         "shard",
         "out-of-range",
+        "bool-field",
     ],
 )
 def test_simulate_batch_refuses_bad_input(kwargs, error, fragment):
     """An empty batch died with an IndexError, a bool e0s ran as e0 = 1, a text e0s
     ("0.6") ran as its number, a string scene or cfg died with AttributeError, an int
-    dtype in JAX's scan, shard='no' sharded, and a member with k_p0 < 0 ran (q of GPa)."""
+    dtype in JAX's scan, shard='no' sharded, a member with k_p0 < 0 ran (q of GPa), and a
+    bool array of f_ad0 ran as 1 N and 0 N (cast to float before the members' check)."""
     m = mm.material()
     args = dict(scene=SCENE_20, materials_stacked=batch.stack([m, m]), e0s=0.6)
     if kwargs.get("materials_stacked") == "negative":
         kwargs = dict(
             materials_stacked=mm.Material(m.sand._replace(k_p0=np.array([-5.0, 1.0])), m.grout)
         )
+    if kwargs.get("materials_stacked") == "bools":
+        grout = m.grout._replace(fad0=np.array([True, False]))
+        kwargs = dict(materials_stacked=mm.Material(m.sand, grout))
     args.update(kwargs)
     with pytest.raises(error) as info:
         batch.simulate_batch(**args)
+    assert fragment in str(info.value)
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "fragment"),
+    [
+        ("k_p0", np.ones(2), "materials[1]: parameter k_p0 has the shape (2,); it must be one"),
+        ("k_p0", "5", "materials[1]: parameter k_p0='5' is not allowed (<U1); every parameter"),
+        ("m", True, "materials[1]: parameter m=True is not allowed (bool)"),
+    ],
+    ids=["array", "str", "bool"],
+)
+def test_stack_names_the_member_and_the_field(field, value, fragment):
+    """A member with an array, a string or a bool field died in jnp.stack ("Cannot
+    stack arrays with different numbers of dimensions", "Value '5' with dtype <U1 is not a
+    valid JAX array type") or was stacked as a number, naming neither."""
+    m = mm.material()
+    with pytest.raises(ValueError) as info:
+        batch.stack([m, m._replace(sand=m.sand._replace(**{field: value}))])
     assert fragment in str(info.value)
 
 
