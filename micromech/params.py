@@ -266,11 +266,14 @@ def public_to_internal(name: str, value):
 
 def with_public(material: Material, values: dict) -> Material:
     """Replace fields given by public name with (possibly traced) values; no checks.
-    This is the differentiable path used by calibration and sensitivity studies."""
+    This is the differentiable path used by calibration and sensitivity studies. An
+    unknown name raises ``ValueError``, as in :func:`from_public` (it was a KeyError)."""
     check_material(material)
     sand = material.sand._asdict()
     grout = material.grout._asdict()
     for name, value in values.items():
+        if name not in _PUBLIC:
+            raise ValueError(f"unknown parameter {name!r}; allowed: {', '.join(PARAM_NAMES)}")
         group, field, factor = _PUBLIC[name]
         (sand if group == "sand" else grout)[field] = value * factor
     return Material(SandParams(**sand), GroutParams(**grout))

@@ -96,6 +96,16 @@ def test_validate_catches_a_material_built_around_the_checks():
         assert fragment in str(info.value) and "allowed range" in str(info.value)
 
 
+@pytest.mark.parametrize("name", ["kp0", "k_p0_kpa", "fad0"])
+def test_with_public_refuses_an_unknown_name(name):
+    """with_public(mat, {"kp0": ...}) raised a bare KeyError: 'kp0' (internal names such
+    as fad0 are not public ones either), where from_public names what is allowed."""
+    for call in (mm.with_public, lambda m, v: mm.from_public(v, m)):
+        with pytest.raises(ValueError) as info:
+            call(mm.material(), {name: 1.0})
+        assert str(info.value).startswith(f"unknown parameter {name!r}; allowed: d50_mm, k_n0")
+
+
 @pytest.mark.parametrize(
     ("value", "fragment"),
     [
