@@ -36,7 +36,14 @@ from ._compile import jit
 from .packing import E_MAX_PACKING, E_MIN_PACKING
 from .params import Material, check_fields, check_material, first_invalid, validate
 from .scenes import Scene
-from .simulate import check_bonds, check_dtype, check_scene, config_for, make_simulator
+from .simulate import (
+    check_bonds,
+    check_config,
+    check_dtype,
+    check_scene,
+    config_for,
+    make_simulator,
+)
 
 try:  # jax >= 0.6 exports it at the top level
     from jax import shard_map as _shard_map
@@ -186,11 +193,8 @@ def simulate_batch(
     check_dtype(dtype)
     if not isinstance(shard, bool):
         raise ValueError(f"shard={shard!r} is not allowed; it must be True or False")
-    if cfg is not None and not isinstance(cfg, itg.Config):
-        raise TypeError(
-            f"cfg must be a micromech.integrator.Config, got a {type(cfg).__name__}; make "
-            "one with micromech.config_for(scene, material), or leave it out"
-        )
+    if cfg is not None:
+        check_config(cfg)
     dtype = dtype or jnp.result_type(float)
     check_material(materials_stacked, "materials_stacked")
     check_fields(materials_stacked, "materials_stacked")  # (before the cast to dtype)

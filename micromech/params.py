@@ -189,17 +189,20 @@ def first_invalid(stacked: Material) -> int | None:
     return int(hits[0]) if hits.size else None
 
 
-def check_fields(material: Material, name: str = "material", *, one: bool = False) -> None:
+def check_fields(
+    material: Material, name: str = "material", *, one: bool = False, kinds: str = "iuf"
+) -> None:
     """Refuse a field of ``material`` that holds no number (None, a string, a bool, or an
     array of such: :func:`micromech.batch.simulate_batch` cast a bool array to 1.0 and 0.0
     and ran it), naming ``name`` and the parameter; arrays, traced ones too, are judged by
-    their dtype. With ``one``, also a field that is not a single number."""
+    their dtype (``kinds``: NumPy's dtype kinds allowed; "iufc" with complex numbers).
+    With ``one``, also a field that is not a single number."""
     for field, (group, attr, _) in _PUBLIC.items():
         value = getattr(getattr(material, group), attr)
         dtype = getattr(value, "dtype", None)
         if dtype is None:
             dtype = np.asarray(value).dtype if value is not None else np.dtype(object)
-        if isinstance(value, (bool, np.bool_)) or np.dtype(dtype).kind not in "iuf":
+        if isinstance(value, (bool, np.bool_)) or np.dtype(dtype).kind not in kinds:
             raise ValueError(
                 f"{name}: parameter {field}={value!r} is not allowed ({dtype}); every "
                 "parameter must be a number (an array of numbers for a batch)"

@@ -19,7 +19,7 @@ from ._compile import jit
 from .observables import Result, derive, user_columns
 from .orientations import get_rule, mirror_half
 from .packing import check_void_ratio
-from .params import Material, check_material, to_public, validate
+from .params import Material, check_fields, check_material, to_public, validate
 from .scenes import MAX_STEPS, Scene, build_controls, sigma0_reduced
 
 DEFAULT_AXISYM_RULE = "axisym-32"
@@ -223,7 +223,7 @@ def check_bonds(fad0, cfg: itg.Config, name: str = "material") -> None:
     without ``cfg`` took the first member's configuration)."""
     if cfg.bonded or isinstance(fad0, jax.core.Tracer):
         return
-    values = np.atleast_1d(np.asarray(fad0, float))
+    values = np.atleast_1d(np.real(np.asarray(fad0)))
     hits = np.flatnonzero(values > 0)
     if hits.size:
         at = f"{name}[{int(hits[0])}]" if np.ndim(fad0) else name
@@ -241,6 +241,11 @@ def make_simulator(scene: Scene, cfg: itg.Config, dtype=None):
     A grouted material needs a configuration with bond arithmetic (``cfg.bonded``, as
     ``config_for`` gives it for that material, or ``bonded=True``): with a concrete
     f_ad0 > 0 on one without, the function refuses it (a traced f_ad0 cannot be told)."""
+    # (a scene's name, a cfg that is none or a dtype that is no float died with an
+    # AttributeError or in the scan)
+    check_scene(scene)
+    check_config(cfg)
+    check_dtype(dtype, complex_ok=True)
     dtype = dtype or jnp.result_type(float)
     scene = resolve_steps(scene, cfg)
     sigma0, controls = _arrays(scene, cfg, dtype)
@@ -248,10 +253,29 @@ def make_simulator(scene: Scene, cfg: itg.Config, dtype=None):
 
     def simulator(material: Material, e0):
         check_material(material)  # (a traced or vmapped Material is still one)
+        # one parameter set and one e0 (a stacked material or several e0 died in a
+        # broadcast deep in the step; e0=True ran as 1)
+        check_fields(material, "material", one=True, kinds="iufc")
+        if np.ndim(e0) or jnp.result_type(e0) == jnp.bool_:
+            raise ValueError(
+                f"e0={e0!r} is not allowed: the simulator takes one void ratio, a number "
+                "(jax.vmap it over several, or use micromech.batch.simulate_batch)"
+            )
         check_bonds(material.grout.fad0, cfg)
         return observe(sigma0, controls, e0, material, drained, cfg)[0]
 
     return simulator
+
+
+def check_config(cfg) -> itg.Config:
+    """Return ``cfg`` if it is a :class:`~micromech.integrator.Config`; else raise a
+    TypeError saying how to make one."""
+    if not isinstance(cfg, itg.Config):
+        raise TypeError(
+            f"cfg must be a micromech.integrator.Config, got a {type(cfg).__name__}; make "
+            "one with micromech.config_for(scene, material)"
+        )
+    return cfg
 
 
 def check_scene(value) -> Scene:
@@ -423,17 +447,20 @@ def simulate(
     return res
 
 
-def check_dtype(dtype) -> None:
+def check_dtype(dtype, *, complex_ok: bool = False) -> None:
     """Refuse a ``dtype`` (None: the default) that is not a floating type (an int32 run
-    died in JAX's scan; 'bogus' is no type at all)."""
+    died in JAX's scan; 'bogus' is no type at all); ``complex_ok``: a complex type too
+    (complex-step derivatives, :mod:`micromech.complex_step`)."""
+    kind = jnp.inexact if complex_ok else jnp.floating
     try:
-        floating = dtype is None or bool(jnp.issubdtype(dtype, jnp.floating))
+        floating = dtype is None or bool(jnp.issubdtype(dtype, kind))
     except TypeError:
         floating = False
     if not floating:
+        also = " or a complex type (jnp.complex128)" if complex_ok else ""
         raise ValueError(
             f"dtype={dtype!r} is not allowed; it must be a floating type (jnp.float32 or "
-            "jnp.float64)"
+            f"jnp.float64){also}"
         )
 
 

@@ -24,6 +24,7 @@ from micromech.observables import Result
 
 NAN, INF = float("nan"), float("inf")
 SCENE_20 = S.drained_triaxial(100.0, 5.0, steps=20)
+CFG_20 = mm.config_for(SCENE_20, mm.material())
 
 # ------------------------------------------------------------------ parameters
 # (field, value, expected message fragment)
@@ -94,6 +95,54 @@ def test_validate_catches_a_material_built_around_the_checks():
         with pytest.raises(ValueError) as info:
             mm.simulate(scene, bad, 0.6)
         assert fragment in str(info.value) and "allowed range" in str(info.value)
+
+
+def _with_field(**values):
+    m = mm.material()
+    return m._replace(sand=m.sand._replace(**values))
+
+
+@pytest.mark.parametrize(
+    ("call", "error", "fragment"),
+    [
+        (lambda: mm.make_simulator("drained-triaxial", CFG_20), TypeError, "scene must be a"),
+        (lambda: mm.make_simulator(SCENE_20, None), TypeError, "cfg must be a micromech.integ"),
+        (lambda: mm.make_simulator(SCENE_20, "axisym-32"), TypeError, "got a str; make one"),
+        (
+            lambda: mm.make_simulator(SCENE_20, CFG_20, dtype=np.int32),
+            ValueError,
+            "dtype=<class 'numpy.int32'> is not allowed; it must be a floating type",
+        ),
+        (
+            lambda: mm.make_simulator(SCENE_20, CFG_20)(mm.material(), True),
+            ValueError,
+            "e0=True is not allowed: the simulator takes one void ratio, a number",
+        ),
+        (
+            lambda: mm.make_simulator(SCENE_20, CFG_20)(mm.material(), np.array([0.6, 0.7])),
+            ValueError,
+            "e0=array([0.6, 0.7]) is not allowed: the simulator takes one void ratio",
+        ),
+        (
+            lambda: mm.make_simulator(SCENE_20, CFG_20)(batch.stack([mm.material()] * 2), 0.6),
+            ValueError,
+            "material: parameter d50_mm has the shape (2,); it must be one number",
+        ),
+        (
+            lambda: mm.make_simulator(SCENE_20, CFG_20)(_with_field(k_p0="5"), 0.6),
+            ValueError,
+            "material: parameter k_p0='5' is not allowed",
+        ),
+    ],
+    ids=["scene", "cfg-None", "cfg-str", "dtype", "e0-bool", "e0-array", "stacked", "str"],
+)
+def test_make_simulator_refuses_bad_input(call, error, fragment):
+    """make_simulator took a scene's name or a cfg of None and died with AttributeError,
+    an int dtype in the scan; its function ran e0=True as 1, and several e0 or a stacked
+    material died in a broadcast deep in the step ("mul got incompatible shapes")."""
+    with pytest.raises(error) as info:
+        call()
+    assert fragment in str(info.value)
 
 
 @pytest.mark.parametrize("name", ["kp0", "k_p0_kpa", "fad0"])
