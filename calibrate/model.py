@@ -167,7 +167,9 @@ class BatchedModel:
                 raise ValueError(f"tie {target} = {source!r} needs {source} > 0 at the start")
         # target = ratio * source, the ratio of the starting values
         self._tie_ratio = tuple((t, s, pub[t] / pub[s]) for t, s in self.ties.items())
-        check_dtype(dtype)  # (an integer type died in the scan, naming its carries)
+        # (an integer type died in the scan, naming its carries; a complex one, which
+        # the complex steps take, is allowed: it was refused as not floating)
+        check_dtype(dtype, complex_ok=True)
         self.dtype = dtype or jnp.result_type(float)
         bonded = float(np.asarray(material.grout.fad0)) > 0 or any(
             n in GROUT_NAMES for n in self.names

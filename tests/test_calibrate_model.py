@@ -99,3 +99,22 @@ def test_a_test_whose_void_ratio_the_model_cannot_take_is_refused(e0):
     bad = [SPECS[0], TestSpec("loose", SPECS[1].scene, e0)]
     with pytest.raises(ValueError, match=r"test 'loose': e0=.* is not allowed"):
         BatchedModel(bad, BASE, NAMES)
+
+
+def test_a_complex_dtype_is_taken_as_astype_takes_it():
+    """BatchedModel(..., dtype=jnp.complex128), the complex-step model of
+    micromech.complex_step's docs and of the dtype parameter, was refused as "not a
+    floating type"; it computes what astype(jnp.complex128) computes, and its real part
+    is the real model's."""
+    specs = [TestSpec("tx", scenes.drained_triaxial(100.0, 1.0, steps=5), 0.5285)]
+    model = BatchedModel(specs, BASE, ["xi"], rule="axisym-4", dtype=jnp.complex128)
+    real = BatchedModel(specs, BASE, ["xi"], rule="axisym-4")
+    assert model.dtype == jnp.complex128
+    theta = jnp.asarray([20.0])
+    q = model.observe(theta)[0]["q"]
+    assert q.dtype == jnp.complex128
+    np.testing.assert_allclose(q, real.astype(jnp.complex128).observe(theta)[0]["q"], rtol=1e-14)
+    np.testing.assert_allclose(q.real, real.observe(theta)[0]["q"], rtol=1e-12)
+    assert float(jnp.max(q.real)) > 0.01  # (a loaded test, not zeros)
+    with pytest.raises(ValueError, match="it must be a floating type"):
+        BatchedModel(specs, BASE, ["xi"], dtype=jnp.int32)
