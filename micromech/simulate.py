@@ -462,6 +462,15 @@ def check_dtype(dtype, *, complex_ok: bool = False) -> None:
             f"dtype={dtype!r} is not allowed; it must be a floating type (jnp.float32 or "
             f"jnp.float64){also}"
         )
+    # (float64 with JAX's 64-bit types off ran in float32, without a word: a finite
+    # difference "in float64" was one in float32)
+    if dtype is not None and jax.dtypes.canonicalize_dtype(dtype) != np.dtype(dtype):
+        raise ValueError(
+            f"dtype={np.dtype(dtype).name} is not allowed while JAX's 64-bit types are off: "
+            f"it would compute in {jax.dtypes.canonicalize_dtype(dtype).name}; switch them "
+            "on with jax.config.update('jax_enable_x64', True) or within "
+            "jax.enable_x64(True) (micromech leaves JAX's configuration as it is)"
+        )
 
 
 def _further(fine: Result, coarse: Result) -> bool:

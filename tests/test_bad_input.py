@@ -12,6 +12,8 @@ import math
 import os
 import re
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -95,6 +97,32 @@ def test_validate_catches_a_material_built_around_the_checks():
         with pytest.raises(ValueError) as info:
             mm.simulate(scene, bad, 0.6)
         assert fragment in str(info.value) and "allowed range" in str(info.value)
+
+
+@pytest.mark.parametrize("dtype", [np.float64, "float64", jnp.complex128])
+def test_a_64_bit_dtype_is_refused_while_jax_has_them_off(dtype):
+    """dtype=float64 with JAX's 64-bit types off computed in float32 without a word
+    (make_simulator; simulate_batch with JAX's warnings, mm.simulate with float64
+    columns of float32 values), where the caller asked for float64."""
+    scene_ok = mm.make_simulator(SCENE_20, CFG_20, dtype=dtype)  # (64-bit types on here)
+    assert callable(scene_ok)
+    with jax.enable_x64(False):
+        calls = [lambda: mm.make_simulator(SCENE_20, CFG_20, dtype=dtype)]
+        if dtype != jnp.complex128:  # (complex types: make_simulator's only)
+            calls.append(lambda: mm.simulate(SCENE_20, mm.material(), 0.6, dtype=dtype))
+            calls.append(
+                lambda: batch.simulate_batch(SCENE_20, mm.material(), 0.6, CFG_20, dtype=dtype)
+            )
+        for call in calls:
+            with pytest.raises(ValueError) as info:
+                call()
+            name = np.dtype(dtype).name
+            narrow = {"float64": "float32", "complex128": "complex64"}[name]
+            assert str(info.value).startswith(
+                f"dtype={name} is not allowed while JAX's 64-bit types are off: it would "
+                f"compute in {narrow}"
+            )
+        mm.make_simulator(SCENE_20, CFG_20, dtype=np.float32)  # (float32 is taken)
 
 
 def _with_field(**values):
