@@ -38,6 +38,7 @@ from .params import Material, check_fields, check_material, first_invalid, valid
 from .scenes import Scene
 from .simulate import (
     check_bonds,
+    check_concrete,
     check_config,
     check_dtype,
     check_scene,
@@ -197,6 +198,7 @@ def simulate_batch(
         check_config(cfg)
     dtype = dtype or jnp.result_type(float)
     check_material(materials_stacked, "materials_stacked")
+    check_concrete("simulate_batch", materials_stacked, "materials_stacked", e0s, "e0s")
     check_fields(materials_stacked, "materials_stacked")  # (before the cast to dtype)
     mats, e0, B = _broadcast(materials_stacked, e0s, dtype)
     _validate_members(mats, B)

@@ -150,6 +150,13 @@ def check_value(name: str, value) -> float:
         raise ValueError(f"unknown parameter {name!r}; allowed: {', '.join(PARAM_NAMES)}")
     if isinstance(value, (bool, np.bool_)):  # (float(True) is 1.0: a slip, not a value)
         raise ValueError(f"parameter {name}={value!r} is not a number")
+    from jax.core import Tracer
+
+    if isinstance(value, Tracer):  # (said "k_p0=GradTracer(...) is not a number")
+        raise ValueError(
+            f"parameter {name} is traced (inside jax.grad, jit or vmap), where its range "
+            "cannot be checked; set traced values with micromech.with_public"
+        )
     try:
         v = float(value)
     except OverflowError:  # an int too large for a float: outside every range below
@@ -212,6 +219,17 @@ def check_fields(
                 f"{name}: parameter {field} has the shape {np.shape(value)}; it must be one "
                 "number (one parameter set)"
             )
+
+
+def traced_field(material: Material) -> str | None:
+    """The public name of the first field of ``material`` that is traced (a value inside
+    ``jax.grad``, ``jit`` or ``vmap``), or None."""
+    from jax.core import Tracer
+
+    for name, (group, field, _) in _PUBLIC.items():
+        if isinstance(getattr(getattr(material, group), field), Tracer):
+            return name
+    return None
 
 
 def check_material(value, name: str = "material") -> Material:

@@ -19,7 +19,7 @@ from ._compile import jit
 from .observables import Result, derive, user_columns
 from .orientations import get_rule, mirror_half
 from .packing import check_void_ratio
-from .params import Material, check_fields, check_material, to_public, validate
+from .params import Material, check_fields, check_material, to_public, traced_field, validate
 from .scenes import MAX_STEPS, Scene, build_controls, sigma0_reduced
 
 DEFAULT_AXISYM_RULE = "axisym-32"
@@ -103,6 +103,13 @@ def config_for(
     if material is not None:
         check_material(material)
     if bonded is None:
+        if material is not None and isinstance(material.grout.fad0, jax.core.Tracer):
+            # (np.asarray raised JAX's TracerArrayConversionError)
+            raise ValueError(
+                "config_for cannot tell whether the material is bonded: its fad0_n is "
+                "traced (inside jax.grad, jit or vmap); give bonded=True where the grout "
+                "parameters are traced (or make the configuration outside the transformation)"
+            )
         bonded = material is not None and float(np.asarray(material.grout.fad0)) > 0
     # by its full name ('gauss-6' is gauss-6x12, '74' bazant-oh-74), as results record it
     rule = get_rule(default_rule(scene, bool(bonded)) if rule is None else rule).name
@@ -278,6 +285,26 @@ def check_config(cfg) -> itg.Config:
     return cfg
 
 
+def check_concrete(caller: str, material: Material, name: str, e0, e0_name: str) -> None:
+    """Refuse traced values (inside ``jax.grad``, ``jit`` or ``vmap``) given to a function
+    that checks them and returns plain numbers (it died in NumPy with JAX's
+    TracerArrayConversionError, or said that a traced e0 was no number), pointing to the
+    differentiable path."""
+    field = traced_field(material)
+    what = f"{name}'s {field}" if field else (e0_name if _traced(e0) else None)
+    if what is not None:
+        raise TypeError(
+            f"{caller} takes concrete values, and {what} is traced (inside jax.grad, jit or "
+            "vmap); for derivatives or a traced batch use the pure function of "
+            "micromech.make_simulator(scene, cfg) with micromech.with_public "
+            "(docs/numerics.md section 3)"
+        )
+
+
+def _traced(x) -> bool:
+    return any(isinstance(v, jax.core.Tracer) for v in jax.tree_util.tree_leaves(x))
+
+
 def check_scene(value) -> Scene:
     """Return ``value`` if it is a :class:`Scene`; else raise a TypeError naming what was
     given and how to build one (a scene's name or its builder used to die with an
@@ -408,7 +435,8 @@ def simulate(
     >>> res["q_kPa"].max()  # doctest: +SKIP
     """
     check_scene(scene)
-    validate(check_material(material))
+    check_concrete("micromech.simulate", check_material(material), "material", e0, "e0")
+    validate(material)
     check_state(scene, material, e0)
     if not isinstance(refine, (int, np.integer)) or isinstance(refine, bool) or refine < 0:
         raise ValueError(f"refine={refine!r} is not allowed; it must be an integer >= 0")

@@ -125,6 +125,49 @@ def test_a_64_bit_dtype_is_refused_while_jax_has_them_off(dtype):
         mm.make_simulator(SCENE_20, CFG_20, dtype=np.float32)  # (float32 is taken)
 
 
+@pytest.mark.parametrize(
+    ("call", "fragment"),
+    [
+        (
+            lambda k: mm.simulate(SCENE_20, mm.with_public(mm.material(), {"k_p0": k}), 0.6),
+            "micromech.simulate takes concrete values, and material's k_p0 is traced",
+        ),
+        (
+            lambda e: mm.simulate(SCENE_20, mm.material(), e),
+            "micromech.simulate takes concrete values, and e0 is traced",
+        ),
+        (
+            lambda k: batch.simulate_batch(
+                SCENE_20, mm.with_public(mm.material(), {"k_p0": k}), 0.6, CFG_20
+            ),
+            "simulate_batch takes concrete values, and materials_stacked's k_p0 is traced",
+        ),
+        (
+            lambda e: batch.simulate_batch(SCENE_20, mm.material(), e, CFG_20),
+            "simulate_batch takes concrete values, and e0s is traced",
+        ),
+        (
+            lambda f: mm.config_for(SCENE_20, mm.with_public(mm.material(), {"fad0_n": f})),
+            "config_for cannot tell whether the material is bonded: its fad0_n is traced",
+        ),
+        (
+            lambda k: mm.from_public({"k_p0": k}),
+            "parameter k_p0 is traced (inside jax.grad, jit or vmap), where its range cannot",
+        ),
+    ],
+    ids=["simulate", "simulate-e0", "simulate_batch", "simulate_batch-e0s", "config_for", "from"],
+)
+def test_a_traced_value_given_to_a_checking_function_is_named(call, fragment):
+    """jax.grad through mm.simulate, simulate_batch or config_for (without bonded) died in
+    NumPy with JAX's TracerArrayConversionError, or said "e0=GradTracer(...) is not
+    allowed: the void ratio must be one number" (from_public: "is not a number"); each
+    now says that the value is traced and where the differentiable path is."""
+    with pytest.raises((TypeError, ValueError)) as info:
+        jax.grad(lambda x: call(x) and 0.0)(0.6)
+    assert fragment in str(info.value)
+    assert "Tracer" not in type(info.value).__name__
+
+
 def _with_field(**values):
     m = mm.material()
     return m._replace(sand=m.sand._replace(**values))
