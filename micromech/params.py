@@ -206,15 +206,17 @@ def check_fields(
     With ``one``, also a field that is not a single number."""
     for field, (group, attr, _) in _PUBLIC.items():
         value = getattr(getattr(material, group), attr)
+        if type(value) is float:  # (the common case, at a microsecond: make_simulator's
+            continue  # function checks every call, and a forward run takes about 1 ms)
         dtype = getattr(value, "dtype", None)
         if dtype is None:
             dtype = np.asarray(value).dtype if value is not None else np.dtype(object)
-        if isinstance(value, (bool, np.bool_)) or np.dtype(dtype).kind not in kinds:
+        if isinstance(value, (bool, np.bool_)) or getattr(dtype, "kind", "O") not in kinds:
             raise ValueError(
                 f"{name}: parameter {field}={value!r} is not allowed ({dtype}); every "
                 "parameter must be a number (an array of numbers for a batch)"
             )
-        if one and np.ndim(value):
+        if one and getattr(value, "ndim", None) != 0 and np.ndim(value):
             raise ValueError(
                 f"{name}: parameter {field} has the shape {np.shape(value)}; it must be one "
                 "number (one parameter set)"
