@@ -91,7 +91,6 @@ _P0_CONFINING = (
     "undrained-triaxial",
     "constant-p",
     "cyclic-triaxial",
-    "simple-shear",
 )
 # the test's stress for the stress check, and whether falling short of it is an error
 # (drained: the radial stress is held at p0, q of a sheared sand at least about half of
@@ -107,6 +106,15 @@ _STRESS_SCALE = {
 }
 _STRESS_COLUMNS = ("q_kPa", "p_kPa", "sigma_axial_kPa", "sigma_radial_kPa")
 _MONOTONIC_SHEAR = ("drained-triaxial", "undrained-triaxial", "constant-p")
+# scenes the objective cannot compare with data, and why (the loaded test ran, and failed
+# in its first evaluation with "the simulation stops at 2.4e-15 %; raise
+# axial_strain_pct", a key simple shear does not take)
+_NOT_CALIBRATED = {
+    "simple-shear": "the data are compared with the model at their axial strain "
+    "(eps_axial_pct), which simple shear holds at 0 (its shear strain is eps_12); "
+    "calibrate on triaxial, oedometer or isotropic tests, and run simple shear with the "
+    "fitted parameters (micromech simulate --scene simple-shear --params RESULT.json)",
+}
 _TOP_KEYS = (
     "material",
     "grout",
@@ -486,6 +494,8 @@ def _test(ctx, i, table, options, grouted: bool) -> TestConfig:
         if req not in table:
             ctx.fail(f"{where}{req}", f"missing; every [[tests]] table needs {req}")
     scene = _string(ctx, f"{where}scene", table["scene"], tuple(SCENES))
+    if scene in _NOT_CALIBRATED:
+        ctx.fail(f"{where}scene", f"value {scene!r} is not allowed; {_NOT_CALIBRATED[scene]}")
     builder = SCENES[scene]
     builder_keys = [p for p in inspect.signature(builder).parameters if p != "steps"]
     _unknown(ctx, where, table, (*_TEST_KEYS, *builder_keys))
@@ -758,19 +768,8 @@ def load_config(path: str | Path) -> CalibrationConfig:
             "fits grout parameters but the material has no grout (fad0_n = 0); "
             "add a [grout] table with starting values",
         )
+    # (every scene a test may have is axisymmetric, so any rule serves them all)
     tests = [_test(ctx, i + 1, t, options, grouted) for i, t in enumerate(tests_raw)]
-    if options["rule"] is not None:  # (as mm.simulate refuses it, but before any compile)
-        from micromech.orientations import get_rule
-
-        if get_rule(options["rule"]).axisymmetric:
-            for i, t in enumerate(tests, start=1):
-                if not t.build_scene().axisymmetric:
-                    ctx.fail(
-                        "options.rule",
-                        f"value {options['rule']!r} is not allowed: an axisymmetric rule, but "
-                        f"tests[{i}] is scene {t.scene!r}, which is not axisymmetric; use "
-                        "'bazant-oh-74' or 'gauss-NxM'",
-                    )
     seen: dict[str, int] = {}
     for i, t in enumerate(tests, start=1):
         if t.name in seen:  # (the result's tests and the fit_<name>.png plots are by name)

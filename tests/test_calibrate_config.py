@@ -603,13 +603,15 @@ def test_a_stress_controlled_cyclic_q_is_judged_against_its_amplitude(folder, sc
         assert "0.001 x q_amplitude_kpa" in line and "in MPa under a kPa header" in line
 
 
-def test_an_axisymmetric_rule_for_a_3d_scene_names_options_rule(folder):
-    # simple shear is not axisymmetric: said with the file and key at load, not as the
-    # simulator's bare ValueError when the problem is built
-    text = BASE.replace("drained-triaxial", "simple-shear") + '\n[options]\nrule = "axisym-64"\n'
+def test_a_simple_shear_test_is_refused_at_load_naming_its_scene(folder):
+    """Data are compared at their axial strain, which simple shear holds at 0: such a
+    test loaded (with a 3D rule), compiled, and failed in its first evaluation saying
+    "the simulation stops at 2.4e-15 %; raise axial_strain_pct", a key it does not take."""
+    text = BASE.replace("drained-triaxial", "simple-shear") + '\n[options]\nrule = "gauss-8x16"\n'
     with pytest.raises(ConfigError) as err:
         load_config(write(folder, text))
     msg = str(err.value)
-    assert str(folder / "cal.toml") in msg and "key 'options.rule'" in msg, msg
-    assert "tests[1] is scene 'simple-shear', which is not axisymmetric" in msg, msg
-    assert load_config(write(folder, text.replace("axisym-64", "gauss-8x16"))).tests
+    assert str(folder / "cal.toml") in msg and "key 'tests[1].scene'" in msg, msg
+    assert "value 'simple-shear' is not allowed; the data are compared" in msg, msg
+    assert "which simple shear holds at 0" in msg, msg
+    assert load_config(write(folder, BASE + '\n[options]\nrule = "gauss-8x16"\n')).tests
