@@ -39,7 +39,7 @@ from .model import BatchedModel, TestSpec
 from .objective import Objective, Series
 from .optimise import OptimiseOptions, Tracker, optimise, stationary
 from .profile import profile, rebase
-from .result import build_result, read_json, write_json
+from .result import _clean, build_result, read_json, write_json
 from .transforms import Transform
 from .uncertainty import analyse
 
@@ -201,7 +201,25 @@ def _resume_point(
         f"({old.get('message', '')})"
     )
     info = {k: old.get(k) for k in ("loss", "iterations", "evaluations", "message", "converged")}
+    # (its tests and settings, for :func:`_resumed_elsewhere`; not kept in the result)
+    info["_written_for"] = {k: old.get(k) for k in _SAME_RUN}
     return values, {"file": out_path.name, **info}  # (itself, from its own folder)
+
+
+#: what a result records of the run that wrote it and a resumed run should have too
+_SAME_RUN = ("tests", "settings")
+
+
+def _resumed_elsewhere(resumed: dict, extra: dict) -> list[str]:
+    """Which of :data:`_SAME_RUN` the result resumed from has other than this run (its
+    values are a start for any run that fits the same names; its loss is its own)."""
+    then = resumed.pop("_written_for")
+    tests, now = then.get("tests"), extra["tests"]
+    if isinstance(tests, list) and len(tests) == len(now):  # (a result adds each's misfits)
+        pairs = zip(tests, now, strict=True)
+        tests = [{k: t.get(k) for k in n} if isinstance(t, dict) else t for t, n in pairs]
+    then = {**then, "tests": tests}
+    return [k for k in _SAME_RUN if _clean(then.get(k)) != _clean(extra[k])]
 
 
 def _profiles(obj, best, cfg, say, tracker) -> list[dict]:
@@ -366,6 +384,14 @@ def run_config(
                 prepared = None
         extra["start_loss"] = first.loss
         if resumed is not None:
+            differ = _resumed_elsewhere(resumed, extra)
+            if differ:
+                say(
+                    f"note: {out_path.name} was written by a run of another configuration "
+                    f"(its {' and '.join(differ)} differ from this one's): its values are "
+                    f"this fit's start, and its loss {resumed['loss']} is that run's"
+                )
+                resumed["configuration_differed"] = differ
             extra["resumed_from"] = resumed
         state = {"it": 0}
 

@@ -74,6 +74,27 @@ def test_the_settings_say_what_grout_and_material_the_fit_started_from(tmp_path)
     assert doc["params"]["xi"] == pytest.approx(20.0)  # the preset's
 
 
+def test_a_resume_from_another_configuration_is_said(tmp_path):
+    """--resume takes any result that fits the same names as its start; one written by a
+    run with other tests or settings was taken without a word, its loss quoted as if it
+    were this run's."""
+    config = write_config(tmp_path / "cfg")
+    out = tmp_path / "r.json"
+    run(str(config), str(out), max_iter=1, progress=None)
+    lines = []
+    same = run(str(config), str(out), max_iter=1, progress=lines.append, resume=True)
+    assert not [ln for ln in lines if "another configuration" in ln]
+    assert "configuration_differed" not in same["resumed_from"]
+    assert "_written_for" not in same["resumed_from"]
+    config.write_text(config.read_text().replace("steps = 20", "steps = 20\nweight = 2.0"))
+    lines = []
+    other = run(str(config), str(out), max_iter=1, progress=lines.append, resume=True)
+    (note,) = [ln for ln in lines if "another configuration" in ln]
+    assert "note: r.json was written by a run of another configuration (its tests differ" in note
+    assert other["resumed_from"]["configuration_differed"] == ["tests"]
+    assert other["start"] == {n: same["params"][n] for n in same["fitted"]}
+
+
 def test_the_paths_in_a_result_are_relative_to_its_folder(tmp_path, monkeypatch):
     # config and data in one folder, the result in another, run from a third: `config`
     # was relative to the working directory, each test's `data` to the result's folder
