@@ -582,8 +582,13 @@ def test_compression_stops_where_a_grain_would_have_more_than_12_contacts():
     e = 0.16, more than a sphere can have among spheres of its size (the model's grains);
     an initial e0 there is refused (packing.check_void_ratio), and since session 17 a
     run that gets there stops with VOID_RATIO. Isotropic compression of dense sand to
-    10 GPa completed with e = 0.027 (n_c 13.06); 1 GPa (e 0.32) completes."""
-    res = mm.simulate(S.isotropic(100.0, 1e7), mm.material(), DENSE)
+    10 GPa completed with e = 0.027 (n_c 13.06); 1 GPa (e 0.32) completes. (Since
+    session 22 a scene's stresses are at most 1 GPa: contacts four times softer take
+    the sample below e = 0.16 there.)"""
+    with pytest.raises(ValueError, match="stress_end_kpa=10000000.0 is not allowed"):
+        S.isotropic(100.0, 1e7)
+    soft = mm.material(k_n0=27000.0 / 4, k_t0=13500.0 / 4)
+    res = mm.simulate(S.isotropic(100.0, 1e6), soft, DENSE)
     assert res.status == itg.VOID_RATIO and "[0.16, 1.66)" in res.message
     e = res["void_ratio"]
     assert np.all(e[:-1] >= 0.16) and 0.15 < e[-1] < 0.16  # the last row: the state refused
