@@ -5,7 +5,9 @@ All three work on the unconstrained coordinates ``z`` of an objective with the m
 the same rules:
 
 * a point whose residuals or Jacobian are not finite (NaN from the model, a failed
-  simulation) is **rejected** and the step is retried smaller; it is never accepted;
+  simulation) is **rejected** and the step is retried smaller; it is never accepted; a
+  run whose steps shrink to nothing on such points (the loss falls towards a region
+  where the model fails) stops with ``converged`` false, saying so;
 * one progress line per iteration: loss, step length (in ``z``), wall time;
 * the best point seen so far is kept (:class:`Tracker`) and handed to ``on_improve``
   after every improvement, so an interrupted run still has it;
@@ -228,9 +230,20 @@ def _clip(h, max_step):
     return h * (max_step / big) if big > max_step else h
 
 
+def _boxed_in(why: str, step: float) -> str:
+    return (
+        f"stopped, not converged: the trial steps from this point fail ({why}) down to a "
+        f"step of {step:.2e} (a region where the model cannot be evaluated)"
+    )
+
+
 def _lm(run: _Run, ev, o: OptimiseOptions):
     mu, nu = 1e-3, 2.0
     D = None
+    # why the latest trial points failed (NaN), until a point at a shorter step is
+    # finite and no lower or a step near Gauss-Newton's is taken: a step shrunk to
+    # nothing by failed points (a region where the model fails) is no convergence
+    failing = ""
     for _ in range(o.max_iter):
         r, J = _weighted(run.obj, ev)
         if o.frozen:
@@ -248,6 +261,8 @@ def _lm(run: _Run, ev, o: OptimiseOptions):
         h = _clip(h, o.max_step)
         step = float(np.linalg.norm(h))
         if step <= o.xtol * (float(np.linalg.norm(ev.z)) + o.xtol):
+            if failing:
+                return ev, False, _boxed_in(failing, step)
             return ev, True, "converged: step below xtol"
         pred = -(g @ h + 0.5 * h @ A @ h)
         dof = J.shape[0] - (J.shape[1] - len(o.frozen))  # no s^2 without residual dof
@@ -263,7 +278,8 @@ def _lm(run: _Run, ev, o: OptimiseOptions):
         new = run.evaluate(ev.z + h)
         if not new.finite:
             mu, nu = mu * nu, nu * 2.0
-            run.report(ev.loss, step, f"rejected ({_why(run.obj, new)}), damping raised")
+            failing = _why(run.obj, new)
+            run.report(ev.loss, step, f"rejected ({failing}), damping raised")
         else:
             actual = ev.loss - new.loss
             gain = actual / pred if pred > 0 else -1.0
@@ -272,6 +288,7 @@ def _lm(run: _Run, ev, o: OptimiseOptions):
                 run.tracker.offer(ev, run.iterations + 1, run.start)
                 mu *= max(1.0 / 3.0, 1.0 - (2.0 * gain - 1.0) ** 3)
                 nu = 2.0
+                failing = failing if mu > 1.0 else ""
                 run.report(ev.loss, step, f"mu {mu:.2e}")
                 small = o.ftol * max(new.loss, 1e-300)
                 # a tiny step under heavy damping (e.g. boxed in by failed simulations)
@@ -280,8 +297,11 @@ def _lm(run: _Run, ev, o: OptimiseOptions):
                     return ev, True, "converged: loss change below ftol"
                 continue
             mu, nu = mu * nu, nu * 2.0
+            failing = ""
             run.report(ev.loss, step, "rejected: no decrease, damping raised")
         if mu > MU_MAX:
+            if failing:
+                return ev, False, _boxed_in(failing, step)
             return ev, True, "converged: no step decreases the loss (damping at its limit)"
     return ev, False, f"stopped: max_iter={o.max_iter} reached"
 
@@ -289,7 +309,9 @@ def _lm(run: _Run, ev, o: OptimiseOptions):
 def _search(run: _Run, ev, direction, g, o: OptimiseOptions, *, armijo=True):
     """Backtracking from a full step; NaN points and (with armijo) no decrease are halved.
 
-    Returns (evaluation or None, step length, step fraction, note)."""
+    Returns (evaluation or None, step length, NaN points rejected, note); with None, the
+    note is empty where the shortest step tried was a finite point, no lower, and says
+    why it failed where it was NaN."""
     direction = _clip(direction, o.max_step)
     slope = float(g @ direction)
     t = 1.0
@@ -300,9 +322,12 @@ def _search(run: _Run, ev, direction, g, o: OptimiseOptions, *, armijo=True):
         if new.finite and (not armijo or new.loss <= ev.loss + 1e-4 * t * slope):
             note = f"rejected {nans} NaN point(s), " if nans else ""
             note += f"step fraction {t:g}" if t != 1.0 else ""
-            return new, t * float(np.linalg.norm(direction)), t, note.rstrip(", ")
+            return new, t * float(np.linalg.norm(direction)), nans, note.rstrip(", ")
         t *= 0.5
-    return None, 0.0, 0.0, f"rejected {nans} NaN point(s)"
+    if new.finite:
+        return None, 0.0, nans, ""
+    shortest = 2.0 * t * float(np.linalg.norm(direction))
+    return None, 0.0, nans, _boxed_in(_why(run.obj, new), shortest)
 
 
 def _adam(run: _Run, ev, o: OptimiseOptions):
@@ -315,8 +340,8 @@ def _adam(run: _Run, ev, o: OptimiseOptions):
             return ev, True, "converged: gradient below gtol"
         updates, state = tx.update(g, state, ev.z)
         new, step, _, note = _search(run, ev, np.asarray(updates, float), g, o, armijo=False)
-        if new is None:
-            return ev, False, "stopped: every step gave NaN"
+        if new is None:  # (every point was NaN)
+            return ev, False, note
         ev = new
         run.tracker.offer(ev, run.iterations + 1, run.start)
         run.report(ev.loss, step, note)
@@ -335,14 +360,17 @@ def _lbfgs(run: _Run, ev, o: OptimiseOptions):
         direction = -np.asarray(precond, float)
         if not np.all(np.isfinite(direction)) or g @ direction >= 0:
             direction = -g / max(float(np.linalg.norm(g)), 1e-300)
-        new, step, _, note = _search(run, ev, direction, g, o)
+        new, step, nans, note = _search(run, ev, direction, g, o)
         if new is None:
+            if note:  # (its shortest step failed too)
+                return ev, False, note
             return ev, True, "converged: the line search finds no decrease"
         change = ev.loss - new.loss
         ev = new
         run.tracker.offer(ev, run.iterations + 1, run.start)
         run.report(ev.loss, step, note)
-        if change <= o.ftol * max(ev.loss, 1e-300):
+        # (a step shortened by failed points is no sign of convergence: see _lm)
+        if not nans and change <= o.ftol * max(ev.loss, 1e-300):
             return ev, True, "converged: loss change below ftol"
     return ev, False, f"stopped: max_iter={o.max_iter} reached"
 

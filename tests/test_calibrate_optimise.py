@@ -150,6 +150,31 @@ def test_a_nan_point_is_rejected_never_accepted(method):
         assert res.loss < toy.points[0][0] @ A.T @ A @ toy.points[0][0]
     else:
         np.testing.assert_allclose(res.best.z, Z_STAR, atol=1e-6)
+        assert res.converged
+
+
+@pytest.mark.parametrize("method", ["lm", "lbfgs", "adam"])
+def test_a_fit_stopped_where_the_model_fails_does_not_say_it_converged(method):
+    """The loss falls towards a region where the model gives NaN (z[0] > 0.3), and the
+    steps into it shrink on failed points to nothing. LM said "converged: step below
+    xtol" and L-BFGS "converged: loss change below ftol" (a step cut short by NaN points)
+    or "... the line search finds no decrease", at a point with a gradient of order 1."""
+    z0 = np.array([-2.0, 0.0])
+    toy = quadratic(nan_if=lambda z: z[0] > 0.3)
+    res = optimise(toy, z0, OptimiseOptions(method, 300), progress=None)
+    assert toy.nan_evaluations > 0
+    assert not res.converged
+    assert res.message.startswith("stopped, not converged") and "(NaN)" in res.message
+    assert res.best.finite and 0.3 - 1e-6 < res.best.z[0] <= 0.3  # at the edge, kept
+    assert res.loss < toy.points[0][0] @ A.T @ A @ toy.points[0][0]
+    assert np.max(np.abs(res.best.J.T @ res.best.r)) > 0.1  # no stationary point
+    # the edge 1e-3 past the optimum: steps into it fail, and it still converges there
+    if method != "adam":
+        edge = quadratic(nan_if=lambda z: z[0] > Z_STAR[0] + 1e-3)
+        opts = OptimiseOptions(method, 300, stol=0.0, ftol=1e-15, gtol=0.0)
+        res = optimise(edge, np.zeros(2), opts, progress=None)
+        assert res.converged and res.message.startswith("converged")
+        np.testing.assert_allclose(res.best.z, Z_STAR, atol=1e-7)
 
 
 def test_a_run_from_a_nan_start_is_refused():
