@@ -64,9 +64,9 @@ class OptimiseOptions:
     multistart : int
         Number of starts (>= 1).
     spread : float
-        Half-width of the box in ``z`` from which the extra starts are drawn.
+        Half-width (> 0) of the box in ``z`` from which the extra starts are drawn.
     seed : int
-        Seed of the extra starts.
+        Seed of the extra starts (>= 0).
     frozen : tuple of int
         Coordinates held at their start (LM only; used by profiles).
     stol : float
@@ -97,17 +97,19 @@ class OptimiseOptions:
             raise ValueError(
                 f"optimiser={self.method!r} is not allowed; allowed: {', '.join(METHODS)}"
             )
-        for name in ("max_iter", "multistart"):
+        for name, lo in (("max_iter", 1), ("multistart", 1), ("seed", 0)):
             v = getattr(self, name)
-            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
-                raise ValueError(f"{name}={v!r} is not allowed; it must be an integer >= 1")
+            if not isinstance(v, int) or isinstance(v, bool) or v < lo:
+                raise ValueError(f"{name}={v!r} is not allowed; it must be an integer >= {lo}")
         for name in ("ftol", "xtol", "gtol", "stol", "max_step", "learning_rate", "spread"):
             v = getattr(self, name)
+            positive = name in ("max_step", "learning_rate", "spread")
             ok = isinstance(v, (int, float)) and not isinstance(v, bool)
-            if not (ok and math.isfinite(v) and v >= 0):
-                raise ValueError(f"{name}={v!r} is not allowed; it must be a finite number >= 0")
-        if self.max_step <= 0 or self.learning_rate <= 0:
-            raise ValueError("max_step and learning_rate must be > 0")
+            if not (ok and math.isfinite(v) and (v > 0 if positive else v >= 0)):
+                raise ValueError(
+                    f"{name}={v!r} is not allowed; it must be a finite number "
+                    f"{'>' if positive else '>='} 0"
+                )
         frozen = self.frozen
         if isinstance(frozen, (str, bytes)) or not all(
             isinstance(i, (int, np.integer)) and not isinstance(i, bool) and i >= 0
@@ -117,6 +119,8 @@ class OptimiseOptions:
                 f"frozen={frozen!r} is not allowed; it must be a tuple of coordinate "
                 "indices (integers >= 0)"
             )
+        if len(set(np.ravel(np.asarray(frozen, object)))) != np.size(frozen):
+            raise ValueError(f"frozen={frozen!r} is not allowed: it names a coordinate twice")
         if self.frozen and self.method != "lm":
             raise ValueError("frozen coordinates are supported by method 'lm' only")
 

@@ -239,6 +239,32 @@ def test_options_are_validated_by_name():
         OptimiseOptions(spread=-1.0)
 
 
+POSITIVE = "is not allowed; it must be a finite number > 0"
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "fragment"),
+    [
+        (dict(learning_rate=0.0), f"learning_rate=0.0 {POSITIVE}"),
+        (dict(max_step=0), f"max_step=0 {POSITIVE}"),
+        (dict(spread=0.0, multistart=3), f"spread=0.0 {POSITIVE}"),
+        (dict(seed=-1, multistart=3), "seed=-1 is not allowed; it must be an integer >= 0"),
+        (dict(seed=1.5, multistart=3), "seed=1.5 is not allowed; it must be an integer >= 0"),
+        (dict(seed="x"), "seed='x' is not allowed; it must be an integer >= 0"),
+        (dict(frozen=(0, 0)), "frozen=(0, 0) is not allowed: it names a coordinate twice"),
+    ],
+)
+def test_options_name_the_bad_value(kwargs, fragment):
+    """learning_rate or max_step 0 was refused as "max_step and learning_rate must be >
+    0", naming neither the one given nor its value; spread 0 ran every start from the
+    same point; the seed was not checked (-1 and 1.5 failed in NumPy at the first extra
+    start, naming no option, "x" was taken without a word); frozen=(0, 0) counted the
+    coordinate twice in the stol test's degrees of freedom."""
+    with pytest.raises(ValueError) as info:
+        OptimiseOptions(**kwargs)
+    assert fragment in str(info.value)
+
+
 def test_robust_loss_resists_an_outlier():
     # fit a constant to data with one gross outlier
     y = np.array([1.0, 1.1, 0.9, 1.05, 0.95, 30.0])
