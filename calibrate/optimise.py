@@ -33,6 +33,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import optax
 
+from ._checks import is_number
+
 __all__ = ["METHODS", "OptimiseOptions", "OptimiseResult", "Tracker", "optimise"]
 
 METHODS = ("lm", "adam", "lbfgs")
@@ -99,17 +101,18 @@ class OptimiseOptions:
             )
         for name, lo in (("max_iter", 1), ("multistart", 1), ("seed", 0)):
             v = getattr(self, name)
-            if not isinstance(v, int) or isinstance(v, bool) or v < lo:
+            if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < lo:
                 raise ValueError(f"{name}={v!r} is not allowed; it must be an integer >= {lo}")
+            object.__setattr__(self, name, int(v))  # (NumPy's integers too)
         for name in ("ftol", "xtol", "gtol", "stol", "max_step", "learning_rate", "spread"):
             v = getattr(self, name)
             positive = name in ("max_step", "learning_rate", "spread")
-            ok = isinstance(v, (int, float)) and not isinstance(v, bool)
-            if not (ok and math.isfinite(v) and (v > 0 if positive else v >= 0)):
+            if not (is_number(v) and math.isfinite(v) and (v > 0 if positive else v >= 0)):
                 raise ValueError(
                     f"{name}={v!r} is not allowed; it must be a finite number "
                     f"{'>' if positive else '>='} 0"
                 )
+            object.__setattr__(self, name, float(v))
         frozen = self.frozen
         if isinstance(frozen, (str, bytes)) or not all(
             isinstance(i, (int, np.integer)) and not isinstance(i, bool) and i >= 0

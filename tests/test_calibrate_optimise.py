@@ -239,6 +239,20 @@ def test_options_are_validated_by_name():
         OptimiseOptions(spread=-1.0)
 
 
+def test_options_take_numpy_numbers():
+    """max_iter=np.int64(5) was refused as "not allowed; it must be an integer >= 1", and
+    ftol=np.float32(1e-6) as not a finite number (the library's checks take NumPy's)."""
+    o = OptimiseOptions(max_iter=np.int64(5), multistart=np.int32(2), ftol=np.float32(0.5))
+    assert (o.max_iter, o.multistart, o.ftol) == (5, 2, 0.5)
+    assert type(o.max_iter) is int and type(o.ftol) is float
+    res = optimise(rosenbrock(), np.array([-1.2, 1.0]), o, progress=None)
+    assert res.iterations <= 10 and len(res.starts) == 2
+    with pytest.raises(ValueError, match=r"max_iter=np.int64\(0\) is not allowed"):
+        OptimiseOptions(max_iter=np.int64(0))
+    with pytest.raises(ValueError, match="ftol=np.True_ is not allowed"):
+        OptimiseOptions(ftol=np.True_)
+
+
 POSITIVE = "is not allowed; it must be a finite number > 0"
 
 
