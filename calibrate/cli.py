@@ -427,16 +427,10 @@ def run_config(
 
         tracker = Tracker(on_improve=checkpoint)
         tracker.offer(first, 0, 0)
-        counted = {"n": 0}
-
-        def progress_line(line):
-            counted["n"] += 1
-            say(line)
-
         profiles: list[dict] = []
         moved = None
         try:
-            res = optimise(obj, problem.z0, options, progress=progress_line, tracker=tracker)
+            res = optimise(obj, problem.z0, options, progress=say, tracker=tracker)
             best, message = res.best, res.message
             if o["profile"]:
                 profiles = _profiles(obj, best, cfg, say, tracker)
@@ -469,7 +463,7 @@ def run_config(
                     tracker.best,
                     False,
                     "interrupted (KeyboardInterrupt): best result so far",
-                    counted["n"],
+                    tracker.iterations,
                     not_at_optimum="the fit was interrupted (KeyboardInterrupt): its best "
                     "point so far",
                 ),
@@ -486,7 +480,7 @@ def run_config(
                     tracker.best,
                     False,
                     f"failed ({type(exc).__name__}: {exc}); best result so far",
-                    counted["n"],
+                    tracker.iterations,
                     not_at_optimum=f"the fit failed ({type(exc).__name__}): its best point so far",
                 ),
             )

@@ -132,13 +132,16 @@ class OptimiseOptions:
 class Tracker:
     """Keeps the best finite evaluation seen and reports improvements.
 
-    ``on_improve(evaluation, iteration, start)`` is called after each improvement.
+    ``on_improve(evaluation, iteration, start)`` is called after each improvement;
+    ``iterations`` counts the iterations of every run it was given to (an interrupted
+    run's count).
     """
 
     on_improve: Callable | None = None
     best: object = None  # Evaluation
     best_iteration: int = 0
     best_start: int = 0
+    iterations: int = 0
 
     def offer(self, ev, iteration: int, start: int) -> bool:
         if not ev.finite or (self.best is not None and not ev.loss < self.best.loss):
@@ -181,6 +184,7 @@ class _Run:
 
     def report(self, loss, step, note=""):
         self.iterations += 1
+        self.tracker.iterations += 1
         t = time.perf_counter() - self.t0
         self.history.append(
             {

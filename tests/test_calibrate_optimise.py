@@ -196,6 +196,7 @@ def test_multistart_keeps_the_best_start_and_counts_every_evaluation():
     assert res.best.z[0] == pytest.approx(1.0, abs=1e-6)
     assert res.evaluations == toy.evaluations
     assert min(s["loss"] for s in res.starts) == pytest.approx(res.loss)
+    assert res.iterations == sum(s["iterations"] for s in res.starts) == len(res.history)
 
 
 def test_start_points_are_reproducible_and_inside_the_box():
@@ -227,6 +228,7 @@ def test_an_exception_in_progress_stops_the_run_and_the_tracker_keeps_the_best()
     start = np.array([4.0, -3.0])
     assert tracker.best.loss < 0.5 * np.sum((A @ start - B) ** 2)
     assert tracker.best_iteration == 2
+    assert tracker.iterations == 2  # (over every start: the interrupted run's count)
     assert all("loss" in line and "step" in line and " s" in line for line in seen)
 
 

@@ -179,6 +179,28 @@ def test_a_result_says_whether_its_standard_errors_are_those_of_an_optimum(tmp_p
     assert lines.index(said) < lines.index(f"identifiability: {doc['identifiability']['summary']}")
 
 
+def test_an_interrupted_multistart_counts_its_iterations(tmp_path):
+    """An interrupted run's iterations were its progress lines, and a start skipped for
+    NaN says so in one: Ctrl-C after three iterations and a skipped start wrote 4."""
+    config = write_config(tmp_path)
+    text = config.read_text().replace("max_iter = 30", "max_iter = 3")
+    config.write_text(text.replace("[options]", "[options]\nmultistart = 4\nspread = 40.0"))
+    lines = []
+
+    def progress(line):
+        lines.append(line)
+        if "skipped" in line:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run(str(config), str(tmp_path / "r.json"), progress=progress)
+    iterations = [line for line in lines if " iter " in line]
+    assert "lm start 3: the starting point gives NaN; skipped" in lines
+    doc = read_json(tmp_path / "r.json")
+    assert doc["message"].startswith("interrupted")
+    assert doc["iterations"] == len(iterations) == 3
+
+
 def test_data_that_go_back_over_the_loading_are_refused(tmp_path):
     # an unloading branch (axial strain falling from 8 to 0.1 %, the file indexed by
     # another column) of a test simulated in compression: read as extension, every
