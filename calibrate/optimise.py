@@ -55,7 +55,8 @@ class OptimiseOptions:
         Stop when an accepted step lowers the loss by less than ``ftol * loss`` (LM: the
         predicted decrease too; Adam runs to ``max_iter`` or ``gtol``).
     xtol : float
-        Stop when the step is shorter than ``xtol * (|z| + xtol)``.
+        LM: stop when the step is shorter than ``xtol * (|z| + xtol)`` (L-BFGS stops
+        when its line search finds no decrease).
     gtol : float
         Stop when ``max |gradient|`` falls below ``gtol``.
     max_step : float
