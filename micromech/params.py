@@ -256,11 +256,26 @@ def check_material(value, name: str = "material") -> Material:
 
 
 def to_public(material: Material) -> dict[str, float]:
-    """Every parameter under its public name and unit, as plain floats."""
+    """Every parameter under its public name and unit, as plain floats (of one parameter
+    set with concrete values: a stacked or a traced material is refused by name)."""
     check_material(material)
+    traced = traced_field(material)
+    if traced is not None:  # (JAX's TracerArrayConversionError said nothing of which)
+        raise TypeError(
+            f"to_public gives plain floats, and the material's {traced} is traced (inside "
+            "jax.grad, jit or vmap); read public values from a concrete material, and set "
+            "traced ones with micromech.with_public"
+        )
     out = {}
     for name, (group, field, factor) in _PUBLIC.items():
-        out[name] = float(np.asarray(getattr(getattr(material, group), field))) / factor
+        value = np.asarray(getattr(getattr(material, group), field))
+        if value.ndim:  # (NumPy's "only 0-dimensional arrays can be converted")
+            raise ValueError(
+                f"to_public takes one parameter set; the material's {name} has the shape "
+                f"{value.shape} (a stacked batch: take its members one by one, e.g. with "
+                "jax.tree_util.tree_map(lambda x: x[i], stacked))"
+            )
+        out[name] = float(value) / factor
     return out
 
 

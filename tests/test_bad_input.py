@@ -154,8 +154,20 @@ def test_a_64_bit_dtype_is_refused_while_jax_has_them_off(dtype):
             lambda k: mm.from_public({"k_p0": k}),
             "parameter k_p0 is traced (inside jax.grad, jit or vmap), where its range cannot",
         ),
+        (
+            lambda k: mm.to_public(mm.with_public(mm.material(), {"k_p0": k})),
+            "to_public gives plain floats, and the material's k_p0 is traced",
+        ),
     ],
-    ids=["simulate", "simulate-e0", "simulate_batch", "simulate_batch-e0s", "config_for", "from"],
+    ids=[
+        "simulate",
+        "simulate-e0",
+        "simulate_batch",
+        "simulate_batch-e0s",
+        "config_for",
+        "from",
+        "to",
+    ],
 )
 def test_a_traced_value_given_to_a_checking_function_is_named(call, fragment):
     """jax.grad through mm.simulate, simulate_batch or config_for (without bonded) died in
@@ -166,6 +178,18 @@ def test_a_traced_value_given_to_a_checking_function_is_named(call, fragment):
         jax.grad(lambda x: call(x) and 0.0)(0.6)
     assert fragment in str(info.value)
     assert "Tracer" not in type(info.value).__name__
+
+
+def test_to_public_of_a_stacked_batch_names_the_parameter_and_its_shape():
+    """It said NumPy's "only 0-dimensional arrays can be converted to Python scalars"."""
+    stacked = batch.stack([mm.material(), mm.material(k_p0=5000.0)])
+    with pytest.raises(ValueError) as info:
+        mm.to_public(stacked)
+    assert "to_public takes one parameter set; the material's d50_mm has the shape (2,)" in str(
+        info.value
+    )
+    one = jax.tree_util.tree_map(lambda x: x[1], stacked)
+    assert mm.to_public(one)["k_p0"] == pytest.approx(5000.0)
 
 
 def _with_field(**values):
