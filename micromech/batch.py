@@ -66,8 +66,9 @@ def stack(materials) -> Material:
         raise ValueError("materials is empty: give at least one Material to stack")
     for i, mat in enumerate(materials):
         check_material(mat, f"materials[{i}]")
-        # (a field of another shape or type died in jnp.stack, naming neither)
-        check_fields(mat, f"materials[{i}]", one=True)
+        # (a field of another shape or type died in jnp.stack, naming neither; complex
+        # materials, those of make_simulator's complex steps, are stacked as they were)
+        check_fields(mat, f"materials[{i}]", one=True, kinds="iufc")
     return jax.tree_util.tree_map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *materials)
 
 

@@ -212,9 +212,10 @@ def check_fields(
         if dtype is None:
             dtype = np.asarray(value).dtype if value is not None else np.dtype(object)
         if isinstance(value, (bool, np.bool_)) or getattr(dtype, "kind", "O") not in kinds:
+            real = "" if "c" in kinds else "real "
             raise ValueError(
                 f"{name}: parameter {field}={value!r} is not allowed ({dtype}); every "
-                "parameter must be a number (an array of numbers for a batch)"
+                f"parameter must be a {real}number (an array of numbers for a batch)"
             )
         if one and getattr(value, "ndim", None) != 0 and np.ndim(value):
             raise ValueError(

@@ -1140,6 +1140,29 @@ def test_stack_names_the_member_and_the_field(field, value, fragment):
     assert fragment in str(info.value)
 
 
+def test_stack_takes_the_complex_materials_of_complex_steps():
+    """Since its field check (session 22) stack refused a complex material as "not
+    allowed (complex128)", which make_simulator's complex-step function takes and vmaps
+    over; stacked, the members run as each alone. simulate_batch, which computes in a
+    real type, refuses one, saying that a real number is needed."""
+    scene = S.drained_triaxial(100.0, 2.0, steps=6)
+    cfg = mm.config_for(scene, mm.material())
+    csim = mm.make_simulator(scene, cfg, dtype=jnp.complex128)
+    members = [mm.material(k_p0=k) for k in (5000.0, 9000.0)]
+    cmats = [jax.tree_util.tree_map(lambda x: jnp.asarray(x, jnp.complex128), m) for m in members]
+    stacked = batch.stack(cmats)
+    assert stacked.sand.k_p0.dtype == jnp.complex128 and stacked.sand.k_p0.shape == (2,)
+    q = jax.vmap(csim)(stacked, jnp.full(2, 0.6 + 0j))["q"]
+    for i, m in enumerate(members):
+        one = mm.make_simulator(scene, cfg)(m, 0.6)["q"]
+        np.testing.assert_allclose(np.real(q[i]), one, rtol=1e-12)
+    assert abs(float(np.real(q[1, -1] - q[0, -1]))) > 1e-3  # (the members differ)
+    with pytest.raises(ValueError) as info:
+        batch.simulate_batch(scene, stacked, 0.6, cfg)
+    assert "materials_stacked: parameter d50_mm=Array([0.21+0.j, 0.21+0.j]" in str(info.value)
+    assert "is not allowed (complex128); every parameter must be a real number" in str(info.value)
+
+
 @pytest.mark.parametrize(
     ("kwargs", "error", "fragment"),
     [
