@@ -212,6 +212,9 @@ class BatchedModel:
     def astype(self, dtype) -> BatchedModel:
         """The same model computing in ``dtype``: ``jnp.float32``, or ``jnp.complex128``
         for the complex-step derivatives of :mod:`micromech.complex_step`."""
+        # (as the constructor checks it: an integer type died in the scan, and float64
+        # with JAX's 64-bit types off computed in float32)
+        check_dtype(dtype, complex_ok=True)
         new = copy.copy(self)
         new.dtype = jnp.dtype(dtype)
         new._bind_adjoint()

@@ -118,3 +118,21 @@ def test_a_complex_dtype_is_taken_as_astype_takes_it():
     assert float(jnp.max(q.real)) > 0.01  # (a loaded test, not zeros)
     with pytest.raises(ValueError, match="it must be a floating type"):
         BatchedModel(specs, BASE, ["xi"], dtype=jnp.int32)
+
+
+def test_astype_refuses_what_the_constructor_refuses():
+    """BatchedModel.astype took any dtype: an integer one died in the scan, and float64
+    or complex128 with JAX's 64-bit types off computed in 32 bits without a word, where
+    BatchedModel(..., dtype=...) refuses both (session 22)."""
+    specs = [TestSpec("tx", scenes.drained_triaxial(100.0, 1.0, steps=5), 0.5285)]
+    model = BatchedModel(specs, BASE, ["xi"], rule="axisym-4")
+    with pytest.raises(ValueError, match="dtype=<class 'jax.numpy.int32'> is not allowed; it"):
+        model.astype(jnp.int32)
+    with jax.enable_x64(False):
+        for dtype, narrow in ((jnp.float64, "float32"), (jnp.complex128, "complex64")):
+            with pytest.raises(
+                ValueError, match=f"64-bit types are off: it would compute in {narrow}"
+            ):
+                model.astype(dtype)
+    assert model.astype(jnp.complex128).dtype == jnp.complex128  # (64-bit types on here)
+    assert model.astype(jnp.float32).dtype == jnp.float32
