@@ -263,7 +263,7 @@ def make_simulator(scene: Scene, cfg: itg.Config, dtype=None):
         # one parameter set and one e0 (a stacked material or several e0 died in a
         # broadcast deep in the step; e0=True ran as 1)
         check_fields(material, "material", one=True, kinds="iufc")
-        if np.ndim(e0) or jnp.result_type(e0) == jnp.bool_:
+        if type(e0) is not float and not _one_number(e0):
             raise ValueError(
                 f"e0={e0!r} is not allowed: the simulator takes one void ratio, a number "
                 "(jax.vmap it over several, or use micromech.batch.simulate_batch)"
@@ -272,6 +272,17 @@ def make_simulator(scene: Scene, cfg: itg.Config, dtype=None):
         return observe(sigma0, controls, e0, material, drained, cfg)[0]
 
     return simulator
+
+
+def _one_number(x) -> bool:
+    """Whether ``x`` is one number, traced or not: no bool, text or None, no array of
+    several (judged by its dtype, as :func:`micromech.params.check_fields` judges a
+    field: ``jnp.result_type`` read a text e0 as the name of a type, '0.6' dying as
+    "data type '.6' not understood")."""
+    dtype = getattr(x, "dtype", None)
+    if dtype is None:
+        dtype = np.asarray(x).dtype  # (None: object; a text: a str type)
+    return not isinstance(x, (bool, np.bool_)) and dtype.kind in "iufc" and not np.ndim(x)
 
 
 def check_config(cfg) -> itg.Config:

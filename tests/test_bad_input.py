@@ -218,6 +218,16 @@ def _with_field(**values):
             ValueError,
             "e0=array([0.6, 0.7]) is not allowed: the simulator takes one void ratio",
         ),
+        (  # (jnp.result_type read the text as a type's name: "data type '.6' not understood")
+            lambda: mm.make_simulator(SCENE_20, CFG_20)(mm.material(), "0.6"),
+            ValueError,
+            "e0='0.6' is not allowed: the simulator takes one void ratio, a number",
+        ),
+        (
+            lambda: mm.make_simulator(SCENE_20, CFG_20)(mm.material(), None),
+            ValueError,
+            "e0=None is not allowed: the simulator takes one void ratio, a number",
+        ),
         (
             lambda: mm.make_simulator(SCENE_20, CFG_20)(batch.stack([mm.material()] * 2), 0.6),
             ValueError,
@@ -229,7 +239,18 @@ def _with_field(**values):
             "material: parameter k_p0='5' is not allowed",
         ),
     ],
-    ids=["scene", "cfg-None", "cfg-str", "dtype", "e0-bool", "e0-array", "stacked", "str"],
+    ids=[
+        "scene",
+        "cfg-None",
+        "cfg-str",
+        "dtype",
+        "e0-bool",
+        "e0-array",
+        "e0-text",
+        "e0-None",
+        "stacked",
+        "str",
+    ],
 )
 def test_make_simulator_refuses_bad_input(call, error, fragment):
     """make_simulator took a scene's name or a cfg of None and died with AttributeError,
