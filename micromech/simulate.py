@@ -228,8 +228,8 @@ def check_bonds(fad0, cfg: itg.Config, name: str = "material") -> None:
     configuration without bond arithmetic (``cfg.bonded`` False), which leaves the bonds
     out: it ran as the clean sand, silently (a batch of a clean and a grouted member
     without ``cfg`` took the first member's configuration)."""
-    if cfg.bonded or isinstance(fad0, jax.core.Tracer):
-        return
+    if cfg.bonded or isinstance(fad0, jax.core.Tracer) or (type(fad0) is float and fad0 <= 0):
+        return  # (a clean preset's 0.0 at once: the simulator's function checks every call)
     values = np.atleast_1d(np.real(np.asarray(fad0)))
     hits = np.flatnonzero(values > 0)
     if hits.size:
