@@ -102,7 +102,7 @@ def compile_cost(config_path, repeats: int = 3) -> list[dict]:
             obj.evaluate(problem.z0)
             t0, c0 = time.perf_counter(), time.process_time()
             for _ in range(repeats):
-                obj.evaluate(problem.z0)
+                obj.evaluate(problem.z0, rerun=True)
             rows.append(
                 {
                     "fast_compile": fast,

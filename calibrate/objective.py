@@ -288,6 +288,7 @@ class Objective:
         self.program_loaded = False
         self._disk_key = None
         self._compiled = None
+        self._last = None  # the latest Evaluation (the same z again is not run again)
         self._offsets = np.cumsum([0] + [len(s) for s in self.series])
         self._quantities = tuple(
             tuple(dict.fromkeys(s.quantity for s in self.series if s.test == t))
@@ -459,9 +460,16 @@ class Objective:
         self.compile_cpu_s = time.process_time() - c0
         return self.compile_s
 
-    def evaluate(self, z) -> Evaluation:
-        """Residuals, exact Jacobian and paths at ``z`` (compiles on first use)."""
+    def evaluate(self, z, *, rerun: bool = False) -> Evaluation:
+        """Residuals, exact Jacobian and paths at ``z`` (compiles on first use).
+
+        The same ``z`` as the latest call's gives that call's evaluation again, without
+        running the model or counting an evaluation (the command line evaluates the
+        start, and the optimiser then starts from it); ``rerun``: run it all the same
+        (to time an evaluation)."""
         z = self._check_z(z, "z")
+        if not rerun and self._last is not None and np.array_equal(self._last.z, z):
+            return self._last
         if self._compiled is None:
             self.compile(z)
         try:
@@ -485,7 +493,9 @@ class Objective:
         finite = bool(np.all(np.isfinite(r)) and np.all(np.isfinite(J)))
         loss = self.loss(r) if finite else math.nan
         paths = [{k: np.asarray(v, float) for k, v in p.items()} for p in paths]
-        return Evaluation(z, r, J, paths, np.asarray(status), loss, finite)
+        # (a copy of z: the caller's array may change after the call)
+        self._last = Evaluation(z.copy(), r, J, paths, np.asarray(status), loss, finite)
+        return self._last
 
     def failure(self, ev: Evaluation) -> str:
         """Why an evaluation is not finite, in words (empty if it is)."""

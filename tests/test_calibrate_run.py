@@ -95,6 +95,28 @@ def test_a_resume_from_another_configuration_is_said(tmp_path):
     assert other["start"] == {n: same["params"][n] for n in same["fitted"]}
 
 
+def test_the_same_point_is_not_run_twice(tmp_path):
+    """The command line evaluates the start and the optimiser starts from it: the model
+    ran twice there, one evaluation of the fit's handful counted twice."""
+    import jax
+
+    from calibrate.cli import build_problem
+    from calibrate.config import load_config
+
+    with jax.enable_x64(True):
+        obj = (problem := build_problem(load_config(write_config(tmp_path)))).objective
+        z = np.array(problem.z0, float)
+        first = obj.evaluate(z)
+        assert obj.evaluate(z.copy()) is first and obj.evaluations == 1
+        z[0] += 0.1  # (the caller's array changed after the call: another point)
+        moved = obj.evaluate(z)
+        assert obj.evaluations == 2 and not np.allclose(moved.r, first.r)
+        assert np.array_equal(first.z, problem.z0)
+        again = obj.evaluate(z, rerun=True)  # (to time an evaluation)
+        assert obj.evaluations == 3 and again is not moved
+        np.testing.assert_array_equal(again.r, moved.r)
+
+
 def test_the_paths_in_a_result_are_relative_to_its_folder(tmp_path, monkeypatch):
     # config and data in one folder, the result in another, run from a third: `config`
     # was relative to the working directory, each test's `data` to the result's folder
