@@ -110,11 +110,21 @@ def test_a_complex_dtype_is_taken_as_astype_takes_it():
     model = BatchedModel(specs, BASE, ["xi"], rule="axisym-4", dtype=jnp.complex128)
     real = BatchedModel(specs, BASE, ["xi"], rule="axisym-4")
     assert model.dtype == jnp.complex128
+    # (the same program as astype's: one key, the same arrays; jitted, each observe is
+    # one compile, where eager calls compiled op by op, 38 s for the test)
+    as_complex = real.astype(jnp.complex128)
+    assert model.static_key() == as_complex.static_key()
+    for a, b in zip(
+        jax.tree_util.tree_leaves(model.arrays()),
+        jax.tree_util.tree_leaves(as_complex.arrays()),
+        strict=True,
+    ):
+        assert a.dtype == b.dtype and np.array_equal(a, b)
     theta = jnp.asarray([20.0])
-    q = model.observe(theta)[0]["q"]
+    q = jax.jit(lambda t: model.observe(t)[0]["q"])(theta)
     assert q.dtype == jnp.complex128
-    np.testing.assert_allclose(q, real.astype(jnp.complex128).observe(theta)[0]["q"], rtol=1e-14)
-    np.testing.assert_allclose(q.real, real.observe(theta)[0]["q"], rtol=1e-12)
+    q_real = jax.jit(lambda t: real.observe(t)[0]["q"])(theta)
+    np.testing.assert_allclose(q.real, q_real, rtol=1e-12)
     assert float(jnp.max(q.real)) > 0.01  # (a loaded test, not zeros)
     with pytest.raises(ValueError, match="it must be a floating type"):
         BatchedModel(specs, BASE, ["xi"], dtype=jnp.int32)
