@@ -458,7 +458,18 @@ def optimise(
         run = _Run(objective, tracker, progress, k, t0, o.method)
         ev = run.evaluate(z)
         if not ev.finite:
-            starts.append({"start": k, "loss": None, "message": "start gives NaN: skipped"})
+            # (every start has the same keys, as docs/calibration.md lists them)
+            starts.append(
+                {
+                    "start": k,
+                    "loss": None,
+                    "iterations": 0,
+                    "converged": False,
+                    "message": "start gives NaN: skipped",
+                    "z0": [float(v) for v in z],
+                    "z": None,
+                }
+            )
             if progress is not None:
                 progress(f"{o.method} start {k}: the starting point gives NaN; skipped")
             total_ev += run.evaluations

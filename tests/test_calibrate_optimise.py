@@ -199,6 +199,23 @@ def test_multistart_keeps_the_best_start_and_counts_every_evaluation():
     assert res.iterations == sum(s["iterations"] for s in res.starts) == len(res.history)
 
 
+def test_a_start_skipped_for_nan_has_every_key_a_start_has():
+    """A start skipped for NaN recorded only start, loss and message, where the docs
+    list start, loss, iterations, converged, message, z0 and z for every start."""
+    toy = quadratic(nan_if=lambda z: z[0] > 0.0)
+    o = OptimiseOptions("lm", 20, multistart=6, spread=3.0, seed=1)
+    res = optimise(toy, np.array([-1.0, 0.0]), o, progress=None)
+    skipped = [s for s in res.starts if s["message"] == "start gives NaN: skipped"]
+    run = [s for s in res.starts if s not in skipped]
+    assert skipped and run  # (the seed draws both)
+    assert all(set(s) == set(run[0]) for s in res.starts)
+    for s, z in zip(res.starts, start_points(np.array([-1.0, 0.0]), o), strict=True):
+        assert s["z0"] == pytest.approx(list(z))
+    assert all(s["iterations"] == 0 and s["converged"] is False for s in skipped)
+    assert all(s["loss"] is None and s["z"] is None for s in skipped)
+    assert res.iterations == sum(s["iterations"] for s in res.starts)
+
+
 def test_start_points_are_reproducible_and_inside_the_box():
     o = OptimiseOptions(multistart=6, spread=0.5, seed=3)
     a, b = start_points(np.zeros(3), o), start_points(np.zeros(3), o)
