@@ -208,7 +208,8 @@ def simulate_batch(
         # members of a batch that starts with a clean one as clean sand)
         first = jax.tree_util.tree_map(lambda x: x[0], mats)
         cfg = config_for(scene, first, bonded=bool(np.any(np.asarray(mats.grout.fad0) > 0)))
-    check_bonds(mats.grout.fad0, cfg, "materials_stacked")
+    else:  # (a cfg made here has the bonds its members need)
+        check_bonds(mats.grout.fad0, cfg, "materials_stacked")
     n_dev = len(jax.devices()) if shard else 1
     n_dev = max(1, min(n_dev, B))
     fn, sharding = _batched(scene, cfg, jnp.dtype(dtype), n_dev)

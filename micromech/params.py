@@ -196,6 +196,13 @@ def first_invalid(stacked: Material) -> int | None:
     return int(hits[0]) if hits.size else None
 
 
+def dtype_of(value) -> np.dtype:
+    """The dtype a value is judged by: its own (arrays, traced ones too), else NumPy's
+    reading of it (object for None, a str type for a text)."""
+    dtype = getattr(value, "dtype", None)
+    return np.dtype(dtype) if dtype is not None else np.asarray(value).dtype
+
+
 def check_fields(
     material: Material, name: str = "material", *, one: bool = False, kinds: str = "iuf"
 ) -> None:
@@ -208,10 +215,8 @@ def check_fields(
         value = getattr(getattr(material, group), attr)
         if type(value) is float:  # (the common case, at a microsecond: make_simulator's
             continue  # function checks every call, and a forward run takes about 1 ms)
-        dtype = getattr(value, "dtype", None)
-        if dtype is None:
-            dtype = np.asarray(value).dtype if value is not None else np.dtype(object)
-        if isinstance(value, (bool, np.bool_)) or getattr(dtype, "kind", "O") not in kinds:
+        dtype = dtype_of(value)
+        if isinstance(value, (bool, np.bool_)) or dtype.kind not in kinds:
             real = "" if "c" in kinds else "real "
             raise ValueError(
                 f"{name}: parameter {field}={value!r} is not allowed ({dtype}); every "

@@ -19,7 +19,15 @@ from ._compile import jit
 from .observables import Result, derive, user_columns
 from .orientations import get_rule, mirror_half
 from .packing import check_void_ratio
-from .params import Material, check_fields, check_material, to_public, traced_field, validate
+from .params import (
+    Material,
+    check_fields,
+    check_material,
+    dtype_of,
+    to_public,
+    traced_field,
+    validate,
+)
 from .scenes import MAX_STEPS, Scene, build_controls, sigma0_reduced
 
 DEFAULT_AXISYM_RULE = "axisym-32"
@@ -279,10 +287,7 @@ def _one_number(x) -> bool:
     several (judged by its dtype, as :func:`micromech.params.check_fields` judges a
     field: ``jnp.result_type`` read a text e0 as the name of a type, '0.6' dying as
     "data type '.6' not understood")."""
-    dtype = getattr(x, "dtype", None)
-    if dtype is None:
-        dtype = np.asarray(x).dtype  # (None: object; a text: a str type)
-    return not isinstance(x, (bool, np.bool_)) and dtype.kind in "iufc" and not np.ndim(x)
+    return not isinstance(x, (bool, np.bool_)) and dtype_of(x).kind in "iufc" and not np.ndim(x)
 
 
 def check_config(cfg) -> itg.Config:
