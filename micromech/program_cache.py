@@ -411,12 +411,14 @@ def enable_compile_cache(explicit: str | None = None) -> Path | None:
     own persistent compilation cache is not switched on (before session 20 it was, for
     the calibration): a program that it serves cannot be kept (:func:`compile_and_keep`),
     so with it on, a program JAX had cached before would never be. A directory chosen
-    for it with ``JAX_COMPILATION_CACHE_DIR`` is kept, and the programs go beside its
-    entries. Returns the directory in use, or None (switched off, or not writable: the
-    run then simply compiles).
+    for it with ``JAX_COMPILATION_CACHE_DIR`` is kept where neither ``explicit`` nor
+    ``$MICROMECH_COMPILE_CACHE`` names one, and the programs go beside its entries (a
+    ``--compile-cache DIR`` given beside it used to lose to it silently). Returns the
+    directory in use, or None (switched off, or not writable: the run then simply
+    compiles).
     """
     current = jax.config.jax_compilation_cache_dir
-    if current:
+    if current and explicit is None and CACHE_ENV not in os.environ:
         set_directory(Path(current) / PROGRAMS)
         return Path(current)
     set_directory(None)  # (until it is known to be usable: not an earlier one)

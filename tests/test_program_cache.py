@@ -189,8 +189,16 @@ def test_the_command_line_keeps_its_programs_and_leaves_jax_cache_alone(tmp_path
     assert program_cache.directory() == tmp_path / "c" / "programs"  # programs unkept
     # a directory JAX was given already is kept, and the programs go beside its entries
     config.jax_compilation_cache_dir = str(tmp_path / "j")
+    monkeypatch.delenv(cal_cli.CACHE_ENV, raising=False)
     cal_cli.enable_compile_cache(None)
     assert program_cache.directory() == tmp_path / "j" / "programs"
+    # ... unless --compile-cache or $MICROMECH_COMPILE_CACHE names one (the user's own
+    # choice for micromech won silently by JAX's)
+    assert cal_cli.enable_compile_cache(str(tmp_path / "c")) == tmp_path / "c"
+    assert program_cache.directory() == tmp_path / "c" / "programs"
+    monkeypatch.setenv(cal_cli.CACHE_ENV, str(tmp_path / "e"))
+    assert cal_cli.enable_compile_cache(None) == tmp_path / "e"
+    assert program_cache.directory() == tmp_path / "e" / "programs"
     # nowhere to keep it: off, also where an earlier call had set a directory
     config.jax_compilation_cache_dir = None
     monkeypatch.setenv(cal_cli.CACHE_ENV, "off")
