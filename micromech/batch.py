@@ -37,13 +37,17 @@ from .packing import E_MAX_PACKING, E_MIN_PACKING
 from .params import Material, check_fields, check_material, first_invalid, validate
 from .scenes import Scene
 from .simulate import (
+    START_LIMIT,
     check_bonds,
     check_concrete,
     check_config,
     check_dtype,
     check_scene,
+    check_start,
     config_for,
+    isotropic_start,
     make_simulator,
+    start_margins,
 )
 
 try:  # jax >= 0.6 exports it at the top level
@@ -137,6 +141,27 @@ def _validate_members(mats: Material, B: int) -> None:
         raise ValueError(f"materials_stacked[{i}]: {exc}") from None
 
 
+def _check_starts(scene: Scene, mats: Material, e0, cfg: itg.Config) -> None:
+    """Refuse a member whose anisotropic start (a mixed path's ``sigma0_kpa``, a simple
+    shear with k0 != 1) it cannot carry, as :func:`micromech.simulate` refuses one
+    sample's (:func:`micromech.simulate.check_start`), naming its index: such a member
+    ran with status 0 and its q held at the start whatever the strain. One vectorised
+    check, then the first bad member's own message."""
+    if isotropic_start(scene):
+        return
+    low, worst, _ = jax.vmap(start_margins(scene, cfg))(mats, e0)
+    bad = np.flatnonzero((np.asarray(low) <= 0) | (np.asarray(worst) >= START_LIMIT))
+    if bad.size == 0:
+        return
+    i = int(bad[0])
+    host = jax.tree_util.tree_map(lambda x: np.asarray(x)[i].item(), mats)
+    e0_i = float(np.asarray(e0)[i])
+    try:
+        check_start(scene, host, e0_i, cfg)
+    except ValueError as exc:
+        raise ValueError(f"materials_stacked[{i}] with e0s[{i}]={e0_i:g}: {exc}") from None
+
+
 @functools.lru_cache(maxsize=32)
 def _batched(scene: Scene, cfg: itg.Config, dtype, n_dev: int):
     """The jitted batched simulator of (scene, cfg) over ``n_dev`` devices (cached, so
@@ -210,6 +235,7 @@ def simulate_batch(
         cfg = config_for(scene, first, bonded=bool(np.any(np.asarray(mats.grout.fad0) > 0)))
     else:  # (a cfg made here has the bonds its members need)
         check_bonds(mats.grout.fad0, cfg, "materials_stacked")
+    _check_starts(scene, mats, e0, cfg)
     n_dev = len(jax.devices()) if shard else 1
     n_dev = max(1, min(n_dev, B))
     fn, sharding = _batched(scene, cfg, jnp.dtype(dtype), n_dev)

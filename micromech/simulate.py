@@ -379,36 +379,58 @@ def check_start(scene: Scene, material: Material, e0, cfg: itg.Config) -> None:
     contact plane cannot carry: a plane in tension beyond its adhesion, or one whose
     shear force reaches its friction f^_n tan(phi_p) (the start would be past the
     strength, where no slip is consistent: it used to run, with q held at its start)."""
+    if isotropic_start(scene):
+        return  # no plane carries a shear force
+    low, worst, tan_p = (float(x) for x in start_margins(scene, cfg)(material, e0))
     s0 = np.asarray(scene.sigma0, float)
-    normal = s0[:2] if scene.axisymmetric else s0[:3]
-    if np.ptp(normal) == 0 and not np.any(s0[len(normal) :]):
-        return  # isotropic: no plane carries a shear force
-    dtype = jnp.result_type(float)
-    kin = cfg.kinematics
-    sigma0 = jnp.asarray(sigma0_reduced(scene, kin), dtype)
-    mat = cast_material(material, dtype)
-    geo = itg.geometry(cfg.orientations, kin, dtype)
-    pk = itg.packing_state(sigma0, jnp.zeros(kin.k, dtype), jnp.asarray(e0, dtype), mat, cfg)
-    forces = itg.normal_and_shear(itg.contact_forces(sigma0, pk, geo), geo.normals)
-    f_n, shear = (np.asarray(x, float) for x in forces[:2])
-    f_hat = f_n + (float(material.grout.fad0) if cfg.bonded else 0.0)
     given = "sigma0_kpa" if scene.name == "mixed" else "the initial stress"
     kpa = "(" + ", ".join(f"{1000 * x:g}" for x in s0) + ") kPa"
-    if np.min(f_hat) <= 0:
+    if low <= 0:
         raise ValueError(
             f"{given}={kpa} is not allowed: it puts contact planes in tension beyond their "
             "adhesion (a principal stress below zero for clean sand); the static hypothesis "
             "cannot carry it"
         )
-    tan_p = float(pk.tau)
-    worst = float(np.max(shear / f_hat)) / tan_p
-    if worst >= 1.0 - 1e-9:
+    if worst >= START_LIMIT:
         raise ValueError(
             f"{given}={kpa} is not allowed: it is past the strength of this sample at "
             f"e0={float(e0):g} (the shear force on the most loaded contact plane is "
             f"{worst:.3g} times its friction, tan(phi_p) = {tan_p:.4g}); start from a "
             "smaller deviator and load to it"
         )
+
+
+#: a start whose most loaded contact plane has this share of its friction is refused
+START_LIMIT = 1.0 - 1e-9
+
+
+def isotropic_start(scene: Scene) -> bool:
+    """Whether the scene starts from an isotropic stress (no plane carries a shear force)."""
+    s0 = np.asarray(scene.sigma0, float)
+    normal = s0[:2] if scene.axisymmetric else s0[:3]
+    return np.ptp(normal) == 0 and not np.any(s0[len(normal) :])
+
+
+def start_margins(scene: Scene, cfg: itg.Config):
+    """The function ``(material, e0) -> (the smallest f^_n of a contact plane, the
+    largest shear force over f^_n tan(phi_p), tan(phi_p))`` at the scene's initial stress
+    (:func:`check_start`'s measures; ``vmap`` it over a batch's members), in float64
+    where JAX's 64-bit types are on."""
+    dtype = jnp.result_type(float)
+    kin = cfg.kinematics
+    sigma0 = jnp.asarray(sigma0_reduced(scene, kin), dtype)
+    geo = itg.geometry(cfg.orientations, kin, dtype)
+
+    def margins(material, e0):
+        mat = cast_material(material, dtype)
+        e0 = jnp.asarray(e0, dtype)
+        pk = itg.packing_state(sigma0, jnp.zeros(kin.k, dtype), e0, mat, cfg)
+        forces = itg.normal_and_shear(itg.contact_forces(sigma0, pk, geo), geo.normals)
+        f_n, shear = forces[:2]
+        f_hat = f_n + (mat.grout.fad0 if cfg.bonded else 0.0)
+        return jnp.min(f_hat), jnp.max(shear / f_hat) / pk.tau, pk.tau
+
+    return margins
 
 
 def simulate(

@@ -163,6 +163,37 @@ def test_a_batch_of_clean_and_grouted_members_keeps_the_bonds():
         mm.make_simulator(scene, clean_cfg)(grouted, 0.6)
 
 
+def test_a_batch_refuses_a_member_whose_start_is_past_its_strength():
+    """An anisotropic start (a mixed path's sigma0_kpa, a simple shear's k0) that one
+    member cannot carry, which mm.simulate refuses: in a batch that member ran with
+    status 0 and q held at its start (300 kPa at every row while it was strained). It is
+    refused, named by its index; the members that can carry it run as each alone."""
+    scene = scenes.mixed_path([250.0, 100.0, 100.0, 0.0, 0.0, 0.0], [dict(steps=6, eps_11_pct=0.2)])
+    cfg = mm.config_for(scene, mm.material(), rule="gauss-6x12", scheme="euler")
+    strong, weak = mm.material(), mm.material(phi_mu_deg=20.0)
+    with pytest.raises(ValueError, match="past the strength of this sample at e0=0.7"):
+        mm.simulate(scene, weak, 0.7, rule="gauss-6x12", scheme="euler")
+    with pytest.raises(
+        ValueError,
+        match=r"materials_stacked\[1\] with e0s\[1\]=0.7: sigma0_kpa=\(250, 100, 100, 0, 0, "
+        r"0\) kPa is not allowed: it is past the strength of this sample at e0=0.7",
+    ):
+        batch.simulate_batch(scene, batch.stack([strong, weak]), [0.6, 0.7], cfg, shard=False)
+    shear = scenes.simple_shear(100.0, 2.0, k0=0.4, steps=6)
+    with pytest.raises(ValueError, match=r"materials_stacked\[0\] with e0s\[0\]=0.7: the initial"):
+        batch.simulate_batch(
+            shear, batch.stack([weak, strong]), [0.7, 0.6], mm.config_for(shear, rule="gauss-6x12")
+        )
+    out = batch.simulate_batch(scene, batch.stack([strong, strong]), [0.6, 0.8], cfg, shard=False)
+    sim = mm.make_simulator(scene, cfg)
+    for i, e0 in enumerate((0.6, 0.8)):
+        one = sim(strong, e0)
+        np.testing.assert_allclose(np.asarray(out["q"][i]), np.asarray(one["q"]), rtol=1e-12)
+    q = np.asarray(out["q"])
+    assert np.all(np.asarray(out["status"]) == 0)
+    assert np.all(np.abs(q[:, -1] - 0.15) > 1e-3)  # the deviator moves from its start
+
+
 def test_batch_rejects_bad_input():
     scene = scenes.drained_triaxial(100.0, 5.0, steps=20)
     mats, _ = _batch_inputs()
