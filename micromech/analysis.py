@@ -458,8 +458,12 @@ def grout_properties(
         raise ValueError(f"zeta={zeta!r} is not allowed: every cement content must be > 0")
     fad0 = fad0_from_zeta(z)
     press = _finite_1d("pressures_kpa", pressures_kpa)
-    if press.size < 2 or np.any(press <= 0):
-        raise ValueError(f"pressures_kpa={pressures_kpa!r}: give at least 2 values, each > 0")
+    if press.size < 2 or np.any(press <= 0) or np.ptp(press) == 0:
+        # (one stress given twice ran every test, then died in the fit, naming no argument)
+        raise ValueError(
+            f"pressures_kpa={pressures_kpa!r}: give at least 2 values, each > 0, not all "
+            "the same (an envelope needs peaks at different confining stresses)"
+        )
     strain = _number("axial_strain_pct", axial_strain_pct)
     if not strain > 0:
         raise ValueError(

@@ -307,6 +307,13 @@ def test_peak_state_refuses_what_has_no_triaxial_peak(given, error, fragment):
         # an extension gave q = 0 'peaks' and a zero envelope
         (lambda: an.grout_properties([0.1], axial_strain_pct=-5.0), ValueError, "must be > 0"),
         (lambda: an.grout_properties([0.1], e0="0.6"), ValueError, "e0='0.6' is not allowed"),
+        # one stress given twice ran both tests, then the fit said "the peak states all
+        # have the same s", naming no argument
+        (
+            lambda: an.grout_properties([0.1], pressures_kpa=(200.0, 200.0), steps=10),
+            ValueError,
+            "pressures_kpa=(200.0, 200.0): give at least 2 values, each > 0, not all the same",
+        ),
     ],
 )
 def test_analysis_refuses_bad_arguments_by_name(call, error, fragment):
