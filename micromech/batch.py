@@ -149,7 +149,7 @@ def _check_starts(scene: Scene, mats: Material, e0, cfg: itg.Config) -> None:
     check, then the first bad member's own message."""
     if isotropic_start(scene):
         return
-    low, worst, _ = jax.vmap(start_margins(scene, cfg))(mats, e0)
+    low, worst, _ = _start_margins(scene, cfg, jnp.result_type(float))(mats, e0)
     bad = np.flatnonzero((np.asarray(low) <= 0) | (np.asarray(worst) >= START_LIMIT))
     if bad.size == 0:
         return
@@ -160,6 +160,14 @@ def _check_starts(scene: Scene, mats: Material, e0, cfg: itg.Config) -> None:
         check_start(scene, host, e0_i, cfg)
     except ValueError as exc:
         raise ValueError(f"materials_stacked[{i}] with e0s[{i}]={e0_i:g}: {exc}") from None
+
+
+@functools.lru_cache(maxsize=32)
+def _start_margins(scene: Scene, cfg: itg.Config, dtype):
+    """:func:`micromech.simulate.start_margins` over a batch's members, jitted once per
+    (scene, cfg, its type: float64 where JAX's 64-bit types are on): eagerly its packing
+    state and contact forces ran op by op at every call."""
+    return jax.jit(jax.vmap(start_margins(scene, cfg)))
 
 
 @functools.lru_cache(maxsize=32)
