@@ -210,7 +210,10 @@ def simulate_batch(
     cfg : Config, optional
         Static settings; default ``config_for(scene, first material)``, with bond
         arithmetic where any member is grouted. A given ``cfg`` without it
-        (``bonded=False``) refuses a grouted member.
+        (``bonded=False``) refuses a grouted member. One configuration serves the whole
+        batch: in a batch with a grouted member the clean ones run with the grouted
+        defaults too (a scene on its default steps: those of grouted sand, and the
+        grouted rule), which are finer than their own.
     shard : bool
         Split the batch across ``jax.devices()`` when there are several (padding it to a
         multiple of the device count); the result does not depend on it.
@@ -222,7 +225,9 @@ def simulate_batch(
     dict of arrays (B, steps + 1)
         As :func:`micromech.make_simulator` returns for one sample (MPa, strain as a
         fraction), with the batch as the leading axis; ``status`` (B, steps + 1) holds each
-        run's status codes (0: ok).
+        run's status codes (0: ok). A member that fails is reported as it failed: the
+        batch does not run it again with more steps, as :func:`micromech.simulate` does
+        (its ``refine``).
     """
     check_scene(scene)
     check_dtype(dtype)
