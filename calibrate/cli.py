@@ -252,6 +252,62 @@ def _profiles(obj, best, cfg, say, tracker) -> list[dict]:
     return out
 
 
+#: rounds of profiles at most: each one after the first starts from the lower loss the
+#: one before found (and the result moves there)
+PROFILE_ROUNDS = 4
+
+
+def _profile_rounds(obj, best, message, cfg, say, tracker, stol):
+    """The profiles of the fit's end point ``best``, and again from each lower loss a
+    profile finds, up to :data:`PROFILE_ROUNDS` rounds; ``(best, message, profiles,
+    moved)``: the result's point (the lowest loss found), its message, the profiles
+    judged against it, and why it is not an optimum (None where it is).
+
+    Until session 23 a second lower loss ended the rounds: the result moved there with
+    only the profiles of the other basin, every point of them excluded against it, so
+    its profile bounds were the nearest of those points and the others' errors were
+    not widened by them (benchmarks/uncertainty_coverage.py, the twin at 100 steps: 3
+    of 30 noise draws; one ended at a loss of 477.9 with eta_b 8 standard errors from
+    the truth, where the third round finds 423.0 and 0.96)."""
+    profiles = _profiles(obj, best, cfg, say, tracker)
+    moved = None
+    rounds = 1
+    while tracker.best.loss < best.loss * (1.0 - 1e-9):
+        best = tracker.best
+        if rounds == 1:
+            message += "; a profile found a lower loss and the result moved there"
+            moved = (
+                "a profile found a lower loss than the optimiser's end point: the "
+                "result is that profile point (a refit with one parameter held), "
+                "and a Gauss-Newton step from it would still move the others by "
+                f"more than {math.sqrt(2.0 * stol):.2g} standard errors"
+            )
+        if rounds == PROFILE_ROUNDS:
+            say(
+                f"a profile found a lower loss ({best.loss:.6e}) after {rounds} rounds of "
+                "profiles: the result moves there, its profiles are those of the rounds "
+                "before, judged against it"
+            )
+            break
+        say(
+            f"a profile found a lower loss ({best.loss:.6e}): profiling again "
+            "from there, and judging every profile point against it"
+        )
+        again = _profiles(obj, best, cfg, say, tracker)
+        r, J = best.weighted(obj.robust, obj.robust_scale)
+        s2 = analyse(J, r, obj.transform, best.z)["residual_variance"]
+        profiles = rebase(profiles, best.loss, s2, again)
+        rounds += 1
+    if rounds > 1:
+        held = [cfg.fit.index(p["name"]) for p in profiles]
+        if stationary(obj, best, stol, held):
+            moved = None  # as converged in the others as the fit's end point
+        r, J = best.weighted(obj.robust, obj.robust_scale)
+        s2 = analyse(J, r, obj.transform, best.z)["residual_variance"]
+        profiles = rebase(profiles, best.loss, s2)
+    return best, message, profiles, moved
+
+
 def _python_warning(text: str) -> None:
     """A data warning for a caller without progress output: a UserWarning."""
     warnings.warn(text, UserWarning, stacklevel=4)
@@ -433,29 +489,9 @@ def run_config(
             res = optimise(obj, problem.z0, options, progress=say, tracker=tracker)
             best, message = res.best, res.message
             if o["profile"]:
-                profiles = _profiles(obj, best, cfg, say, tracker)
-                if tracker.best.loss < best.loss * (1.0 - 1e-9):
-                    best = tracker.best
-                    message += "; a profile found a lower loss and the result moved there"
-                    moved = (
-                        "a profile found a lower loss than the optimiser's end point: the "
-                        "result is that profile point (a refit with one parameter held), "
-                        "and a Gauss-Newton step from it would still move the others by "
-                        f"more than {math.sqrt(2.0 * options.stol):.2g} standard errors"
-                    )
-                    say(
-                        f"a profile found a lower loss ({best.loss:.6e}): profiling again "
-                        "from there, and judging every profile point against it"
-                    )
-                    again = _profiles(obj, best, cfg, say, tracker)
-                    if tracker.best.loss < best.loss * (1.0 - 1e-9):
-                        best = tracker.best  # a second move: no third round
-                    held = [cfg.fit.index(p["name"]) for p in (*profiles, *again)]
-                    if stationary(obj, best, options.stol, held):
-                        moved = None  # as converged in the others as the fit's end point
-                    r, J = best.weighted(obj.robust, obj.robust_scale)
-                    s2 = analyse(J, r, obj.transform, best.z)["residual_variance"]
-                    profiles = rebase(profiles, best.loss, s2, again)
+                best, message, profiles, moved = _profile_rounds(
+                    obj, best, message, cfg, say, tracker, options.stol
+                )
         except KeyboardInterrupt:
             write_json(
                 out_path,

@@ -328,3 +328,93 @@ def test_profile_takes_the_residual_variance_analyse_gives_for_no_dof():
         np.testing.assert_allclose(
             [p["dloss"] for p in prof["points"]], [p["loss"] - best.loss for p in prof["points"]]
         )
+
+
+def _rounds_problem(moves: int):
+    """A fake calibration for ``calibrate.cli._profile_rounds``: each profile of k_p0
+    (coordinate 0) finds compatible points one step either side of the point it starts
+    from (xi 0.3 apart there), and the first ``moves`` profiles also find a lower loss
+    elsewhere (each 50 below the one before, xi 1 farther)."""
+    from types import SimpleNamespace
+
+    from calibrate import cli
+    from calibrate.objective import Evaluation
+    from calibrate.optimise import Tracker
+    from calibrate.profile import _with_bounds
+
+    tr = Transform.for_names(["k_p0", "xi"])
+    rng = np.random.default_rng(3)
+    J = np.column_stack([1e-4 * rng.standard_normal(40), rng.standard_normal(40)])
+    r0 = rng.standard_normal(40)
+
+    def ev(z, loss):
+        r = r0 * np.sqrt(2.0 * loss / float(r0 @ r0))
+        return Evaluation(np.array(z, float), r, J, [], np.zeros(1), loss, True)
+
+    calls = []
+
+    def profiles(obj, best, cfg, say, tracker):
+        calls.append(best)
+        u, x = best.z
+        s2 = 2.0 * best.loss / 38
+        points = [
+            {"value": float(np.exp(u + d)), "z": [u + d, x + 0.3 * d], "loss": loss}
+            for d, loss in ((-2, best.loss + 50 * s2), (-1, best.loss + s2), (0, best.loss))
+            + ((1, best.loss + s2), (2, best.loss + 50 * s2))
+        ]
+        for p in points:
+            p["dloss"] = (p["loss"] - best.loss) / s2
+            p["compatible"] = bool(p["dloss"] <= 1.92)
+        if len(calls) <= moves:  # a refit elsewhere found a lower loss
+            tracker.offer(ev([u + 5.0, x + 1.0], best.loss - 50.0), 0, 0)
+        prof = {"name": "k_p0", "points": points, "threshold": 1.92, "limits": {}}
+        return [_with_bounds(prof)]
+
+    obj = SimpleNamespace(robust="none", robust_scale=1.0, transform=tr)
+    cfg = SimpleNamespace(fit=["k_p0", "xi"])
+    tracker = Tracker()
+    start = ev([0.0, 0.0], 500.0)
+    tracker.offer(start, 0, 0)
+    return cli, obj, cfg, tracker, start, calls, profiles
+
+
+@pytest.mark.parametrize("moves", [1, 2, 3])
+def test_every_lower_loss_a_profile_finds_is_profiled_again(monkeypatch, moves):
+    # session 23 (benchmarks/uncertainty_coverage.py): a second lower loss ended the
+    # rounds, and the result moved there with the profiles of the other basin only,
+    # every point of them excluded against it: bounds from those points and no widening
+    cli, obj, cfg, tracker, start, calls, profiles = _rounds_problem(moves)
+    monkeypatch.setattr(cli, "_profiles", profiles)
+    best, message, profs, moved = cli._profile_rounds(
+        obj, start, "converged", cfg, lambda line: None, tracker, 5e-3
+    )
+    assert len(calls) == moves + 1
+    assert best is tracker.best and best.loss == pytest.approx(500.0 - 50.0 * moves)
+    assert calls[-1] is best  # the result's point was profiled
+    assert "a profile found a lower loss and the result moved there" in message
+    (prof,) = profs
+    ok = [p for p in prof["points"] if p["compatible"]]
+    u = best.z[0]
+    np.testing.assert_allclose(sorted(p["z"][0] for p in ok), [u - 1, u, u + 1])
+    assert prof["lower"] == pytest.approx(np.exp(u - 2)) and prof["upper"] == pytest.approx(
+        np.exp(u + 2)
+    )
+    unc = analyse(best.J, best.r, obj.transform, best.z)
+    from calibrate.profile import widen
+
+    wide = widen(unc, profs, obj.transform, best.z, weak=0.1, unidentifiable=1.0)
+    assert wide["std_z"]["xi"] == pytest.approx(np.hypot(unc["std_z"]["xi"], 0.3))
+
+
+def test_profile_rounds_stop_at_their_limit_at_the_lowest_loss(monkeypatch):
+    cli, obj, cfg, tracker, start, calls, profiles = _rounds_problem(100)
+    monkeypatch.setattr(cli, "_profiles", profiles)
+    lines = []
+    best, _, profs, _ = cli._profile_rounds(
+        obj, start, "converged", cfg, lines.append, tracker, 5e-3
+    )
+    assert len(calls) == cli.PROFILE_ROUNDS
+    assert best is tracker.best and best.loss == pytest.approx(500.0 - 50.0 * cli.PROFILE_ROUNDS)
+    assert f"after {cli.PROFILE_ROUNDS} rounds of profiles" in lines[-1]
+    # none of the profiles started from it: judged against it, every point is excluded
+    assert not any(p["compatible"] for p in profs[0]["points"])
