@@ -1,7 +1,8 @@
 """Coverage of the calibration's reported uncertainty on the grout twin: R noise draws.
 
     python benchmarks/uncertainty_coverage.py [--replicates 30] [--seed 0] [--steps 100]
-        [--no-profile] [--out FILE.jsonl]
+        [--points 100] [--noise 0.01] [--no-profile] [--out FILE.jsonl]
+    python benchmarks/uncertainty_coverage.py --from FILE.jsonl   # statistics only
 
 The problem is ``calibrate.twin``'s (three drained triaxial compressions of grouted
 sand, 100, 300 and 800 kPa, q, eps_v and G at ``--points`` strains, the five grout
@@ -27,8 +28,10 @@ relative, normal estimates), the mean error in z, and the coverage of the truth 
 reported errors: ``|z - z_true| <= k std_z`` for k = 1 and 2 (what ``std`` says; the
 nominal 0.683 and 0.954), by the reported ``interval`` (for a profiled parameter its
 95 % profile bounds, nominal 0.95) and by the conditional errors, each with its
-binomial standard error ``sqrt(p (1 - p) / n)``. A last line (``"kind": "summary"``)
-gives the settings, the counts and the time.
+binomial standard error ``sqrt(p (1 - p) / n)``; the same for the subsets ``near`` (no
+far local minimum: residual variance within four sampling SDs of 1) and, of those,
+``near_delta_b_low`` and ``near_delta_b_high`` (delta_b below or above 1e-5 mm). A last
+line (``"kind": "summary"``) gives the settings, the counts and the time.
 """
 
 from __future__ import annotations
