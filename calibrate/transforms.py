@@ -121,9 +121,9 @@ class Transform:
                     f"starting value {name}={v:g} is not allowed: the fit needs a value "
                     f"strictly inside ({lo:g}, {hi:g})"
                 )
-            if self.logit[i]:
-                u = (v - lo) / (hi - lo)
-                out[i] = math.log(u / (1.0 - u))
+            if self.logit[i]:  # (not log(u / (1 - u)): u = (v - lo) / (hi - lo) rounds
+                # to 1 within an ulp of hi, and a start there was z = inf, the bound)
+                out[i] = math.log(v - lo) - math.log(hi - v)
             else:
                 out[i] = math.log(v - lo)
         return out

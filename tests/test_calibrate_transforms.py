@@ -60,3 +60,18 @@ def test_a_start_on_the_boundary_is_refused_by_name():
     tr = Transform.for_names(["delta_b_mm"])
     with pytest.raises(ValueError, match="delta_b_mm=0"):
         tr.to_z([0.0])
+
+
+def test_a_value_an_ulp_inside_a_bound_has_a_finite_coordinate():
+    """to_z computed log(u / (1 - u)) with u = (v - lo) / (hi - lo), which rounds to 1 an
+    ulp below hi for many bounds: a start (or a resumed value) there got z = inf (with a
+    RuntimeWarning), and the fit ran at the bound itself, every step from z = inf
+    landing on it again."""
+    for lo, hi in ((13.8, 50.629), (21.09, 55.18), (0.0, 90.0), (0.7, 0.71)):
+        tr = Transform.for_names(["phi_mu_deg"], {"phi_mu_deg": (lo, hi)})
+        for v in (np.nextafter(hi, -np.inf), np.nextafter(lo, np.inf)):
+            with np.errstate(all="raise"):
+                z = tr.to_z([v])
+            assert np.all(np.isfinite(z)), (lo, hi, v, z)
+            back = float(np.asarray(tr.to_theta(z))[0])
+            assert back == pytest.approx(v, rel=1e-15, abs=(hi - lo) * 1e-15)
