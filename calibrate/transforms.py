@@ -9,6 +9,12 @@ by the user) so that no step can leave it:
 * finite range ``[lo, hi]`` (angles, ``lambda_csl``, ``m``, ``e_ref``, ``n_exp``):
   ``theta = lo + (hi - lo) * sigmoid(z)`` (the logit).
 
+Every finite ``z`` gives a ``theta`` strictly inside ``(lo, hi)``: where the sigmoid or
+``exp`` rounds onto an end, ``theta`` is held an ulp inside it (above ``lo = 0`` by the
+smallest normal number), so that :meth:`Transform.to_z` takes back any value a fit
+reaches: a fit whose optimum lies outside the bounds ends next to one, and ``--resume``
+starts there.
+
 Standard errors computed in ``z`` are carried to ``theta`` by the derivative
 ``dtheta/dz`` (delta method); for log-mapped parameters the std of ``z`` is the relative
 standard error of ``theta - lo``.
@@ -102,7 +108,17 @@ class Transform:
         width = xp.asarray(np.where(self.logit, np.subtract(self.hi, self.lo), 1.0), z.dtype)
         bounded = lo + width * 0.5 * (xp.tanh(0.5 * z) + 1.0)
         half_open = lo + xp.exp(xp.where(self.logit, 0.0, z))
-        return xp.where(xp.asarray(self.logit), bounded, half_open)
+        theta = xp.where(xp.asarray(self.logit), bounded, half_open)
+        if np.iscomplexobj(z):  # (complex steps, micromech.complex_step: their model)
+            return theta
+        # strictly inside, as to_z takes it: the sigmoid rounds to 0 or 1 from |z| ~ 37
+        # (exp(z) to 0 next to lo), and lo + width rounds past hi for some bounds; above
+        # 0 by the smallest normal number (XLA on the CPU flushes a subnormal one to 0)
+        inf = np.asarray(np.inf, z.dtype)
+        lo_ = np.asarray(self.lo, z.dtype)
+        first = np.maximum(np.nextafter(lo_, inf), lo_ + np.finfo(z.dtype).tiny)
+        last = np.where(self.logit, np.nextafter(np.asarray(self.hi, z.dtype), -inf), inf)
+        return xp.clip(theta, xp.asarray(first), xp.asarray(last))
 
     def to_z(self, theta) -> np.ndarray:
         """Coordinates from public values (numpy).

@@ -388,3 +388,31 @@ def test_a_point_is_stationary_where_a_gauss_newton_step_would_not_move_it():
     assert stationary(flat, off, 5e-3, held=[0]) is False  # z[1] is off its refit too
     refit = z4[1] + np.linalg.lstsq(A4[:, 1:], B4 - A4 @ [z4[0] + 0.5, z4[1]], rcond=None)[0][0]
     assert stationary(flat, flat.evaluate(np.array([z4[0] + 0.5, refit, 7.0])), 5e-3, held=[0])
+
+
+@pytest.mark.parametrize("target", [10.0, 35.0])
+def test_a_fit_driven_onto_its_bound_writes_a_value_resume_takes(tmp_path, target):
+    """With every tolerance 0, a fit whose optimum lies outside its bounds (phi_mu_deg
+    in [20, 25], the data at 10) ran until the sigmoid rounded to 0: theta = 20 exactly
+    in the result, which --resume refused ("the fit needs a value strictly inside (20,
+    25)"). The map keeps theta an ulp inside, and the result is a start."""
+    import json
+
+    from calibrate.cli import _resume_point
+    from calibrate.transforms import Transform
+
+    bounds = {"phi_mu_deg": (20.0, 25.0)}
+    tr = Transform.for_names(["phi_mu_deg"], bounds)
+    toy = Toy(
+        lambda z: (np.asarray(tr.to_theta(z)) - target) / 0.1 * np.ones(3),
+        lambda z: tr.dtheta_dz(z) / 0.1 * np.ones((3, 1)),
+    )
+    o = OptimiseOptions("lm", 200, ftol=0.0, xtol=0.0, gtol=0.0, stol=0.0)
+    res = optimise(toy, tr.to_z([22.0]), o, progress=None)
+    theta = float(np.asarray(tr.to_theta(res.best.z))[0])  # (as build_result writes it)
+    assert abs(theta - min(max(target, 20.0), 25.0)) < 1e-13 and 20.0 < theta < 25.0
+    out = tmp_path / "r.json"
+    out.write_text(json.dumps({"fitted": ["phi_mu_deg"], "params": {"phi_mu_deg": theta}}))
+    lines = []
+    start, _ = _resume_point(out, ["phi_mu_deg"], bounds, lines.append)
+    assert start == {"phi_mu_deg": theta} and lines[0].startswith("resuming from")

@@ -75,3 +75,22 @@ def test_a_value_an_ulp_inside_a_bound_has_a_finite_coordinate():
             assert np.all(np.isfinite(z)), (lo, hi, v, z)
             back = float(np.asarray(tr.to_theta(z))[0])
             assert back == pytest.approx(v, rel=1e-15, abs=(hi - lo) * 1e-15)
+
+
+@pytest.mark.parametrize("xp", [np, jnp])
+def test_every_coordinate_maps_strictly_inside_the_bounds(xp):
+    """The sigmoid rounds to 0 or 1 from |z| ~ 37 (and exp(z) to 0 beside lo): a fit
+    whose optimum lies outside its bounds reached theta = lo exactly, which to_z (and so
+    --resume) refuses, and lo + (hi - lo) rounds to 55.180000000000007 for [21.09,
+    55.18], past the bound. Every finite z is strictly inside and maps back."""
+    bounds = {"phi_mu_deg": (21.09, 55.18), "phi_0_deg": (13.8, 50.629), "k_p0": (1e3, np.inf)}
+    tr = Transform.for_names(["phi_mu_deg", "phi_0_deg", "k_p0", "m", "k_n0"], bounds)
+    for z in (40.0, -40.0, 700.0, -800.0):
+        theta = np.asarray(tr.to_theta(xp.asarray(np.full(5, z))))
+        assert np.all((np.asarray(tr.lo) < theta) & (theta < np.asarray(tr.hi))), (z, theta)
+        back = tr.to_z(theta)
+        assert np.all(np.isfinite(back))
+        np.testing.assert_allclose(np.asarray(tr.to_theta(back)), theta, rtol=1e-13)
+    # the clamp is an ulp wide: the map is unchanged inside (its derivative too)
+    z = tr.to_z([30.0, 20.0, 2e3, 0.5, 1e4])
+    np.testing.assert_allclose(np.asarray(tr.to_theta(xp.asarray(z))), [30, 20, 2e3, 0.5, 1e4])
