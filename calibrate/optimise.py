@@ -256,6 +256,11 @@ def _lm(run: _Run, ev, o: OptimiseOptions):
     # finite and no lower or a step near Gauss-Newton's is taken: a step shrunk to
     # nothing by failed points (a region where the model fails) is no convergence
     failing = ""
+    # the length (largest coordinate) of the trial steps: max_step, halved after a
+    # rejected step it shortened (raising mu alone can leave the damped step longer than
+    # the clip: the same clipped step, the same point, again), doubled back towards
+    # max_step after an accepted one; the tests of convergence judge the step itself
+    radius = o.max_step
     for _ in range(o.max_iter):
         r, J = _weighted(run.obj, ev)
         if o.frozen:
@@ -269,8 +274,8 @@ def _lm(run: _Run, ev, o: OptimiseOptions):
         diag[list(o.frozen)] = 1.0  # frozen coordinates: h = 0 exactly (g = 0 there)
         D = diag if D is None else np.maximum(D, diag)
         Ds = np.maximum(D, 1e-12 * max(float(np.max(D)), 1e-300))
-        h = np.linalg.lstsq(A + mu * np.diag(Ds), -g, rcond=None)[0]
-        h = _clip(h, o.max_step)
+        raw = np.linalg.lstsq(A + mu * np.diag(Ds), -g, rcond=None)[0]
+        h = _clip(raw, o.max_step)
         step = float(np.linalg.norm(h))
         if step <= o.xtol * (float(np.linalg.norm(ev.z)) + o.xtol):
             if failing:
@@ -287,19 +292,27 @@ def _lm(run: _Run, ev, o: OptimiseOptions):
                     f"{math.sqrt(2.0 * o.stol):.2g} standard errors (stol)"
                 ),
             )
-        new = run.evaluate(ev.z + h)
+        trial = _clip(raw, radius)
+        limited = trial is not raw  # (its length is the clip's: a rejection halves it)
+        tried = pred
+        if radius < o.max_step and limited:
+            step = float(np.linalg.norm(trial))
+            tried = -(g @ trial + 0.5 * trial @ A @ trial)
+        new = run.evaluate(ev.z + trial)
         if not new.finite:
             mu, nu = mu * nu, nu * 2.0
+            radius *= 0.5 if limited else 1.0
             failing = _why(run.obj, new)
             run.report(ev.loss, step, f"rejected ({failing}), damping raised")
         else:
             actual = ev.loss - new.loss
-            gain = actual / pred if pred > 0 else -1.0
+            gain = actual / tried if tried > 0 else -1.0
             if gain > 1e-4:
                 ev = new
                 run.tracker.offer(ev, run.iterations + 1, run.start)
                 mu *= max(1.0 / 3.0, 1.0 - (2.0 * gain - 1.0) ** 3)
                 nu = 2.0
+                radius = min(o.max_step, 2.0 * radius)
                 failing = failing if mu > 1.0 else ""
                 run.report(ev.loss, step, f"mu {mu:.2e}")
                 small = o.ftol * max(new.loss, 1e-300)
@@ -309,6 +322,7 @@ def _lm(run: _Run, ev, o: OptimiseOptions):
                     return ev, True, "converged: loss change below ftol"
                 continue
             mu, nu = mu * nu, nu * 2.0
+            radius *= 0.5 if limited else 1.0
             failing = ""
             run.report(ev.loss, step, "rejected: no decrease, damping raised")
         if mu > MU_MAX:

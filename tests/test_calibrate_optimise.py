@@ -416,3 +416,25 @@ def test_a_fit_driven_onto_its_bound_writes_a_value_resume_takes(tmp_path, targe
     lines = []
     start, _ = _resume_point(out, ["phi_mu_deg"], bounds, lines.append)
     assert start == {"phi_mu_deg": theta} and lines[0].startswith("resuming from")
+
+
+def test_lm_does_not_try_the_same_clipped_step_again():
+    """r = z^2 - 1 from z = 0.01: the Gauss-Newton step (about 50) is clipped to max_step
+    = 2 and rejected; raising mu left the damped step longer than 2, so the same clipped
+    step, the same point z = 2.01, was tried 5 times (21 evaluations, 17 points) before mu
+    (about 2e3) shortened it, and the run crept on from there. A rejected clipped step
+    halves the clip: every trial point is new, each retry half as long."""
+    toy = Toy(lambda z: np.array([z[0] ** 2 - 1.0]), lambda z: np.array([[2.0 * z[0]]]))
+    res = optimise(toy, np.array([0.01]), OptimiseOptions("lm", 50, max_step=2.0), progress=None)
+    assert res.converged and res.best.z[0] == pytest.approx(1.0, abs=1e-8)
+    points = [float(z[0]) for z, _ in toy.points]
+    assert len(set(points)) == len(points) == res.evaluations
+    assert res.evaluations <= 8
+    steps = [h["step"] for h in res.history]
+    rejected = [i for i, h in enumerate(res.history) if h["note"].startswith("rejected")]
+    assert rejected and all(steps[i + 1] <= 0.5 * steps[i] * (1 + 1e-12) for i in rejected)
+    # a clipped step that is accepted keeps the clip at max_step: the same path as before
+    far = quadratic()
+    res = optimise(far, np.array([40.0, -30.0]), OptimiseOptions("lm", 50, stol=0.0), progress=None)
+    assert all(h["note"].startswith("mu") for h in res.history)
+    np.testing.assert_allclose(res.best.z, Z_STAR, atol=1e-8)
