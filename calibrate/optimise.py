@@ -261,6 +261,7 @@ def _lm(run: _Run, ev, o: OptimiseOptions):
     # the clip: the same clipped step, the same point, again), doubled back towards
     # max_step after an accepted one; the tests of convergence judge the step itself
     radius = o.max_step
+    free = [j for j in range(ev.z.size) if j not in set(o.frozen)]
     for _ in range(o.max_iter):
         r, J = _weighted(run.obj, ev)
         if o.frozen:
@@ -271,10 +272,14 @@ def _lm(run: _Run, ev, o: OptimiseOptions):
         if float(np.max(np.abs(g))) <= o.gtol:
             return ev, True, "converged: gradient below gtol"
         diag = np.diag(A).copy()
-        diag[list(o.frozen)] = 1.0  # frozen coordinates: h = 0 exactly (g = 0 there)
+        diag[list(o.frozen)] = 1.0  # (frozen: no column, and no step below)
         D = diag if D is None else np.maximum(D, diag)
         Ds = np.maximum(D, 1e-12 * max(float(np.max(D)), 1e-300))
-        raw = np.linalg.lstsq(A + mu * np.diag(Ds), -g, rcond=None)[0]
+        # frozen coordinates: h = 0 exactly (the solve over every coordinate moved them
+        # by up to 1e-4 where their damping met a small singular value of the others)
+        raw = np.zeros_like(g)
+        M = (A + mu * np.diag(Ds))[np.ix_(free, free)]
+        raw[free] = np.linalg.lstsq(M, -g[free], rcond=None)[0]
         h = _clip(raw, o.max_step)
         step = float(np.linalg.norm(h))
         if step <= o.xtol * (float(np.linalg.norm(ev.z)) + o.xtol):

@@ -438,3 +438,26 @@ def test_lm_does_not_try_the_same_clipped_step_again():
     res = optimise(far, np.array([40.0, -30.0]), OptimiseOptions("lm", 50, stol=0.0), progress=None)
     assert all(h["note"].startswith("mu") for h in res.history)
     np.testing.assert_allclose(res.best.z, Z_STAR, atol=1e-8)
+
+
+def test_frozen_coordinates_do_not_move():
+    """LM zeroed a frozen coordinate's column and solved for every coordinate: where the
+    frozen one's damping met a small singular value of the others (columns scaled from
+    1e-3 to 1e6), the solve mixed them and the frozen coordinate moved, by 1.4e-4 in 1
+    of 6 of these problems (a profile's held parameter off its grid point)."""
+    rng = np.random.default_rng(1)
+    moved = 0
+    for _ in range(60):
+        M = rng.standard_normal((12, 4)) * 10 ** rng.uniform(-3, 6, 4)
+        b = rng.standard_normal(12) * 10 ** rng.uniform(-2, 4)
+        toy = Toy(
+            lambda z, M=M, b=b: M @ z + 0.1 * np.sin(z).sum() - b,
+            lambda z, M=M: M + 0.1 * np.outer(np.ones(12), np.cos(z)),
+        )
+        z0 = rng.standard_normal(4)
+        frozen = tuple(sorted(rng.choice(4, size=rng.integers(1, 3), replace=False).tolist()))
+        res = optimise(toy, z0, OptimiseOptions("lm", 30, frozen=frozen), progress=None)
+        for z, _ in toy.points:
+            assert np.array_equal(z[list(frozen)], z0[list(frozen)]), (frozen, z - z0)
+        moved += bool(np.any(res.best.z != z0))
+    assert moved > 25  # (the others moved)
