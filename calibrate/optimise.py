@@ -259,7 +259,7 @@ def _lm(run: _Run, ev, o: OptimiseOptions):
     # the length (largest coordinate) of the trial steps: max_step, halved after a
     # rejected step it shortened (raising mu alone can leave the damped step longer than
     # the clip: the same clipped step, the same point, again), doubled back towards
-    # max_step after an accepted one; the tests of convergence judge the step itself
+    # max_step after an accepted one
     radius = o.max_step
     free = [j for j in range(ev.z.size) if j not in set(o.frozen)]
     for _ in range(o.max_iter):
@@ -287,8 +287,11 @@ def _lm(run: _Run, ev, o: OptimiseOptions):
                 return ev, False, _boxed_in(failing, step)
             return ev, True, "converged: step below xtol"
         pred = -(g @ h + 0.5 * h @ A @ h)
+        # the tests of convergence judge the damped step, not its clip: a step clipped
+        # short predicts little where the whole step would move the parameters far
+        whole = pred if h is raw else -(g @ raw + 0.5 * raw @ A @ raw)
         dof = J.shape[0] - (J.shape[1] - len(o.frozen))  # no s^2 without residual dof
-        if dof > 0 and mu <= 1.0 and _within_stol(pred, ev.loss, dof, o.stol):
+        if dof > 0 and mu <= 1.0 and _within_stol(whole, ev.loss, dof, o.stol):
             return (
                 ev,
                 True,
@@ -323,7 +326,7 @@ def _lm(run: _Run, ev, o: OptimiseOptions):
                 small = o.ftol * max(new.loss, 1e-300)
                 # a tiny step under heavy damping (e.g. boxed in by failed simulations)
                 # is no sign of convergence: only a near Gauss-Newton step counts
-                if actual <= small and pred <= small and mu <= 1.0:
+                if actual <= small and whole <= small and mu <= 1.0:
                     return ev, True, "converged: loss change below ftol"
                 continue
             mu, nu = mu * nu, nu * 2.0

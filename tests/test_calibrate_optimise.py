@@ -461,3 +461,30 @@ def test_frozen_coordinates_do_not_move():
             assert np.array_equal(z[list(frozen)], z0[list(frozen)]), (frozen, z - z0)
         moved += bool(np.any(res.best.z != z0))
     assert moved > 25  # (the others moved)
+
+
+def test_a_step_clipped_short_is_no_sign_of_convergence():
+    """The stol and ftol tests judged the step after max_step's clip: for a parameter
+    known to about 1000 in z (an unidentifiable one), a start 2 standard errors from the
+    optimum "converged: the next step would move the parameters by less than 0.1
+    standard errors (stol)" at iteration 0, the step of 2000 clipped to 2 predicting
+    0.002 s^2. They judge the damped step itself."""
+    n = 20
+    e = np.random.default_rng(0).standard_normal(n)
+    e -= e.mean()
+    c = 1.0 / (1000.0 * math.sqrt(n))  # (std of z about 1000 s)
+
+    def toy():
+        return Toy(lambda z: c * (z[0] - 2000.0) + e, lambda z: np.full((n, 1), c))
+
+    res = optimise(toy(), np.zeros(1), OptimiseOptions("lm", 20), progress=None)
+    assert not res.converged and res.message == "stopped: max_iter=20 reached"
+    assert res.best.z[0] == pytest.approx(40.0)  # (20 steps of max_step)
+    # ftol too: 20 clipped steps lowering the loss by less than 1e-3 of it each
+    res = optimise(
+        toy(), np.zeros(1), OptimiseOptions("lm", 20, ftol=1e-3, stol=0.0), progress=None
+    )
+    assert not res.converged
+    # unclipped, it converges next to the optimum at once
+    res = optimise(toy(), np.zeros(1), OptimiseOptions("lm", 20, max_step=1e4), progress=None)
+    assert res.converged and abs(res.best.z[0] - 2000.0) < 100.0  # (0.1 std)

@@ -220,7 +220,9 @@ def test_an_interrupted_multistart_counts_its_iterations(tmp_path):
     assert "lm start 3: the starting point gives NaN; skipped" in lines
     doc = read_json(tmp_path / "r.json")
     assert doc["message"].startswith("interrupted")
-    assert doc["iterations"] == len(iterations) == 3
+    # 3 for each start run (starts 1 and 2, a factor e**40 off, said "converged (stol)"
+    # at their start, with losses 1e10 and 1e8 against start 0's 5e5, before session 23)
+    assert doc["iterations"] == len(iterations) == 9
 
 
 def test_data_that_go_back_over_the_loading_are_refused(tmp_path):
