@@ -385,15 +385,20 @@ def _adam(run: _Run, ev, o: OptimiseOptions):
 def _lbfgs(run: _Run, ev, o: OptimiseOptions):
     tx = optax.scale_by_lbfgs()
     state = tx.init(ev.z)
-    for _ in range(o.max_iter):
+    for k in range(o.max_iter):
         r, J = _weighted(run.obj, ev)
         g = J.T @ r
         if float(np.max(np.abs(g))) <= o.gtol:
             return ev, True, "converged: gradient below gtol"
         precond, state = tx.update(g, state, ev.z)
         direction = -np.asarray(precond, float)
+        # a step of the quasi-Newton direction, whole: the first is the gradient scaled
+        # to length 1 at most, and a clipped one is short (each lowers the loss a little
+        # far from the optimum; no sign of convergence)
+        newton = k > 0 and _clip(direction, o.max_step) is direction
         if not np.all(np.isfinite(direction)) or g @ direction >= 0:
             direction = -g / max(float(np.linalg.norm(g)), 1e-300)
+            newton = False
         new, step, nans, note = _search(run, ev, direction, g, o)
         if new is None:
             if note:  # (its shortest step failed too)
@@ -404,7 +409,7 @@ def _lbfgs(run: _Run, ev, o: OptimiseOptions):
         run.tracker.offer(ev, run.iterations + 1, run.start)
         run.report(ev.loss, step, note)
         # (a step shortened by failed points is no sign of convergence: see _lm)
-        if not nans and change <= o.ftol * max(ev.loss, 1e-300):
+        if newton and not nans and change <= o.ftol * max(ev.loss, 1e-300):
             return ev, True, "converged: loss change below ftol"
     return ev, False, f"stopped: max_iter={o.max_iter} reached"
 

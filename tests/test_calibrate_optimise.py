@@ -488,3 +488,24 @@ def test_a_step_clipped_short_is_no_sign_of_convergence():
     # unclipped, it converges next to the optimum at once
     res = optimise(toy(), np.zeros(1), OptimiseOptions("lm", 20, max_step=1e4), progress=None)
     assert res.converged and abs(res.best.z[0] - 2000.0) < 100.0  # (0.1 std)
+
+
+def test_an_lbfgs_step_that_is_not_quasi_newton_is_no_sign_of_convergence():
+    """L-BFGS's first direction is the gradient scaled to length 1 at most: for the
+    parameter known to about 1000 in z of the test above, it moved z by 0.002 and ended
+    "converged: loss change below ftol", 2 standard errors from the optimum; a step
+    clipped by max_step said the same. Only a whole quasi-Newton step counts."""
+    n = 20
+    e = np.random.default_rng(0).standard_normal(n)
+    e -= e.mean()
+    c = 1.0 / (1000.0 * math.sqrt(n))
+
+    def toy():
+        return Toy(lambda z: c * (z[0] - 2000.0) + e, lambda z: np.full((n, 1), c))
+
+    for ftol in (1e-6, 1e-3):
+        res = optimise(toy(), np.zeros(1), OptimiseOptions("lbfgs", 20, ftol=ftol), progress=None)
+        assert not res.converged and res.message == "stopped: max_iter=20 reached"
+        assert 30.0 < res.best.z[0] <= 40.0  # (clipped steps of max_step after the first)
+    res = optimise(toy(), np.zeros(1), OptimiseOptions("lbfgs", 20, max_step=1e4), progress=None)
+    assert res.converged and res.best.z[0] == pytest.approx(2000.0, abs=1e-3)
