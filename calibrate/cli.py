@@ -538,6 +538,7 @@ def run_config(
         )
         if not doc["at_optimum"]:
             say(f"not at an optimum: {doc['at_optimum_reason']}")
+        say(f"residuals: {doc['residual_check']['summary']}")
         say(f"identifiability: {doc['identifiability']['summary']}")
         for text in doc["identifiability"]["weak_combinations"]:
             say(f"  {text}")

@@ -75,6 +75,10 @@ def test_the_twin_fit_ends_at_an_optimum(twin):
 def test_the_residuals_end_at_the_noise_level(twin):
     doc = twin.doc
     assert 0.8 < doc["residual_variance"] < 1.2  # the data carry 1 % noise, r = 1 is 1 %
+    check = doc["residual_check"]
+    assert check["level"] == "noise" and abs(check["sds_from_1"]) <= 4.0
+    assert check["sampling_sd"] == pytest.approx(math.sqrt(2.0 / doc["dof"]))
+    assert any(line.startswith("residuals: the residuals are at the noise") for line in twin.lines)
     for t in doc["tests"]:
         for q, pct in t["rms_pct_of_max"].items():
             assert 0.7 < pct < 1.3, (t["name"], q, pct)

@@ -418,3 +418,28 @@ def test_profile_rounds_stop_at_their_limit_at_the_lowest_loss(monkeypatch):
     assert f"after {cli.PROFILE_ROUNDS} rounds of profiles" in lines[-1]
     # none of the profiles started from it: judged against it, every point is excluded
     assert not any(p["compatible"] for p in profs[0]["points"])
+
+
+def test_the_residual_check_tells_the_noise_level_from_a_misfit():
+    from calibrate.result import residual_check
+
+    rng = np.random.default_rng(3)
+    X = rng.normal(size=(300, 3))
+    levels = []
+    for scale in (1.0, 1.25, 0.7):
+        seen = []
+        for _ in range(40):  # linear least squares with noise of `scale` times the stated
+            y = X @ [0.2, -0.4, 1.0] + scale * rng.normal(size=300)
+            z = np.linalg.lstsq(X, y, rcond=None)[0]
+            unc = analyse(X, X @ z - y, Transform.for_names(NAMES), z)
+            seen.append(residual_check(unc["residual_variance"], unc["dof"])["level"])
+        levels.append(seen)
+    assert levels[0].count("noise") >= 39  # 4 sampling SDs: a false alarm ~1e-4 a fit
+    assert levels[1].count("above") >= 38  # s^2 1.56: 6.7 SDs above
+    assert levels[2].count("below") >= 38  # s^2 0.49: 6.2 SDs below
+    # the far local minimum of the coverage study: replicate 9 (docs/calibration.md)
+    far = residual_check(1.39, 895)
+    assert far["level"] == "above" and far["sds_from_1"] == pytest.approx(8.25, abs=0.01)
+    assert "local minimum" in far["summary"] and "8.3 sampling SDs above 1" in far["summary"]
+    none = residual_check(None, 0)
+    assert none["level"] is None and "no residual degrees of freedom" in none["summary"]
