@@ -797,13 +797,25 @@ def load_kfsdb_drained(
     Raises
     ------
     DataError
-        If a requested id is not in the programme.
+        If ``test_ids`` is a string or not iterable (give a list, e.g. ``["TMD1"]``), or
+        a requested id is not in the programme or is requested twice.
     """
     root = kfsdb_dir()
     programme = root / "test_programme.csv"
     known = [e["test_id"] for e in read_kfsdb_programme(programme)]
+    allowed = f"allowed: a list of ids of {', '.join(known)}, such as ['{known[0]}']"
+    if isinstance(test_ids, (str, bytes)) or not (
+        test_ids is None or isinstance(test_ids, Iterable)
+    ):
+        # (a string is iterable: 'TMD1' was read as the ids 'T', 'M', 'D', '1')
+        raise DataError(f"test_ids = {test_ids!r} is not allowed; {allowed}")
     ids = known if test_ids is None else list(test_ids)
-    for tid in ids:
+    for i, tid in enumerate(ids):
         if tid not in known:
             raise DataError(f"{programme}: unknown test_id {tid!r}; allowed: {', '.join(known)}")
+        if tid in ids[:i]:
+            raise DataError(
+                f"test_ids: {tid!r} is requested twice (positions {ids.index(tid) + 1} and "
+                f"{i + 1}); each test is allowed once"
+            )
     return {tid: read_kfsdb_drained(root / "drained" / f"{tid}.dat", clean=clean) for tid in ids}

@@ -466,6 +466,19 @@ def test_drained_malformed(tmp_path):
         load_kfsdb_drained(["TMD3"])
 
 
+def test_load_drained_refuses_a_string_and_repeats():
+    # a string is iterable: "TMD1" was read as the ids 'T', 'M', 'D', '1' and refused
+    # as "unknown test_id 'T'", naming neither the argument nor its value
+    with pytest.raises(DataError, match=r"test_ids = 'TMD1' is not allowed; .*such as \['TMD1'\]"):
+        load_kfsdb_drained("TMD1")
+    with pytest.raises(DataError, match="test_ids = 5 is not allowed"):
+        load_kfsdb_drained(5)  # (was a TypeError: 'int' object is not iterable)
+    # a repeated id was loaded once, silently: the dict returned one test for two asked
+    with pytest.raises(DataError, match="'TMD1' is requested twice \\(positions 1 and 3\\)"):
+        load_kfsdb_drained(["TMD1", "TMD2", "TMD1"])
+    assert list(load_kfsdb_drained(("TMD21", "TMD1"))) == ["TMD21", "TMD1"]
+
+
 @pytest.mark.parametrize("n", range(1, 13))
 def test_oedometer_branches(n):
     loading, unloading = read_kfsdb_oedometer(kfsdb_dir() / "oedometer" / f"OE{n}.dat")
