@@ -709,10 +709,12 @@ def read_kfsdb_oedometer(path: str | os.PathLike) -> tuple[LabTest, LabTest | No
     """Read a KFSDB oedometer test (``OE*.dat``) as loading and unloading branches.
 
     The file holds loading to the peak stress, unloading and (in the KFSDB
-    files) reloading. Loading is the rows up to the first peak-stress row;
-    unloading starts at the last row of that peak (the turning point is
-    recorded twice) and ends at the first minimum-stress row after it. Later
-    rows (reloading) are not returned; their number is
+    files) reloading. Loading is the rows up to the first peak-stress row and
+    the rows held at the peak stress after it for as long as their axial strain
+    grows (creep under the largest load); unloading starts at the last row of
+    that peak (the turning point is recorded twice; a repeat whose strain does
+    not grow is in the unloading only) and ends at the first minimum-stress row
+    after it. Later rows (reloading) are not returned; their number is
     ``meta['rows_not_returned']`` of the unloading branch.
 
     Parameters
@@ -744,6 +746,10 @@ def read_kfsdb_oedometer(path: str | os.PathLike) -> tuple[LabTest, LabTest | No
     turn = peak
     while turn + 1 < len(sigma) and sigma[turn + 1] == sigma[peak]:
         turn += 1
+    # readings held at the peak stress whose strain grows (creep) are the loading's
+    top, strain = peak, columns[STRAIN]
+    while top < turn and strain[top + 1] > strain[top]:
+        top += 1
     end = turn + int(np.argmin(sigma[turn:]))
     base = {
         "test_id": path.stem,
@@ -763,7 +769,7 @@ def read_kfsdb_oedometer(path: str | os.PathLike) -> tuple[LabTest, LabTest | No
         )
         return LabTest(path.stem, cols, meta)
 
-    loading = branch(0, peak + 1, branch="loading")
+    loading = branch(0, top + 1, branch="loading")
     if end == turn:
         return loading, None
     unloading = branch(

@@ -506,6 +506,24 @@ def test_oedometer_branches(n):
     assert eps_u[-1] > 0.5 * loading.strain[-1]
 
 
+def test_oedometer_creep_at_the_peak_stress_is_loading(tmp_path):
+    # readings held at the largest load with the strain still growing (creep) were
+    # neither loading nor unloading, and counted nowhere: the loading ended at the first
+    # peak row (3.834 %), the unloading began at the last (3.880 %)
+    src = (kfsdb_dir() / "oedometer" / "OE1.dat").read_text().splitlines()
+    assert src[30].split() == src[31].split() == ["407.089", "3.834", "0.96041"]
+    creep = ["407.089\t3.860\t0.95988", "407.089\t3.880\t0.95947"]
+    lines = src[:31] + creep + ["407.089\t3.880\t0.95947"] + src[32:]
+    loading, unloading = read_kfsdb_oedometer(write(tmp_path, "\n".join(lines), "OEc.dat"))
+    assert len(loading) == 30 and list(loading.strain[-3:]) == [3.834, 3.86, 3.88]
+    assert list(loading.columns["sigma_axial_kPa"][-3:]) == [407.089] * 3
+    assert unloading.strain[0] == 3.88 and len(unloading) == 28
+    assert unloading.meta["rows_not_returned"] == 28
+    # the KFSDB files' repeat of the turning point (no strain growth) is unchanged
+    loading, unloading = read_kfsdb_oedometer(kfsdb_dir() / "oedometer" / "OE1.dat")
+    assert len(loading) == len(unloading) == 28 and loading.strain[-1] == 3.834
+
+
 def test_oedometer_loading_only_and_bad_branch(tmp_path):
     src = (kfsdb_dir() / "oedometer" / "OE1.dat").read_text().splitlines()
     path = write(tmp_path, "\n".join(src[:31]), "OEx.dat")  # loading rows only
