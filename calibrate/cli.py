@@ -525,7 +525,8 @@ def run_config(
         doc["starts"] = res.starts
         write_json(out_path, doc)
         if o["discretisation_check"]:
-            say("checking the fit at micromech.simulate's default settings (the model's error)")
+            if prepared is None or prepared.skip is None:  # (else it says why not, below)
+                say("checking the fit at micromech.simulate's default settings (the model's error)")
             try:
                 doc["discretisation"] = discretisation.check(cfg, problem, best, doc, prepared)
             except Exception as exc:  # the result is written already; say why and go on
