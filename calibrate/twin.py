@@ -33,7 +33,7 @@ from .data import LabTest, write_csv
 from .model import BatchedModel, TestSpec
 from .objective import QUANTITIES
 
-__all__ = ["P0_KPA", "TRUTH", "twin_start", "twin_tests", "write_twin"]
+__all__ = ["E0", "P0_KPA", "TRUTH", "design_study", "twin_start", "twin_tests", "write_twin"]
 
 P0_KPA = (100.0, 300.0, 800.0)
 E0 = 0.5285  # I_D 0.95 on NE34 (e_min 0.51, e_max 0.88)
