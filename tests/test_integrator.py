@@ -124,16 +124,16 @@ def convergence():
     return out
 
 
-# Measured (docs/numerics.md; k_p scaling with the force, verified active set), max
-# errors for 25, 50, 100, 200, 400 steps against 3200:
-#   heun  q 2.5e-2 7.6e-4 9.0e-4 3.3e-4 9.9e-5, eps_v 4.7e-3 1.1e-4 3.2e-5 9.0e-6 2.4e-6;
-#   euler q 1.0e-1 1.0e-2 4.8e-3 3.5e-3 2.0e-3, eps_v 9.5e-3 3.5e-4 1.9e-4 1.1e-4 5.6e-5.
+# Measured (docs/numerics.md section 1, its script rerun in session 23), max errors for
+# 25, 50, 100, 200, 400 steps against 3200:
+#   heun  q 4.0e-2 2.4e-4 8.8e-4 3.3e-4 9.9e-5, eps_v 7.0e-3 9.9e-5 3.2e-5 9.0e-6 2.4e-6;
+#   euler q 8.6e-2 1.3e-2 4.5e-3 3.4e-3 2.0e-3, eps_v 4.7e-3 3.7e-4 1.9e-4 1.1e-4 5.6e-5.
 # The q error sits in the hardening before the peak (0.1 - 0.5 % strain), where
 # contacts join the loading set; below 100 steps it changes sign along the path (Heun's
 # 50-step error is smaller than its 100-step error by cancellation), so the orders are
-# fitted over 100 - 400 steps, the asymptotic range: Heun q 1.59, eps_v 1.88; Euler q
-# 0.62 (its error decreases by 0.73 then 0.57 per doubling, approaching first order
-# slowly), eps_v 0.89.
+# fitted over 100 - 400 steps, the asymptotic range: Heun q 1.58, eps_v 1.87; Euler q
+# 0.59 (its error decreases by a factor 0.75 then 0.59 per doubling, approaching first
+# order slowly), eps_v 0.89.
 FIT_FROM = 2  # STEP_COUNTS[2] = 100
 MIN_ORDER = {("heun", 0): 1.3, ("heun", 1): 1.8, ("euler", 0): 0.55, ("euler", 1): 0.8}
 
@@ -152,8 +152,8 @@ def test_convergence_with_step_size(convergence, scheme, which):
 
 def test_heun_at_default_steps_is_accurate(convergence):
     q_err, ev_err = convergence["heun", 200]
-    assert q_err < 1e-3  # 0.1 % of the peak deviator (measured 3.7e-4)
-    assert ev_err < 1e-4  # 0.01 % volumetric strain (measured 7.7e-6)
+    assert q_err < 1e-3  # 0.1 % of the peak deviator (measured 3.3e-4)
+    assert ev_err < 1e-4  # 0.01 % volumetric strain (measured 9.0e-6)
 
 
 # Both Heun stages aim at the control increment r fixed at the start of the step (with r
@@ -185,7 +185,7 @@ def test_peak_q_settled_at_default_steps_clean(e0):
 
 
 # measured change of the peak from the default to twice its steps (docs/numerics.md):
-# dense 5.7e-4, loose 1.0e-4 (50 -> 100); grouted, which runs bonded_default_steps (1600,
+# dense 2.3e-4, loose 5.1e-5 (50 -> 100); grouted, which runs bonded_default_steps (1600,
 # with axisym-512 since session 6), 1600 -> 3200: 1.7e-3 (100 kPa), 1.6e-3 at 300 kPa and
 # 1.3e-3 at 800 kPa (axisym-256, benchmarks/grouted_convergence.py; 200 -> 400 with
 # axisym-32, the old default, was 4.9e-3 / 6.8e-3 / 5.3e-3): the grouted peak converges
