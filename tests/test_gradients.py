@@ -138,13 +138,14 @@ def test_first_step_from_an_isotropic_state_slides_every_contact():
 # The simulated path is piecewise smooth in the parameters (contacts join and leave the
 # loading set, the consistency correction's cap switches): jax.grad gives the slope of
 # the piece, so central differences agree only where no switch lies within the step.
-# Measured at these points: at most 5e-6 (clean, k_t0 at 20 %), 4.8e-7 (grouted, beta
-# at 800 kPa, 20 %).
+# Measured at these points (session 23): at most 7.1e-7 (clean, k_t0 at 20 %, with a
+# relative step of 1e-6), 4.5e-7 (grouted, k_n0 at 800 kPa, 20 %).
 # Counter-example kept out: clean at eps_a = 3 % has a switch within 1e-6 of the presets
 # (d50, k_p0 differ by 3e-4 with a 1e-6 step, agree to 3e-8 with a 1e-7 step).
 # At 20 % the difference of k_t0 (a small sensitivity) is round-off: it grows as the step
 # shrinks, 2.2e-7 / 1.1e-5 / 1.0e-4 with relative steps 1e-5 / 1e-6 / 1e-7 (float64 solve
-# without refinement; 4.3e-7 / 5.0e-6 / 8.0e-5 with it), so that case uses 1e-5.
+# without refinement; 4.3e-7 / 5.0e-6 / 8.0e-5 with it; 1.6e-7 / 7.1e-7 with 1e-5 / 1e-6
+# in session 23), so that case uses 1e-5.
 @pytest.mark.parametrize("p0,ea_end,rel_step", [(0.1, 0.005, 1e-6), (0.1, 0.2, 1e-5)])
 def test_gradients_match_finite_differences_clean(p0, ea_end, rel_step):
     rel = fd_compare(False, public_params(CLEAN, False), 0.6, p0, ea_end, rel_step)
