@@ -376,8 +376,9 @@ def test_reloading_step_keeps_the_volume_change_of_a_cycle():
     160 steps against 1280. Contacts that start a step inside their yield surface and
     reach it part-way slide with the surface's dilatancy (Config.reloading, chosen for
     programmes that reverse); with the dilatancy of their start, far inside the surface
-    after a reversal, they contract far too much and the cycle's volume change is 23 %
-    short (measured: eps_v RMS 12 % of its range, 1.2 % with the reloading step)."""
+    after a reversal, they contract far too much and the cycle's volume change is 31 %
+    short (measured in session 23: eps_v RMS 17 % of its range, 1.5 % with the reloading
+    step; 23 %, 12 % and 1.2 % before)."""
     assert mm.config_for(scenes.cyclic_triaxial(), CLEAN).reloading
     ref = _cyclic(1280, True)
     ev_ref = ref["eps_vol_pct"][::8]
