@@ -48,6 +48,7 @@ from .simulate import (
     isotropic_start,
     make_simulator,
     start_margins,
+    warn_float32_bonds,
 )
 
 try:  # jax >= 0.6 exports it at the top level
@@ -218,7 +219,9 @@ def simulate_batch(
         Split the batch across ``jax.devices()`` when there are several (padding it to a
         multiple of the device count); the result does not depend on it.
     dtype : optional
-        Floating dtype of the computation (default: JAX's default float).
+        Floating dtype of the computation (default: JAX's default float, float32 where
+        JAX's 64-bit types are off; a grouted batch in float32 warns, since float32 is
+        not reliable for grouted sand past its peak: docs/stability.md section 3).
 
     Returns
     -------
@@ -249,6 +252,8 @@ def simulate_batch(
     else:  # (a cfg made here has the bonds its members need)
         check_bonds(mats.grout.fad0, cfg, "materials_stacked")
     _check_starts(scene, mats, e0, cfg)
+    if cfg.bonded and np.dtype(dtype) == np.float32:
+        warn_float32_bonds("simulate_batch")
     n_dev = len(jax.devices()) if shard else 1
     n_dev = max(1, min(n_dev, B))
     fn, sharding = _batched(scene, cfg, jnp.dtype(dtype), n_dev)

@@ -460,6 +460,13 @@ def simulate(
     the first run found it, at the cost of one more run. ``refine=0`` returns every
     failure as it is.
 
+    ``dtype``: the type the run computes in. By default float64, inside
+    ``jax.enable_x64(True)``, which changes nothing outside the call (JAX's own default,
+    float32 where the 64-bit types are off, is not reliable for grouted sand past its
+    peak: an unconfined grouted test to 30 % ended at q = 62 MPa in float32, 146 kPa in
+    float64, with status 0; docs/stability.md section 3). ``jnp.float32`` on request,
+    with a warning where the sample is grouted.
+
     ``unroll``: the step's value from its unrolled program (:attr:`Config.unroll`, the
     default), or with ``False`` from its looped one, the same to round-off. The looped
     program compiles faster and runs slower (the unrolled one is 20-27 % faster warm): the better
@@ -474,13 +481,30 @@ def simulate(
     """
     check_scene(scene)
     check_concrete("micromech.simulate", check_material(material), "material", e0, "e0")
+    check_dtype(dtype, narrowing_ok=True)  # (float64 computes within enable_x64, below)
+    with jax.enable_x64(True):
+        return _simulate_x64(
+            scene,
+            material,
+            e0,
+            rule,
+            scheme,
+            steps,
+            history,
+            np.dtype(dtype or np.float64),
+            refine,
+            unroll,
+        )
+
+
+def _simulate_x64(scene, material, e0, rule, scheme, steps, history, dtype, refine, unroll):
+    """:func:`simulate` inside ``jax.enable_x64(True)``; ``dtype`` a NumPy dtype."""
     validate(material)
     check_state(scene, material, e0)
     if not isinstance(refine, (int, np.integer)) or isinstance(refine, bool) or refine < 0:
         raise ValueError(f"refine={refine!r} is not allowed; it must be an integer >= 0")
     if not isinstance(unroll, bool):
         raise ValueError(f"unroll={unroll!r} is not allowed; it must be True or False")
-    check_dtype(dtype)
     if steps is not None:
         scene = scene.with_steps(steps)
     cfg = config_for(scene, material, rule=rule, scheme=scheme, history=history)
@@ -488,6 +512,8 @@ def simulate(
         cfg = dataclasses.replace(cfg, unroll=False)
     check_start(scene, material, e0, cfg)
     scene = resolve_steps(scene, cfg)
+    if cfg.bonded and dtype == np.float32:
+        warn_float32_bonds("micromech.simulate")
     res = _simulate(scene, material, e0, cfg, scheme, history, dtype)
     tried = [(scene.steps, res.failed_step)]
     while (
@@ -513,10 +539,26 @@ def simulate(
     return res
 
 
-def check_dtype(dtype, *, complex_ok: bool = False) -> None:
+def warn_float32_bonds(caller: str) -> None:
+    """Say that a grouted run in float32 may be wrong past its peak
+    (docs/stability.md section 3)."""
+    import warnings
+
+    warnings.warn(
+        f"{caller}: float32 is not reliable for grouted sand past its peak (an unconfined "
+        "grouted test to 30 % ended at q = 62 MPa in float32 against 146 kPa in float64, "
+        "with status 0: docs/stability.md section 3); compute in float64",
+        UserWarning,
+        stacklevel=3,
+    )
+
+
+def check_dtype(dtype, *, complex_ok: bool = False, narrowing_ok: bool = False) -> None:
     """Refuse a ``dtype`` (None: the default) that is not a floating type (an int32 run
     died in JAX's scan; 'bogus' is no type at all); ``complex_ok``: a complex type too
-    (complex-step derivatives, :mod:`micromech.complex_step`)."""
+    (complex-step derivatives, :mod:`micromech.complex_step`); ``narrowing_ok``: a type
+    that JAX's configuration would narrow too (a caller that computes within
+    ``jax.enable_x64(True)``)."""
     kind = jnp.inexact if complex_ok else jnp.floating
     try:
         floating = dtype is None or bool(jnp.issubdtype(dtype, kind))
@@ -530,7 +572,11 @@ def check_dtype(dtype, *, complex_ok: bool = False) -> None:
         )
     # (float64 with JAX's 64-bit types off ran in float32, without a word: a finite
     # difference "in float64" was one in float32)
-    if dtype is not None and jax.dtypes.canonicalize_dtype(dtype) != np.dtype(dtype):
+    if (
+        not narrowing_ok
+        and dtype is not None
+        and jax.dtypes.canonicalize_dtype(dtype) != np.dtype(dtype)
+    ):
         raise ValueError(
             f"dtype={np.dtype(dtype).name} is not allowed while JAX's 64-bit types are off: "
             f"it would compute in {jax.dtypes.canonicalize_dtype(dtype).name}; switch them "
@@ -549,7 +595,7 @@ def _further(fine: Result, coarse: Result) -> bool:
 
 
 def _simulate(scene, material, e0, cfg, scheme, history, dtype) -> Result:
-    dtype = dtype or jnp.result_type(float)
+    dtype = jnp.result_type(float) if dtype is None else dtype  # (a np.dtype is falsy)
     sigma0, controls = _arrays(scene, cfg, dtype)
     drained = jax.device_put(np.asarray(scene.drained))
     obs, frames = observe(sigma0, controls, e0, material, drained, cfg)

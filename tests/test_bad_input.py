@@ -102,14 +102,14 @@ def test_validate_catches_a_material_built_around_the_checks():
 @pytest.mark.parametrize("dtype", [np.float64, "float64", jnp.complex128])
 def test_a_64_bit_dtype_is_refused_while_jax_has_them_off(dtype):
     """dtype=float64 with JAX's 64-bit types off computed in float32 without a word
-    (make_simulator; simulate_batch with JAX's warnings, mm.simulate with float64
-    columns of float32 values), where the caller asked for float64."""
+    (make_simulator; simulate_batch with JAX's warnings), where the caller asked for
+    float64. (mm.simulate computes within jax.enable_x64(True) since session 23: it
+    takes float64 whatever the configuration, below.)"""
     scene_ok = mm.make_simulator(SCENE_20, CFG_20, dtype=dtype)  # (64-bit types on here)
     assert callable(scene_ok)
     with jax.enable_x64(False):
         calls = [lambda: mm.make_simulator(SCENE_20, CFG_20, dtype=dtype)]
         if dtype != jnp.complex128:  # (complex types: make_simulator's only)
-            calls.append(lambda: mm.simulate(SCENE_20, mm.material(), 0.6, dtype=dtype))
             calls.append(
                 lambda: batch.simulate_batch(SCENE_20, mm.material(), 0.6, CFG_20, dtype=dtype)
             )

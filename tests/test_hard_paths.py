@@ -370,8 +370,9 @@ def test_fully_damaged_adhesion_tends_to_clean_sand(clean):
 
 
 # ------------------------------------------------------------------ precision
-# float32 agrees with float64 within PRECISION_RTOL of each curve's largest magnitude
-# (measured: 1e-4 to 2e-3; the oedometer's unloading branch is the least precise).
+# float32 agrees with float64 within PRECISION_RTOL of each curve's largest magnitude on
+# these paths (docs/stability.md section 3: 1e-7 to 1.4e-3 in session 23; a grouted
+# sample far past its peak does not, test_float32_fails_far_past_a_grouted_peak).
 PRECISION_RTOL = 5e-3
 
 
@@ -393,7 +394,11 @@ def test_float32_agrees_with_float64(case, clean, grout, dense_triaxial, grouted
         "oedometer-unload": (S.oedometer(10.0, 400.0, 50.0, steps=N // 2), clean, 0.7, None),
     }[case]
     ref = ref or mm.simulate(scene, mat, e0)
-    single = mm.simulate(scene, mat, e0, dtype=jnp.float32)
+    if mat.grout.fad0 > 0:  # (float32 past a grouted peak is not reliable: it says so)
+        with pytest.warns(UserWarning, match="float32 is not reliable for grouted sand"):
+            single = mm.simulate(scene, mat, e0, dtype=jnp.float32)
+    else:
+        single = mm.simulate(scene, mat, e0, dtype=jnp.float32)
     assert single.status == ref.status == 0
     assert single["q_kPa"].dtype == np.float64  # user columns are float64 either way
     floors = {"eps_vol_pct": 1e-2, "eps_axial_pct": 1e-2, "bond_ratio": 1e-2}
@@ -409,6 +414,37 @@ def test_float32_agrees_with_float64(case, clean, grout, dense_triaxial, grouted
         a, b = ref[col], single[col]
         scale = max(float(np.max(np.abs(a))), floors.get(col, 0.0))
         assert np.max(np.abs(a - b)) <= PRECISION_RTOL * scale, col
+
+
+def test_simulate_computes_in_float64_whatever_jax_defaults_to(grout):
+    # An unconfined grouted test to 30 % in float32 (JAX's default without its 64-bit
+    # types, what mm.simulate took until session 23) ended at q = 62 MPa with status 0,
+    # against 146 kPa in float64: mm.simulate computes in float64 within
+    # jax.enable_x64(True) and leaves JAX's configuration as it was
+    import jax
+
+    scene = S.unconfined(30.0)
+    ref = mm.simulate(scene, grout, GROUTED)
+    with jax.enable_x64(False):
+        res = mm.simulate(scene, grout, GROUTED)
+        assert not jax.config.jax_enable_x64
+    assert ref.status == res.status == 0
+    np.testing.assert_array_equal(res["q_kPa"], ref["q_kPa"])
+    assert res["q_kPa"][-1] < 0.2 * res["q_kPa"].max()  # the bonds broken, unconfined
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="float32 is not reliable far past a grouted peak (docs/stability.md section 3)",
+)
+def test_float32_fails_far_past_a_grouted_peak(grout):
+    import jax.numpy as jnp
+
+    scene = S.unconfined(30.0)
+    ref = mm.simulate(scene, grout, GROUTED)
+    with pytest.warns(UserWarning, match="float32 is not reliable for grouted sand"):
+        single = mm.simulate(scene, grout, GROUTED, dtype=jnp.float32)
+    assert np.max(np.abs(single["q_kPa"] - ref["q_kPa"])) <= PRECISION_RTOL * ref["q_kPa"].max()
 
 
 # float32 isotropic paths once slid on round-off shear forces (eps_v -7.2 % after
