@@ -253,7 +253,7 @@ def simulate_batch(
         check_bonds(mats.grout.fad0, cfg, "materials_stacked")
     _check_starts(scene, mats, e0, cfg)
     if cfg.bonded and np.dtype(dtype) == np.float32:
-        warn_float32_bonds("simulate_batch")
+        warn_float32_bonds("simulate_batch", stacklevel=2)  # (the user's line)
     n_dev = len(jax.devices()) if shard else 1
     n_dev = max(1, min(n_dev, B))
     fn, sharding = _batched(scene, cfg, jnp.dtype(dtype), n_dev)

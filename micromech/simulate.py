@@ -513,7 +513,7 @@ def _simulate_x64(scene, material, e0, rule, scheme, steps, history, dtype, refi
     check_start(scene, material, e0, cfg)
     scene = resolve_steps(scene, cfg)
     if cfg.bonded and dtype == np.float32:
-        warn_float32_bonds("micromech.simulate")
+        warn_float32_bonds("micromech.simulate", stacklevel=3)  # (the user's line)
     res = _simulate(scene, material, e0, cfg, scheme, history, dtype)
     tried = [(scene.steps, res.failed_step)]
     while (
@@ -539,9 +539,10 @@ def _simulate_x64(scene, material, e0, rule, scheme, steps, history, dtype, refi
     return res
 
 
-def warn_float32_bonds(caller: str) -> None:
+def warn_float32_bonds(caller: str, stacklevel: int = 3) -> None:
     """Say that a grouted run in float32 may be wrong past its peak
-    (docs/stability.md section 3)."""
+    (docs/stability.md section 3); ``stacklevel`` as :func:`warnings.warn`'s, counted
+    from the caller of this function."""
     import warnings
 
     warnings.warn(
@@ -549,7 +550,7 @@ def warn_float32_bonds(caller: str) -> None:
         "grouted test to 30 % ended at q = 62 MPa in float32 against 146 kPa in float64, "
         "with status 0: docs/stability.md section 3); compute in float64",
         UserWarning,
-        stacklevel=3,
+        stacklevel=stacklevel + 1,
     )
 
 
@@ -595,7 +596,7 @@ def _further(fine: Result, coarse: Result) -> bool:
 
 
 def _simulate(scene, material, e0, cfg, scheme, history, dtype) -> Result:
-    dtype = jnp.result_type(float) if dtype is None else dtype  # (a np.dtype is falsy)
+    dtype = jnp.result_type(float) if dtype is None else dtype
     sigma0, controls = _arrays(scene, cfg, dtype)
     drained = jax.device_put(np.asarray(scene.drained))
     obs, frames = observe(sigma0, controls, e0, material, drained, cfg)
