@@ -315,12 +315,17 @@ def test_extension_opens_contacts_and_damages_bonds_through_beta(grout):
     assert "refined_from" not in res.settings and res.settings["steps"] == n
     assert res["sigma_axial_kPa"][-1] < 0  # the sample is in tension at failure
     assert res["q_kPa"].min() < -100.0
+    # (refine=0: at the same steps, so that row k is the same strain in both; refined,
+    # the beta = 0 run went to 4 times the steps and its row k to a quarter the strain)
     no_beta = mm.simulate(
         S.drained_triaxial(100.0, -5.0),
         mm.material("fontainebleau", "intra-j-0.175", beta=0.0),
         GROUTED,
+        refine=0,
     )
+    assert no_beta.settings["steps"] == n
     k = len(res["bond_ratio"]) - 1
+    np.testing.assert_allclose(no_beta["eps_axial_pct"][: k + 1], res["eps_axial_pct"])
     assert len(no_beta["bond_ratio"]) > k + 1  # without opening damage it lasts longer
     assert res["bond_ratio"][k] < no_beta["bond_ratio"][k] - 0.005
     assert np.all(np.diff(res["bond_ratio"]) <= 0)
