@@ -293,18 +293,15 @@ def _profile_rounds(obj, best, message, cfg, say, tracker, stol):
             f"a profile found a lower loss ({best.loss:.6e}): profiling again "
             "from there, and judging every profile point against it"
         )
-        again = _profiles(obj, best, cfg, say, tracker)
-        r, J = best.weighted(obj.robust, obj.robust_scale)
-        s2 = analyse(J, r, obj.transform, best.z)["residual_variance"]
-        profiles = rebase(profiles, best.loss, s2, again)
+        profiles = [*profiles, *_profiles(obj, best, cfg, say, tracker)]
         rounds += 1
-    if rounds > 1:
-        held = [cfg.fit.index(p["name"]) for p in profiles]
-        if stationary(obj, best, stol, held):
-            moved = None  # as converged in the others as the fit's end point
+    if rounds > 1:  # every round's points merged by parameter, judged against the end point
         r, J = best.weighted(obj.robust, obj.robust_scale)
         s2 = analyse(J, r, obj.transform, best.z)["residual_variance"]
         profiles = rebase(profiles, best.loss, s2)
+        held = [cfg.fit.index(p["name"]) for p in profiles]
+        if stationary(obj, best, stol, held):
+            moved = None  # as converged in the others as the fit's end point
     return best, message, profiles, moved
 
 

@@ -300,12 +300,10 @@ def _lm(run: _Run, ev, o: OptimiseOptions):
                     f"{math.sqrt(2.0 * o.stol):.2g} standard errors (stol)"
                 ),
             )
-        trial = _clip(raw, radius)
+        trial = _clip(raw, radius)  # (h itself while the radius is max_step)
         limited = trial is not raw  # (its length is the clip's: a rejection halves it)
-        tried = pred
-        if radius < o.max_step and limited:
-            step = float(np.linalg.norm(trial))
-            tried = -(g @ trial + 0.5 * trial @ A @ trial)
+        step = float(np.linalg.norm(trial))
+        tried = -(g @ trial + 0.5 * trial @ A @ trial)
         new = run.evaluate(ev.z + trial)
         if not new.finite:
             mu, nu = mu * nu, nu * 2.0
