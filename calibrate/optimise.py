@@ -416,14 +416,17 @@ _METHOD = {"lm": _lm, "adam": _adam, "lbfgs": _lbfgs}
 
 
 def start_points(z0, o: OptimiseOptions) -> list[np.ndarray]:
-    """The given start and ``multistart - 1`` points drawn around it (Latin hypercube)."""
+    """The given start and ``multistart - 1`` points drawn around it (Latin hypercube);
+    the ``frozen`` coordinates keep their start in every one."""
     z0 = np.asarray(z0, float)
     pts = [z0]
     n = o.multistart - 1
     if n:
         rng = np.random.default_rng(o.seed)
         u = (np.stack([rng.permutation(n) for _ in z0], axis=1) + rng.random((n, z0.size))) / n
-        pts += [z0 + o.spread * (2.0 * row - 1.0) for row in u]
+        offset = o.spread * (2.0 * u - 1.0)
+        offset[:, list(o.frozen)] = 0.0  # (they were spread, and a profile point moved)
+        pts += [z0 + row for row in offset]
     return pts
 
 

@@ -224,6 +224,22 @@ def test_start_points_are_reproducible_and_inside_the_box():
     assert np.all(np.abs(np.stack(a)) <= 0.5)
 
 
+def test_multistart_holds_the_frozen_coordinates_at_their_start():
+    """A frozen coordinate was spread with the others: every extra start moved it, and
+    the fit ended with it elsewhere than where it was to be held."""
+    toy = quadratic()
+    z0 = np.array([-1.0, 0.7])
+    o = OptimiseOptions("lm", 20, multistart=5, spread=2.0, seed=2, frozen=(1,))
+    pts = start_points(z0, o)
+    assert len(pts) == 5
+    assert all(p[1] == 0.7 for p in pts)
+    assert len({p[0] for p in pts}) == 5  # (the free one is still spread)
+    res = optimise(toy, z0, o, progress=None)
+    assert [s["z0"][1] for s in res.starts] == [0.7] * 5
+    assert all(s["z"][1] == 0.7 for s in res.starts)
+    assert res.best.z[1] == 0.7
+
+
 def test_an_exception_in_progress_stops_the_run_and_the_tracker_keeps_the_best():
     seen = []
 
