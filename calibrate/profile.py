@@ -14,9 +14,12 @@ and records the loss. Points with ``(loss - best) / s^2 <= threshold`` (1.92: th
 likelihood-ratio limit for one parameter) are compatible with the data:
 
 * the parameter's range over them is reported as its profile bounds (None on a side
-  where every scanned point is compatible: no bound within the scan);
+  where every scanned point is compatible: no bound within the scan; the parameter is
+  then ``unidentifiable``, without a standard error, whatever the Jacobian says);
 * the other parameters' spread over them widens their standard errors
-  (``std_z^2 = conditional^2 + (range_z / 2)^2``).
+  (``std_z^2 = conditional^2 + (range_z / 2)^2``), a profiled parameter's too by the
+  points of the other profiles (the result can move to one, where the Jacobian may
+  find it "identified").
 """
 
 from __future__ import annotations
@@ -243,19 +246,32 @@ def widen(
         "status": dict(unc["status"]),
         "interval": dict(unc["interval"]),
     }
-    ok = [np.asarray(p["z"]) for prof in profiles for p in prof["points"] if p["compatible"]]
     profiled = {prof["name"] for prof in profiles}
-    span = np.ptp(np.stack(ok), axis=0) if ok else np.zeros(len(names))
     for i, n in enumerate(names):
-        if n in profiled or unc["std_z"][n] is None:
+        if unc["std_z"][n] is None:
             continue
-        sz = math.hypot(unc["std_z"][n], 0.5 * span[i])
+        # the compatible points of the profiles (of the others' only for a profiled
+        # parameter: its own gives its bounds, below); a profiled parameter can be
+        # identified by the Jacobian where the result moved to (a point of another
+        # profile), and the others' profiles are its spread there too (session 24: the
+        # Karlsruhe fit with phi_mu moved to e_ref's bound, phi_mu "identified" +- 0.10
+        # deg while e_ref's compatible points held it from 18 to 53 deg)
+        ok = [
+            np.asarray(p["z"])
+            for prof in profiles
+            if prof["name"] != n
+            for p in prof["points"]
+            if p["compatible"]
+        ]
+        sz = math.hypot(unc["std_z"][n], 0.5 * np.ptp([zz[i] for zz in ok]) if ok else 0.0)
         unc["std_z"][n] = sz
         if sz >= unidentifiable:
             unc["status"][n], unc["std"][n] = "unidentifiable", None
         else:
             unc["status"][n] = "weak" if sz >= weak else "identified"
             unc["std"][n] = float(abs(dtheta[i]) * sz)
+        if n in profiled:
+            continue
         vals = [float(np.asarray(transform.to_theta(zz))[i]) for zz in ok]
         lo, hi = unc["interval"][n]
         unc["interval"][n] = [
@@ -263,7 +279,13 @@ def widen(
             max([hi] + vals) if hi is not None else None,
         ]
     for prof in profiles:
-        unc["interval"][prof["name"]] = [prof["lower"], prof["upper"]]
+        n = prof["name"]
+        unc["interval"][n] = [prof["lower"], prof["upper"]]
+        if prof["lower"] is None or prof["upper"] is None:
+            # a profile that does not rise past its threshold on a side bounds the
+            # parameter on the other side at most: no standard error, whatever the
+            # Jacobian at the result says
+            unc["status"][n], unc["std"][n], unc["std_z"][n] = "unidentifiable", None, None
     return unc
 
 

@@ -443,3 +443,103 @@ def test_the_residual_check_tells_the_noise_level_from_a_misfit():
     assert "local minimum" in far["summary"] and "8.3 sampling SDs above 1" in far["summary"]
     none = residual_check(None, 0)
     assert none["level"] is None and "no residual degrees of freedom" in none["summary"]
+
+
+class Model:
+    """A least-squares objective r(z) with its Jacobian (what profile and optimise use)."""
+
+    robust, robust_scale = "none", 1.0
+
+    def __init__(self, fun, jac, transform):
+        self.fun, self.jac, self.transform = fun, jac, transform
+
+    def evaluate(self, z):
+        from calibrate.objective import Evaluation
+
+        z = np.asarray(z, float)
+        r = self.fun(z)
+        return Evaluation(z, r, self.jac(z), [], np.zeros(1), 0.5 * float(r @ r), True)
+
+
+def test_a_parameter_whose_profile_stays_flat_on_a_side_is_not_called_identified():
+    """xi acts through c (1 - exp(-20 xi')) t (xi' = log xi): the Jacobian at the optimum
+    sees a steep response (std of log xi 0.05, "identified"), but above it the effect
+    saturates at a misfit of about 0.5 s^2, and its profile never rises past 1.92 there.
+    A profile like that bounds xi from below only (widen had left a profiled parameter
+    with the Jacobian's verdict: such a one, where the result moved to a point at which
+    the Jacobian is steep, was "identified" +- 5 %)."""
+    from calibrate.profile import describe, profile, widen
+
+    m = 50
+    t = np.linspace(-1.0, 1.0, m)
+    rng = np.random.default_rng(1)
+    eps = 0.01 * rng.standard_normal(m)
+    eps -= eps.mean() + (eps @ t) / (t @ t) * t  # none along the model's directions
+    y = 1.0 + eps
+    c = 0.01 / np.linalg.norm(t)
+
+    def fun(z):
+        return z[0] + c * (1.0 - np.exp(-20.0 * z[1])) * t - y
+
+    def jac(z):
+        return np.column_stack([np.ones(m), 20.0 * c * np.exp(-20.0 * z[1]) * t])
+
+    tr = Transform.for_names(["k_p0", "xi"])
+    obj = Model(fun, jac, tr)
+    best = obj.evaluate([1.0, 0.0])
+    unc = analyse(best.J, best.r, tr, best.z)
+    s2 = unc["residual_variance"]
+    assert unc["status"]["xi"] == "identified" and unc["std_z"]["xi"] < 0.1
+    prof = profile(obj, best, 1, s2, max_iter=20)
+    assert prof["lower"] == pytest.approx(np.exp(-1.0)) and prof["upper"] is None
+    top = max(p["dloss"] for p in prof["points"] if p["value"] > 1.0)
+    assert 0.2 < top < 1.92  # the flat side: the misfit saturates below the threshold
+    wide = widen(unc, [prof], tr, best.z, weak=0.1, unidentifiable=1.0)
+    assert wide["status"]["xi"] == "unidentifiable"
+    assert wide["std"]["xi"] is None and wide["std_z"]["xi"] is None
+    assert wide["interval"]["xi"] == [prof["lower"], None]
+    assert wide["std_conditional"]["xi"] == unc["std"]["xi"]  # (the Jacobian's, kept)
+    assert describe(prof).startswith(f"xi > {np.exp(-1.0):.3g} (profile, 95 %); no upper")
+
+
+def test_a_profiled_parameter_is_widened_by_the_other_profiles_points():
+    """The Karlsruhe fit with phi_mu in miniature (docs/calibration.md section 4): only
+    phi_mu / 30 + e_ref is measured, e_ref has the bounds 0.7 to 1.4, and the result sits
+    at e_ref's bound, where the logit coordinate leaves e_ref no effect and the Jacobian
+    calls phi_mu "identified" to 0.01 deg. e_ref's profile fits the data as well along
+    all its bounds with phi_mu refitted from 54 to 33 deg; phi_mu's own profile, one
+    logit step either side, cannot be followed (e_ref would leave its bounds) and is
+    excluded at both. phi_mu had kept the Jacobian's verdict, as a profiled parameter;
+    its error covers the other profile's spread now."""
+    from calibrate.profile import profile, widen
+
+    m = 30
+    tr = Transform.for_names(["phi_mu_deg", "e_ref"], {"e_ref": (0.7, 1.4)})
+    y = 2.5 + 0.001 * np.random.default_rng(2).standard_normal(m)
+
+    def fun(z):
+        phi, e = np.asarray(tr.to_theta(z))
+        return (phi / 30.0 + e - y) / 0.001
+
+    def jac(z):
+        d = tr.dtheta_dz(z)
+        return np.tile([d[0] / 30.0 / 0.001, d[1] / 0.001], (m, 1))
+
+    obj = Model(fun, jac, tr)
+    z = np.array(tr.to_z([30.0 * (y.mean() - 0.7), 0.7 + 1e-9]), float)
+    best = obj.evaluate(z)
+    unc = analyse(best.J, best.r, tr, best.z)
+    s2 = unc["residual_variance"]
+    assert unc["status"] == {"phi_mu_deg": "identified", "e_ref": "unidentifiable"}
+    assert unc["std"]["phi_mu_deg"] < 0.01
+    profs = [profile(obj, best, i, s2, max_iter=20) for i in (0, 1)]
+    assert profs[0]["lower"] is not None and profs[0]["upper"] is not None
+    assert profs[1]["lower"] is None and profs[1]["upper"] is None
+    phi = [p["z"][0] for p in profs[1]["points"] if p["compatible"]]
+    degrees = [float(np.asarray(tr.to_theta([u, 0.0]))[0]) for u in phi]
+    assert np.ptp(degrees) > 20.0
+    wide = widen(unc, profs, tr, best.z, weak=0.1, unidentifiable=1.0)
+    assert wide["status"]["phi_mu_deg"] != "identified"
+    assert wide["std_z"]["phi_mu_deg"] >= 0.5 * np.ptp(phi)
+    assert wide["interval"]["phi_mu_deg"] == [profs[0]["lower"], profs[0]["upper"]]
+    assert wide["status"]["e_ref"] == "unidentifiable" and wide["std"]["e_ref"] is None
