@@ -246,6 +246,7 @@ def widen(
         "status": dict(unc["status"]),
         "interval": dict(unc["interval"]),
     }
+    was = dict(unc["status"])
     profiled = {prof["name"] for prof in profiles}
     for i, n in enumerate(names):
         if unc["std_z"][n] is None:
@@ -286,6 +287,15 @@ def widen(
             # parameter on the other side at most: no standard error, whatever the
             # Jacobian at the result says
             unc["status"][n], unc["std"][n], unc["std_z"][n] = "unidentifiable", None, None
+    # no correlation for a parameter without a standard error (as analyse leaves them)
+    lost = [i for i, n in enumerate(names) if unc["status"][n] == "unidentifiable" != was[n]]
+    if lost:
+        matrix = [list(row) for row in unc["correlation"]["matrix"]]
+        for i in lost:
+            for j in range(len(names)):
+                matrix[i][j] = matrix[j][i] = None
+            matrix[i][i] = 1.0
+        unc["correlation"] = {**unc["correlation"], "matrix": matrix}
     return unc
 
 

@@ -543,3 +543,28 @@ def test_a_profiled_parameter_is_widened_by_the_other_profiles_points():
     assert wide["std_z"]["phi_mu_deg"] >= 0.5 * np.ptp(phi)
     assert wide["interval"]["phi_mu_deg"] == [profs[0]["lower"], profs[0]["upper"]]
     assert wide["status"]["e_ref"] == "unidentifiable" and wide["std"]["e_ref"] is None
+
+
+def test_a_parameter_the_profiles_make_unidentifiable_has_no_correlations():
+    """analyse leaves the correlations of an unidentifiable parameter undefined (None);
+    one that the profiles' spread made unidentifiable kept the Jacobian's conditional
+    correlations (here -0.90 with k_p0) beside its std of null."""
+    from calibrate.profile import widen
+
+    tr = Transform.for_names(["k_p0", "xi", "k_n0"])
+    rng = np.random.default_rng(3)
+    X = rng.standard_normal((40, 3))
+    X[:, 1] += 2.0 * X[:, 0]
+    unc = analyse(X, 0.1 * rng.standard_normal(40), tr, np.zeros(3))
+    assert unc["status"]["xi"] == "identified"
+    assert abs(unc["correlation"]["matrix"][0][1]) > 0.5
+    points = [{"z": [0.0, u, 5.0 * u], "compatible": True} for u in (-1.5, 0.0, 1.5)]
+    prof = {"name": "k_n0", "points": points, "lower": None, "upper": None}
+    wide = widen(unc, [prof], tr, np.zeros(3), weak=0.1, unidentifiable=1.0)
+    status = {"k_p0": "identified", "xi": "unidentifiable", "k_n0": "unidentifiable"}
+    assert wide["status"] == status
+    matrix = wide["correlation"]["matrix"]
+    assert [row[1] for row in matrix] == [None, 1.0, None] and matrix[1] == [None, 1.0, None]
+    assert [row[2] for row in matrix] == [None, None, 1.0] and matrix[2] == [None, None, 1.0]
+    assert matrix[0][0] == 1.0
+    assert unc["correlation"]["matrix"][0][1] is not None  # (analyse's result untouched)
