@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from micromech._atomic import atomic_write
+from micromech._checks import NotFiniteJSON, loads_finite
 from micromech.params import to_public
 
 from .profile import describe, widen
@@ -113,14 +114,20 @@ def read_json(path: str | os.PathLike) -> dict:
     ------
     ValueError
         Naming the file, where it is not valid UTF-8 JSON (a truncated file, or one
-        edited by hand: the position is given) or is not a JSON object. (NaN and
-        Infinity, which :func:`write_json` never writes, are read as Python's json
-        reads them: the readers of the values refuse them, naming the parameter.)
+        edited by hand: the position is given), holds NaN or Infinity (no JSON, which
+        :func:`write_json` never writes: it writes null; Python's json reads them as
+        floats, and a resumed loss of Infinity was quoted as the earlier run's) or is not
+        a JSON object.
     OSError
         Where the file cannot be read.
     """
     try:
-        doc = json.loads(Path(path).read_text(encoding="utf-8"))
+        doc = loads_finite(Path(path).read_text(encoding="utf-8"))
+    except NotFiniteJSON as exc:
+        raise ValueError(
+            f"{os.fspath(path)!r}: {exc}, so the file was changed since micromech wrote it, "
+            "or is not a result"
+        ) from None
     except RecursionError:
         raise ValueError(f"{os.fspath(path)!r}: not valid JSON (nested too deeply)") from None
     except ValueError as exc:  # (JSONDecodeError, UnicodeDecodeError)

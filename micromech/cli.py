@@ -481,6 +481,7 @@ def parse_set(items: list[str]) -> dict[str, float]:
 
 def read_params_file(path: str) -> dict[str, float]:
     """The ``"params"`` object of a calibration result JSON, checked by name and range."""
+    from ._checks import NotFiniteJSON, loads_finite
     from .params import check_value
 
     def unique(pairs):  # (a key given twice was silently the last one's value)
@@ -496,9 +497,11 @@ def read_params_file(path: str) -> dict[str, float]:
     try:
         # utf-8-sig: a BOM, as some Windows editors write, is no JSON but no error either
         with open(path, encoding="utf-8-sig") as fh:
-            doc = json.load(fh, object_pairs_hook=unique)
+            doc = loads_finite(fh.read(), object_pairs_hook=unique)
     except UsageError:
         raise
+    except NotFiniteJSON as exc:  # (read as a float, and k_p0 = NaN "outside its range")
+        raise UsageError(f"--params {path!r}: {exc}") from None
     except OSError as exc:
         raise UsageError(f"--params {path!r}: cannot read the file ({exc.strerror})") from None
     except (ValueError, UnicodeDecodeError) as exc:

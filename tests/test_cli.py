@@ -410,6 +410,10 @@ def test_unconfined_clean_sand_rejected(tmp_path, capsys):
         # tracebacks: an OverflowError, a RecursionError
         ('{"params": {"k_p0": 1' + "0" * 400 + "}}", "k_p0=inf is outside its allowed range"),
         ("[" * 100_000 + "]" * 100_000, "not valid JSON (nested too deeply)"),
+        # no JSON: NaN read as a float ("k_p0=nan is outside its allowed range"), and one
+        # beside the parameters not seen at all
+        ('{"params": {"k_p0": NaN}}', "params.k_p0 = NaN is not allowed: JSON numbers are"),
+        ('{"params": {"k_p0": 5000}, "loss": -Infinity}', "loss = -Infinity is not allowed"),
         # refused without the file's name, once every layer was merged
         ('{"params": {"phi_0_deg": 89.95}}', "phi_0_deg=89.95 is outside its allowed range"),
         # the first k_p0 was silently dropped for the last
@@ -1214,7 +1218,10 @@ def test_calibrate_refuses_an_out_that_is_its_own_input(tmp_path, capsys, target
     "params,fragment",
     [
         ('{"k_p0": -5.0}', "starting value k_p0=-5 is not allowed"),
-        ('{"k_p0": NaN}', "starting value k_p0=nan is not allowed"),
+        # no JSON: Python's json read NaN as a float, and Infinity as a loss quoted as the
+        # earlier run's ("resuming from r.json: loss inf")
+        ('{"k_p0": NaN}', "params.k_p0 = NaN is not allowed: JSON numbers are finite"),
+        ('{"k_p0": 500.0}, "loss": Infinity', "loss = Infinity is not allowed: JSON numbers"),
         ('{"k_p0": 5e6}', "strictly inside (10, 100000)"),  # outside the [bounds]
         ('{"k_p0": true}', "params.k_p0 = True is not a number"),
         ('{"k_p0": "5e3"}', "params.k_p0 = '5e3' is not a number"),  # (was read as 5000)
