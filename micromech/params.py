@@ -244,10 +244,19 @@ def check_material(value, name: str = "material") -> Material:
     """Return ``value`` if it is a :class:`Material`; else raise a TypeError naming the
     argument ``name``, what was given and how to make one (a SandParams alone, say, used
     to die with an AttributeError deep in :func:`to_public`). Every public entry point
-    that takes a material calls it."""
+    that takes a material calls it. A Material whose sand is no SandParams or whose grout
+    is no GroutParams (a tuple, None, a preset's name) is refused too: it died with an
+    AttributeError (``'tuple' object has no attribute 'd50'``) in the first check that
+    read a field."""
     if isinstance(value, Material):
-        return value
-    if isinstance(value, SandParams):
+        if isinstance(value.sand, SandParams) and isinstance(value.grout, GroutParams):
+            return value
+        part = "sand" if not isinstance(value.sand, SandParams) else "grout"
+        v = getattr(value, part)
+        got = f"a Material whose {part} is a {type(v).__name__}" + (
+            f" {v!r}" if isinstance(v, str) else ""
+        )
+    elif isinstance(value, SandParams):
         got = "a SandParams (the sand alone, without its grout)"
     elif isinstance(value, GroutParams):
         got = "a GroutParams (the grout alone, without its sand)"

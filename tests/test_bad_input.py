@@ -352,8 +352,12 @@ NOT_A_MATERIAL_CASES = [
         (mm.FONTAINEBLEAU, "a SandParams (the sand alone"),
         (mm.CLEAN, "a GroutParams (the grout alone"),
         ({"k_p0": 1.0}, "a dict"),
+        # died with AttributeError: 'tuple' object has no attribute 'd50' (check_concrete)
+        (mm.Material(tuple(mm.FONTAINEBLEAU), mm.CLEAN), "a Material whose sand is a tuple"),
+        (mm.Material(mm.FONTAINEBLEAU, "clean"), "a Material whose grout is a str 'clean'"),
+        (mm.Material(None, None), "a Material whose sand is a NoneType"),
     ],
-    ids=["sand", "grout", "dict"],
+    ids=["sand", "grout", "dict", "Material-tuple", "Material-str", "Material-None"],
 )
 def test_entry_points_refuse_what_is_not_a_material(call, name, given, what):
     """mm.simulate(scene, mm.FONTAINEBLEAU, e0) died with AttributeError: 'SandParams'
