@@ -29,9 +29,10 @@ def check_void_ratio(e0) -> None:
     not a finite number > 0, more than 12 contacts per grain (e < 0.16) or none
     (e >= 1.66). A void ratio merely unusual for a sand (below its index e_min, which
     dense samples pass, and which a Material does not carry) is allowed."""
-    # one number: not None, a bool (float(True) is 1.0), a list or a batch of them
+    # one number: not None, a bool (float(True) is 1.0), a list or a batch of them, nor a
+    # text ("0.6" and b"0.6" ran as 0.6) or a complex number (its real part ran)
     value = None
-    if not isinstance(e0, (bool, np.bool_)):
+    if not isinstance(e0, (bool, np.bool_)) and np.asarray(e0).dtype.kind in "iuf":
         with contextlib.suppress(TypeError, ValueError):
             value = float(e0)
     if value is None:

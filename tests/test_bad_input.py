@@ -605,6 +605,11 @@ STATE_CASES = [
     ("e0", True, "e0=True is not allowed: the void ratio must be one number > 0"),
     ("e0", "abc", "e0='abc' is not allowed: the void ratio must be one number > 0"),
     ("e0", [0.6, 0.7], "e0=[0.6, 0.7] is not allowed: the void ratio must be one number"),
+    # ran as 0.6 (float() reads a text), and as its real part
+    ("e0", "0.6", "e0='0.6' is not allowed: the void ratio must be one number > 0"),
+    ("e0", b"0.6", "e0=b'0.6' is not allowed: the void ratio must be one number > 0"),
+    ("e0", np.str_("0.6"), "is not allowed: the void ratio must be one number > 0"),
+    ("e0", np.complex128(0.6), "is not allowed: the void ratio must be one number > 0"),
     # was an AttributeError of str.startswith
     ("rule", 32, "orientation rule 32 is not allowed; it must be a name such as"),
     ("steps", 10**30, f"steps={10**30} is not allowed; it must be a whole number"),
