@@ -132,6 +132,29 @@ def in_path_file(path: str | None):
 # --------------------------------------------------------------------------- parsing
 
 
+class _Parser(argparse.ArgumentParser):
+    """The command line's parser and its subcommands' (``add_subparsers`` makes them of
+    this class): a usage error is one line ``micromech: error: ...``, exit 2, as the
+    commands' own errors are (argparse printed its usage and ``micromech simulate:
+    error: ...``)."""
+
+    def parse_args(self, args=None, namespace=None):
+        parsed, extras = self.parse_known_args(args, namespace)
+        if extras:  # (named with the subcommand's help, where argparse named the top's)
+            command = getattr(parsed, "command", None)
+            prog = f"{self.prog} {command}" if command else self.prog
+            self._refuse(f"unrecognized arguments: {' '.join(extras)}", prog)
+        return parsed
+
+    def error(self, message):
+        self._refuse(message, self.prog)
+
+    @staticmethod
+    def _refuse(message: str, prog: str):
+        print(f"micromech: error: {message} ('{prog} --help' lists the options)", file=sys.stderr)
+        raise SystemExit(EXIT_BAD_INPUT)
+
+
 def _finite_float(text: str) -> float:
     try:
         v = float(text)
@@ -345,7 +368,7 @@ def _use_compile_cache(args):
 def _parser() -> argparse.ArgumentParser:
     from . import __version__
 
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="micromech",
         description="Chang-Hicher microstructural model of sand and cement-grouted sand.",
     )

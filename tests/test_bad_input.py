@@ -838,7 +838,7 @@ def test_labtest_refuses_non_numeric_column():
 
 # ------------------------------------------------------------------ command line
 # (flags, expected message fragment); every case fails before any simulation runs.
-CLI_USAGE_CASES = [  # argparse: exits 2 with "micromech simulate: error: ..."
+CLI_USAGE_CASES = [  # argparse: exits 2 with "micromech: error: ...", one line
     (["--e0", "abc"], "argument --e0: 'abc' is not a number"),
     (["--e0", "nan"], "'nan' is not allowed; it must be finite"),
     (["--steps", "0"], "argument --steps: 0 is not allowed; it must be >= 1"),
@@ -937,8 +937,9 @@ def test_cli_simulate_bad_input(tmp_path, capsys, flags, fragment):
     assert code == 2
     assert fragment in err
     assert "Traceback" not in err
-    usage = (flags, fragment) in CLI_USAGE_CASES
-    assert ("micromech simulate: error:" if usage else "micromech: error:") in err
+    # one line, as every error of the command line (argparse printed its usage before
+    # "micromech simulate: error: ...")
+    assert err.startswith("micromech: error:") and err.count("\n") == 1, err
     assert not (tmp_path / "out.csv").exists()
 
 

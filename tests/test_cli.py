@@ -391,6 +391,69 @@ def test_unknown_scene_rejected(tmp_path, capsys):
     assert code == 2 and "--scene" in err and "drained-triaxial" in err
 
 
+USAGE_ERRORS = [  # (arguments, the message's start after "micromech: error: ", its --help)
+    (["bogus"], "argument COMMAND: invalid choice: 'bogus'", "micromech"),
+    (["--bogus"], "unrecognized arguments: --bogus", "micromech"),
+    (["info", "--bogus"], "unrecognized arguments: --bogus", "micromech info"),
+    (
+        ["simulate", "--scene", "isotropic", "--e0", "0.6", "--out", "r.csv", "--bogus"],
+        "unrecognized arguments: --bogus",
+        "micromech simulate",
+    ),
+    (
+        ["simulate", "--e0", "0.6"],
+        "the following arguments are required: --scene, --out",
+        "micromech simulate",
+    ),
+    (
+        ["simulate", "--scheme", "rk4"],
+        "argument --scheme: invalid choice: 'rk4'",
+        "micromech simulate",
+    ),
+    (
+        ["simulate", "--refine", "-1"],
+        "argument --refine: -1 is not allowed; it must be >= 0",
+        "micromech simulate",
+    ),
+    (["simulate", "--cycles"], "argument --cycles: expected one argument", "micromech simulate"),
+    (
+        ["reproduce-paper"],
+        "the following arguments are required: --out",
+        "micromech reproduce-paper",
+    ),
+    (
+        ["reproduce-paper", "--out", "a", "--quick=1"],
+        "argument --quick: ignored explicit argument '1'",
+        "micromech reproduce-paper",
+    ),
+    (
+        ["calibrate"],
+        "the following arguments are required: CONFIG.toml, --out",
+        "micromech calibrate",
+    ),
+    (
+        ["calibrate", "c.toml", "d.toml", "--out", "r.json"],
+        "unrecognized arguments: d.toml",
+        "micromech calibrate",
+    ),
+    (
+        ["calibrate", "c.toml", "--out", "r.json", "--max-iter", "x"],
+        "argument --max-iter: 'x' is not an integer",
+        "micromech calibrate",
+    ),
+]
+
+
+@pytest.mark.parametrize(("argv", "start", "prog"), USAGE_ERRORS)
+def test_usage_errors_are_one_line_of_micromech_error(tmp_path, capsys, argv, start, prog):
+    """argparse printed its usage, then "micromech simulate: error: ...", where every
+    other error of the command line is one line "micromech: error: ..."."""
+    code, out, err = cli(argv, capsys)
+    assert code == 2 and out == ""
+    assert err.startswith(f"micromech: error: {start}"), err
+    assert err.endswith(f" ('{prog} --help' lists the options)\n") and err.count("\n") == 1, err
+
+
 def test_unconfined_clean_sand_rejected(tmp_path, capsys):
     out = tmp_path / "never.csv"
     code, _, err = cli(["simulate", "--scene", "unconfined", "--e0", "0.57", "--out", out], capsys)
