@@ -132,11 +132,35 @@ def in_path_file(path: str | None):
 # --------------------------------------------------------------------------- parsing
 
 
+class _StoreOnce(argparse._StoreAction):
+    """argparse's ``store``, refusing an option given twice: argparse kept the last, so
+    ``--steps 100 --steps 200`` ran 200 steps without a word (an option meant to repeat,
+    ``--set``, appends)."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        given = namespace.__dict__.setdefault("_given_once", {})
+        if self.dest in given:
+            flag = "/".join(self.option_strings) or self.metavar or self.dest
+            parser.error(f"{flag} given twice: {given[self.dest]!r} and {values!r}; give it once")
+        given[self.dest] = values
+        super().__call__(parser, namespace, values, option_string)
+
+
 class _Parser(argparse.ArgumentParser):
     """The command line's parser and its subcommands' (``add_subparsers`` makes them of
     this class): a usage error is one line ``micromech: error: ...``, exit 2, as the
     commands' own errors are (argparse printed its usage and ``micromech simulate:
-    error: ...``)."""
+    error: ...``); and an option given twice is refused (:class:`_StoreOnce`)."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.register("action", None, _StoreOnce)
+        self.register("action", "store", _StoreOnce)
+
+    def parse_known_args(self, args=None, namespace=None):
+        parsed, extras = super().parse_known_args(args, namespace)
+        parsed.__dict__.pop("_given_once", None)
+        return parsed, extras
 
     def parse_args(self, args=None, namespace=None):
         parsed, extras = self.parse_known_args(args, namespace)

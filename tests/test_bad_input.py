@@ -845,6 +845,11 @@ CLI_USAGE_CASES = [  # argparse: exits 2 with "micromech: error: ...", one line
     (["--steps", "2.5"], "'2.5' is not an integer"),
     (["--scene", "nope"], "argument --scene: invalid choice: 'nope'"),
     (["--scheme", "rk4"], "argument --scheme: invalid choice: 'rk4'"),
+    # argparse kept the last of an option given twice (ran 200 steps, wrote b.csv)
+    (["--steps", "100", "--steps", "200"], "--steps given twice: 100 and 200; give it once"),
+    (["--steps", "100", "--step", "200"], "--steps given twice: 100 and 200"),  # (abbreviated)
+    (["--e0", "0.6", "--e0", "0.7"], "--e0 given twice: 0.6 and 0.7; give it once"),
+    (["--scheme", "heun", "--scheme", "euler"], "--scheme given twice: 'heun' and 'euler'"),
 ]
 CLI_CHECK_CASES = [  # the command's checks: exit 2 with "micromech: error: ..."
     (["--set", "k_n0=-1"], "parameter k_n0=-1 is outside its allowed range (0, inf)"),

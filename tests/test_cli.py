@@ -343,7 +343,9 @@ BAD_IN_PROCESS = [
 @pytest.mark.parametrize("extra,field", BAD_IN_PROCESS)
 def test_bad_input_in_process(extra, field, tmp_path, capsys):
     out = tmp_path / "never.csv"
-    base = ["simulate", "--scene", "drained-triaxial", "--p0-kpa", "100"]
+    base = ["simulate", "--scene", "drained-triaxial"]
+    if "--p0-kpa" not in extra:  # (an option given twice is refused)
+        base += ["--p0-kpa", "100"]
     code, _, err = cli([*base, *extra, "--out", out, *STEPS], capsys)
     assert code == 2
     assert field in err and "error" in err and "Traceback" not in err
@@ -422,6 +424,12 @@ USAGE_ERRORS = [  # (arguments, the message's start after "micromech: error: ", 
         "micromech reproduce-paper",
     ),
     (
+        # (the last, kept, is refused by the command: no paper is run without the check)
+        ["reproduce-paper", "--out", "a", "--out", ""],
+        "--out given twice: 'a' and ''; give it once",
+        "micromech reproduce-paper",
+    ),
+    (
         ["reproduce-paper", "--out", "a", "--quick=1"],
         "argument --quick: ignored explicit argument '1'",
         "micromech reproduce-paper",
@@ -441,17 +449,32 @@ USAGE_ERRORS = [  # (arguments, the message's start after "micromech: error: ", 
         "argument --max-iter: 'x' is not an integer",
         "micromech calibrate",
     ),
+    (
+        ["calibrate", "c.toml", "--out", "r.json", "--max-iter", "5", "--max-iter", "9"],
+        "--max-iter given twice: 5 and 9",
+        "micromech calibrate",
+    ),
 ]
 
 
 @pytest.mark.parametrize(("argv", "start", "prog"), USAGE_ERRORS)
 def test_usage_errors_are_one_line_of_micromech_error(tmp_path, capsys, argv, start, prog):
     """argparse printed its usage, then "micromech simulate: error: ...", where every
-    other error of the command line is one line "micromech: error: ..."."""
+    other error of the command line is one line "micromech: error: ..."; and it kept the
+    last of an option given twice."""
     code, out, err = cli(argv, capsys)
     assert code == 2 and out == ""
     assert err.startswith(f"micromech: error: {start}"), err
     assert err.endswith(f" ('{prog} --help' lists the options)\n") and err.count("\n") == 1, err
+
+
+def test_options_meant_to_repeat_still_do():
+    from micromech.cli import _parser
+
+    argv = ["simulate", "--scene", "isotropic", "--e0", "0.6", "--out", "r.csv"]
+    args = _parser().parse_args([*argv, "--set", "k_p0=5000", "--set", "m=0.5", "--steps", "5"])
+    assert args.set == ["k_p0=5000", "m=0.5"] and args.steps == 5
+    assert not hasattr(args, "_given_once")  # (the bookkeeping of options given)
 
 
 def test_unconfined_clean_sand_rejected(tmp_path, capsys):
@@ -530,7 +553,8 @@ def test_a_path_file_that_is_not_utf8_is_refused_by_name(tmp_path, capsys):
 
 def test_a_stress_far_beyond_grain_crushing_is_refused_by_its_flag(tmp_path, capsys):
     """--p0-kpa 1e200 ran to "completed" with q = 0 all the way to 20 % (round-off)."""
-    code, stdout, err = cli([*EXAMPLE, "--p0-kpa", "1e200", "--out", tmp_path / "r.csv"], capsys)
+    argv = [*EXAMPLE[:3], "--p0-kpa", "1e200", *EXAMPLE[5:], "--out", tmp_path / "r.csv"]
+    code, stdout, err = cli(argv, capsys)
     assert code == 2 and stdout == "" and "Traceback" not in err
     assert "--p0-kpa=1e+200 is not allowed; a stress must be at most 1e+06 kPa" in err
     assert os.listdir(tmp_path) == []
