@@ -513,7 +513,7 @@ def parse_set(items: list[str]) -> dict[str, float]:
     """``NAME=VALUE`` strings to {public name: float}; names and values are checked."""
     from .params import PARAM_NAMES, check_value
 
-    out = {}
+    out, given = {}, {}
     for item in items:
         name, sep, value = item.partition("=")
         name, value = name.strip(), value.strip()
@@ -522,7 +522,12 @@ def parse_set(items: list[str]) -> dict[str, float]:
                 f"--set {item!r} is malformed; expected NAME=VALUE with NAME one of "
                 f"{', '.join(PARAM_NAMES)}"
             )
+        if name in out:  # (the last one was kept without a word, as argparse kept a flag's)
+            raise UsageError(
+                f"--set {name} given twice: {given[name]!r} and {item!r}; give each name once"
+            )
         out[name] = check_value(name, value)
+        given[name] = item
     return out
 
 

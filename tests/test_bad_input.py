@@ -856,6 +856,11 @@ CLI_CHECK_CASES = [  # the command's checks: exit 2 with "micromech: error: ..."
     (["--set", "foo=1"], "unknown parameter 'foo'"),
     (["--set", "k_n0"], "--set 'k_n0' is malformed; expected NAME=VALUE"),
     (["--set", "phi_mu_deg=abc"], "phi_mu_deg='abc' is not a number"),
+    # ran with the last (k_p0 = 2), as argparse kept the last of a flag given twice
+    (
+        ["--set", "k_p0=1", "--set", "m=0.5", "--set", "k_p0=2"],
+        "--set k_p0 given twice: 'k_p0=1' and 'k_p0=2'; give each name once",
+    ),
     # the library's messages name its keywords (amplitude_pct=...), the CLI's the flags
     (["--p0-kpa", "-5"], "error: --p0-kpa=-5.0 is not allowed; it must be finite and > 0"),
     (["--axial-strain-pct", "0"], "error: --axial-strain-pct=0.0 must be finite and nonzero"),
