@@ -177,6 +177,9 @@ def _resume_point(
     try:
         old = read_json(out_path)
         fitted, params = old["fitted"], old["params"]
+        if not isinstance(fitted, list) or not all(isinstance(n, str) for n in fitted):
+            # ("k_p0", a hand edit, was a result of other names: a fresh start over it)
+            raise TypeError(f"fitted = {fitted!r} is not a list of parameter names")
         values = {n: float(params[n]) for n in fit} if fitted == fit else None
         for n in fit if values is not None else ():  # (float() takes true, "5e3")
             if not is_number(params[n]):

@@ -1328,6 +1328,23 @@ def test_resume_from_parameters_the_fit_cannot_start_from_names_the_file(
     assert result.read_bytes() == before  # (left as it was)
 
 
+@pytest.mark.parametrize("fitted", ['"k_p0"', "null", "[1]"])
+def test_resume_from_a_file_whose_fitted_is_not_a_list_of_names_is_refused(
+    tmp_path, capsys, fitted
+):
+    # was read as a result of other parameters: a fresh start, written over the file
+    config = one_triaxial_config(tmp_path, FIT_KP0)
+    result = tmp_path / "r.json"
+    result.write_text(f'{{"fitted": {fitted}, "params": {{"k_p0": 500.0}}}}')
+    before = result.read_bytes()
+    argv = ["calibrate", config, "--out", result, "--resume", "--quiet", "--no-compile-cache"]
+    code, out, err = cli(argv, capsys)
+    assert code == 2 and "Traceback" not in err, err
+    assert f"--resume: {result} is not a calibration result (TypeError: fitted = " in err, err
+    assert "is not a list of parameter names" in err, err
+    assert result.read_bytes() == before
+
+
 def test_bounds_that_are_not_a_table_exit_2_without_a_traceback(tmp_path, capsys):
     config = one_triaxial_config(tmp_path, "bounds = [1.0, 2.0]\n" + FIT_KP0)
     argv = ["calibrate", config, "--out", tmp_path / "r.json", "--no-compile-cache"]
