@@ -91,10 +91,19 @@ class Scene:
     def reverses(self) -> bool:
         """Whether a quantity the programme drives (an absolute row) changes direction
         from one segment to a later one: unloading, reloading, cycles. The simulator
-        then integrates with ``Config(reloading=True)`` (micromech.integrator)."""
+        then integrates with ``Config(reloading=True)`` (micromech.integrator).
+
+        A component driven first by its stress and later by its strain (``sig_11`` to
+        300 kPa, then ``eps_11`` to -0.5 %), or the reverse, counts as reversing too: the
+        other quantity has moved on with the first segment (a component's stress and
+        strain move together), to a value the programme does not know, so the second
+        target may lie behind it. Counted either way: where it does not, the reloading
+        step changes a monotonic path by about 2e-4 of its range, within its step error
+        (a drained triaxial of 50 steps)."""
         row_of = _axisym_row if self.axisymmetric else _voigt_row
         sigma0 = np.asarray(self.sigma0, float)
         last: dict[str, tuple[float, float]] = {}  # row -> (value, direction)
+        driven: dict[str, str] = {}  # component -> the row that last moved it
         for seg in self.segments:
             for row in seg.rows:
                 if not row.absolute:
@@ -105,7 +114,12 @@ class Scene:
                 step = float(np.sign(row.value - value))
                 if step != 0 and direction != 0 and step != direction:
                     return True
+                comp = _component(row.name)
+                if driven.get(comp, row.name) != row.name:
+                    return True
                 last[row.name] = (row.value, step if step != 0 else direction)
+                if step != 0 or direction != 0:
+                    driven[comp] = row.name
         return False
 
     @property
@@ -167,6 +181,14 @@ def _symmetries(axisymmetric: bool, sigma0: tuple, row_sets: tuple) -> tuple[str
     probe = Scene("symmetries", axisymmetric, sigma0, tuple(Segment(r, 1) for r in row_sets))
     rows = [segment_rows(probe, seg, VOIGT) for seg in probe.segments]
     return programme_maps(sigma0_reduced(probe, VOIGT), rows)
+
+
+def _component(name: str) -> str:
+    """The component a row drives, stress or strain alike: 'a' of eps_a and sig_a, 'r'
+    of eps_r and sig_r, '12' of eps_12 and sig_12; a combination (q, mean, vol) is its
+    own."""
+    kind, _, comp = name.partition("_")
+    return comp if kind in ("eps", "sig") and comp else name
 
 
 def _is_stress_row(row: Row, axisymmetric: bool) -> bool:

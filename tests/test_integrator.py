@@ -394,3 +394,29 @@ def test_reloading_step_keeps_the_volume_change_of_a_cycle():
     assert rms(bad) > 0.08
     # and both converge to the same path
     assert abs(_cyclic(1280, False)["eps_vol_pct"][-1] / ev_ref[-1] - 1) < 0.005
+
+
+def _stress_then_strain(steps):
+    """A mixed path that loads axis 1 by its stress (to 300 kPa) and drives it back by
+    its strain, into extension (to -0.5 %): a reversal of axis 1 by two different rows."""
+    return scenes.mixed_path(
+        100.0,
+        [
+            {"steps": steps, "sigma_11_kpa": 300.0},
+            {"steps": 2 * steps, "eps_11_pct": -0.5},
+        ],
+    )
+
+
+def test_a_reversal_from_a_stress_row_to_a_strain_row_takes_the_reloading_step():
+    """Scene.reverses compared each row with itself only, so this programme (sig_11 up,
+    then eps_11 down) ran without the reloading step: at 40 + 80 steps its final eps_v
+    was 17 % short of 320 + 640 steps (RMS 5.6 % of the range; 2.6 % and 1.1 % with
+    the step, measured in session 24)."""
+    coarse, fine = (mm.simulate(_stress_then_strain(n), CLEAN, E_DENSE) for n in (40, 320))
+    assert coarse.status == fine.status == 0
+    ev, ev_ref = coarse["eps_vol_pct"], fine["eps_vol_pct"][::8]
+    assert ev_ref[-1] < -0.15  # the extension dilates the sample
+    assert abs(ev[-1] / ev_ref[-1] - 1) < 0.05
+    assert np.sqrt(np.mean((ev - ev_ref) ** 2)) / np.ptp(ev_ref) < 0.02
+    assert mm.config_for(_stress_then_strain(40), CLEAN).reloading

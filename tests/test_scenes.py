@@ -388,6 +388,9 @@ def test_parameter_ranges_are_enforced_by_simulate():
         mm.simulate(scenes.unconfined(steps=4), CLEAN, E0)
 
 
+HELD_11 = {"sigma_11_kpa": 100.0, "eps_22_pct": 1.0}  # sigma_11 at its start, eps_22 driven
+
+
 @pytest.mark.parametrize(
     "scene,reverses",
     [
@@ -402,6 +405,12 @@ def test_parameter_ranges_are_enforced_by_simulate():
         (scenes.drained_triaxial(100.0, -5.0), False),  # extension only: no reversal
         (scenes.undrained_triaxial(100.0, 20.0), False),
         (scenes.simple_shear(), False),
+        # a component loaded by its stress, then driven back by its strain, or the reverse
+        (scenes.mixed_path(100.0, [{"sigma_11_kpa": 300.0}, {"eps_11_pct": -0.5}]), True),
+        (scenes.mixed_path(100.0, [{"eps_11_pct": 0.5}, {"sigma_11_kpa": 100.0}]), True),
+        (scenes.mixed_path(100.0, [{"eps_11_pct": 0.5}, {"eps_22_pct": 0.5}]), False),
+        # (sigma_11 held at its start: nothing moved it before its strain is driven)
+        (scenes.mixed_path(100.0, [HELD_11, {"eps_11_pct": 1.0}]), False),
     ],
     ids=lambda x: x if isinstance(x, bool) else x.name,
 )
