@@ -22,7 +22,9 @@ column's range in the reference; columns whose range is below 1e-6 of their larg
 magnitude or below an absolute floor (:data:`FLOORS`: held or zero columns, p' in a
 constant-p' test, u in a drained one, eps_v in an undrained one) are skipped. The
 peak of q counts too (relative to the largest |q|), where q varies. ``error`` is the
-largest of these, in %; docs/performance.md has the table of a run.
+largest of these, in %; docs/performance.md has the table of a run. ``point_error_pct``
+is the largest difference at a single point of a column, relative to its range: not the
+measure the defaults are chosen by, but what a user reading one row may meet.
 """
 
 from __future__ import annotations
@@ -62,8 +64,9 @@ BONDED_ONLY = ("unconfined",)
 FLOORS = {"kPa": 1e-3, "pct": 1e-6}
 
 
-def column_errors(run: dict, ref: dict) -> dict:
-    """Relative RMS error of each varying column, and of the peak q, in %."""
+def column_errors(run: dict, ref: dict, *, pointwise: bool = False) -> dict:
+    """Relative RMS error of each varying column, and of the peak q, in %
+    (``pointwise``: the largest difference at a point instead of the RMS)."""
     out = {}
     for c in COLUMNS:
         if c not in run or c not in ref:
@@ -73,7 +76,8 @@ def column_errors(run: dict, ref: dict) -> dict:
         span = float(np.max(r) - np.min(r)) if r.size else 0.0
         if span <= 1e-6 * scale or span <= FLOORS[c.rsplit("_", 1)[1]]:
             continue
-        out[c] = 100.0 * float(np.sqrt(np.mean((x - r) ** 2))) / span
+        diff = np.max(np.abs(x - r)) if pointwise else np.sqrt(np.mean((x - r) ** 2))
+        out[c] = 100.0 * float(diff) / span
         if c == "q_kPa":
             out["peak_q"] = 100.0 * abs(float(np.max(x)) - float(np.max(r))) / scale
     return out
@@ -141,6 +145,12 @@ def study(
                 worst = max(errs, key=errs.get)
                 rec.update(error_pct=round(errs[worst], 4), worst=worst)
                 rec["columns"] = {k: round(v, 4) for k, v in errs.items()}
+                # (not the measure of the 0.5 % default: where a single point is off most)
+                points = column_errors(
+                    path, {c: v[:: factor // m] for c, v in ref.items()}, pointwise=True
+                )
+                at = max(points, key=points.get)
+                rec.update(point_error_pct=round(points[at], 4), point_worst=at)
             out.append(rec)
     return out
 
@@ -169,13 +179,17 @@ def main(argv=None) -> int:
             for rec in study(name, mat_key, args.factor, rules, multiples, not args.no_extrapolate):
                 rows.append(rec)
                 print(json.dumps(rec), flush=True)
-    print("\n| scene | material | rule | steps | error % | largest in | reference | check % |")
-    print("|---|---|---|---|---|---|---|---|")
+    print(
+        "\n| scene | material | rule | steps | error % | largest in | reference | check % "
+        "| largest at a point % | in |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         err = r.get("error_pct", f"status {r['status']} / ref {r['reference_status']}")
         print(
             f"| {r['scene']} | {r['material']} | {r['rule']} | {r['steps']} | {err} | "
-            f"{r.get('worst', '-')} | {r['reference']} | {r.get('reference_check', '-')} |"
+            f"{r.get('worst', '-')} | {r['reference']} | {r.get('reference_check', '-')} | "
+            f"{r.get('point_error_pct', '-')} | {r.get('point_worst', '-')} |"
         )
     return 0
 
