@@ -76,7 +76,10 @@ def profile(
     dict
         ``name``, ``points`` (list of {value (public), z (all coordinates), loss,
         dloss (in units of s^2), compatible}), ``lower``/``upper`` (public bound or None
-        for "none within the scan"), ``scanned`` ([lowest, highest] value tried).
+        for "none within the scan"), ``bound_kind`` ({'lower', 'upper'}: 'profile' for
+        a point that fits worse by more than ``threshold``, 'simulation' for a value
+        where the model cannot be simulated, None without a bound), ``scanned``
+        ([lowest, highest] value tried).
     """
     tr = objective.transform
     index = _check(tr, best, index, s2, step, max_steps, extend, threshold, stop)
@@ -192,11 +195,20 @@ def _with_bounds(prof: dict) -> dict:
         above = [p["value"] for p in points if p["value"] > hi_ok]
         lower = max(below) if below else limits.get(-1)
         upper = min(above) if above else limits.get(1)
+    # what ends each side: a point that fits worse by more than the threshold (a
+    # likelihood bound), or a value where the model cannot be simulated (a limit of the
+    # model, not of the data: the side's own limit, with no point beyond the fitting ones)
+    kinds = {}
+    for side, bound in (("lower", lower), ("upper", upper)):
+        kinds[side] = None if bound is None else "profile"
+        if bound is not None and not any(p["value"] == bound for p in points):
+            kinds[side] = "simulation"
     return {
         **prof,
         "points": points,
         "lower": lower,
         "upper": upper,
+        "bound_kind": kinds,
         "scanned": [points[0]["value"], points[-1]["value"]],
     }
 
@@ -304,10 +316,17 @@ def describe(prof: dict) -> str:
     n = prof["name"]
     lo, hi = prof["lower"], prof["upper"]
     a, b = prof["scanned"]
+    kinds = prof.get("bound_kind", {})
+    fails = [
+        f"the model cannot be simulated at {n} = {v:.3g}"
+        for side, v in (("lower", lo), ("upper", hi))
+        if kinds.get(side) == "simulation"
+    ]
+    how = "(profile, 95 %" + "".join(f"; {f}" for f in fails) + ")"
     if lo is None and hi is None:
         return f"{n}: every value scanned from {a:.3g} to {b:.3g} fits the data as well"
     if lo is None:
-        return f"{n} < {hi:.3g} (profile, 95 %); no lower bound down to {a:.3g}"
+        return f"{n} < {hi:.3g} {how}; no lower bound down to {a:.3g}"
     if hi is None:
-        return f"{n} > {lo:.3g} (profile, 95 %); no upper bound up to {b:.3g}"
-    return f"{lo:.3g} < {n} < {hi:.3g} (profile, 95 %)"
+        return f"{n} > {lo:.3g} {how}; no upper bound up to {b:.3g}"
+    return f"{lo:.3g} < {n} < {hi:.3g} {how}"

@@ -236,6 +236,7 @@ def build_result(
                 "name": p["name"],
                 "lower": p["lower"],
                 "upper": p["upper"],
+                "bound_kind": p.get("bound_kind", {"lower": None, "upper": None}),
                 "scanned": p["scanned"],
                 "threshold": p["threshold"],
                 "points": [

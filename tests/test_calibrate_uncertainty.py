@@ -1,5 +1,6 @@
 """Standard errors and identifiability on linear least squares, where they are known."""
 
+import dataclasses
 import warnings
 
 import numpy as np
@@ -568,3 +569,45 @@ def test_a_parameter_the_profiles_make_unidentifiable_has_no_correlations():
     assert [row[2] for row in matrix] == [None, None, 1.0] and matrix[2] == [None, None, 1.0]
     assert matrix[0][0] == 1.0
     assert unc["correlation"]["matrix"][0][1] is not None  # (analyse's result untouched)
+
+
+class FailsAbove(Linear):
+    """:class:`Linear` whose model cannot be simulated (NaN) above z_0 = ``top``."""
+
+    def __init__(self, X, y, names, top):
+        super().__init__(X, y, names)
+        self.top = top
+
+    def evaluate(self, z):
+        ev = super().evaluate(z)
+        if ev.z[0] <= self.top:
+            return ev
+        nan = np.full_like(ev.r, np.nan)
+        return dataclasses.replace(ev, r=nan, loss=float("nan"), finite=False)
+
+
+def test_a_profile_bound_where_the_model_fails_is_not_called_a_likelihood_bound():
+    """A side whose scan ended where the model cannot be simulated reported that value as
+    its bound, '(profile, 95 %)', as if the data excluded it; the data say nothing
+    there. The bound is kept (beyond it there is no model), and named for what it is."""
+    from calibrate.profile import describe, profile
+
+    obj0, best, s2, C = linear_problem()
+    sd = float(np.sqrt(C[0, 0]))
+    obj = FailsAbove(obj0.X, obj0.y, ["k_p0", "xi"], top=best.z[0] + 1.5 * sd)
+    prof = profile(obj, best, 0, s2, step=sd, max_steps=5, max_iter=20)
+    tr = obj.transform
+    at = lambda z0: float(np.asarray(tr.to_theta(np.array([z0, 0.0])))[0])  # noqa: E731
+    # below: the data exclude 2 sd (dloss 2 > 1.92) and admit 1 sd (0.5)
+    assert prof["lower"] == pytest.approx(at(best.z[0] - 2 * sd))
+    assert prof["bound_kind"] == {"lower": "profile", "upper": "simulation"}
+    # above: 1 sd fits, the model fails at 2 sd, where the scan stopped
+    assert prof["upper"] == pytest.approx(at(best.z[0] + 2 * sd))
+    assert max(p["value"] for p in prof["points"]) == pytest.approx(at(best.z[0] + sd))
+    words = describe(prof)
+    assert f"the model cannot be simulated at k_p0 = {prof['upper']:.3g}" in words
+    assert words.startswith(f"{prof['lower']:.3g} < k_p0 < {prof['upper']:.3g} (profile, 95 %;")
+    # a scan that the data end on both sides says so without the note
+    both = profile(obj0, best, 0, s2, step=sd, max_steps=5, max_iter=20)
+    assert both["bound_kind"] == {"lower": "profile", "upper": "profile"}
+    assert describe(both).endswith("(profile, 95 %)")
