@@ -28,8 +28,10 @@ summary is the sum over :data:`SUMMARY_KEYS` of each observable's mean over the 
 
 Batching: the scene's control arrays are *arguments* of the compiled function (the
 body of ``make_simulator``: ``simulate._run`` then ``observables.derive``), so one
-compile serves every scene of a configuration (kinematics, steps, dtype, bonded); cases
-are run ``batch`` at a time with ``vmap`` (the last batch padded by repetition).
+compile serves every scene of a configuration (:attr:`Case.key`: kinematics, steps,
+dtype, bonded, and the reloading step and the checks of stress control, which
+``config_for`` gives the scenes that need them, :func:`case_config`); cases are run
+``batch`` at a time with ``vmap`` (the last batch padded by repetition).
 float32 cases run inside ``jax.enable_x64(False)``, as a float32 user runs them;
 float64 cases inside ``jax.enable_x64(True)``. Global JAX configuration is not touched.
 
@@ -74,7 +76,7 @@ from .params import (
     to_public,
     with_public,
 )
-from .simulate import DEFAULT_GENERAL_RULE, _arrays, _run, check_state, config_for
+from .simulate import _arrays, _run, check_state, config_for, default_rule
 
 # ------------------------------------------------------------------ sampling ranges
 # Documented sampling range of every public parameter: (low, high, scale). "log" draws
@@ -102,8 +104,8 @@ SAMPLING = {
 K_T_RATIO = (0.2, 1.0)  # k_t0 = ratio * k_n0
 E0_RANGE = (0.5, 0.95)  # initial void ratio, loose to dense
 P0_KPA_RANGE = (10.0, 2000.0)  # initial isotropic effective stress (log-uniform), kPa
-# Step counts: each distinct count is one compile per (dtype, bonded), so the levels are
-# few; the 3D scenes (simple shear, mixed; 72 orientations) get three.
+# Step counts: each distinct count is one compile per configuration (Case.key), so the
+# levels are few; the 3D scenes (simple shear, mixed; 72 orientations) get three.
 STEP_LEVELS = {"axisym": (10, 40, 200, 800), "general": (10, 100, 800)}
 DTYPES = ("float64", "float32")
 AXISYM_SCENES = (
@@ -143,8 +145,16 @@ class Case:
 
     @property
     def key(self) -> tuple:
-        """Configuration sharing one compile: (axisymmetric, steps, dtype, bonded)."""
-        return (self.axisymmetric, self.steps, self.dtype, self.bonded)
+        """Configuration sharing one compile: (axisymmetric, steps, dtype, bonded,
+        reloading, stress_control), the last two :func:`case_config`'s (False for a case
+        whose scene cannot be built: it is invalid, and runs nothing)."""
+        try:
+            cfg = case_config(self)
+        except ValueError:
+            flags = (False, False)
+        else:
+            flags = (cfg.reloading, cfg.stress_control)
+        return (self.axisymmetric, self.steps, self.dtype, self.bonded, *flags)
 
 
 def _draw(rng, lo, hi, scale):
@@ -249,10 +259,29 @@ def build_scene(case: Case) -> sc.Scene:
     return scene.with_steps(case.steps)
 
 
+def base_material(bonded: bool) -> Material:
+    """The preset a case's parameters override: Fontainebleau sand, grouted or clean."""
+    return material("fontainebleau", "intra-j-0.175" if bonded else "clean")
+
+
 def build_material(case: Case) -> Material:
     """The case's material, checked (ValueError outside params.RANGES)."""
-    grout = "intra-j-0.175" if case.bonded else "clean"
-    return from_public(case.params, material("fontainebleau", grout))
+    return from_public(case.params, base_material(case.bonded))
+
+
+def case_config(case: Case, scene: sc.Scene | None = None) -> itg.Config:
+    """The configuration the case runs with: ``config_for``'s for its scene (``scene``,
+    or :func:`build_scene`'s) and a material of its kind, as ``mm.simulate`` makes it
+    (the reloading step for a programme with reversals, ``Scene.reverses``; the checks
+    of a stress-controlled step past the strength for one with stress-driven steps,
+    ``Scene.stress_controlled``; bond arithmetic for a bonded case), with two choices of
+    the study that make one program serve many scenes: the cheapest rule of the
+    kinematics (axisym-32, and gauss-6x12 for every 3D scene, where simulate runs simple
+    shear on gauss-16x128), and no reduction by the scene's symmetries."""
+    scene = build_scene(case) if scene is None else scene
+    rule = default_rule(scene, case.bonded, cheap=True)
+    cfg = config_for(scene, base_material(case.bonded), bonded=case.bonded, rule=rule)
+    return dataclasses.replace(cfg, mirror=False, symmetric=(), reduce=False)
 
 
 # ------------------------------------------------------------------ running
@@ -282,21 +311,16 @@ def _names(bonded: bool) -> tuple[str, ...]:
 _COMPILED: dict = {}
 
 
-def _batched(axisymmetric: bool, steps: int, dtype: str, bonded: bool):
+def _batched(cfg: itg.Config, steps: int, dtype: str):
     """Jitted ``(V, E0, sigma0, controls, undrained) -> (summary, obs, (dS/dV, dS/de0))``
-    over a batch; one compile per configuration (cached)."""
-    key = (axisymmetric, steps, dtype, bonded)
+    over a batch, for configuration ``cfg`` (:func:`case_config`); one compile per
+    configuration (cached)."""
+    key = (cfg, steps, dtype)
     if key in _COMPILED:
         return _COMPILED[key]
-    probe = sc.drained_triaxial(100.0, 1.0) if axisymmetric else sc.simple_shear(100.0, 1.0)
-    base = material("fontainebleau", "intra-j-0.175" if bonded else "clean")
-    # one program serves every scene of the configuration: the general default rule,
-    # and no reduction by the probe's symmetries, which most scenes do not have
-    rule = None if axisymmetric else DEFAULT_GENERAL_RULE
-    cfg = config_for(probe, base, bonded=bonded, rule=rule)
-    cfg = dataclasses.replace(cfg, mirror=False, symmetric=(), reduce=False)
+    base = base_material(cfg.bonded)
     kin = cfg.kinematics
-    names = _names(bonded)
+    names = _names(cfg.bonded)
 
     def summary(v, e0, sigma0, controls, undrained):
         mat = with_public(base, dict(zip(names, v, strict=True)))
@@ -321,9 +345,10 @@ def _finite_rows(obs: dict, i: int, upto: int) -> bool:
 
 def _run_group(cases: list[Case], batch: int) -> list[dict]:
     """Run cases of one configuration key in batches; returns outcome records."""
-    axisym, steps, dtype, bonded = cases[0].key
+    _, steps, dtype, bonded, *_ = cases[0].key
     out = []
     ready = []
+    configs = set()
     for case in cases:
         try:
             mat = build_material(case)
@@ -333,11 +358,14 @@ def _run_group(cases: list[Case], batch: int) -> list[dict]:
             out.append(_record(case, "invalid", None, str(exc), None))
             continue
         ready.append((case, scene))
+        configs.add(case_config(case, scene))
     if not ready:
         return out
+    if len(configs) != 1:  # (Case.key has every field of case_config that varies)
+        raise AssertionError(f"one group, {len(configs)} configurations: {configs}")
     jdt = jnp.float32 if dtype == "float32" else jnp.float64
     with jax.enable_x64(dtype == "float64"):
-        fn, cfg = _batched(axisym, steps, dtype, bonded)
+        fn, cfg = _batched(configs.pop(), steps, dtype)
         names = _names(bonded)
         for start in range(0, len(ready), batch):
             chunk = ready[start : start + batch]
@@ -345,7 +373,7 @@ def _run_group(cases: list[Case], batch: int) -> list[dict]:
             arrays = [_arrays(scene, cfg, jdt) for _, scene in padded]
             sigma0 = jnp.stack([a[0] for a in arrays])
             controls = tuple(jnp.stack([a[1][j] for a in arrays]) for j in range(6))
-            base = material("fontainebleau", "intra-j-0.175" if bonded else "clean")
+            base = base_material(bonded)
             V = jnp.asarray(
                 [[{**to_public(base), **c.params}[n] for n in names] for c, _ in padded], jdt
             )
@@ -415,7 +443,7 @@ def run_cases(cases: list[Case], *, batch: int = 8, progress=None) -> list[dict]
     for case in cases:
         groups[case.key].append(case)
     records = {}
-    for key in sorted(groups, key=lambda k: (k[1], not k[0], k[2], k[3])):
+    for key in sorted(groups, key=lambda k: (k[1], not k[0], *k[2:])):
         recs = _run_group(groups[key], batch)
         for r in recs:
             records[r["index"]] = r
@@ -761,7 +789,7 @@ def main(argv=None) -> int:
     groups = defaultdict(list)
     for case in todo:
         groups[case.key].append(case)
-    order = sorted(groups, key=lambda k: (k[1], not k[0], k[2], k[3]))
+    order = sorted(groups, key=lambda k: (k[1], not k[0], *k[2:]))
     for g, key in enumerate(order):
         cases = groups[key]
         for start in range(0, len(cases), args.chunk):
@@ -776,7 +804,8 @@ def main(argv=None) -> int:
             kin = "axisym" if key[0] else "3D"
             print(
                 f"[{g + 1}/{len(order)} {kin} steps={key[1]} {key[2]} "
-                f"{'bonded' if key[3] else 'clean'}] {len(records)}/{args.cases} done "
+                f"{'bonded' if key[3] else 'clean'}{' reloading' if key[4] else ''}"
+                f"{' stress-control' if key[5] else ''}] {len(records)}/{args.cases} done "
                 f"{dict(counts)} {time.time() - t0:.0f} s",
                 flush=True,
             )

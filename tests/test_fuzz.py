@@ -1,10 +1,13 @@
 """Fast sample of the fuzzing study (micromech.fuzzing; the 2000-case run is on demand).
 
-One configuration (axisymmetric, 40 steps, float64, bonded) is compiled once and runs
-24 random cases over every axisymmetric scene: each must complete with finite outputs
-and finite gradients of all parameters, or stop with a documented status.
+24 random cases over every axisymmetric scene (axisymmetric, 40 steps, float64, bonded)
+run on three programs, each compiled once: strain-driven, with reversals (strain cycles)
+and with reversals under stress control (the Config ``config_for`` gives each scene).
+Each case must complete with finite outputs and finite gradients of all parameters, or
+stop with a documented status.
 """
 
+import dataclasses
 import json
 import math
 
@@ -16,7 +19,7 @@ import micromech as mm
 from micromech import fuzzing
 from micromech import integrator as itg
 from micromech.params import PARAM_NAMES, RANGES, check_value
-from micromech.simulate import _arrays
+from micromech.simulate import _arrays, config_for
 
 SEED = 20260614
 SAMPLE = dict(scenes=fuzzing.AXISYM_SCENES, steps=(40,), dtypes=("float64",), bonded=(True,))
@@ -25,8 +28,10 @@ SAMPLE = dict(scenes=fuzzing.AXISYM_SCENES, steps=(40,), dtypes=("float64",), bo
 @pytest.fixture(scope="module")
 def sample():
     """24 cases: the first three of every axisymmetric scene in the study with SEED,
-    then the next ones (three batches of eight)."""
-    pool = fuzzing.sample_cases(200, SEED, **SAMPLE)
+    then the next ones (three batches of eight); of isotropic and oedometric loading
+    those with an unloading (a monotonic stress-controlled programme would be one
+    compile more; the study runs them)."""
+    pool = [c for c in fuzzing.sample_cases(200, SEED, **SAMPLE) if c.key[4:] != (False, True)]
     cases = [c for s in fuzzing.AXISYM_SCENES for c in [c for c in pool if c.scene == s][:3]]
     cases += [c for c in pool if c not in cases][: 24 - len(cases)]
     return cases, fuzzing.run_cases(cases, batch=8)
@@ -87,10 +92,64 @@ def test_sample_completes_finite_or_refuses_with_a_documented_status(sample):
     assert json.loads(json.dumps(summary)) == summary  # the report is plain JSON
 
 
+def _programs(steps=40, dtype="float64"):
+    return {k: v for k, v in fuzzing._COMPILED.items() if k[1:] == (steps, dtype)}
+
+
 def test_one_compile_serves_every_scene_of_a_configuration(sample):
-    assert (True, 40, "float64", True) in fuzzing._COMPILED
-    fn, _ = fuzzing._COMPILED[(True, 40, "float64", True)]
-    assert fn._cache_size() == 1
+    cases, _ = sample
+    keys = {c.key for c in cases}
+    assert {k[4:] for k in keys} == {(False, False), (True, False), (True, True)}
+    programs = _programs()
+    assert len(programs) == len(keys) == 3
+    assert all(fn._cache_size() == 1 for fn, _ in programs.values())
+
+
+def test_each_case_runs_with_the_configuration_simulate_uses(sample):
+    """The program a case ran is the one ``mm.simulate`` runs for its scene and material
+    (``config_for``: the reloading step for reversals, the checks of stress control for
+    stress-driven steps, bond arithmetic); the fuzzer ran every case of a configuration
+    on the Config of one strain-controlled triaxial probe, without either, and, bonded,
+    on the rule of a bonded triaxial with its default steps (axisym-512). 3D cases keep
+    the study's two choices: the general default rule, and no symmetry reduction."""
+    cases, _ = sample
+    for case in cases:
+        scene, mat = fuzzing.build_scene(case), fuzzing.build_material(case)
+        _, cfg = fuzzing._COMPILED[(fuzzing.case_config(case), case.steps, case.dtype)]
+        assert cfg == config_for(scene, mat), case.index
+    general = [c for c in fuzzing.sample_cases(200, 0) if not c.axisymmetric]
+    assert {c.scene for c in general} == set(fuzzing.GENERAL_SCENES)
+    flags = set()
+    for case in general:
+        scene, mat = fuzzing.build_scene(case), fuzzing.build_material(case)
+        want = config_for(scene, mat, rule="gauss-6x12")
+        want = dataclasses.replace(want, mirror=False, symmetric=(), reduce=False)
+        assert fuzzing.case_config(case) == want, case.index
+        flags.add((want.reloading, want.stress_control))
+    assert (True, True) in flags and (False, False) in flags
+
+
+def test_outcome_agrees_with_simulate_on_reversals_and_stress_control(sample):
+    """Two cases of the sample's configuration that the fuzzer ran on other programs
+    than simulate's until session 24: a stress cycle (q = +-375 kPa at p0 380 kPa) that
+    simulate stops as SINGULAR at step 7 ran to a contact lost at step 18, and strain
+    cycles that lose a contact at step 12 lost it at step 21. Their status and failing
+    step are now simulate's (``refine=0``: the fuzzer runs the steps it is given), on
+    the sample's programs."""
+    pool = fuzzing.sample_cases(200, SEED, **SAMPLE)
+    cases = [pool[57], pool[170]]
+    assert [c.scene_args["control"] for c in cases] == ["stress", "strain"]
+    compiled = len(fuzzing._COMPILED)
+    records = fuzzing.run_cases(cases)
+    assert len(fuzzing._COMPILED) == compiled
+    for case, rec in zip(cases, records, strict=True):
+        res = mm.simulate(
+            fuzzing.build_scene(case), fuzzing.build_material(case), case.e0, refine=0
+        )
+        assert (rec["status"], rec["failed_step"]) == (res.status, res.failed_step), case.index
+        assert rec["outcome"] == "refused" and rec["message"] == res.message
+    assert [r["status"] for r in records] == [itg.SINGULAR, itg.CONTACT_LOST]
+    assert [c.key[4:] for c in cases] == [(True, True), (True, False)]  # (reloading, stress)
 
 
 def test_fuzz_path_is_make_simulator_and_its_gradient_matches_finite_differences(sample):
@@ -100,7 +159,7 @@ def test_fuzz_path_is_make_simulator_and_its_gradient_matches_finite_differences
     case = cases[0]
     scene = fuzzing.build_scene(case)
     mat = fuzzing.build_material(case)
-    fn, cfg = fuzzing._COMPILED[(True, 40, "float64", True)]
+    fn, cfg = fuzzing._COMPILED[(fuzzing.case_config(case), 40, "float64")]
     sigma0, controls = _arrays(scene, cfg, jnp.float64)
     v = np.array([{**mm.to_public(mat), **case.params}[n] for n in PARAM_NAMES])
     name = "phi_mu_deg"
