@@ -57,6 +57,8 @@ from .params import Material
 
 P_FLOOR = 1e-3  # MPa: p' used by the critical state line is held above 1 kPa
 YIELD_TOL = 1e-6
+# D12's check of a dropped contact counts those above this share of their friction
+DROPPED_MOBILISED = 0.5
 UNSTABLE_TOL = 1e-6  # of |d sigma| |d eps|: round-off of a vanishing second-order work
 PAST_STRENGTH_TOL = 1e-3  # of a contact's friction f^_n tan phi_p: see _past_strength
 CORRECTION_CAP = 1.0  # the correction's slip is at most this times the step's own
@@ -456,7 +458,15 @@ def _increment(
     # reverses every sliding contact, and the solution without them is the elastic
     # response of a sample that is past its strength (the caller refuses such a
     # stress-driven step, :func:`_stress_driven`)
-    dropped_loading = jnp.any((w1 > 0) & (w == 0) & (num > 0))
+    # Only a dropped contact whose shear force is above DROPPED_MOBILISED of its
+    # friction counts: near an isotropic state on a soft sliding stiffness there is no
+    # consistent active set either (every contact on the apex of its cone: pass 1
+    # slides them all, their soft slip reverses their shear increments, and the elastic
+    # solution loads them again), with every contact far from its friction (an
+    # oedometer refused at its first step: docs/stability.md section 1, session 24)
+    _, T, _ = normal_and_shear(f, geo.normals)
+    mobilised = T > DROPPED_MOBILISED * tg.f_hat * pk.tau
+    dropped_loading = jnp.any((w1 > 0) & (w == 0) & (num > 0) & mobilised)
     aux = (pk, f, tg, bad, tangent, dropped_loading)
     return _Increment(dsigma, deps, dslip, ddisp, dpath, dwp), aux
 

@@ -577,6 +577,33 @@ def test_stress_controlled_compression_past_the_strength_is_refused(clean, peak_
     assert peak - 700.0 / steps - 1.0 < np.max(res["q_kPa"]) < peak + 1.0
 
 
+def test_an_oedometer_from_an_isotropic_start_on_a_soft_slip_is_not_refused():
+    """D12's active-set check refused this oedometer as SINGULAR at its first step, at
+    q = 0 (fuzz pool case 71 of docs/stability.md section 1, session 24: a sand with
+    stiff elastic contacts and a soft sliding stiffness, k_t0 / k_p0 about 380). Every
+    contact sits on the apex of its yield cone: pass 1 slides all of them, their soft
+    slip reverses their shear increments, and the elastic solution without them loads
+    them all again. No consistent active set, as past a limit point, but with every
+    contact far from its friction. Only a dropped contact whose shear force is above
+    half its friction counts now; the stops of D12 (the tests around this one) are the
+    same to every digit shown in docs/stability.md."""
+    sand = {
+        "d50_mm": 0.5541, "k_n0": 461000.0, "k_t0": 388900.0, "k_p0": 1020.5,
+        "n_exp": 0.351, "g_grain_mpa": 6471.5, "e_ref": 1.1209, "p_ref_kpa": 3.885,
+        "lambda_csl": 0.0176, "phi_mu_deg": 29.77, "phi_0_deg": 34.99, "m": 0.4543,
+    }  # fmt: skip
+    soft = mm.with_public(mm.material(), sand)
+    res = mm.simulate(S.oedometer(19.9, 63.1, steps=40), soft, 0.827, refine=0)
+    assert res.status == 0
+    assert res["sigma_axial_kPa"][-1] == pytest.approx(63.1)
+    assert np.all(np.diff(res["eps_axial_pct"]) > 0)
+    assert np.all(np.abs(res["eps_radial_pct"]) < 1e-12)
+    # K0 loading: the radial stress grows with the axial one, and stays below it
+    sr = res["sigma_radial_kPa"]
+    assert np.all(np.diff(sr) > 0) and np.all(sr[1:] < res["sigma_axial_kPa"][1:])
+    assert _dissipation_ok(res)
+
+
 def test_grouted_stress_controlled_compression_stops_near_the_strength(grout):
     """D12 with bonds: the axial stress of grouted sand raised to 3 MPa (q = 3000 kPa,
     the radial stress held) went on to the target with status 0 (q 2900 kPa against a
