@@ -257,6 +257,18 @@ ENTRY = (
 )
 
 
+# the child's signal state at its start, its first line on stderr
+SIGNAL_STATE = (
+    "import os, signal, sys; p = '/proc/self/status'; "
+    "st = [l.strip() for l in open(p) if l.startswith(('SigBlk', 'SigIgn'))] "
+    "if os.path.exists(p) else []; "
+    "print('signals at start:', repr(signal.getsignal(signal.SIGINT)), *st, "
+    "file=sys.stderr, flush=True); "
+    "signal.pthread_sigmask(signal.SIG_UNBLOCK, [signal.SIGINT]); "
+    "signal.signal(signal.SIGINT, signal.default_int_handler); "
+)
+
+
 def test_ctrl_c_during_the_compile_exits_130_without_a_shutdown(tmp_path):
     """Ctrl-C in XLA's compile: the message came, then the interpreter's shutdown crashed
     (exit 139 in a shell, -11 here; seen at 1-4 s into a 6 s compile). The compile is
@@ -266,8 +278,13 @@ def test_ctrl_c_during_the_compile_exits_130_without_a_shutdown(tmp_path):
     path = os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])
     env = {**os.environ, "PYTHONPATH": path, "JAX_LOG_COMPILES": "1"}
     argv = ["calibrate", str(config), "--out", str(out), "--no-compile-cache"]
+    # (the child handles SIGINT as Python does by default in a shell's command, whatever
+    # it inherited: a blocked or ignored SIGINT from the test process would make the run
+    # ignore it; it once ended with rc 0 in the full suite, session 24, and the child's
+    # first line says what it inherited)
+    entry = SIGNAL_STATE + ENTRY
     proc = subprocess.Popen(
-        [sys.executable, "-c", ENTRY, *argv],
+        [sys.executable, "-c", entry, *argv],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -287,7 +304,7 @@ def test_ctrl_c_during_the_compile_exits_130_without_a_shutdown(tmp_path):
         stdout, stderr = proc.communicate(timeout=300)
     finally:
         proc.kill()
-    assert proc.returncode == 130, (proc.returncode, stderr)
+    assert proc.returncode == 130, (proc.returncode, before[0], stderr[-2000:])
     assert "interrupted before the first evaluation; nothing was written" in stderr
     assert "Traceback" not in stderr
     assert "exit handlers ran" not in stderr  # no interpreter shutdown to crash in
