@@ -139,16 +139,15 @@ def study(
             if "refined_from" in st:
                 rec["refined_from"] = st["refined_from"]
             if st["status"] == 0 and ref_status == 0:
-                errs = column_errors(path, {c: v[:: factor // m] for c, v in ref.items()})
+                at_run = {c: v[:: factor // m] for c, v in ref.items()}  # (the run's frames)
+                errs = column_errors(path, at_run)
                 # the reference's own error, roughly: its coarse run against its limit
                 rec["reference_check"] = round(max(column_errors(coarse, ref).values()), 4)
                 worst = max(errs, key=errs.get)
                 rec.update(error_pct=round(errs[worst], 4), worst=worst)
                 rec["columns"] = {k: round(v, 4) for k, v in errs.items()}
                 # (not the measure of the 0.5 % default: where a single point is off most)
-                points = column_errors(
-                    path, {c: v[:: factor // m] for c, v in ref.items()}, pointwise=True
-                )
+                points = column_errors(path, at_run, pointwise=True)
                 at = max(points, key=points.get)
                 rec.update(point_error_pct=round(points[at], 4), point_worst=at)
             out.append(rec)

@@ -464,9 +464,12 @@ def _increment(
     # slides them all, their soft slip reverses their shear increments, and the elastic
     # solution loads them again), with every contact far from its friction (an
     # oedometer refused at its first step: docs/stability.md section 1, session 24)
-    _, T, _ = normal_and_shear(f, geo.normals)
-    mobilised = T > DROPPED_MOBILISED * tg.f_hat * pk.tau
-    dropped_loading = jnp.any((w1 > 0) & (w == 0) & (num > 0) & mobilised)
+    # (read only by the checks of stress control: a strain-driven programme traces none)
+    dropped_loading = jnp.zeros((), bool)
+    if cfg.stress_control:
+        _, T, _ = normal_and_shear(f, geo.normals)
+        mobilised = T > DROPPED_MOBILISED * tg.f_hat * pk.tau
+        dropped_loading = jnp.any((w1 > 0) & (w == 0) & (num > 0) & mobilised)
     aux = (pk, f, tg, bad, tangent, dropped_loading)
     return _Increment(dsigma, deps, dslip, ddisp, dpath, dwp), aux
 

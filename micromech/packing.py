@@ -32,9 +32,10 @@ def check_void_ratio(e0) -> None:
     # one number: not None, a bool (float(True) is 1.0), a list or a batch of them, nor a
     # text ("0.6" and b"0.6" ran as 0.6) or a complex number (its real part ran)
     value = None
-    if not isinstance(e0, (bool, np.bool_)) and np.asarray(e0).dtype.kind in "iuf":
-        with contextlib.suppress(TypeError, ValueError):
-            value = float(e0)
+    if not isinstance(e0, (bool, np.bool_)):
+        with contextlib.suppress(TypeError, ValueError):  # (a traced e0: TypeError)
+            if np.asarray(e0).dtype.kind in "iuf":
+                value = float(e0)
     if value is None:
         raise ValueError(f"e0={e0!r} is not allowed: the void ratio must be one number > 0")
     e0 = value
