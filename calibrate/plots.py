@@ -240,9 +240,10 @@ def save_calibration_plots(problem, ev, doc: dict, directory: str | os.PathLike)
     fig = plot_fit(tests, quantities, title=f"loss {doc['loss']:.4g}")
     files.append(directory / "fit.png")
     _save(fig, files[-1], 120)
-    for name, t in zip([t.name for t in cfg.tests], tests, strict=True):
-        fig = plot_fit([t], quantities, title=name)
-        files.append(directory / f"fit_{name}.png")
+    for test, t in zip(cfg.tests, tests, strict=True):
+        # (its own columns: a test without one of the others' had no data or model to draw)
+        fig = plot_fit([t], list(test.columns), title=test.name)
+        files.append(directory / f"fit_{test.name}.png")
         _save(fig, files[-1], 110)
     fig = plot_correlation(doc["correlation"])
     files.append(directory / "correlation.png")

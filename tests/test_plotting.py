@@ -300,3 +300,54 @@ def test_plot_singular_values_draws_weak_where_asked():
 def test_calibration_plots_refuse_bad_input_by_name(call, fragment):
     with pytest.raises((ValueError, TypeError), match=re.escape(fragment)):
         call()
+
+
+def test_calibration_plots_of_tests_comparing_other_columns(tmp_path, monkeypatch):
+    # A calibration whose tests compare different columns (q and e of one, eps_v of
+    # another, as in a configuration on TMD2 and TMD22) wrote fit.png and then failed on
+    # each test's own figure, drawn with every test's columns ("quantity 'eps_vol_pct' is
+    # in no test's data or model"): micromech calibrate exited 2 without the rest
+    from types import SimpleNamespace
+
+    def lab(name, columns):
+        data = SimpleNamespace(strain=STRAIN, columns={c: 2.0 * STRAIN for c in columns})
+        return SimpleNamespace(name=name, columns=columns, data=data)
+
+    cfg = SimpleNamespace(tests=[lab("a", ["q_kPa", "void_ratio"]), lab("b", ["eps_vol_pct"])])
+    ev = SimpleNamespace(
+        paths=[
+            {"eps_axial_pct": STRAIN, "q_kPa": STRAIN, "void_ratio": STRAIN},
+            {"eps_axial_pct": STRAIN, "eps_vol_pct": -STRAIN},
+        ]
+    )
+    doc = {
+        "loss": 1.0,
+        "correlation": CORR,
+        "identifiability": {"directions": [{"std": 0.01}], "thresholds": {"weak": 0.1}},
+    }
+    figures = {}
+    real = plots.plot_fit
+
+    def keep(tests, quantities, **kwargs):
+        fig = real(tests, quantities, **kwargs)
+        figures[kwargs.get("title")] = fig
+        return fig
+
+    monkeypatch.setattr(plots, "plot_fit", keep)
+    files = plots.save_calibration_plots(SimpleNamespace(config=cfg), ev, doc, tmp_path)
+    assert [f.name for f in files] == [
+        "fit.png",
+        "fit_a.png",
+        "fit_b.png",
+        "correlation.png",
+        "singular_values.png",
+    ]
+    assert all(f.stat().st_size > 0 for f in files)
+    labels = {k: [ax.get_ylabel() for ax in fig.axes] for k, fig in figures.items()}
+    assert labels == {
+        "loss 1": ["q (kPa)", "void ratio e", "volumetric strain (%, contraction > 0)"],
+        "a": ["q (kPa)", "void ratio e"],
+        "b": ["volumetric strain (%, contraction > 0)"],
+    }
+    (xd, yd), (xm, ym) = drawn(figures["b"].axes[0])  # its data, then its model
+    assert yd.tolist() == (2.0 * STRAIN).tolist() and ym.tolist() == (-STRAIN).tolist()
