@@ -193,8 +193,12 @@ def _with_bounds(prof: dict) -> dict:
         lo_ok, hi_ok = ok[0]["value"], ok[-1]["value"]
         below = [p["value"] for p in points if p["value"] < lo_ok]
         above = [p["value"] for p in points if p["value"] > hi_ok]
-        lower = max(below) if below else limits.get(-1)
-        upper = min(above) if above else limits.get(1)
+        # a side's limit (where a scan ended) only beyond the compatible points: merged
+        # by rebase from an earlier round, it can be a point that a later round's refit
+        # at that value or beyond fits as well
+        lo_lim, hi_lim = limits.get(-1), limits.get(1)
+        lower = max(below) if below else (lo_lim if lo_lim is not None and lo_lim < lo_ok else None)
+        upper = min(above) if above else (hi_lim if hi_lim is not None and hi_lim > hi_ok else None)
     # what ends each side: a point that fits worse by more than the threshold (a
     # likelihood bound), or a value where the model cannot be simulated (a limit of the
     # model, not of the data: the side's own limit, with no point beyond the fitting ones)

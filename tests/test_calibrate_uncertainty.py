@@ -137,6 +137,33 @@ def test_profile_points_of_a_worse_basin_stop_counting_once_a_better_optimum_is_
     assert wide["std_z"]["xi"] == pytest.approx(np.hypot(unc["std_z"]["xi"], 0.01))
 
 
+def test_a_bound_of_an_earlier_round_that_a_later_refit_fits_is_no_bound():
+    # a fit on two Karlsruhe tests with phi_mu, e_ref and lambda (docs/stability.md
+    # section 4, session 25): e_ref's first round ended its upper side at 1.15, excluded;
+    # later rounds, from the lower loss at e_ref = 1.4, refit 1.15 and every value up to
+    # 1.4 as well, but the merged profile kept the first round's end: "e_ref < 1.15
+    # (profile, 95 %)" with e_ref = 1.4 in the same result
+    from calibrate.profile import describe, rebase
+
+    def point(u, loss):
+        return {"value": float(np.exp(u)), "z": [u, 0.0], "loss": loss, "compatible": True}
+
+    first = {"name": "k_p0", "threshold": 1.92, "limits": {1: float(np.exp(1.0)), -1: None}}
+    first["points"] = [point(-1.0, 500.5), point(0.0, 500.0), point(1.0, 530.0)]
+    # the later round, from the lower loss at u = 2: compatible up to the end of its scan
+    later = {"name": "k_p0", "threshold": 1.92, "limits": {1: None, -1: float(np.exp(0.0))}}
+    later["points"] = [point(0.0, 470.0), point(1.0, 400.5), point(2.0, 400.0), point(3.0, 401.0)]
+    (prof,) = rebase([first, later], 400.0, 1.0)
+    assert prof["upper"] is None and prof["bound_kind"]["upper"] is None
+    assert prof["lower"] == pytest.approx(np.exp(0.0)) and prof["bound_kind"]["lower"] == "profile"
+    assert describe(prof) == "k_p0 > 1 (profile, 95 %); no upper bound up to 20.1"
+    # a limit beyond every compatible point still bounds (the model cannot be simulated)
+    later["limits"][1] = float(np.exp(4.0))
+    (prof,) = rebase([first, later], 400.0, 1.0)
+    assert prof["upper"] == pytest.approx(np.exp(4.0))
+    assert prof["bound_kind"]["upper"] == "simulation"
+
+
 def test_fewer_residuals_than_parameters_leave_the_rest_undetermined():
     """The reduced SVD of an m x P Jacobian with m < P has m singular values only: the
     null space's directions were missing, and a parameter without any influence came out
