@@ -327,6 +327,13 @@ def describe(prof: dict) -> str:
         if kinds.get(side) == "simulation"
     ]
     how = "(profile, 95 %" + "".join(f"; {f}" for f in fails) + ")"
+    if not any(p["compatible"] for p in prof["points"]):
+        # (rebase: profiled from an earlier optimum only; without a compatible point it
+        # bounds neither side, and is no flat profile either)
+        return (
+            f"{n}: no value scanned from {a:.3g} to {b:.3g} fits the data as well as the "
+            "result (profiled from an earlier optimum only: no bound, no error)"
+        )
     if lo is None and hi is None:
         return f"{n}: every value scanned from {a:.3g} to {b:.3g} fits the data as well"
     if lo is None:

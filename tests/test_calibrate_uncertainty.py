@@ -164,6 +164,31 @@ def test_a_bound_of_an_earlier_round_that_a_later_refit_fits_is_no_bound():
     assert prof["bound_kind"]["upper"] == "simulation"
 
 
+def test_a_profile_without_a_compatible_point_is_not_called_flat():
+    # the same fit: phi_mu was profiled in the first round only (the Jacobian found it
+    # identified at the lower loss); judged against the result, every point of its
+    # profile fitted worse, and the words said "phi_mu_deg: every value scanned from 15.4
+    # to 54.4 fits the data as well", the opposite of what the points said
+    from calibrate.profile import describe, rebase
+
+    def point(x, loss):
+        return {"value": float(np.exp(x)), "z": [0.0, x], "loss": loss, "compatible": True}
+
+    stale = {"name": "xi", "threshold": 1.92, "limits": {1: None, -1: None}}
+    stale["points"] = [point(x, 500.0 + x) for x in (-1.0, 0.0, 1.0)]
+    (prof,) = rebase([stale], 400.0, 1.0)
+    assert not any(p["compatible"] for p in prof["points"])
+    assert prof["lower"] is None and prof["upper"] is None
+    text = describe(prof)
+    assert text == (
+        "xi: no value scanned from 0.368 to 2.72 fits the data as well as the result "
+        "(profiled from an earlier optimum only: no bound, no error)"
+    )
+    # a profile with a compatible point reads as before
+    flat = rebase([stale], 499.0, 1.0)[0]
+    assert describe(flat) == "xi < 2.72 (profile, 95 %); no lower bound down to 0.368"
+
+
 def test_fewer_residuals_than_parameters_leave_the_rest_undetermined():
     """The reduced SVD of an m x P Jacobian with m < P has m singular values only: the
     null space's directions were missing, and a parameter without any influence came out
