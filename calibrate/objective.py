@@ -23,6 +23,7 @@ the point instead of fitting a frozen state.
 from __future__ import annotations
 
 import functools
+import inspect
 import math
 import time
 from dataclasses import dataclass, field
@@ -35,6 +36,7 @@ from micromech import _compile as _compile_mod
 from micromech import program_cache
 from micromech._safe import real_part
 from micromech.observables import CSV_COLUMNS
+from micromech.scenes import SCENES
 
 from .model import BatchedModel
 from .transforms import Transform
@@ -532,10 +534,20 @@ class Objective:
             far = float(np.max(s.sign * s.strain_pct))
             name = s.label or s.test
             if far > float(np.max(x)) * (1 + 1e-9) + 1e-12:
+                scene = self.model.specs[s.test].scene.name
+                if "axial_strain_pct" in inspect.signature(SCENES[scene]).parameters:
+                    how = "raise axial_strain_pct or drop the data beyond it"
+                else:  # (an oedometer or isotropic test ends at its stress, not a strain)
+                    how = (
+                        f"scene {scene!r} takes no axial_strain_pct: its path ends where its "
+                        "loading does (an oedometer or isotropic test at stress_end_kpa), and "
+                        "the model deforms less than the data by then at these parameter "
+                        "values: start from softer ones, load further, or drop the data "
+                        "beyond it (strain_range_pct)"
+                    )
                 raise ValueError(
                     f"test {name}: data reach axial strain {s.sign * far:g} % "
-                    f"but the simulation stops at {s.sign * float(np.max(x)):g} %; raise "
-                    "axial_strain_pct or drop the data beyond it"
+                    f"but the simulation stops at {s.sign * float(np.max(x)):g} %; {how}"
                 )
             if far < float(x[0]) - 1e-12:  # (an unloading branch: strains of the loading)
                 way = "decreases" if s.sign < 0 else "increases"

@@ -248,6 +248,35 @@ def test_data_that_go_back_over_the_loading_are_refused(tmp_path):
     assert doc["tests"][0]["points"] == {"q_kPa": 20, "eps_vol_pct": 20}
 
 
+@pytest.mark.parametrize("scene", ["oedometer", "drained-triaxial"])
+def test_data_beyond_the_path_are_said_in_the_scene_s_terms(scene):
+    # a Karlsruhe oedometer's loading (OE3, loose: 3.19 % at 407 kPa) on the preset's
+    # stiff contacts ends at 0.33 %, and the error said "raise axial_strain_pct", a key
+    # the oedometer scene refuses (it ends at its stress_end_kpa)
+    from types import SimpleNamespace
+
+    from calibrate.objective import Objective, Series
+    from micromech.scenes import SCENES
+
+    strain = np.linspace(0.0, 3.192, 28)
+    series = Series(0, "void_ratio", strain, 0.99 - 0.02 * strain, label="OE3_load")
+    spec = SimpleNamespace(name="OE3_load", scene=SCENES[scene]())
+    fake = SimpleNamespace(series=[series], model=SimpleNamespace(specs=[spec]))
+    ev = SimpleNamespace(paths=[{"eps_axial_pct": np.linspace(0.0, 0.325417, 120)}])
+    with pytest.raises(ValueError) as err:
+        Objective.check_coverage(fake, ev)
+    text = str(err.value)
+    assert text.startswith(
+        "test OE3_load: data reach axial strain 3.192 % but the simulation stops at 0.325417 %; "
+    ), text
+    if scene == "oedometer":
+        assert "raise axial_strain_pct" not in text
+        assert "scene 'oedometer' takes no axial_strain_pct" in text
+        assert "stress_end_kpa" in text and "strain_range_pct" in text
+    else:
+        assert text.endswith("raise axial_strain_pct or drop the data beyond it")
+
+
 ROOT = Path(__file__).resolve().parents[1]
 # what python -m micromech does, plus an exit handler that says whether the interpreter
 # shut down (leave_interrupted ends the process without)
