@@ -179,12 +179,47 @@ def _envelope_dict(env: an.Envelope) -> dict:
     }
 
 
-def _write_json(path, data):
-    def write(fh):
-        json.dump(data, fh, indent=2, allow_nan=True)
-        fh.write("\n")
+#: why a number of the summary is not finite, by its key (JSON has no NaN: such a number
+#: is written null, with this beside it as ``<key>_reason``)
+NULL_REASONS = {
+    "G_onset_pct": "G did not fall below (1 - G_onset_tol) G0 within the test",
+    "bond_onset_pct": "no bond broke within the test (or there are none)",
+    "r2": "r2 is undefined for fewer than 3 points or for points of equal value",
+    "envelope_r2": "null where r2 is undefined: fewer than 3 points or points of equal value",
+}
+NULL_REASON = "not a finite number (NaN or infinite), which JSON cannot hold"
 
-    atomic_write(path, write)
+
+def _not_finite(x) -> bool:
+    return isinstance(x, (float, np.floating)) and not math.isfinite(x)
+
+
+def strict_json(x):
+    """``x`` as strict JSON can hold it: a number that is not finite becomes null, and
+    the dict that holds it (or the list of such numbers) gets ``<key>_reason`` beside it,
+    from :data:`NULL_REASONS`; every key is kept. NumPy scalars become Python ones."""
+    if isinstance(x, dict):
+        out = {}
+        for k, v in x.items():
+            out[k] = strict_json(v)
+            bad = _not_finite(v) or (isinstance(v, (list, tuple)) and any(map(_not_finite, v)))
+            if bad:
+                out[f"{k}_reason"] = NULL_REASONS.get(k, NULL_REASON)
+        return out
+    if isinstance(x, (list, tuple)):
+        return [strict_json(v) for v in x]
+    if isinstance(x, (bool, np.bool_)):
+        return bool(x)
+    if isinstance(x, (int, np.integer)):
+        return int(x)
+    if isinstance(x, (float, np.floating)):
+        return float(x) if math.isfinite(x) else None
+    return x
+
+
+def _write_json(path, data):
+    text = json.dumps(strict_json(data), indent=2, allow_nan=False) + "\n"
+    atomic_write(path, lambda fh: fh.write(text))
 
 
 def section9(summary: dict) -> dict:
@@ -278,7 +313,9 @@ def reproduce_paper(out_dir: str, quick: bool = False, progress=print) -> dict:
     dict
         The summary also written to ``summary.json``: every test's peak state, the
         envelopes (c in kPa, phi in degrees) per material, damage onsets, the cohesion
-        against zeta fit, the section 9 checks, settings and timings.
+        against zeta fit, the section 9 checks, settings and timings. A number that is
+        not finite (a damage onset never reached: NaN here) is null in the file, with
+        ``<key>_reason`` beside it saying why (:func:`strict_json`): strict JSON.
     """
     say = progress if progress is not None else (lambda _msg: None)
     t_start = time.perf_counter()

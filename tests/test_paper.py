@@ -51,6 +51,49 @@ def test_outputs_written(run):
     assert all(t["status"] == 0 for t in summary["tests"].values())
 
 
+def strict_loads(text):
+    """json.loads that refuses NaN and Infinity, as a strict parser (jq, JavaScript) does."""
+
+    def refuse(name):
+        raise ValueError(f"{name} is no JSON")
+
+    return json.loads(text, parse_constant=refuse)
+
+
+def test_the_summary_is_strict_json_with_the_reason_beside_a_null(run, tmp_path):
+    # a damage onset never reached is NaN in the summary (analysis.damage_onset); the file
+    # wrote NaN, no JSON: a strict reader refused the whole file
+    _, summary, _ = run
+    assert strict_loads((run[0] / "summary.json").read_text())  # (this run has no NaN)
+    nan = json.loads(json.dumps(summary))  # a deep copy
+    nan["tests"]["intra-j-0.175-p100"]["G_onset_pct"] = float("nan")
+    nan["damage_onset"]["intra-j-0.175-p100"]["G_onset_pct"] = float("nan")
+    nan["cement_content"]["envelope_r2"][2] = float("nan")
+    nan["envelopes"]["clean"]["r2"] = float("inf")
+    paper._write_json(tmp_path / "summary.json", nan)
+    doc = strict_loads((tmp_path / "summary.json").read_text())
+    t = doc["tests"]["intra-j-0.175-p100"]
+    assert t["G_onset_pct"] is None
+    assert "G did not fall below" in t["G_onset_pct_reason"]
+    assert doc["damage_onset"]["intra-j-0.175-p100"]["G_onset_pct"] is None
+    assert doc["cement_content"]["envelope_r2"][2] is None
+    assert doc["cement_content"]["envelope_r2"][1] == nan["cement_content"]["envelope_r2"][1]
+    assert "undefined" in doc["cement_content"]["envelope_r2_reason"]
+    assert doc["envelopes"]["clean"]["r2"] is None
+    assert doc["envelopes"]["clean"]["c_kPa"] == summary["envelopes"]["clean"]["c_kPa"]
+
+    def keys(x, at=""):  # every key path of a document
+        if isinstance(x, dict):
+            return {p for k, v in x.items() for p in {f"{at}/{k}"} | keys(v, f"{at}/{k}")}
+        if isinstance(x, list):
+            return {p for i, v in enumerate(x) for p in keys(v, f"{at}/{i}")}
+        return set()
+
+    added = keys(doc) - keys(nan)  # every key kept, and only the reasons added
+    assert keys(nan) <= keys(doc) and all(p.endswith("_reason") for p in added)
+    assert len(added) == 4
+
+
 # ---------------------------------------------------------------- section 9, point 1
 
 
