@@ -941,7 +941,8 @@ def _file_stamp(path: str):
 def _output_stamps(args) -> dict:
     """The stamps (:func:`_file_stamp`) of the files a command writes, taken before it
     runs: simulate's --out; reproduce-paper's files in its --out directory and the
-    ``tests`` folder there (micromech.paper writes nowhere else)."""
+    ``tests`` folder there (micromech.paper writes nowhere else, but for the hidden
+    folder it makes its files in, removed when it ends)."""
     if args.command == "simulate":
         return {args.out: _file_stamp(args.out)}
     stamps = {}
@@ -968,7 +969,9 @@ def _interrupted_text(args, before: dict) -> str:
         summary = os.path.join(args.out, "summary.json")
         if summary in written:  # (written last: a Ctrl-C in the lines after it)
             return f" after the results were written; they are in {args.out}"
-        stale = " (the summary.json there is an earlier run's)" if before.get(summary) else ""
+        # (an earlier run's summary.json, removed before this run's files are published)
+        kept = before.get(summary) is not None and _file_stamp(summary) == before[summary]
+        stale = " (the summary.json there is an earlier run's)" if kept else ""
         if written:
             n = len(written)
             files = "1 of its files was" if n == 1 else f"{n} of its files were"

@@ -15,14 +15,21 @@
 * loose clean sand (I_D = 0.1) at 0.8 MPa, drained and undrained, for section 9 point 5,
 
 and writes PNG figures, one CSV per test (``tests/``) and ``summary.json`` to
-``out_dir``. ``quick=True`` uses fewer load steps (for tests and notebooks).
+``out_dir``. ``quick=True`` uses fewer load steps (for tests and notebooks). The files
+are made in a hidden folder inside ``out_dir`` and written there once the run is done,
+``summary.json`` last and an earlier one removed first: a run that fails or is
+interrupted leaves the earlier files as they were, and a ``summary.json`` in ``out_dir``
+is always that of the files beside it.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
+import shutil
+import tempfile
 import time
 
 import numpy as np
@@ -30,7 +37,7 @@ import numpy as np
 from . import analysis as an
 from . import plotting as pl
 from . import scenes
-from ._atomic import atomic_write
+from ._atomic import atomic_write, write_target
 from .params import INTRA_J, Material, material, to_public, void_ratio_from_density_index
 from .simulate import simulate
 
@@ -318,16 +325,44 @@ def reproduce_paper(out_dir: str, quick: bool = False, progress=print) -> dict:
         ``<key>_reason`` beside it saying why (:func:`strict_json`): strict JSON.
     """
     say = progress if progress is not None else (lambda _msg: None)
-    t_start = time.perf_counter()
     out_dir = os.fspath(out_dir)
     os.makedirs(os.path.join(out_dir, "tests"), exist_ok=True)
+    # every file is made in a folder inside out_dir and published once the run is done
+    # (_publish): a run that fails or is interrupted before then leaves out_dir as it was
+    stage = tempfile.mkdtemp(prefix=".reproduce-paper-", dir=out_dir)
+    try:
+        os.mkdir(os.path.join(stage, "tests"))
+        return _reproduce(out_dir, stage, quick, say)
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+
+
+def _publish(stage: str, out_dir: str, names: list[str], summary: dict) -> None:
+    """Write the files ``names`` made in ``stage`` to ``out_dir`` (each whole, through
+    :func:`atomic_write`), then ``summary.json``. An earlier ``summary.json`` is removed
+    first, so the one in ``out_dir`` is always that of the files beside it: where the
+    copies stop half way (Ctrl-C, a full disk), there is none."""
+    final = os.path.join(out_dir, "summary.json")
+    with contextlib.suppress(FileNotFoundError):
+        os.unlink(write_target(final))  # (through a link, as the write below goes)
+    for name in names:
+        with open(os.path.join(stage, name), "rb") as fh:
+            content = fh.read()
+        atomic_write(os.path.join(out_dir, name), lambda out, c=content: out.write(c), binary=True)
+    _write_json(final, summary)
+
+
+def _reproduce(out_dir: str, stage: str, quick: bool, say) -> dict:
+    """:func:`reproduce_paper`, its files made in ``stage`` and published to
+    ``out_dir`` at the end."""
+    t_start = time.perf_counter()
     steps = QUICK_STEPS if quick else STEPS
     tests = programme()
     results, described = {}, {}
     for i, test in enumerate(tests, 1):
         t0 = time.perf_counter()
         res = _run(test, steps)
-        res.to_csv(os.path.join(out_dir, "tests", f"{test['name']}.csv"))
+        res.to_csv(os.path.join(stage, "tests", f"{test['name']}.csv"))
         results[test["name"]] = res
         described[test["name"]] = d = _describe(test, res)
         pk = d["peak"]
@@ -394,7 +429,7 @@ def reproduce_paper(out_dir: str, quick: bool = False, progress=print) -> dict:
     summary["section9"] = section9(summary)
 
     t_fig = time.perf_counter()
-    figures = _figures(out_dir, results, described, envelopes, z, c_z, fit_c, q_z, fit_q)
+    figures = _figures(stage, results, described, envelopes, z, c_z, fit_c, q_z, fit_q)
     for f in figures:
         say(f"figure {f}")
     summary["figures"] = figures
@@ -403,7 +438,8 @@ def reproduce_paper(out_dir: str, quick: bool = False, progress=print) -> dict:
         "figures": time.perf_counter() - t_fig,
         "total": time.perf_counter() - t_start,
     }
-    _write_json(os.path.join(out_dir, "summary.json"), summary)
+    csvs = [os.path.join("tests", f"{t['name']}.csv") for t in tests]
+    _publish(stage, out_dir, csvs + figures, summary)
     say(
         f"summary {os.path.join(out_dir, 'summary.json')} "
         f"({summary['timing_s']['total']:.1f} s in all)"

@@ -1257,6 +1257,31 @@ def test_ctrl_c_in_reproduce_paper_says_what_was_written(
     assert err.strip() == f"micromech reproduce-paper: {said.format(out=target)}{stale}"
 
 
+def test_ctrl_c_in_reproduce_paper_after_it_removed_the_earlier_summary(
+    tmp_path, capsys, monkeypatch
+):
+    # reproduce_paper removes an earlier summary.json before it writes its files: one cut
+    # short there was reported as "the summary.json there is an earlier run's", not there
+    target = tmp_path / "paper"
+    (target / "tests").mkdir(parents=True)
+    (target / "summary.json").write_text("{}")
+
+    def reproduce_paper(out_dir, quick=False, progress=print):
+        (target / "summary.json").unlink()
+        (target / "tests" / "a.csv").write_text("x")
+        raise KeyboardInterrupt
+
+    fake = types.ModuleType("micromech.paper")
+    fake.reproduce_paper = reproduce_paper
+    monkeypatch.setitem(sys.modules, "micromech.paper", fake)
+    code, _, err = cli(["reproduce-paper", "--out", target], capsys)
+    assert code == 130
+    assert err.strip() == (
+        f"micromech reproduce-paper: interrupted; 1 of its files was written to {target}, "
+        "not summary.json (the run did not finish)"
+    )
+
+
 @pytest.mark.parametrize(
     ("scene", "rule", "fragment"),
     [

@@ -94,6 +94,83 @@ def test_the_summary_is_strict_json_with_the_reason_beside_a_null(run, tmp_path)
     assert len(added) == 4
 
 
+def test_a_run_that_fails_leaves_the_earlier_results_as_they_were(run, tmp_path, monkeypatch):
+    # the files were written one by one into --out: a run that failed at a figure (or was
+    # interrupted) left this run's CSVs beside the earlier run's figures and summary.json,
+    # which then described other results than the CSVs beside it
+    out = tmp_path / "paper"
+    names = sorted(str(p.relative_to(run[0])) for p in run[0].rglob("*") if p.is_file())
+    assert len(names) == len(paper.programme()) + 9 + 1
+    for name in names:  # an earlier run's files, each telling which it is
+        (out / name).parent.mkdir(parents=True, exist_ok=True)
+        (out / name).write_text(f"earlier {name}")
+
+    def left():
+        assert sorted(os.listdir(out)) == sorted(os.listdir(run[0]))  # (no folder left)
+        return {n: (out / n).read_bytes() for n in names}
+
+    earlier = left()
+    figures = []
+
+    def third_figure_fails(fig, path):
+        figures.append(path)
+        if len(figures) == 3:
+            raise OSError(28, "No space left on device", path)
+        return saved(fig, path)
+
+    saved = paper.pl.save_figure
+    monkeypatch.setattr(paper.pl, "save_figure", third_figure_fails)
+    with pytest.raises(OSError, match="No space left"):
+        paper.reproduce_paper(str(out), quick=True, progress=None)
+    assert left() == earlier
+    monkeypatch.setattr(paper.pl, "save_figure", saved)
+
+    calls = []
+    run_one = paper._run
+
+    def interrupted(test, steps):  # Ctrl-C in the fifth simulation
+        calls.append(test["name"])
+        if len(calls) == 5:
+            raise KeyboardInterrupt
+        return run_one(test, steps)
+
+    monkeypatch.setattr(paper, "_run", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        paper.reproduce_paper(str(out), quick=True, progress=None)
+    assert left() == earlier and len(calls) == 5
+    monkeypatch.setattr(paper, "_run", run_one)
+
+    # the copies stopped half way (a full disk): no summary.json is left to describe them
+    copies = []
+
+    def third_copy_fails(path, write, **kwargs):
+        copies.append(path)
+        if len(copies) == 3:
+            raise OSError(28, "No space left on device", path)
+        return atomic_write(path, write, **kwargs)
+
+    atomic_write = paper.atomic_write
+    monkeypatch.setattr(paper, "atomic_write", third_copy_fails)
+    with pytest.raises(OSError, match="No space left"):
+        paper.reproduce_paper(str(out), quick=True, progress=None)
+    monkeypatch.setattr(paper, "atomic_write", atomic_write)
+    assert not (out / "summary.json").exists()
+    now = {n: (out / n).read_bytes() for n in names if n != "summary.json"}
+    new = [n for n, text in now.items() if text != earlier[n]]
+    assert new == sorted(os.path.relpath(p, out) for p in copies[:2])
+
+    summary = paper.reproduce_paper(str(out), quick=True, progress=None)  # then a whole one
+    written = left()
+    for name in names:
+        if name.endswith(".csv"):  # (the same run: the same CSVs)
+            assert written[name] == (run[0] / name).read_bytes()
+        elif name.endswith(".png"):
+            assert written[name].startswith(b"\x89PNG\r\n\x1a\n")
+    assert json.loads((out / "summary.json").read_text())["tests"] == json.loads(
+        json.dumps(summary["tests"])
+    )
+
+
 # ---------------------------------------------------------------- section 9, point 1
 
 
