@@ -7,6 +7,7 @@ Every function takes plain arrays or result dicts and returns a
 
 from __future__ import annotations
 
+import io
 import os
 from pathlib import Path
 
@@ -219,14 +220,17 @@ def plot_path_sensitivity(strain_pct, sens: dict, params: list[str], *, title: s
     return fig
 
 
-def _save(fig: Figure, path: Path, dpi: int) -> None:
-    """``fig`` as PNG at ``path``, whole or not at all (temporary file, then rename)."""
-    atomic_write(path, lambda fh: fig.savefig(fh, format="png", dpi=dpi), binary=True)
+def _png(fig: Figure, dpi: int) -> bytes:
+    """``fig`` as PNG (written by :func:`save_calibration_plots`, whole or not at all)."""
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi)
+    return buf.getvalue()
 
 
 def save_calibration_plots(problem, ev, doc: dict, directory: str | os.PathLike) -> list[Path]:
     """Write fit (all tests), correlation and singular-value figures to ``directory``;
-    each file whole or not at all."""
+    each file whole or not at all. Every figure is drawn before the first is written, so
+    one that cannot be drawn leaves the earlier run's figures there as they were."""
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     cfg = problem.config
@@ -236,19 +240,16 @@ def save_calibration_plots(problem, ev, doc: dict, directory: str | os.PathLike)
         quantities += [c for c in t.columns if c not in quantities]
         data = {"eps_axial_pct": t.data.strain, **{c: t.data.columns[c] for c in t.columns}}
         tests.append({"name": t.name, "data": data, "model": ev.paths[i]})
-    files = []
-    fig = plot_fit(tests, quantities, title=f"loss {doc['loss']:.4g}")
-    files.append(directory / "fit.png")
-    _save(fig, files[-1], 120)
-    for test, t in zip(cfg.tests, tests, strict=True):
-        # (its own columns: a test without one of the others' had no data or model to draw)
-        fig = plot_fit([t], list(test.columns), title=test.name)
-        files.append(directory / f"fit_{test.name}.png")
-        _save(fig, files[-1], 110)
-    fig = plot_correlation(doc["correlation"])
-    files.append(directory / "correlation.png")
-    _save(fig, files[-1], 120)
-    fig = plot_singular_values(doc["identifiability"])
-    files.append(directory / "singular_values.png")
-    _save(fig, files[-1], 120)
-    return files
+    figures = [("fit.png", plot_fit(tests, quantities, title=f"loss {doc['loss']:.4g}"), 120)]
+    # (each test's figure its own columns: a test without one of the others' had no data
+    # or model to draw)
+    figures += [
+        (f"fit_{test.name}.png", plot_fit([t], list(test.columns), title=test.name), 110)
+        for test, t in zip(cfg.tests, tests, strict=True)
+    ]
+    figures.append(("correlation.png", plot_correlation(doc["correlation"]), 120))
+    figures.append(("singular_values.png", plot_singular_values(doc["identifiability"]), 120))
+    pngs = [(directory / name, _png(fig, dpi)) for name, fig, dpi in figures]
+    for path, png in pngs:
+        atomic_write(path, lambda fh, png=png: fh.write(png), binary=True)
+    return [path for path, _ in pngs]

@@ -1069,6 +1069,32 @@ def test_calibration_plots_are_written_whole_or_not_at_all(tmp_path, monkeypatch
     assert {f.name: f.read_bytes() for f in files} == old  # the earlier figures intact
     assert _leftovers(tmp_path, set(old)) == []  # no partial file, no temp file
 
+    # a later figure that cannot be drawn: the figures before it were written already, a
+    # set half of this result's and half of the earlier one's
+    old = {f.name: f.read_bytes() for f in files}
+    monkeypatch.setattr(plots.Figure, "savefig", _savefig_fails_on_the_third())
+    with pytest.raises(OSError):
+        plots.save_calibration_plots(problem, ev, doc | {"loss": 2.0}, tmp_path)
+    monkeypatch.undo()
+    assert {f.name: f.read_bytes() for f in files} == old
+    assert _leftovers(tmp_path, set(old)) == []
+    new = plots.save_calibration_plots(problem, ev, doc | {"loss": 2.0}, tmp_path)
+    assert new == files and (tmp_path / "fit.png").read_bytes() != old["fit.png"]
+
+
+def _savefig_fails_on_the_third():
+    from matplotlib.figure import Figure
+
+    savefig, calls = Figure.savefig, []
+
+    def fails(self, *args, **kwargs):
+        calls.append(self)
+        if len(calls) == 3:
+            raise OSError(28, "No space left on device")
+        return savefig(self, *args, **kwargs)
+
+    return fails
+
 
 def test_labtest_write_csv_is_atomic(tmp_path, monkeypatch):
     path = tmp_path / "lab.csv"
