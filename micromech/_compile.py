@@ -14,6 +14,7 @@ On another backend (GPU) the programs are compiled with XLA's defaults.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import inspect
 import threading
@@ -51,13 +52,24 @@ def _drop_unknown(exc: Exception, options: dict | None) -> bool:
     return bool(unknown)
 
 
+#: A context manager factory that every :func:`compile_lowered` runs its compile in;
+#: none by default. The command line, which owns its process, sets one that holds a
+#: Ctrl-C until the compile returns (:func:`micromech.cli.ctrl_c_after_compiles`): jaxlib
+#: lets a SIGINT interrupt the compile's wait while XLA goes on compiling in its own
+#: threads, and the process then crashed (SIGSEGV, in libjax_common.so or an LLVM worker)
+#: in the next fraction of a second, or at its exit.
+compile_guard = contextlib.nullcontext
+
+
 def compile_lowered(lowered, options: dict | None = None):
     """``lowered.compile`` with the backend's options; an XLA that does not know an
-    option compiles without it (the options change speed, never results)."""
+    option compiles without it (the options change speed, never results). The compile
+    runs in :data:`compile_guard`."""
     opts = options_for_backend(options)
     while True:
         try:
-            return lowered.compile(compiler_options=opts or None)
+            with compile_guard():
+                return lowered.compile(compiler_options=opts or None)
         except Exception as exc:  # an unknown debug option in another jaxlib
             if not _drop_unknown(exc, opts):
                 raise

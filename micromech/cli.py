@@ -19,8 +19,10 @@ import json
 import math
 import os
 import re
+import signal
 import sys
 import tempfile
+import threading
 import time
 
 import jax
@@ -1086,6 +1088,57 @@ def leave_interrupted(code: int = EXIT_INTERRUPTED) -> None:
     os._exit(code)
 
 
+#: what the command line says when it holds a Ctrl-C until a compile returns
+HELD_CTRL_C = (
+    "micromech: Ctrl-C: stopping when XLA's compile returns, in a few seconds (a compile "
+    "stopped part-way can crash the process); Ctrl-C again to stop now"
+)
+
+
+@contextlib.contextmanager
+def _held_ctrl_c():
+    """A Ctrl-C (SIGINT) during the block is held until the block ends, and raised then
+    as KeyboardInterrupt; a second one is raised at once. Only in the main thread, where
+    Python runs its signal handlers (elsewhere the block runs as it is)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    held = []
+
+    def hold(signum, frame):
+        if held:  # (asked twice: the user's choice)
+            raise KeyboardInterrupt
+        held.append(signum)
+        print(HELD_CTRL_C, file=sys.stderr, flush=True)
+
+    previous = signal.signal(signal.SIGINT, hold)
+    try:
+        yield
+    finally:
+        # (None: a handler not installed from Python, which cannot be put back)
+        signal.signal(signal.SIGINT, signal.SIG_DFL if previous is None else previous)
+    if held:
+        raise KeyboardInterrupt
+
+
+@contextlib.contextmanager
+def ctrl_c_after_compiles():
+    """Within it, every compile of micromech's programs (``micromech._compile``'s
+    ``compile_guard``) holds a Ctrl-C until it returns. jaxlib lets a SIGINT interrupt the
+    wait for XLA's compile, which goes on in XLA's threads; the process then crashed
+    (SIGSEGV in libjax_common.so or an LLVM worker thread) within a fraction of a second,
+    before the command's exit in 3 of 18 tries on a loaded machine, or at a normal exit.
+    The command line owns its process, so it may hold the signal; the library does not."""
+    from . import _compile
+
+    before = _compile.compile_guard
+    _compile.compile_guard = _held_ctrl_c
+    try:
+        yield
+    finally:
+        _compile.compile_guard = before
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; returns the exit code (argparse exits 2 on usage errors).
 
@@ -1102,7 +1155,8 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_BAD_INPUT
     before = _output_stamps(args)
     try:
-        code = args.handler(args)
+        with ctrl_c_after_compiles():
+            code = args.handler(args)
     except (ValueError, OSError, KeyError) as exc:  # DataError is a ValueError
         print(f"micromech: error: {_message(exc)}", file=sys.stderr)
         return EXIT_BAD_INPUT

@@ -19,6 +19,7 @@ import pytest
 from calibrate.cli import run
 from calibrate.data import LabTest, write_csv
 from calibrate.result import read_json
+from micromech.cli import HELD_CTRL_C
 
 GROUT = {"fad0_n": 0.012, "xi": 20.0, "eta_b_mm": 0.0042, "delta_b_mm": 6e-05, "beta": 56.0}
 
@@ -301,7 +302,13 @@ SIGNAL_STATE = (
 def test_ctrl_c_during_the_compile_exits_130_without_a_shutdown(tmp_path):
     """Ctrl-C in XLA's compile: the message came, then the interpreter's shutdown crashed
     (exit 139 in a shell, -11 here; seen at 1-4 s into a 6 s compile). The compile is
-    found by JAX's own log line before it; the signal comes 0.5 s into it."""
+    found by JAX's own log line before it; the signal comes 0.5 s into it.
+
+    jaxlib let the SIGINT end the wait for the compile while XLA went on compiling in its
+    threads, and the process still crashed (-11, in libjax_common.so or an LLVM worker)
+    before its exit in 3 of 18 tries on a loaded machine (session 25): the command now
+    holds the Ctrl-C until the compile has returned (micromech.cli.ctrl_c_after_compiles),
+    which JAX's log line of the finished compile shows."""
     config = write_config(tmp_path)
     out = tmp_path / "r.json"
     path = os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])
@@ -338,6 +345,9 @@ def test_ctrl_c_during_the_compile_exits_130_without_a_shutdown(tmp_path):
     assert "Traceback" not in stderr
     assert "exit handlers ran" not in stderr  # no interpreter shutdown to crash in
     assert stdout.startswith("compiling residuals and Jacobian") and not out.exists()
+    # the compile ran to its end after the Ctrl-C, which was said
+    held = stderr.index(HELD_CTRL_C)
+    assert stderr.index("Finished XLA compilation of jit(residuals)") > held
 
 
 # a process that ends (an error after the fit, a script's Ctrl-C) while the check's

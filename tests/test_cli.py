@@ -1376,3 +1376,49 @@ def test_bounds_that_are_not_a_table_exit_2_without_a_traceback(tmp_path, capsys
     code, out, err = cli(argv, capsys)
     assert code == 2 and "key 'bounds'" in err and "give a table" in err, err
     assert not (tmp_path / "r.json").exists()
+
+
+def test_a_ctrl_c_during_a_compile_is_held_until_it_returns(capsys):
+    """micromech.cli.ctrl_c_after_compiles: within the command, a SIGINT during
+    compile_lowered is held (said on stderr) and raised as KeyboardInterrupt once the
+    compile has returned; a second one is raised at once; outside, compiles and SIGINT
+    are as before (jaxlib's interrupted compile crashed the process: test_calibrate_run's
+    test_ctrl_c_during_the_compile_exits_130_without_a_shutdown)."""
+    import signal
+    import time
+
+    import jax
+    import jax.numpy as jnp
+
+    from micromech import _compile
+    from micromech.cli import HELD_CTRL_C, ctrl_c_after_compiles
+
+    lowered = jax.jit(lambda x: jnp.sin(x) * 2.0).lower(jnp.ones(3))
+    done = []
+
+    class Compiled:  # the compile, with two Ctrl-C's in it
+        def __init__(self, n):
+            self.n = n
+
+        def compile(self, compiler_options=None):
+            for _ in range(self.n):
+                os.kill(os.getpid(), signal.SIGINT)
+                time.sleep(0.05)  # (the handler runs in this frame's next bytecodes)
+            done.append(lowered.compile(compiler_options=compiler_options))
+            return done[-1]
+
+    handler = signal.getsignal(signal.SIGINT)
+    with ctrl_c_after_compiles():
+        with pytest.raises(KeyboardInterrupt):
+            _compile.compile_lowered(Compiled(1))
+        assert len(done) == 1  # the compile returned before the interrupt
+        assert HELD_CTRL_C in capsys.readouterr().err
+        with pytest.raises(KeyboardInterrupt):  # twice: at once
+            _compile.compile_lowered(Compiled(2))
+        assert len(done) == 1 and capsys.readouterr().err.count(HELD_CTRL_C) == 1
+        assert _compile.compile_lowered(lowered)(jnp.ones(3)).shape == (3,)  # no Ctrl-C
+    assert signal.getsignal(signal.SIGINT) is handler
+    assert _compile.compile_guard is not None and _compile.compile_guard() is not None
+    with pytest.raises(KeyboardInterrupt):  # outside the command: as ever
+        _compile.compile_lowered(Compiled(1))
+    assert len(done) == 1 and HELD_CTRL_C not in capsys.readouterr().err
