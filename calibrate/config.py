@@ -59,7 +59,7 @@ from micromech.packing import check_void_ratio
 from micromech.scenes import DEFAULT_STEPS as SCENE_STEPS
 from micromech.scenes import SCENES
 
-from .data import DataError, LabTest, read_csv, read_kfsdb_drained
+from .data import DataError, LabTest, read_csv, read_kfsdb_drained, read_kfsdb_oedometer
 from .objective import QUANTITIES, ROBUST
 from .optimise import METHODS
 
@@ -326,7 +326,23 @@ def _read_data(ctx, key, path: Path) -> LabTest:
             return read_kfsdb_drained(path)
         return read_csv(path)
     except DataError as exc:
-        ctx.fail(key, f"cannot use the data: {exc}")
+        ctx.fail(key, f"cannot use the data: {exc}{_oedometer_hint(path)}")
+
+
+def _oedometer_hint(path: Path) -> str:
+    """What to do with a KFSDB oedometer file (``OE*.dat``) given as a test's data, which
+    a configuration reads as a drained triaxial test ("" for any other file)."""
+    if path.suffix.lower() != ".dat":
+        return ""
+    try:
+        read_kfsdb_oedometer(path)
+    except (DataError, OSError):
+        return ""
+    return (
+        "; the file is a KFSDB oedometer test: write its loading branch as a CSV first "
+        "(loading, _ = calibrate.data.read_kfsdb_oedometer(path); "
+        "calibrate.data.write_csv('oe.csv', loading)) and give that with scene = 'oedometer'"
+    )
 
 
 def _check_units(

@@ -615,3 +615,29 @@ def test_a_simple_shear_test_is_refused_at_load_naming_its_scene(folder):
     assert "value 'simple-shear' is not allowed; the data are compared" in msg, msg
     assert "which simple shear holds at 0" in msg, msg
     assert load_config(write(folder, BASE + '\n[options]\nrule = "gauss-8x16"\n')).tests
+
+
+def test_an_oedometer_dat_given_as_data_says_how_to_use_it(folder):
+    """A .dat is read as a KFSDB drained test; a KFSDB oedometer file given there failed
+    with 'unexpected header' alone. It now says how to use it (its loading branch as a
+    CSV, scene oedometer); the round trip it names works. A .dat of another kind gets no
+    such hint."""
+    import shutil
+
+    from calibrate.data import read_csv, read_kfsdb_oedometer
+
+    oe = ROOT / "data" / "kfsdb" / "oedometer" / "OE3.dat"
+    shutil.copy(oe, folder / "OE3.dat")
+    text = BASE.replace('data = "tx.csv"', 'data = "OE3.dat"\np0_kpa = 10.0\ne0 = 0.8')
+    with pytest.raises(ConfigError) as err:
+        load_config(write(folder, text))
+    msg = str(err.value)
+    assert "tests[1].data" in msg and "unexpected header" in msg
+    assert "KFSDB oedometer test" in msg and "read_kfsdb_oedometer" in msg
+    loading, _ = read_kfsdb_oedometer(folder / "OE3.dat")
+    write_csv(folder / "oe.csv", loading)
+    assert np.array_equal(read_csv(folder / "oe.csv").strain, loading.strain)
+    (folder / "other.dat").write_text("a b\n[-] [-]\n1 2\n")
+    with pytest.raises(ConfigError) as err:
+        load_config(write(folder, BASE.replace('data = "tx.csv"', 'data = "other.dat"')))
+    assert "unexpected header" in str(err.value) and "KFSDB oedometer" not in str(err.value)
