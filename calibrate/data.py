@@ -400,6 +400,12 @@ def read_csv(path: str | os.PathLike, *, name: str | None = None) -> LabTest:
             header_line = lineno
             seen: dict[str, int] = {}
             for i, col in enumerate(header):
+                if not col:  # (before the duplicate check: two empty names are not a pair)
+                    raise DataError(
+                        f"{where}: line {lineno}: column {i + 1} of the header has no name "
+                        f"(header: {line!r}; a trailing comma, or a spreadsheet's empty "
+                        "column?); every column needs a name"
+                    )
                 if col in seen:
                     raise DataError(
                         f"{where}: line {lineno}: duplicated column {col!r} "

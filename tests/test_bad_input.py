@@ -752,6 +752,11 @@ READER_CASES = [
     ("unknown column", "eps_axial_pct,strength\n0,1\n", "unknown column 'strength'"),
     ("no strain", "q_kPa,eps_vol_pct\n1,2\n", "missing column 'eps_axial_pct'"),
     ("duplicated", "eps_axial_pct,q_kPa,q_kPa\n0,1,2\n", "duplicated column 'q_kPa'"),
+    (  # a spreadsheet's trailing empty columns (was: "unknown column ''", or duplicated '')
+        "trailing empty columns",
+        "eps_axial_pct,q_kPa,,\n0,1,,\n",
+        "line 1: column 3 of the header has no name (header: 'eps_axial_pct,q_kPa,,'",
+    ),
     ("nan", HEADER + "0,1,0\n1,nan,0.1\n", "value nan is not allowed; values must be finite"),
     ("inf", HEADER + "0,1,0\n1,2,inf\n", "value inf is not allowed"),
     ("text", HEADER + "0,1,0\n1,abc,0.1\n", "'abc' is not a number"),
