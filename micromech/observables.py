@@ -183,6 +183,10 @@ class Result:
         return {k: float(v[i]) for k, v in self.columns.items()}
 
     def to_csv(self, path):
+        """Write the result to ``path`` as ``micromech simulate`` does (README,
+        "Conventions and units"): ``#`` lines (how the run ended, then ``key = value`` for
+        the settings and every parameter), the header and one row per step. Written
+        atomically: whole or not at all."""
         lines = [f"micromech {self.scene}: {self.message}"]
         lines += [
             f"{k} = {v:.10g}" if isinstance(v, float) else f"{k} = {v}"

@@ -108,6 +108,20 @@ def config_for(
     history=False,
     bender=True,
 ) -> itg.Config:
+    """The :class:`~micromech.integrator.Config` that :func:`simulate` runs ``scene`` with,
+    for :func:`make_simulator` and :func:`micromech.batch.simulate_batch`.
+
+    ``material`` (checked; None: clean sand) decides ``bonded`` when that is None: bond
+    arithmetic for a concrete f_ad0 > 0; give ``bonded=True`` where the grout parameters
+    are traced (a traced f_ad0 cannot be told, and is refused by name). ``rule``: the
+    orientation rule's name (default :func:`default_rule`'s for the scene and
+    ``bonded``; an axisymmetric rule on a 3D scene is refused); ``scheme``: ``"heun"``
+    or ``"euler"``; ``history``: also return the per-orientation states of every step;
+    ``bender``: compute the bender-element G at every step (False leaves ``G`` out of the
+    observables). The rest follows from the scene: the reloading step where it reverses, and
+    the mirror half and the symmetry average where the scene and the rule allow them
+    (docs/numerics.md section 4).
+    """
     if material is not None:
         check_material(material)
     if bonded is None:
@@ -252,6 +266,8 @@ def check_bonds(fad0, cfg: itg.Config, name: str = "material") -> None:
 def make_simulator(scene: Scene, cfg: itg.Config, dtype=None):
     """Pure function ``(material, e0) -> dict of observables`` (model units) for a fixed
     scene and configuration. Differentiable; ``vmap`` it over materials or e0.
+    ``dtype``: the floating (or complex, for :mod:`micromech.complex_step`) type it
+    computes in; None: JAX's default, float64 only where the 64-bit types are on.
 
     A grouted material needs a configuration with bond arithmetic (``cfg.bonded``, as
     ``config_for`` gives it for that material, or ``bonded=True``): with a concrete
@@ -447,6 +463,13 @@ def simulate(
     unroll=True,
 ) -> Result:
     """Run one scene on one sample and return a :class:`Result` in user units.
+
+    ``rule``, ``scheme``, ``history``: as :func:`config_for` takes them (``history``:
+    ``Result.frames`` holds the raw frames of every step, with the per-orientation
+    contact states, in model units; without it ``frames`` is None). ``steps``: the
+    number of steps, in place of the scene's (None: the scene's own, which a bonded
+    material refines where the scene was built with its default steps,
+    :func:`bonded_default_steps`, with the rule of :data:`BONDED_DEFAULT_RULES`).
 
     ``refine``: a run that stops with a contact in tension (``CONTACT_LOST``) or with no
     stable response to a stress-driven step (``SINGULAR``) is run again with twice the
