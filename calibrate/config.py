@@ -17,7 +17,8 @@ Layout (every key is checked; an error names the file and the key)::
     columns = ["q_kPa", "eps_vol_pct", "G_MPa"]
     weight = 1.0                      # optional
     noise = {q_kPa = 5.0}             # optional, per column, in the column's unit
-    steps = 200                       # optional; default: micromech's (200 for triaxial)
+    steps = 200                       # optional; default: options.steps, else the larger
+                                      # of 200 and the scene's default steps
     axial_strain_pct = 10.0           # optional, default: 1.03 x the data's largest strain
     strain_range_pct = [0.0, 15.0]    # optional: use only the data in this strain range
 
@@ -29,10 +30,10 @@ Layout (every key is checked; an error names the file and the key)::
     rule = "axisym-64"                # default: the scene's cheapest (axisym-32)
 
     [bounds]                          # optional, narrower than the admissible ranges
-    phi_mu_deg = [20.0, 40.0]
+    beta = [1.0, 200.0]               # (of fitted parameters only)
 
     [ties]                            # optional: unfitted target keeps its starting
-    k_t0 = "k_n0"                     # ratio to a fitted parameter
+    k_t0 = "k_n0"                     # ratio to a fitted parameter (here k_n0 in fit)
 
 Option ``balance = "points"`` scales each series' weight by (mean points per series) /
 (its points), so that every test and quantity counts alike whatever its sampling.

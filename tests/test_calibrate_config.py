@@ -1,5 +1,7 @@
 """Calibration configs: valid files parse with their defaults, bad ones name the key."""
 
+import re
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -81,6 +83,32 @@ def test_the_shipped_configs_parse():
     twin = ROOT / "data" / "twin" / "calibrate.toml"
     if twin.exists():
         assert len(load_config(twin).tests) == 3
+
+
+def test_the_example_of_the_docs_loads_as_written(tmp_path):
+    # docs/calibration.md section 1 shows every key in one file; copied with the twin's
+    # tx100.csv beside it, it must load (its [ties] tied an unfitted k_t0 to k_n0, which
+    # it does not fit, so it was refused) and mean what its comments say
+    text = (ROOT / "docs" / "calibration.md").read_text()
+    (example,) = re.findall(r"## 1\. Using it.*?```toml\n(.*?)```", text, re.S)
+    shutil.copy(ROOT / "data" / "twin" / "tx100.csv", tmp_path / "tx100.csv")
+    cfg = load_config(write(tmp_path, example))
+    (t,) = cfg.tests
+    assert cfg.fit == ["fad0_n", "xi", "eta_b_mm", "delta_b_mm", "beta"]
+    assert cfg.bounds == {"beta": (1.0, 200.0)} and cfg.ties == {}
+    assert cfg.options["rule"] == "axisym-64" and cfg.options["stol"] == 5e-3
+    assert (t.name, t.steps, t.e0, t.noise) == ("tx100", 200, 0.5285, {"q_kPa": 5.0})
+    assert t.scene_args == {"p0_kpa": 100.0, "axial_strain_pct": 10.3}
+    assert t.strain_range_pct == (0.0, 15.0) and cfg.warnings == []
+    # a test's steps default to the larger of 200 and its scene's (as the comment says)
+    for scene, steps in (("drained-triaxial", 200), ("cyclic-triaxial", 5200)):
+        edited = example.replace("steps = 200  ", "# steps = 200").replace(
+            'scene = "drained-triaxial"', f'scene = "{scene}"'
+        )
+        if scene == "cyclic-triaxial":
+            edited = edited.replace("axial_strain_pct = 10.3", "amplitude_pct = 0.5")
+            edited = edited.replace('"eps_vol_pct", "G_MPa"', '"eps_vol_pct"')
+        assert load_config(write(tmp_path, edited)).tests[0].steps == steps
 
 
 def test_the_shipped_configs_raise_no_unit_warning():
