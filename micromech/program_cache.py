@@ -407,10 +407,11 @@ def enable_compile_cache(explicit: str | None = None) -> Path | None:
     compiling it: a calibration with the same tests, step counts and fitted names (any
     data, start or fixed values) its residuals-and-Jacobian program and the model-error
     check's reference program; a simulation of the same scene shape, steps and
-    settings (any parameters, e0 or stresses) its program (:func:`kept_call`). JAX's
-    own persistent compilation cache is not switched on (before session 20 it was, for
-    the calibration): a program that it serves cannot be kept (:func:`compile_and_keep`),
-    so with it on, a program JAX had cached before would never be. A directory chosen
+    settings (any parameters, e0 or stresses) its program (``micromech.jit(...,
+    keep=True)``). JAX's own persistent compilation cache is not switched on (before
+    session 20 it was, for the calibration): a program that it serves cannot be kept
+    (:func:`compile_and_keep`), so with it on, a program JAX had cached before would
+    never be. A directory chosen
     for it with ``JAX_COMPILATION_CACHE_DIR`` is kept where neither ``explicit`` nor
     ``$MICROMECH_COMPILE_CACHE`` names one, and the programs go beside its entries (a
     ``--compile-cache DIR`` given beside it used to lose to it silently). Returns the
