@@ -47,6 +47,7 @@ from .simulate import (
     config_for,
     isotropic_start,
     make_simulator,
+    resolve_steps,
     start_margins,
     warn_float32_bonds,
 )
@@ -256,7 +257,11 @@ def simulate_batch(
         warn_float32_bonds("simulate_batch", stacklevel=2)  # (the user's line)
     n_dev = len(jax.devices()) if shard else 1
     n_dev = max(1, min(n_dev, B))
-    fn, sharding = _batched(scene, cfg, jnp.dtype(dtype), n_dev)
+    # keyed on the scene as it runs: a scene on its default steps equals (and hashes as)
+    # the same scene given those steps, so the cache served whichever came first (a
+    # grouted unconfined test on its default 200 steps ran 200, not 800, after one given
+    # steps=200; and the other way round)
+    fn, sharding = _batched(resolve_steps(scene, cfg), cfg, jnp.dtype(dtype), n_dev)
     if sharding is None:
         return fn(mats, e0)
     pad = (-B) % n_dev

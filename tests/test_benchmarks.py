@@ -143,6 +143,23 @@ def test_batch_equals_loop():
     assert batch._batched.cache_info().hits == n + 1
 
 
+def test_a_batch_runs_a_scene_on_its_default_steps_as_make_simulator_does():
+    """A scene on its default steps equals (and hashes as) the same scene given those
+    steps, and the batch's cache of compiled programs was keyed on it: a grouted
+    unconfined test on its default 200 steps (800 for a bonded material) ran 200 after a
+    batch of the one given steps=200, and the other way round, 800 for the 200 asked."""
+    grouted = mm.material("fontainebleau", "intra-j-0.175")
+    default = scenes.unconfined(0.5)
+    given = scenes.unconfined(0.5, steps=default.steps)
+    assert default == given and default.steps == 200
+    cfg = mm.config_for(given, grouted, rule="axisym-4", scheme="euler")
+    for scene, rows in ((given, 201), (default, 801), (given, 201)):
+        out = batch.simulate_batch(scene, batch.stack([grouted]), 0.55, cfg, shard=False)
+        one = mm.make_simulator(scene, cfg)(grouted, 0.55)
+        assert np.shape(out["q"]) == (1, rows) and np.shape(one["q"]) == (rows,)
+        np.testing.assert_allclose(np.asarray(out["q"][0]), np.asarray(one["q"]), rtol=1e-12)
+
+
 def test_a_batch_of_clean_and_grouted_members_keeps_the_bonds():
     """A batch whose first member is clean took its configuration, without bond
     arithmetic, for every member: the grouted one ran as clean sand (q 301 kPa for its
