@@ -53,10 +53,16 @@ def _positive_at(material, names) -> None:
             )
 
 
-def _outputs(obs: dict, quantities: Sequence[str]) -> dict:
+def _outputs(obs: dict, quantities: Sequence[str], test: str) -> dict:
     out = {"eps_axial_pct": 100.0 * obs["eps_axial"], "status": obs["status"]}
     for q in quantities:
         key, factor = QUANTITIES[q]
+        if key not in obs:  # (bond_ratio of a clean sand died with a KeyError 'bond_ratio')
+            reported = ", ".join(c for c, (k, _) in QUANTITIES.items() if k in obs)
+            raise ValueError(
+                f"quantities: the model does not report {q!r} for test {test!r} (bond_ratio "
+                f"needs a grouted material); reported: {reported}"
+            )
         out[q] = factor * obs[key]
     return out
 
@@ -68,7 +74,8 @@ def _log_jacobian(specs, material, names, quantities, rule, scheme):
     theta0 = np.array([to_public(material)[n] for n in names], float)
 
     def f(logt):
-        outs = [_outputs(o, quantities) for o in model.observe(jnp.exp(logt), adjoint="reverse")]
+        obs = model.observe(jnp.exp(logt), adjoint="reverse")
+        outs = [_outputs(o, quantities, s.name) for o, s in zip(obs, specs, strict=True)]
         ys = [{q: o[q] for q in quantities} for o in outs]
         return ys, outs
 
@@ -224,7 +231,7 @@ def evaluate_batch(
         )
 
         def one(theta):
-            return _outputs(model.observe(theta)[0], quantities)
+            return _outputs(model.observe(theta)[0], quantities, "test")
 
         out = jit(jax.vmap(one))(jnp.asarray(values))
         out = {k: np.asarray(v) for k, v in out.items()}

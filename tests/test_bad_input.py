@@ -1393,6 +1393,18 @@ SENSITIVITY_CASES = [
     ("batch", dict(values=np.zeros((0, 1))), ValueError, "values has no rows"),
     ("batch", dict(names="xi"), TypeError, "names='xi' must be a sequence of names"),
     ("batch", dict(quantities=["q"]), ValueError, "quantities: unknown quantity 'q'"),
+    # a quantity the model does not report for the test (a clean sand's bond_ratio) died
+    # with a KeyError 'bond_ratio'
+    *(
+        (
+            function,
+            dict(material=mm.material(), names=["k_p0"], quantities=["q_kPa", "bond_ratio"]),
+            ValueError,
+            f"quantities: the model does not report 'bond_ratio' for test {test!r} (bond_ratio "
+            "needs a grouted material); reported: eps_vol_pct, q_kPa,",
+        )
+        for function, test in (("path", "test"), ("map", "t"), ("batch", "test"))
+    ),
 ]
 
 
