@@ -34,6 +34,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._checks import is_number
+
 __all__ = ["STEP", "STEP_FLOAT32", "jacobian"]
 
 #: The imaginary step in float64. Any h far below the scale of x serves (the error is
@@ -50,19 +52,35 @@ def jacobian(fun, x, *, step: float | None = None):
     steps are evaluated together (``jax.vmap``). Returns the value (real parts of the
     floating leaves; other leaves as they are) and the Jacobian, a pytree of the same
     structure whose floating leaves have shape ``leaf.shape + (len(x),)`` as
-    ``jax.jacfwd`` gives; the Jacobian of a non-floating leaf is zeros.
+    ``jax.jacfwd`` gives; the Jacobian of a non-floating leaf is zeros, and so is that
+    of a real floating leaf beside complex ones. A ``fun`` whose floating leaves are all
+    real (a model in a real type, which drops the step's imaginary part) is refused: its
+    Jacobian would be zeros whatever the derivative.
     """
     x = jnp.asarray(x)
     if x.ndim != 1 or not jnp.issubdtype(x.dtype, jnp.floating):
         raise ValueError(f"x must be a real 1-d array; got {x.dtype} of shape {x.shape}")
+    if x.shape[0] == 0:  # (it died with an IndexError)
+        raise ValueError("x is empty; give at least one value to differentiate by")
     if step is None:
         step = STEP if jnp.finfo(x.dtype).bits >= 64 else STEP_FLOAT32
-    if not (np.isfinite(step) and step > 0):
-        raise ValueError(f"step={step!r} must be finite and > 0")
+    # (True ran as a step of 1, a text died in NumPy's isfinite)
+    if not (is_number(step) and np.isfinite(step) and step > 0):
+        raise ValueError(f"step={step!r} is not allowed; it must be a finite number > 0")
     n = x.shape[0]
     cdtype = jnp.result_type(x.dtype, jnp.complex64)
     xs = x.astype(cdtype)[None, :] + (1j * step) * jnp.eye(n, dtype=x.dtype)
     out = jax.vmap(fun)(xs)
+    leaves = [jnp.result_type(leaf) for leaf in jax.tree_util.tree_leaves(out)]
+    if any(jnp.issubdtype(t, jnp.floating) for t in leaves) and not any(
+        jnp.issubdtype(t, jnp.complexfloating) for t in leaves
+    ):
+        raise ValueError(
+            "fun returned no complex value: it drops the imaginary part of the step (a "
+            "model in a real type: its Jacobian would be zeros); compute in complex, e.g. "
+            "micromech.make_simulator(scene, cfg, dtype=jnp.complex128) or "
+            "BatchedModel(..., dtype=jnp.complex128)"
+        )
 
     def value(leaf):
         return jnp.real(leaf[0]) if jnp.iscomplexobj(leaf) else leaf[0]

@@ -58,6 +58,27 @@ def test_jacobian_is_exact_on_a_known_function():
         complex_step.jacobian(f, x, step=0.0)
 
 
+@pytest.mark.parametrize(
+    ("fun", "x", "kwargs", "fragment"),
+    [
+        # a function in a real type (as a float64 model, which casts its complex
+        # parameters to real) gave a Jacobian of zeros, whatever the derivative
+        (lambda z: {"y": jnp.real(z) ** 2, "n": jnp.int32(1)}, [1.0, 2.0], {}, "no complex"),
+        (lambda z: z**2, np.zeros(0), {}, "x is empty"),  # (an IndexError)
+        (lambda z: z**2, [1.0], dict(step=True), "step=True is not allowed"),  # (a step of 1)
+        (lambda z: z**2, [1.0], dict(step="1e-20"), "step='1e-20' is not allowed"),
+    ],
+    ids=["real-function", "empty-x", "bool-step", "text-step"],
+)
+def test_jacobian_refuses_what_it_cannot_differentiate(fun, x, kwargs, fragment):
+    with pytest.raises(ValueError, match=fragment):
+        complex_step.jacobian(fun, jnp.asarray(x, float), **kwargs)
+    # (a real leaf beside a complex one is a leaf without x in it: zeros)
+    _, jac = complex_step.jacobian(lambda z: (z**2, jnp.real(z)), jnp.asarray([1.0, 2.0]))
+    np.testing.assert_array_equal(jac[0], np.diag([2.0, 4.0]))
+    np.testing.assert_array_equal(jac[1], np.zeros((2, 2)))
+
+
 # the contact law as a function of one vector: force (3), slip, rho_max, tan(phi_p) and
 # the five grout parameters; outputs every floating field of the Tangent
 N3 = jnp.array([0.0, 0.6, 0.8])
