@@ -15,6 +15,7 @@ import numpy as np
 from ._atomic import atomic_write
 from ._safe import safe_sqrt
 from .homogenisation import Kinematics
+from .integrator import STATUS_NAME
 
 
 def derive(frames, kin: Kinematics, sigma0, drained) -> dict:
@@ -188,6 +189,10 @@ class Result:
         the settings and every parameter), the header and one row per step. Written
         atomically: whole or not at all."""
         lines = [f"micromech {self.scene}: {self.message}"]
+        # (how the run ended, for a script: the first line says it in words)
+        lines.append(f"status = {STATUS_NAME.get(self.status, self.status)}")
+        if self.failed_step is not None:
+            lines.append(f"failed_step = {self.failed_step}")
         lines += [
             f"{k} = {v:.10g}" if isinstance(v, float) else f"{k} = {v}"
             for k, v in self.settings.items()

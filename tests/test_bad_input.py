@@ -983,7 +983,7 @@ def test_result_to_csv_is_atomic(tmp_path, monkeypatch, failure):
     path = tmp_path / "res.csv"
     _result().to_csv(path)
     old = path.read_bytes()
-    assert old.count(b"\n") == 5 + 1 + 3  # rows, header, comments (message, steps, k_n0)
+    assert old.count(b"\n") == 5 + 1 + 4  # rows, header, comments (message, status, steps, k_n0)
     if failure == "write":
         monkeypatch.setattr(observables.np, "savetxt", _partial_savetxt)
     else:

@@ -265,6 +265,16 @@ def test_stopped_run_writes_rows_and_exits_3(tmp_path, capsys):
     cols = read(out)
     assert 1 <= len(cols["q_kPa"]) < 61
     assert cols["q_kPa"][-1] < 0  # it stopped in extension
+    # how it ended, as key = value lines for a script (session 25: only the first line's
+    # words said it): the step refused, whose start state is the last row
+    meta = dict(ln[2:].split(" = ", 1) for ln in out.read_text().splitlines()[1:3])
+    assert meta["status"] == "contact lost"
+    assert int(meta["failed_step"]) == int(cols["step"][-1]) + 1
+    assert f"stopped at step {meta['failed_step']}:" in out.read_text().splitlines()[0]
+    ok = ["simulate", "--scene", "drained-triaxial", "--e0", "0.6", "--p0-kpa", "100", *STEPS]
+    code, _, _ = cli([*ok, "--out", out], capsys)
+    lines = out.read_text().splitlines()
+    assert code == 0 and "# status = ok" in lines and not any("failed_step" in x for x in lines)
 
 
 def test_refine_flag(tmp_path, capsys):
