@@ -258,6 +258,19 @@ def exists(k: str | None) -> bool:
         return False
 
 
+@functools.cache
+def _prepare_lapack() -> None:
+    """Lower (not compile) a small linear solve, once per process: jaxlib fills its table
+    of LAPACK functions when a program that calls one is lowered, which a loaded program
+    never is. Without it the first run of a loaded program that calls LAPACK called a
+    null pointer: a simulation on a 3D rule (whose step solves with jnp.linalg.solve)
+    killed its process with SIGSEGV, exit 139, on every run after the one that kept it."""
+    import jax.numpy as jnp
+
+    spec = jax.ShapeDtypeStruct
+    jax.jit(jnp.linalg.solve).lower(spec((2, 2), np.float32), spec((2,), np.float32))
+
+
 def load(k: str | None):
     """The compiled program stored under key ``k``, or None (none there, or unreadable)."""
     if k is None or _directory is None:
@@ -275,6 +288,7 @@ def load(k: str | None):
         if not data.startswith(head) or data[len(head) : len(head) + _DIGEST] != _digest(blob):
             return None
         payload, in_tree, out_tree = pickle.loads(blob)
+        _prepare_lapack()
         compiled = deserialize_and_load(payload, in_tree, out_tree)
     except FileNotFoundError:
         return None

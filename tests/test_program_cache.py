@@ -441,6 +441,22 @@ def test_the_simulate_command_keeps_its_program(tmp_path, capsys, monkeypatch):
     assert code == 2 and "--compile-cache" in err and "not a directory" in err
 
 
+def test_a_later_command_loads_a_program_that_calls_lapack(tmp_path):
+    # a step on a 3D rule solves with jnp.linalg.solve, a LAPACK call whose function
+    # jaxlib looks up when the program is lowered: the process that loaded the program
+    # (lowering nothing) died of SIGSEGV, exit 139, on every run after the first
+    argv = [sys.executable, "-m", "micromech", "simulate", "--scene", "drained-triaxial"]
+    argv += ["--e0", "0.6", "--axial-strain-pct", "2", "--steps", "4", "--rule", "gauss-2x4"]
+    argv += ["--compile-cache", str(tmp_path / "c")]
+    rows = []
+    for i in (1, 2):
+        out = subprocess.run([*argv, "--out", str(tmp_path / f"r{i}.csv")], capture_output=True)
+        assert out.returncode == 0, out.stderr.decode()
+        rows.append((tmp_path / f"r{i}.csv").read_bytes())
+    assert len(list((tmp_path / "c" / "programs").glob("*.program"))) == 1
+    assert rows[1] == rows[0]
+
+
 def test_a_function_its_name_does_not_describe_is_not_kept(sim_cache):
     scale = jnp.asarray(3.0)
     for fn in (lambda x: x * 2.0, lambda x: x * scale):  # (a lambda, a closure)
