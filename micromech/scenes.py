@@ -584,8 +584,20 @@ def cyclic_triaxial(
 ) -> Scene:
     """Drained cyclic triaxial loading with reversals: axial strain between
     mean +- amplitude (control='strain'), or deviator q between +- q_amplitude
-    (control='stress'), starting from the isotropic state."""
+    (control='stress'), starting from the isotropic state. A q_amplitude_kpa under
+    strain control, or a mean_pct other than 0 under stress control, is refused (the
+    programme would not use it)."""
     p0 = _stress("p0_kpa", p0_kpa) / 1000
+    if control == "strain" and q_amplitude_kpa is not None:
+        raise ValueError(
+            f"q_amplitude_kpa={q_amplitude_kpa!r} is not allowed with control='strain' (strain "
+            "cycles of amplitude_pct); cycles of q need control='stress'"
+        )
+    if control == "stress" and not (is_number(mean_pct) and mean_pct == 0):
+        raise ValueError(
+            f"mean_pct={mean_pct!r} is not allowed with control='stress' (cycles of q "
+            "between +- q_amplitude_kpa); a mean strain needs control='strain'"
+        )
     cycles = _count("cycles", cycles, MAX_CYCLES)
     quarters = 4 * cycles + 1  # a quarter cycle first, then half cycles
     # the default is DEFAULT_STEPS' for the default three cycles, the same per cycle

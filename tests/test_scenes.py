@@ -256,6 +256,17 @@ def test_zero_confinement_refused_for_clean_sand():
         (scenes.cyclic_triaxial, {"cycles": 0}, "cycles"),
         (scenes.cyclic_triaxial, {"control": "stress"}, "q_amplitude_kpa"),
         (scenes.cyclic_triaxial, {"control": "mixed"}, "control"),
+        # an amplitude the programme would not use (strain cycles ran where q was asked)
+        (
+            scenes.cyclic_triaxial,
+            {"q_amplitude_kpa": 50.0},
+            "q_amplitude_kpa=50.0 is not allowed with control='strain'",
+        ),
+        (
+            scenes.cyclic_triaxial,
+            {"control": "stress", "q_amplitude_kpa": 50.0, "mean_pct": 1.0},
+            "mean_pct=1.0 is not allowed with control='stress'",
+        ),
         (scenes.simple_shear, {"shear_strain_pct": float("inf")}, "shear_strain_pct"),
         (scenes.simple_shear, {"k0": 0.0}, "k0"),
         # counts: whole numbers within the limits (a mistyped count would fill the memory
