@@ -163,7 +163,11 @@ class Scene:
             )
         total = self.steps
         new = [max(1, round(s.steps * steps / total)) for s in self.segments]
-        new[-1] = max(1, steps - sum(new[:-1]))
+        new[-1] = steps - sum(new[:-1])
+        while new[-1] < 1:  # the others, rounded up, took more than all: give some back
+            i = new.index(max(new[:-1]))
+            new[i] -= 1
+            new[-1] += 1
         segs = tuple(Segment(s.rows, n, s.grading) for s, n in zip(self.segments, new, strict=True))
         return Scene(
             self.name,

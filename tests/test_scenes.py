@@ -156,6 +156,13 @@ def test_with_steps():
     assert t.steps == 77 and t.segments[0].grading == scenes.MONOTONIC_GRADING
     with pytest.raises(ValueError, match="steps=1"):
         scene.with_steps(1)
+    # seven segments, of 1, 2, ..., 2 thirteenths: rounded, the first six took 11 of 10
+    cyclic = scenes.cyclic_triaxial(cycles=3)
+    for n in range(7, 40):
+        c = cyclic.with_steps(n)
+        assert c.steps == n and min(seg.steps for seg in c.segments) >= 1
+        assert [seg.rows for seg in c.segments] == [seg.rows for seg in cyclic.segments]
+    assert [seg.steps for seg in cyclic.with_steps(10).segments] == [1, 1, 1, 2, 2, 2, 1]
 
 
 def test_mirrored_grading_puts_the_small_steps_last():
