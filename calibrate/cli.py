@@ -137,6 +137,7 @@ def _extra(problem: Problem, config_path: Path, out: Path, method: str) -> dict:
                 "steps": t.steps,
                 "weight": t.weight,
                 "columns": t.columns,
+                "noise": t.noise,
                 "data": data,
                 "strain_range_pct": t.strain_range_pct,
             }
@@ -156,6 +157,7 @@ def _extra(problem: Problem, config_path: Path, out: Path, method: str) -> dict:
             "bounds": cfg.bounds,
             "ties": cfg.ties,
             "balance": o["balance"],
+            "robust": o["robust"],
             "robust_scale": o["robust_scale"],
         },
         "config": _from_result(config_path, out),

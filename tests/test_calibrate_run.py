@@ -96,6 +96,34 @@ def test_a_resume_from_another_configuration_is_said(tmp_path):
     assert other["start"] == {n: same["params"][n] for n in same["fitted"]}
 
 
+@pytest.mark.parametrize(
+    "edit, key",
+    [
+        (lambda s: s.replace("steps = 20", "steps = 20\nnoise = {q_kPa = 50.0}"), "tests"),
+        (lambda s: s.replace("[options]", "[options]\nrobust = 'huber'"), "settings"),
+    ],
+)
+def test_a_resume_from_another_noise_or_robust_loss_is_said(tmp_path, edit, key):
+    """The noise of a series and the robust loss weigh the residuals and make the loss as
+    much as a test's weight does; neither was recorded in the result (its tests' noise
+    nowhere, robust beside the settings), so a resume from a result of another noise or
+    loss was taken without a word and its loss quoted as if it were this run's."""
+    config = write_config(tmp_path / "cfg")
+    out = tmp_path / "r.json"
+    plain = run(str(config), str(out), max_iter=1, progress=None)
+    assert plain["tests"][0]["noise"] == {} and plain["settings"]["robust"] == "none"
+    config.write_text(edit(config.read_text()))
+    lines = []
+    other = run(str(config), str(out), max_iter=1, progress=lines.append, resume=True)
+    (note,) = [ln for ln in lines if "another configuration" in ln]
+    assert f"(its {key} differ from this one's)" in note
+    assert other["resumed_from"]["configuration_differed"] == [key]
+    if key == "tests":
+        assert other["tests"][0]["noise"] == {"q_kPa": 50.0}
+    else:
+        assert other["settings"]["robust"] == other["robust"] == "huber"
+
+
 def test_the_same_point_is_not_run_twice(tmp_path):
     """The command line evaluates the start and the optimiser starts from it: the model
     ran twice there, one evaluation of the fit's handful counted twice."""
