@@ -28,8 +28,11 @@ from micromech.packing import check_void_ratio
 from micromech.params import (
     GROUT_NAMES,
     PARAM_NAMES,
+    RANGES,
     Material,
     check_material,
+    in_range,
+    range_text,
     to_public,
     validate,
     with_public,
@@ -244,6 +247,33 @@ class BatchedModel:
             str(np.dtype(self.dtype)),
             tuple((g.cfg, g.drained, g.indices, g.controls[0].shape) for g in self.groups),
         )
+
+    def ties_in_range(self, theta):
+        """Whether every tied value (ratio x its fitted source, at ``theta``) lies in its
+        admissible range (jax-traceable; True without ties). The fitted values' own
+        coordinates keep them in theirs, a tied one only its source's: a tie to a
+        bounded parameter (phi_mu_deg to phi_0_deg, ratio 1.14) was simulated at 97
+        degrees, with a finite nonsense q, as a point of the fit like any other."""
+        ok = jnp.asarray(True)
+        for target, source, ratio in self._tie_ratio:
+            v = ratio * real_part(theta[self.names.index(source)])
+            lo, hi, lo_open, hi_open = RANGES[target]
+            ok &= jnp.isfinite(v) & ((v > lo) if lo_open else (v >= lo))
+            ok &= (v < hi) if hi_open else (v <= hi)
+        return ok
+
+    def ties_outside(self, theta) -> list[str]:
+        """The tied values at ``theta`` (numpy) outside their range, in words."""
+        values = dict(zip(self.names, np.asarray(theta, float), strict=True))
+        out = []
+        for target, source, ratio in self._tie_ratio:
+            v = ratio * values[source]
+            if not in_range(target, v):
+                out.append(
+                    f"the tied {target} = {ratio:g} x {source} = {v:g} is outside its "
+                    f"range {range_text(target)}"
+                )
+        return out
 
     def material_for(self, theta, base: Material | None = None) -> Material:
         """The material with the fitted parameters set to ``theta`` (public units)."""

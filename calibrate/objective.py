@@ -16,8 +16,8 @@ The parameters are fitted in unconstrained coordinates ``z`` (:mod:`calibrate.tr
 no value of ``z`` leaves the admissible range. The residuals and their exact Jacobian
 ``dr/dz`` come from one compiled program (forward mode, :func:`jax.jacfwd`: cheap for a
 handful of parameters). A simulation that stops early (status != 0) or gives a
-non-finite number makes the whole residual vector NaN, so that the optimiser rejects
-the point instead of fitting a frozen state.
+non-finite number, or a tied parameter outside its range, makes the whole residual
+vector NaN, so that the optimiser rejects the point instead of fitting a frozen state.
 """
 
 from __future__ import annotations
@@ -389,7 +389,8 @@ class Objective:
                     parts[j] = scale * (model_at - y_data)
         r = jnp.concatenate(parts)
         status = jnp.stack([o["status"][-1] for o in obs])
-        r = jnp.where(jnp.all(status == 0) & jnp.all(jnp.isfinite(r)), r, jnp.nan)
+        ok = jnp.all(status == 0) & jnp.all(jnp.isfinite(r)) & self.model.ties_in_range(theta)
+        r = jnp.where(ok, r, jnp.nan)
         paths = []
         for t, o in enumerate(obs):
             p = {"eps_axial_pct": 100.0 * o["eps_axial"]}
@@ -506,6 +507,9 @@ class Objective:
         from micromech.integrator import STATUS_TEXT
 
         bad = [(self.model.specs[i].name, int(c)) for i, c in enumerate(ev.status) if c != 0]
+        ties = self.model.ties_outside(self.transform.to_theta(np.asarray(ev.z, float)))
+        if ties:  # (its simulation ran, the point is refused all the same)
+            return "; ".join(ties)
         if not bad:
             return "non-finite model output"
         codes = sorted({c for _, c in bad})

@@ -124,6 +124,34 @@ def test_a_resume_from_another_noise_or_robust_loss_is_said(tmp_path, edit, key)
         assert other["settings"]["robust"] == other["robust"] == "huber"
 
 
+def test_a_point_whose_tied_parameter_leaves_its_range_is_rejected(tmp_path):
+    """The fitted values' coordinates keep them in their ranges, a tied value only its
+    source's: phi_mu_deg tied to phi_0_deg (ratio 33 / 29) was simulated at 96.7 degrees
+    for phi_0_deg = 85, out of its range (0, 90), and gave a finite loss (a q of 77 kPa
+    where 60 degrees give 9.7 MPa), a point the optimiser could accept and a result that
+    micromech simulate --params refuses. It is now NaN, like a failed simulation, and
+    said."""
+    import jax
+
+    from calibrate.cli import build_problem
+    from calibrate.config import load_config
+
+    config = write_config(tmp_path)
+    config.write_text(config.read_text() + '\n[ties]\nphi_mu_deg = "phi_0_deg"\n')
+    with jax.enable_x64(True):
+        problem = build_problem(load_config(config))
+        obj, tr = problem.objective, problem.transform
+        ratio = 33.0 / 29.0  # (fontainebleau's phi_mu_deg / phi_0_deg)
+        inside = obj.evaluate(tr.to_z([60.0, 13500.0]))  # phi_mu_deg 68.3
+        assert inside.finite and np.all(np.isfinite(inside.r)) and obj.failure(inside) == ""
+        outside = obj.evaluate(tr.to_z([85.0, 13500.0]))
+        assert not outside.finite and np.all(np.isnan(outside.r))
+        assert np.all(outside.status == 0)  # (its simulation ran to the end)
+        why = obj.failure(outside)
+        assert f"the tied phi_mu_deg = {ratio:g} x phi_0_deg = {ratio * 85.0:g}" in why
+        assert "outside its range (0, 90)" in why
+
+
 def test_the_same_point_is_not_run_twice(tmp_path):
     """The command line evaluates the start and the optimiser starts from it: the model
     ran twice there, one evaluation of the fit's handful counted twice."""
