@@ -86,20 +86,24 @@ def build_problem(cfg: CalibrationConfig, *, start: dict | None = None) -> Probl
         bender=needs_g,
         ties=cfg.ties,
     )
-    n_mean = np.mean([len(t.data) for t in cfg.tests for _ in t.columns])
+    # each compared column at the strains where it was read (a reading not taken, NaN,
+    # is left out: bender G at a few strains of a test whose stresses are read at many)
+    readings = [
+        (i, t, col, *t.data.readings(col)) for i, t in enumerate(cfg.tests) for col in t.columns
+    ]
+    n_mean = np.mean([len(x) for *_, x, _ in readings])
     balance = cfg.options["balance"] == "points"
     series = [
         Series(
             i,
             col,
-            t.data.strain,
-            t.data.columns[col],
+            x,
+            y,
             sigma=t.noise.get(col),
-            weight=t.weight * (n_mean / len(t.data) if balance else 1.0),
+            weight=t.weight * (n_mean / len(x) if balance else 1.0),
             label=t.name,
         )
-        for i, t in enumerate(cfg.tests)
-        for col in t.columns
+        for i, t, col, x, y in readings
     ]
     tr = Transform.for_names(cfg.fit, cfg.bounds)
     obj = Objective(

@@ -346,6 +346,15 @@ def _oedometer_hint(path: Path) -> str:
     )
 
 
+def _largest(data: LabTest, col: str) -> float | None:
+    """The largest magnitude of a column's readings; None where it has none (not a
+    column, or every reading missing)."""
+    if col not in data.columns:
+        return None
+    taken = data.readings(col)[1]
+    return float(np.max(np.abs(taken))) if taken.size else None
+
+
 def _check_units(
     ctx, where, scene, args, raw: LabTest, data_path: Path, target, grouted: bool, p0_given: bool
 ) -> None:
@@ -366,20 +375,20 @@ def _check_units(
         # q is held within +- q_amplitude_kpa: against it, not p0, a small amplitude's q in
         # Pa shows (at 5 kPa and p0 100 kPa, 50 x p0 only)
         amp = float(args["q_amplitude_kpa"])
-        peak = float(np.max(np.abs(raw.columns["q_kPa"])))
+        peak = _largest(raw, "q_kPa")
         text = (
             f"{name}, column 'q_kPa': the largest value is {peak:.4g} kPa, {peak / amp:.3g} x "
             f"q_amplitude_kpa = {amp:g} kPa; a stress-controlled cyclic test holds q within "
             "+- q_amplitude_kpa and reaches it in the first quarter cycle, so expected at "
         )
-        if peak > STRESS_EXCESS * amp:
+        if peak is not None and peak > STRESS_EXCESS * amp:
             ctx.fail(
                 key,
                 f"{text}most {STRESS_EXCESS:g} x it. A column in Pa under a kPa header reads "
                 f"like this (in kPa its largest value would be {peak / 1000:.4g} kPa), and so "
                 f"does a q_amplitude_kpa in MPa ({amp:g} for {amp * 1000:g} kPa); give both in kPa",
             )
-        if peak < STRESS_SHARE * amp:
+        if peak is not None and peak < STRESS_SHARE * amp:
             ctx.warn(
                 key,
                 f"{text}least {STRESS_SHARE:g} x it. A column in MPa under a kPa header reads "
@@ -421,9 +430,9 @@ def _check_units(
                 "times"
             )
         for col in _STRESS_COLUMNS:
-            if col not in raw.columns:
+            peak = _largest(raw, col)
+            if peak is None:
                 continue
-            peak = float(np.max(np.abs(raw.columns[col])))
             if peak > limit * ref:
                 mpa = ref_key == "p0_kpa" and ref < P0_LOW
                 text = (
@@ -485,17 +494,17 @@ def _check_units(
             "for 20 %) in this percent column read like this: if so, multiply the column by "
             "100; if the test stopped there, a smaller axial_strain_pct saves the rest",
         )
-    if scene in _MONOTONIC_SHEAR and "q_kPa" in raw.columns and "G_MPa" in raw.columns:
-        q = raw.columns["q_kPa"]
-        g_max = float(np.max(raw.columns["G_MPa"]))
+    if scene in _MONOTONIC_SHEAR and _largest(raw, "q_kPa") and _largest(raw, "G_MPa"):
+        q_strain, q = raw.readings("q_kPa")
+        g_max = float(np.max(raw.readings("G_MPa")[1]))
         j = int(np.argmax(np.abs(q - q[0])))
-        dq, de = abs(float(q[j] - q[0])), abs(float(strain[j] - strain[0]))
+        dq, de = abs(float(q[j] - q[0])), abs(float(q_strain[j] - q_strain[0]))
         secant = dq / (10.0 * de) if de > 0 else 0.0  # MPa (kPa per %)
         if g_max > 0 and secant > 3.0 * g_max:
             ctx.warn(
                 key,
                 f"{name}, columns 'q_kPa', 'eps_axial_pct' and 'G_MPa': q rises by {dq:.4g} "
-                f"kPa from {float(strain[0]):.3g} to {float(strain[j]):.3g} % axial strain, a "
+                f"kPa from {float(q_strain[0]):.3g} to {float(q_strain[j]):.3g} % axial strain, a "
                 f"secant stiffness of {secant:.4g} MPa; expected at most 3 x the largest G_MPa "
                 f"= {3.0 * g_max:.4g} MPa (the small-strain Young's modulus of an isotropic "
                 "sample, and a secant to the peak is far below it). Strains given as fractions "
@@ -574,7 +583,14 @@ def _test(ctx, i, table, options, grouted: bool) -> TestConfig:
             "(strain_range_pct, or an edited file)",
         )
     for c in cols:
-        if c not in noise and not np.any(data.columns[c]):
+        taken = data.readings(c)[1]
+        if not taken.size:
+            ctx.fail(
+                f"{where}columns",
+                f"column {c!r} of {data_path.name} has no reading{within} (every field is "
+                "empty or NaN); leave the column out or give its readings",
+            )
+        if c not in noise and not np.any(taken):
             ctx.fail(
                 f"{where}columns",
                 f"column {c!r} of {data_path.name} is 0 at every reading{within}, so its "
@@ -797,7 +813,7 @@ def load_config(path: str | Path) -> CalibrationConfig:
                 f"'{t.name}-{i}'",
             )
         seen[t.name] = i
-    readings = sum(len(t.data) * len(t.columns) for t in tests)
+    readings = sum(t.data.readings(c)[1].size for t in tests for c in t.columns)
     if readings <= len(fit):
         ctx.fail(
             "fit",

@@ -142,13 +142,23 @@ def _check_name(name: str, where: str) -> None:
     raise DataError(f"{where}: unknown column {name!r}{hint}; allowed columns: {allowed}")
 
 
-def _check_finite(values: np.ndarray, column: str, where: str, label: RowLabel) -> None:
-    bad = np.flatnonzero(~np.isfinite(values))
+def _check_finite(
+    values: np.ndarray, column: str, where: str, label: RowLabel, *, gaps: bool = False
+) -> None:
+    """Raise DataError at the first value that is not a finite number; ``gaps``: NaN
+    (a reading not taken there) is allowed, inf still not."""
+    bad = np.flatnonzero(np.isinf(values) if gaps else ~np.isfinite(values))
     if bad.size:
         i = int(bad[0])
+        allowed = (
+            "values must be finite numbers, or NaN (an empty field in a CSV) where no "
+            "reading was taken"
+            if gaps
+            else "values must be finite numbers (no NaN or inf)"
+        )
         raise DataError(
             f"{where}: {label(i)}, column {column!r}: value {float(values[i])!r} is not "
-            "allowed; values must be finite numbers (no NaN or inf)"
+            f"allowed; {allowed}"
         )
 
 
@@ -200,7 +210,9 @@ def _check_columns(
                 f"{where}: column {name!r} has shape {values.shape}; "
                 f"all columns must be 1-D with the length of {STRAIN!r} ({n})"
             )
-        _check_finite(values, name, where, label)
+        # (readings of a quantity may be missing at some strains, bender G between its
+        # measurements; the strain and the abscissa place every row, so not theirs)
+        _check_finite(values, name, where, label, gaps=name not in (STRAIN, abscissa))
     _check_monotone(columns[abscissa], abscissa, where, label, decreasing_ok=abscissa != STRAIN)
 
 
@@ -220,7 +232,10 @@ class LabTest:
     columns : dict[str, numpy.ndarray]
         Known column names (see :data:`COLUMNS`) to 1-D float64 arrays of equal
         length. ``eps_axial_pct`` (axial strain, %, compression positive) is
-        required. The arrays are copied and made read-only.
+        required. The arrays are copied and made read-only. NaN in a column other
+        than ``eps_axial_pct`` and the abscissa is a reading not taken at that row's
+        strain (bender-element G measured at a few strains of a test whose stresses
+        are read at many): :meth:`readings` gives a column's rows with a value.
     meta : dict
         Free metadata, e.g. ``e0`` (-), ``p0_kpa`` (kPa), ``source``. The key
         ``abscissa`` names the column that must be strictly monotone (default
@@ -230,8 +245,8 @@ class LabTest:
     Raises
     ------
     DataError
-        If a column is unknown, missing, ragged, non-finite, or the abscissa
-        is not strictly monotone.
+        If a column is unknown, missing, ragged, infinite, NaN in the strain or
+        the abscissa, or the abscissa is not strictly monotone.
     """
 
     name: str
@@ -268,6 +283,17 @@ class LabTest:
     def quantities(self) -> tuple[str, ...]:
         """Names of the columns other than ``eps_axial_pct``, in column order."""
         return tuple(k for k in self.columns if k != STRAIN)
+
+    def readings(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """(axial strain, value) of the rows where column ``name`` has a reading (is not
+        NaN), in row order."""
+        if name not in self.columns:
+            raise DataError(
+                f"test {self.name!r}: no column {name!r}; allowed: {', '.join(self.columns)}"
+            )
+        values = self.columns[name]
+        taken = ~np.isnan(values)
+        return self.strain[taken], values[taken]
 
     def subset(self, names: Iterable[str]) -> LabTest:
         """Return a new test with `names` (plus the strain and abscissa columns).
@@ -336,7 +362,10 @@ def read_csv(path: str | os.PathLike, *, name: str | None = None) -> LabTest:
     each further line one row of numbers, separated by commas (a semicolon- or
     tab-delimited header or row is refused, and the message says so). Lines starting with ``#`` are
     comments; comments of the form ``# key = value`` go into ``meta`` (the
-    value as float when it parses, else as string). Blank lines are ignored.
+    value as float when it parses, else as string). Blank lines are ignored. An
+    empty field (or ``nan``) in a column other than ``eps_axial_pct`` and the
+    abscissa is a reading not taken at that row's strain, NaN in the column (bender
+    G measured at a few strains of the stress-strain curve).
 
     Parameters
     ----------
@@ -355,9 +384,8 @@ def read_csv(path: str | os.PathLike, *, name: str | None = None) -> LabTest:
         If the file is missing or unreadable, has no header or no data rows,
         a header or a row with ';' or with tabs and no comma (another delimiter), an
         unknown, duplicated or missing (``eps_axial_pct``) column, a ragged row, a
-        non-numeric, NaN or
-        infinite value, or a strain that is not strictly increasing. The message
-        names the line and column.
+        non-numeric or infinite value, an empty or NaN strain (or abscissa), or a
+        strain that is not strictly increasing. The message names the line and column.
     """
     path = Path(path)
     where = str(path)
@@ -366,6 +394,7 @@ def read_csv(path: str | os.PathLike, *, name: str | None = None) -> LabTest:
     header: list[str] | None = None
     rows: list[list[float]] = []
     line_nos: list[int] = []
+    first_empty: dict[str, int] = {}  # column -> the line of its first empty field
     for lineno, raw in enumerate(_read_lines(path), start=1):
         line = raw.strip()
         if not line:
@@ -437,7 +466,15 @@ def read_csv(path: str | os.PathLike, *, name: str | None = None) -> LabTest:
                 f"{_ragged(where, lineno, len(fields))}; "
                 f"the header has {_count(len(header), 'column')} ({', '.join(header)})"
             )
-        rows.append([_to_float(f, where, lineno, c) for f, c in zip(fields, header, strict=True)])
+        for f, c in zip(fields, header, strict=True):
+            if not f:  # a reading not taken (allowed but in the strain and the abscissa)
+                first_empty.setdefault(c, lineno)
+        rows.append(
+            [
+                _to_float(f, where, lineno, c) if f else math.nan
+                for f, c in zip(fields, header, strict=True)
+            ]
+        )
         line_nos.append(lineno)
     if header is None:
         raise DataError(
@@ -449,6 +486,14 @@ def read_csv(path: str | os.PathLike, *, name: str | None = None) -> LabTest:
     table = np.array(rows, dtype=np.float64)
     columns = {col: table[:, j] for j, col in enumerate(header)}
     abscissa = meta.get("abscissa", STRAIN)
+    for col in dict.fromkeys((STRAIN, abscissa)):
+        if col in first_empty:
+            what = "the axial strain" if col == STRAIN else "the abscissa (meta 'abscissa')"
+            raise DataError(
+                f"{where}: line {first_empty[col]}, column {col!r}: an empty field is not a "
+                f"number; {what} is needed in every row, since it places the row's readings "
+                "(an empty field elsewhere is a reading not taken)"
+            )
     _check_columns(columns, abscissa, where, _line_labels(line_nos))
     return LabTest(path.stem if name is None else name, columns, meta)
 
@@ -496,7 +541,10 @@ def write_csv(path: str | os.PathLike, test: LabTest) -> None:
     names = list(test.columns)
     lines.append(",".join(names) + "\n")
     table = np.column_stack([test.columns[n] for n in names])
-    lines.extend(",".join(map(repr, row)) + "\n" for row in table.tolist())
+    # (a reading not taken, NaN, as an empty field: what read_csv reads back as NaN)
+    lines.extend(
+        ",".join("" if math.isnan(v) else repr(v) for v in row) + "\n" for row in table.tolist()
+    )
 
     if not path.parent.is_dir():
         raise FileNotFoundError(f"{path}: directory {path.parent} does not exist")

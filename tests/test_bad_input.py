@@ -757,10 +757,19 @@ READER_CASES = [
         "eps_axial_pct,q_kPa,,\n0,1,,\n",
         "line 1: column 3 of the header has no name (header: 'eps_axial_pct,q_kPa,,'",
     ),
-    ("nan", HEADER + "0,1,0\n1,nan,0.1\n", "value nan is not allowed; values must be finite"),
+    # (a NaN or empty field elsewhere is a reading not taken: test_data.py)
+    (
+        "nan strain",
+        HEADER + "0,1,0\nnan,2,0.1\n",
+        "value nan is not allowed; values must be finite",
+    ),
     ("inf", HEADER + "0,1,0\n1,2,inf\n", "value inf is not allowed"),
     ("text", HEADER + "0,1,0\n1,abc,0.1\n", "'abc' is not a number"),
-    ("empty field", HEADER + "0,,0\n", "an empty field is not a number"),
+    (
+        "empty strain",
+        HEADER + ",1,0\n",
+        "an empty field is not a number; the axial strain is needed in every row",
+    ),
     ("ragged", HEADER + "0,1\n", "ragged row with 2 values"),
     ("not increasing", HEADER + "0,1,0\n1,2,0\n1,3,0\n", "must be strictly increasing"),
     ("reversal", HEADER + "0,1,0\n2,2,0\n1,3,0\n", "must be strictly increasing"),

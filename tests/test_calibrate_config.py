@@ -574,6 +574,47 @@ def test_series_the_objective_cannot_read_are_refused_naming_file_and_key(folder
     assert len(cfg.tests[0].data) == 34
 
 
+def test_a_column_with_readings_at_some_strains_is_judged_by_those(folder):
+    """Readings not taken (NaN, empty fields) are left out of every check (with them the
+    largest stress would be NaN, and a comparison with NaN false: a column in MPa would
+    pass the unit check unseen); a compared column with no reading at all is refused,
+    and the readings counted against the fitted parameters are those taken."""
+    g = np.full(40, np.nan)
+    g[::10] = 900.0 - STRAIN[::10]  # bender G at 4 strains
+    q = Q.copy()
+    q[1::2] = np.nan
+    cfg = triaxial(folder, STRAIN, q, G_MPa=g)
+    assert cfg.warnings == [] and np.isnan(cfg.tests[0].data.columns["G_MPa"]).sum() == 36
+    with pytest.raises(ConfigError, match="tx.csv, column 'q_kPa'.*in kPa its largest value"):
+        triaxial(folder, STRAIN, q / 1000)  # (q in MPa, with gaps)
+    write_csv(
+        folder / "tx.csv",
+        LabTest(
+            "tx", {"eps_axial_pct": STRAIN, "q_kPa": Q, "G_MPa": g}, {"p0_kpa": 100.0, "e0": 0.55}
+        ),
+    )
+    load_config(write(folder, BASE))  # (G compared at its 4 readings)
+    with pytest.raises(ConfigError, match="column 'G_MPa' of tx.csv has no reading within"):
+        load_config(write(folder, BASE + "strain_range_pct = [0.1, 5.0]\n"))
+    g[::10] = 0.0
+    write_csv(
+        folder / "tx.csv",
+        LabTest(
+            "tx", {"eps_axial_pct": STRAIN, "q_kPa": Q, "G_MPa": g}, {"p0_kpa": 100.0, "e0": 0.55}
+        ),
+    )
+    with pytest.raises(ConfigError, match="column 'G_MPa' of tx.csv is 0 at every reading"):
+        load_config(write(folder, BASE))
+    # 3 fitted parameters need more than 3 readings: 4 of G alone, not 40
+    text = BASE.replace('fit = ["fad0_n", "xi"]', 'fit = ["fad0_n", "xi", "beta"]')
+    g[::10] = 900.0 - STRAIN[::10]
+    g[10:] = np.nan  # (one G reading left)
+    cols = {"eps_axial_pct": STRAIN[:3], "q_kPa": [np.nan, 10.0, np.nan], "G_MPa": g[:3]}
+    write_csv(folder / "tx.csv", LabTest("tx", cols, {"p0_kpa": 100.0, "e0": 0.55}))
+    with pytest.raises(ConfigError, match="3 fitted parameters but the tests give 2 reading"):
+        load_config(write(folder, text))
+
+
 def test_p0_and_e0_given_against_other_values_in_the_data_are_said(folder):
     # tx.csv says p0 300 kPa and e0 0.55; a [[tests]] table copied from the 100 kPa test
     # ran at 100 kPa, the data's 300 said nowhere

@@ -152,6 +152,41 @@ def test_a_point_whose_tied_parameter_leaves_its_range_is_rejected(tmp_path):
         assert "outside its range (0, 90)" in why
 
 
+def test_a_column_read_at_some_strains_only_is_compared_there(tmp_path):
+    """Bender G is read at a few strains of a test whose stresses are read at many; an
+    empty field (a reading not taken) was refused as "not a number", so such data had to
+    be interpolated (readings made up) or split into a second test simulated again. Each
+    column is now compared at the strains where it was read: the sparse column's
+    residuals are those of the full column at its readings' strains."""
+    import jax
+
+    from calibrate.cli import build_problem
+    from calibrate.config import load_config
+
+    full = write_config(tmp_path / "full")
+    sparse = write_config(tmp_path / "sparse")
+    text = (sparse.parent / "tx.csv").read_text().splitlines()
+    header = text.index("eps_axial_pct,q_kPa,eps_vol_pct")
+    kept = [3, 7, 11, 15, 19]  # (the largest eps_v among them: the same default noise)
+    for i in range(20):
+        if i not in kept:
+            line = text[header + 1 + i].split(",")
+            text[header + 1 + i] = ",".join(line[:2] + [""])
+    (sparse.parent / "tx.csv").write_text("\n".join(text) + "\n")
+    with jax.enable_x64(True):
+        a = build_problem(load_config(full))
+        b = build_problem(load_config(sparse))
+        assert [len(s) for s in a.objective.series] == [20, 20]
+        assert [len(s) for s in b.objective.series] == [20, 5]
+        np.testing.assert_array_equal(
+            b.objective.series[1].strain_pct, a.objective.series[1].strain_pct[kept]
+        )
+        ra, rb = a.objective.evaluate(a.z0).r, b.objective.evaluate(b.z0).r
+    assert rb.shape == (25,) and np.all(np.isfinite(rb))
+    np.testing.assert_allclose(rb[:20], ra[:20], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(rb[20:], ra[20:][kept], rtol=1e-12, atol=1e-12)
+
+
 def test_the_same_point_is_not_run_twice(tmp_path):
     """The command line evaluates the start and the optimiser starts from it: the model
     ran twice there, one evaluation of the fit's handful counted twice."""

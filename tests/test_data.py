@@ -147,8 +147,16 @@ def test_read_csv_good_with_meta(tmp_path):
         ("eps_axial_pct,q_kPa,q_kPa\n0,1,1\n", "line 1: duplicated column 'q_kPa'"),
         ("q_kPa,p_kPa\n1,2\n", "line 1: missing column 'eps_axial_pct'"),
         ("eps_axial_pct,q_kPa\n0,1\n0.1,abc\n", "line 3, column 'q_kPa': 'abc' is not a number"),
-        ("eps_axial_pct,q_kPa\n0,\n", "line 2, column 'q_kPa': an empty field"),
-        ("eps_axial_pct,q_kPa\n0,1\n0.1,nan\n", "line 3 \\(data row 2\\), column 'q_kPa'.*nan"),
+        ("eps_axial_pct,q_kPa\n,1\n", "line 2, column 'eps_axial_pct': an empty field.*every row"),
+        (
+            "eps_axial_pct,q_kPa\n0,1\nnan,3\n",
+            "line 3 \\(data row 2\\), column 'eps_axial_pct'.*nan",
+        ),
+        ("eps_axial_pct,q_kPa\n0,1\n0.1,abc\n0.2,\n", "line 3, column 'q_kPa': 'abc' is not"),
+        (
+            "# abscissa = q_kPa\neps_axial_pct,q_kPa\n0,1\n0.1,\n",
+            "line 4, column 'q_kPa': an empty field.*the abscissa",
+        ),
         ("eps_axial_pct,q_kPa\n0,1\n0.1,-inf\n", "line 3 \\(data row 2\\), column 'q_kPa'.*inf"),
         ("eps_axial_pct,q_kPa\n0,1\n0.2,2\n0.1,3\n", "line 4 \\(data row 3\\).*0.1 follows 0.2"),
         ("eps_axial_pct,q_kPa\n0,1\n0.2,2\n0.2,3\n", "line 4 .*strictly increasing"),
@@ -163,6 +171,37 @@ def test_read_csv_validation(tmp_path, text, match):
     with pytest.raises(DataError, match=match) as info:
         read_csv(path)
     assert str(path) in str(info.value)
+
+
+def test_a_reading_not_taken_is_an_empty_field(tmp_path):
+    """Bender G read at a few strains of a stress-strain curve: an empty field was
+    refused ("not a number"); it is now a reading not taken, NaN in the column, and
+    readings() gives the rows that have one. write_csv writes it back as an empty field,
+    so the file round-trips."""
+    path = tmp_path / "tx.csv"
+    path.write_text(
+        "eps_axial_pct,q_kPa,G_MPa\n0.1,50,900\n0.2,80,\n0.3,95,nan\n0.4,100,700\n0.5,,\n"
+    )
+    t = read_csv(path)
+    assert np.isnan(t.columns["G_MPa"][[1, 2, 4]]).all() and np.isnan(t.columns["q_kPa"][4])
+    strain, g = t.readings("G_MPa")
+    np.testing.assert_array_equal(strain, [0.1, 0.4])
+    np.testing.assert_array_equal(g, [900.0, 700.0])
+    np.testing.assert_array_equal(t.readings("q_kPa")[1], [50.0, 80.0, 95.0, 100.0])
+    np.testing.assert_array_equal(t.readings("eps_axial_pct")[0], t.strain)
+    with pytest.raises(DataError, match="no column 'u_kPa'"):
+        t.readings("u_kPa")
+    write_csv(tmp_path / "back.csv", t)
+    assert (tmp_path / "back.csv").read_text().splitlines()[3] == "0.3,95.0,"
+    back = read_csv(tmp_path / "back.csv")
+    for name in t.columns:
+        np.testing.assert_array_equal(back.columns[name], t.columns[name])
+    # (in a LabTest too: NaN but in the strain and the abscissa, never inf)
+    LabTest("gaps", {"eps_axial_pct": [0.0, 1.0], "p_kPa": [np.nan, 2.0]})
+    with pytest.raises(DataError, match="row index 1, column 'eps_axial_pct'.*no NaN"):
+        LabTest("gaps", {"eps_axial_pct": [0.0, np.nan]})
+    with pytest.raises(DataError, match="row index 0, column 'p_kPa'.*NaN .* where no reading"):
+        LabTest("gaps", {"eps_axial_pct": [0.0, 1.0], "p_kPa": [np.inf, 2.0]})
 
 
 def test_read_csv_missing_and_unreadable(tmp_path):
