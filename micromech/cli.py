@@ -292,7 +292,11 @@ def _add_simulate(sub) -> None:
         metavar="NAME=VALUE",
         help="override one public parameter, repeatable ('micromech info')",
     )
-    s = p.add_argument_group("loading", "each flag applies to the scenes that take it")
+    s = p.add_argument_group(
+        "loading",
+        "each flag applies to the scenes that take it; without it a scene takes its own "
+        "default (micromech info lists them: drained-triaxial 100 kPa to 20 %, ...)",
+    )
     s.add_argument("--p0-kpa", type=_finite_float, help="initial isotropic stress p0' (kPa)")
     s.add_argument(
         "--axial-strain-pct",
@@ -826,6 +830,12 @@ def _default_steps(args, mat) -> int:
     return resolve_steps(scene, config_for(scene, mat)).steps
 
 
+def _default_text(value) -> str:
+    """A loading flag's default as ``micromech info`` shows it: 100, 0.5, or (none) for
+    a segment the scene leaves out unless the flag is given (--unload-to-kpa)."""
+    return "(none)" if value is None else f"{value:g}"
+
+
 def _cmd_info(args) -> int:
     from . import __version__
     from .orientations import RULE_NAMES_HELP
@@ -860,10 +870,12 @@ def _cmd_info(args) -> int:
     for name in GROUT_PRESETS:
         pub = to_public(material("fontainebleau", name))
         print(f"  {name}: " + ", ".join(f"{k}={pub[k]:g}" for k in GROUT_NAMES))
-    print("\nScenes (--scene): default steps; loading flags")
+    print("\nScenes (--scene): default steps; loading flags, each with its value if not given")
     for name, builder in SCENES.items():
         takes = inspect.signature(builder).parameters
-        flags = [f for k, f in SCENE_FLAGS.items() if k in takes]
+        flags = [
+            f"{f} {_default_text(takes[k].default)}" for k, f in SCENE_FLAGS.items() if k in takes
+        ]
         print(f"  {name:<19} {DEFAULT_STEPS[name]:>4}  {' '.join(flags)}")
     print(f"  {MIXED:<19} {DEFAULT_STEPS[MIXED]:>4}  --path PATH.toml")
     print(

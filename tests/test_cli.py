@@ -323,6 +323,31 @@ def test_info_lists_presets_scenes_and_ranges(capsys):
     assert "deg" in line and "(0, 90)" in line
 
 
+def test_info_shows_each_loading_flag_with_the_value_a_run_takes_without_it(capsys, tmp_path):
+    """The loading flags' defaults were nowhere to be read (neither --help nor info): a
+    drained triaxial run without --p0-kpa and --axial-strain-pct ran at 100 kPa to 20 %
+    unsaid. info's scenes table now gives each flag its default, and a run without the
+    flags takes those values."""
+    code, out, _ = cli(["info"], capsys)
+    assert code == 0
+    rows = {ln.split()[0]: ln.split()[2:] for ln in out.splitlines() if ln.startswith("  ")}
+    shown = {n: dict(zip(rows[n][::2], rows[n][1::2], strict=True)) for n in SCENES}
+    for name, builder in SCENES.items():
+        takes = inspect.signature(builder).parameters
+        want = {f: takes[k].default for k, f in SCENE_FLAGS.items() if k in takes}
+        assert set(shown[name]) == set(want), name
+        for flag, value in want.items():
+            text = "(none)" if value is None else f"{value:g}"
+            assert shown[name][flag] == text, (name, flag)
+    assert shown["drained-triaxial"] == {"--p0-kpa": "100", "--axial-strain-pct": "20"}
+    path = tmp_path / "tx.csv"
+    argv = ["simulate", "--scene", "drained-triaxial", "--e0", "0.6", "--steps", "10"]
+    assert cli([*argv, "--out", path], capsys)[0] == 0
+    cols = read(path)
+    assert cols["eps_axial_pct"][-1] == pytest.approx(20.0, rel=1e-9)
+    assert cols["sigma_radial_kPa"][0] == pytest.approx(100.0, rel=1e-9)
+
+
 # ------------------------------------------------------------------------ bad input
 
 BAD_IN_PROCESS = [
