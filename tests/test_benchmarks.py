@@ -107,6 +107,27 @@ def test_path_error_measures_known_offsets():
     assert run.path_error(failed, ref)["error"] is None
 
 
+def test_scene_defaults_compares_a_mixed_paths_strains_and_builds_its_paths():
+    """benchmarks/scene_defaults.py compared the stresses of a 3D run but none of its
+    strain components, so a mixed path whose radial strains part (eps_22 against eps_33:
+    the README's example on gauss-6x12) counted only by their mean, eps_radial_pct.
+    Every Voigt strain is compared now, and each path of MIXED_PATHS builds as a user's
+    table does, with its own steps."""
+    sd = _load("scene_defaults")
+    x = np.linspace(0.0, 1.0, 11)
+    ref = {"eps_22_pct": -0.2 * x, "eps_33_pct": -0.2 * x, "eps_radial_pct": -0.2 * x}
+    parted = dict(ref, eps_22_pct=-0.15 * x, eps_33_pct=-0.25 * x)
+    errs = sd.column_errors(parted, ref)
+    assert errs["eps_radial_pct"] == 0.0
+    rms = 100.0 * np.sqrt(np.mean((0.05 * x) ** 2)) / 0.2
+    assert math.isclose(errs["eps_22_pct"], rms, rel_tol=1e-12)
+    assert math.isclose(errs["eps_33_pct"], rms, rel_tol=1e-12)
+    readme = sd.build("mixed-readme")
+    assert readme.name == "mixed" and readme.steps == 100  # (50 a segment, as the README)
+    assert sd.build("mixed-true-triaxial").steps == 2 * scenes.DEFAULT_STEPS["mixed"]
+    assert {sd.build(n).name for n in sd.MIXED_PATHS} == {"mixed"}
+
+
 def test_pareto_front():
     run = _load("run")
     pts = [(1.0, 0.1), (2.0, 0.05), (1.5, 0.2), (3.0, 0.06), (4.0, 0.01)]
