@@ -43,7 +43,25 @@ DEFAULT_GENERAL_RULE = "gauss-6x12"
 # contact in tension (p' < 0), as the finest do; gauss-6x12 misses it and runs on to
 # 21 MPa (reproduce:
 # benchmarks/scene_defaults.py --scenes simple-shear --rules gauss-6x12,gauss-16x128)
-SCENE_DEFAULT_RULES = {"simple-shear": "gauss-16x128"}
+# A mixed path (scenes.mixed_path) loads whatever axes its table names, and the product
+# rules' poles are on x3: a table that loads x1 (the README's example) puts its axis on
+# their equator, where coarse rules part the radial strains (gauss-6x12: eps_22 -0.163
+# and eps_33 -0.276 % at 0.5 % axial strain, -0.222 % both on the fine rules). Rule error
+# of the mixed paths of benchmarks/scene_defaults.py (MIXED_PATHS, clean dense sand,
+# each rule at 4 times the path's steps against gauss-32x256 extrapolated in the steps):
+# README example 20.8 % on gauss-6x12, 0.04 on 12x48, 0.01 on 24x96; true triaxial to
+# 2 % (sigma_22 200, sigma_33 100 kPa) 2.7 on 6x12, 1.2 on 16x64 and 16x128, 0.32 on
+# 24x96; unload-reload, rotation of the principal axes: at most 0.45 and 0.02 % on
+# 24x96; the paper's bazant-oh-74 2.5-10.6 %. gauss-24x96 is the cheapest measured
+# below 0.5 % on each clean path and the grouted README example (0.34 %), and 0.53 % on
+# the grouted unload-reload, 0.36 % of it the reference's own step error; but the normal
+# strains of the shear after consolidation converge on no rule up to gauss-32x256 (4-114
+# %, not monotonic; its sigma_12 0.08 %), and the grouted true triaxial's reference is
+# 3.2 % from its own limit in the steps: neither says which rule. A path's steps are its
+# table's (no refinement for bonded sand here): reversals and bond damage take more
+# than 200 a segment (docs/performance.md, "Every scene at its default settings"; reproduce:
+# benchmarks/scene_defaults.py --scenes mixed --multiples 4 --rules gauss-6x12,gauss-24x96)
+SCENE_DEFAULT_RULES = {"simple-shear": "gauss-16x128", "mixed": "gauss-24x96"}
 
 
 # Bond damage enters each step explicitly, so grouted paths converge more slowly with
@@ -85,7 +103,7 @@ def resolve_steps(scene: Scene, cfg: itg.Config) -> Scene:
 
 def default_rule(scene: Scene, bonded: bool = False, *, cheap: bool = False) -> str:
     """The rule a scene runs with when none is given: the cheapest its symmetry allows,
-    or the one of :data:`SCENE_DEFAULT_RULES` (simple shear), or, for a bonded material
+    or the one of :data:`SCENE_DEFAULT_RULES` (simple shear, mixed paths), or, for a bonded material
     on a scene built with its default steps, the one of :data:`BONDED_DEFAULT_RULES`
     (measured with those steps, see above). ``cheap``: the cheapest, whatever the scene
     (calibration's choice: docs/calibration.md)."""

@@ -571,7 +571,8 @@ def test_stress_controlled_compression_past_the_strength_is_refused(clean, peak_
     end check it stopped one step later, past the peak: 336 kPa at 50 steps.)"""
     peak = peak_3d
     scene = S.mixed_path(100.0, [{"steps": steps, "sigma_11_kpa": 800.0}])
-    res = mm.simulate(scene, clean, 0.57, refine=0)
+    # (the rule of peak_3d: a mixed path's default is a finer one)
+    res = mm.simulate(scene, clean, 0.57, rule="gauss-6x12", refine=0)
     assert res.settings["rule"] == "gauss-6x12"
     assert res.status == itg.SINGULAR
     assert peak - 700.0 / steps - 1.0 < np.max(res["q_kPa"]) < peak + 1.0

@@ -413,7 +413,10 @@ def test_a_reversal_from_a_stress_row_to_a_strain_row_takes_the_reloading_step()
     then eps_11 down) ran without the reloading step: at 40 + 80 steps its final eps_v
     was 17 % short of 320 + 640 steps (RMS 5.6 % of the range; 2.6 % and 1.1 % with
     the step, measured in session 24)."""
-    coarse, fine = (mm.simulate(_stress_then_strain(n), CLEAN, E_DENSE) for n in (40, 320))
+    # (on gauss-6x12, the rule the numbers above were measured on: the steps are tested)
+    coarse, fine = (
+        mm.simulate(_stress_then_strain(n), CLEAN, E_DENSE, rule="gauss-6x12") for n in (40, 320)
+    )
     assert coarse.status == fine.status == 0
     ev, ev_ref = coarse["eps_vol_pct"], fine["eps_vol_pct"][::8]
     assert ev_ref[-1] < -0.15  # the extension dilates the sample

@@ -125,7 +125,7 @@ def test_simple_shear_constant_volume(default_runs):
 
 def test_mixed_path_runs_and_holds_unnamed_stresses():
     scene = scenes.mixed_path(100.0, [{"steps": 200, "sigma_11_kpa": 180.0}])
-    res = mm.simulate(scene, CLEAN, E0)
+    res = mm.simulate(scene, CLEAN, E0, rule="gauss-6x12")  # (the controls, not the rule)
     assert res.status == 0
     assert res["sigma_11_kPa"][-1] == pytest.approx(180.0, rel=1e-9)
     for c in ("22", "33"):
@@ -458,8 +458,40 @@ def test_simple_shear_defaults_to_a_fine_3d_rule_and_calibration_to_the_cheap_on
     model = BatchedModel([TestSpec("ss", scene, 0.6)], CLEAN, ())
     assert {g.cfg.rule for g in model.groups} == {SIM.DEFAULT_GENERAL_RULE}
     # a general scene without its own default keeps the cheap rule
-    mixed = Scene("mixed", False, (0.1,) * 3 + (0.0,) * 3, scene.segments)
-    assert mm.config_for(mixed, CLEAN).rule == SIM.DEFAULT_GENERAL_RULE
+    general = Scene("general", False, (0.1,) * 3 + (0.0,) * 3, scene.segments)
+    assert mm.config_for(general, CLEAN).rule == SIM.DEFAULT_GENERAL_RULE
+
+
+def test_a_mixed_path_on_its_default_rule_keeps_the_readme_example_axisymmetric():
+    """The README's mixed path (axial strain to 0.5 % with the other stresses held, then
+    the axial stress back to 100 kPa) loads x1 with x2 and x3 alike, so the exact path
+    has eps_22 = eps_33, the radial strain of the same programme on the axisymmetric
+    kinematics. On gauss-6x12, the old default, they parted by 27 and 24 % of that
+    strain's range (eps_22 -0.163, eps_33 -0.276 % at 0.5 %: a product rule's poles are
+    on x3) and peak q was 2.5 % high; on the mixed default (gauss-24x96) the rule's
+    error is below 0.1 % of each range, at the same steps (no step error)."""
+    path = scenes.mixed_path(
+        100, [{"steps": 50, "eps_11_pct": 0.5}, {"steps": 50, "sigma_11_kpa": 100.0}]
+    )
+    res = mm.simulate(path, CLEAN, 0.57)
+    axial = Scene(
+        "axisymmetric",
+        True,
+        (0.1, 0.1),
+        (
+            Segment((Row("eps_a", 0.005, True), Row("sig_r")), 50),
+            Segment((Row("sig_a", 0.1, True), Row("sig_r")), 50),
+        ),
+    )
+    ref = mm.simulate(axial, CLEAN, 0.57, rule="axisym-128")
+    radial = np.asarray(ref["eps_radial_pct"])
+    assert radial.min() < -0.2  # (the sample expands radially, by 0.22 % at the peak)
+    for c in ("22", "33"):
+        off = np.max(np.abs(np.asarray(res[f"eps_{c}_pct"]) - radial)) / np.ptp(radial)
+        assert off < 1e-3, (c, off)
+    q, q_ref = np.asarray(res["q_kPa"]), np.asarray(ref["q_kPa"])
+    assert np.max(np.abs(q - q_ref)) < 1e-3 * np.ptp(q_ref)
+    assert res.settings["rule"] == SIM.SCENE_DEFAULT_RULES["mixed"]
 
 
 def test_describe_gives_stress_targets_in_kpa():
