@@ -798,13 +798,24 @@ def bench_gradient_processes(fw: Forward) -> None:
     default thread pool and one thread (docs/performance.md, "One process is one
     draw"): the default pool runs the derivative program's independent kernels on both
     cores, and its time is bimodal between processes (about 6.6x or 9.4x on this
-    machine), while one thread gives the same time in every process."""
+    machine), while one thread gives the same time in every process.
+
+    A tiny run's processes share JAX's persistent compilation cache, so that only the
+    first compiles (a smoke run, whose timings mean nothing; the timed calls follow a
+    warm-up either way); the other modes' processes each compile as a user's would."""
     s = fw.s
     n = 1 if s.mode == "tiny" else 3
     runs = {k: [] for k in THREADS}
-    for _ in range(n):
-        for k, env in THREADS.items():
-            runs[k].append(_run_script("gradient", GRADIENT, (HERE, s.mode), env))
+    with tempfile.TemporaryDirectory() as cache:
+        shared = {}
+        if s.mode == "tiny":
+            shared = {
+                "JAX_COMPILATION_CACHE_DIR": cache,
+                "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
+            }
+        for _ in range(n):
+            for k, env in THREADS.items():
+                runs[k].append(_run_script("gradient", GRADIENT, (HERE, s.mode), {**shared, **env}))
     rec = {"name": "grad-reverse-3x5-processes", "processes": n, "steps": s.grad_steps}
     for k, outs in runs.items():
         ratios = sorted(o["ratio_paired"] for o in outs)
