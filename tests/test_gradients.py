@@ -47,7 +47,7 @@ def _objective(base, bonded):
         bond = obs["bond_ratio"][-1] if bonded else jnp.ones(())
         return value, (frames.status[-1], bond)
 
-    return jax.jit(jax.value_and_grad(objective, argnums=(0, 1, 2), has_aux=True))
+    return mm.jit(jax.value_and_grad(objective, argnums=(0, 1, 2), has_aux=True))
 
 
 _OBJECTIVES = {}
@@ -205,8 +205,8 @@ def test_gradients_of_a_cycle_match_finite_differences():
         o = sim(mm.with_public(CLEAN, pub), e0)
         return 100.0 * o["eps_vol"][-1] + o["q"][3 * per]
 
-    value = jax.jit(f)
-    g_pub, g_e0 = jax.jit(jax.grad(f, argnums=(0, 1)))(pub0, jnp.asarray(E_DENSE))
+    value = mm.jit(f)
+    g_pub, g_e0 = mm.jit(jax.grad(f, argnums=(0, 1)))(pub0, jnp.asarray(E_DENSE))
     for name in names:
         h = 1e-6 * abs(float(pub0[name]))
         up, down = dict(pub0), dict(pub0)

@@ -67,7 +67,7 @@ class Program:
             obs = derive(frames, self.cfg.kinematics, sigma0, True)
             return obs, (obs, frames.status)
 
-        self.jac = jax.jit(jax.jacfwd(observe, has_aux=True))
+        self.jac = mm.jit(jax.jacfwd(observe, has_aux=True))
 
     def arrays(self, scene):
         kin = self.cfg.kinematics
