@@ -1233,7 +1233,7 @@ def test_stack_takes_the_complex_materials_of_complex_steps():
     cmats = [jax.tree_util.tree_map(lambda x: jnp.asarray(x, jnp.complex128), m) for m in members]
     stacked = batch.stack(cmats)
     assert stacked.sand.k_p0.dtype == jnp.complex128 and stacked.sand.k_p0.shape == (2,)
-    q = jax.jit(jax.vmap(csim))(stacked, jnp.full(2, 0.6 + 0j))["q"]  # (one compile)
+    q = mm.jit(jax.vmap(csim))(stacked, jnp.full(2, 0.6 + 0j))["q"]  # (one compile)
     for i, m in enumerate(members):
         one = mm.make_simulator(scene, cfg)(m, 0.6)["q"]
         np.testing.assert_allclose(np.real(q[i]), one, rtol=1e-12)

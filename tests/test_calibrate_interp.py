@@ -81,7 +81,7 @@ def test_residuals_of_series_of_unequal_lengths_are_each_interpolated_on_its_own
     obj = Objective(model, ss, Transform.for_names(names))
     theta = np.array([mm.to_public(mat)[n] for n in names])
     z = obj.transform.to_z(theta)
-    r, (_, status, paths) = jax.jit(obj.residuals)(jnp.asarray(z), obj.arrays())
+    r, (_, status, paths) = mm.jit(obj.residuals)(jnp.asarray(z), obj.arrays())
     assert np.all(np.asarray(status) == 0)
     parts = obj.split(np.asarray(r))
     assert [len(p) for p in parts] == [7, 12, 5, 3]

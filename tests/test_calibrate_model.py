@@ -121,9 +121,9 @@ def test_a_complex_dtype_is_taken_as_astype_takes_it():
     ):
         assert a.dtype == b.dtype and np.array_equal(a, b)
     theta = jnp.asarray([20.0])
-    q = jax.jit(lambda t: model.observe(t)[0]["q"])(theta)
+    q = mm.jit(lambda t: model.observe(t)[0]["q"])(theta)
     assert q.dtype == jnp.complex128
-    q_real = jax.jit(lambda t: real.observe(t)[0]["q"])(theta)
+    q_real = mm.jit(lambda t: real.observe(t)[0]["q"])(theta)
     np.testing.assert_allclose(q.real, q_real, rtol=1e-12)
     assert float(jnp.max(q.real)) > 0.01  # (a loaded test, not zeros)
     with pytest.raises(ValueError, match="it must be a floating type"):

@@ -307,7 +307,7 @@ def test_the_fit_is_checked_at_the_simulate_defaults(twin):
     moved = [values[n] * (1.0 + (d["shift"][n] or 0.0)) for n in values]
     with jax.enable_x64(True):
         obj = ref.objective
-        fn = jax.jit(lambda z, a: obj.residuals(z, a)[0])
+        fn = mm.jit(lambda z, a: obj.residuals(z, a)[0])
 
         def loss(z):
             return 0.5 * float(np.sum(np.asarray(fn(jnp.asarray(z), obj.arrays())) ** 2))

@@ -45,7 +45,7 @@ def _chunk_runner(cfg):
 
         return jax.lax.scan(body, y, rows)
 
-    return jax.jit(run)
+    return mm.jit(run)
 
 
 _RUNNERS = {}
