@@ -184,9 +184,10 @@ class Series:
 
     @property
     def sign(self) -> float:
-        """+1 for increasing data strains (compression), -1 for decreasing (extension)."""
+        """+1 for increasing data strains (compression), -1 for decreasing (extension);
+        a single reading by its own sign (a path starts at 0: below it, extension)."""
         x = self.strain_pct
-        return -1.0 if x.size > 1 and x[-1] < x[0] else 1.0
+        return -1.0 if (x[-1] < x[0] if x.size > 1 else x[0] < 0) else 1.0
 
     def __len__(self) -> int:
         return self.strain_pct.size

@@ -89,3 +89,35 @@ def test_residuals_of_series_of_unequal_lengths_are_each_interpolated_on_its_own
         path = {k: np.asarray(v) for k, v in paths[s.test].items()}
         model_at = np.interp(s.strain_pct, path["eps_axial_pct"], path[s.quantity])
         np.testing.assert_allclose(part, (model_at - s.values) / 0.5, rtol=1e-12, atol=1e-12)
+
+
+def test_a_single_reading_of_an_extension_test_is_read_on_the_extension_path():
+    """Bender G read once in a triaxial extension (strains falling from 0): a series of
+    one reading was taken as compression, refused by check_coverage as "the data's axial
+    strain increases (-0.024 to -0.024 %)" and interpolated on the path read the wrong
+    way; it is now read at its strain on the extension path, as two readings were."""
+    import micromech as mm
+    from calibrate.model import BatchedModel, TestSpec
+    from calibrate.objective import Objective, Series
+    from calibrate.transforms import Transform
+    from micromech import scenes
+
+    mat = mm.material("fontainebleau", "intra-j-0.175")
+    spec = TestSpec("te300", scenes.drained_triaxial(300.0, -0.04, steps=20), 0.5285)
+    names = ("fad0_n",)
+    model = BatchedModel([spec], mat, names)
+    strain = np.linspace(-0.003, -0.036, 8)
+    ss = [
+        Series(0, "q_kPa", strain, -300.0 - 1e4 * strain, sigma=5.0),
+        Series(0, "G_MPa", np.array([-0.024]), np.array([900.0]), sigma=10.0),
+    ]
+    obj = Objective(model, ss, Transform.for_names(names))
+    z = obj.transform.to_z(np.array([mm.to_public(mat)["fad0_n"]]))
+    ev = obj.evaluate(z)
+    obj.check_coverage(ev)
+    path = ev.paths[0]
+    assert path["eps_axial_pct"][-1] < -0.039  # (the path goes into extension)
+    for s, part in zip(ss, obj.split(ev.r), strict=True):
+        model_at = np.interp(-s.strain_pct, -path["eps_axial_pct"], path[s.quantity])
+        np.testing.assert_allclose(part, (model_at - s.values) / s.sigma, rtol=1e-10)
+    assert 850.0 < np.interp(0.024, -path["eps_axial_pct"], path["G_MPa"]) < 1000.0
