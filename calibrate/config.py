@@ -585,9 +585,24 @@ def _test(ctx, i, table, options, grouted: bool) -> TestConfig:
     for c in cols:
         taken = data.readings(c)[1]
         if not taken.size:
+            at = raw.readings(c)[0]
+            if at.size:  # (read outside the range: bender G before and after the shearing)
+                ctx.fail(
+                    f"{where}columns",
+                    f"column {c!r} of {data_path.name} has no reading within "
+                    f"strain_range_pct = [{rng[0]:g}, {rng[1]:g}] %: "
+                    + (
+                        f"its one reading lies at {float(at[0]):g} %"
+                        if at.size == 1
+                        else f"its {at.size} readings lie at {float(at.min()):g} to "
+                        f"{float(at.max()):g} %"
+                    )
+                    + " axial strain; widen strain_range_pct to take them, or leave the "
+                    "column out",
+                )
             ctx.fail(
                 f"{where}columns",
-                f"column {c!r} of {data_path.name} has no reading{within} (every field is "
+                f"column {c!r} of {data_path.name} has no reading (every field is "
                 "empty or NaN); leave the column out or give its readings",
             )
         if c not in noise and not np.any(taken):

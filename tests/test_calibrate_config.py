@@ -594,7 +594,17 @@ def test_a_column_with_readings_at_some_strains_is_judged_by_those(folder):
         ),
     )
     load_config(write(folder, BASE))  # (G compared at its 4 readings)
-    with pytest.raises(ConfigError, match="column 'G_MPa' of tx.csv has no reading within"):
+    with pytest.raises(ConfigError) as err:
+        load_config(write(folder, BASE + "strain_range_pct = [0.1, 5.0]\n"))
+    # (the file has readings, outside the range: it said "every field is empty or NaN")
+    text = str(err.value)
+    where = f"its 4 readings lie at {STRAIN[0]:g} to {STRAIN[30]:g} % axial strain"
+    assert "column 'G_MPa' of tx.csv has no reading within strain_range_pct = [0.1, 5] %: " in text
+    assert where + "; widen strain_range_pct to take them" in text, text
+    assert "empty or NaN" not in text, text
+    g1 = np.where(STRAIN == STRAIN[30], g, np.nan)
+    triaxial(folder, STRAIN, Q, G_MPa=g1)  # (one reading, outside [0.1, 5])
+    with pytest.raises(ConfigError, match=rf"its one reading lies at {STRAIN[30]:g} % axial"):
         load_config(write(folder, BASE + "strain_range_pct = [0.1, 5.0]\n"))
     g[::10] = 0.0
     write_csv(
