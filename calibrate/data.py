@@ -430,10 +430,16 @@ def read_csv(path: str | os.PathLike, *, name: str | None = None) -> LabTest:
             seen: dict[str, int] = {}
             for i, col in enumerate(header):
                 if not col:  # (before the duplicate check: two empty names are not a pair)
+                    # (a first column without a name, the others named: pandas' index)
+                    why = (
+                        "the index column that pandas' DataFrame.to_csv writes unless given "
+                        "index=False: write the file with index=False, or delete that column"
+                        if i == 0 and len(header) > 1 and all(header[1:])
+                        else "a trailing comma, or a spreadsheet's empty column?"
+                    )
                     raise DataError(
                         f"{where}: line {lineno}: column {i + 1} of the header has no name "
-                        f"(header: {line!r}; a trailing comma, or a spreadsheet's empty "
-                        "column?); every column needs a name"
+                        f"(header: {line!r}; {why}); every column needs a name"
                     )
                 if col in seen:
                     raise DataError(

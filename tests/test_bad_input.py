@@ -755,7 +755,15 @@ READER_CASES = [
     (  # a spreadsheet's trailing empty columns (was: "unknown column ''", or duplicated '')
         "trailing empty columns",
         "eps_axial_pct,q_kPa,,\n0,1,,\n",
-        "line 1: column 3 of the header has no name (header: 'eps_axial_pct,q_kPa,,'",
+        "line 1: column 3 of the header has no name (header: 'eps_axial_pct,q_kPa,,'; a "
+        "trailing comma",
+    ),
+    (  # pandas' to_csv without index=False (the hint was a trailing comma, a spreadsheet)
+        "pandas index",
+        ",eps_axial_pct,q_kPa\n0,0.1,1\n1,0.2,\n",
+        "column 1 of the header has no name (header: ',eps_axial_pct,q_kPa'; the index "
+        "column that pandas' DataFrame.to_csv writes unless given index=False: write the "
+        "file with index=False, or delete that column); every column needs a name",
     ),
     # (a NaN or empty field elsewhere is a reading not taken: test_data.py)
     (
