@@ -37,6 +37,11 @@ LABELS = {
 }
 
 
+#: a data series of at most this many readings is drawn as open circles over the model
+#: line (dots, as for a dense record, hide under it)
+SPARSE_READINGS = 20
+
+
 def _label(q: str) -> str:
     return LABELS.get(q, q)
 
@@ -106,7 +111,13 @@ def plot_fit(tests: list[dict], quantities: list[str], *, title: str = "") -> Fi
         for t, c in zip(tests, colours, strict=True):
             d, m = t.get("data", {}), t.get("model", {})
             if q in d:
-                ax.plot(d["eps_axial_pct"], d[q], ".", ms=2.5, color=c, alpha=0.6)
+                # (a few readings, bender G at some strains, as open circles over the model
+                # line: as the dots of a dense record they were hidden under it)
+                if np.count_nonzero(np.isfinite(np.asarray(d[q], float))) <= SPARSE_READINGS:
+                    style = {"marker": "o", "ms": 4.5, "mfc": "white", "mew": 1.2, "zorder": 3}
+                else:
+                    style = {"marker": ".", "ms": 2.5, "alpha": 0.6}
+                ax.plot(d["eps_axial_pct"], d[q], ls="none", color=c, **style)
             if q in m:
                 ax.plot(m["eps_axial_pct"], m[q], "-", lw=1.4, color=c, label=t["name"])
         ax.set_xlabel("axial strain (%)")

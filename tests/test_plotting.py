@@ -246,6 +246,25 @@ def test_plot_fit_draws_data_and_model():
     assert ym.tolist() == (9.0 * STRAIN).tolist()
 
 
+def test_plot_fit_draws_a_few_readings_over_the_model_line():
+    # bender G read at 4 of 40 strains (NaN elsewhere) was drawn as the dots of a dense
+    # record, 2.5 points wide under the model line: the plot hid the data
+    strain = np.linspace(0.0, 6.0, 40)
+    g = np.full(40, np.nan)
+    g[[0, 9, 20, 39]] = 900.0 - 50.0 * strain[[0, 9, 20, 39]]
+    test = {
+        "name": "tx",
+        "data": {"eps_axial_pct": strain, "q_kPa": 10.0 * strain, "G_MPa": g},
+        "model": {"eps_axial_pct": strain, "q_kPa": 9.0 * strain, "G_MPa": 880.0 - 50 * strain},
+    }
+    fig = plots.plot_fit([test], ["q_kPa", "G_MPa"])
+    (dense, dense_model), (sparse, model) = fig.axes[0].lines, fig.axes[1].lines
+    assert np.count_nonzero(np.isfinite(sparse.get_ydata())) == 4
+    assert sparse.get_markersize() >= 4.0 and sparse.get_zorder() > model.get_zorder()
+    assert sparse.get_markerfacecolor() == "white"
+    assert dense.get_markersize() == 2.5 and dense.get_zorder() <= dense_model.get_zorder()
+
+
 def test_plot_singular_values_draws_weak_where_asked():
     # weak= was accepted and ignored
     ident = {"directions": [{"std": 0.01}, {"std": 2.0}], "thresholds": {"weak": 0.1}}
