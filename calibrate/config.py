@@ -636,21 +636,32 @@ def _test(ctx, i, table, options, grouted: bool) -> TestConfig:
             args["p0_kpa"] = float(inspect.signature(builder).parameters["p0_kpa"].default)
         else:
             ctx.fail(f"{where}p0_kpa", "missing, and the data do not give it (meta p0_kpa)")
+    strain = data.strain
+    if strain.size > 1 and np.all(strain < 0) and strain[-1] > strain[0]:
+        # (read as compression, from 0 upwards, every reading would lie before the path)
+        ctx.fail(
+            f"{where}data",
+            f"{data_path.name}: every axial strain is below 0 (an extension test) and they "
+            f"rise, from {strain[0]:g} to {strain[-1]:g} %; the model is read along its path "
+            "from 0, so an extension test's readings go from 0 downwards: reverse the rows",
+        )
+    extension = strain.size > 1 and strain[-1] < strain[0]
     if "axial_strain_pct" in builder_keys and "axial_strain_pct" not in args:
-        if not float(np.max(data.strain)) > 0:
-            ctx.fail(
-                f"{where}axial_strain_pct",
-                "missing, and the data reach no positive axial strain to default to",
-            )
         # A little beyond the data: explicit steps under absolute strain targets can end a
         # fraction of the last step short of the target.
-        args["axial_strain_pct"] = float(np.max(data.strain)) * (1.0 + STRAIN_MARGIN)
+        far = float(np.min(strain) if extension else np.max(strain))
+        if not (far < 0 if extension else far > 0):
+            ctx.fail(
+                f"{where}axial_strain_pct",
+                "missing, and the data reach no axial strain away from 0 to default to",
+            )
+        args["axial_strain_pct"] = far * (1.0 + STRAIN_MARGIN)
     elif "axial_strain_pct" in args:
         # The model is read at the data's strains: a target short of them (or of the
         # other sign) leaves readings beyond the simulated path. Said here, before any
         # compile, rather than after the first evaluation.
-        target, strain = args["axial_strain_pct"], data.strain
-        sign = -1.0 if strain.size > 1 and strain[-1] < strain[0] else 1.0
+        target = args["axial_strain_pct"]
+        sign = -1.0 if extension else 1.0
         far = float(np.max(sign * strain))
         if far > sign * target * (1 + 1e-9) + 1e-12:
             ctx.fail(

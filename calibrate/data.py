@@ -178,6 +178,11 @@ def _check_monotone(
     if bad.size:
         i = int(bad[0]) + 1
         rule = "strictly decreasing" if decreasing else "strictly increasing"
+        if column == STRAIN and not decreasing:
+            rule += (
+                " (or, for an extension test, whose strains are never above 0, strictly "
+                "decreasing from 0)"
+            )
         raise DataError(
             f"{where}: {label(i)}, column {column!r}: value {float(values[i])!r} follows "
             f"{float(values[i - 1])!r} ({label(i - 1)}); the abscissa must be {rule} "
@@ -213,7 +218,11 @@ def _check_columns(
         # (readings of a quantity may be missing at some strains, bender G between its
         # measurements; the strain and the abscissa place every row, so not theirs)
         _check_finite(values, name, where, label, gaps=name not in (STRAIN, abscissa))
-    _check_monotone(columns[abscissa], abscissa, where, label, decreasing_ok=abscissa != STRAIN)
+    # (the strain of an extension test falls from 0: it may decrease where it is never
+    # positive; any other abscissa, an unloading's stress, may decrease)
+    x = columns[abscissa]
+    extension = abscissa == STRAIN and bool(np.all(x <= 0))
+    _check_monotone(x, abscissa, where, label, decreasing_ok=abscissa != STRAIN or extension)
 
 
 # --------------------------------------------------------------------------
@@ -239,7 +248,8 @@ class LabTest:
     meta : dict
         Free metadata, e.g. ``e0`` (-), ``p0_kpa`` (kPa), ``source``. The key
         ``abscissa`` names the column that must be strictly monotone (default
-        ``eps_axial_pct``, which must increase; any other abscissa, e.g.
+        ``eps_axial_pct``, which must increase, or decrease where it is never above 0,
+        an extension test read from 0; any other abscissa, e.g.
         ``sigma_axial_kPa`` on an unloading branch, may also strictly decrease).
 
     Raises

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from calibrate.cli import run
-from calibrate.data import LabTest, write_csv
+from calibrate.data import DataError, LabTest, write_csv
 from calibrate.result import read_json
 from micromech.cli import HELD_CTRL_C
 
@@ -185,6 +185,50 @@ def test_a_column_read_at_some_strains_only_is_compared_there(tmp_path):
     assert rb.shape == (25,) and np.all(np.isfinite(rb))
     np.testing.assert_allclose(rb[:20], ra[:20], rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(rb[20:], ra[20:][kept], rtol=1e-12, atol=1e-12)
+
+
+def test_a_triaxial_extension_from_a_data_file_is_calibrated(tmp_path):
+    """An extension test's axial strain falls from 0, and LabTest took only a rising
+    strain, so no extension data file could be read (the objective reads a falling
+    series as extension, but only the twin's Series could use it); written in rising
+    order, its readings were refused against a compression path. A strain never above 0
+    may now fall, its default axial_strain_pct is 1.03 x its most negative strain, and a
+    fit from 30 % off recovers the sand's parameters; rising negative strains are
+    refused before any compile, saying to reverse the rows."""
+    import jax
+
+    import micromech as mm
+    from calibrate.config import ConfigError, load_config
+
+    with jax.enable_x64(True):
+        scene = mm.scenes.drained_triaxial(100.0, -2.0, steps=40)
+        res = mm.simulate(scene, mm.material("fontainebleau"), 0.6, rule="axisym-32")
+    assert res.status == 0
+    cols = {k: np.asarray(res[k])[1:] for k in ("eps_axial_pct", "q_kPa", "eps_vol_pct")}
+    assert cols["eps_axial_pct"][-1] == pytest.approx(-2.0) and cols["q_kPa"][-1] < 0
+    folder = tmp_path / "ext"
+    folder.mkdir()
+    write_csv(folder / "ext.csv", LabTest("ext", cols, {"p0_kpa": 100.0, "e0": 0.6}))
+    config = folder / "cal.toml"
+    text = (
+        'fit = ["k_p0", "phi_mu_deg"]\n[material]\npreset = "fontainebleau"\n'
+        "k_p0 = 9450.0\nphi_mu_deg = 23.1\n[options]\nmax_iter = 15\nprofile = false\n"
+        "discretisation_check = false\n[[tests]]\nscene = 'drained-triaxial'\n"
+        "data = 'ext.csv'\ncolumns = ['q_kPa', 'eps_vol_pct']\nsteps = 40\n"
+    )
+    config.write_text(text)
+    (t,) = load_config(config).tests
+    assert t.scene_args["axial_strain_pct"] == pytest.approx(-2.0 * 1.03)
+    doc = run(str(config), str(folder / "r.json"), progress=None)
+    assert doc["values"]["k_p0"] == pytest.approx(13500.0, rel=0.02)
+    assert doc["values"]["phi_mu_deg"] == pytest.approx(33.0, rel=0.01)
+    assert doc["tests"][0]["points"] == {"q_kPa": 40, "eps_vol_pct": 40}
+    rising = {k: v[::-1] for k, v in cols.items()}
+    write_csv(folder / "ext.csv", LabTest("ext", rising, {"p0_kpa": 100.0, "e0": 0.6}))
+    with pytest.raises(ConfigError, match="every axial strain is below 0.*reverse the rows"):
+        load_config(config)
+    with pytest.raises(DataError, match="strictly increasing \\(or, for an extension test"):
+        LabTest("unload", {"eps_axial_pct": [3.0, 2.9, 2.5]})
 
 
 def test_the_same_point_is_not_run_twice(tmp_path):
