@@ -646,6 +646,17 @@ def _test(ctx, i, table, options, grouted: bool) -> TestConfig:
             "from 0, so an extension test's readings go from 0 downwards: reverse the rows",
         )
     extension = strain.size > 1 and strain[-1] < strain[0]
+    if extension and strain[0] > 0:
+        # (as the objective's check_coverage refuses it, but before any compile)
+        ctx.fail(
+            f"{where}data",
+            f"{data_path.name}: the axial strain falls, from {strain[0]:g} to {strain[-1]:g} "
+            "%, over strains above 0: an unloading branch (or a compression record written "
+            "backwards), whose readings go back over strains the path reached before. The "
+            "model is read at the data's axial strains along its path from 0: give the "
+            "loading branch (strain_range_pct, or an edited file), or the rows in the order "
+            "of the test",
+        )
     if "axial_strain_pct" in builder_keys and "axial_strain_pct" not in args:
         # A little beyond the data: explicit steps under absolute strain targets can end a
         # fraction of the last step short of the target.

@@ -696,6 +696,30 @@ def test_a_simple_shear_test_is_refused_at_load_naming_its_scene(folder):
     assert load_config(write(folder, BASE + '\n[options]\nrule = "gauss-8x16"\n')).tests
 
 
+def test_an_unloading_branch_is_refused_before_any_compile(folder):
+    """An oedometer's unloading branch (its axial strain falling over strains above 0,
+    read with meta abscissa = sigma_axial_kPa) was taken by load_config and refused only
+    by the first evaluation, after the compile ("a branch that goes back over strains
+    reached before ... cannot be compared"); it is now refused at load, naming the file
+    and the key. The loading branch of the same test loads."""
+    strain = np.linspace(0.01, 1.0, 20)
+    text = BASE.replace('["q_kPa", "G_MPa"]', '["sigma_axial_kPa"]').replace(
+        "drained-triaxial", "oedometer"
+    )
+    text += "stress_end_kpa = 400.0\n"
+    loading = {"eps_axial_pct": strain, "sigma_axial_kPa": 10.0 + 390.0 * strain}
+    write_csv(folder / "tx.csv", LabTest("tx", loading, {"p0_kpa": 10.0, "e0": 0.55}))
+    assert load_config(write(folder, text)).tests[0].scene == "oedometer"
+    unloading = {"eps_axial_pct": 1.0 - 0.2 * strain, "sigma_axial_kPa": 400.0 - 390.0 * strain}
+    meta = {"p0_kpa": 10.0, "e0": 0.55, "abscissa": "sigma_axial_kPa"}
+    write_csv(folder / "tx.csv", LabTest("tx", unloading, meta))
+    with pytest.raises(ConfigError) as err:
+        load_config(write(folder, text))
+    words = str(err.value)
+    assert "key 'tests[1].data': tx.csv: the axial strain falls, from 0.998 to 0.8 %" in words
+    assert "an unloading branch" in words and "give the loading branch" in words
+
+
 def test_an_oedometer_dat_given_as_data_says_how_to_use_it(folder):
     """A .dat is read as a KFSDB drained test; a KFSDB oedometer file given there failed
     with 'unexpected header' alone. It now says how to use it (its loading branch as a

@@ -371,12 +371,28 @@ def test_data_that_go_back_over_the_loading_are_refused(tmp_path):
     cols = {"eps_axial_pct": strain, "q_kPa": 300 * np.sqrt(strain), "eps_vol_pct": 8.1 - strain}
     meta = {"p0_kpa": 300.0, "e0": 0.55, "abscissa": "eps_vol_pct"}
     write_csv(tmp_path / "tx.csv", LabTest("tx", cols, meta))
+    # (refused at load since session 26, before any compile, naming the file and key)
     with pytest.raises(ValueError) as err:
         run(str(config), str(tmp_path / "r.json"), max_iter=1, progress=None)
     text = str(err.value)
+    assert "key 'tests[1].data': tx.csv: the axial strain falls, from 8 to 0.1 %" in text, text
+    assert "an unloading branch" in text, text
+    assert not (tmp_path / "r.json").exists()
+    # (and by the objective, for series built without a configuration)
+    from types import SimpleNamespace
+
+    from calibrate.objective import Objective, Series
+    from micromech.scenes import SCENES
+
+    series = Series(0, "q_kPa", strain, cols["q_kPa"], label="tx")
+    spec = SimpleNamespace(name="tx", scene=SCENES["drained-triaxial"]())
+    fake = SimpleNamespace(series=[series], model=SimpleNamespace(specs=[spec]))
+    ev = SimpleNamespace(paths=[{"eps_axial_pct": np.linspace(0.0, 8.3, 60)}])
+    with pytest.raises(ValueError) as err:
+        Objective.check_coverage(fake, ev)
+    text = str(err.value)
     assert text.startswith("test tx: the data's axial strain decreases (8 to 0.1 %)"), text
     assert "below the simulated path's start (0 %); none lies there" in text, text
-    assert not (tmp_path / "r.json").exists()
     # the same data loading (strain rising from 0.1 to 8 %) are read
     loading = {k: v[::-1] for k, v in cols.items()}
     write_csv(tmp_path / "tx.csv", LabTest("tx", loading, {"p0_kpa": 300.0, "e0": 0.55}))
