@@ -544,6 +544,14 @@ def test_p0_and_e0_from_the_data_name_the_data(folder, meta, key, words):
     assert f"key 'tests[1].{key}'" in str(err.value) and words in str(err.value), err.value
 
 
+def refusal(folder, cols, meta, text=BASE) -> str:
+    """The ConfigError's message for a config `text` of one test of `cols` and `meta`."""
+    write_csv(folder / "tx.csv", LabTest("tx", cols, meta))
+    with pytest.raises(ConfigError) as err:
+        load_config(write(folder, text))
+    return str(err.value)
+
+
 def test_series_the_objective_cannot_read_are_refused_naming_file_and_key(folder):
     # refused only when the run built its series, as "series tx/G_MPa: ..." (no file,
     # no key, no reading): a column 0 throughout (its default noise 0) ...
@@ -561,11 +569,7 @@ def test_series_the_objective_cannot_read_are_refused_naming_file_and_key(folder
     strain = STRAIN.copy()
     strain[5] = strain[4]
     cols = {"eps_axial_pct": strain, "q_kPa": Q, "G_MPa": 900 - strain, "p_kPa": 100 + Q / 3}
-    meta = {"p0_kpa": 100.0, "e0": 0.55, "abscissa": "p_kPa"}
-    write_csv(folder / "tx.csv", LabTest("tx", cols, meta))
-    with pytest.raises(ConfigError) as err:
-        load_config(write(folder, BASE))
-    text = str(err.value)
+    text = refusal(folder, cols, {"p0_kpa": 100.0, "e0": 0.55, "abscissa": "p_kPa"})
     assert "key 'tests[1].data': tx.csv: the axial strain (eps_axial_pct) goes from" in text
     assert f"from {strain[4]:g} to {strain[5]:g} % at reading 6 of the file; it must" in text
     with pytest.raises(ConfigError, match="at reading 6 of the file within strain_range_pct"):
@@ -712,10 +716,7 @@ def test_an_unloading_branch_is_refused_before_any_compile(folder):
     assert load_config(write(folder, text)).tests[0].scene == "oedometer"
     unloading = {"eps_axial_pct": 1.0 - 0.2 * strain, "sigma_axial_kPa": 400.0 - 390.0 * strain}
     meta = {"p0_kpa": 10.0, "e0": 0.55, "abscissa": "sigma_axial_kPa"}
-    write_csv(folder / "tx.csv", LabTest("tx", unloading, meta))
-    with pytest.raises(ConfigError) as err:
-        load_config(write(folder, text))
-    words = str(err.value)
+    words = refusal(folder, unloading, meta, text)
     assert "key 'tests[1].data': tx.csv: the axial strain falls, from 0.998 to 0.8 %" in words
     assert "an unloading branch" in words and "give the loading branch" in words
 
