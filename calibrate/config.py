@@ -637,11 +637,11 @@ def _test(ctx, i, table, options, grouted: bool) -> TestConfig:
         else:
             ctx.fail(f"{where}p0_kpa", "missing, and the data do not give it (meta p0_kpa)")
     strain = data.strain
-    if strain.size > 1 and np.all(strain < 0) and strain[-1] > strain[0]:
+    if strain.size > 1 and np.all(strain <= 0) and strain[-1] > strain[0]:
         # (read as compression, from 0 upwards, every reading would lie before the path)
         ctx.fail(
             f"{where}data",
-            f"{data_path.name}: every axial strain is below 0 (an extension test) and they "
+            f"{data_path.name}: no axial strain is above 0 (an extension test) and they "
             f"rise, from {strain[0]:g} to {strain[-1]:g} %; the model is read along its path "
             "from 0, so an extension test's readings go from 0 downwards: reverse the rows",
         )

@@ -225,7 +225,13 @@ def test_a_triaxial_extension_from_a_data_file_is_calibrated(tmp_path):
     assert doc["tests"][0]["points"] == {"q_kPa": 40, "eps_vol_pct": 40}
     rising = {k: v[::-1] for k, v in cols.items()}
     write_csv(folder / "ext.csv", LabTest("ext", rising, {"p0_kpa": 100.0, "e0": 0.6}))
-    with pytest.raises(ConfigError, match="every axial strain is below 0.*reverse the rows"):
+    with pytest.raises(ConfigError, match="no axial strain is above 0.*reverse the rows"):
+        load_config(config)
+    # (a rising record that ends at exactly 0, the extension's start last, is the same
+    # reversal: LabTest takes a strain never above 0 as extension, so must the check)
+    to_zero = {k: np.append(v, 0.0) for k, v in rising.items()}
+    write_csv(folder / "ext.csv", LabTest("ext", to_zero, {"p0_kpa": 100.0, "e0": 0.6}))
+    with pytest.raises(ConfigError, match="no axial strain is above 0.*reverse the rows"):
         load_config(config)
     with pytest.raises(DataError, match="strictly increasing \\(or, for an extension test"):
         LabTest("unload", {"eps_axial_pct": [3.0, 2.9, 2.5]})
