@@ -79,29 +79,34 @@ def running_max(x):
 def interp_weights(x, xp):
     """Where the points ``x`` fall on the sorted ``xp``, for :func:`interp_apply`.
 
-    ``interp_apply(interp_weights(x, xp), fp)`` is ``jnp.interp(x, xp, fp)`` operation for
-    operation (the same index, the same guard of zero-length intervals, constant beyond
-    the ends), so that several ``fp`` on one ``xp`` share the search. The search compares
-    all pairs (``method='compare_all'``: a few hundred by a few hundred here), which
-    compiles to one fused comparison instead of a loop."""
+    ``interp_apply(interp_weights(x, xp), fp)`` is ``jnp.interp(x, xp, fp)`` where ``xp``
+    rises strictly, with the same guard of zero-length intervals and ``fp[0]`` below the
+    start, so that several ``fp`` on one ``xp`` share the search. On a flat run of ``xp``
+    (the running maximum of a path that went back: an unloading, the cycles of a cyclic
+    test) a point is read where ``xp`` first reached it, and beyond the end where ``xp``
+    first reached its last value: the path's first loading, not the state after its
+    reversals (``jnp.interp`` reads the end of the run, and beyond the end ``fp[-1]``,
+    the end of the path). The search compares all pairs (``method='compare_all'``: a few
+    hundred by a few hundred here), which compiles to one fused comparison instead of a
+    loop."""
     n = xp.shape[0]
     # (on the real parts: a complex-step derivative, micromech.complex_step, finds the
     # same interval)
-    found = jnp.searchsorted(real_part(xp), real_part(x), side="right", method="compare_all")
+    x = jnp.where(real_part(x) > real_part(xp[-1]), xp[-1], x)
+    found = jnp.searchsorted(real_part(xp), real_part(x), side="left", method="compare_all")
     i = jnp.clip(found, 1, n - 1)
     dx = xp[i] - xp[i - 1]
     delta = x - xp[i - 1]
     dx0 = jnp.abs(dx) <= np.spacing(np.finfo(xp.dtype).eps)
     t = delta / jnp.where(dx0, 1, dx)
-    return i, t, dx0, x < xp[0], x > xp[-1]
+    return i, t, dx0, x < xp[0]
 
 
 def interp_apply(weights, fp):
     """Values of ``fp`` at the points of :func:`interp_weights`."""
-    i, t, dx0, below, above = weights
+    i, t, dx0, below = weights
     f = jnp.where(dx0, fp[i - 1], fp[i - 1] + t * (fp[i] - fp[i - 1]))
-    f = jnp.where(below, fp[0], f)
-    return jnp.where(above, fp[-1], f)
+    return jnp.where(below, fp[0], f)
 
 
 def _compile(lowered, fast: bool):

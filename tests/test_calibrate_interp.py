@@ -3,14 +3,14 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from calibrate.objective import interp_apply, interp_weights
 
 
-def test_equals_numpy_interp_beyond_the_ends_and_on_flat_steps():
+def test_equals_numpy_interp_beyond_the_ends_and_reads_a_flat_run_where_it_starts():
     rng = np.random.default_rng(3)
     xp = np.sort(rng.uniform(0.0, 10.0, 60))
-    xp[20] = xp[21] = xp[22]  # cummax of a path that went back: a flat run of strain
     x = np.concatenate([rng.uniform(-2.0, 12.0, 300), xp, [xp[0], xp[-1]]])
     w = interp_weights(jnp.asarray(x), jnp.asarray(xp))
     for _ in range(3):  # several quantities on one search
@@ -18,6 +18,21 @@ def test_equals_numpy_interp_beyond_the_ends_and_on_flat_steps():
         np.testing.assert_allclose(
             np.asarray(interp_apply(w, jnp.asarray(fp))), np.interp(x, xp, fp), rtol=0, atol=1e-14
         )
+    # the running maximum of a path that went back (an unloading and reloading, then a
+    # last unloading: cycles) has flat runs; a point on one, or beyond the end, is read
+    # where the path first reached it (numpy's interp reads the end of the run, and
+    # beyond the end the path's last state, after its reversals)
+    xp[20:23] = xp[20]
+    xp[50:] = xp[50]
+    w = interp_weights(jnp.asarray(x), jnp.asarray(xp))
+    fp = rng.normal(size=xp.size)
+    ours = np.asarray(interp_apply(w, jnp.asarray(fp)))
+    expected = np.interp(x, xp, fp)  # (between two runs, from the end of one as numpy)
+    on_run = np.isin(x, [xp[20], xp[50]]) | (x > xp[50])
+    expected[on_run] = np.where(x[on_run] == xp[20], fp[20], fp[50])
+    assert on_run.sum() > 20
+    np.testing.assert_allclose(ours, expected, rtol=0, atol=1e-14)
+    assert ours[-1] == pytest.approx(fp[50]) and ours[-1] != pytest.approx(fp[-1])
 
 
 def test_gradients_match_jnp_interp_and_finite_differences():
@@ -121,3 +136,41 @@ def test_a_single_reading_of_an_extension_test_is_read_on_the_extension_path():
         model_at = np.interp(-s.strain_pct, -path["eps_axial_pct"], path[s.quantity])
         np.testing.assert_allclose(part, (model_at - s.values) / s.sigma, rtol=1e-10)
     assert 850.0 < np.interp(0.024, -path["eps_axial_pct"], path["G_MPa"]) < 1000.0
+
+
+def test_the_first_quarter_of_a_strain_cycle_is_read_on_its_first_loading():
+    """A cyclic test's model path goes back after its first quarter; the objective reads
+    it on its running maximum, flat from the first peak on. The first quarter's last
+    reading, at the amplitude, was read at the end of that flat run (the state after the
+    cycle, where the reloading returns to the amplitude): at the truth its eps_v
+    residual alone made a loss of 2e5, and LM ended at phi_mu 25 deg (truth 33) with a
+    residual variance of 275. Data of the model itself now fit it exactly there, and the
+    loss rises on both sides of phi_mu."""
+    import micromech as mm
+    from calibrate.model import BatchedModel, TestSpec
+    from calibrate.objective import Objective, Series
+    from calibrate.transforms import Transform
+    from micromech import scenes
+
+    mat = mm.material("fontainebleau")
+    scene = scenes.cyclic_triaxial(100.0, amplitude_pct=0.5, cycles=1, steps=40)
+    res = mm.simulate(scene, mat, 0.6, rule="axisym-32")
+    assert res.status == 0
+    strain = np.asarray(res["eps_axial_pct"])
+    top = int(np.argmax(strain))  # the first quarter: 8 steps to 0.5 %
+    assert strain[top] == pytest.approx(0.5) and strain[-1] == pytest.approx(0.5)
+    names = ("phi_mu_deg",)
+    model = BatchedModel([TestSpec("cyc", scene, 0.6)], mat, names)
+    ss = [
+        Series(0, q, strain[1 : top + 1], np.asarray(res[q])[1 : top + 1])
+        for q in ("q_kPa", "eps_vol_pct")
+    ]
+    obj = Objective(model, ss, Transform.for_names(names))
+    assert (
+        abs(float(np.asarray(res["eps_vol_pct"])[-1] - ss[1].values[-1])) > 0.1
+    )  # (after the cycle)
+    loss = [
+        0.5 * float(np.sum(obj.evaluate(obj.transform.to_z([phi])).r ** 2))
+        for phi in (32.0, 33.0, 34.0)
+    ]
+    assert loss[1] < 1e-16 and loss[0] > 10.0 and loss[2] > 10.0, loss
