@@ -84,6 +84,12 @@ FRACTION_BAND = (0.1, 1.0)
 # at low confinement); refused only in a drained test of a material without grout
 STRESS_EXCESS = 100.0
 STRESS_EXCESS_GROUTED = 1000.0
+# ... and, in an undrained test, above the larger of that and UNDRAINED_STRESS_KPA: a dense
+# sand dilating against a back pressure of up to 2 MPa (raised to keep the pore water from
+# cavitating) gains up to about 2.1 MPa of mean effective stress, so q reaches about
+# M / (1 - M/3) x 2.1 = 7.6 MPa and the axial stress 10 MPa (M = 1.64, 40 deg) whatever
+# p0: 760 x p0 at 10 kPa. Dense data at low p0 reach well beyond 100 x p0
+UNDRAINED_STRESS_KPA = 1e4
 # ... and a confining p0_kpa below P0_LOW (MPa: 0.1 for 100 kPa) in a shearing scene
 # (isotropic and oedometer tests start from a seating stress, often below 1 kPa)
 P0_LOW = 1.0
@@ -426,20 +432,26 @@ def _check_units(
         else:
             above = (
                 "a material without grout, fad0_n = 0: dilation against a back pressure can "
-                f"raise the effective stresses of a sand to many times p0_kpa, hardly {limit:g} "
-                "times"
+                "raise the effective stresses of a sand to many times p0_kpa, but a dense sand "
+                "whose pore water does not cavitate under a back pressure of up to 2 MPa "
+                "reaches about 8 MPa in q and 10 MPa in the axial stress"
             )
+        ceiling = limit * ref
+        at_most = f"{limit:g} x {ref_key}"
+        if scene == "undrained-triaxial" and ceiling < UNDRAINED_STRESS_KPA:
+            ceiling = UNDRAINED_STRESS_KPA
+            at_most = f"{ceiling:g} kPa (more than {limit:g} x {ref_key})"
         for col in _STRESS_COLUMNS:
             peak = _largest(raw, col)
             if peak is None:
                 continue
-            if peak > limit * ref:
+            if peak > ceiling:
                 mpa = ref_key == "p0_kpa" and ref < P0_LOW
                 text = (
                     f"{name}, column {col!r}: the largest value is {peak:.4g} kPa, "
                     f"{peak / ref:.3g} x {ref_key} = {ref:g} kPa"
-                    f"{p0_source if ref_key == 'p0_kpa' else ''}; expected at most {limit:g} "
-                    f"x {ref_key} for scene {scene!r} ({above}). "
+                    f"{p0_source if ref_key == 'p0_kpa' else ''}; expected at most {at_most} "
+                    f"for scene {scene!r} ({above}). "
                 )
                 inpa = f"in kPa its largest value would be {peak / 1000:.4g} kPa"
                 inmpa = f"{ref_key} = {ref:g} for {ref * 1000:g} kPa"

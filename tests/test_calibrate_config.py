@@ -257,6 +257,33 @@ def test_stresses_in_pa_are_a_warning_with_grout_undrained_or_oedometer(folder):
     assert line.endswith("(in kPa its largest value would be 407.1 kPa)"), line
 
 
+def test_a_dense_undrained_test_at_a_low_p0_reaching_100_x_p0_is_not_a_unit_warning(folder):
+    """Dense sand dilating against a back pressure (raised to keep its pore water from
+    cavitating) reaches q of several MPa whatever p0: 114 x p0 at 20 kPa drew the 'Pa
+    or MPa' warning of 100 x p0. Undrained stresses are now judged against the larger of
+    100 x p0 and 10 MPa; q in Pa is still said, and so are stresses above 10 MPa."""
+    undrained = CLEAN.replace("drained-triaxial", "undrained-triaxial")
+    dense = 2280.0 * STRAIN / (0.5 + STRAIN) / (20.0 / 20.5)  # to 2280 kPa, 114 x p0
+    assert float(dense.max()) == pytest.approx(2280.0)
+    cols = {"eps_axial_pct": STRAIN, "q_kPa": dense}
+    assert one_test(folder, cols, 20.0, text=undrained).warnings == []
+    for factor, p0 in ((1000.0, 20.0), (5.0, 20.0), (1.0, 10.0)):  # Pa; 11.4 MPa; 228 x 10 kPa
+        cols = {"eps_axial_pct": STRAIN, "q_kPa": factor * dense}
+        lines = one_test(folder, cols, p0, text=undrained).warnings
+        if factor == 1.0:
+            assert lines == []
+            continue
+        (line,) = lines
+        assert "expected at most 10000 kPa (more than 100 x p0_kpa)" in line, line
+        assert "for scene 'undrained-triaxial'" in line and "cavitate" in line, line
+    # at 100 kPa and above the limit is 100 x p0, as before
+    (line,) = one_test(
+        folder, {"eps_axial_pct": STRAIN, "q_kPa": 110.0 * dense / 22.8}, 100.0, text=undrained
+    ).warnings
+    assert "1.1e+04 kPa" in line or "1.1e+02 x p0_kpa" in line, line
+    assert "expected at most 100 x p0_kpa for scene 'undrained-triaxial'" in line, line
+
+
 def test_a_p0_below_1_kpa_is_a_warning(folder):
     # no stress far above it (q at small strains only): p0 alone is judged; sand is
     # sheared below 1 kPa only in rare low-pressure or microgravity tests
