@@ -4,6 +4,8 @@
     python benchmarks/scene_defaults.py --scenes oedometer,isotropic --materials clean
     python benchmarks/scene_defaults.py --scenes cyclic-triaxial --materials clean \
         --rules axisym-32,axisym-128 --multiples 1,2,4 --factor 8   # which error it is
+    python benchmarks/scene_defaults.py --scenes cyclic-triaxial --materials clean \
+        --steps 429 --multiples 1,2,4,8,16 --factor 16   # from 429 steps, not the default
     python benchmarks/scene_defaults.py --scenes mixed --warm \
         --rules gauss-6x12,gauss-16x128,bazant-oh-74   # the mixed paths, on these rules
 
@@ -157,15 +159,17 @@ def study(
     extrapolate=True,
     reference=None,
     warm=False,
+    steps=None,
 ) -> list[dict]:
     """Records of the default run of scene ``name`` (and, with ``rules`` or
     ``multiples``, of runs with other rules or ``m`` times the default steps) against
-    the reference (``reference``: its rule, in place of the default's refined)."""
+    the reference (``reference``: its rule, in place of the default's refined; ``steps``:
+    the default run's steps, in place of the scene's default, not refined)."""
     (sand, grout), i_d = MATERIALS[mat_key]
     material = mm.material(sand, grout)
     e0 = mm.void_ratio_from_density_index(i_d)
     scene = build(name)
-    default, settings, wall = run(scene, material, e0, warm=warm)
+    default, settings, wall = run(scene, material, e0, steps=steps, warm=warm)
     n = settings["steps"]
     if reference is not None or name in MIXED_PATHS:
         ref_rule = reference or MIXED_REFERENCE
@@ -242,6 +246,12 @@ def main(argv=None) -> int:
     )
     ap.add_argument("--reference", default=None, help="the reference's rule (default: see above)")
     ap.add_argument("--warm", action="store_true", help="time a second call of each run too")
+    ap.add_argument(
+        "--steps",
+        type=int,
+        default=None,
+        help="the default run's steps, in place of the scene's default (its rule kept)",
+    )
     args = ap.parse_args(argv)
     names = []
     for name in args.scenes.split(","):
@@ -268,6 +278,7 @@ def main(argv=None) -> int:
                 not args.no_extrapolate,
                 args.reference,
                 args.warm,
+                args.steps,
             )
             for rec in recs:
                 rows.append(rec)
