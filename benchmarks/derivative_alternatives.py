@@ -182,6 +182,10 @@ def calibration_programs() -> list[dict]:
             recs.append(rec)
         a, b = jacobians["jacfwd"], jacobians["complex-step"]
         recs[-1]["jacobian_difference"] = float(np.max(np.abs(a - b)) / np.max(np.abs(a)))
+        # (relative to each column's largest entry: docs/numerics.md's measure)
+        recs[-1]["jacobian_column_difference"] = float(
+            np.max(np.max(np.abs(a - b), axis=0) / np.max(np.abs(a), axis=0))
+        )
     return recs
 
 

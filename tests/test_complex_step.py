@@ -1,7 +1,8 @@
 """Complex-step derivatives (micromech.complex_step) against JAX's forward mode: the
 contact law and whole simulations, where the two share no differentiation rule. They
-must agree to round-off (measured: 4e-16 for the law, 1e-13 to 3e-13 for the
-simulations); finite differences (test_gradients.py) can only show 1e-6."""
+must agree to round-off (benchmarks/complex_step_check.py prints the differences: 7e-16
+to 3e-15 for the law, 1e-15 to 3e-13 for the simulations); finite differences
+(test_gradients.py) can only show 1e-6."""
 
 from dataclasses import replace
 
@@ -128,6 +129,7 @@ def test_contact_law_derivatives_match_forward_mode(force, slip, rho_max):
 
 BASE = mm.material("fontainebleau", "intra-j-0.175")
 NAMES = (*GROUT_NAMES, "k_n0")  # the five grout parameters and a sand stiffness
+KEYS = ("q", "p", "eps_vol", "eps_axial", "G", "bond_ratio")  # the paths compared
 CASES = {
     # a drained and an undrained group, axisymmetric rule
     "triaxials": (
@@ -152,24 +154,19 @@ CASES = {
 }
 
 
-@pytest.mark.parametrize("case", list(CASES))
-def test_simulation_jacobian_matches_forward_mode(case):
-    """Grouted tests, Heun: the Jacobian of every observable path with respect to the
-    grout parameters and k_n0, by jax.jacfwd of the step's unrolled program (so through
-    its custom jvp, integrator.step) and by complex steps, which go through no
-    differentiation rule. (The forward-mode adjoint of BatchedModel is checked against
-    the reverse sweep in test_calibrate_model.py, and the calibration's Jacobian against
-    complex steps in test_calibrate_twin.py.)"""
+def simulation_jacobians(case):
+    """(theta, the Jacobians by jax.jacfwd and by complex steps, the real and complex
+    paths, the statuses) of ``CASES[case]``: one dictionary of paths per test
+    (benchmarks/complex_step_check.py prints their differences)."""
     specs, rule = CASES[case]
     model = BatchedModel(specs, BASE, NAMES, rule=rule)
     arrays = jax.tree_util.tree_map(jnp.asarray, model.arrays())
     cmodel = model.astype(jnp.complex128)
     carrays = jax.tree_util.tree_map(jnp.asarray, cmodel.arrays())
     theta = jnp.asarray([mm.to_public(BASE)[n] for n in NAMES])
-    keys = ("q", "p", "eps_vol", "eps_axial", "G", "bond_ratio")
 
     def pick(out):
-        return [{k: o[k] for k in keys if k in o} for o in out]
+        return [{k: o[k] for k in KEYS if k in o} for o in out]
 
     def observed(th):
         out = model.observe(th, arrays, adjoint="reverse")  # JAX's rules, unrolled step
@@ -182,6 +179,19 @@ def test_simulation_jacobian_matches_forward_mode(case):
             lambda z: pick(cmodel.observe(z, carrays, unroll=False)), th
         )
     )(theta)
+    return theta, ad, cs, plain, value, status
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_simulation_jacobian_matches_forward_mode(case):
+    """Grouted tests, Heun: the Jacobian of every observable path with respect to the
+    grout parameters and k_n0, by jax.jacfwd of the step's unrolled program (so through
+    its custom jvp, integrator.step) and by complex steps, which go through no
+    differentiation rule. (The forward-mode adjoint of BatchedModel is checked against
+    the reverse sweep in test_calibrate_model.py, and the calibration's Jacobian against
+    complex steps in test_calibrate_twin.py.)"""
+    specs = CASES[case][0]
+    theta, ad, cs, plain, value, status = simulation_jacobians(case)
     for i, spec in enumerate(specs):
         assert int(status[i]) == 0
         for k in plain[i]:
@@ -209,22 +219,19 @@ SCENE_CASES = {
 }
 
 
-@pytest.mark.parametrize("case", list(SCENE_CASES))
-def test_scene_jacobian_matches_forward_mode(case):
-    """Through micromech.make_simulator (the path of mm.simulate and the fuzzing), on
-    scenes other than triaxials: jax.jacfwd against complex steps, for a sand friction
-    angle, a stiffness and three grout parameters."""
+def scene_jacobians(case):
+    """(theta, the Jacobians by jax.jacfwd and by complex steps, the real and complex
+    paths, the status) of ``SCENE_CASES[case]`` through micromech.make_simulator."""
     scene = SCENE_CASES[case]
     cfg = mm.config_for(scene, BASE, bonded=True)
     sim = mm.make_simulator(scene, cfg)
     # (the step's looped program in complex: the unrolled one takes twice its compile)
     csim = mm.make_simulator(scene, replace(cfg, unroll=False), dtype=jnp.complex128)
-    keys = ("q", "p", "eps_vol", "eps_axial", "G", "bond_ratio")
     theta = jnp.asarray([mm.to_public(BASE)[n] for n in SCENE_NAMES])
 
     def observed(th, simulator):
         out = simulator(mm.with_public(BASE, dict(zip(SCENE_NAMES, th, strict=True))), 0.5285)
-        return {k: out[k] for k in keys}, out["status"][-1]
+        return {k: out[k] for k in KEYS}, out["status"][-1]
 
     def with_aux(th):  # (one simulation traced, its observables also as the aux)
         out = observed(th, sim)
@@ -232,8 +239,17 @@ def test_scene_jacobian_matches_forward_mode(case):
 
     ad, (plain, status) = mm.jit(jax.jacfwd(with_aux, has_aux=True))(theta)
     value, cs = mm.jit(lambda th: complex_step.jacobian(lambda z: observed(z, csim)[0], th))(theta)
+    return theta, ad, cs, plain, value, status
+
+
+@pytest.mark.parametrize("case", list(SCENE_CASES))
+def test_scene_jacobian_matches_forward_mode(case):
+    """Through micromech.make_simulator (the path of mm.simulate and the fuzzing), on
+    scenes other than triaxials: jax.jacfwd against complex steps, for a sand friction
+    angle, a stiffness and three grout parameters."""
+    theta, ad, cs, plain, value, status = scene_jacobians(case)
     assert int(status) == 0
-    for k in keys:
+    for k in KEYS:
         np.testing.assert_allclose(value[k], plain[k], rtol=1e-12, atol=1e-15, err_msg=k)
         size = float(np.max(np.abs(plain["eps_axial" if "eps" in k else k])))
         for j, name in enumerate(SCENE_NAMES):
