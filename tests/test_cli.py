@@ -1420,6 +1420,7 @@ def test_a_ctrl_c_during_a_compile_is_held_until_it_returns(capsys):
     are as before (jaxlib's interrupted compile crashed the process: test_calibrate_run's
     test_ctrl_c_during_the_compile_exits_130_without_a_shutdown)."""
     import signal
+    import threading
     import time
 
     import jax
@@ -1437,7 +1438,11 @@ def test_a_ctrl_c_during_a_compile_is_held_until_it_returns(capsys):
 
         def compile(self, compiler_options=None):
             for _ in range(self.n):
-                os.kill(os.getpid(), signal.SIGINT)
+                # (to this thread: sent to the process, the signal may be taken by one of
+                # XLA's threads; in one run on a loaded machine, session 27, the last raise
+                # below did not come. Sent to the thread, the handler runs before the sleep
+                # returns)
+                signal.pthread_kill(threading.get_ident(), signal.SIGINT)
                 time.sleep(0.05)  # (the handler runs in this frame's next bytecodes)
             done.append(lowered.compile(compiler_options=compiler_options))
             return done[-1]
