@@ -20,6 +20,8 @@ Layout (every key is checked; an error names the file and the key)::
     steps = 200                       # optional; default: options.steps, else the larger
                                       # of 200 and the scene's default steps
     axial_strain_pct = 10.0           # optional, default: 1.03 x the data's largest strain
+                                      # (oedometer, isotropic: stress_end_kpa, default
+                                      # 1.03 x the data's largest stress)
     strain_range_pct = [0.0, 15.0]    # optional: use only the data in this strain range
 
     [options]                         # all optional
@@ -112,6 +114,14 @@ _STRESS_SCALE = {
     "oedometer": ("stress_end_kpa", False),
 }
 _STRESS_COLUMNS = ("q_kPa", "p_kPa", "sigma_axial_kPa", "sigma_radial_kPa")
+# the columns of the stress a stress-controlled scene loads to its stress_end_kpa (the
+# oedometer's axial stress; the isotropic test's, all three alike): the data's largest
+# reading in them is where the test went, the default stress_end_kpa (1 + STRAIN_MARGIN
+# times it, as axial_strain_pct) and the least one given
+_STRESS_END_COLUMNS = {
+    "oedometer": ("sigma_axial_kPa",),
+    "isotropic": ("p_kPa", "sigma_axial_kPa", "sigma_radial_kPa"),
+}
 _MONOTONIC_SHEAR = ("drained-triaxial", "undrained-triaxial", "constant-p")
 # scenes the objective cannot compare with data, and why (the loaded test ran, and failed
 # in its first evaluation with "the simulation stops at 2.4e-15 %; raise
@@ -404,7 +414,12 @@ def _check_units(
     if scene in _STRESS_SCALE:
         ref_key, drained = _STRESS_SCALE[scene]
         ref = float(args.get(ref_key, inspect.signature(SCENES[scene]).parameters[ref_key].default))
-        if scene in ("isotropic", "oedometer"):
+        if scene in ("isotropic", "oedometer") and ref_key not in args:
+            why = (
+                f"the scene's default {ref_key}, about where such a test loads to; "
+                f"left out, {ref_key} is taken from the data"
+            )
+        elif scene in ("isotropic", "oedometer"):
             why = f"the test is simulated to {ref_key}, and data below that leave most of it unread"
         elif drained:
             why = "the radial stress is held at p0_kpa, p and the axial stress start there"
@@ -522,6 +537,33 @@ def _check_units(
                 "sample, and a secant to the peak is far below it). Strains given as fractions "
                 "(0.2 for 20 %) in the percent column, or G_MPa in GPa, read like this",
             )
+
+
+def _stress_end(ctx, where, scene, args, data: LabTest, data_path: Path) -> None:
+    """Default a stress-controlled scene's stress_end_kpa from the data, or refuse one
+    given below them: the model is read at the data's axial strains along its loading,
+    and a reading beyond its end was compared with the path's last state, silently."""
+    found = [(v, c) for c in _STRESS_END_COLUMNS[scene] if (v := _largest(data, c)) is not None]
+    if not found:  # (no stress read: the scene's default, nothing to judge it by)
+        return
+    top, col = max(found)
+    scene_end = float(inspect.signature(SCENES[scene]).parameters["stress_end_kpa"].default)
+    given = args.get("stress_end_kpa")
+    # far above (STRESS_EXCESS times): the units look wrong, which _check_units says; the
+    # scene's default (or the value given) is kept then, not a stress of tens of MPa
+    if given is None and top <= STRESS_EXCESS * scene_end:
+        args["stress_end_kpa"] = top * (1.0 + STRAIN_MARGIN)
+    elif given is not None and given * (1 + 1e-9) < top <= STRESS_EXCESS * given:
+        ctx.fail(
+            f"{where}stress_end_kpa",
+            f"value {given:g} is not allowed: the data ({data_path.name}, column {col!r}) "
+            f"reach {top:.6g} kPa, beyond the simulated loading to {given:g} kPa; "
+            "the model is read at the data's axial strains along its loading, and a "
+            "reading beyond its end would be compared with the path's last state. Give a "
+            f"stress_end_kpa of at least {top:.6g} kPa, leave it out (default "
+            f"{1.0 + STRAIN_MARGIN:g} x the data's largest stress) or crop the data with "
+            "strain_range_pct",
+        )
 
 
 def _test(ctx, i, table, options, grouted: bool) -> TestConfig:
@@ -695,6 +737,8 @@ def _test(ctx, i, table, options, grouted: bool) -> TestConfig:
                 f"{1.0 + STRAIN_MARGIN:g} x the data's largest strain) or crop the data with "
                 "strain_range_pct",
             )
+    if scene in _STRESS_END_COLUMNS:
+        _stress_end(ctx, where, scene, args, data, data_path)
     if "e0" in table:
         e0 = _number(ctx, f"{where}e0", table["e0"], kind="pos")
         _against_meta(ctx, f"{where}e0", e0, data, data_path, "e0")
@@ -737,7 +781,10 @@ def _test(ctx, i, table, options, grouted: bool) -> TestConfig:
     except (TypeError, ValueError) as exc:
         ctx.fail(f"tests[{i}]", f"the scene cannot be built: {exc}")
     target = args["axial_strain_pct"] if "axial_strain_pct" in table else None
-    _check_units(ctx, where, scene, args, raw, data_path, target, grouted, p0_given)
+    # (a stress_end_kpa taken from the data is no measure of their units: they are judged
+    # against the scene's default then, as before the default was the data's)
+    given = {k: v for k, v in args.items() if k != "stress_end_kpa" or k in table}
+    _check_units(ctx, where, scene, given, raw, data_path, target, grouted, p0_given)
     return test
 
 

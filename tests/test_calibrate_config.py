@@ -232,12 +232,14 @@ def test_stresses_in_pa_are_a_warning_with_grout_undrained_or_oedometer(folder):
     cols["q_kPa"] = 99 * Q / Q.max()  # dilation under a back pressure: not said
     assert one_test(folder, cols, text=undrained).warnings == []
     # an oedometer against its stress_end_kpa, loading to 407 kPa as the shipped OE*.dat
+    # (given 410 kPa: a stress_end_kpa below the data's 407 is refused, as is not a unit
+    # mistake, test_a_stress_end_below_the_data_is_refused_and_left_out_is_the_data_s)
     strain = np.linspace(0.0, 1.0, 20)
     oed = BASE.replace('["q_kPa", "G_MPa"]', '["sigma_axial_kPa"]').replace(
         "drained-triaxial", "oedometer"
     )
     sigma = 0.111 + 407.0 * strain**2
-    for end, factor, said in ((400.0, 1.0, None), (400.0, 1000.0, "Pa"), (0.4, 1.0, "MPa")):
+    for end, factor, said in ((410.0, 1.0, None), (400.0, 1000.0, "Pa"), (0.4, 1.0, "MPa")):
         cols = {"eps_axial_pct": strain, "sigma_axial_kPa": factor * sigma}
         write_csv(folder / "tx.csv", LabTest("tx", cols, {"p0_kpa": 0.111, "e0": 0.55}))
         lines = load_config(write(folder, oed + f"stress_end_kpa = {end!r}\n")).warnings
@@ -325,6 +327,64 @@ def test_an_oedometer_stress_far_below_stress_end_is_a_warning(folder):
         for line, words in zip(lines, said, strict=True):
             assert "tx.csv, column 'sigma_axial_kPa'" in line and words in line, line
             assert "stress_end_kpa = 400 kPa" in line, line
+
+
+@pytest.mark.parametrize("scene", ["oedometer", "isotropic"])
+def test_a_stress_end_below_the_data_is_refused_and_left_out_is_the_data_s(folder, scene):
+    """Data loading to 800 kPa were simulated to the scene's default stress_end_kpa (400
+    kPa oedometer, 1000 isotropic) or to one given below them, and their readings beyond
+    it compared with the path's last state, silently or with a message that blamed the
+    start values. Left out, stress_end_kpa is now 1.03 x the data's largest stress (an
+    oedometer's axial stress, an isotropic test's p or its axial or radial stress, within
+    strain_range_pct); given below it, it is refused at load, naming the key and both
+    values. Data far above the scene's default (Pa under a kPa header) keep the default
+    and the unit warning."""
+    column = "sigma_axial_kPa" if scene == "oedometer" else "p_kPa"
+    text = BASE.replace('["q_kPa", "G_MPa"]', '["eps_vol_pct"]')
+    text = text.replace("drained-triaxial", scene)
+    strain = np.linspace(0.0, 0.4, 20)
+    stress = 10.0 + 790.0 * (strain / 0.4) ** 2  # to 800 kPa
+
+    def load(extra="", factor=1.0, col=column):
+        cols = {"eps_axial_pct": strain, "eps_vol_pct": strain, col: factor * stress}
+        write_csv(folder / "tx.csv", LabTest("tx", cols, {"p0_kpa": 10.0, "e0": 0.55}))
+        return load_config(write(folder, text + extra))
+
+    cfg = load()
+    assert cfg.tests[0].scene_args["stress_end_kpa"] == pytest.approx(800.0 * (1 + STRAIN_MARGIN))
+    assert cfg.warnings == [] and cfg.tests[0].build_scene().segments[0].rows[0].value == (
+        pytest.approx(0.824)
+    )
+    if scene == "isotropic":  # (any of its stresses: the three are alike)
+        assert load(col="sigma_radial_kPa").tests[0].scene_args["stress_end_kpa"] == (
+            pytest.approx(824.0)
+        )
+    cfg = load("strain_range_pct = [0.0, 0.2]\n")  # (the readings compared: to 187 kPa)
+    top = float(stress[strain <= 0.2].max())
+    assert 180.0 < top < 190.0 and cfg.tests[0].scene_args["stress_end_kpa"] == top * 1.03
+    for end in (200.0, 799.0):
+        with pytest.raises(ConfigError) as err:
+            load(f"stress_end_kpa = {end}\n")
+        msg = str(err.value)
+        assert f"key 'tests[1].stress_end_kpa': value {end:g} is not allowed: the data " in msg
+        assert f"(tx.csv, column {column!r}) reach 800 kPa, beyond the simulated loading to" in msg
+        assert "Give a stress_end_kpa of at least 800 kPa, leave it out (default 1.03 x" in msg
+    for end in (800.0, 1000.0):  # at or beyond the data: as given
+        assert load(f"stress_end_kpa = {end}\n").tests[0].scene_args["stress_end_kpa"] == end
+    # no stress column: the scene's default, nothing to take it from
+    cols = {"eps_axial_pct": strain, "eps_vol_pct": strain}
+    write_csv(folder / "tx.csv", LabTest("tx", cols, {"p0_kpa": 10.0, "e0": 0.55}))
+    assert "stress_end_kpa" not in load_config(write(folder, text)).tests[0].scene_args
+    # in Pa: the unit check judges them against the scene's default, which is kept
+    cfg = load(factor=1000.0)
+    default = 400.0 if scene == "oedometer" else 1000.0
+    assert "stress_end_kpa" not in cfg.tests[0].scene_args
+    (line,) = cfg.warnings
+    assert f"x stress_end_kpa = {default:g} kPa; expected at most 100 x stress_end_kpa" in line
+    # in MPa, left out: said against the scene's default (the simulated end is the data's)
+    (line,) = load(factor=1e-3).warnings
+    assert f"the largest value is 0.8 kPa, {0.8 / default:.2g} x stress_end_kpa" in line, line
+    assert "(the scene's default stress_end_kpa, about where such a test loads to; left " in line
 
 
 def test_q_at_small_strains_is_not_judged(folder):
