@@ -122,6 +122,16 @@ _STRESS_END_COLUMNS = {
     "oedometer": ("sigma_axial_kPa",),
     "isotropic": ("p_kPa", "sigma_axial_kPa", "sigma_radial_kPa"),
 }
+# a cyclic test's data must be its first loading (_first_loading): none of its strains
+# behind the start, nor of q of the sign opposite to the loading, by more than this share
+# of the largest: ten times the default noise (1 % of the largest magnitude), so that a
+# first loading's readings near 0 are far within it, and a reloading's from the last
+# reversal (q there near its largest, of the other sign) far beyond
+FIRST_LOADING_SHARE = 0.1
+_FIRST_QUARTER = (
+    "the model of a cyclic test is compared with the data along its first loading only "
+    "(the first quarter cycle, from the start to the first reversal)"
+)
 _MONOTONIC_SHEAR = ("drained-triaxial", "undrained-triaxial", "constant-p")
 # scenes the objective cannot compare with data, and why (the loaded test ran, and failed
 # in its first evaluation with "the simulation stops at 2.4e-15 %; raise
@@ -539,6 +549,59 @@ def _check_units(
             )
 
 
+def _first_loading(ctx, where, args, data: LabTest, data_path: Path) -> None:
+    """Refuse a cyclic test's data that are not its first loading (docs/calibration.md,
+    "Data files"): the objective reads the model along its first loading (the running
+    maximum of its axial strain), so a later branch (a reloading) would be compared with
+    the first quarter cycle."""
+    d = {k: p.default for k, p in inspect.signature(SCENES["cyclic-triaxial"]).parameters.items()}
+    d.update(args)
+    end = None  # the first reversal's strain (strain control)
+    if d["control"] == "strain":
+        end = float(d["mean_pct"]) + float(d["amplitude_pct"])
+        quarter = f"from 0 to mean_pct + amplitude_pct = {end:g} %"
+    else:
+        quarter = f"from q = 0 to q_amplitude_kpa = {float(d['q_amplitude_kpa']):g} kPa"
+    sign = -1.0 if end is not None and end < 0 else 1.0
+    way = "in extension" if sign < 0 else "in compression"
+    strain = data.strain
+    far, back = float(np.max(sign * strain)), float(np.min(sign * strain))
+    text, like = None, "A later branch of the cycles (a reloading) reads like this"
+    how = "an edited file"
+    if strain.size > 1 and (strain[-1] - strain[0]) * sign < 0:
+        like = "A later branch of the cycles (an unloading) reads like this"
+        rises = "falls" if sign > 0 else "rises"
+        text = (
+            f"the axial strain {rises}, from {strain[0] + 0.0:g} to {strain[-1]:g} %, but the "
+            f"first quarter cycle loads {way} ({quarter})"
+        )
+    elif end is not None and far > abs(end) * (1 + 1e-9) + 1e-12:
+        like = "The path turns back there and reaches no further"
+        span = f"[0, {end:g}]" if end > 0 else f"[{end:g}, 0]"
+        how = f"strain_range_pct = {span}, or an edited file"
+        text = f"the axial strain reaches {sign * far:g} %, beyond the first reversal ({quarter})"
+    elif back < -FIRST_LOADING_SHARE * far:
+        text = (
+            f"the axial strain starts at {sign * back:g} %, behind the test's start at 0 "
+            f"by more than {FIRST_LOADING_SHARE:g} x the largest strain ({sign * far:g} %), "
+            f"while the first quarter cycle loads {way} ({quarter})"
+        )
+    elif (q := data.readings("q_kPa")[1] if "q_kPa" in data.columns else np.array([])).size:
+        worst = float(np.min(sign * q))
+        if worst < -FIRST_LOADING_SHARE * float(np.max(np.abs(q))):
+            text = (
+                f"q reads {sign * worst:.4g} kPa, of the sign opposite to the first quarter "
+                f"cycle's loading {way} ({quarter}) by more than {FIRST_LOADING_SHARE:g} x "
+                f"its largest magnitude ({float(np.max(np.abs(q))):.4g} kPa)"
+            )
+    if text is not None:
+        ctx.fail(
+            f"{where}data",
+            f"{data_path.name}: not the first loading of the cyclic test: {text}. {like}, "
+            f"and {_FIRST_QUARTER}: give its readings ({how})",
+        )
+
+
 def _stress_end(ctx, where, scene, args, data: LabTest, data_path: Path) -> None:
     """Default a stress-controlled scene's stress_end_kpa from the data, or refuse one
     given below them: the model is read at the data's axial strains along its loading,
@@ -628,13 +691,15 @@ def _test(ctx, i, table, options, grouted: bool) -> TestConfig:
     if step.size and not (np.all(step > 0) or np.all(step < 0)):
         j = int(np.flatnonzero(step * np.sign(step[0]) <= 0)[0])  # (the first wrong step)
         reading = int(np.flatnonzero(keep)[j + 1]) + 1 if rng is not None else j + 2
+        keep_what = "keep a branch of one direction (strain_range_pct, or an edited file)"
+        if scene == "cyclic-triaxial":  # (its later branches read as its first: refused)
+            keep_what = f"{_FIRST_QUARTER}; keep its readings (an edited file)"
         ctx.fail(
             f"{where}data",
             f"{data_path.name}: the axial strain (eps_axial_pct) goes from "
             f"{data.strain[j]:g} to {data.strain[j + 1]:g} % at reading {reading} of the file"
             f"{within}; it must be strictly monotone, since the model is read at the data's "
-            "axial strains (one value at each): keep a branch of one direction "
-            "(strain_range_pct, or an edited file)",
+            f"axial strains (one value at each): {keep_what}",
         )
     for c in cols:
         taken = data.readings(c)[1]
@@ -780,6 +845,8 @@ def _test(ctx, i, table, options, grouted: bool) -> TestConfig:
         test.build_scene()
     except (TypeError, ValueError) as exc:
         ctx.fail(f"tests[{i}]", f"the scene cannot be built: {exc}")
+    if scene == "cyclic-triaxial":
+        _first_loading(ctx, where, args, data, data_path)
     target = args["axial_strain_pct"] if "axial_strain_pct" in table else None
     # (a stress_end_kpa taken from the data is no measure of their units: they are judged
     # against the scene's default then, as before the default was the data's)

@@ -105,8 +105,9 @@ def test_the_example_of_the_docs_loads_as_written(tmp_path):
         edited = example.replace("steps = 200  ", "# steps = 200").replace(
             'scene = "drained-triaxial"', f'scene = "{scene}"'
         )
-        if scene == "cyclic-triaxial":
+        if scene == "cyclic-triaxial":  # (of its data, the first quarter cycle)
             edited = edited.replace("axial_strain_pct = 10.3", "amplitude_pct = 0.5")
+            edited = edited.replace("[0.0, 15.0]", "[0.0, 0.5]")
             edited = edited.replace('"eps_vol_pct", "G_MPa"', '"eps_vol_pct"')
         assert load_config(write(tmp_path, edited)).tests[0].steps == steps
 
@@ -714,6 +715,97 @@ def test_a_column_with_readings_at_some_strains_is_judged_by_those(folder):
     write_csv(folder / "tx.csv", LabTest("tx", cols, {"p0_kpa": 100.0, "e0": 0.55}))
     with pytest.raises(ConfigError, match="3 fitted parameters but the tests give 2 reading"):
         load_config(write(folder, text))
+
+
+CYCLIC = (
+    'fit = ["k_p0"]\n[[tests]]\nscene = "cyclic-triaxial"\ndata = "tx.csv"\n'
+    'columns = ["q_kPa", "eps_vol_pct"]\namplitude_pct = 0.04\ncycles = 1\n'
+)
+
+
+def put(folder, strain, q):
+    """tx.csv of these readings (and eps_vol), p0 100 kPa."""
+    cols = {"eps_axial_pct": strain, "q_kPa": q, "eps_vol_pct": 0.3 * np.asarray(strain)}
+    write_csv(folder / "tx.csv", LabTest("tx", cols, {"p0_kpa": 100.0, "e0": 0.55}))
+
+
+def cyclic(folder, strain, q, extra=""):
+    """A config of one strain-controlled cyclic test (amplitude 0.04 %) of these data."""
+    put(folder, strain, q)
+    return load_config(write(folder, CYCLIC + extra))
+
+
+def test_a_cyclic_test_s_later_branch_is_refused_and_its_first_loading_loads(folder):
+    """A cyclic test's reloading (cycle 1, its strain rising from -0.008 to 0.039 %) was
+    loaded and compared with the model's first loading, which the objective reads (loss
+    6.3e4 at the truth); a full record's message said 'keep a branch of one direction'.
+    Data that are not the first loading are now refused at load: strains behind the
+    start or q of the sign opposite to the loading, beyond 0.1 x the largest (10 x the
+    default noise), an extension where the first quarter is a compression, strains
+    beyond the first reversal. A first loading with noisy readings near 0 loads."""
+    # the shape of mm.simulate's (fontainebleau, e0 0.6, 100 kPa, axisym-32): first
+    # loading to 45.7 kPa at 0.04 %, unloading to -65.3 at -0.04 %, reloading to 101
+    first = np.linspace(0.0, 0.04, 21)
+    rng = np.random.default_rng(7)
+    noisy_q = 45.7 * np.sqrt(first / 0.04) + rng.normal(0.0, 0.02 * 45.7, first.size)
+    noisy_q[0] = -0.08 * 45.7  # (a load cell zeroed a little off, within 0.1 x)
+    noisy = first + rng.normal(0.0, 0.02 * 0.04, first.size)
+    noisy = np.sort(noisy) - 0.08 * 0.04 - noisy.min()  # (strictly rising, from -0.0032 %)
+    assert np.all(np.diff(noisy) > 0) and noisy[0] == pytest.approx(-0.0032)
+    assert cyclic(folder, noisy, noisy_q).tests[0].scene == "cyclic-triaxial"
+    late = first[first >= 0.012]  # (a record begun late: not judged by its start)
+    assert len(cyclic(folder, late, 45.7 * np.sqrt(late / 0.04)).tests[0].data) == 15
+    reload = np.linspace(-0.04, 0.04, 41)
+    q_re = -65.3 + (101.1 + 65.3) * ((reload + 0.04) / 0.08) ** 1.3
+    audit = (reload >= -0.008) & (reload <= 0.039)
+    for strain, q, said in (
+        (reload, q_re, "the axial strain starts at -0.04 %, behind the test's start at 0"),
+        (reload[audit], q_re[audit], "the axial strain starts at -0.008 %, behind the test"),
+        (first, 45.7 * np.sqrt(first / 0.04) - 0.15 * 45.7, "q reads -6.855 kPa, of the"),
+        (-first, -45.7 * np.sqrt(first / 0.04), "the axial strain falls, from 0 to -0.04 %, but"),
+        (first * 1.5, 45.7 * np.sqrt(first / 0.04), "0.06 %, beyond the first reversal (from"),
+    ):
+        with pytest.raises(ConfigError) as err:
+            cyclic(folder, strain, q)
+        msg = str(err.value)
+        assert "key 'tests[1].data': tx.csv: not the first loading of the cyclic test: " in msg
+        assert said in msg, msg
+        assert "(from 0 to mean_pct + amplitude_pct = 0.04 %)" in msg, msg
+        assert "compared with the data along its first loading only (the first quarter" in msg
+    with pytest.raises(ConfigError, match=r"no further, .*\(strain_range_pct = \[0, 0.04\], or"):
+        cyclic(folder, first * 1.5, 45.7 * np.sqrt(first / 0.04))
+    assert len(cyclic(folder, first * 1.5, first, "strain_range_pct = [0, 0.04]\n").tests[0].data)
+    # the same first loading of a cyclic test starting in extension (mean -0.1 %)
+    ext = cyclic(folder, -first * 1.5, -45.7 * np.sqrt(first / 0.04), "mean_pct = -0.1\n")
+    assert ext.tests[0].scene_args["mean_pct"] == -0.1
+    # under stress control the first quarter is a compression; a reloading is seen by q
+    # (its strains, ratcheting, above 0)
+    stress = 'control = "stress"\nq_amplitude_kpa = 40.0\n'
+    text = CYCLIC.replace("amplitude_pct = 0.04\n", "")
+    put(folder, first, 40.0 * np.sqrt(first / 0.04))
+    assert load_config(write(folder, text + stress)).tests[0].scene_args["control"] == "stress"
+    with pytest.raises(ConfigError, match="rises, from 0 to 0.04 %, but the first quarter cycle"):
+        load_config(write(folder, CYCLIC + "mean_pct = -0.1\n"))  # (its first quarter: -0.06 %)
+    put(folder, -first, -45.7 * np.sqrt(first / 0.04))
+    with pytest.raises(ConfigError, match=r"falls, from 0 to -0.04 %, but .*\(from q = 0 to"):
+        load_config(write(folder, text + stress))
+    put(folder, 0.01 + first, np.linspace(-40.0, 40.0, 21))
+    with pytest.raises(ConfigError, match=r"q reads -40 kPa.*\(from q = 0 to q_amplitude_kpa = 40"):
+        load_config(write(folder, text + stress))
+    # a full record: its message says what can be compared
+    full = np.concatenate([first, 0.04 - first[1:] * 2, -0.04 + first[1:] * 2])
+    meta = {"p0_kpa": 100.0, "e0": 0.55, "abscissa": "step"}
+    cols = {"eps_axial_pct": full, "q_kPa": full * 1000, "step": np.arange(full.size)}
+    write_csv(folder / "tx.csv", LabTest("tx", cols, meta))
+    with pytest.raises(ConfigError) as err:
+        load_config(write(folder, CYCLIC.replace('"q_kPa", "eps_vol_pct"', '"q_kPa"')))
+    msg = str(err.value)
+    assert "goes from 0.04 to 0.036 % at reading 22 of the file; it must be strictly" in msg
+    assert msg.endswith(
+        "along its first loading only (the first quarter cycle, from the start to the "
+        "first reversal); keep its readings (an edited file)"
+    ), msg
+    assert "keep a branch of one direction" not in msg
 
 
 def test_p0_and_e0_given_against_other_values_in_the_data_are_said(folder):
