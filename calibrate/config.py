@@ -679,9 +679,17 @@ def _test(ctx, i, table, options, grouted: bool) -> TestConfig:
         rng = (float(rng[0]), float(rng[1]))
         keep = (data.strain >= rng[0]) & (data.strain <= rng[1])
         if keep.sum() < 2:
+            kept = (
+                "no data row"
+                if not keep.any()
+                else f"1 data row (at {float(data.strain[keep][0]):g} %)"
+            )
             ctx.fail(
                 f"{where}strain_range_pct",
-                f"keeps {int(keep.sum())} data rows; at least 2 are needed",
+                f"value [{rng[0]:g}, {rng[1]:g}] % keeps {kept} of {data_path.name}, whose "
+                f"{data.strain.size} axial strains lie at {float(data.strain.min()):g} to "
+                f"{float(data.strain.max()):g} %; at least 2 rows are needed: give a range "
+                "[low, high] in % that holds 2 or more of the data's strains, or leave it out",
             )
         data = LabTest(data.name, {k: v[keep] for k, v in data.columns.items()}, data.meta)
     # (as the objective's series refuse them, but naming the file and the key, before any

@@ -666,6 +666,27 @@ def test_series_the_objective_cannot_read_are_refused_naming_file_and_key(folder
     assert len(cfg.tests[0].data) == 34
 
 
+def test_a_strain_range_that_keeps_too_few_rows_says_where_the_data_lie(folder):
+    """'keeps 0 data rows; at least 2 are needed' (and '1 data rows') said neither the
+    range nor where the data's strains lie; the message now gives both, the row kept and
+    what is allowed."""
+    with pytest.raises(ConfigError) as err:
+        load_config(write(folder, BASE + "strain_range_pct = [10.0, 20.0]\n"))
+    assert str(err.value).endswith(
+        "key 'tests[1].strain_range_pct': value [10, 20] % keeps no data row of tx.csv, "
+        "whose 20 axial strains lie at 0.1 to 8 %; at least 2 rows are needed: give a range "
+        "[low, high] in % that holds 2 or more of the data's strains, or leave it out"
+    ), err.value
+    with pytest.raises(ConfigError) as err:
+        load_config(write(folder, BASE + "strain_range_pct = [0.0, 0.3]\n"))
+    assert "value [0, 0.3] % keeps 1 data row (at 0.1 %) of tx.csv, whose 20 axial" in str(
+        err.value
+    ), err.value
+    assert (
+        len(load_config(write(folder, BASE + "strain_range_pct = [0.0, 0.6]\n")).tests[0].data) == 2
+    )
+
+
 def test_a_column_with_readings_at_some_strains_is_judged_by_those(folder):
     """Readings not taken (NaN, empty fields) are left out of every check (with them the
     largest stress would be NaN, and a comparison with NaN false: a column in MPa would
