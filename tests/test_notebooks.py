@@ -66,6 +66,10 @@ for n in ("fad0_n", "xi", "eta_b_mm", "beta"):
     # the profile's widening never narrows an error
     assert doc["std"][n] >= doc["std_conditional"][n] * (1 - 1e-9), n
 assert abs(doc["residual_variance"] - 1.0) < 0.2, doc["residual_variance"]
+# the discretisation line: at simulate's defaults a fit would move some parameters by
+# several standard errors (the twin's data share the calibration's settings)
+shift = [abs(v) for v in doc["discretisation"]["shift_std"].values() if v is not None]
+assert doc["discretisation"]["limits_fit"] and max(shift) > 2.0, doc["discretisation"]
 # design study: every test ran; more data never widen a standard deviation
 assert all(s == 0 for s in study["status"].values()), study["status"]
 for label, std in table.items():
