@@ -82,6 +82,10 @@ assert doc["loss"] < 0.1 * doc["start_loss"], (doc["loss"], doc["start_loss"])
 for t in doc["tests"]:
     for q in ("q_kPa", "eps_vol_pct"):
         assert 0.0 < t["rms_pct_of_max"][q] < 30.0, (t["name"], q, t["rms_pct_of_max"])
+# the residuals line: a variance far above 1, every test missed by several % of its maximum
+assert doc["residual_variance"] > 10.0, doc["residual_variance"]
+assert "exceed the noise level" in doc["residual_check"]["summary"], doc["residual_check"]
+assert all(min(t["rms_pct_of_max"].values()) > 2.0 for t in doc["tests"]), doc["tests"]
 """,
     "04_sensitivity.ipynb": """
 m = smap["map"]  # tests x (fad0_n, xi, eta_b_mm, delta_b_mm, beta)
