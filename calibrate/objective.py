@@ -76,6 +76,18 @@ def running_max(x):
     return jnp.max(jnp.where(lower, x[None, :], -jnp.inf), axis=1)
 
 
+#: where the path of a scene without an axial_strain_pct reaches its largest axial strain,
+#: in its own keys (check_coverage's message)
+_LOADING_END = {
+    "oedometer": "an oedometer test at stress_end_kpa",
+    "isotropic": "an isotropic test at stress_end_kpa",
+    "cyclic-triaxial": (
+        "a cyclic test is compared along its first quarter cycle, which ends at "
+        "q_amplitude_kpa in stress control, at mean_pct + amplitude_pct in strain control"
+    ),
+}
+
+
 def interp_weights(x, xp):
     """Where the points ``x`` fall on the sorted ``xp``, for :func:`interp_apply`.
 
@@ -550,7 +562,7 @@ class Objective:
                 else:  # (an oedometer or isotropic test ends at its stress, not a strain)
                     how = (
                         f"scene {scene!r} takes no axial_strain_pct: its path ends where its "
-                        "loading does (an oedometer or isotropic test at stress_end_kpa), and "
+                        f"loading does ({_LOADING_END.get(scene, 'its last segment')}), and "
                         "the model deforms less than the data by then at these parameter "
                         "values: start from softer ones, load further, or drop the data "
                         "beyond it (strain_range_pct)"

@@ -406,11 +406,12 @@ def test_data_that_go_back_over_the_loading_are_refused(tmp_path):
     assert doc["tests"][0]["points"] == {"q_kPa": 20, "eps_vol_pct": 20}
 
 
-@pytest.mark.parametrize("scene", ["oedometer", "drained-triaxial"])
+@pytest.mark.parametrize("scene", ["oedometer", "drained-triaxial", "cyclic-triaxial"])
 def test_data_beyond_the_path_are_said_in_the_scene_s_terms(scene):
     # a Karlsruhe oedometer's loading (OE3, loose: 3.19 % at 407 kPa) on the preset's
     # stiff contacts ends at 0.33 %, and the error said "raise axial_strain_pct", a key
-    # the oedometer scene refuses (it ends at its stress_end_kpa)
+    # the oedometer scene refuses (it ends at its stress_end_kpa); a stress-controlled
+    # cycle's first quarter (session 27) was said in an oedometer's terms
     from types import SimpleNamespace
 
     from calibrate.objective import Objective, Series
@@ -431,6 +432,9 @@ def test_data_beyond_the_path_are_said_in_the_scene_s_terms(scene):
         assert "raise axial_strain_pct" not in text
         assert "scene 'oedometer' takes no axial_strain_pct" in text
         assert "stress_end_kpa" in text and "strain_range_pct" in text
+    elif scene == "cyclic-triaxial":
+        assert "oedometer" not in text and "stress_end_kpa" not in text, text
+        assert "first quarter cycle, which ends at q_amplitude_kpa in stress control" in text
     else:
         assert text.endswith("raise axial_strain_pct or drop the data beyond it")
 
