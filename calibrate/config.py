@@ -1007,7 +1007,12 @@ def load_config(path: str | Path) -> CalibrationConfig:
         ctx.fail("ties", 'must be a table of target = "fitted source"')
     for target, source in ties.items():
         if target not in P.PARAM_NAMES or target in fit:
-            ctx.fail(f"ties.{target}", "the target must be a parameter that is not fitted")
+            what = "unknown parameter" if target not in P.PARAM_NAMES else "a fitted parameter"
+            free = ", ".join(n for n in P.PARAM_NAMES if n not in fit)
+            ctx.fail(
+                f"ties.{target}",
+                f"{what}; the target must be a parameter that is not fitted: {free}",
+            )
         if source not in fit:
             ctx.fail(
                 f"ties.{target}",

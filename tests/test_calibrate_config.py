@@ -545,6 +545,16 @@ def test_the_warnings_are_said_before_the_run(folder):
         (lambda s: s + "\n[bounds]\nxi = [1.0, 0.5]\n", "bounds", "xi"),
         (lambda s: s + "\n[bounds]\nbeta = [1.0, 5.0]\n", "bounds.beta", "not a fitted"),
         (lambda s: s + "\n[ties]\nk_t0 = 'k_n0'\n", "ties.k_t0", "fitted parameter"),
+        (  # a misspelt target: said as such, with the names a target may have
+            lambda s: s + "\n[ties]\nk_t00 = 'xi'\n",
+            "ties.k_t00",
+            "unknown parameter; the target must be a parameter that is not fitted: d50_mm,",
+        ),
+        (
+            lambda s: s + "\n[ties]\nxi = 'fad0_n'\n",
+            "ties.xi",
+            "a fitted parameter; the target must be a parameter that is not fitted: d50_mm,",
+        ),
         (lambda s: "bounds = [0.5, 2.0]\n" + s, "bounds", "give a table name = [low, high]"),
         (lambda s: "name = 5\n" + s, "name", "value 5 is not allowed; it must be a string"),
         (lambda s: "description = [1]\n" + s, "description", "it must be a string"),
