@@ -689,8 +689,6 @@ def build_scene(args, steps: bool = True):
             f"{', '.join(SCENE_FLAGS[k] for k in wrong)} does not apply to scene "
             f"{args.scene}; it takes {allowed}"
         )
-    if args.unload_to_kpa is not None and args.stress_end_kpa is None:
-        raise UsageError("--unload-to-kpa needs --stress-end-kpa (the end of loading)")
     if "q_amplitude_kpa" in given:  # stress cycles
         if "amplitude_pct" in given:
             raise UsageError(

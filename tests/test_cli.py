@@ -202,6 +202,28 @@ def test_stress_end_isotropic(scheme, tmp_path):
     assert cols["void_ratio"][-1] < cols["void_ratio"][0]
 
 
+@pytest.mark.parametrize("scene", ["oedometer", "isotropic"])
+def test_unloading_from_the_default_stress_end(scene, tmp_path):
+    # --unload-to-kpa alone was refused ("needs --stress-end-kpa"), while micromech info
+    # lists the stress end a scene takes without the flag (400 and 1000 kPa): the test
+    # now loads there and unloads, as the scene does in Python
+    import inspect
+
+    from micromech.scenes import SCENES
+
+    end = inspect.signature(SCENES[scene]).parameters["stress_end_kpa"].default
+    out = tmp_path / "un.csv"
+    args = [*ISO, "--unload-to-kpa", "50", "--out", str(out)]
+    args[2] = scene
+    assert main(args) == 0
+    sa = read(out)["sigma_axial_kPa"]
+    assert sa.max() == pytest.approx(end, rel=1e-6) and sa[-1] == pytest.approx(50.0, rel=1e-6)
+    err = tmp_path / "no.csv"  # above the default end: refused as an unloading that rises
+    args = [*ISO, "--unload-to-kpa", str(2 * end), "--out", str(err)]
+    args[2] = scene
+    assert main(args) == 2 and not err.exists()
+
+
 @pytest.mark.parametrize("scheme", ["euler", "heun"])
 def test_stress_end_oedometer_and_unloading(scheme, tmp_path):
     out = tmp_path / "oed.csv"
