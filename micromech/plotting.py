@@ -525,3 +525,182 @@ def sweep_figure(rows, title: str | None = None, max_strain_pct: float | None = 
     if title:
         fig.suptitle(title)
     return fig
+
+
+# --------------------------------------------------------------------------- one result
+
+P_KPA = r"mean effective stress $p'$ (kPa)"
+SIGMA_A = r"axial effective stress $\sigma_a'$ (kPa)"
+GAMMA = r"shear strain $\gamma = 2\,\varepsilon_{12}$ (%)"
+TAU = r"shear stress $\tau = \sigma_{12}$ (kPa)"
+SIGMA_N = r"normal effective stress $\sigma_{22}'$ (kPa)"
+U_KPA = r"excess pore pressure $\Delta u$ (kPa)"
+G_MPA = r"shear modulus $G$ (MPa, bender element)"
+BOND = r"bond ratio mean($f_{ad}$) / $f_{ad}^0$ (-)"
+VOID = "void ratio e (-)"
+
+
+def _log(label: str) -> str:
+    """An axis label for a log axis: ``... (kPa)`` -> ``... (kPa, log scale)``."""
+    return label[:-1] + ", log scale)"
+
+
+def _first_loading(x: np.ndarray) -> int:
+    """The number of rows up to the first reversal of ``x`` (all where it never
+    reverses): a stiffness decay is drawn for the first loading."""
+    step = np.diff(x)
+    scale = np.nanmax(np.abs(x), initial=0.0) * 1e-9
+    moving = np.flatnonzero(np.abs(step) > scale)
+    if moving.size == 0:
+        return x.size
+    back = np.flatnonzero(np.sign(step) * np.sign(step[moving[0]]) < 0)
+    back = back[np.abs(step[back]) > scale]
+    return x.size if back.size == 0 else int(back[0]) + 1
+
+
+def _start_text(settings: dict) -> str:
+    """e0 and the initial stress of a result's settings, as the summary gives them:
+    ``e0 = 0.57, p0' = 100 kPa`` (an anisotropic start as its components)."""
+    parts = []
+    if isinstance(settings.get("e0"), (int, float)):
+        parts.append(f"e0 = {settings['e0']:.4g}")
+    try:
+        s0 = [float(x) for x in str(settings["sigma0_kpa"]).split(",")]
+    except (KeyError, ValueError):
+        s0 = []
+    if s0:
+        normal, shear = s0[:3], s0[3:]
+        if len(set(normal)) == 1 and not any(shear):
+            parts.append(f"p0' = {normal[0]:.4g} kPa")
+        else:
+            parts.append(f"σ0' = {', '.join(f'{x:.4g}' for x in s0)} kPa")
+    return ", ".join(parts)
+
+
+def result_title(result, material: str | None = None) -> str:
+    """A result's title: its scene, the ``material`` (a text, e.g. ``fontainebleau
+    sand, clean``) if given, e0 and the initial stress."""
+    if not isinstance(result, Result):
+        raise TypeError(f"result must be a micromech Result, got a {type(result).__name__}")
+    start = _start_text(result.settings)
+    head = f"{result.scene}: {material}" if material else result.scene
+    return f"{head}; {start}" if start else head
+
+
+def _bonded(result) -> bool:
+    """Grouted sand: fad0_n > 0 in the parameters (a hand-built result without them: a
+    bond ratio other than 0, the clean-sand column)."""
+    fad0 = result.params.get("fad0_n")
+    if fad0 is not None:
+        return float(fad0) > 0
+    return bool(np.any(np.nan_to_num(np.asarray(result["bond_ratio"], float)) != 0))
+
+
+def _result_panels(result) -> list[tuple]:
+    """(x, y, x label, y label, log x, inverted y) of each panel of
+    :func:`result_figure`, by the scene."""
+
+    def col(name):
+        if name not in result.columns:
+            raise ValueError(
+                f"this {result.scene!r} result has no {name!r} column, which its figure "
+                f"needs; its columns: {', '.join(result.columns) or 'none'}"
+            )
+        return np.asarray(result.columns[name], float)
+
+    bonded = _bonded(result)
+    if result.scene in ("isotropic", "oedometer"):
+        s, s_label = (
+            (col("sigma_axial_kPa"), SIGMA_A)
+            if result.scene == "oedometer"
+            else (col("p_kPa"), P_KPA)
+        )
+        panels = [
+            (s, col("void_ratio"), _log(s_label), VOID, True, False),
+            (s, col("eps_axial_pct"), s_label, EPS_A + "  (+ compression, down)", False, True),
+        ]
+        if bonded:
+            panels.append((s, col("bond_ratio"), _log(s_label), BOND, True, False))
+        return panels
+    if result.scene == "simple-shear":
+        x, x_label, x_log = (
+            2.0 * col("eps_12_pct"),
+            GAMMA,
+            r"shear strain $|\gamma|$ (%, log scale)",
+        )
+        tau, normal = col("sigma_12_kPa"), col("sigma_22_kPa")
+        eps_v = col("eps_vol_pct")
+        panels = [(x, tau, x_label, TAU, False, False)]
+        if np.nanmax(np.abs(eps_v), initial=0.0) < 1e-9:  # constant volume: sigma_22 moves
+            panels.append((x, normal, x_label, SIGMA_N, False, False))
+        else:
+            panels.append((x, eps_v, x_label, EPS_V, False, False))
+        panels.append((normal, tau, SIGMA_N, TAU, False, False))
+    else:
+        x, x_label = col("eps_axial_pct"), EPS_A
+        x_log = r"axial strain $|\varepsilon_a|$ (%)"
+        q = col("q_kPa")
+        panels = [(x, q, x_label, Q_KPA, False, False)]
+        if result.settings.get("drained", True):
+            panels.append((x, col("eps_vol_pct"), x_label, EPS_V, False, False))
+        else:
+            panels.append((x, col("u_kPa"), x_label, U_KPA, False, False))
+        panels.append((col("p_kPa"), q, P_KPA, Q_KPA, False, False))
+    # on the log axis, the first loading (to the first reversal of the strain)
+    n = _first_loading(x)
+    x_log = _log(x_log if n == x.size else x_log[:-1] + ", first loading)")
+    g = col("G_MPa")
+    if np.any(np.isfinite(g[:n]) & (np.abs(x[:n]) > 0)):
+        panels.append((np.abs(x[:n]), g[:n], x_log, G_MPA, True, False))
+    if bonded:
+        panels.append((np.abs(x[:n]), col("bond_ratio")[:n], x_log, BOND, True, False))
+    return panels
+
+
+@_styled
+def result_figure(result, title: str | None = None) -> Figure:
+    """One simulated test (a :class:`Result`) in the field's usual form, the panels by
+    its scene:
+
+    - isotropic, oedometer: void ratio against the (mean or axial) effective stress on a
+      log axis, and axial strain against it (compression down);
+    - simple shear: shear stress against shear strain gamma, the normal stress (constant
+      volume) or volumetric strain against gamma, and the stress path tau against
+      sigma_22';
+    - every other scene (triaxial, constant p', unconfined, cyclic, mixed): q against
+      axial strain, volumetric strain (drained) or excess pore pressure (undrained)
+      against it, and the stress path q against p';
+
+    then, but for isotropic and oedometer, the shear modulus G against |strain| (log
+    axis, rows with strain != 0 up to the strain's first reversal: the first loading of
+    a cyclic test) where G is in the result; and the bond ratio for grouted sand (on the
+    same log axis, or the stress's). ``title`` (default :func:`result_title`) is the
+    figure's; a run stopped early says so below it (its rows are those computed)."""
+    if not isinstance(result, Result):
+        raise TypeError(
+            f"result must be a micromech Result (what simulate returns), got a "
+            f"{type(result).__name__}"
+        )
+    panels = _result_panels(result)
+    n = len(panels)
+    ncols = 2 if n in (2, 4) else 3
+    nrows = -(-n // ncols)
+    fig, axes = _figure(ncols, nrows, size=(4.3 * ncols, 3.6 * nrows + 0.6))
+    for ax in axes.flat[n:]:
+        fig.delaxes(ax)
+    colour = MATERIAL_COLOURS["intra-j-0.175" if _bonded(result) else "clean"]
+    for ax, (x, y, x_label, y_label, log, down) in zip(axes.flat, panels, strict=False):
+        keep = x > 0 if log else np.ones(x.shape, bool)
+        few = {"marker": "o", "markersize": 4} if keep.sum() < 2 else {}
+        ax.plot(x[keep], y[keep], color=colour, **few)
+        if log:
+            ax.set_xscale("log")
+        if down:
+            ax.invert_yaxis()
+        ax.set(xlabel=x_label, ylabel=y_label)
+    text = title if title is not None else result_title(result)
+    if not result.ok:
+        rows = len(next(iter(result.columns.values()), ()))
+        text += f"\n{result.message.split(':')[0]}: the {rows} rows computed"
+    fig.suptitle(text)
+    return fig
