@@ -240,6 +240,17 @@ def _add_simulate(sub) -> None:
         help="output CSV (its directory must exist and be writable)",
     )
     p.add_argument(
+        "--plot",
+        metavar="FILE.png",
+        help="also draw the test in one figure, written beside the CSV: .png, .pdf or "
+        ".svg, by the name's ending (its directory must exist; not the --out file). "
+        "Shearing tests: q (tau for simple shear) against strain, volumetric strain "
+        "(drained) or excess pore pressure (undrained), the stress path q-p', G against "
+        "log strain and, grouted, the bond ratio; isotropic and oedometer: void ratio "
+        "against log stress and axial strain against stress. A run stopped early "
+        "(exit code 3) is drawn to where it stopped",
+    )
+    p.add_argument(
         "--path",
         metavar="PATH.toml",
         help="--scene mixed only: TOML file with sigma0_kpa (one number or 6 "
@@ -750,6 +761,9 @@ def _cmd_simulate(args) -> int:
 
     check_output_file(args.out)
     check_not_an_input(args.out, {"--params": args.params, "--path": args.path})
+    if args.plot is not None:
+        check_plot_file(args.plot, args.out)
+        check_not_an_input(args.plot, {"--params": args.params, "--path": args.path}, "--plot")
     _check_compile_cache(args)
     mat = build_material(args)
     scene = build_scene(args)
@@ -791,10 +805,17 @@ def _cmd_simulate(args) -> int:
     )
     wall = time.perf_counter() - t0
     res.to_csv(args.out)
+    wrote = args.out
+    if args.plot is not None:
+        from .plotting import result_figure, result_title, save_figure
+
+        title = result_title(res, _material_text(args, res))
+        save_figure(result_figure(res, title=title), args.plot)
+        wrote = f"{args.out} and {args.plot}"
     print(
         f"{res.scene}: status {res.status} ({STATUS_NAME.get(res.status, '?')}), "
         f"{res.message}; {len(res['q_kPa'])} rows, to step {int(res['step'][-1])}; "
-        f"{_peak_text(res)}; wall {wall:.1f} s; wrote {args.out}"
+        f"{_peak_text(res)}; wall {wall:.1f} s; wrote {wrote}"
     )
     default = _default_steps(args, mat) if args.steps is not None else None
     if default is not None and args.steps < default / COARSE_FRACTION:
@@ -805,11 +826,45 @@ def _cmd_simulate(args) -> int:
             file=sys.stderr,
         )
     if res.status != 0:
-        print(
-            f"micromech: simulation {res.message}; the CSV holds the rows computed", file=sys.stderr
-        )
+        held = "the CSV and the figure hold" if args.plot is not None else "the CSV holds"
+        print(f"micromech: simulation {res.message}; {held} the rows computed", file=sys.stderr)
         return EXIT_STOPPED
     return EXIT_OK
+
+
+def check_plot_file(path: str, out: str) -> None:
+    """Refuse a --plot file that cannot be written (as --out, :func:`check_output_file`),
+    whose name does not end in a format the figure is written in, or that is the --out
+    file (by name or through a link), before the run."""
+    from ._atomic import write_target
+    from .plotting import FIGURE_FORMATS
+
+    endings = ["." + f for f in FIGURE_FORMATS]
+    allowed = f"{', '.join(endings[:-1])} or {endings[-1]}"
+    check_output_file(path, "--plot")
+    ending = os.path.splitext(path)[1]
+    if ending.lower().lstrip(".") not in FIGURE_FORMATS:
+        got = f"ends in {ending!r}" if ending else "has no ending"
+        raise UsageError(
+            f"--plot {path!r} {got}; the name must end in {allowed} (the format written)"
+        )
+    same = write_target(path) == write_target(out)
+    if same or (os.path.exists(path) and os.path.exists(out) and os.path.samefile(path, out)):
+        raise UsageError(
+            f"--plot {path!r} is the --out file; it must name another file (the figure "
+            "would replace the CSV)"
+        )
+
+
+def _material_text(args, res) -> str:
+    """The material of a run for its figure's title: the sand preset and the grout (its
+    preset, or its fad0_n), with the flags that changed them."""
+    sand = "fontainebleau" if args.material is None else args.material
+    fad0 = float(res.params.get("fad0_n", 0.0))
+    grout = "clean" if fad0 <= 0 else args.grout or f"grout fad0_n = {fad0:.4g} N"
+    changed = [f for f, v in (("--params", args.params), ("--set", args.set)) if v]
+    changed += [f for n, f in GROUT_FLAGS.items() if getattr(args, f"g_{n}") is not None]
+    return f"{sand} sand, {grout}" + (f", with {', '.join(changed)}" if changed else "")
 
 
 #: ``--steps`` under the scene's default divided by this gets a note (not an error)
@@ -956,7 +1011,8 @@ def _output_stamps(args) -> dict:
     ``tests`` folder there (micromech.paper writes nowhere else, but for the hidden
     folder it makes its files in, removed when it ends)."""
     if args.command == "simulate":
-        return {args.out: _file_stamp(args.out)}
+        files = [args.out] + ([args.plot] if args.plot is not None else [])
+        return {f: _file_stamp(f) for f in files}
     stamps = {}
     if args.command == "reproduce-paper":
         for folder in (args.out, os.path.join(args.out, "tests")):
@@ -972,8 +1028,19 @@ def _interrupted_text(args, before: dict) -> str:
     """What an interrupted command left, from the stamps ``before`` it ran: its files
     are written atomically, so each is the new one (written) or the earlier one."""
     if args.command == "simulate":
+        plot = args.plot
         if _file_stamp(args.out) != before[args.out]:  # (a Ctrl-C after the CSV's write)
-            return f" after the run; its CSV was written to {args.out}"
+            text = f" after the run; its CSV was written to {args.out}"
+            if plot is not None and _file_stamp(plot) != before[plot]:
+                return f"{text}, its figure to {plot}"
+            if plot is not None:
+                kept = " (the file there is an earlier one, unchanged)" if before[plot] else ""
+                return f"{text}, its figure not to {plot}{kept}"
+            return text
+        if plot is not None:
+            kept = " (the files there are earlier ones, unchanged)"
+            kept = kept if before[args.out] or before[plot] else ""
+            return f"; nothing was written to {args.out} or {plot}{kept}"
         kept = " (the file there is an earlier one, unchanged)" if before[args.out] else ""
         return f"; nothing was written to {args.out}{kept}"
     if args.command == "reproduce-paper":

@@ -1484,3 +1484,127 @@ def test_a_ctrl_c_during_a_compile_is_held_until_it_returns(capsys):
     with pytest.raises(KeyboardInterrupt):  # outside the command: as ever
         _compile.compile_lowered(Compiled(1))
     assert len(done) == 1 and HELD_CTRL_C not in capsys.readouterr().err
+
+
+# --------------------------------------------------------------------------- --plot
+
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+def saved_figures(monkeypatch) -> list:
+    """The figures the command saves, in order (each still written)."""
+    from micromech import plotting
+
+    figures, save = [], plotting.save_figure
+
+    def keep(fig, path):
+        figures.append(fig)
+        return save(fig, path)
+
+    monkeypatch.setattr(plotting, "save_figure", keep)  # (the command imports it late)
+    return figures
+
+
+def test_plot_draws_the_rows_written_to_the_csv(tmp_path, capsys, monkeypatch):
+    """--plot writes one figure of the test beside the CSV: its lines are the CSV's
+    columns, its title the scene, the material and the start, and the summary names
+    both files."""
+    figures = saved_figures(monkeypatch)
+    out, plot = tmp_path / "r.csv", tmp_path / "r.png"
+    code, stdout, err = cli([*EXAMPLE, *STEPS, "--out", out, "--plot", plot], capsys)
+    assert code == 0, err
+    assert plot.read_bytes()[:8] == PNG and stdout.rstrip().endswith(f"wrote {out} and {plot}")
+    cols = read(out)
+    (fig,) = figures
+    ax_q, ax_v, ax_path, ax_g = fig.axes  # clean sand: no bond ratio
+    for ax, x, y in (
+        (ax_q, "eps_axial_pct", "q_kPa"),
+        (ax_v, "eps_axial_pct", "eps_vol_pct"),
+        (ax_path, "p_kPa", "q_kPa"),
+    ):
+        (line,) = ax.lines
+        np.testing.assert_allclose(line.get_xdata(), cols[x], rtol=1e-9)
+        np.testing.assert_allclose(line.get_ydata(), cols[y], rtol=1e-9)
+    (line,) = ax_g.lines
+    np.testing.assert_allclose(line.get_ydata(), cols["G_MPa"][1:], rtol=1e-9)
+    assert ax_g.get_xscale() == "log" and "(MPa" in ax_g.get_ylabel()
+    assert fig.get_suptitle() == (
+        "drained-triaxial: fontainebleau sand, clean; e0 = 0.57, p0' = 100 kPa"
+    )
+    # an isotropic test, grouted, as a PDF: three panels, the grout in the title
+    pdf = tmp_path / "iso.pdf"
+    argv = [*ISO, "--grout", "intra-j-0.175", "--out", tmp_path / "iso.csv", "--plot", pdf]
+    assert cli(argv, capsys)[0] == 0 and pdf.read_bytes()[:4] == b"%PDF"
+    assert len(figures[1].axes) == 3 and "intra-j-0.175" in figures[1].get_suptitle()
+
+
+@pytest.mark.parametrize(
+    ("plot", "fragment"),
+    [
+        ("missing/r.png", "the directory"),
+        ("r.jpg", "ends in '.jpg'; the name must end in .png, .pdf or .svg"),
+        ("r", "has no ending; the name must end in .png, .pdf or .svg"),
+        ("r.PNG/", "ends with a separator"),
+        ("", "--plot is empty"),
+        ("out.png", "is the --out file; it must name another file"),
+        ("./link.png", "is the --out file; it must name another file"),
+        ("fitted.svg", "is the --params file; it must name another file"),
+    ],
+)
+def test_a_plot_that_cannot_be_written_is_refused_before_the_run(
+    plot, fragment, tmp_path, capsys, monkeypatch
+):
+    def never(*args, **kwargs):
+        raise AssertionError("the simulation ran")
+
+    monkeypatch.setattr(sys.modules["micromech.simulate"], "simulate", never)
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "fitted.svg").write_text('{"params": {"k_p0": 5000}}')
+    (tmp_path / "link.png").symlink_to(tmp_path / "out.png")
+    before = sorted(os.listdir(tmp_path))
+    argv = [*EXAMPLE, *STEPS, "--params", "fitted.svg", "--out", "out.png", "--plot", plot]
+    code, stdout, err = cli(argv, capsys)
+    assert code == 2 and stdout == "" and err.count("\n") == 1, err
+    assert err.startswith("micromech: error: --plot") and fragment in err, err
+    assert sorted(os.listdir(tmp_path)) == before
+
+
+def test_a_stopped_run_draws_the_rows_computed(tmp_path, capsys, monkeypatch):
+    """Exit 3 (grouted extension goes into tension): the figure is written with the rows
+    of the CSV, its title says it stopped, and the message says both hold the rows."""
+    figures = saved_figures(monkeypatch)
+    out, plot = tmp_path / "stopped.csv", tmp_path / "stopped.svg"
+    argv = ["simulate", "--scene", "drained-triaxial", "--grout", "intra-j-0.175"]
+    argv += ["--e0", "0.5285", "--axial-strain-pct", "-5", *STEPS, "--out", out, "--plot", plot]
+    code, _, err = cli(argv, capsys)
+    assert code == 3 and "the CSV and the figure hold the rows computed" in err
+    assert plot.read_bytes().startswith(b"<?xml")
+    cols = read(out)
+    rows = len(cols["q_kPa"])
+    assert 1 <= rows < 61
+    (fig,) = figures
+    (line,) = fig.axes[0].lines
+    np.testing.assert_allclose(line.get_xdata(), cols["eps_axial_pct"], rtol=1e-9)
+    np.testing.assert_allclose(line.get_ydata(), cols["q_kPa"], rtol=1e-9)
+    assert fig.get_suptitle().endswith(
+        f"stopped at step {int(cols['step'][-1]) + 1}: the {rows} rows computed"
+    )
+
+
+def test_ctrl_c_before_the_run_names_the_plot_too(tmp_path, capsys, monkeypatch):
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(sys.modules["micromech.simulate"], "simulate", interrupted)
+    out, plot = tmp_path / "r.csv", tmp_path / "r.png"
+    argv = ["simulate", "--scene", "drained-triaxial", "--e0", "0.57"]
+    code, _, err = cli([*argv, "--out", out, "--plot", plot], capsys)
+    assert code == 130
+    assert err.strip() == f"micromech simulate: interrupted; nothing was written to {out} or {plot}"
+    assert os.listdir(tmp_path) == []
+
+
+def test_help_documents_plot(capsys):
+    code, stdout, _ = cli(["simulate", "--help"], capsys)
+    assert code == 0 and "--plot FILE.png" in stdout
+    assert ".png, .pdf or .svg" in " ".join(stdout.split())
