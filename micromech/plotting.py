@@ -22,6 +22,7 @@ import os
 import matplotlib
 import numpy as np
 from matplotlib.figure import Figure
+from matplotlib.ticker import NullFormatter
 
 from ._atomic import atomic_write
 from .analysis import Envelope, InjectionProfile, LinearFit, _number, _numbers
@@ -695,6 +696,8 @@ def result_figure(result, title: str | None = None) -> Figure:
         ax.plot(x[keep], y[keep], color=colour, **few)
         if log:
             ax.set_xscale("log")
+            # (under a decade, matplotlib labels the minor ticks too, over each other)
+            ax.xaxis.set_minor_formatter(NullFormatter())
         if down:
             ax.invert_yaxis()
         ax.set(xlabel=x_label, ylabel=y_label)

@@ -5,6 +5,7 @@ Every Result is built by hand (no simulation compiles here)."""
 
 import numpy as np
 import pytest
+from matplotlib.ticker import NullFormatter
 
 import micromech as mm
 from micromech import plotting as pl
@@ -79,6 +80,8 @@ def test_a_drained_grouted_triaxial_draws_five_panels_of_its_columns():
     assert np.array_equal(xg, eps[1:]) and np.array_equal(g, res["G_MPa"][1:])
     assert np.array_equal(b, res["bond_ratio"][1:])
     assert [ax.get_xscale() for ax in fig.axes] == ["linear"] * 3 + ["log"] * 2
+    # no minor tick labels on the log axes (under a decade they were drawn over each other)
+    assert all(isinstance(ax.xaxis.get_minor_formatter(), NullFormatter) for ax in fig.axes[3:])
     assert "volumetric" in fig.axes[1].get_ylabel() and "p'" in fig.axes[2].get_xlabel()
     assert "G" in fig.axes[3].get_ylabel() and "bond ratio" in fig.axes[4].get_ylabel()
     assert fig.get_suptitle() == "drained-triaxial; e0 = 0.57, p0' = 100 kPa"
