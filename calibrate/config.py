@@ -141,6 +141,10 @@ _NOT_CALIBRATED = {
     "(eps_axial_pct), which simple shear holds at 0 (its shear strain is eps_12); "
     "calibrate on triaxial, oedometer or isotropic tests, and run simple shear with the "
     "fitted parameters (micromech simulate --scene simple-shear --params RESULT.json)",
+    "mixed": "a mixed path is a table of segments (micromech simulate --scene mixed --path "
+    "PATH.toml), which a [[tests]] entry does not take; calibrate on triaxial, oedometer or "
+    "isotropic tests, and run the path with the fitted parameters (micromech simulate "
+    "--scene mixed --path PATH.toml --params RESULT.json)",
 }
 _TOP_KEYS = (
     "material",
@@ -636,9 +640,13 @@ def _test(ctx, i, table, options, grouted: bool) -> TestConfig:
     for req in ("scene", "data", "columns"):
         if req not in table:
             ctx.fail(f"{where}{req}", f"missing; every [[tests]] table needs {req}")
-    scene = _string(ctx, f"{where}scene", table["scene"], tuple(SCENES))
-    if scene in _NOT_CALIBRATED:
+    scene = table["scene"]
+    if isinstance(scene, str) and scene in _NOT_CALIBRATED:
         ctx.fail(f"{where}scene", f"value {scene!r} is not allowed; {_NOT_CALIBRATED[scene]}")
+    # (the scenes a test may take: those refused above are not offered)
+    scene = _string(
+        ctx, f"{where}scene", scene, tuple(k for k in SCENES if k not in _NOT_CALIBRATED)
+    )
     builder = SCENES[scene]
     builder_keys = [p for p in inspect.signature(builder).parameters if p != "steps"]
     _unknown(ctx, where, table, (*_TEST_KEYS, *builder_keys))

@@ -908,6 +908,17 @@ def test_a_simple_shear_test_is_refused_at_load_naming_its_scene(folder):
     assert "value 'simple-shear' is not allowed; the data are compared" in msg, msg
     assert "which simple shear holds at 0" in msg, msg
     assert load_config(write(folder, BASE + '\n[options]\nrule = "gauss-8x16"\n')).tests
+    # a mixed path, and a misspelt scene: the list of scenes allowed offers neither simple
+    # shear nor a mixed path, which are refused (session 27: it offered simple shear, and
+    # 'mixed' was "not allowed" with simple shear among the allowed)
+    with pytest.raises(ConfigError) as err:
+        load_config(write(folder, BASE.replace("drained-triaxial", "mixed")))
+    assert "value 'mixed' is not allowed; a mixed path is a table of segments" in str(err.value)
+    with pytest.raises(ConfigError) as err:
+        load_config(write(folder, BASE.replace("drained-triaxial", "triax")))
+    msg = str(err.value)
+    assert "value 'triax' is not allowed; allowed: drained-triaxial, undrained-triaxial" in msg
+    assert "simple-shear" not in msg and "mixed" not in msg, msg
 
 
 def test_an_unloading_branch_is_refused_before_any_compile(folder):
