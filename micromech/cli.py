@@ -861,7 +861,12 @@ def _material_text(args, res) -> str:
     preset, or its fad0_n), with the flags that changed them."""
     sand = "fontainebleau" if args.material is None else args.material
     fad0 = float(res.params.get("fad0_n", 0.0))
-    grout = "clean" if fad0 <= 0 else args.grout or f"grout fad0_n = {fad0:.4g} N"
+    if fad0 <= 0:
+        grout = "clean"
+    elif args.grout in (None, "clean"):  # (bonds from the flags or a params file)
+        grout = f"grout fad0_n = {fad0:.4g} N"
+    else:
+        grout = args.grout
     changed = [f for f, v in (("--params", args.params), ("--set", args.set)) if v]
     changed += [f for n, f in GROUT_FLAGS.items() if getattr(args, f"g_{n}") is not None]
     return f"{sand} sand, {grout}" + (f", with {', '.join(changed)}" if changed else "")

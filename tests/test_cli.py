@@ -1536,6 +1536,11 @@ def test_plot_draws_the_rows_written_to_the_csv(tmp_path, capsys, monkeypatch):
     argv = [*ISO, "--grout", "intra-j-0.175", "--out", tmp_path / "iso.csv", "--plot", pdf]
     assert cli(argv, capsys)[0] == 0 and pdf.read_bytes()[:4] == b"%PDF"
     assert len(figures[1].axes) == 3 and "intra-j-0.175" in figures[1].get_suptitle()
+    # bonds set by a flag over the clean preset: the title names the bond, not "clean"
+    argv = [*ISO, "--grout", "clean", "--fad0-n", "0.01", "--out", tmp_path / "f.csv"]
+    assert cli([*argv, "--plot", tmp_path / "f.png"], capsys)[0] == 0
+    assert "grout fad0_n = 0.01 N, with --fad0-n" in figures[2].get_suptitle()
+    assert "clean" not in figures[2].get_suptitle()
 
 
 @pytest.mark.parametrize(
