@@ -627,7 +627,7 @@ def _result_panels(result) -> list[tuple]:
         x, x_label, x_log = (
             2.0 * col("eps_12_pct"),
             GAMMA,
-            r"shear strain $|\gamma|$ (%, log scale)",
+            r"shear strain $|\gamma|$ (%)",
         )
         tau, normal = col("sigma_12_kPa"), col("sigma_22_kPa")
         eps_v = col("eps_vol_pct")

@@ -150,6 +150,7 @@ def test_simple_shear_draws_tau_against_gamma_and_the_normal_stress():
     assert np.array_equal(x, gamma) and np.array_equal(tau, res["sigma_12_kPa"])
     assert np.array_equal(sn, res["sigma_22_kPa"]) and np.array_equal(sn2, res["sigma_22_kPa"])
     assert np.array_equal(xg, gamma[1:]) and "gamma" in fig.axes[3].get_xlabel()
+    assert fig.axes[3].get_xlabel().endswith("(%, log scale)"), fig.axes[3].get_xlabel()
     assert "shear stress" in fig.axes[0].get_ylabel()
     assert fig.get_suptitle().endswith("p0' = 100 kPa")
 
