@@ -1181,9 +1181,13 @@ HELD_CTRL_C = (
 def _held_ctrl_c():
     """A Ctrl-C (SIGINT) during the block is held until the block ends, and raised then
     as KeyboardInterrupt; a second one is raised at once. Only in the main thread, where
-    Python runs its signal handlers (elsewhere the block runs as it is)."""
+    Python runs its signal handlers, and where SIGINT is not ignored (elsewhere the block
+    runs as it is)."""
     if threading.current_thread() is not threading.main_thread():
         yield
+        return
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:  # (the process ignores it: a
+        yield  # background job of a shell script, nohup'd with `trap '' INT`; so do we)
         return
     held = []
 

@@ -1460,30 +1460,43 @@ def test_a_ctrl_c_during_a_compile_is_held_until_it_returns(capsys):
 
         def compile(self, compiler_options=None):
             for _ in range(self.n):
-                # (to this thread: sent to the process, the signal may be taken by one of
-                # XLA's threads; in one run on a loaded machine, session 27, the last raise
-                # below did not come. Sent to the thread, the handler runs before the sleep
-                # returns)
                 signal.pthread_kill(threading.get_ident(), signal.SIGINT)
                 time.sleep(0.05)  # (the handler runs in this frame's next bytecodes)
             done.append(lowered.compile(compiler_options=compiler_options))
             return done[-1]
 
-    handler = signal.getsignal(signal.SIGINT)
-    with ctrl_c_after_compiles():
-        with pytest.raises(KeyboardInterrupt):
+    # (Python's own handler, as in a user's process: an xdist worker starts with SIGINT
+    # ignored, and the last case below then failed in the workers where no earlier test
+    # (nbclient's, in test_notebooks) had put Python's handler back; session 27)
+    ambient = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        handler = signal.getsignal(signal.SIGINT)
+        with ctrl_c_after_compiles():
+            with pytest.raises(KeyboardInterrupt):
+                _compile.compile_lowered(Compiled(1))
+            assert len(done) == 1  # the compile returned before the interrupt
+            assert HELD_CTRL_C in capsys.readouterr().err
+            with pytest.raises(KeyboardInterrupt):  # twice: at once
+                _compile.compile_lowered(Compiled(2))
+            assert len(done) == 1 and capsys.readouterr().err.count(HELD_CTRL_C) == 1
+            assert _compile.compile_lowered(lowered)(jnp.ones(3)).shape == (3,)  # no Ctrl-C
+        assert signal.getsignal(signal.SIGINT) is handler
+        assert _compile.compile_guard is not None and _compile.compile_guard() is not None
+        with pytest.raises(KeyboardInterrupt):  # outside the command: as ever
             _compile.compile_lowered(Compiled(1))
-        assert len(done) == 1  # the compile returned before the interrupt
-        assert HELD_CTRL_C in capsys.readouterr().err
-        with pytest.raises(KeyboardInterrupt):  # twice: at once
-            _compile.compile_lowered(Compiled(2))
-        assert len(done) == 1 and capsys.readouterr().err.count(HELD_CTRL_C) == 1
-        assert _compile.compile_lowered(lowered)(jnp.ones(3)).shape == (3,)  # no Ctrl-C
-    assert signal.getsignal(signal.SIGINT) is handler
-    assert _compile.compile_guard is not None and _compile.compile_guard() is not None
-    with pytest.raises(KeyboardInterrupt):  # outside the command: as ever
-        _compile.compile_lowered(Compiled(1))
-    assert len(done) == 1 and HELD_CTRL_C not in capsys.readouterr().err
+        assert len(done) == 1 and HELD_CTRL_C not in capsys.readouterr().err
+        # a process that ignores SIGINT (a background job of a script) goes on ignoring
+        # it within the command: it was held, and raised as KeyboardInterrupt
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        try:
+            with ctrl_c_after_compiles():
+                _compile.compile_lowered(Compiled(1))
+        except KeyboardInterrupt:
+            pytest.fail("a SIGINT that the process ignores was held and raised")
+        assert len(done) == 2 and HELD_CTRL_C not in capsys.readouterr().err
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGINT, ambient)
 
 
 # --------------------------------------------------------------------------- --plot
