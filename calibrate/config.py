@@ -376,6 +376,12 @@ def _oedometer_hint(path: Path) -> str:
     )
 
 
+def _scene_defaults(scene: str) -> dict:
+    """The keyword defaults of a scene's builder (what a test takes where its table and
+    data give nothing)."""
+    return {k: p.default for k, p in inspect.signature(SCENES[scene]).parameters.items()}
+
+
 def _largest(data: LabTest, col: str) -> float | None:
     """The largest magnitude of a column's readings; None where it has none (not a
     column, or every reading missing)."""
@@ -427,7 +433,7 @@ def _check_units(
             )
     if scene in _STRESS_SCALE:
         ref_key, drained = _STRESS_SCALE[scene]
-        ref = float(args.get(ref_key, inspect.signature(SCENES[scene]).parameters[ref_key].default))
+        ref = float(args.get(ref_key, _scene_defaults(scene)[ref_key]))
         if scene in ("isotropic", "oedometer") and ref_key not in args:
             why = (
                 f"the scene's default {ref_key}, about where such a test loads to; "
@@ -558,8 +564,7 @@ def _first_loading(ctx, where, args, data: LabTest, data_path: Path) -> None:
     "Data files"): the objective reads the model along its first loading (the running
     maximum of its axial strain), so a later branch (a reloading) would be compared with
     the first quarter cycle."""
-    d = {k: p.default for k, p in inspect.signature(SCENES["cyclic-triaxial"]).parameters.items()}
-    d.update(args)
+    d = {**_scene_defaults("cyclic-triaxial"), **args}
     end = None  # the first reversal's strain (strain control)
     if d["control"] == "strain":
         end = float(d["mean_pct"]) + float(d["amplitude_pct"])
@@ -614,7 +619,7 @@ def _stress_end(ctx, where, scene, args, data: LabTest, data_path: Path) -> None
     if not found:  # (no stress read: the scene's default, nothing to judge it by)
         return
     top, col = max(found)
-    scene_end = float(inspect.signature(SCENES[scene]).parameters["stress_end_kpa"].default)
+    scene_end = float(_scene_defaults(scene)["stress_end_kpa"])
     given = args.get("stress_end_kpa")
     # far above (STRESS_EXCESS times): the units look wrong, which _check_units says; the
     # scene's default (or the value given) is kept then, not a stress of tens of MPa
@@ -768,7 +773,7 @@ def _test(ctx, i, table, options, grouted: bool) -> TestConfig:
             kind = "nonneg" if scene == "unconfined" else "pos"
             args["p0_kpa"] = _meta_number(ctx, f"{where}p0_kpa", data, data_path, "p0_kpa", kind)
         elif scene == "unconfined":  # no confinement: the scene's p0 of 0 by its nature
-            args["p0_kpa"] = float(inspect.signature(builder).parameters["p0_kpa"].default)
+            args["p0_kpa"] = float(_scene_defaults(scene)["p0_kpa"])
         else:
             ctx.fail(f"{where}p0_kpa", "missing, and the data do not give it (meta p0_kpa)")
     strain = data.strain
