@@ -5,7 +5,7 @@ does it, with the size of the compiled HLO. One JSON line (``compile_cpu_s``: th
 compile's CPU time, all threads, steadier than its wall time on a busy machine); run it
 in fresh processes (alternating two checkouts with ``PYTHONPATH`` for an A/B).
 
-    python benchmarks/calibration_compile.py [--steps 200]
+    python benchmarks/calibration_compile.py [--steps 200] [--scheme heun|euler]
 """
 
 from __future__ import annotations
@@ -29,8 +29,9 @@ from calibrate import objective  # noqa: E402
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--steps", type=int, default=200)
+    ap.add_argument("--scheme", default="heun", choices=("heun", "euler"))
     args = ap.parse_args(argv)
-    twin = peers.TwinProblem(steps=args.steps, points=100, scheme="heun")
+    twin = peers.TwinProblem(steps=args.steps, points=100, scheme=args.scheme)
     with jax.enable_x64(True):
         problem = twin.problem()
         obj = problem.objective

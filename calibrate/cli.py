@@ -256,9 +256,28 @@ def _profiles(obj, best, cfg, say, tracker) -> list[dict]:
                 max_steps=o["profile_steps"],
                 tracker=tracker,
                 progress=say,
+                workers=workers(o["workers"]),  # (the same profile whatever the number)
             )
         )
     return out
+
+
+#: the most refits a profile runs at once by default: its two sides, and each point's
+#: two warm starts
+MAX_WORKERS = 4
+
+
+def workers(given: int | None) -> int:
+    """The refits a profile runs at once: ``given``, or the cores this process may use,
+    up to :data:`MAX_WORKERS` (each refit's program runs on one core: docs/calibration.md,
+    "Profiles on several cores")."""
+    if given is not None:
+        return given
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # (not on every platform)
+        cores = os.cpu_count() or 1
+    return max(1, min(MAX_WORKERS, cores))
 
 
 #: rounds of profiles at most: each one after the first starts from the lower loss the
@@ -445,6 +464,7 @@ def run_config(
             except Exception:  # (the check at the end then says why)
                 prepared = None
         extra["start_loss"] = first.loss
+        extra["workers"] = workers(o["workers"])  # (a profile's refits at once)
         if resumed is not None:
             differ = _resumed_elsewhere(resumed, extra)
             if differ:

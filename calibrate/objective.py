@@ -25,6 +25,7 @@ from __future__ import annotations
 import functools
 import inspect
 import math
+import threading
 import time
 from dataclasses import dataclass, field
 
@@ -308,7 +309,10 @@ class Objective:
         self.program_loaded = False
         self._disk_key = None
         self._compiled = None
-        self._last = None  # the latest Evaluation (the same z again is not run again)
+        # the latest Evaluation of each thread (the same z again is not run again; a
+        # profile refits from several threads at once, calibrate.profile)
+        self._local = threading.local()
+        self._lock = threading.Lock()  # the count, and a compile on first use
         self._offsets = np.cumsum([0] + [len(s) for s in self.series])
         self._quantities = tuple(
             tuple(dict.fromkeys(s.quantity for s in self.series if s.test == t))
@@ -489,34 +493,40 @@ class Objective:
         start, and the optimiser then starts from it); ``rerun``: run it all the same
         (to time an evaluation)."""
         z = self._check_z(z, "z")
-        if not rerun and self._last is not None and np.array_equal(self._last.z, z):
-            return self._last
-        if self._compiled is None:
-            self.compile(z)
+        last = getattr(self._local, "last", None)
+        if not rerun and last is not None and np.array_equal(last.z, z):
+            return last
+        with self._lock:
+            if self._compiled is None:
+                self.compile(z)
+            compiled = self._compiled
         try:
-            out = jax.block_until_ready(
-                self._compiled(jnp.asarray(z, self.model.dtype), self._arrays)
-            )
+            out = jax.block_until_ready(compiled(jnp.asarray(z, self.model.dtype), self._arrays))
         except jax.errors.JaxRuntimeError:
             if not self.program_loaded:
                 raise
             # a kept program that loads but does not run (program_cache: one that JAX's
             # persistent cache had served, "Function ... not found"): compiled afresh
-            program_cache.discard(self._disk_key)
-            _COMPILED.pop(self.static_key(), None)
-            self._compiled, self.program_loaded = None, False
-            self.compile(z)
-            out = self._compiled(jnp.asarray(z, self.model.dtype), self._arrays)
+            with self._lock:
+                if self._compiled is compiled:
+                    program_cache.discard(self._disk_key)
+                    _COMPILED.pop(self.static_key(), None)
+                    self._compiled, self.program_loaded = None, False
+                    self.compile(z)
+                compiled = self._compiled
+            out = compiled(jnp.asarray(z, self.model.dtype), self._arrays)
         J, (r, status, paths) = out
-        self.evaluations += 1
+        with self._lock:
+            self.evaluations += 1
         r = np.asarray(r, float)
         J = np.asarray(J, float)
         finite = bool(np.all(np.isfinite(r)) and np.all(np.isfinite(J)))
         loss = self.loss(r) if finite else math.nan
         paths = [{k: np.asarray(v, float) for k, v in p.items()} for p in paths]
         # (a copy of z: the caller's array may change after the call)
-        self._last = Evaluation(z.copy(), r, J, paths, np.asarray(status), loss, finite)
-        return self._last
+        last = Evaluation(z.copy(), r, J, paths, np.asarray(status), loss, finite)
+        self._local.last = last
+        return last
 
     def failure(self, ev: Evaluation) -> str:
         """Why an evaluation is not finite, in words (empty if it is)."""

@@ -26,6 +26,7 @@ Armijo line search in Python, so that NaN points can be rejected) use the gradie
 from __future__ import annotations
 
 import math
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -135,7 +136,9 @@ class Tracker:
 
     ``on_improve(evaluation, iteration, start)`` is called after each improvement;
     ``iterations`` counts the iterations of every run it was given to (an interrupted
-    run's count).
+    run's count). Offers from several threads (a profile's refits) are taken one at a
+    time, and ``on_improve`` is called under the same lock (a checkpoint is written by
+    one thread at a time).
     """
 
     on_improve: Callable | None = None
@@ -143,14 +146,16 @@ class Tracker:
     best_iteration: int = 0
     best_start: int = 0
     iterations: int = 0
+    _lock: threading.RLock = field(default_factory=threading.RLock, repr=False, compare=False)
 
     def offer(self, ev, iteration: int, start: int) -> bool:
-        if not ev.finite or (self.best is not None and not ev.loss < self.best.loss):
-            return False
-        self.best, self.best_iteration, self.best_start = ev, iteration, start
-        if self.on_improve is not None:
-            self.on_improve(ev, iteration, start)
-        return True
+        with self._lock:
+            if not ev.finite or (self.best is not None and not ev.loss < self.best.loss):
+                return False
+            self.best, self.best_iteration, self.best_start = ev, iteration, start
+            if self.on_improve is not None:
+                self.on_improve(ev, iteration, start)
+            return True
 
 
 @dataclass

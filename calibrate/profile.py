@@ -25,7 +25,9 @@ likelihood-ratio limit for one parameter) are compatible with the data:
 from __future__ import annotations
 
 import math
+import threading
 from collections.abc import Callable
+from concurrent.futures import FIRST_EXCEPTION, ThreadPoolExecutor, wait
 
 import numpy as np
 
@@ -52,6 +54,7 @@ def profile(
     stop: float = 50.0,
     tracker: Tracker | None = None,
     progress: Callable[[str], None] | None = None,
+    workers: int = 1,
 ) -> dict:
     """Profile coordinate ``index`` around the evaluation ``best``.
 
@@ -61,7 +64,10 @@ def profile(
     coordinate between points, ``max_steps`` (>= 1) the points a step apart on each side,
     ``extend`` (>= 0) the further points at twice the distance each, ``threshold``
     (finite, > 0) the largest ``dloss`` of a compatible point, and ``stop`` (> 0) the
-    ``dloss`` past which a side's scan ends.
+    ``dloss`` past which a side's scan ends. ``workers`` (>= 1): refits run at once,
+    in threads (the two sides, and a point's two warm starts; XLA runs each on a core
+    of its own): the profile is the same whatever their number, only the order of the
+    progress lines is not.
 
     Raises
     ------
@@ -83,6 +89,7 @@ def profile(
     """
     tr = objective.transform
     index = _check(tr, best, index, s2, step, max_steps, extend, threshold, stop)
+    workers = _checks.whole("workers", workers, 1)
     name = tr.names[index]
     s2 = s2 if s2 and math.isfinite(s2) and s2 > 0 else 1.0
 
@@ -96,8 +103,6 @@ def profile(
             "compatible": bool(dl <= threshold),
         }
 
-    points = [point(best)]
-    bounds = {}
     opts = OptimiseOptions("lm", max_iter, frozen=(index,), ftol=1e-6)
     # the scan: max_steps points a step apart, then, on a side where all of them fit as
     # well as the optimum, up to ``extend`` more at twice the distance each (a flat
@@ -105,23 +110,37 @@ def profile(
     # others' errors would not be widened: session 17's review started the twin at
     # delta_b = 1e-9 mm, scanned 2.5e-12 to 2e-8 and left f_ad0's error 9 times too small)
     offsets = [*range(1, max_steps + 1), *(max_steps * 2**j for j in range(1, extend + 1))]
-    for side in (1, -1):
-        ev = best
-        bound = None
+    stopping = threading.Event()  # set on an error or a Ctrl-C: the other refits stop
+    watched = _Watched(objective, stopping)
+    pool = ThreadPoolExecutor(workers, thread_name_prefix="profile") if workers > 1 else None
+
+    def refit(z):
+        """The others refitted with the coordinate held at z's; None where the model
+        cannot be simulated."""
+        try:
+            return optimise(watched, z, opts, progress=None).best
+        except ValueError:
+            return None
+
+    def scan(side):
+        """One side's points and the value that ends it (None: no bound)."""
+        ev, bound, points = best, None, []
         for k in offsets:
             if k > max_steps and bound is not None:
                 break  # the uniform scan found a bound on this side
             value_z = best.z[index] + side * k * step
             # two warm starts: the neighbouring profile point and the optimum (the
             # landscape can hold separate basins; the better refit is kept)
-            fits = []
+            starts = []
             for origin in (ev, best) if ev is not best else (best,):
                 z = origin.z.copy()
                 z[index] = value_z
-                try:
-                    fits.append(optimise(objective, z, opts, progress=None).best)
-                except ValueError:  # the model cannot be simulated there
-                    pass
+                starts.append(z)
+            if pool is None or len(starts) == 1:
+                fits = [refit(z) for z in starts]
+            else:
+                fits = [f.result() for f in [pool.submit(refit, z) for z in starts]]
+            fits = [f for f in fits if f is not None]
             if not fits:
                 bound = float(np.asarray(tr.to_theta(z))[index])
                 break
@@ -139,9 +158,49 @@ def profile(
                 bound = p["value"]
                 if p["dloss"] > stop:
                     break
-        bounds[side] = bound
+        return points, bound
+
+    if pool is None:
+        sides = {side: scan(side) for side in (1, -1)}
+    else:
+        # the sides in threads of their own (they wait on the pool's refits)
+        drivers = ThreadPoolExecutor(2, thread_name_prefix="profile-side")
+        futures = {side: drivers.submit(scan, side) for side in (1, -1)}
+        try:
+            done, _ = wait(futures.values(), return_when=FIRST_EXCEPTION)
+            for f in done:
+                if f.exception() is not None:
+                    f.result()  # (raises it)
+            sides = {side: f.result() for side, f in futures.items()}
+        except BaseException:  # (a Ctrl-C, or a refit's error): every refit stops first
+            stopping.set()
+            raise
+        finally:
+            drivers.shutdown(wait=True)
+            pool.shutdown(wait=True)
+    points = [point(best)] + [p for side in (1, -1) for p in sides[side][0]]
+    bounds = {side: sides[side][1] for side in (1, -1)}
     prof = {"name": name, "points": points, "threshold": threshold, "limits": bounds}
     return _with_bounds(prof)
+
+
+class _Stopped(Exception):
+    """A refit stopped because another failed or the profile was interrupted."""
+
+
+class _Watched:
+    """The objective, whose evaluations stop once ``stopping`` is set."""
+
+    def __init__(self, objective, stopping: threading.Event):
+        self._objective, self._stopping = objective, stopping
+
+    def evaluate(self, z):
+        if self._stopping.is_set():
+            raise _Stopped("the profile stopped")
+        return self._objective.evaluate(z)
+
+    def __getattr__(self, name):
+        return getattr(self._objective, name)
 
 
 def _check(tr, best, index, s2, step, max_steps, extend, threshold, stop) -> int:

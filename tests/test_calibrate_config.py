@@ -450,6 +450,8 @@ def test_the_warnings_are_said_before_the_run(folder):
         (lambda s: s.replace('fit = ["fad0_n", "xi"]\n', ""), "fit", "missing"),
         (lambda s: s + "\n[options]\noptimiser = 'newton'\n", "options.optimiser", "lm, adam"),
         (lambda s: s + "\n[options]\nmax_iter = 0\n", "options.max_iter", ">= 1"),
+        (lambda s: s + "\n[options]\nworkers = 0\n", "options.workers", ">= 1"),
+        (lambda s: s + "\n[options]\nworkers = 1.5\n", "options.workers", "integer"),
         (lambda s: s + "\n[options]\nmaxiter = 5\n", "options.maxiter", "unknown key"),
         (  # (accepted, then refused by uncertainty.analyse at the end of the fit)
             lambda s: s + "\n[options]\nweak_std = 2.0\n",

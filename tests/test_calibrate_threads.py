@@ -1,0 +1,176 @@
+"""Refits in threads (``calibrate.profile``'s ``workers``): the profile is the same
+whatever their number, the refits do run at once, an error or a Ctrl-C in one of them
+stops the others, and what the threads share (the tracker that writes checkpoints, the
+objective's counts and its latest evaluation) stays right."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from calibrate.objective import Evaluation
+from calibrate.optimise import Tracker
+from calibrate.profile import profile
+from calibrate.transforms import Transform
+
+
+class Slow:
+    """A linear least-squares objective r = X z - y whose evaluations take ``pause``
+    seconds (outside the GIL, as XLA's do) and count how many run at once."""
+
+    robust, robust_scale = "none", 1.0
+
+    def __init__(self, pause=0.002, fail_above=None):
+        rng = np.random.default_rng(0)
+        X = rng.standard_normal((40, 2))
+        X[:, 1] += 0.8 * X[:, 0]  # correlated: each refit moves the other coordinate
+        self.X, self.y = X, X @ np.array([0.3, -0.2]) + 0.5 * rng.standard_normal(40)
+        self.transform = Transform.for_names(["k_p0", "xi"])
+        self.pause, self.fail_above = pause, fail_above
+        self.running = self.most = self.calls = 0
+        self._lock = threading.Lock()
+
+    def evaluate(self, z):
+        z = np.asarray(z, float)
+        if self.fail_above is not None and z[0] > self.fail_above:
+            raise RuntimeError("the model broke")
+        with self._lock:
+            self.running += 1
+            self.calls += 1
+            self.most = max(self.most, self.running)
+        time.sleep(self.pause)
+        with self._lock:
+            self.running -= 1
+        r = self.X @ z - self.y
+        return Evaluation(z, r, self.X.copy(), [], np.zeros(1), 0.5 * float(r @ r), True)
+
+    def optimum(self):
+        return self.evaluate(np.linalg.lstsq(self.X, self.y, rcond=None)[0])
+
+
+def _profile_threads() -> list[str]:
+    return [t.name for t in threading.enumerate() if t.name.startswith("profile")]
+
+
+@pytest.mark.parametrize("workers", [2, 4])
+def test_a_profile_is_the_same_whatever_its_workers(workers):
+    serial = Slow()
+    best = serial.optimum()
+    serial.calls = 0
+    args = dict(index=0, s2=0.25, step=0.1, max_steps=4, extend=2, max_iter=8)
+    one = profile(serial, best, **args)
+    assert serial.most == 1
+    many_obj = Slow()
+    tracker = Tracker()
+    tracker.offer(best, 0, 0)
+    lines: list[str] = []
+    many = profile(many_obj, best, **args, workers=workers, tracker=tracker, progress=lines.append)
+    assert many == one  # every point, bound and refit, to the last bit
+    assert many_obj.calls == serial.calls
+    assert many_obj.most >= 2  # the refits ran at once
+    assert many_obj.most <= workers
+    assert len(lines) == len(one["points"]) - 1  # one line a point, in the order they end
+    assert not _profile_threads()  # every thread ended with the profile
+
+
+def test_an_error_in_one_refit_stops_the_others_and_is_raised():
+    obj = Slow(pause=0.01)
+    best = obj.optimum()
+    obj.fail_above = best.z[0] + 0.15  # the second point of the upper side
+    with pytest.raises(RuntimeError, match="the model broke"):
+        profile(obj, best, 0, 0.25, step=0.1, max_steps=5, extend=3, max_iter=8, workers=4)
+    assert not _profile_threads()
+    serial = Slow(pause=0.0)
+    profile(serial, best, 0, 0.25, step=0.1, max_steps=5, extend=3, max_iter=8)
+    assert obj.calls < serial.calls / 2  # the lower side stopped when the upper failed
+
+
+def test_a_ctrl_c_in_a_refit_thread_stops_the_profile():
+    obj = Slow(pause=0.02)  # (a point takes longer than the wait for the stop)
+    best = obj.optimum()
+    full = profile(Slow(pause=0.0), best, 0, 0.25, step=0.1, max_steps=5, max_iter=8)
+    seen = []
+
+    def progress(line):
+        seen.append(line)
+        if len(seen) == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        profile(obj, best, 0, 0.25, step=0.1, max_steps=5, max_iter=8, workers=2, progress=progress)
+    # (the other side may end the point it is at)
+    assert len(seen) <= 3 < len(full["points"]) - 1 and not _profile_threads()
+
+
+def test_the_tracker_takes_one_offer_at_a_time():
+    """A profile's refits offer their points from several threads; the tracker's
+    ``on_improve`` writes the checkpoint file, so two of them must never run at once, and
+    the best kept is the lowest offered."""
+    inside, most, calls = [0], [0], []
+    lock = threading.Lock()
+
+    def on_improve(ev, iteration, start):
+        with lock:
+            inside[0] += 1
+            most[0] = max(most[0], inside[0])
+        time.sleep(0.001)  # (a checkpoint's write)
+        calls.append(ev.loss)
+        with lock:
+            inside[0] -= 1
+
+    tracker = Tracker(on_improve=on_improve)
+    z = np.zeros(1)
+
+    def offer(losses):
+        for loss in losses:
+            tracker.offer(Evaluation(z, z, z[None], [], z, loss, True), 0, 0)
+
+    lists = [list(np.linspace(100.0 - k, 1.0 + k / 10, 40)) for k in range(4)]
+    threads = [threading.Thread(target=offer, args=(ls,)) for ls in lists]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert most[0] == 1
+    assert tracker.best.loss == 1.0
+    assert calls == sorted(calls, reverse=True)  # each call an improvement on the last
+
+
+def test_each_thread_keeps_its_own_latest_evaluation():
+    """``Objective.evaluate`` gives the latest call's evaluation again for the same z
+    without running the model (the command line evaluates the start, and the fit starts
+    from it). With refits in threads, "latest" is the calling thread's: a shared one
+    would be the other thread's, so a repeated z ran again and the evaluation counts
+    (in the result) depended on how the threads interleaved."""
+    import calibrate.objective as obj_mod
+    import micromech as mm
+    from calibrate.model import BatchedModel, TestSpec
+    from micromech import scenes
+
+    specs = [TestSpec("tx", scenes.drained_triaxial(100.0, 2.0, steps=5), 0.57)]
+    grouted = mm.material("fontainebleau", "intra-j-0.175")
+    model = BatchedModel(specs, grouted, ("fad0_n", "beta"), scheme="euler", bender=False)
+    series = obj_mod.Series(0, "q_kPa", np.array([0.5, 1.0, 2.0]), np.array([50.0, 90, 120]))
+    obj = obj_mod.Objective(model, [series], Transform.for_names(model.names))
+    za, zb = np.log([300.0, 2.0]), np.log([250.0, 3.0])
+    here = obj.evaluate(za)
+    there = []
+    other = threading.Thread(target=lambda: there.append(obj.evaluate(zb)))
+    other.start()
+    other.join()
+    assert obj.evaluations == 2
+    assert obj.evaluate(za) is here  # this thread's latest, not run again
+    assert obj.evaluations == 2
+    assert there[0].loss != here.loss
+
+
+@pytest.mark.parametrize("cores,expected", [(1, 1), (2, 2), (3, 3), (16, 4)])
+def test_a_profile_uses_the_cores_it_may_up_to_four(monkeypatch, cores, expected):
+    from calibrate import cli
+
+    monkeypatch.setattr(cli.os, "sched_getaffinity", lambda pid: set(range(cores)), raising=False)
+    assert cli.workers(None) == expected
+    assert cli.workers(7) == 7  # (given in [options]: as given)
