@@ -309,6 +309,7 @@ class Objective:
         self.program_loaded = False
         self._disk_key = None
         self._compiled = None
+        self._x64 = True
         # the latest Evaluation of each thread (the same z again is not run again; a
         # profile refits from several threads at once, calibrate.profile)
         self._local = threading.local()
@@ -480,6 +481,9 @@ class Objective:
                 _COMPILED.pop(next(iter(_COMPILED)))
             _COMPILED[key] = compiled
         self._compiled = compiled
+        # the mode its argument types were fixed in: a thread starts in JAX's default
+        # (float32) whatever the one that compiled (calibrate.profile's refits)
+        self._x64 = bool(jax.config.jax_enable_x64)
         self._arrays = jax.device_put(self.arrays())
         self.compile_s = time.perf_counter() - t0
         self.compile_cpu_s = time.process_time() - c0
@@ -501,7 +505,10 @@ class Objective:
                 self.compile(z)
             compiled = self._compiled
         try:
-            out = jax.block_until_ready(compiled(jnp.asarray(z, self.model.dtype), self._arrays))
+            with jax.enable_x64(self._x64):
+                out = jax.block_until_ready(
+                    compiled(jnp.asarray(z, self.model.dtype), self._arrays)
+                )
         except jax.errors.JaxRuntimeError:
             if not self.program_loaded:
                 raise
@@ -514,7 +521,8 @@ class Objective:
                     self._compiled, self.program_loaded = None, False
                     self.compile(z)
                 compiled = self._compiled
-            out = compiled(jnp.asarray(z, self.model.dtype), self._arrays)
+            with jax.enable_x64(self._x64):
+                out = compiled(jnp.asarray(z, self.model.dtype), self._arrays)
         J, (r, status, paths) = out
         with self._lock:
             self.evaluations += 1

@@ -139,12 +139,8 @@ def test_the_tracker_takes_one_offer_at_a_time():
     assert calls == sorted(calls, reverse=True)  # each call an improvement on the last
 
 
-def test_each_thread_keeps_its_own_latest_evaluation():
-    """``Objective.evaluate`` gives the latest call's evaluation again for the same z
-    without running the model (the command line evaluates the start, and the fit starts
-    from it). With refits in threads, "latest" is the calling thread's: a shared one
-    would be the other thread's, so a repeated z ran again and the evaluation counts
-    (in the result) depended on how the threads interleaved."""
+def _tiny_objective():
+    """A grouted triaxial of 5 Euler steps, fad0_n and beta fitted (compiles in seconds)."""
     import calibrate.objective as obj_mod
     import micromech as mm
     from calibrate.model import BatchedModel, TestSpec
@@ -154,17 +150,58 @@ def test_each_thread_keeps_its_own_latest_evaluation():
     grouted = mm.material("fontainebleau", "intra-j-0.175")
     model = BatchedModel(specs, grouted, ("fad0_n", "beta"), scheme="euler", bender=False)
     series = obj_mod.Series(0, "q_kPa", np.array([0.5, 1.0, 2.0]), np.array([50.0, 90, 120]))
-    obj = obj_mod.Objective(model, [series], Transform.for_names(model.names))
-    za, zb = np.log([300.0, 2.0]), np.log([250.0, 3.0])
-    here = obj.evaluate(za)
+    return obj_mod.Objective(model, [series], Transform.for_names(model.names))
+
+
+ZA, ZB = np.log([300.0, 2.0]), np.log([250.0, 3.0])
+
+
+def test_each_thread_keeps_its_own_latest_evaluation():
+    """``Objective.evaluate`` gives the latest call's evaluation again for the same z
+    without running the model (the command line evaluates the start, and the fit starts
+    from it). With refits in threads, "latest" is the calling thread's: a shared one
+    would be the other thread's, so a repeated z ran again and the evaluation counts
+    (in the result) depended on how the threads interleaved."""
+    obj = _tiny_objective()
+    here = obj.evaluate(ZA)
     there = []
-    other = threading.Thread(target=lambda: there.append(obj.evaluate(zb)))
+    other = threading.Thread(target=lambda: there.append(obj.evaluate(ZB)))
     other.start()
     other.join()
     assert obj.evaluations == 2
-    assert obj.evaluate(za) is here  # this thread's latest, not run again
+    assert obj.evaluate(ZA) is here  # this thread's latest, not run again
     assert obj.evaluations == 2
     assert there[0].loss != here.loss
+
+
+def test_a_refit_thread_evaluates_in_the_mode_the_program_was_compiled_in():
+    """JAX's float64 mode (``jax.enable_x64``) is the calling thread's: ``run_config``
+    enables it around the calibration, and a thread it starts begins in the default,
+    float32. The profile's refits then called the float64 program with z truncated to
+    float32 and failed with a TypeError (the command line, which enables float64 for
+    the whole process, did not show it; these tests' conftest does the same, so the
+    process-wide mode is turned off here, and back)."""
+    import jax
+
+    was = jax.config.jax_enable_x64
+    jax.config.update("jax_enable_x64", False)
+    try:
+        with jax.enable_x64(True):
+            obj = _tiny_objective()
+            here = obj.evaluate(ZB)
+            best = obj.evaluate(ZA)
+        got = []
+        other = threading.Thread(target=lambda: got.append(obj.evaluate(ZB, rerun=True)))
+        other.start()
+        other.join()
+        assert got and got[0].r.dtype == np.float64
+        np.testing.assert_array_equal(got[0].r, here.r)
+        np.testing.assert_array_equal(got[0].J, here.J)
+        with jax.enable_x64(True):  # as run_config calls it
+            prof = profile(obj, best, 1, 1.0, max_steps=2, extend=0, max_iter=2, workers=2)
+        assert len(prof["points"]) == 5 and all(np.isfinite(p["loss"]) for p in prof["points"])
+    finally:
+        jax.config.update("jax_enable_x64", was)
 
 
 @pytest.mark.parametrize("cores,expected", [(1, 1), (2, 2), (3, 3), (16, 4)])
