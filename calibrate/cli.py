@@ -268,7 +268,8 @@ MAX_WORKERS = 4
 
 
 def workers(given: int | None) -> int:
-    """The refits a profile runs at once: ``given``, or the cores this process may use,
+    """The refits of a profile, or starts of a multistart, run at once: ``given``, or
+    the cores this process may use,
     up to :data:`MAX_WORKERS` (each refit's program runs on one core: docs/calibration.md,
     "Profiles on several cores")."""
     if given is not None:
@@ -512,7 +513,9 @@ def run_config(
         profiles: list[dict] = []
         moved = None
         try:
-            res = optimise(obj, problem.z0, options, progress=say, tracker=tracker)
+            res = optimise(
+                obj, problem.z0, options, progress=say, tracker=tracker, workers=extra["workers"]
+            )
             best, message = res.best, res.message
             if o["profile"]:
                 best, message, profiles, moved = _profile_rounds(

@@ -192,7 +192,8 @@ _OPTIONS = {
     "discretisation_check": ("bool", True, None),
     "profile_steps": ("int", 5, 1),
     "profile_step": ("pos", 1.0, None),
-    # refits of a profile run at once (threads; None: the machine's cores, up to 4)
+    # refits of a profile, starts of a multistart, run at once (threads; None: the
+    # machine's cores, up to 4)
     "workers": ("int", None, 1),
     "weak_std": ("pos", 0.1, None),
     "unidentifiable_std": ("pos", 1.0, None),

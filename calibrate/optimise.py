@@ -34,7 +34,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import optax
 
-from ._checks import is_number
+from ._checks import is_number, whole
+from ._threads import Watched, run_all
 
 __all__ = ["METHODS", "OptimiseOptions", "OptimiseResult", "Tracker", "optimise"]
 
@@ -190,7 +191,8 @@ class _Run:
 
     def report(self, loss, step, note=""):
         self.iterations += 1
-        self.tracker.iterations += 1
+        with self.tracker._lock:  # (a multistart's starts in threads share it)
+            self.tracker.iterations += 1
         t = time.perf_counter() - self.t0
         self.history.append(
             {
@@ -442,6 +444,7 @@ def optimise(
     *,
     progress: Callable[[str], None] | None = print,
     tracker: Tracker | None = None,
+    workers: int = 1,
 ) -> OptimiseResult:
     """Minimise ``objective``'s loss from ``z0`` (and extra starts).
 
@@ -458,6 +461,10 @@ def optimise(
         (e.g. KeyboardInterrupt) stops the run; the tracker still holds the best point.
     tracker : Tracker, optional
         Receives every improvement (pass one with ``on_improve`` to checkpoint).
+    workers : int
+        Starts run at once, in threads (a multistart; XLA runs each on a core of its
+        own). The result is the same whatever their number; the progress lines of the
+        starts are then interleaved. An error or a Ctrl-C stops every start.
 
     Returns
     -------
@@ -482,15 +489,32 @@ def optimise(
             f"frozen={o.frozen!r} is not allowed: z0 has {z0.size} coordinates, indices "
             f"0 to {z0.size - 1}"
         )
+    workers = whole("workers", workers, 1)
     tracker = tracker or Tracker()
     t0 = time.perf_counter()
+    stopping = threading.Event()  # an error or a Ctrl-C in one start stops the others
+    watched = Watched(objective, stopping) if workers > 1 and o.multistart > 1 else objective
+
+    def one(item):
+        """One start: its run, and (end, converged, message), None for a NaN start."""
+        k, z = item
+        run = _Run(watched, tracker, progress, k, t0, o.method)
+        ev = run.evaluate(z)
+        if not ev.finite:
+            if progress is not None:
+                progress(f"{o.method} start {k}: the starting point gives NaN; skipped")
+            return run, None
+        tracker.offer(ev, 0, k)
+        return run, _METHOD[o.method](run, ev, o)
+
+    points = list(enumerate(start_points(z0, o)))
+    done = run_all(one, points, workers, stopping, name="start")
     total_it = total_ev = 0
     starts, history = [], []
     outcome = {}
-    for k, z in enumerate(start_points(z0, o)):
-        run = _Run(objective, tracker, progress, k, t0, o.method)
-        ev = run.evaluate(z)
-        if not ev.finite:
+    for (k, z), (run, end) in zip(points, done, strict=True):
+        total_ev += run.evaluations
+        if end is None:
             # (every start has the same keys, as docs/calibration.md lists them)
             starts.append(
                 {
@@ -503,14 +527,9 @@ def optimise(
                     "z": None,
                 }
             )
-            if progress is not None:
-                progress(f"{o.method} start {k}: the starting point gives NaN; skipped")
-            total_ev += run.evaluations
             continue
-        tracker.offer(ev, 0, k)
-        end, converged, message = _METHOD[o.method](run, ev, o)
+        end, converged, message = end
         total_it += run.iterations
-        total_ev += run.evaluations
         history += run.history
         starts.append(
             {

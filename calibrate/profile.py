@@ -27,11 +27,12 @@ from __future__ import annotations
 import math
 import threading
 from collections.abc import Callable
-from concurrent.futures import FIRST_EXCEPTION, ThreadPoolExecutor, wait
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
 from . import _checks
+from ._threads import Watched, in_caller_mode, run_all
 from .objective import Evaluation
 from .optimise import OptimiseOptions, Tracker, optimise
 
@@ -111,7 +112,7 @@ def profile(
     # delta_b = 1e-9 mm, scanned 2.5e-12 to 2e-8 and left f_ad0's error 9 times too small)
     offsets = [*range(1, max_steps + 1), *(max_steps * 2**j for j in range(1, extend + 1))]
     stopping = threading.Event()  # set on an error or a Ctrl-C: the other refits stop
-    watched = _Watched(objective, stopping)
+    watched = Watched(objective, stopping)
     pool = ThreadPoolExecutor(workers, thread_name_prefix="profile") if workers > 1 else None
 
     def refit(z):
@@ -121,6 +122,8 @@ def profile(
             return optimise(watched, z, opts, progress=None).best
         except ValueError:
             return None
+
+    refit_there = in_caller_mode(refit)
 
     def scan(side):
         """One side's points and the value that ends it (None: no bound)."""
@@ -139,7 +142,7 @@ def profile(
             if pool is None or len(starts) == 1:
                 fits = [refit(z) for z in starts]
             else:
-                fits = [f.result() for f in [pool.submit(refit, z) for z in starts]]
+                fits = [f.result() for f in [pool.submit(refit_there, z) for z in starts]]
             fits = [f for f in fits if f is not None]
             if not fits:
                 bound = float(np.asarray(tr.to_theta(z))[index])
@@ -160,47 +163,16 @@ def profile(
                     break
         return points, bound
 
-    if pool is None:
-        sides = {side: scan(side) for side in (1, -1)}
-    else:
-        # the sides in threads of their own (they wait on the pool's refits)
-        drivers = ThreadPoolExecutor(2, thread_name_prefix="profile-side")
-        futures = {side: drivers.submit(scan, side) for side in (1, -1)}
-        try:
-            done, _ = wait(futures.values(), return_when=FIRST_EXCEPTION)
-            for f in done:
-                if f.exception() is not None:
-                    f.result()  # (raises it)
-            sides = {side: f.result() for side, f in futures.items()}
-        except BaseException:  # (a Ctrl-C, or a refit's error): every refit stops first
-            stopping.set()
-            raise
-        finally:
-            drivers.shutdown(wait=True)
+    try:  # the sides in threads of their own (they wait on the pool's refits)
+        found = run_all(scan, (1, -1), 2 if pool else 1, stopping, name="profile-side")
+    finally:
+        if pool is not None:
             pool.shutdown(wait=True)
+    sides = dict(zip((1, -1), found, strict=True))
     points = [point(best)] + [p for side in (1, -1) for p in sides[side][0]]
     bounds = {side: sides[side][1] for side in (1, -1)}
     prof = {"name": name, "points": points, "threshold": threshold, "limits": bounds}
     return _with_bounds(prof)
-
-
-class _Stopped(Exception):
-    """A refit stopped because another failed or the profile was interrupted."""
-
-
-class _Watched:
-    """The objective, whose evaluations stop once ``stopping`` is set."""
-
-    def __init__(self, objective, stopping: threading.Event):
-        self._objective, self._stopping = objective, stopping
-
-    def evaluate(self, z):
-        if self._stopping.is_set():
-            raise _Stopped("the profile stopped")
-        return self._objective.evaluate(z)
-
-    def __getattr__(self, name):
-        return getattr(self._objective, name)
 
 
 def _check(tr, best, index, s2, step, max_steps, extend, threshold, stop) -> int:

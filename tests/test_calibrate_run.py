@@ -348,7 +348,9 @@ def test_an_interrupted_multistart_counts_its_iterations(tmp_path):
     NaN says so in one: Ctrl-C after three iterations and a skipped start wrote 4."""
     config = write_config(tmp_path)
     text = config.read_text().replace("max_iter = 30", "max_iter = 3")
-    config.write_text(text.replace("[options]", "[options]\nmultistart = 4\nspread = 40.0"))
+    # (one start at a time: how far the others got is then fixed; in threads, below)
+    options = "[options]\nmultistart = 4\nspread = 40.0\nworkers = 1"
+    config.write_text(text.replace("[options]", options))
     lines = []
 
     def progress(line):
@@ -365,6 +367,34 @@ def test_an_interrupted_multistart_counts_its_iterations(tmp_path):
     # 3 for each start run (starts 1 and 2, a factor e**40 off, said "converged (stol)"
     # at their start, with losses 1e10 and 1e8 against start 0's 5e5, before session 23)
     assert doc["iterations"] == len(iterations) == 9
+
+
+def test_a_multistart_in_threads_counts_what_it_did(tmp_path):
+    """The starts in threads (``workers``): a finished run has the evaluations and
+    iterations of the same run one start at a time, and an interrupted one the
+    iterations of its progress lines, however far each start got."""
+    config = write_config(tmp_path)
+    text = config.read_text().replace("max_iter = 30", "max_iter = 3")
+    for workers in (1, 3):
+        options = f"[options]\nmultistart = 4\nspread = 0.5\nworkers = {workers}"
+        config.write_text(text.replace("[options]", options))
+        run(str(config), str(tmp_path / f"r{workers}.json"), progress=None)
+    one, three = (read_json(tmp_path / f"r{w}.json") for w in (1, 3))
+    assert three["workers"] == 3 and one["workers"] == 1
+    for key in ("evaluations", "iterations", "loss", "values", "starts", "std"):
+        assert three[key] == one[key], key
+    lines = []
+
+    def progress(line):
+        lines.append(line)
+        if sum(" iter " in line for line in lines) == 5:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run(str(config), str(tmp_path / "r.json"), progress=progress)
+    doc = read_json(tmp_path / "r.json")
+    assert doc["message"].startswith("interrupted")
+    assert doc["iterations"] == sum(" iter " in line for line in lines) >= 5
 
 
 def test_data_that_go_back_over_the_loading_are_refused(tmp_path):

@@ -1,5 +1,6 @@
-"""Refits in threads (``calibrate.profile``'s ``workers``): the profile is the same
-whatever their number, the refits do run at once, an error or a Ctrl-C in one of them
+"""Refits and starts in threads (the ``workers`` of ``calibrate.profile`` and
+``calibrate.optimise``): the profile and the fit are the same whatever their number,
+they do run at once, an error or a Ctrl-C in one of them
 stops the others, and what the threads share (the tracker that writes checkpoints, the
 objective's counts and its latest evaluation) stays right."""
 
@@ -12,7 +13,7 @@ import numpy as np
 import pytest
 
 from calibrate.objective import Evaluation
-from calibrate.optimise import Tracker
+from calibrate.optimise import OptimiseOptions, Tracker, optimise
 from calibrate.profile import profile
 from calibrate.transforms import Transform
 
@@ -63,7 +64,7 @@ def test_a_profile_is_the_same_whatever_its_workers(workers):
     args = dict(index=0, s2=0.25, step=0.1, max_steps=4, extend=2, max_iter=8)
     one = profile(serial, best, **args)
     assert serial.most == 1
-    many_obj = Slow()
+    many_obj = Slow(pause=0.01)  # (long enough for the threads to overlap on a busy machine)
     tracker = Tracker()
     tracker.offer(best, 0, 0)
     lines: list[str] = []
@@ -211,3 +212,48 @@ def test_a_profile_uses_the_cores_it_may_up_to_four(monkeypatch, cores, expected
     monkeypatch.setattr(cli.os, "sched_getaffinity", lambda pid: set(range(cores)), raising=False)
     assert cli.workers(None) == expected
     assert cli.workers(7) == 7  # (given in [options]: as given)
+
+
+def _same_run(a, b):
+    """Two OptimiseResults alike but for their times."""
+    assert a.best.loss == b.best.loss and np.array_equal(a.best.z, b.best.z)
+    assert (a.iterations, a.evaluations, a.converged, a.message) == (
+        b.iterations,
+        b.evaluations,
+        b.converged,
+        b.message,
+    )
+    assert a.starts == b.starts
+    drop = lambda h: [{k: v for k, v in row.items() if k != "time_s"} for row in h]  # noqa: E731
+    assert drop(a.history) == drop(b.history)
+
+
+def test_a_multistart_is_the_same_whatever_its_workers():
+    opts = OptimiseOptions("lm", 6, multistart=4, spread=1.0, seed=3)
+    one_obj, many_obj = Slow(), Slow(pause=0.01)
+    z0 = np.array([2.0, -2.0])
+    one = optimise(one_obj, z0, opts, progress=None)
+    lines = []
+    many = optimise(many_obj, z0, opts, progress=lines.append, workers=4)
+    _same_run(one, many)
+    assert one_obj.most == 1 and 2 <= many_obj.most <= 4
+    assert {line.split()[2] for line in lines} == {"0", "1", "2", "3"}  # every start's lines
+    assert not [t for t in threading.enumerate() if t.name.startswith("start")]
+
+
+def test_an_error_in_one_start_stops_the_others_and_is_raised():
+    obj = Slow(pause=0.01)
+    opts = OptimiseOptions("lm", 20, multistart=4, spread=1.0, seed=3)
+    # (start 1 is drawn past z_0 = 2.3 at this seed: it fails on its first evaluation)
+    from calibrate.optimise import start_points
+
+    zs = start_points(np.array([1.5, -2.0]), opts)
+    assert [z[0] > 2.3 for z in zs] == [False, True, False, False]
+    obj.fail_above = 2.3
+    tracker = Tracker()
+    with pytest.raises(RuntimeError, match="the model broke"):
+        optimise(obj, np.array([1.5, -2.0]), opts, progress=None, tracker=tracker, workers=4)
+    full = Slow(pause=0.0)
+    optimise(full, np.array([1.5, -2.0]), opts, progress=None)
+    assert obj.calls < full.calls / 2  # the other starts stopped
+    assert not [t for t in threading.enumerate() if t.name.startswith("start")]
