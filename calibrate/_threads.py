@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Callable, Sequence
-from concurrent.futures import ThreadPoolExecutor, wait
 
 import jax
 
@@ -51,46 +50,56 @@ def in_caller_mode(fn: Callable) -> Callable:
     return call
 
 
-_STOPPED = object()
-
-
 def run_all(
     fn: Callable, items: Sequence, workers: int, stopping: threading.Event, *, name: str
 ) -> list:
-    """``[fn(item) for item in items]``, ``workers`` at a time: the first item in this
-    thread (its latest evaluation is this thread's, as without threads: a multistart's
-    first start is the point the command line evaluated already), the others in
-    threads. The first error (or a Ctrl-C) sets ``stopping``, waits for the others to
-    stop and is raised."""
+    """``[fn(item) for item in items]``, ``workers`` at a time: this thread and
+    ``workers - 1`` others take the next item as each is done, this one the first item
+    (its latest evaluation is this thread's, as without threads: a multistart's first
+    start is the point the command line evaluated already). The first error (or a
+    Ctrl-C) sets ``stopping``, the others stop, and it is raised (the cause, not a
+    :class:`Stopped` it caused elsewhere)."""
     items = list(items)
     if workers <= 1 or len(items) <= 1:
         return [fn(item) for item in items]
-    pool = ThreadPoolExecutor(min(workers, len(items)) - 1 or 1, thread_name_prefix=name)
+    results: dict[int, object] = {}
+    errors: dict[int, BaseException] = {}
+    lock = threading.Lock()
+    queue = iter(range(1, len(items)))
+
+    def work(i, call):
+        while i is not None and not stopping.is_set():
+            try:
+                results[i] = call(items[i])
+            except BaseException as exc:  # (a Ctrl-C in this thread too)
+                errors[i] = exc
+                stopping.set()
+                return
+            with lock:
+                i = next(queue, None)
+
+    def take(call):
+        with lock:
+            i = next(queue, None)
+        work(i, call)
+
     call = in_caller_mode(fn)
-
-    def stop_on_error(f):
-        if f.exception() is not None:
-            stopping.set()
-
-    futures = []
+    threads = [
+        threading.Thread(target=take, args=(call,), name=f"{name}-{k}")
+        for k in range(min(workers, len(items)) - 1)
+    ]
+    for t in threads:
+        t.start()
     try:
-        for item in items[1:]:
-            futures.append(pool.submit(call, item))
-            futures[-1].add_done_callback(stop_on_error)
-        try:
-            first = fn(items[0])
-        except Stopped:  # (stopped by another's error: that one is raised below)
-            first = _STOPPED
-        wait(futures)
-        failed = [f for f in futures if f.exception() is not None]
-        if failed:  # the cause, not a Stopped it caused elsewhere (nested pools)
-            failed.sort(key=lambda f: isinstance(f.exception(), Stopped))
-            failed[0].result()  # (raises it)
-        if first is _STOPPED:  # (by a Ctrl-C in a nested pool's caller, say)
-            raise Stopped("stopped")
-        return [first] + [f.result() for f in futures]
-    except BaseException:
+        work(0, fn)
+        for t in threads:
+            t.join()
+    except BaseException:  # (a Ctrl-C while waiting for the others)
         stopping.set()
+        for t in threads:
+            t.join()
         raise
-    finally:
-        pool.shutdown(wait=True)
+    if errors:
+        causes = sorted(errors.items(), key=lambda ie: (isinstance(ie[1], Stopped), ie[0]))
+        raise causes[0][1]
+    return [results[i] for i in range(len(items))]

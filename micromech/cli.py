@@ -435,6 +435,14 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, metavar="FILE.json", help="result JSON")
     p.add_argument("--plots", metavar="DIR", help="write fit plots here (created if missing)")
     p.add_argument("--max-iter", type=_positive_int, help="iteration limit")
+    p.add_argument(
+        "--workers",
+        type=_positive_int,
+        metavar="N",
+        help="refits of a profile and starts of a multistart run at once, in threads "
+        "(overrides [options] workers; default: the cores, up to 4; the result is the "
+        "same whatever N)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.add_argument(
         "--resume",
@@ -1097,6 +1105,8 @@ def _cmd_calibrate(args) -> int:
     # directory made, no cache line)
     cfg = load_config(args.config)
     refuse_input_as_out(cfg, args.out)  # (before the cache is set up, as above)
+    if args.workers is not None:
+        cfg.options["workers"] = args.workers
     # (--plots is created when the figures are written: a refused configuration leaves
     # nothing behind)
     progress = (lambda *a, **k: None) if args.quiet else _say

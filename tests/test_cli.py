@@ -906,6 +906,7 @@ def test_calibrate_hook(tmp_path, capsys, monkeypatch):
 
     def run(cfg, out, plots, max_iter, progress=print, resume=False, warn=None):
         calls.append((cfg.path, out, plots, max_iter, progress is print, resume))
+        workers.append(cfg.options["workers"])
         if max_iter == 1:
             Path(out).write_text("{}")  # a checkpoint, then Ctrl-C
             raise KeyboardInterrupt
@@ -913,7 +914,7 @@ def test_calibrate_hook(tmp_path, capsys, monkeypatch):
             raise KeyboardInterrupt  # Ctrl-C during the compile: nothing written
         return {}
 
-    caches = []
+    caches, workers = [], []
     fake.run_config = run
     # (the command line's cache: micromech.program_cache, shared with simulate)
     monkeypatch.setattr(program_cache, "enable_compile_cache", lambda d=None: caches.append(d))
@@ -925,6 +926,12 @@ def test_calibrate_hook(tmp_path, capsys, monkeypatch):
     assert code == 0, err
     assert calls == [(config, str(result), None, 7, False, False)]  # (read once, here)
     assert caches == [None]  # the cache is on by default, in its default place
+    assert workers == [None]  # (the configuration's: the cores, up to 4)
+    code, _, err = cli([*argv, "--workers", "3"], capsys)
+    assert code == 0 and workers[-1] == 3  # over the configuration's
+    code, _, err = cli([*argv, "--workers", "0"], capsys)
+    assert code == 2 and "--workers" in err and len(workers) == 2
+    del calls[1:], caches[1:]
     code, _, err = cli(["calibrate", config, "--out", tmp_path / "no" / "r.json"], capsys)
     assert code == 2 and "--out" in err and len(calls) == 1
     # Ctrl-C: exit 130, no traceback, the message says where the best result is
