@@ -1049,6 +1049,8 @@ def bench_calibration(fw: Forward) -> None:
         )
         loaded["method"] = "calibrate.optimise lm, compiled program loaded"
         fw.report.emit({"name": "calibration-grout-program-cache", **loaded})
+    if s.mode == "full":
+        fw.report.emit({"name": "calibration-command", **_calibration_command()})
     try:
         sp = peers.run_scipy(problem, max_nfev=s.scipy_max_nfev)
         fw.report.emit({"name": "calibration-scipy-fd", **sp})
@@ -1062,6 +1064,40 @@ def bench_calibration(fw: Forward) -> None:
     if "skipped" not in gl and lm.get("evaluations"):
         gl["evaluations_ratio_to_lm"] = gl["evaluations"] / lm["evaluations"]
     fw.report.emit({"name": "calibration-grainlearning", **gl})
+
+
+def _calibration_command() -> dict:
+    """The whole ``micromech calibrate data/twin/calibrate.toml`` (the shipped twin: 400
+    steps, the LM fit, its profile rounds of delta_b and the model-error check) in fresh
+    processes without a compilation cache, with one worker and with the default number
+    (the profile's refits in threads: docs/calibration.md, "Profiles on several cores"),
+    one after the other; the times from each result's ``wall_s`` and ``compile_s``."""
+    config = REPO / "data" / "twin" / "calibrate.toml"
+    runs = {}
+    with tempfile.TemporaryDirectory() as where:
+        for label, extra in (("one", ["--workers", "1"]), ("default", [])):
+            out = Path(where) / f"{label}.json"
+            cmd = [sys.executable, "-m", "micromech", "calibrate", str(config), "--out", str(out)]
+            cmd += ["--no-compile-cache", "--quiet", *extra]
+            proc = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO, timeout=900)
+            if proc.returncode != 0:
+                return {"skipped": f"micromech calibrate failed: {proc.stderr[-500:]}"}
+            runs[label] = json.loads(out.read_text())
+    one, default = runs["one"], runs["default"]
+    return {
+        "ms": 1e3 * default["wall_s"],
+        "compile_ms": 1e3 * default["compile_s"],
+        "after_compile_ms": 1e3 * (default["wall_s"] - default["compile_s"]),
+        "workers": default["workers"],
+        "ms_one_worker": 1e3 * one["wall_s"],
+        "after_compile_ms_one_worker": 1e3 * (one["wall_s"] - one["compile_s"]),
+        "ratio_one_worker": (one["wall_s"] - one["compile_s"])
+        / (default["wall_s"] - default["compile_s"]),
+        "evaluations": default["evaluations"],
+        "same_result": one["loss"] == default["loss"]
+        and one["evaluations"] == default["evaluations"],
+        "what": "micromech calibrate data/twin/calibrate.toml, fresh process, no cache",
+    }
 
 
 # --------------------------------------------------------------------------- profile
@@ -1678,6 +1714,24 @@ def tables(summary: dict) -> str:
             rows,
         ),
     ]
+    cmd = t("calibration-command")
+    if cmd and "skipped" not in cmd:
+        out += [
+            "### The whole calibrate command on the twin (fit, profiles, model-error check)",
+            _table(
+                ["workers", "ms", "compile ms", "after the compile ms", "evaluations"],
+                [
+                    [1, _f(cmd["ms_one_worker"]), "", _f(cmd["after_compile_ms_one_worker"]), ""],
+                    [
+                        cmd["workers"],
+                        _f(cmd["ms"]),
+                        _f(cmd["compile_ms"]),
+                        _f(cmd["after_compile_ms"]),
+                        cmd["evaluations"],
+                    ],
+                ],
+            ),
+        ]
     rows = [
         [
             r["name"][len("profile-") :],
