@@ -138,7 +138,12 @@ def profile(
             for origin in (ev, best) if ev is not best else (best,):
                 z = origin.z.copy()
                 z[index] = value_z
-                starts.append(z)
+                # (the same start twice, where the refit before did not move the others:
+                # a flat profile. One refit: run twice, the second was the model run
+                # again in a thread of its own, and the first's latest evaluation again
+                # in the same thread, so the count depended on the workers)
+                if not (starts and np.array_equal(starts[0], z)):
+                    starts.append(z)
             if pool is None or len(starts) == 1:
                 fits = [refit(z) for z in starts]
             else:

@@ -257,3 +257,50 @@ def test_an_error_in_one_start_stops_the_others_and_is_raised():
     optimise(full, np.array([1.5, -2.0]), opts, progress=None)
     assert obj.calls < full.calls / 2  # the other starts stopped
     assert not [t for t in threading.enumerate() if t.name.startswith("start")]
+
+
+class Flat(Slow):
+    """``Slow`` with a third coordinate the residuals do not depend on (an
+    unidentifiable parameter, the kind the command line profiles), and the latest
+    evaluation of each thread given again for the same z, as ``Objective.evaluate``
+    does; ``calls`` counts the model's runs (the result's ``evaluations``)."""
+
+    def __init__(self, pause=0.002):
+        super().__init__(pause)
+        self.X = np.column_stack([self.X, np.zeros(len(self.y))])
+        self.transform = Transform.for_names(["k_p0", "xi", "beta"])
+        self._local = threading.local()
+
+    def evaluate(self, z):
+        z = np.asarray(z, float)
+        last = getattr(self._local, "last", None)
+        if last is not None and np.array_equal(last.z, z):
+            return last
+        self._local.last = super().evaluate(z)
+        return self._local.last
+
+    def optimum(self):
+        z = np.zeros(3)
+        z[:2] = np.linalg.lstsq(self.X[:, :2], self.y, rcond=None)[0]
+        return self.evaluate(z)
+
+
+@pytest.mark.parametrize("workers", [2, 4])
+def test_a_flat_profile_counts_the_same_evaluations_whatever_its_workers(workers):
+    """Profiling a parameter the data do not determine, each refit ends where it
+    starts (the others are at their optimum already), so a point's two warm starts, from
+    the point before and from the optimum, are the same z. With one worker the second
+    refit's evaluation was the first's again (the thread's latest evaluation); with
+    several it ran in a thread of its own and ran the model again: 22 evaluations
+    against 12, in the result's count. The same start is now refitted once."""
+    args = dict(index=2, s2=0.25, step=0.5, max_steps=4, extend=2, max_iter=8)
+    serial = Flat()
+    best = serial.optimum()
+    serial.calls = 0
+    one = profile(serial, best, **args)
+    assert all(p["dloss"] == 0.0 for p in one["points"])  # (flat: every point compatible)
+    many_obj = Flat(pause=0.01)
+    many = profile(many_obj, many_obj.optimum(), **args, workers=workers)
+    many_obj.calls -= 1  # (the optimum's)
+    assert many == one
+    assert serial.calls == many_obj.calls == len(one["points"]) - 1  # one a point
