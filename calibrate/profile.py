@@ -144,9 +144,9 @@ def profile(
                 # in the same thread, so the count depended on the workers)
                 if not (starts and np.array_equal(starts[0], z)):
                     starts.append(z)
-            if pool is None or len(starts) == 1:
+            if pool is None:
                 fits = [refit(z) for z in starts]
-            else:
+            else:  # (every refit in the pool, one start too: at most ``workers`` at once)
                 fits = [f.result() for f in [pool.submit(refit_there, z) for z in starts]]
             fits = [f for f in fits if f is not None]
             if not fits:

@@ -42,11 +42,15 @@ class Slow:
             self.running += 1
             self.calls += 1
             self.most = max(self.most, self.running)
-        time.sleep(self.pause)
+        time.sleep(self.wait(z))
         with self._lock:
             self.running -= 1
         r = self.X @ z - self.y
         return Evaluation(z, r, self.X.copy(), [], np.zeros(1), 0.5 * float(r @ r), True)
+
+    def wait(self, z):
+        """The seconds an evaluation at z takes."""
+        return self.pause
 
     def optimum(self):
         return self.evaluate(np.linalg.lstsq(self.X, self.y, rcond=None)[0])
@@ -304,3 +308,28 @@ def test_a_flat_profile_counts_the_same_evaluations_whatever_its_workers(workers
     many_obj.calls -= 1  # (the optimum's)
     assert many == one
     assert serial.calls == many_obj.calls == len(one["points"]) - 1  # one a point
+
+
+class Lopsided(Slow):
+    """``Slow`` whose evaluations below ``z_0 = low`` take ``slow`` seconds."""
+
+    def __init__(self, low, slow=0.06):
+        super().__init__(pause=0.005)
+        self.low, self.slow = low, slow
+
+    def wait(self, z):
+        return self.slow if z[0] < self.low else self.pause
+
+
+def test_a_profile_runs_at_most_its_workers_refits_at_once():
+    """A point's one refit (the first point of a side, from the optimum) ran in its
+    side's thread, outside the pool of ``workers`` threads: with 2 workers, the lower
+    side's first refit (slow here) ran beside the upper side's next point's two refits,
+    3 at once on 2 cores. Every refit now runs in the pool."""
+    best = Slow().optimum()
+    obj = Lopsided(best.z[0])
+    args = dict(index=0, s2=0.25, step=0.1, max_steps=4, extend=0, max_iter=8)
+    prof = profile(obj, best, **args, workers=2)
+    assert obj.most == 2  # (not 3)
+    assert prof == profile(Slow(pause=0.0), best, **args)
+    assert not _profile_threads()
