@@ -503,14 +503,16 @@ class Objective:
         with self._lock:
             if self._compiled is None:
                 self.compile(z)
-            compiled = self._compiled
+            # (whether it is a kept one, as it was when taken: another thread that
+            # compiles it afresh below changes program_loaded)
+            compiled, loaded = self._compiled, self.program_loaded
         try:
             with jax.enable_x64(self._x64):
                 out = jax.block_until_ready(
                     compiled(jnp.asarray(z, self.model.dtype), self._arrays)
                 )
         except jax.errors.JaxRuntimeError:
-            if not self.program_loaded:
+            if not loaded:
                 raise
             # a kept program that loads but does not run (program_cache: one that JAX's
             # persistent cache had served, "Function ... not found"): compiled afresh

@@ -604,3 +604,55 @@ def test_a_compile_cache_under_home_is_checked_where_it_is_used(tmp_path, capsys
     err = capsys.readouterr().err
     assert code == 2 and "--compile-cache" in err and "not a directory" in err
     assert not (tmp_path / "~").exists() and not (tmp_path / "r.csv").exists()
+
+
+def test_two_threads_on_a_kept_program_that_does_not_run_both_get_the_new_one(
+    cache_dir, stored, monkeypatch
+):
+    """Two threads (a multistart's starts, a profile's refits) called a kept program
+    that does not run; the first compiled afresh and marked the program as not loaded,
+    and the second, seeing it so, raised JaxRuntimeError (for a program it had not
+    loaded) instead of running the new one: its start or refit, so the whole fit, failed."""
+    import threading
+    import time
+
+    name, blob, good = stored
+    cache_dir.mkdir()
+    entry = cache_dir / name
+    entry.write_bytes(blob)
+    again = _objective()
+    calls, second = [], threading.Event()
+
+    def broken(*args):
+        calls.append(threading.current_thread().name)
+        if len(calls) == 1:  # the first caller fails once the second has called too
+            second.wait(60)
+        else:  # the second fails once the first has compiled afresh
+            second.set()
+            t0 = time.monotonic()
+            while again._compiled is broken and time.monotonic() - t0 < 60:
+                time.sleep(0.01)
+        raise jax.errors.JaxRuntimeError("NOT_FOUND: Function broadcast_add_fusion not found")
+
+    monkeypatch.setattr(
+        program_cache, "load", lambda k: broken if k == entry.stem and entry.exists() else None
+    )
+    again.compile(Z)
+    assert again.program_loaded and again._compiled is broken
+    got, errors = {}, []
+
+    def run(tag, z):
+        try:
+            got[tag] = again.evaluate(z)
+        except Exception as exc:  # (the failure, asserted below)
+            errors.append(exc)
+
+    z2 = Z + 0.1
+    threads = [threading.Thread(target=run, args=(t, z)) for t, z in (("a", Z), ("b", z2))]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert not errors and len(calls) == 2
+    np.testing.assert_array_equal(got["a"].r, good.r)
+    assert np.all(np.isfinite(got["b"].r)) and not again.program_loaded
