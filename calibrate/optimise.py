@@ -139,7 +139,9 @@ class Tracker:
     ``iterations`` counts the iterations of every run it was given to (an interrupted
     run's count). Offers from several threads (a profile's refits) are taken one at a
     time, and ``on_improve`` is called under the same lock (a checkpoint is written by
-    one thread at a time).
+    one thread at a time). Of equal losses the one of the earliest start, then
+    iteration, is kept: the one offered first when the starts run one after the other,
+    whatever order threads offer them in.
     """
 
     on_improve: Callable | None = None
@@ -151,8 +153,12 @@ class Tracker:
 
     def offer(self, ev, iteration: int, start: int) -> bool:
         with self._lock:
-            if not ev.finite or (self.best is not None and not ev.loss < self.best.loss):
+            if not ev.finite:
                 return False
+            if self.best is not None and not ev.loss < self.best.loss:
+                earlier = (start, iteration) < (self.best_start, self.best_iteration)
+                if not (ev.loss == self.best.loss and earlier):
+                    return False
             self.best, self.best_iteration, self.best_start = ev, iteration, start
             if self.on_improve is not None:
                 self.on_improve(ev, iteration, start)

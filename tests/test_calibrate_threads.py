@@ -333,3 +333,38 @@ def test_a_profile_runs_at_most_its_workers_refits_at_once():
     assert obj.most == 2  # (not 3)
     assert prof == profile(Slow(pause=0.0), best, **args)
     assert not _profile_threads()
+
+
+class Saturated(Slow):
+    """``Slow`` whose model sees z clipped to [-1, 1] (a parameter past its cap): every
+    start beyond the cap in both coordinates has the same loss and no gradient. Start 0
+    (at z0) is slow, so that the starts in threads offer theirs first."""
+
+    def __init__(self, z0, pause=0.0):
+        super().__init__(pause)
+        self.z0 = np.asarray(z0, float)
+
+    def wait(self, z):
+        return 0.05 if np.array_equal(z, self.z0) and self.pause else self.pause
+
+    def evaluate(self, z):
+        z = np.asarray(z, float)
+        time.sleep(self.wait(z))
+        r = self.X @ np.clip(z, -1.0, 1.0) - self.y
+        J = self.X * (np.abs(z) < 1.0)
+        return Evaluation(z, r, J, [], np.zeros(1), 0.5 * float(r @ r), True)
+
+
+def test_a_multistart_keeps_the_same_start_of_equal_losses_whatever_its_workers():
+    """Starts of equal losses (here past a cap, where the loss does not change) were
+    kept in the order the threads offered them: one after the other, start 0's;
+    in threads, the first start to offer (here start 1, 2 or 3), so the result's point
+    depended on the workers. The earliest start of equal losses is kept."""
+    z0 = np.array([3.0, 3.0])
+    opts = OptimiseOptions("lm", 6, multistart=4, spread=0.9, seed=3)
+    one = optimise(Saturated(z0), z0, opts, progress=None)
+    assert len({s["loss"] for s in one.starts}) == 1  # (every start alike)
+    tracker = Tracker()
+    many = optimise(Saturated(z0, pause=0.01), z0, opts, progress=None, workers=4, tracker=tracker)
+    assert tracker.best_start == 0 and np.array_equal(many.best.z, z0)
+    _same_run(one, many)
