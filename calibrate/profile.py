@@ -27,12 +27,12 @@ from __future__ import annotations
 import math
 import threading
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor, wait
 
 import numpy as np
 
 from . import _checks
-from ._threads import Watched, in_caller_mode, run_all
+from ._threads import Stopped, Watched, in_caller_mode, run_all
 from .objective import Evaluation
 from .optimise import OptimiseOptions, Tracker, optimise
 
@@ -123,7 +123,16 @@ def profile(
         except ValueError:
             return None
 
-    refit_there = in_caller_mode(refit)
+    in_mode = in_caller_mode(refit)
+
+    def refit_there(z):
+        """``refit`` in a pool thread; an error stops the other refits at once (not
+        when its side's thread reads it, after the refits before it in its list)."""
+        try:
+            return in_mode(z)
+        except BaseException:
+            stopping.set()
+            raise
 
     def scan(side):
         """One side's points and the value that ends it (None: no bound)."""
@@ -147,7 +156,7 @@ def profile(
             if pool is None:
                 fits = [refit(z) for z in starts]
             else:  # (every refit in the pool, one start too: at most ``workers`` at once)
-                fits = [f.result() for f in [pool.submit(refit_there, z) for z in starts]]
+                fits = _results([pool.submit(refit_there, z) for z in starts])
             fits = [f for f in fits if f is not None]
             if not fits:
                 bound = float(np.asarray(tr.to_theta(z))[index])
@@ -178,6 +187,16 @@ def profile(
     bounds = {side: sides[side][1] for side in (1, -1)}
     prof = {"name": name, "points": points, "threshold": threshold, "limits": bounds}
     return _with_bounds(prof)
+
+
+def _results(futures) -> list:
+    """The results of a point's refits, once all have ended; where one failed, its
+    error, one other than :class:`Stopped` first (the cause, not a stop it caused)."""
+    wait(futures)
+    errors = [f.exception() for f in futures if f.exception() is not None]
+    if errors:
+        raise min(errors, key=lambda exc: isinstance(exc, Stopped))
+    return [f.result() for f in futures]
 
 
 def _check(tr, best, index, s2, step, max_steps, extend, threshold, stop) -> int:

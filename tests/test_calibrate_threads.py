@@ -368,3 +368,40 @@ def test_a_multistart_keeps_the_same_start_of_equal_losses_whatever_its_workers(
     many = optimise(Saturated(z0, pause=0.01), z0, opts, progress=None, workers=4, tracker=tracker)
     assert tracker.best_start == 0 and np.array_equal(many.best.z, z0)
     _same_run(one, many)
+
+
+class Broken(Slow):
+    """``Slow`` that fails at the upper side's second point from the optimum (``best``'s
+    other coordinate), and whose other evaluations there take 0.2 s, listed in
+    ``upper``."""
+
+    def __init__(self, best):
+        super().__init__(pause=0.01)
+        self.best, self.upper = best, []
+
+    def far(self, z):
+        return z[0] > self.best.z[0] + 0.15
+
+    def evaluate(self, z):
+        z = np.asarray(z, float)
+        if self.far(z) and z[1] == self.best.z[1]:
+            raise RuntimeError("the model broke")
+        if self.far(z):
+            self.upper.append(z)
+        return super().evaluate(z)
+
+    def wait(self, z):
+        return 0.2 if self.far(z) else self.pause
+
+
+def test_an_error_in_a_point_s_second_refit_stops_its_first_at_once():
+    """An error in a refit of the profile's pool was seen when its side's thread read
+    it, after the point's refits listed before it had ended: the refit from the point
+    before (slow here) ran to its end, and the other side went on meanwhile. It now
+    stops the others at their next evaluation, and is raised."""
+    best = Slow().optimum()
+    obj = Broken(best)
+    with pytest.raises(RuntimeError, match="the model broke"):
+        profile(obj, best, 0, 0.25, step=0.1, max_steps=5, extend=0, max_iter=8, workers=4)
+    assert len(obj.upper) == 1  # the evaluation under way when the other failed (not 2)
+    assert not _profile_threads()
