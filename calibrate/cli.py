@@ -465,7 +465,7 @@ def run_config(
             except Exception:  # (the check at the end then says why)
                 prepared = None
         extra["start_loss"] = first.loss
-        extra["workers"] = workers(o["workers"])  # (a profile's refits at once)
+        extra["workers"] = workers(o["workers"])  # (refits, starts at once)
         if resumed is not None:
             differ = _resumed_elsewhere(resumed, extra)
             if differ:
