@@ -15,7 +15,7 @@ from collections.abc import Callable, Sequence
 
 import jax
 
-__all__ = ["Stopped", "Watched", "in_caller_mode", "run_all"]
+__all__ = ["Stopped", "Watched", "in_caller_mode", "one_at_a_time", "run_all"]
 
 
 class Stopped(Exception):
@@ -46,6 +46,21 @@ def in_caller_mode(fn: Callable) -> Callable:
     def call(*args):
         with jax.enable_x64(x64):
             return fn(*args)
+
+    return call
+
+
+def one_at_a_time(fn: Callable | None) -> Callable | None:
+    """``fn`` (a progress callback; None stays None) called by one thread at a time:
+    ``print`` writes a line and its newline apart, so two threads' lines could run
+    together, and a caller's callback need not be thread-safe."""
+    if fn is None:
+        return None
+    lock = threading.Lock()
+
+    def call(*args, **kwargs):
+        with lock:
+            return fn(*args, **kwargs)
 
     return call
 

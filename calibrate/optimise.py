@@ -35,7 +35,7 @@ import numpy as np
 import optax
 
 from ._checks import is_number, whole
-from ._threads import Watched, run_all
+from ._threads import Watched, one_at_a_time, run_all
 
 __all__ = ["METHODS", "OptimiseOptions", "OptimiseResult", "Tracker", "optimise"]
 
@@ -500,6 +500,8 @@ def optimise(
     t0 = time.perf_counter()
     stopping = threading.Event()  # an error or a Ctrl-C in one start stops the others
     watched = Watched(objective, stopping) if workers > 1 and o.multistart > 1 else objective
+    if workers > 1 and o.multistart > 1:
+        progress = one_at_a_time(progress)  # (the starts' lines, whole)
 
     def one(item):
         """One start: its run, and (end, converged, message), None for a NaN start."""

@@ -32,7 +32,7 @@ from concurrent.futures import ThreadPoolExecutor, wait
 import numpy as np
 
 from . import _checks
-from ._threads import Stopped, Watched, in_caller_mode, run_all
+from ._threads import Stopped, Watched, in_caller_mode, one_at_a_time, run_all
 from .objective import Evaluation
 from .optimise import OptimiseOptions, Tracker, optimise
 
@@ -114,6 +114,8 @@ def profile(
     stopping = threading.Event()  # set on an error or a Ctrl-C: the other refits stop
     watched = Watched(objective, stopping)
     pool = ThreadPoolExecutor(workers, thread_name_prefix="profile") if workers > 1 else None
+    if pool is not None:
+        progress = one_at_a_time(progress)  # (the two sides' lines, whole)
 
     def refit(z):
         """The others refitted with the coordinate held at z's; None where the model

@@ -405,3 +405,37 @@ def test_an_error_in_a_point_s_second_refit_stops_its_first_at_once():
         profile(obj, best, 0, 0.25, step=0.1, max_steps=5, extend=0, max_iter=8, workers=4)
     assert len(obj.upper) == 1  # the evaluation under way when the other failed (not 2)
     assert not _profile_threads()
+
+
+class Inside:
+    """A progress callback that takes its time and counts the threads inside it."""
+
+    def __init__(self):
+        self.lines, self.inside, self.most = [], 0, 0
+        self._lock = threading.Lock()
+
+    def __call__(self, line):
+        with self._lock:
+            self.inside += 1
+            self.most = max(self.most, self.inside)
+        time.sleep(0.01)  # (print's line, then its newline)
+        self.lines.append(line)
+        with self._lock:
+            self.inside -= 1
+
+
+def test_progress_is_called_by_one_thread_at_a_time():
+    """The starts of a multistart and the sides of a profile called ``progress`` from
+    their threads at once: ``print`` writes a line and its newline apart, so the
+    command's lines could run together, and a caller's callback had to be thread-safe.
+    It is now called by one thread at a time, every line still given."""
+    opts = OptimiseOptions("lm", 6, multistart=4, spread=1.0, seed=3)
+    z0 = np.array([2.0, -2.0])
+    seen = Inside()
+    many = optimise(Slow(pause=0.0), z0, opts, progress=seen, workers=4)
+    assert seen.most == 1 and len(seen.lines) == many.iterations
+    best = Slow().optimum()
+    seen = Inside()
+    args = dict(index=0, s2=0.25, step=0.1, max_steps=4, extend=0, max_iter=8)
+    prof = profile(Slow(pause=0.0), best, **args, workers=4, progress=seen)
+    assert seen.most == 1 and len(seen.lines) == len(prof["points"]) - 1
