@@ -1,7 +1,7 @@
 """Coverage of the calibration's reported uncertainty on the grout twin: R noise draws.
 
     python benchmarks/uncertainty_coverage.py [--replicates 30] [--seed 0] [--steps 100]
-        [--points 100] [--noise 0.01] [--no-profile] [--out FILE.jsonl]
+        [--points 100] [--noise 0.01] [--no-profile] [--multistart 1] [--out FILE.jsonl]
     python benchmarks/uncertainty_coverage.py --from FILE.jsonl   # statistics only
 
 The problem is ``calibrate.twin``'s (three drained triaxial compressions of grouted
@@ -77,13 +77,17 @@ def _noisy(clean: list[LabTest], noise: float, rng) -> list[LabTest]:
     return out
 
 
-def replicate(folder: Path, toml: Path, tests: list[LabTest], profile: bool) -> dict:
-    """One calibration of ``tests`` as ``micromech calibrate`` runs it; its record."""
+def replicate(
+    folder: Path, toml: Path, tests: list[LabTest], profile: bool, multistart: int = 1
+) -> dict:
+    """One calibration of ``tests`` as ``micromech calibrate`` runs it (``multistart``
+    starts: ``[options] multistart``, in threads as the command runs them); its record."""
     for t in tests:
         write_csv(folder / f"{t.name}.csv", t)
     cfg = load_config(toml)
     cfg.options["discretisation_check"] = False
     cfg.options["profile"] = profile
+    cfg.options["multistart"] = multistart
     t0 = time.perf_counter()
     doc = run_config(cfg, str(folder / "result.json"), progress=None, warn=lambda text: None)
     keys = ("values", "std", "std_conditional", "std_z", "interval", "status")
@@ -203,6 +207,9 @@ def main(argv=None) -> int:
     parser.add_argument("--points", type=int, default=100, help="readings per series")
     parser.add_argument("--noise", type=float, default=0.01, help="fraction of the peak")
     parser.add_argument("--no-profile", action="store_true", help="no profiles")
+    parser.add_argument(
+        "--multistart", type=int, default=1, help="starts of each fit ([options], default 1)"
+    )
     parser.add_argument("--out", help="also write every line to this file (JSON lines)")
     parser.add_argument(
         "--from",
@@ -213,6 +220,8 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     if args.replicates < 2:
         parser.error(f"--replicates {args.replicates} is not allowed; it must be >= 2")
+    if args.multistart < 1:
+        parser.error(f"--multistart {args.multistart} is not allowed; it must be >= 1")
     if args.seed < 0:
         parser.error(f"--seed {args.seed} is not allowed; it must be >= 0")
     t0 = time.perf_counter()
@@ -241,7 +250,7 @@ def main(argv=None) -> int:
         records = []
         for k, seq in enumerate(np.random.SeedSequence(args.seed).spawn(args.replicates)):
             tests = _noisy(clean, args.noise, np.random.default_rng(seq))
-            rec = replicate(folder, toml, tests, not args.no_profile)
+            rec = replicate(folder, toml, tests, not args.no_profile, args.multistart)
             rec = {"kind": "replicate", "replicate": k, **rec}
             records.append(rec)
             emit(rec)
@@ -251,13 +260,15 @@ def main(argv=None) -> int:
             "points": args.points,
             "noise": args.noise,
             "profile": not args.no_profile,
+            "multistart": args.multistart,
             "programs_compiled": len(objective_mod._COMPILED),
             "compile_s": records[0]["compile_s"],
             "wall_s": time.perf_counter() - t0,
         }
     for i, name in enumerate(tr.names):
         emit(parameter_stats(name, i, records, tr))
-    keys = ("seed", "steps", "points", "noise", "profile", "programs_compiled", "compile_s")
+    keys = ("seed", "steps", "points", "noise", "profile", "multistart", "programs_compiled")
+    keys += ("compile_s",)
     emit(
         {
             "kind": "summary",
