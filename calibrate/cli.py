@@ -262,16 +262,15 @@ def _profiles(obj, best, cfg, say, tracker) -> list[dict]:
     return out
 
 
-#: the most refits a profile runs at once by default: its two sides, and each point's
-#: two warm starts
+#: the most refits (or starts) run at once by default: a profile's two sides, and each
+#: point's two warm starts
 MAX_WORKERS = 4
 
 
 def workers(given: int | None) -> int:
     """The refits of a profile, or starts of a multistart, run at once: ``given``, or
-    the cores this process may use,
-    up to :data:`MAX_WORKERS` (each refit's program runs on one core: docs/calibration.md,
-    "Profiles on several cores")."""
+    the cores this process may use, up to :data:`MAX_WORKERS` (each refit's program
+    runs on about one core: docs/calibration.md, "Profiles on several cores")."""
     if given is not None:
         return given
     try:
