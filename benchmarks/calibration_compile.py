@@ -36,7 +36,10 @@ def main(argv=None) -> int:
         problem = twin.problem()
         obj = problem.objective
         z0 = jnp.asarray(problem.z0, obj.model.dtype)
-        fn = jax.jit(jax.jacfwd(functools.partial(obj.residuals, unroll=False), has_aux=True))
+        # (the program Objective.compile compiles: its series padded)
+        fn = jax.jit(
+            jax.jacfwd(functools.partial(obj._residuals_padded, unroll=False), has_aux=True)
+        )
         t0 = time.perf_counter()
         traced = fn.trace(z0, obj.arrays())
         t1 = time.perf_counter()

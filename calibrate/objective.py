@@ -22,7 +22,6 @@ vector NaN, so that the optimiser rejects the point instead of fitting a frozen 
 
 from __future__ import annotations
 
-import functools
 import inspect
 import math
 import threading
@@ -125,6 +124,18 @@ def interp_apply(weights, fp):
 def _compile(lowered, fast: bool):
     """``lowered.compile`` with :data:`CPU_OPTIONS` (``fast``: :data:`CPU_FAST_OPTIONS`)."""
     return _compile_mod.compile_lowered(lowered, CPU_FAST_OPTIONS if fast else CPU_OPTIONS)
+
+
+def padded_length(n: int) -> int:
+    """The length a series of ``n`` readings is padded to in the compiled program: 8,
+    12, 16, 24, 32, 48, ... (the next power of two or 1.5 times one). Calibrations
+    whose series differ only in their numbers of readings within one of these steps
+    (another strain range, another sample's data) share one compiled program; the
+    padding costs at most half a series' length of interpolation."""
+    m = 8
+    while m < n:
+        m = m * 3 // 2 if m & (m - 1) == 0 else m * 4 // 3
+    return m
 
 
 @dataclass(frozen=True)
@@ -315,6 +326,13 @@ class Objective:
         self._local = threading.local()
         self._lock = threading.Lock()  # the count, and a compile on first use
         self._offsets = np.cumsum([0] + [len(s) for s in self.series])
+        # each series padded to a length of padded_length: the compiled program's
+        # residuals, whose real ones are at _keep
+        self._padded = [padded_length(len(s)) for s in self.series]
+        starts = np.cumsum([0] + self._padded[:-1])
+        self._keep = np.concatenate(
+            [a + np.arange(len(s)) for a, s in zip(starts, self.series, strict=True)]
+        )
         self._quantities = tuple(
             tuple(dict.fromkeys(s.quantity for s in self.series if s.test == t))
             for t in range(len(model.specs))
@@ -330,16 +348,20 @@ class Objective:
 
     # ------------------------------------------------------------------ traced
     def arrays(self) -> dict:
-        """The data and the model's arrays: the arguments of the compiled program."""
+        """The data and the model's arrays: the arguments of the compiled program. Each
+        series is padded to :func:`padded_length` with its last reading, at a scale of
+        0 (its residuals there are 0 and not reported)."""
         dt = self.model.dtype
-        series = [
-            (
-                np.asarray(s.sign * s.strain_pct, dt),
-                np.asarray(s.values, dt),
-                np.asarray(math.sqrt(s.weight) / s.sigma, dt),
+        series = []
+        for s, m in zip(self.series, self._padded, strict=True):
+            pad = m - len(s)
+            series.append(
+                (
+                    np.asarray(np.pad(s.sign * s.strain_pct, (0, pad), mode="edge"), dt),
+                    np.asarray(np.pad(s.values, (0, pad), mode="edge"), dt),
+                    np.asarray(np.pad(math.sqrt(s.weight) / s.sigma, (0, pad)), dt),
+                )
             )
-            for s in self.series
-        ]
         return {"model": self.model.arrays(), "series": series}
 
     def static_key(self) -> tuple:
@@ -347,7 +369,10 @@ class Objective:
         return (
             self.model.static_key(),
             self.transform,
-            tuple((s.test, s.quantity, s.sign, len(s)) for s in self.series),
+            tuple(
+                (s.test, s.quantity, s.sign, m)
+                for s, m in zip(self.series, self._padded, strict=True)
+            ),
             self._quantities,
             self.fast_compile,
             jax.default_backend(),
@@ -356,6 +381,13 @@ class Objective:
     def residuals(self, z, arrays: dict | None = None, *, unroll: bool = True):
         """(r, (r, status, paths)) at ``z`` (jax-traceable; r is NaN if a test failed).
         ``unroll``: :meth:`BatchedModel.observe`'s (False in the Jacobian program)."""
+        r, (_, status, paths) = self._residuals_padded(z, arrays, unroll=unroll)
+        r = r[self._keep]
+        return r, (r, status, paths)
+
+    def _residuals_padded(self, z, arrays: dict | None = None, *, unroll: bool = True):
+        """:meth:`residuals` with each series padded (:meth:`arrays`): what the compiled
+        program computes, so that its shapes are the padded lengths' only."""
         arrays = self.arrays() if arrays is None else arrays
         theta = self.transform.to_theta(z)
         # the Jacobian is jax.jacfwd of this: JAX's own forward-mode rules serve it best
@@ -382,7 +414,7 @@ class Objective:
             batches.setdefault(obs[unit[0]]["eps_axial"].shape[0], []).append(unit)
         parts: list = [None] * len(self.series)
         for batch in batches.values():
-            lengths = [sum(len(self.series[j]) for j in units[u]) for u in batch]
+            lengths = [sum(self._padded[j] for j in units[u]) for u in batch]
             n_max = max(lengths)
             signs = np.array([sign for _, sign in batch], float)[:, None]
             x = jax.vmap(running_max)(
@@ -407,8 +439,8 @@ class Objective:
                 start = 0
                 for j in units[u]:
                     s, (_, y_data, scale) = self.series[j], arrays["series"][j]
-                    model_at = values[s.quantity][b, start : start + len(s)]
-                    start += len(s)
+                    model_at = values[s.quantity][b, start : start + self._padded[j]]
+                    start += self._padded[j]
                     parts[j] = scale * (model_at - y_data)
         r = jnp.concatenate(parts)
         status = jnp.stack([o["status"][-1] for o in obs])
@@ -469,8 +501,12 @@ class Objective:
         if compiled is None:
             z0 = jnp.zeros(self.n_params, self.model.dtype) if z0 is None else z0
             self._check_z(z0, "z0")
+
             # (the program is only ever differentiated: the step's looped program alone)
-            fn = jax.jit(jax.jacfwd(functools.partial(self.residuals, unroll=False), has_aux=True))
+            def residuals(z, arrays):  # (the name of the program in JAX's log)
+                return self._residuals_padded(z, arrays, unroll=False)
+
+            fn = jax.jit(jax.jacfwd(residuals, has_aux=True))
             lowered = fn.lower(jnp.asarray(z0, self.model.dtype), self.arrays())
             self.lower_s = time.perf_counter() - t0
             compiled = program_cache.compile_and_keep(
@@ -528,8 +564,8 @@ class Objective:
         J, (r, status, paths) = out
         with self._lock:
             self.evaluations += 1
-        r = np.asarray(r, float)
-        J = np.asarray(J, float)
+        r = np.asarray(r, float)[self._keep]  # (the padded series' own readings)
+        J = np.asarray(J, float)[self._keep]
         finite = bool(np.all(np.isfinite(r)) and np.all(np.isfinite(J)))
         loss = self.loss(r) if finite else math.nan
         paths = [{k: np.asarray(v, float) for k, v in p.items()} for p in paths]

@@ -656,3 +656,43 @@ def test_two_threads_on_a_kept_program_that_does_not_run_both_get_the_new_one(
     assert not errors and len(calls) == 2
     np.testing.assert_array_equal(got["a"].r, good.r)
     assert np.all(np.isfinite(got["b"].r)) and not again.program_loaded
+
+
+def _objective_of(readings: int) -> obj_mod.Objective:
+    """:func:`_objective` with ``readings`` q readings from 0.2 % to 2 %."""
+    specs = [TestSpec("tx", scenes.drained_triaxial(100.0, 2.0, steps=5), E0)]
+    model = BatchedModel(specs, GROUTED, ("fad0_n", "beta"), scheme="euler", bender=False)
+    x = np.linspace(0.2, 2.0, readings)
+    series = obj_mod.Series(0, "q_kPa", x, 150.0 * np.sqrt(x), sigma=0.5 + 0.1 * x)
+    return obj_mod.Objective(model, [series], Transform.for_names(model.names))
+
+
+def test_series_of_other_lengths_within_a_step_share_one_program(monkeypatch):
+    """A calibration whose series differ only in their numbers of readings (another
+    strain range, another sample's data) used to be another program, compiled again
+    (seconds, each time a notebook changed its strain range). The series are padded to
+    ``padded_length`` (weight 0 past their own readings, not reported), so 17 to 24
+    readings share one; the residuals and Jacobian are those of the unpadded program."""
+    monkeypatch.setattr(obj_mod, "_COMPILED", {})
+    assert [obj_mod.padded_length(n) for n in (1, 8, 9, 17, 24, 25, 100)] == [
+        8, 8, 12, 24, 24, 32, 128
+    ]  # fmt: skip
+    a, b = _objective_of(17), _objective_of(24)
+    assert a.static_key() == b.static_key() != _objective_of(25).static_key()
+    ev_b = b.evaluate(Z)
+    ev_a = a.evaluate(Z)
+    assert a._compiled is b._compiled  # (compiled once)
+    assert ev_a.r.shape == (17,) and ev_a.J.shape == (17, 2) and a.n_residuals == 17
+    assert ev_b.r.shape == (24,) and not np.allclose(ev_b.r[:17], ev_a.r)  # (its own data)
+    # the same numbers as a program without padding
+    monkeypatch.setattr(obj_mod, "padded_length", lambda n: n)
+    monkeypatch.setattr(obj_mod, "_COMPILED", {})
+    plain = _objective_of(17)
+    assert plain.static_key() != a.static_key()
+    ev = plain.evaluate(Z)
+    np.testing.assert_allclose(ev_a.r, ev.r, rtol=1e-13, atol=0)
+    np.testing.assert_allclose(ev_a.J, ev.J, rtol=1e-12, atol=1e-14)
+    assert ev_a.loss == pytest.approx(ev.loss, rel=1e-13)
+    assert np.all(ev.J[:, 0] != 0)  # (fad0_n; beta does nothing in 5 steps)
+    r_traced = jax.jit(lambda z, arrs: a.residuals(z, arrs)[0])(Z, a.arrays())
+    np.testing.assert_allclose(r_traced, ev.r, rtol=1e-13)  # (the public one: unpadded)
