@@ -127,15 +127,12 @@ def _compile(lowered, fast: bool):
 
 
 def padded_length(n: int) -> int:
-    """The length a series of ``n`` readings is padded to in the compiled program: 8,
-    12, 16, 24, 32, 48, ... (the next power of two or 1.5 times one). Calibrations
-    whose series differ only in their numbers of readings within one of these steps
-    (another strain range, another sample's data) share one compiled program; the
-    padding costs at most half a series' length of interpolation."""
-    m = 8
-    while m < n:
-        m = m * 3 // 2 if m & (m - 1) == 0 else m * 4 // 3
-    return m
+    """The length a series of ``n`` readings is padded to in the compiled program: the
+    next power of two, at least 8. Calibrations whose series differ only in their
+    numbers of readings within one of these (another strain range, another sample's
+    data) share one compiled program; the padding costs at most a series' length of
+    interpolation, little beside the simulation."""
+    return max(8, 1 << (int(n) - 1).bit_length())
 
 
 @dataclass(frozen=True)

@@ -671,19 +671,19 @@ def test_series_of_other_lengths_within_a_step_share_one_program(monkeypatch):
     """A calibration whose series differ only in their numbers of readings (another
     strain range, another sample's data) used to be another program, compiled again
     (seconds, each time a notebook changed its strain range). The series are padded to
-    ``padded_length`` (weight 0 past their own readings, not reported), so 17 to 24
+    ``padded_length`` (weight 0 past their own readings, not reported), so 17 to 32
     readings share one; the residuals and Jacobian are those of the unpadded program."""
     monkeypatch.setattr(obj_mod, "_COMPILED", {})
-    assert [obj_mod.padded_length(n) for n in (1, 8, 9, 17, 24, 25, 100)] == [
-        8, 8, 12, 24, 24, 32, 128
+    assert [obj_mod.padded_length(n) for n in (1, 8, 9, 17, 32, 33, 100)] == [
+        8, 8, 16, 32, 32, 64, 128
     ]  # fmt: skip
-    a, b = _objective_of(17), _objective_of(24)
-    assert a.static_key() == b.static_key() != _objective_of(25).static_key()
+    a, b = _objective_of(17), _objective_of(32)
+    assert a.static_key() == b.static_key() != _objective_of(33).static_key()
     ev_b = b.evaluate(Z)
     ev_a = a.evaluate(Z)
     assert a._compiled is b._compiled  # (compiled once)
     assert ev_a.r.shape == (17,) and ev_a.J.shape == (17, 2) and a.n_residuals == 17
-    assert ev_b.r.shape == (24,) and not np.allclose(ev_b.r[:17], ev_a.r)  # (its own data)
+    assert ev_b.r.shape == (32,) and not np.allclose(ev_b.r[:17], ev_a.r)  # (its own data)
     # the same numbers as a program without padding
     monkeypatch.setattr(obj_mod, "padded_length", lambda n: n)
     monkeypatch.setattr(obj_mod, "_COMPILED", {})
