@@ -15,7 +15,7 @@ from collections.abc import Callable, Sequence
 
 import jax
 
-__all__ = ["Stopped", "Watched", "in_caller_mode", "one_at_a_time", "run_all"]
+__all__ = ["Stopped", "Watched", "cause", "in_caller_mode", "one_at_a_time", "run_all"]
 
 
 class Stopped(Exception):
@@ -115,6 +115,11 @@ def run_all(
             t.join()
         raise
     if errors:
-        causes = sorted(errors.items(), key=lambda ie: (isinstance(ie[1], Stopped), ie[0]))
-        raise causes[0][1]
+        raise cause([errors[i] for i in sorted(errors)])
     return [results[i] for i in range(len(items))]
+
+
+def cause(errors: Sequence[BaseException]) -> BaseException:
+    """Of the errors of work stopped together, the first that is not a :class:`Stopped`
+    (the cause, not a stop it caused elsewhere), else the first."""
+    return min(errors, key=lambda exc: isinstance(exc, Stopped))

@@ -499,8 +499,9 @@ def optimise(
     tracker = tracker or Tracker()
     t0 = time.perf_counter()
     stopping = threading.Event()  # an error or a Ctrl-C in one start stops the others
-    watched = Watched(objective, stopping) if workers > 1 and o.multistart > 1 else objective
-    if workers > 1 and o.multistart > 1:
+    watched = objective
+    if workers > 1 and o.multistart > 1:  # (the starts in threads)
+        watched = Watched(objective, stopping)
         progress = one_at_a_time(progress)  # (the starts' lines, whole)
 
     def one(item):

@@ -32,7 +32,7 @@ from concurrent.futures import ThreadPoolExecutor, wait
 import numpy as np
 
 from . import _checks
-from ._threads import Stopped, Watched, in_caller_mode, one_at_a_time, run_all
+from ._threads import Watched, cause, in_caller_mode, one_at_a_time, run_all
 from .objective import Evaluation
 from .optimise import OptimiseOptions, Tracker, optimise
 
@@ -197,7 +197,7 @@ def _results(futures) -> list:
     wait(futures)
     errors = [f.exception() for f in futures if f.exception() is not None]
     if errors:
-        raise min(errors, key=lambda exc: isinstance(exc, Stopped))
+        raise cause(errors)
     return [f.result() for f in futures]
 
 
