@@ -1,7 +1,7 @@
 """Coverage of the calibration's reported uncertainty on the grout twin: R noise draws.
 
     python benchmarks/uncertainty_coverage.py [--replicates 30] [--seed 0] [--steps 100]
-        [--points 100] [--noise 0.01] [--no-profile] [--multistart 1] [--out FILE.jsonl]
+        [--points 100] [--noise 0.01] [--no-profile] [--multistart auto|N] [--out FILE.jsonl]
     python benchmarks/uncertainty_coverage.py --from FILE.jsonl   # statistics only
 
 The problem is ``calibrate.twin``'s (three drained triaxial compressions of grouted
@@ -77,8 +77,21 @@ def _noisy(clean: list[LabTest], noise: float, rng) -> list[LabTest]:
     return out
 
 
+def _starts(text: str):
+    """``--multistart``: ``auto`` or an integer >= 1."""
+    if text == "auto":
+        return text
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"{text!r} is not allowed; it must be auto or >= 1")
+    return n
+
+
 def replicate(
-    folder: Path, toml: Path, tests: list[LabTest], profile: bool, multistart: int = 1
+    folder: Path, toml: Path, tests: list[LabTest], profile: bool, multistart="auto"
 ) -> dict:
     """One calibration of ``tests`` as ``micromech calibrate`` runs it (``multistart``
     starts: ``[options] multistart``, in threads as the command runs them); its record."""
@@ -97,6 +110,7 @@ def replicate(
         rec[k] = doc[k]
     rec["at_optimum"] = doc["at_optimum"]
     rec["message"] = doc["message"]
+    rec["starts"] = len(doc["starts"])  # (multistart "auto": 1, or 4 above the noise)
     rec["compile_s"] = doc["compile_s"]
     rec["wall_s"] = time.perf_counter() - t0
     return rec
@@ -208,7 +222,10 @@ def main(argv=None) -> int:
     parser.add_argument("--noise", type=float, default=0.01, help="fraction of the peak")
     parser.add_argument("--no-profile", action="store_true", help="no profiles")
     parser.add_argument(
-        "--multistart", type=int, default=1, help="starts of each fit ([options], default 1)"
+        "--multistart",
+        type=_starts,
+        default="auto",
+        help="starts of each fit: a number or auto ([options] multistart, default auto)",
     )
     parser.add_argument("--out", help="also write every line to this file (JSON lines)")
     parser.add_argument(
@@ -220,8 +237,6 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     if args.replicates < 2:
         parser.error(f"--replicates {args.replicates} is not allowed; it must be >= 2")
-    if args.multistart < 1:
-        parser.error(f"--multistart {args.multistart} is not allowed; it must be >= 1")
     if args.seed < 0:
         parser.error(f"--seed {args.seed} is not allowed; it must be >= 0")
     t0 = time.perf_counter()

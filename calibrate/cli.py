@@ -477,7 +477,9 @@ def run_config(
             extra["resumed_from"] = resumed
         state = {"it": 0}
 
-        def document(ev, converged, message, iterations, profiles=None, not_at_optimum=None):
+        def document(
+            ev, converged, message, iterations, profiles=None, not_at_optimum=None, starts=1
+        ):
             return build_result(
                 obj,
                 ev,
@@ -491,6 +493,7 @@ def run_config(
                 unidentifiable=o["unidentifiable_std"],
                 profiles=profiles,
                 not_at_optimum=not_at_optimum,
+                starts=starts,
             )
 
         def checkpoint(ev, iteration, start_index):
@@ -549,7 +552,9 @@ def run_config(
                 ),
             )
             raise  # (a process leaving now waits for the check's compile: no daemon)
-        doc = document(best, res.converged, message, res.iterations, profiles, moved)
+        doc = document(
+            best, res.converged, message, res.iterations, profiles, moved, len(res.starts)
+        )
         doc["starts"] = res.starts
         write_json(out_path, doc)
         if o["discretisation_check"]:

@@ -27,7 +27,8 @@ Layout (every key is checked; an error names the file and the key)::
     [options]                         # all optional
     optimiser = "lm"                  # lm, adam, lbfgs
     max_iter = 50
-    multistart = 1
+    multistart = "auto"               # or a number of starts; "auto": one, and 4 if its
+                                      # residuals end above the noise level
     robust = "none"                   # none, huber, soft_l1, cauchy
     rule = "axisym-64"                # default: the scene's cheapest (axisym-32)
 
@@ -172,7 +173,8 @@ _OPTIONS = {
     # key: (kind, default, extra)
     "optimiser": ("choice", "lm", METHODS),
     "max_iter": ("int", 50, 1),
-    "multistart": ("int", 1, 1),
+    # "auto": one start, four if the first ends above the noise level (optimise)
+    "multistart": ("starts", "auto", 1),
     "robust": ("choice", "none", ROBUST),
     "robust_scale": ("pos", 1.0, None),
     "rule": ("str", None, None),
@@ -893,6 +895,12 @@ def _options(ctx, table) -> dict:
             out[key] = _string(ctx, k, v, extra)
         elif kind == "int":
             out[key] = _integer(ctx, k, v, extra)
+        elif kind == "starts":
+            if v != "auto" and (not isinstance(v, int) or isinstance(v, bool) or v < extra):
+                ctx.fail(
+                    k, f'value {v!r} is not allowed; it must be an integer >= {extra} or "auto"'
+                )
+            out[key] = v
         elif kind == "str":
             out[key] = _string(ctx, k, v)
         elif kind == "bool":

@@ -12,7 +12,11 @@ the same rules:
 * the best point seen so far is kept (:class:`Tracker`) and handed to ``on_improve``
   after every improvement, so an interrupted run still has it;
 * ``multistart`` > 1 runs from the given start and from points spread around it in
-  ``z`` (a factor ``exp(spread)`` for log-mapped parameters) and keeps the best.
+  ``z`` (a factor ``exp(spread)`` for log-mapped parameters) and keeps the best;
+  ``multistart="auto"`` runs the given start, and the other starts of a multistart of
+  :data:`AUTO_STARTS` only if its residuals are above the noise level (residual variance
+  above 1 by more than :data:`~calibrate.uncertainty.RESIDUAL_SDS` of its sampling SDs:
+  a far local minimum says so, docs/calibration.md section 3).
 
 Levenberg-Marquardt solves ``(J~^T J~ + mu D) h = -J~^T r~`` with Marquardt's scaling
 ``D`` (the running maximum of diag(J~^T J~)) and Nielsen's update of the damping ``mu``;
@@ -36,8 +40,13 @@ import optax
 
 from ._checks import is_number, whole
 from ._threads import Watched, one_at_a_time, run_all
+from .uncertainty import residual_check
 
-__all__ = ["METHODS", "OptimiseOptions", "OptimiseResult", "Tracker", "optimise"]
+__all__ = ["AUTO_STARTS", "METHODS", "OptimiseOptions", "OptimiseResult", "Tracker", "optimise"]
+
+#: the starts of ``multistart="auto"`` when the first one's residuals are above the noise
+#: level: four took the twin's far minima out in 30 of 30 fits (docs/calibration.md)
+AUTO_STARTS = 4
 
 METHODS = ("lm", "adam", "lbfgs")
 MU_MAX = 1e16  # damping at which LM gives up: no step of any size decreases the loss
@@ -66,8 +75,10 @@ class OptimiseOptions:
         log-mapped parameter).
     learning_rate : float
         Adam's step size in ``z``.
-    multistart : int
-        Number of starts (>= 1).
+    multistart : int or "auto"
+        Number of starts (>= 1); ``"auto"``: one, and :data:`AUTO_STARTS` if its best
+        point's residuals are above the noise level (normalised residuals, as
+        :class:`calibrate.objective.Objective` gives them).
     spread : float
         Half-width (> 0) of the box in ``z`` from which the extra starts are drawn.
     seed : int
@@ -91,7 +102,7 @@ class OptimiseOptions:
     gtol: float = 1e-10
     max_step: float = 2.0
     learning_rate: float = 0.05
-    multistart: int = 1
+    multistart: int | str = 1
     spread: float = 0.5
     seed: int = 0
     frozen: tuple[int, ...] = ()
@@ -104,6 +115,12 @@ class OptimiseOptions:
             )
         for name, lo in (("max_iter", 1), ("multistart", 1), ("seed", 0)):
             v = getattr(self, name)
+            if name == "multistart" and isinstance(v, str):
+                if v != "auto":
+                    raise ValueError(
+                        f"multistart={v!r} is not allowed; it must be an integer >= 1 or 'auto'"
+                    )
+                continue
             if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < lo:
                 raise ValueError(f"{name}={v!r} is not allowed; it must be an integer >= {lo}")
             object.__setattr__(self, name, int(v))  # (NumPy's integers too)
@@ -428,12 +445,25 @@ def _lbfgs(run: _Run, ev, o: OptimiseOptions):
 _METHOD = {"lm": _lm, "adam": _adam, "lbfgs": _lbfgs}
 
 
+def n_starts(o: OptimiseOptions) -> int:
+    """How many starts ``o`` may run (``"auto"``: :data:`AUTO_STARTS`)."""
+    return AUTO_STARTS if o.multistart == "auto" else o.multistart
+
+
+def above_noise(objective, ev) -> bool:
+    """Whether the (robustly weighted) residuals of ``ev`` are above the noise level:
+    :func:`calibrate.uncertainty.residual_check`'s ``"above"``, as the result reports it."""
+    r, _ = _weighted(objective, ev)
+    dof = r.size - np.size(ev.z)
+    return dof > 0 and residual_check(float(r @ r) / dof, dof)["level"] == "above"
+
+
 def start_points(z0, o: OptimiseOptions) -> list[np.ndarray]:
     """The given start and ``multistart - 1`` points drawn around it (Latin hypercube);
     the ``frozen`` coordinates keep their start in every one."""
     z0 = np.asarray(z0, float)
     pts = [z0]
-    n = o.multistart - 1
+    n = n_starts(o) - 1
     if n:
         rng = np.random.default_rng(o.seed)
         u = (np.stack([rng.permutation(n) for _ in z0], axis=1) + rng.random((n, z0.size))) / n
@@ -500,7 +530,7 @@ def optimise(
     t0 = time.perf_counter()
     stopping = threading.Event()  # an error or a Ctrl-C in one start stops the others
     watched = objective
-    if workers > 1 and o.multistart > 1:  # (the starts in threads)
+    if workers > 1 and n_starts(o) > 1:  # (the starts in threads)
         watched = Watched(objective, stopping)
         progress = one_at_a_time(progress)  # (the starts' lines, whole)
 
@@ -517,7 +547,19 @@ def optimise(
         return run, _METHOD[o.method](run, ev, o)
 
     points = list(enumerate(start_points(z0, o)))
-    done = run_all(one, points, workers, stopping, name="start")
+    if o.multistart != "auto":
+        done = run_all(one, points, workers, stopping, name="start")
+    else:  # the first start; the others if it ends above the noise level
+        done = run_all(one, points[:1], workers, stopping, name="start")
+        if tracker.best is not None and not above_noise(objective, tracker.best):
+            points = points[:1]
+        else:
+            if progress is not None:
+                progress(
+                    f"{o.method}: the residuals are above the noise level (a far local "
+                    f"minimum?): {len(points) - 1} more starts (multistart = 'auto')"
+                )
+            done += run_all(one, points[1:], workers, stopping, name="start")
     total_it = total_ev = 0
     starts, history = [], []
     outcome = {}

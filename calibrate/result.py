@@ -32,53 +32,11 @@ from micromech._checks import NotFiniteJSON, loads_finite
 from micromech.params import to_public
 
 from .profile import describe, widen
-from .uncertainty import analyse, summarise
+from .uncertainty import RESIDUAL_SDS, analyse, residual_check, summarise  # noqa: F401
 
 __all__ = ["FORMAT", "build_result", "read_json", "write_json"]
 
 FORMAT = "micromech-calibration/1"
-
-
-#: a residual variance further than this many of its sampling SDs (sqrt(2 / dof)) from 1
-#: says the residuals are not at the noise level the configuration gives
-RESIDUAL_SDS = 4.0
-
-
-def residual_check(s2, dof) -> dict:
-    """Whether the residuals are at the noise level of the configuration: the residual
-    variance ``s2`` (normalised residuals: about 1 there) against its sampling SD
-    ``sqrt(2 / dof)``. A fit that "converged" at a far local minimum says so by nothing
-    else (docs/calibration.md section 3, "Coverage of the reported uncertainty": two of
-    30 twin fits ended 8 and 10 SDs above 1, one with every test of convergence met)."""
-    out = {"residual_variance": s2, "sampling_sd": None, "sds_from_1": None, "level": None}
-    if s2 is None or not math.isfinite(s2) or not dof or dof <= 0:
-        out["summary"] = "no residual variance (no residual degrees of freedom)"
-        return out
-    sd = math.sqrt(2.0 / dof)
-    k = (s2 - 1.0) / sd
-    out.update(sampling_sd=sd, sds_from_1=k)
-    side = "above" if k > 0 else "below"
-    said = f"residual variance {s2:.3g}, {abs(k):.1f} sampling SDs {side} 1"
-    if abs(k) <= RESIDUAL_SDS:
-        out["level"] = "noise"
-        out["summary"] = f"the residuals are at the noise level of the configuration ({said})"
-    elif k > 0:
-        out["level"] = "above"
-        out["summary"] = (
-            f"the residuals exceed the noise level of the configuration ({said}): a local "
-            "minimum (a multistart tells), a model that cannot follow the data, or noise "
-            "levels set too small (given, or 1 % of each series' largest magnitude by "
-            "default); the standard errors are scaled by it, which is right for the last "
-            "two only"
-        )
-    else:
-        out["level"] = "below"
-        out["summary"] = (
-            f"the residuals are below the noise level of the configuration ({said}): its "
-            "noise levels are larger than the data's scatter (the standard errors are "
-            "scaled by the residual variance, not by them)"
-        )
-    return out
 
 
 def _clean(x):
@@ -170,6 +128,7 @@ def build_result(
     unidentifiable: float = 1.0,
     profiles: list[dict] | None = None,
     not_at_optimum: str | None = None,
+    starts: int = 1,
 ) -> dict:
     """The result document at evaluation ``ev`` (see the module docstring).
 
@@ -210,7 +169,7 @@ def build_result(
         "identifiability": unc["identifiability"],
         "residual_variance": unc["residual_variance"],
         "dof": unc["dof"],
-        "residual_check": residual_check(unc["residual_variance"], unc["dof"]),
+        "residual_check": residual_check(unc["residual_variance"], unc["dof"], starts),
         "loss": ev.loss,
         "rms_residual": float(np.sqrt(np.mean(ev.r**2))),
         "residuals": int(ev.r.size),

@@ -33,7 +33,7 @@ import numpy as np
 from . import _checks
 from .transforms import Transform
 
-__all__ = ["analyse", "describe_direction", "summarise"]
+__all__ = ["analyse", "describe_direction", "residual_check", "summarise"]
 
 WEAK = 0.1
 UNIDENTIFIABLE = 1.0
@@ -279,3 +279,49 @@ def summarise(status: dict, *, conditional: bool) -> str:
     if conditional:
         parts.append("standard errors of the others hold the unidentifiable combination(s) fixed")
     return "; ".join(parts)
+
+
+#: a residual variance further than this many of its sampling SDs (sqrt(2 / dof)) from 1
+#: says the residuals are not at the noise level the configuration gives
+RESIDUAL_SDS = 4.0
+
+
+def residual_check(s2, dof, starts: int = 1) -> dict:
+    """Whether the residuals are at the noise level of the configuration: the residual
+    variance ``s2`` (normalised residuals: about 1 there) against its sampling SD
+    ``sqrt(2 / dof)``. A fit that "converged" at a far local minimum says so by nothing
+    else (docs/calibration.md section 3, "Coverage of the reported uncertainty": two of
+    30 twin fits ended 8 and 10 SDs above 1, one with every test of convergence met;
+    ``multistart = "auto"`` runs more starts then, calibrate.optimise). ``starts``: how
+    many the fit ran, which the summary of residuals above the noise level names."""
+    out = {"residual_variance": s2, "sampling_sd": None, "sds_from_1": None, "level": None}
+    if s2 is None or not math.isfinite(s2) or not dof or dof <= 0:
+        out["summary"] = "no residual variance (no residual degrees of freedom)"
+        return out
+    sd = math.sqrt(2.0 / dof)
+    k = (s2 - 1.0) / sd
+    out.update(sampling_sd=sd, sds_from_1=k)
+    side = "above" if k > 0 else "below"
+    # (what tells a far local minimum: more starts, or those that ended no lower)
+    where = "a multistart tells" if starts <= 1 else f"{starts} starts ended no lower"
+    said = f"residual variance {s2:.3g}, {abs(k):.1f} sampling SDs {side} 1"
+    if abs(k) <= RESIDUAL_SDS:
+        out["level"] = "noise"
+        out["summary"] = f"the residuals are at the noise level of the configuration ({said})"
+    elif k > 0:
+        out["level"] = "above"
+        out["summary"] = (
+            f"the residuals exceed the noise level of the configuration ({said}): a local "
+            f"minimum ({where}), a model that cannot follow the data, or noise "
+            "levels set too small (given, or 1 % of each series' largest magnitude by "
+            "default); the standard errors are scaled by it, which is right for the last "
+            "two only"
+        )
+    else:
+        out["level"] = "below"
+        out["summary"] = (
+            f"the residuals are below the noise level of the configuration ({said}): its "
+            "noise levels are larger than the data's scatter (the standard errors are "
+            "scaled by the residual variance, not by them)"
+        )
+    return out

@@ -53,6 +53,7 @@ def test_a_minimal_config_takes_its_defaults_from_the_data(folder):
     assert t.scene_args["axial_strain_pct"] == pytest.approx(8.0 * (1 + STRAIN_MARGIN))
     assert t.steps == 200 and t.weight == 1.0 and t.noise == {}  # micromech's default
     assert cfg.options["optimiser"] == "lm" and cfg.options["robust"] == "none"
+    assert cfg.options["multistart"] == "auto"  # (more starts above the noise level)
     mat = cfg.material()
     assert float(mat.grout.fad0) == 0.012 and float(mat.grout.xi) == 20.0  # preset kept
     scene = t.build_scene()
@@ -451,6 +452,12 @@ def test_the_warnings_are_said_before_the_run(folder):
         (lambda s: s + "\n[options]\noptimiser = 'newton'\n", "options.optimiser", "lm, adam"),
         (lambda s: s + "\n[options]\nmax_iter = 0\n", "options.max_iter", ">= 1"),
         (lambda s: s + "\n[options]\nworkers = 0\n", "options.workers", ">= 1"),
+        (
+            lambda s: s + "\n[options]\nmultistart = 'many'\n",
+            "options.multistart",
+            "value 'many' is not allowed; it must be an integer >= 1 or \"auto\"",
+        ),
+        (lambda s: s + "\n[options]\nmultistart = 0\n", "options.multistart", '>= 1 or "auto"'),
         (lambda s: s + "\n[options]\nworkers = 1.5\n", "options.workers", "integer"),
         (lambda s: s + "\n[options]\nmaxiter = 5\n", "options.maxiter", "unknown key"),
         (  # (accepted, then refused by uncertainty.analyse at the end of the fit)

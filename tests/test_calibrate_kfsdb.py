@@ -39,7 +39,12 @@ def test_a_tiny_karlsruhe_calibration_runs_and_reports(tmp_path):
     # the elastic stiffnesses stay at the preset (not identifiable from these tests)
     assert "k_n0" not in doc["fitted"]
     assert doc["params"]["k_t0"] / doc["params"]["k_n0"] == np.float64(0.5)
-    assert math.isfinite(doc["loss"]) and doc["iterations"] == 6
+    # residuals far above the noise level (the model's error): multistart "auto" ran the
+    # other three starts of a multistart of 4, each to max_iter, and says so
+    assert len(doc["starts"]) == 4 and sum("3 more starts" in line for line in lines) == 1
+    assert math.isfinite(doc["loss"]) and doc["iterations"] == 4 * 6
+    assert doc["residual_check"]["level"] == "above"
+    assert "4 starts ended no lower" in doc["residual_check"]["summary"]
     assert doc["loss"] < doc["start_loss"], lines
     assert set(doc["tests"][0]["rms"]) == {"q_kPa", "eps_vol_pct"}
     assert set(doc["status"]) == set(cfg.fit)

@@ -525,3 +525,56 @@ def test_an_lbfgs_step_that_is_not_quasi_newton_is_no_sign_of_convergence():
         assert 30.0 < res.best.z[0] <= 40.0  # (clipped steps of max_step after the first)
     res = optimise(toy(), np.zeros(1), OptimiseOptions("lbfgs", 20, max_step=1e4), progress=None)
     assert res.converged and res.best.z[0] == pytest.approx(2000.0, abs=1e-3)
+
+
+def _two_basins():
+    """Normalised residuals (unit noise) of 400 readings with two minima, z = +1 at the
+    noise level (residual variance about 1) and z = -1 far above it (about 2)."""
+    rng = np.random.default_rng(7)
+    e, c, d = rng.standard_normal(400), rng.standard_normal(400), 5.0 * rng.standard_normal(400)
+    return Toy(
+        lambda z: c * (z[0] ** 2 - 1.0) + 0.1 * d * (z[0] - 1.0) + e,
+        lambda z: (2.0 * c * z[0] + 0.1 * d)[:, None],
+    )
+
+
+def test_multistart_auto_runs_more_starts_only_above_the_noise_level():
+    """``multistart="auto"``: one start, and the others of a multistart of AUTO_STARTS
+    only if the first ends above the noise level (residual_check's "above"), then the
+    same result as that multistart."""
+    from calibrate.optimise import AUTO_STARTS, above_noise
+
+    # (the far start at its minimum: the extra starts' strata are [-4, -2], [-2, 0], [0, 2])
+    o = dict(method="lm", max_iter=40, spread=3.0, seed=0)
+    far, near = np.array([-1.0]), np.array([1.5])
+    lines = []
+    res = optimise(
+        _two_basins(), far, OptimiseOptions(**o, multistart="auto"), progress=lines.append
+    )
+    four = optimise(_two_basins(), far, OptimiseOptions(**o, multistart=AUTO_STARTS), progress=None)
+    assert AUTO_STARTS == 4 and len(res.starts) == 4
+    assert any(s["z0"][0] > 0.0 for s in res.starts)  # (a start in the near basin)
+    assert res.starts[0]["z"][0] < 0.0  # (the far minimum, about -0.86)
+    assert res.best.z[0] == pytest.approx(1.0, abs=0.05)  # (the near one, moved by the noise)
+    assert res.starts == four.starts and res.loss == four.loss
+    assert sum("3 more starts (multistart = 'auto')" in line for line in lines) == 1, lines
+    toy = _two_basins()
+    assert above_noise(toy, toy.evaluate(np.array(res.starts[0]["z"])))
+    assert not above_noise(toy, toy.evaluate(np.array([1.0])))
+    # at the noise level: the one start, as multistart=1 gives it
+    lines = []
+    res = optimise(
+        _two_basins(), near, OptimiseOptions(**o, multistart="auto"), progress=lines.append
+    )
+    one = optimise(_two_basins(), near, OptimiseOptions(**o, multistart=1), progress=None)
+    assert len(res.starts) == 1 and res.starts == one.starts and res.loss == one.loss
+    assert one.best.z[0] == pytest.approx(four.best.z[0], abs=0.01)  # (the same minimum)
+    assert not any("more starts" in line for line in lines)
+
+
+def test_multistart_other_than_a_count_or_auto_is_refused():
+    with pytest.raises(
+        ValueError, match=r"multistart='many' is not allowed; it must be an integer >= 1 or 'auto'"
+    ):
+        OptimiseOptions(multistart="many")
+    assert OptimiseOptions(multistart="auto").multistart == "auto"
