@@ -10,12 +10,62 @@ float64 mode its program was compiled in); this module holds what starts and sto
 
 from __future__ import annotations
 
+import math
+import os
 import threading
 from collections.abc import Callable, Sequence
+from pathlib import Path
 
 import jax
 
-__all__ = ["Stopped", "Watched", "cause", "in_caller_mode", "one_at_a_time", "run_all"]
+__all__ = [
+    "Stopped",
+    "Watched",
+    "cause",
+    "cores",
+    "cpu_quota",
+    "in_caller_mode",
+    "one_at_a_time",
+    "run_all",
+]
+
+#: where Linux gives a container's CPU limit: cgroup v2 ("QUOTA PERIOD" or "max PERIOD"),
+#: and cgroup v1's two files
+CGROUP_V2 = Path("/sys/fs/cgroup/cpu.max")
+CGROUP_V1 = (
+    Path("/sys/fs/cgroup/cpu/cpu.cfs_quota_us"),
+    Path("/sys/fs/cgroup/cpu/cpu.cfs_period_us"),
+)
+
+
+def cpu_quota() -> int | None:
+    """The cores a CPU limit of this process's control group allows (a container's
+    ``--cpus``; rounded up), or None without one. The cores a process may run on
+    (``os.sched_getaffinity``) are the host's in such a container: threads beyond the
+    quota only wait for each other."""
+    try:
+        quota, period = CGROUP_V2.read_text().split()[:2]
+    except (OSError, ValueError):
+        try:
+            quota, period = (f.read_text().strip() for f in CGROUP_V1)
+        except (OSError, ValueError):
+            return None
+    try:
+        q, p = int(quota), int(period)
+    except ValueError:  # ("max": no limit)
+        return None
+    return max(1, math.ceil(q / p)) if q > 0 and p > 0 else None
+
+
+def cores() -> int:
+    """The cores this process may use: those it may run on, within its control group's
+    CPU limit (:func:`cpu_quota`)."""
+    try:
+        n = len(os.sched_getaffinity(0))
+    except AttributeError:  # (not on every platform)
+        n = os.cpu_count() or 1
+    quota = cpu_quota()
+    return max(1, min(n, quota) if quota is not None else n)
 
 
 class Stopped(Exception):

@@ -33,7 +33,7 @@ from micromech.program_cache import (  # (the command line's cache, shared with 
 )
 from micromech.simulate import DEFAULT_AXISYM_RULE
 
-from . import discretisation
+from . import _threads, discretisation
 from .config import CalibrationConfig, ConfigError, load_config, refuse_input_as_out
 from .model import BatchedModel, TestSpec
 from .objective import Objective, Series
@@ -269,15 +269,12 @@ MAX_WORKERS = 4
 
 def workers(given: int | None) -> int:
     """The refits of a profile, or starts of a multistart, run at once: ``given``, or
-    the cores this process may use, up to :data:`MAX_WORKERS` (each refit's program
+    the cores this process may use (within a container's CPU limit:
+    :func:`calibrate._threads.cores`), up to :data:`MAX_WORKERS` (each refit's program
     runs on about one core: docs/calibration.md, "Profiles on several cores")."""
     if given is not None:
         return given
-    try:
-        cores = len(os.sched_getaffinity(0))
-    except AttributeError:  # (not on every platform)
-        cores = os.cpu_count() or 1
-    return max(1, min(MAX_WORKERS, cores))
+    return max(1, min(MAX_WORKERS, _threads.cores()))
 
 
 #: rounds of profiles at most: each one after the first starts from the lower loss the

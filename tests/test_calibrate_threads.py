@@ -209,13 +209,54 @@ def test_a_refit_thread_evaluates_in_the_mode_the_program_was_compiled_in():
         jax.config.update("jax_enable_x64", was)
 
 
+def _no_cgroup_limit(monkeypatch, tmp_path):
+    from calibrate import _threads
+
+    monkeypatch.setattr(_threads, "CGROUP_V2", tmp_path / "none" / "cpu.max")
+    monkeypatch.setattr(_threads, "CGROUP_V1", (tmp_path / "none" / "q", tmp_path / "none" / "p"))
+    return _threads
+
+
 @pytest.mark.parametrize("cores,expected", [(1, 1), (2, 2), (3, 3), (16, 4)])
-def test_a_profile_uses_the_cores_it_may_up_to_four(monkeypatch, cores, expected):
+def test_a_profile_uses_the_cores_it_may_up_to_four(monkeypatch, tmp_path, cores, expected):
     from calibrate import cli
 
+    _no_cgroup_limit(monkeypatch, tmp_path)  # (the machine's own limit, if any, left out)
     monkeypatch.setattr(cli.os, "sched_getaffinity", lambda pid: set(range(cores)), raising=False)
     assert cli.workers(None) == expected
     assert cli.workers(7) == 7  # (given in [options]: as given)
+
+
+@pytest.mark.parametrize(
+    "v2,v1,expected",
+    [
+        ("150000 100000\n", None, 2),  # (--cpus=1.5: two threads can run)
+        ("50000 100000\n", None, 1),
+        ("max 100000\n", None, 16),  # (no limit)
+        (None, ("300000", "100000"), 3),  # (cgroup v1)
+        (None, ("-1", "100000"), 16),  # (v1 without a limit)
+        ("garbage\n", None, 16),
+    ],
+)
+def test_the_default_workers_keep_within_a_containers_cpu_limit(
+    monkeypatch, tmp_path, v2, v1, expected
+):
+    """In a container limited to fewer CPUs than the host has (docker --cpus), the
+    cores a process may run on are the host's: the default took 4 workers on a
+    1.5-CPU container, whose threads then only waited for each other."""
+    from calibrate import cli
+
+    threads = _no_cgroup_limit(monkeypatch, tmp_path)
+    if v2 is not None:
+        threads.CGROUP_V2.parent.mkdir(parents=True)
+        threads.CGROUP_V2.write_text(v2)
+    if v1 is not None:
+        threads.CGROUP_V1[0].parent.mkdir(parents=True)
+        for f, text in zip(threads.CGROUP_V1, v1, strict=True):
+            f.write_text(text + "\n")
+    monkeypatch.setattr(cli.os, "sched_getaffinity", lambda pid: set(range(16)), raising=False)
+    assert threads.cores() == expected
+    assert cli.workers(None) == min(4, expected)
 
 
 def _same_run(a, b):
