@@ -45,7 +45,8 @@ from .uncertainty import residual_check
 __all__ = ["AUTO_STARTS", "METHODS", "OptimiseOptions", "OptimiseResult", "Tracker", "optimise"]
 
 #: the starts of ``multistart="auto"`` when the first one's residuals are above the noise
-#: level: four took the twin's far minima out in 30 of 30 fits (docs/calibration.md)
+#: level: with four, none of the twin coverage study's 30 fits ended in a far minimum,
+#: against 2 with one start (docs/calibration.md section 3)
 AUTO_STARTS = 4
 
 METHODS = ("lm", "adam", "lbfgs")
