@@ -79,7 +79,7 @@ class OptimiseOptions:
     multistart : int or "auto"
         Number of starts (>= 1); ``"auto"``: one, and :data:`AUTO_STARTS` if its best
         point's residuals are above the noise level (normalised residuals, as
-        :class:`calibrate.objective.Objective` gives them).
+        :class:`calibrate.objective.Objective` gives them) or its start gives NaN.
     spread : float
         Half-width (> 0) of the box in ``z`` from which the extra starts are drawn.
     seed : int
@@ -552,14 +552,19 @@ def optimise(
         done = run_all(one, points, workers, stopping, name="start")
     else:  # the first start; the others if it ends above the noise level
         done = run_all(one, points[:1], workers, stopping, name="start")
-        if tracker.best is not None and not above_noise(objective, tracker.best):
+        # (a first start that gives NaN has no residuals to judge: the others run,
+        # whatever point a caller's tracker held from before this call)
+        nan = done[0][1] is None
+        if not nan and not above_noise(objective, tracker.best):
             points = points[:1]
         else:
             if progress is not None:
-                progress(
-                    f"{o.method}: the residuals are above the noise level (a far local "
-                    f"minimum?): {len(points) - 1} more starts (multistart = 'auto')"
+                why = (
+                    "the first start gives NaN"
+                    if nan
+                    else "the residuals are above the noise level (a far local minimum?)"
                 )
+                progress(f"{o.method}: {why}: {len(points) - 1} more starts (multistart = 'auto')")
             done += run_all(one, points[1:], workers, stopping, name="start")
     total_it = total_ev = 0
     starts, history = [], []

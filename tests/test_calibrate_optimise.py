@@ -578,3 +578,33 @@ def test_multistart_other_than_a_count_or_auto_is_refused():
     ):
         OptimiseOptions(multistart="many")
     assert OptimiseOptions(multistart="auto").multistart == "auto"
+
+
+def test_multistart_auto_after_a_first_start_that_gives_nan_says_so():
+    """``multistart="auto"`` whose first start gives NaN runs the other starts (there are
+    no residuals to judge), and says why: the progress line said "the residuals are above
+    the noise level (a far local minimum?)" of a start that had none. With a tracker that
+    already held a point (a caller's), that point, not the start, decided: no more starts,
+    and the result was the caller's point."""
+    from calibrate.optimise import Tracker
+
+    def toy():  # (NaN at the given start, z = 5; the optimum at z = 0)
+        return Toy(
+            lambda z: np.array([z[0], 0.5 * z[0]]),
+            lambda z: np.array([[1.0], [0.5]]),
+            nan_if=lambda z: z[0] == 5.0,
+        )
+
+    o = OptimiseOptions("lm", 30, multistart="auto", spread=2.0, seed=1)
+    lines = []
+    res = optimise(toy(), np.array([5.0]), o, progress=lines.append)
+    assert len(res.starts) == 4 and res.starts[0]["message"] == "start gives NaN: skipped"
+    assert res.best.z[0] == pytest.approx(0.0, abs=1e-6)
+    assert not any("above the noise level" in line for line in lines), lines
+    assert sum("the first start gives NaN: 3 more starts" in line for line in lines) == 1, lines
+    # a caller's tracker holding a point below the noise level (an earlier fit's, say)
+    held = Tracker()
+    other = toy()
+    held.offer(other.evaluate(np.array([0.01])), 0, 0)
+    res = optimise(toy(), np.array([5.0]), o, progress=None, tracker=held)
+    assert len(res.starts) == 4 and res.best.z[0] == pytest.approx(0.0, abs=1e-6)
