@@ -116,14 +116,15 @@ class OptimiseOptions:
             )
         for name, lo in (("max_iter", 1), ("multistart", 1), ("seed", 0)):
             v = getattr(self, name)
-            if name == "multistart" and isinstance(v, str):
-                if v != "auto":
-                    raise ValueError(
-                        f"multistart={v!r} is not allowed; it must be an integer >= 1 or 'auto'"
-                    )
+            # (multistart: its every refusal names "auto" too, as the configuration's does)
+            auto = " or 'auto'" if name == "multistart" else ""
+            if name == "multistart" and isinstance(v, str) and v == "auto":
+                object.__setattr__(self, name, "auto")  # (a NumPy string: Python's)
                 continue
             if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < lo:
-                raise ValueError(f"{name}={v!r} is not allowed; it must be an integer >= {lo}")
+                raise ValueError(
+                    f"{name}={v!r} is not allowed; it must be an integer >= {lo}{auto}"
+                )
             object.__setattr__(self, name, int(v))  # (NumPy's integers too)
         for name in ("ftol", "xtol", "gtol", "stol", "max_step", "learning_rate", "spread"):
             v = getattr(self, name)

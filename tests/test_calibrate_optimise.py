@@ -1,6 +1,7 @@
 """Optimisers on problems with known answers: quadratics, a curved valley, NaN regions."""
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -608,3 +609,18 @@ def test_multistart_auto_after_a_first_start_that_gives_nan_says_so():
     held.offer(other.evaluate(np.array([0.01])), 0, 0)
     res = optimise(toy(), np.array([5.0]), o, progress=None, tracker=held)
     assert len(res.starts) == 4 and res.best.z[0] == pytest.approx(0.0, abs=1e-6)
+
+
+@pytest.mark.parametrize("bad", [0, -2, 2.0, True, None, b"auto", "Auto"])
+def test_a_refused_multistart_names_auto_as_the_configuration_does(bad):
+    """``OptimiseOptions(multistart=0)`` (or 2.0, True) said "it must be an integer >= 1",
+    leaving out "auto", the calibration's default, which ``[options] multistart``'s
+    refusal of the same value names."""
+    with pytest.raises(
+        ValueError,
+        match=rf"^multistart={re.escape(repr(bad))} is not allowed; it must be an integer "
+        r">= 1 or 'auto'$",
+    ):
+        OptimiseOptions(multistart=bad)
+    assert OptimiseOptions(multistart=np.int64(3)).multistart == 3
+    assert type(OptimiseOptions(multistart=np.str_("auto")).multistart) is str
