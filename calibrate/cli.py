@@ -549,9 +549,9 @@ def run_config(
                 ),
             )
             raise  # (a process leaving now waits for the check's compile: no daemon)
-        doc = document(
-            best, res.converged, message, res.iterations, profiles, moved, len(res.starts)
-        )
+        # (the starts that ran: one skipped for NaN ended nowhere, lower or not)
+        ran = sum(s["z"] is not None for s in res.starts)
+        doc = document(best, res.converged, message, res.iterations, profiles, moved, ran)
         doc["starts"] = res.starts
         write_json(out_path, doc)
         if o["discretisation_check"]:

@@ -588,3 +588,18 @@ def test_a_process_ending_while_the_check_compiles_exits_cleanly(tmp_path):
         assert proc.stdout.startswith("leaving"), (delay, proc.stdout, proc.stderr)
         assert proc.returncode == 2, (delay, proc.returncode, proc.stderr)
         assert "FATAL" not in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
+
+
+def test_the_residual_check_counts_only_the_starts_that_ran(tmp_path):
+    """A result above the noise level says how many starts "ended no lower": a start
+    skipped for NaN (start 3 of these four, a factor e**40 off) was counted, "4 starts
+    ended no lower" of a fit whose three starts alone ran."""
+    config = write_config(tmp_path)
+    text = config.read_text().replace("max_iter = 30", "max_iter = 3")
+    options = "[options]\nmultistart = 4\nspread = 40.0\nworkers = 1"
+    config.write_text(text.replace("[options]", options))
+    doc = run(str(config), str(tmp_path / "r.json"), progress=None)
+    assert [s["z"] is None for s in doc["starts"]] == [False, False, False, True]
+    check = doc["residual_check"]
+    assert check["level"] == "above" and check["sds_from_1"] > 1e4
+    assert "a local minimum (3 starts ended no lower)" in check["summary"]
