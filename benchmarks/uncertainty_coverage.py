@@ -86,7 +86,9 @@ def _starts(text: str):
     except ValueError:
         n = 0
     if n < 1:
-        raise argparse.ArgumentTypeError(f"{text!r} is not allowed; it must be auto or >= 1")
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not allowed; it must be an integer >= 1 or auto"
+        )
     return n
 
 

@@ -440,8 +440,8 @@ def _parser() -> argparse.ArgumentParser:
         type=_positive_int,
         metavar="N",
         help="refits of a profile and starts of a multistart run at once, in threads "
-        "(overrides [options] workers; default: the cores, up to 4; the result is the "
-        "same whatever N)",
+        "(overrides [options] workers; default: the cores this process may use, within "
+        "a container's CPU limit, up to 4; the result is the same whatever N)",
     )
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.add_argument(
