@@ -475,7 +475,7 @@ def run_config(
         state = {"it": 0}
 
         def document(
-            ev, converged, message, iterations, profiles=None, not_at_optimum=None, starts=1
+            ev, converged, message, iterations, profiles=None, not_at_optimum=None, losses=()
         ):
             return build_result(
                 obj,
@@ -490,7 +490,7 @@ def run_config(
                 unidentifiable=o["unidentifiable_std"],
                 profiles=profiles,
                 not_at_optimum=not_at_optimum,
-                starts=starts,
+                start_losses=losses,
             )
 
         def checkpoint(ev, iteration, start_index):
@@ -550,7 +550,7 @@ def run_config(
             )
             raise  # (a process leaving now waits for the check's compile: no daemon)
         # (the starts that ran: one skipped for NaN ended nowhere, lower or not)
-        ran = sum(s["z"] is not None for s in res.starts)
+        ran = [s["loss"] for s in res.starts if s["z"] is not None]
         doc = document(best, res.converged, message, res.iterations, profiles, moved, ran)
         doc["starts"] = res.starts
         write_json(out_path, doc)

@@ -128,14 +128,15 @@ def build_result(
     unidentifiable: float = 1.0,
     profiles: list[dict] | None = None,
     not_at_optimum: str | None = None,
-    starts: int = 1,
+    start_losses=(),
 ) -> dict:
     """The result document at evaluation ``ev`` (see the module docstring).
 
     ``not_at_optimum`` says why ``ev`` is not an optimum (a checkpoint, an interrupted or
     failed fit); None for the end point of a fit, which is then an optimum if it
     ``converged``. The document's ``at_optimum`` and ``at_optimum_reason`` carry it: the
-    standard errors are computed at ``ev`` whatever it is.
+    standard errors are computed at ``ev`` whatever it is. ``start_losses``: the end
+    losses of the starts the fit ran (:func:`calibrate.uncertainty.residual_check`).
     """
     if not_at_optimum is None and not converged:
         not_at_optimum = f"the fit ended without converging ({message})"
@@ -169,7 +170,7 @@ def build_result(
         "identifiability": unc["identifiability"],
         "residual_variance": unc["residual_variance"],
         "dof": unc["dof"],
-        "residual_check": residual_check(unc["residual_variance"], unc["dof"], starts),
+        "residual_check": residual_check(unc["residual_variance"], unc["dof"], start_losses),
         "loss": ev.loss,
         "rms_residual": float(np.sqrt(np.mean(ev.r**2))),
         "residuals": int(ev.r.size),

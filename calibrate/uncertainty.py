@@ -286,15 +286,27 @@ def summarise(status: dict, *, conditional: bool) -> str:
 RESIDUAL_SDS = 4.0
 
 
-def residual_check(s2, dof, starts: int = 1) -> dict:
+def residual_check(s2, dof, start_losses=()) -> dict:
     """Whether the residuals are at the noise level of the configuration: the residual
     variance ``s2`` (normalised residuals: about 1 there) against its sampling SD
     ``sqrt(2 / dof)``. A fit that "converged" at a far local minimum says so by nothing
     else (docs/calibration.md section 3, "Coverage of the reported uncertainty": two of
     30 twin fits ended 8 and 10 SDs above 1, one with every test of convergence met;
-    ``multistart = "auto"`` runs more starts then, calibrate.optimise). ``starts``: how
-    many the fit ran, which the summary of residuals above the noise level names."""
-    out = {"residual_variance": s2, "sampling_sd": None, "sds_from_1": None, "level": None}
+    ``multistart = "auto"`` runs more starts then, calibrate.optimise). ``start_losses``:
+    the end losses of the starts the fit ran. Above the noise level, the summary says
+    how many ended no lower, or, where they all ended within one unit of chi-square
+    (``2 (max - min) / s2 <= 1``: one standard error's worth) of each other, that they
+    found one minimum: then the misfit is the model's or the noise levels', as far as
+    the starts can tell."""
+    losses = [float(v) for v in start_losses if v is not None and math.isfinite(v)]
+    out = {
+        "residual_variance": s2,
+        "sampling_sd": None,
+        "sds_from_1": None,
+        "level": None,
+        "starts": len(losses),
+        "starts_chi2_spread": None,
+    }
     if s2 is None or not math.isfinite(s2) or not dof or dof <= 0:
         out["summary"] = "no residual variance (no residual degrees of freedom)"
         return out
@@ -303,7 +315,23 @@ def residual_check(s2, dof, starts: int = 1) -> dict:
     out.update(sampling_sd=sd, sds_from_1=k)
     side = "above" if k > 0 else "below"
     # (what tells a far local minimum: more starts, or those that ended no lower)
-    where = "a multistart tells" if starts <= 1 else f"{starts} starts ended no lower"
+    n = len(losses)
+    spread = 2.0 * (max(losses) - min(losses)) / s2 if n > 1 and s2 > 0 else None
+    which = "the last two only"
+    out["starts_chi2_spread"] = spread
+    if n <= 1:
+        cause = "a local minimum (a multistart tells), a model that cannot follow the data, "
+    elif spread is not None and spread <= 1.0:
+        cause = (
+            f"not a far local minimum as far as {n} starts tell (they ended within "
+            f"{spread:.2g} of chi-square of each other), so a model that cannot follow the "
+            "data, "
+        )
+        which = "both"
+    else:
+        cause = (
+            f"a local minimum ({n} starts ended no lower), a model that cannot follow the data, "
+        )
     said = f"residual variance {s2:.3g}, {abs(k):.1f} sampling SDs {side} 1"
     if abs(k) <= RESIDUAL_SDS:
         out["level"] = "noise"
@@ -311,11 +339,9 @@ def residual_check(s2, dof, starts: int = 1) -> dict:
     elif k > 0:
         out["level"] = "above"
         out["summary"] = (
-            f"the residuals exceed the noise level of the configuration ({said}): a local "
-            f"minimum ({where}), a model that cannot follow the data, or noise "
-            "levels set too small (given, or 1 % of each series' largest magnitude by "
-            "default); the standard errors are scaled by it, which is right for the last "
-            "two only"
+            f"the residuals exceed the noise level of the configuration ({said}): {cause}"
+            "or noise levels set too small (given, or 1 % of each series' largest magnitude "
+            f"by default); the standard errors are scaled by it, which is right for {which}"
         )
     else:
         out["level"] = "below"

@@ -5,6 +5,7 @@ import re
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from calibrate.cli import run_config
 from calibrate.config import load_config
@@ -44,7 +45,15 @@ def test_a_tiny_karlsruhe_calibration_runs_and_reports(tmp_path):
     assert len(doc["starts"]) == 4 and sum("3 more starts" in line for line in lines) == 1
     assert math.isfinite(doc["loss"]) and doc["iterations"] == 4 * 6
     assert doc["residual_check"]["level"] == "above"
-    assert "4 starts ended no lower" in doc["residual_check"]["summary"]
+    check, losses = doc["residual_check"], [s["loss"] for s in doc["starts"]]
+    spread = 2.0 * (max(losses) - min(losses)) / doc["residual_variance"]
+    assert check["starts"] == 4 and check["starts_chi2_spread"] == pytest.approx(spread)
+    said = (
+        "not a far local minimum as far as 4 starts tell"
+        if spread <= 1
+        else "4 starts ended no lower"
+    )
+    assert said in check["summary"], (spread, check["summary"])
     assert doc["loss"] < doc["start_loss"], lines
     assert set(doc["tests"][0]["rms"]) == {"q_kPa", "eps_vol_pct"}
     assert set(doc["status"]) == set(cfg.fit)

@@ -498,6 +498,30 @@ def test_the_residual_check_tells_the_noise_level_from_a_misfit():
     assert none["level"] is None and "no residual degrees of freedom" in none["summary"]
 
 
+def test_the_residual_check_says_whether_the_starts_found_one_minimum():
+    """Above the noise level, starts that all ended at one loss (within one unit of
+    chi-square, 2 (max - min) / s^2 <= 1) say the misfit is not a far local minimum
+    they could leave: the Karlsruhe fit's four starts, losses 237461.38 to 237461.72 at
+    s^2 82.4 (docs/calibration.md section 4); starts far apart, a local minimum
+    possible (the twin's replicate 9: 622.0 and 475.1 at s^2 1.06)."""
+    from calibrate.result import residual_check
+
+    one = residual_check(82.4, 5761, [237461.69, 237461.41, 237461.72, 237461.38])
+    assert one["level"] == "above" and one["starts"] == 4
+    assert one["starts_chi2_spread"] == pytest.approx(2 * 0.34 / 82.4)
+    assert "not a far local minimum as far as 4 starts tell" in one["summary"]
+    assert "a local minimum (" not in one["summary"] and "right for both" in one["summary"]
+    apart = residual_check(1.39, 895, [622.0, 475.1, 475.1, 622.0])
+    assert apart["starts_chi2_spread"] == pytest.approx(2 * 146.9 / 1.39)
+    assert "a local minimum (4 starts ended no lower)" in apart["summary"]
+    assert "right for the last two only" in apart["summary"]
+    alone = residual_check(1.39, 895, [622.0])
+    assert alone["starts"] == 1 and alone["starts_chi2_spread"] is None
+    assert "a local minimum (a multistart tells)" in alone["summary"]
+    # (a start skipped for NaN has no loss: not counted)
+    assert residual_check(1.39, 895, [622.0, None, 475.1])["starts"] == 2
+
+
 class Model:
     """A least-squares objective r(z) with its Jacobian (what profile and optimise use)."""
 
