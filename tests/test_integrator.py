@@ -329,7 +329,9 @@ def test_the_calibration_jacobian_traces_the_looped_step_alone(monkeypatch):
     monkeypatch.setattr(itg, "_step", counting)
     specs = [TestSpec("tx", scenes.drained_triaxial(100.0, 2.0, steps=5), E_GROUTED)]
     model = BatchedModel(specs, GROUTED, ("fad0_n", "beta"), scheme="euler", bender=False)
-    obs = model.observe(jnp.asarray([300.0, 2.0]))  # a plain forward: the unrolled step
+    # a plain forward: the unrolled step (jitted: one compile, where the eager call
+    # dispatched op by op, 10.6 s against 2.1 s; the trace is the same)
+    obs = mm.jit(model.observe)(jnp.asarray([300.0, 2.0]))
     assert traced == [False] and np.isfinite(np.asarray(obs[0]["q"])).all()
     traced.clear()
     from calibrate.transforms import Transform
