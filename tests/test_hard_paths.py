@@ -621,8 +621,17 @@ def test_grouted_stress_controlled_compression_stops_near_the_strength(grout):
     assert peak < np.max(res["q_kPa"]) < 1.1 * peak
 
 
+@pytest.fixture(scope="module")
+def strengths_200(clean):
+    """The strain-controlled compression peak and extension plateau q (kPa) of the dense
+    sample at 200 kPa, 800 steps each (the same for every steps of the test below)."""
+    comp = mm.simulate(S.drained_triaxial(200.0, 10.0, steps=800), clean, DENSE)
+    ext = mm.simulate(S.drained_triaxial(200.0, -10.0, steps=800), clean, DENSE)
+    return float(comp["q_kPa"].max()), float(ext["q_kPa"].min())
+
+
 @pytest.mark.parametrize("steps", [100, 400])
-def test_stress_control_close_to_the_strength_is_not_refused(clean, steps):
+def test_stress_control_close_to_the_strength_is_not_refused(clean, strengths_200, steps):
     """The other side of D12's refusal: a stress-controlled compression to 0.97 of the
     strain-controlled peak completes (here as the first quarter of a cycle whose
     extension, to -0.97 of the compression peak, is beyond the extension strength and
@@ -630,9 +639,7 @@ def test_stress_control_close_to_the_strength_is_not_refused(clean, steps):
     extension strength complete (measured at 200 kPa: peak 653.6 kPa, extension
     -154.7 kPa). Before session 17 the extension stopped one step later, past the
     strength (-181.1 kPa at 100 steps)."""
-    comp = mm.simulate(S.drained_triaxial(200.0, 10.0, steps=800), clean, DENSE)
-    ext = mm.simulate(S.drained_triaxial(200.0, -10.0, steps=800), clean, DENSE)
-    peak, plateau = float(comp["q_kPa"].max()), float(ext["q_kPa"].min())
+    peak, plateau = strengths_200
     scene = S.cyclic_triaxial(200.0, control="stress", q_amplitude_kpa=0.97 * peak, steps=steps)
     res = mm.simulate(scene, clean, DENSE, refine=0)
     ends = np.cumsum([s.steps for s in scene.segments])
