@@ -47,12 +47,14 @@ def test_gradients_match_jnp_interp_and_finite_differences():
     def theirs(f, s):
         return jnp.sum(jnp.interp(x, s * xp, f) ** 2)
 
-    g1 = jax.grad(ours, argnums=(0, 1))(fp, 1.0)
-    g2 = jax.grad(theirs, argnums=(0, 1))(fp, 1.0)
+    # (jitted: one compile each, where eager calls dispatched op by op, 4.2 s for the test)
+    g1 = jax.jit(jax.grad(ours, argnums=(0, 1)))(fp, 1.0)
+    g2 = jax.jit(jax.grad(theirs, argnums=(0, 1)))(fp, 1.0)
     np.testing.assert_allclose(np.asarray(g1[0]), np.asarray(g2[0]), atol=1e-12)
     np.testing.assert_allclose(float(g1[1]), float(g2[1]), rtol=1e-12)
     h = 1e-6
-    fd = (ours(fp, 1.0 + h) - ours(fp, 1.0 - h)) / (2 * h)
+    value = jax.jit(ours)
+    fd = (value(fp, 1.0 + h) - value(fp, 1.0 - h)) / (2 * h)
     np.testing.assert_allclose(float(g1[1]), float(fd), rtol=1e-6)
 
 
@@ -63,8 +65,10 @@ def test_running_max_is_cummax_with_its_derivative():
     x = jnp.asarray(np.cumsum(rng.normal(0.2, 1.0, 120)))  # goes back now and then
     np.testing.assert_array_equal(np.asarray(running_max(x)), np.asarray(jax.lax.cummax(x)))
     v = jnp.asarray(rng.normal(size=120))
-    _, t1 = jax.jvp(running_max, (x,), (v,))
-    _, t2 = jax.jvp(jax.lax.cummax, (x,), (v,))
+    # (jitted, as the objective uses them: cummax's associative scan run op by op took
+    # 4.5 s, one compile 1.0 s)
+    _, t1 = jax.jit(lambda a, b: jax.jvp(running_max, (a,), (b,)))(x, v)
+    _, t2 = jax.jit(lambda a, b: jax.jvp(jax.lax.cummax, (a,), (b,)))(x, v)
     np.testing.assert_allclose(np.asarray(t1), np.asarray(t2), atol=1e-15)
 
 
