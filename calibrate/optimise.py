@@ -80,6 +80,8 @@ class OptimiseOptions:
         Number of starts (>= 1); ``"auto"``: one, and :data:`AUTO_STARTS` if its best
         point's residuals are above the noise level (normalised residuals, as
         :class:`calibrate.objective.Objective` gives them) or its start gives NaN.
+        1 here, for any least-squares problem; ``"auto"`` is the default of a
+        calibration's ``[options] multistart``, whose residuals are normalised.
     spread : float
         Half-width (> 0) of the box in ``z`` from which the extra starts are drawn.
     seed : int
