@@ -23,7 +23,8 @@ public parameter and e0. Its outcome is one of
 
 Each finished or refused run also records two physical checks that do not change its
 outcome: ``dissipation_ok`` (the plastic work never decreases by more than round-off)
-and ``max_strain_pct`` (a run that reaches 100 % strain has run away). The scalar
+and ``max_strain_pct`` (the largest axial, volumetric or, in 3D, any component's strain:
+a run that reaches 100 % strain has run away). The scalar
 summary is the sum over :data:`SUMMARY_KEYS` of each observable's mean over the steps.
 
 Batching: the scene's control arrays are *arguments* of the compiled function (the
@@ -394,10 +395,10 @@ def _physics(case: Case, obs: dict, i: int, upto: int) -> dict:
     scale = max(float(np.max(np.abs(wp))), 1e-12)
     tol = 1e-6 if case.dtype == "float64" else 1e-3
     dwp_min = float(np.min(np.diff(wp))) / scale if wp.size > 1 else 0.0
-    strain = max(
-        float(np.max(np.abs(np.asarray(obs[k][i][: upto + 1], float))))
-        for k in ("eps_axial", "eps_vol")
-    )
+    # (a 3D scene's every component, its shear strains too: session 29's case 145 of
+    # seed 29 ran away in eps_12 to -81 % with its axial strain below 1 %)
+    keys = ("eps_axial", "eps_vol") + (("eps",) if "eps" in obs else ())
+    strain = max(float(np.max(np.abs(np.asarray(obs[k][i][: upto + 1], float)))) for k in keys)
     return {
         "dissipation_ok": bool(dwp_min >= -tol),
         "dwp_min_rel": dwp_min,

@@ -222,3 +222,23 @@ def test_long_job_resumes_from_its_output(tmp_path, capsys):
     )
     with pytest.raises(SystemExit, match="other model code"):
         fuzzing.main(["--cases", "5", "--seed", "7", "--out", str(out)])
+
+
+def test_the_strain_check_reads_every_component_of_a_3d_run():
+    """``max_strain_pct`` read the axial and volumetric strains only, so a 3D run whose
+    shear strain ran away (seed 29's case 145 on gauss-24x96: eps_12 -81.5 % with
+    eps_11 under 1 %) passed the check."""
+    case = fuzzing.sample_cases(1, 0)[0]
+    steps = 4
+    obs = {
+        "w_plastic": np.linspace(0.0, 1.0, steps + 1)[None],
+        "eps_axial": np.full((1, steps + 1), 0.005),
+        "eps_vol": np.full((1, steps + 1), -0.002),
+    }
+    assert fuzzing._physics(case, obs, 0, steps)["max_strain_pct"] == pytest.approx(0.5)
+    eps = np.zeros((1, steps + 1, 6))
+    eps[0, :, 5] = np.linspace(0.0, -0.815, steps + 1)  # (eps_12)
+    eps[0, -1, 5] = -5.0  # (past the last step read: not counted)
+    three_d = {**obs, "eps": eps}
+    got = fuzzing._physics(case, three_d, 0, steps - 1)["max_strain_pct"]
+    assert got == pytest.approx(100.0 * 0.815 * 3 / 4)
