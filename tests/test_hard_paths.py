@@ -670,3 +670,53 @@ def test_compression_stops_where_a_grain_would_have_more_than_12_contacts():
     assert np.all(e[:-1] >= 0.16) and 0.15 < e[-1] < 0.16  # the last row: the state refused
     ok = mm.simulate(S.isotropic(100.0, 1e6), mm.material(), DENSE)
     assert ok.status == 0 and ok["void_ratio"].min() == pytest.approx(0.321, abs=1e-3)
+
+
+#: seed 29's fuzz case 145 (docs/stability.md section 1, session 29): a bonded sand
+SEED29_CASE145 = {
+    "d50_mm": 0.205993,
+    "k_n0": 30823.51,
+    "k_t0": 28072.59,
+    "k_p0": 5239.929,
+    "n_exp": 0.670557,
+    "g_grain_mpa": 10524.79,
+    "e_ref": 0.717322,
+    "p_ref_kpa": 38.2882,
+    "lambda_csl": 0.0675775,
+    "phi_mu_deg": 22.76451,
+    "phi_0_deg": 23.02747,
+    "m": 0.430317,
+    "fad0_n": 0.00528759,
+    "xi": 44.13283,
+    "eta_b_mm": 0.000403099,
+    "delta_b_mm": 0.000759116,
+    "beta": 82.48453,
+}
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason=(
+        "a mixed path past the strength that the breaking bonds lower runs on a spurious "
+        "branch: under a shear stress held at +217.8 kPa the shear strain reverses to about "
+        "-12 % on gauss-24x96 and the run completes, where a SINGULAR stop is promised "
+        "(the damage is not in the step's tangent, D12; docs/stability.md section 1, "
+        "session 29, case 145; found, not fixed)"
+    ),
+)
+def test_a_held_shear_stress_keeps_the_sign_of_its_shear_strain():
+    # segment 1 shears to eps_12 1.03 % (sigma_12 then 217.8 kPa); segment 2 unloads
+    # eps_11 and raises sigma_33 with sigma_22 and sigma_12 held
+    scene = S.mixed_path(
+        366.1651,
+        [
+            {"steps": 80, "eps_11_pct": 0.728914, "eps_12_pct": 1.029474},
+            {"steps": 80, "eps_11_pct": -0.144186, "sigma_33_kpa": 619.6464},
+        ],
+    )
+    mat = mm.from_public(SEED29_CASE145, mm.material("fontainebleau", "intra-j-0.175"))
+    res = mm.simulate(scene, mat, 0.713434, refine=0)  # (simulate's rule: gauss-24x96)
+    held = np.asarray(res["sigma_12_kPa"][80:], float)
+    assert np.allclose(held, held[0]) and held[0] > 200.0  # (the shear stress is held)
+    # refused (the held stress past the strength), or the shear strain stays positive
+    assert res.status != 0 or float(np.min(res["eps_12_pct"][80:])) > 0.0
