@@ -320,18 +320,15 @@ def residual_check(s2, dof, start_losses=()) -> dict:
     which = "the last two only"
     out["starts_chi2_spread"] = spread
     if n <= 1:
-        cause = "a local minimum (a multistart tells), a model that cannot follow the data, "
+        cause = "a local minimum (a multistart tells), "
     elif spread is not None and spread <= 1.0:
         cause = (
             f"not a far local minimum as far as {n} starts tell (they ended within "
-            f"{spread:.2g} of chi-square of each other), so a model that cannot follow the "
-            "data, "
+            f"{spread:.2g} of chi-square of each other), so "
         )
         which = "both"
     else:
-        cause = (
-            f"a local minimum ({n} starts ended no lower), a model that cannot follow the data, "
-        )
+        cause = f"a local minimum ({n} starts ended no lower), "
     said = f"residual variance {s2:.3g}, {abs(k):.1f} sampling SDs {side} 1"
     if abs(k) <= RESIDUAL_SDS:
         out["level"] = "noise"
@@ -340,8 +337,9 @@ def residual_check(s2, dof, start_losses=()) -> dict:
         out["level"] = "above"
         out["summary"] = (
             f"the residuals exceed the noise level of the configuration ({said}): {cause}"
-            "or noise levels set too small (given, or 1 % of each series' largest magnitude "
-            f"by default); the standard errors are scaled by it, which is right for {which}"
+            "a model that cannot follow the data, or noise levels set too small (given, or "
+            "1 % of each series' largest magnitude by default); the standard errors are "
+            f"scaled by it, which is right for {which}"
         )
     else:
         out["level"] = "below"
