@@ -34,7 +34,7 @@ import numpy as np
 
 from . import contact as cl
 from . import symmetry
-from ._linalg import contract, solve_mixed
+from ._linalg import bordered_control, contract, det_small, solve_mixed
 from ._safe import clip
 from .homogenisation import (
     AXISYM,
@@ -120,8 +120,9 @@ class Config:
     # gauss-NxM rule for simple shear
     reduce: bool = False
     # the programme can have stress-driven steps (``Scene.stress_controlled``): the step
-    # checks for a stress-controlled load past the strength (D12 of docs/stability.md);
-    # False, for a strain-driven programme, leaves those checks out of the program
+    # checks for a stress-controlled load past the strength (D12 of docs/stability.md)
+    # and, in every step, for a loss of control (D13); False, for a strain-driven
+    # programme, leaves those checks out of the program
     stress_control: bool = True
     # the step's value from its unrolled program (step: forward runs ~20 % faster);
     # False: from the looped one, which its derivatives use either way, so that a
@@ -470,7 +471,10 @@ def _increment(
         _, T, _ = normal_and_shear(f, geo.normals)
         mobilised = T > DROPPED_MOBILISED * tg.f_hat * pk.tau
         dropped_loading = jnp.any((w1 > 0) & (w == 0) & (num > 0) & mobilised)
-    aux = (pk, f, tg, bad, tangent, dropped_loading)
+    # the control lost: past a point where the rows no longer fix a finite response of
+    # the tangent (refused in any step of such a programme, :func:`_lost_control`)
+    lost = _lost_control(tangent, (D_el, b_el), vol, A_s, A_e, cfg)
+    aux = (pk, f, tg, bad, tangent, dropped_loading, lost)
     return _Increment(dsigma, deps, dslip, ddisp, dpath, dwp), aux
 
 
@@ -551,6 +555,47 @@ def _unstable(inc: _Increment, cfg: Config):
     work = jnp.sum(W * inc.dsigma * inc.deps)
     size = jnp.sqrt(jnp.sum(W * inc.dsigma**2) * jnp.sum(W * inc.deps**2))
     return work < -UNSTABLE_TOL * size
+
+
+def _lost_control(tangent, elastic, vol, A_s, A_e, cfg: Config):
+    """Whether the step's tangent is past a loss of control (D13 of
+    docs/stability.md): the control rows, which fixed a finite response of the elastic
+    tangent at the same state, have passed a point where they fix none. There a stress
+    held in a step that moves a strain can no longer be held (the stiffness of the
+    held directions at the driven strains has lost its positive determinant), and
+    beyond it the explicit step follows a spurious branch of the linearised problem (a
+    held shear stress whose shear strain reversed).
+
+    The test: P = :func:`_linalg.bordered_control` of the tangent, singular where the
+    step's matrix K is, restricted to the Voigt vectors the programme's symmetries
+    leave unchanged (``cfg.averaged_over``, basis B, the border's component with it),
+    has det((P_el B)^T P B) < 0, with P_el the elastic tangent's: the restriction has
+    passed through singular (det(P_el^T P) = det P_el det P without symmetries). Where
+    the symmetric path passes a bifurcation into a mode the symmetries exclude (D10),
+    the restriction stays regular and the path is followed, as it is without the
+    check. Softening under strain control changes no sign (the compliance passes
+    through infinity there), and a step without a stress row (pure strain control) is
+    not checked: there P is singular where the compliance is (an infinitely stiff
+    mode), which D10's bifurcation of simple shear passes. Checked in every step of a
+    programme with stress-driven steps (``cfg.stress_control``) and in none of a
+    strain-driven one, which compiles none of it."""
+    if not cfg.stress_control:
+        return jnp.zeros((), bool)
+    dtype = vol.dtype
+    if cfg.kinematics.k == 6 and cfg.averaged_over:
+        B = symmetry.invariant_basis(cfg.averaged_over)
+        B = np.block([[B, np.zeros((6, 1))], [np.zeros((1, B.shape[1])), np.ones((1, 1))]])
+    else:
+        B = np.eye(cfg.kinematics.k + 1)
+    B = jnp.asarray(B, dtype)
+    P, P_el = (
+        contract("ij,jk->ik", jax.lax.stop_gradient(bordered_control(D, b, vol, A_s, A_e)), B)
+        for D, b in (tangent, elastic)
+    )
+    # (the real part: a complex step, micromech.complex_step, perturbs it by i h only)
+    det = jnp.real(det_small(contract("ji,jk->ik", P_el, P)))
+    stress_row = jnp.any(jnp.all(A_e == 0, axis=1))
+    return stress_row & (det < 0)
 
 
 def _past_strength(f, pk: _Packing, tg, geo: _Geometry, cfg: Config):
@@ -780,12 +825,14 @@ def _step(y: State, ctrl_row, e0, mat: Material, geo: _Geometry, cfg: Config, lo
         else:
             y_first, first = stage(y, None)
             _, second = stage(y_first, None)
-        inc1, (pk, f, tg, bad, tangent, dropped), sc, _ = first
-        inc2, (pk2, _, tg2, bad2, _, _), _, y_pred = second
+        inc1, (pk, f, tg, bad, tangent, dropped, lost), sc, _ = first
+        inc2, (pk2, _, tg2, bad2, _, _, lost2), _, y_pred = second
         usable = _check(y_pred._replace(status=jnp.int32(OK)), pk2, tg2, bad2) == OK
         # second-order weights for s >= 1/2 (1 - 1/(2s), 1/(2s)); the second tangent
         # alone below; Euler where the predictor is not admissible
         w2 = jnp.where(usable, jnp.where(sc >= 0.5, 0.5 / sc, 1.0), 0.0)
+        # (a predicted state past a loss of control: the step crosses it)
+        lost = lost | (usable & lost2)
         # an unusable second stage is dropped, not weighted by zero: it may hold NaN (a
         # singular solve at the predicted state), and 0 * NaN would carry it into the
         # state unseen (fuzz case 118 of docs/stability.md, section 1, session 9)
@@ -793,7 +840,7 @@ def _step(y: State, ctrl_row, e0, mat: Material, geo: _Geometry, cfg: Config, lo
             lambda a, b: jnp.where(usable, (1.0 - w2) * a + w2 * b, a), inc1, inc2
         )
     else:
-        inc, (pk, f, tg, bad, tangent, dropped) = _increment(
+        inc, (pk, f, tg, bad, tangent, dropped, lost) = _increment(
             y, A_s, A_e, r, e0, mat, geo, cfg, loops
         )
     frame = _frame(y, pk, f, tg, mat, geo, cfg)
@@ -809,7 +856,7 @@ def _step(y: State, ctrl_row, e0, mat: Material, geo: _Geometry, cfg: Config, lo
             | _past_strength(f, pk, tg, geo, cfg)
             | _ends_past_strength(new, e0, mat, geo, cfg)
         )
-        bad = bad | (_stress_driven(ctrl_row, r) & failing)
+        bad = bad | (_stress_driven(ctrl_row, r) & failing) | lost
     status = _check(y, pk, tg, bad)
     ok = status == OK
     new = jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), new, y)

@@ -71,6 +71,21 @@ def group(names: tuple[str, ...]) -> tuple[tuple[tuple[int, ...], tuple[float, .
     return tuple(_voigt_of(M) for M in group3(tuple(names)))
 
 
+@functools.cache
+def invariant_basis(names: tuple[str, ...]) -> np.ndarray:
+    """An orthonormal basis (6, m) of the Voigt vectors that every map of the group of
+    ``names`` leaves unchanged (the range of :func:`average` on vectors): the
+    identity for no maps."""
+    P = np.zeros((6, 6))
+    for perm, signs in group(tuple(names)):
+        M = np.zeros((6, 6))
+        M[np.arange(6), perm] = signs  # (M x)_i = signs_i x_perm_i
+        P += M
+    P /= len(group(tuple(names)))
+    vals, vecs = np.linalg.eigh(0.5 * (P + P.T))
+    return vecs[:, vals > 0.5]
+
+
 def average(x, names: tuple[str, ...]):
     """The mean of ``x`` (a Voigt vector or 6 x 6 matrix) over the images of the group
     of ``names``: (1/|G|) sum_g M_g x (vector) or M_g x M_g^T (matrix). ``x`` itself

@@ -694,17 +694,14 @@ SEED29_CASE145 = {
 }
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason=(
-        "a mixed path past the strength that the breaking bonds lower runs on a spurious "
-        "branch: under a shear stress held at +217.8 kPa the shear strain reverses to about "
-        "-12 % on gauss-24x96 and the run completes, where a SINGULAR stop is promised "
-        "(the damage is not in the step's tangent, D12; docs/stability.md section 1, "
-        "session 29, case 145; found, not fixed)"
-    ),
-)
-def test_a_held_shear_stress_keeps_the_sign_of_its_shear_strain():
+def test_a_held_shear_stress_past_its_strength_stops_and_never_reverses_its_strain():
+    """Seed 29's fuzz case 145 (D13 of docs/stability.md): a mixed path whose shear
+    stress is held at +217.8 kPa while the breaking bonds lower the strength. On
+    gauss-24x96 the shear strain reversed to -12.4 % at the end and the run completed:
+    past the loss of control of the held directions the explicit step had crossed to
+    a spurious branch of its linearised problem. Now the step that crosses it is
+    refused (integrator._lost_control) and the run stops as SINGULAR, where the shear
+    strain has grown under the held stress."""
     # segment 1 shears to eps_12 1.03 % (sigma_12 then 217.8 kPa); segment 2 unloads
     # eps_11 and raises sigma_33 with sigma_22 and sigma_12 held
     scene = S.mixed_path(
@@ -718,5 +715,8 @@ def test_a_held_shear_stress_keeps_the_sign_of_its_shear_strain():
     res = mm.simulate(scene, mat, 0.713434, refine=0)  # (simulate's rule: gauss-24x96)
     held = np.asarray(res["sigma_12_kPa"][80:], float)
     assert np.allclose(held, held[0]) and held[0] > 200.0  # (the shear stress is held)
-    # refused (the held stress past the strength), or the shear strain stays positive
-    assert res.status != 0 or float(np.min(res["eps_12_pct"][80:])) > 0.0
+    assert res.status == itg.SINGULAR
+    # the stop is in segment 2, past a growth of the shear strain under its held stress
+    eps_12 = np.asarray(res["eps_12_pct"][80:], float)
+    assert 20 < eps_12.size - 1 < 80
+    assert np.all(np.diff(eps_12) > 0.0) and eps_12[-1] > 3.0
