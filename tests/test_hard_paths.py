@@ -6,6 +6,8 @@ shared. Tests marked ``xfail(strict=True)`` state a property the model does not 
 today; each reason names the defect (reported), and the marker goes when it is fixed.
 """
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -720,3 +722,58 @@ def test_a_held_shear_stress_past_its_strength_stops_and_never_reverses_its_stra
     eps_12 = np.asarray(res["eps_12_pct"][80:], float)
     assert 20 < eps_12.size - 1 < 80
     assert np.all(np.diff(eps_12) > 0.0) and eps_12[-1] > 3.0
+
+
+def _strain_segment_then_stress(seg: dict, steps: int = 200):
+    """A 3D strain-driven segment ``seg`` from 100 kPa, then a stress-driven one (sigma_33
+    to 120 kPa), which gives the whole programme the checks of stress control."""
+    return S.mixed_path(100.0, [{"steps": steps, **seg}, {"steps": 20, "sigma_33_kpa": 120.0}])
+
+
+def _runs_its_strain_segment_as_unchecked(seg: dict, rule=None, steps: int = 200):
+    scene = _strain_segment_then_stress(seg, steps)
+    assert scene.stress_controlled
+    cfg = mm.config_for(scene, mm.material(), rule=rule)
+    checked, unchecked = (
+        mm.make_simulator(scene, c)(mm.material(), DENSE)
+        for c in (cfg, dataclasses.replace(cfg, stress_control=False))
+    )
+    # the strain segment is not refused, and its path is the one without the checks
+    assert np.all(np.asarray(checked["status"][: steps + 1]) == 0)
+    for name in ("sigma", "eps", "q", "eps_vol"):
+        a, b = (np.asarray(r[name][: steps + 1]) for r in (checked, unchecked))
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-15)
+
+
+def test_the_loss_of_control_check_leaves_a_pure_strain_step_alone():
+    """D13's check (integrator._lost_control) skips a step without a stress row: under
+    pure strain control its matrix is singular where the compliance is (an infinitely
+    stiff mode), which this strain path passes at step 150 of 200 on simulate's rule
+    (gauss-24x96), where the check refused it."""
+    _runs_its_strain_segment_as_unchecked(
+        {
+            "eps_11_pct": 1.0,
+            "eps_22_pct": -0.3,
+            "eps_33_pct": -0.3,
+            "eps_23_pct": 0.0,
+            "eps_13_pct": 0.0,
+            "eps_12_pct": 5.0,
+        }
+    )
+
+
+def test_the_loss_of_control_check_follows_the_symmetric_path_through_a_bifurcation():
+    """D13's check is made on the Voigt vectors the programme's symmetries leave
+    unchanged: simple shear at a held sigma_33 passes D10's bifurcation into the
+    sigma_11 - sigma_22 mode, where the check on every vector refused it (gauss-8x32:
+    step 10 of 200), and the symmetric path goes on, as without the check."""
+    _runs_its_strain_segment_as_unchecked(
+        {
+            "eps_11_pct": 0.0,
+            "eps_22_pct": 0.0,
+            "eps_23_pct": 0.0,
+            "eps_13_pct": 0.0,
+            "eps_12_pct": 5.0,
+        },
+        rule="gauss-8x32",
+    )
