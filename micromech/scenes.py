@@ -128,7 +128,8 @@ class Scene:
         it a stress row (``integrator._stress_driven``): some segment has a stress row
         that moves (an absolute one, or a relative one with an increment). Only such
         programmes carry the checks that refuse a stress-controlled step past the
-        strength (``Config(stress_control=True)``, D12 of docs/stability.md)."""
+        strength (``Config(stress_control=True)``, D12 of docs/stability.md) and a
+        step past a loss of control (D13)."""
         return any(
             _is_stress_row(row, self.axisymmetric) and (row.absolute or row.value != 0)
             for seg in self.segments
