@@ -73,7 +73,8 @@ VOID_RATIO = 3  # the void ratio left the range where the packing relation holds
 STATUS_TEXT = {
     OK: "completed",
     SINGULAR: "no finite response to the requested loading (a stress-controlled path "
-    "beyond the peak strength, or a singular control)",
+    "beyond the peak strength, a stress held past the point where it can be held, or a "
+    "singular control)",
     CONTACT_LOST: "a contact went into tension beyond its adhesive strength "
     "(f_n + f_ad <= 0); the static hypothesis cannot carry it (in compression it is an "
     "overshoot of an explicit step too coarse for the path, seen at the reversals of "
