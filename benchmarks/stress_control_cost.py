@@ -26,32 +26,12 @@ import jax
 import numpy as np
 
 import micromech as mm
+from micromech import fuzzing
 from micromech import scenes as S
-
-#: seed 29's fuzz case 145 (tests/test_hard_paths.py, SEED29_CASE145)
-CASE145 = {
-    "d50_mm": 0.205993,
-    "k_n0": 30823.51,
-    "k_t0": 28072.59,
-    "k_p0": 5239.929,
-    "n_exp": 0.670557,
-    "g_grain_mpa": 10524.79,
-    "e_ref": 0.717322,
-    "p_ref_kpa": 38.2882,
-    "lambda_csl": 0.0675775,
-    "phi_mu_deg": 22.76451,
-    "phi_0_deg": 23.02747,
-    "m": 0.430317,
-    "fad0_n": 0.00528759,
-    "xi": 44.13283,
-    "eta_b_mm": 0.000403099,
-    "delta_b_mm": 0.000759116,
-    "beta": 82.48453,
-}
 
 
 def programmes():
-    grout = mm.from_public(CASE145, mm.material("fontainebleau", "intra-j-0.175"))
+    grout = fuzzing.build_material(fuzzing.sample_cases(146, 29)[145])  # (seed 29's case 145)
     mixed = S.mixed_path(
         366.1651,
         [

@@ -71,20 +71,13 @@ def det_small(A):
     return jnp.linalg.det(A)
 
 
-def mixed_compliance(D, b, vol):
-    """(QD, s): the compliance QD = (I - b vol^T)^-1 D of d eps = QD d sigma, with
-    s = 1 - vol . b (Sherman-Morrison, as :func:`solve_mixed` uses it)."""
-    s = 1.0 - jnp.sum(vol * b)
-    return D + b[:, None] * contract("i,ij->j", vol, D)[None, :] / s, s
-
-
 def bordered_control(D, b, vol, A_s, A_e):
     """The (k + 1) x (k + 1) matrix
 
         P = [[A_s + A_e D, A_e b], [-vol^T D, s]],   s = 1 - vol . b,
 
     whose determinant is s det K, with K = A_s + A_e QD the matrix :func:`solve_mixed`
-    inverts (QD, s: :func:`mixed_compliance`); no division by s. P is singular where K
+    inverts (QD = (I - b vol^T)^-1 D); no division by s. P is singular where K
     is, where the control rows stop fixing a finite response of the tangent, and not
     where s passes through zero (the compliance QD through infinity, at a peak under
     strain control, which K^-1 passes through zero)."""
@@ -104,7 +97,8 @@ def solve_mixed(D, b, vol, A_s, A_e, y1, y2):
 
     Sherman-Morrison: (I - b vol^T)^-1 = I + b vol^T / (1 - vol . b). Returns
     (d sigma, d eps); non-finite where the control problem is singular."""
-    QD, s = mixed_compliance(D, b, vol)
+    s = 1.0 - jnp.sum(vol * b)
+    QD = D + b[:, None] * contract("i,ij->j", vol, D)[None, :] / s  # (I - b vol^T)^-1 D
     K = A_s + contract("ij,jk->ik", A_e, QD)
 
     def blocks(r1, r2):

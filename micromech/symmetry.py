@@ -83,7 +83,9 @@ def invariant_basis(names: tuple[str, ...]) -> np.ndarray:
         P += M
     P /= len(group(tuple(names)))
     vals, vecs = np.linalg.eigh(0.5 * (P + P.T))
-    return vecs[:, vals > 0.5]
+    basis = vecs[:, vals > 0.5]
+    basis.setflags(write=False)  # (cached: shared by every caller)
+    return basis
 
 
 def average(x, names: tuple[str, ...]):

@@ -68,6 +68,24 @@ def test_groups_are_closed_and_averaging_projects_onto_the_invariants():
     assert symmetry.average(m, ()) is m
 
 
+@pytest.mark.parametrize(
+    "names, dim",
+    [((), 6), (("mirror-3",), 4), (("mirror-3", "swap-12"), 3), (("mirror-3", "swap-23"), 2)],
+)
+def test_the_invariant_basis_spans_what_averaging_keeps(names, dim):
+    """symmetry.invariant_basis, the subspace D13's check is made on: orthonormal, every
+    vector of it unchanged by the group, and every average in it."""
+    B = symmetry.invariant_basis(names)
+    assert B.shape == (6, dim)
+    np.testing.assert_allclose(B.T @ B, np.eye(dim), atol=1e-14)
+    for perm, signs in symmetry.group(names):
+        np.testing.assert_allclose(np.asarray(signs)[:, None] * B[list(perm)], B, atol=1e-14)
+    x = np.random.default_rng(3).normal(size=6)
+    ax = np.asarray(symmetry.average(x, names))
+    np.testing.assert_allclose(B @ (B.T @ ax), ax, atol=1e-14)  # (the average is in it)
+    np.testing.assert_allclose(B @ (B.T @ x), ax, atol=1e-14)  # (and is its projection)
+
+
 def test_the_symmetries_of_programmes():
     assert set(scenes.simple_shear().symmetries) == {"mirror-3", "swap-12"}
     # from a K0 start, or with the normal stress held (row 22 a stress, row 11 a strain),
