@@ -61,6 +61,7 @@ YIELD_TOL = 1e-6
 DROPPED_MOBILISED = 0.5
 UNSTABLE_TOL = 1e-6  # of |d sigma| |d eps|: round-off of a vanishing second-order work
 PAST_STRENGTH_TOL = 1e-3  # of a contact's friction f^_n tan phi_p: see _past_strength
+STRESS_ROW_TOL = 1e-4  # of the largest control entry: a stress part on the symmetric subspace
 CORRECTION_CAP = 1.0  # the correction's slip is at most this times the step's own
 SATURATION_TAPER = 1e-2  # the correction fades out over this last part of T / f^ / tan phi_p
 SATURATION_TAPER_BONDED = 0.2  # ... and over this much with bonds (consistency_correction)
@@ -575,19 +576,22 @@ def _lost_control(tangent, elastic, vol, A_s, A_e, cfg: Config):
     the symmetric path passes a bifurcation into a mode the symmetries exclude (D10),
     the restriction stays regular and the path is followed, as it is without the
     check. Softening under strain control changes no sign (the compliance passes
-    through infinity there), and a step without a stress row (pure strain control) is
-    not checked: there P is singular where the compliance is (an infinitely stiff
-    mode), which D10's bifurcation of simple shear passes. Checked in every step of a
-    programme with stress-driven steps (``cfg.stress_control``) and in none of a
-    strain-driven one, which compiles none of it."""
+    through infinity there), and a step without a stress row on that subspace (pure
+    strain control there) is not checked: there P is singular where the compliance
+    is (an infinitely stiff mode), which D10's bifurcation of simple shear passes.
+    Checked in every step of a programme with stress-driven steps
+    (``cfg.stress_control``) and in none of a strain-driven one, which compiles none
+    of it."""
     if not cfg.stress_control:
         return jnp.zeros((), bool)
     dtype = vol.dtype
-    if cfg.kinematics.k == 6 and cfg.averaged_over:
-        B = symmetry.invariant_basis(cfg.averaged_over)
-        B = np.block([[B, np.zeros((6, 1))], [np.zeros((1, B.shape[1])), np.ones((1, 1))]])
+    k = cfg.kinematics.k
+    if k == 6 and cfg.averaged_over:
+        B_sym = symmetry.invariant_basis(cfg.averaged_over)
     else:
-        B = np.eye(cfg.kinematics.k + 1)
+        B_sym = np.eye(k)
+    m = B_sym.shape[1]
+    B = np.block([[B_sym, np.zeros((k, 1))], [np.zeros((1, m)), np.ones((1, 1))]])
     B = jnp.asarray(B, dtype)
     P, P_el = (
         contract("ij,jk->ik", jax.lax.stop_gradient(bordered_control(D, b, vol, A_s, A_e)), B)
@@ -595,7 +599,14 @@ def _lost_control(tangent, elastic, vol, A_s, A_e, cfg: Config):
     )
     # (the real part: a complex step, micromech.complex_step, perturbs it by i h only)
     det = jnp.real(det_small(contract("ji,jk->ik", P_el, P)))
-    stress_row = jnp.any(jnp.all(A_e == 0, axis=1))
+    # a stress row on the symmetric subspace: the rows' stress parts on its vectors (a
+    # row that holds a stress the symmetries keep at zero, sigma_13 of a mirror-3
+    # programme, has none there: with strain rows alone the step is under pure strain
+    # control on that subspace, and is not checked; the tolerance is for the round-off
+    # of the basis)
+    on_sym = contract("ij,jk->ik", A_s, jnp.asarray(B_sym, dtype))
+    size = jnp.maximum(jnp.max(jnp.abs(A_s)), jnp.max(jnp.abs(A_e)))
+    stress_row = jnp.any(jnp.abs(on_sym) > STRESS_ROW_TOL * size)
     return stress_row & (det < 0)
 
 

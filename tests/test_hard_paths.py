@@ -777,3 +777,14 @@ def test_the_loss_of_control_check_follows_the_symmetric_path_through_a_bifurcat
         },
         rule="gauss-8x32",
     )
+
+
+def test_the_loss_of_control_check_leaves_a_step_of_pure_strain_on_the_symmetric_subspace():
+    """The strain path above with sigma_13 and sigma_23 held (at zero) instead of their
+    strains: the same path by the mirror symmetry, whose check is on the Voigt vectors
+    that mirror-3 leaves unchanged, where those rows have no stress part. The step is
+    under pure strain control there and is not checked; counted as stress rows, the
+    check refused it at step 151 of 200 (gauss-24x96)."""
+    seg = {"eps_11_pct": 1.0, "eps_22_pct": -0.3, "eps_33_pct": -0.3, "eps_12_pct": 5.0}
+    assert _strain_segment_then_stress(seg).symmetries == ("mirror-3",)
+    _runs_its_strain_segment_as_unchecked(seg)
