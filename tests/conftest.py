@@ -31,7 +31,7 @@ def kept_programs_for_one_test():
 #: order matters: a stale number costs balance, never a test.
 FILE_SECONDS = {
     "test_benchmarks.py": 129,
-    "test_hard_paths.py": 130,
+    "test_hard_paths.py": 160,
     "test_integrator.py": 107,
     "test_notebooks.py": 84,
     "test_program_cache.py": 84,

@@ -788,3 +788,28 @@ def test_the_loss_of_control_check_leaves_a_step_of_pure_strain_on_the_symmetric
     seg = {"eps_11_pct": 1.0, "eps_22_pct": -0.3, "eps_33_pct": -0.3, "eps_12_pct": 5.0}
     assert _strain_segment_then_stress(seg).symmetries == ("mirror-3",)
     _runs_its_strain_segment_as_unchecked(seg)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason=(
+        "a small shear stress held while the sample is compressed to its critical state "
+        "is a near-singular control that D13's check does not see (its determinant comes "
+        "within 2.6e-7 of zero and keeps its sign): the shear strain's sign depends on "
+        "the steps (grouted: -0.25 % at 200 steps, +0.10 % at 800 on gauss-12x48, "
+        "-0.31 and +0.27 % on simulate's gauss-24x96; "
+        "docs/stability.md D13, session 30's audit; found, not fixed)"
+    ),
+)
+def test_a_small_held_shear_stress_at_the_critical_state_converges_in_the_steps(grout):
+    ends = []
+    for steps in (200, 800):
+        scene = S.mixed_path(
+            100.0, [{"steps": 50, "sigma_12_kpa": 10.0}, {"steps": steps, "eps_11_pct": 5.0}]
+        )
+        res = mm.simulate(scene, grout, GROUTED, refine=0, rule="gauss-12x48")
+        assert res.status == 0
+        assert np.allclose(res["sigma_12_kPa"][50:], 10.0)  # (the shear stress is held)
+        ends.append(float(res["eps_12_pct"][-1]))
+    # converged in the steps: the same sign, and within a fifth of each other
+    assert ends[0] * ends[1] > 0 and abs(ends[0] - ends[1]) < 0.2 * abs(ends[1])
