@@ -40,8 +40,8 @@ def contract(spec: str, *ops):
 
 
 def _inv2(A):
-    det = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
-    return jnp.stack([jnp.stack([A[1, 1], -A[0, 1]]), jnp.stack([-A[1, 0], A[0, 0]])]) / det
+    adj = jnp.stack([jnp.stack([A[1, 1], -A[0, 1]]), jnp.stack([-A[1, 0], A[0, 0]])])
+    return adj / det_small(A)
 
 
 def solve_small(A, y):

@@ -585,14 +585,7 @@ def _lost_control(tangent, elastic, vol, A_s, A_e, cfg: Config):
     if not cfg.stress_control:
         return jnp.zeros((), bool)
     dtype = vol.dtype
-    k = cfg.kinematics.k
-    if k == 6 and cfg.averaged_over:
-        B_sym = symmetry.invariant_basis(cfg.averaged_over)
-    else:
-        B_sym = np.eye(k)
-    m = B_sym.shape[1]
-    B = np.block([[B_sym, np.zeros((k, 1))], [np.zeros((1, m)), np.ones((1, 1))]])
-    B = jnp.asarray(B, dtype)
+    B_sym, B = (jnp.asarray(x, dtype) for x in _control_basis(cfg))
     P, P_el = (
         contract("ij,jk->ik", jax.lax.stop_gradient(bordered_control(D, b, vol, A_s, A_e)), B)
         for D, b in (tangent, elastic)
@@ -604,10 +597,23 @@ def _lost_control(tangent, elastic, vol, A_s, A_e, cfg: Config):
     # programme, has none there: with strain rows alone the step is under pure strain
     # control on that subspace, and is not checked; the tolerance is for the round-off
     # of the basis)
-    on_sym = contract("ij,jk->ik", A_s, jnp.asarray(B_sym, dtype))
+    on_sym = contract("ij,jk->ik", A_s, B_sym)
     size = jnp.maximum(jnp.max(jnp.abs(A_s)), jnp.max(jnp.abs(A_e)))
     stress_row = jnp.any(jnp.abs(on_sym) > STRESS_ROW_TOL * size)
     return stress_row & (det < 0)
+
+
+@functools.cache
+def _control_basis(cfg: Config):
+    """(B_sym, B) of :func:`_lost_control`, in NumPy: an orthonormal basis (k, m) of the
+    Voigt vectors ``cfg``'s symmetries leave unchanged (all of them without symmetries)
+    and its extension (k + 1, m + 1) by the bordered matrix's last component."""
+    k = cfg.kinematics.k
+    B_sym = (
+        symmetry.invariant_basis(cfg.averaged_over) if k == 6 and cfg.averaged_over else np.eye(k)
+    )
+    m = B_sym.shape[1]
+    return B_sym, np.block([[B_sym, np.zeros((k, 1))], [np.zeros((1, m)), np.ones((1, 1))]])
 
 
 def _past_strength(f, pk: _Packing, tg, geo: _Geometry, cfg: Config):
