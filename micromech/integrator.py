@@ -823,7 +823,8 @@ def _step(y: State, ctrl_row, e0, mat: Material, geo: _Geometry, cfg: Config, lo
     tension: the stiffness is taken at the start, where the contact forces are largest),
     the second tangent is taken at a fraction s = 1/2 (the midpoint rule, also second
     order), 1/4 or 1/8 of the step instead, the largest that is admissible; for s < 1/2
-    the step uses that tangent alone. If even that point fails the check the step is
+    the step follows the first tangent up to s and that tangent over the rest (D14 of
+    docs/stability.md). If even that point fails the check the step is
     an Euler step, and the next step's check decides on the state actually reached
     (defect D3 of docs/stability.md)."""
     # r is fixed at the start of the step: both stages of Heun's scheme aim at it
@@ -846,9 +847,13 @@ def _step(y: State, ctrl_row, e0, mat: Material, geo: _Geometry, cfg: Config, lo
         inc1, (pk, f, tg, bad, tangent, dropped, lost), sc, _ = first
         inc2, (pk2, _, tg2, bad2, _, _, lost2), _, y_pred = second
         usable = _check(y_pred._replace(status=jnp.int32(OK)), pk2, tg2, bad2) == OK
-        # second-order weights for s >= 1/2 (1 - 1/(2s), 1/(2s)); the second tangent
-        # alone below; Euler where the predictor is not admissible
-        w2 = jnp.where(usable, jnp.where(sc >= 0.5, 0.5 / sc, 1.0), 0.0)
+        # second-order weights for s >= 1/2 (1 - 1/(2s), 1/(2s)); below, the first
+        # tangent up to s and the second from there (s, 1 - s: no member of the
+        # second-order family has weights >= 0 there, and the second tangent alone,
+        # the rule before session 31, left out the part of the step up to s: at a
+        # coarse reversal from failure, the whole elastic unloading, D14 of
+        # docs/stability.md); Euler where the predictor is not admissible
+        w2 = jnp.where(usable, jnp.where(sc >= 0.5, 0.5 / sc, 1.0 - sc), 0.0)
         # (a predicted state past a loss of control: the step crosses it)
         lost = lost | (usable & lost2)
         # an unusable second stage is dropped, not weighted by zero: it may hold NaN (a

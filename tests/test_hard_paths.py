@@ -172,6 +172,34 @@ def test_ten_strain_cycles_at_default_steps(clean):
     assert _dissipation_ok(res)
 
 
+def test_a_coarse_reversal_from_failure_unloads_before_it_slides_back(clean):
+    """Compressed to 5 % (failure, q about 320 kPa), then eps_11 driven back 2 % in 5
+    steps of 0.4 %, eight times the elastic unloading range: the first step's elastic
+    predictor would put contacts in tension, so Heun takes its second tangent a quarter
+    of the way, on the extension side, where the sample slides at constant stress. That
+    tangent used alone over the step (the rule before session 31) kept q at 274 kPa in
+    compression for the whole reversal; the step must follow the elastic tangent to the
+    quarter point and the second from there (integrator._step, D14 of
+    docs/stability.md), so that q falls to the extension side in its first step and
+    ends near the converged extension strength (-76 kPa at 400 steps; 5 coarse steps
+    are first order across the kink, -30 kPa measured)."""
+
+    def run(steps):
+        scene = S.mixed_path(
+            100.0, [{"steps": N, "eps_11_pct": 5.0}, {"steps": steps, "eps_11_pct": 3.0}]
+        )
+        res = mm.simulate(scene, clean, DENSE)
+        assert res.status == 0
+        return res["q_kPa"]
+
+    coarse, fine = run(5), run(400)
+    peak = float(np.max(fine))
+    assert coarse[N] > 0.9 * peak  # the reversal starts from the compression side
+    assert np.all(coarse[N + 1 :] < 0)  # ... and its first step unloads through q = 0
+    assert fine[-1] < -0.2 * peak  # (the converged path ends in extension)
+    assert abs(coarse[-1] - fine[-1]) < 0.2 * peak
+
+
 @pytest.fixture(scope="module")
 def stress_cycles(clean):
     scene = S.cyclic_triaxial(100.0, control="stress", q_amplitude_kpa=50.0, cycles=3, steps=400)
