@@ -1,0 +1,99 @@
+"""Fingerprints of the results of common scenes, to tell whether a change of the
+integrator or the model moves them (compare the output of two checkouts).
+
+    python benchmarks/fingerprints.py [--reversal]
+
+Prints one line per scene: its status, the first 12 hex digits of the SHA-1 of its q,
+eps_v and G columns (float64, bit for bit) and its last q. ``--reversal`` also prints
+D14's table (docs/stability.md): a dense clean sand compressed to 5 %, then driven back
+2 % in n steps, and q at the end of the reversal for each n.
+
+To compare with an earlier commit: ``git worktree add /tmp/old <rev>``, then run this
+file with ``PYTHONPATH=/tmp/old`` from a directory outside the checkout (``python -m``
+and a script run from the checkout's root import the working tree first).
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+
+import jax
+import numpy as np
+
+import micromech as mm
+from micromech import scenes as S
+
+
+def scenes():
+    clean = mm.material()
+    grout = mm.material("fontainebleau", "intra-j-0.175")
+    dense, grouted = 0.547, 0.5285
+    stress = S.cyclic_triaxial(100.0, control="stress", q_amplitude_kpa=50.0, cycles=3, steps=400)
+    return {
+        "drained clean": (S.drained_triaxial(100.0, 20.0), clean, dense),
+        "drained grouted": (S.drained_triaxial(100.0, 20.0), grout, grouted),
+        "undrained clean": (S.undrained_triaxial(100.0, 20.0), clean, dense),
+        "undrained grouted": (S.undrained_triaxial(100.0, 20.0), grout, grouted),
+        "strain cycles 10 x 200": (
+            S.cyclic_triaxial(100.0, 0.5, cycles=10, steps=200),
+            clean,
+            dense,
+        ),
+        "strain cycles 10 x 400": (
+            S.cyclic_triaxial(100.0, 0.5, cycles=10, steps=400),
+            clean,
+            dense,
+        ),
+        "strain cycles 10 x 410": (
+            S.cyclic_triaxial(100.0, 0.5, cycles=10, steps=410),
+            clean,
+            dense,
+        ),
+        "grouted strain cycles 3 x 120": (
+            S.cyclic_triaxial(100.0, 0.5, cycles=3, steps=120),
+            grout,
+            grouted,
+        ),
+        "stress cycles 3 x 400": (stress, clean, dense),
+    }
+
+
+def fingerprint(res) -> str:
+    cols = np.concatenate([np.asarray(res[c], float) for c in ("q_kPa", "eps_vol_pct", "G_MPa")])
+    return hashlib.sha1(cols.tobytes()).hexdigest()[:12]
+
+
+def reversal(steps: int):
+    """q at the end of D14's reversal of ``steps`` steps (status 0 expected)."""
+    scene = S.mixed_path(
+        100.0, [{"steps": 200, "eps_11_pct": 5.0}, {"steps": steps, "eps_11_pct": 3.0}]
+    )
+    res = mm.simulate(scene, mm.material(), 0.547, refine=0)
+    return res.status, float(res["q_kPa"][-1])
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--reversal", action="store_true", help="also print D14's reversal table")
+    args = ap.parse_args(argv)
+    with jax.enable_x64(True):
+        print(mm.__file__)
+        for name, (scene, mat, e0) in scenes().items():
+            res = mm.simulate(scene, mat, e0)
+            q_end = float(res["q_kPa"][-1])
+            print(
+                f"{name:32s} status {res.status} sha1 {fingerprint(res)} q_end {q_end:.6f}",
+                flush=True,
+            )
+        if args.reversal:
+            for n in (5, 10, 20, 40, 100, 400, 2000):
+                status, q = reversal(n)
+                print(
+                    f"reversal of 2 % in {n:5d} steps: status {status}, q at its end {q:.1f} kPa",
+                    flush=True,
+                )
+
+
+if __name__ == "__main__":
+    main()
