@@ -539,6 +539,31 @@ def precision_table() -> list[dict]:
 
 
 # ------------------------------------------------------------------ hard paths
+def step_study(case: Case, multiples=(1, 4, 16), rule: str | None = None) -> list[str]:
+    """One fuzz case run at ``multiples`` of its steps (float64, ``refine=0``, on
+    ``rule`` or simulate's default rule for the scene), one line each: the status, the
+    row it ends at and the strains there. The spot checks of docs/stability.md
+    section 1 (does a refusal, or a result, converge in the steps?)."""
+    from .simulate import simulate
+
+    scene, mat = build_scene(case), build_material(case)
+    comps = ("11", "22", "33", "23", "13", "12")
+    out = []
+    with jax.enable_x64(True):
+        for k in multiples:
+            steps = case.steps * int(k)
+            res = simulate(scene.with_steps(steps), mat, case.e0, rule=rule, refine=0)
+            cols = [f"eps_{c}_pct" for c in comps if f"eps_{c}_pct" in res.columns]
+            cols = cols or ["eps_axial_pct", "eps_vol_pct", "q_kPa"]
+            last = {c: float(res[c][-1]) for c in cols}
+            where = "end" if res.status == itg.OK else f"stopped at step {res.failed_step}"
+            out.append(
+                f"case {case.index} x{k} ({steps} steps): {itg.STATUS_NAME[res.status]}, "
+                f"{where}: " + ", ".join(f"{c} {v:.4g}" for c, v in last.items())
+            )
+    return out
+
+
 def hard_path_report() -> list[str]:
     """The numbers quoted for the hard paths in docs/stability.md (the same calls as
     tests/test_hard_paths.py, float64, default rule and scheme), one line per path."""
@@ -745,9 +770,34 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--chunk", type=int, default=64, help="cases per saved chunk within a configuration"
     )
+    ap.add_argument(
+        "--study",
+        type=int,
+        metavar="INDEX",
+        help="run case INDEX of --seed's sample at --multiples of its steps (float64, "
+        "refine=0) and print how it ends at each; then exit",
+    )
+    ap.add_argument(
+        "--multiples",
+        default="1,4,16",
+        help="with --study: comma-separated multiples of the case's steps (default 1,4,16)",
+    )
+    ap.add_argument("--rule", help="with --study: the orientation rule (default: simulate's)")
     args = ap.parse_args(argv)
     if args.cases < 1 or args.batch < 1 or args.chunk < 1:
         ap.error("--cases, --batch and --chunk must be >= 1")
+    if args.study is not None:
+        try:
+            multiples = [int(m) for m in args.multiples.split(",")]
+        except ValueError:
+            ap.error(f"--multiples={args.multiples!r}: give integers >= 1, e.g. 1,4,16")
+        if args.study < 0 or not multiples or min(multiples) < 1:
+            ap.error("--study needs a case index >= 0 and --multiples integers >= 1")
+        case = sample_cases(args.study + 1, args.seed)[args.study]
+        print(case, flush=True)
+        for line in step_study(case, multiples, args.rule):
+            print(line, flush=True)
+        return 0
     if args.hard_paths:
         for line in hard_path_report():
             print(line, flush=True)

@@ -228,6 +228,30 @@ def test_long_job_resumes_from_its_output(tmp_path, capsys):
         fuzzing.main(["--cases", "5", "--seed", "7", "--out", str(out)])
 
 
+def test_a_step_study_reports_each_multiple_as_simulate_ends_it(capsys):
+    """``--study INDEX --multiples 1,2``: one line per multiple of the case's steps,
+    with the status and the strains simulate ends at (float64, refine=0); bad
+    multiples are refused by name."""
+    case = fuzzing.sample_cases(12, 0)[11]  # a clean oedometer of 10 steps
+    assert (case.scene, case.steps) == ("oedometer", 10)
+    assert fuzzing.main(["--seed", "0", "--study", "11", "--multiples", "1,2"]) == 0
+    lines = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("case 11 x")]
+    assert [ln.split(":")[0] for ln in lines] == ["case 11 x1 (10 steps)", "case 11 x2 (20 steps)"]
+    res = mm.simulate(
+        fuzzing.build_scene(case).with_steps(20),
+        fuzzing.build_material(case),
+        case.e0,
+        refine=0,
+    )
+    assert lines[1].split(": ")[1].startswith(itg.STATUS_NAME[res.status])
+    assert f"eps_axial_pct {float(res['eps_axial_pct'][-1]):.4g}" in lines[1]
+    for bad in ("0", "1,x"):
+        with pytest.raises(SystemExit) as err:
+            fuzzing.main(["--study", "11", "--multiples", bad])
+        assert err.value.code == 2
+    assert "--multiples" in capsys.readouterr().err
+
+
 def test_the_strain_check_reads_every_component_of_a_3d_run():
     """``max_strain_pct`` read the axial and volumetric strains only, so a 3D run whose
     shear strain ran away (seed 29's case 145 on gauss-24x96: eps_12 -81.5 % with
