@@ -42,6 +42,10 @@ rewritten atomically after every chunk; a file made with other model code, see
 
     python -m micromech.fuzzing --cases 2000 --out out/fuzz.json
 
+One case at several multiples of its steps (does its outcome converge?)::
+
+    python -m micromech.fuzzing --seed 0 --study 60 --multiples 1,4,16
+
 The tests call :func:`run_cases` on a small sample (:func:`sample_cases`).
 """
 
@@ -538,7 +542,7 @@ def precision_table() -> list[dict]:
     return rows
 
 
-# ------------------------------------------------------------------ hard paths
+# ------------------------------------------------------------------ one case in the steps
 def step_study(case: Case, multiples=(1, 4, 16), rule: str | None = None) -> list[str]:
     """One fuzz case run at ``multiples`` of its steps (float64, ``refine=0``, on
     ``rule`` or simulate's default rule for the scene), one line each: the status, the
@@ -564,6 +568,7 @@ def step_study(case: Case, multiples=(1, 4, 16), rule: str | None = None) -> lis
     return out
 
 
+# ------------------------------------------------------------------ hard paths
 def hard_path_report() -> list[str]:
     """The numbers quoted for the hard paths in docs/stability.md (the same calls as
     tests/test_hard_paths.py, float64, default rule and scheme), one line per path."""
