@@ -66,6 +66,8 @@ class Tangent(NamedTuple):
     # lack their tangential part t, which the integrator takes from the direction of
     # the shear-force increment (yield cone's apex, docs/stability.md D11), ()
     free: jnp.ndarray
+    # |H| was raised to its floor H_FLOOR k_p: the contact's own modulus is below it, ()
+    floored: jnp.ndarray
 
 
 def hardening(slip, f_hat, tan_p, k_p):
@@ -200,9 +202,10 @@ def tangent(
     g = t - mu * n
     H = f_hat * k_slip
     h_min = H_FLOOR * k_p
-    H = jnp.where(abs_value(H) < h_min, jnp.where(H < 0, -h_min, h_min), H)
+    floored = abs_value(H) < h_min
+    H = jnp.where(floored, jnp.where(H < 0, -h_min, h_min), H)
     c_tau = -f_hat * k_tan
-    return Tangent(1.0 / k_n, 1.0 / k_t, m, g, c_tau, H, yield_f, f_hat, f_ad, T <= 0.0)
+    return Tangent(1.0 / k_n, 1.0 / k_t, m, g, c_tau, H, yield_f, f_hat, f_ad, T <= 0.0, floored)
 
 
 def compliance(n, c_n, c_t):

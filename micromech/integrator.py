@@ -62,6 +62,7 @@ DROPPED_MOBILISED = 0.5
 UNSTABLE_TOL = 1e-6  # of |d sigma| |d eps|: round-off of a vanishing second-order work
 PAST_STRENGTH_TOL = 1e-3  # of a contact's friction f^_n tan phi_p: see _past_strength
 STRESS_ROW_TOL = 1e-4  # of the largest control entry: a stress part on the symmetric subspace
+FLOOR_SET_TOL = 0.25  # of a step's strain: its change when the floored H double (1/2 if all theirs)
 CORRECTION_CAP = 1.0  # the correction's slip is at most this times the step's own
 SATURATION_TAPER = 1e-2  # the correction fades out over this last part of T / f^ / tan phi_p
 SATURATION_TAPER_BONDED = 0.2  # ... and over this much with bonds (consistency_correction)
@@ -468,14 +469,16 @@ def _increment(
     # solution loads them again), with every contact far from its friction (an
     # oedometer refused at its first step: docs/stability.md section 1, session 24)
     # (read only by the checks of stress control: a strain-driven programme traces none)
-    dropped_loading = jnp.zeros((), bool)
+    dropped_loading = floor_set = jnp.zeros((), bool)
     if cfg.stress_control:
         _, T, _ = normal_and_shear(f, geo.normals)
         mobilised = T > DROPPED_MOBILISED * tg.f_hat * pk.tau
         dropped_loading = jnp.any((w1 > 0) & (w == 0) & (num > 0) & mobilised)
+        floor_set = _set_by_the_floor(deps, plastic_solve, w, plastic, tg, cfg)
     # the control lost: past a point where the rows no longer fix a finite response of
-    # the tangent (refused in any step of such a programme, :func:`_lost_control`)
-    lost = _lost_control(tangent, (D_el, b_el), vol, A_s, A_e, cfg)
+    # the tangent (refused in any step of such a programme, :func:`_lost_control`), or
+    # where the response is the floor's on the plastic modulus (:func:`_set_by_the_floor`)
+    lost = _lost_control(tangent, (D_el, b_el), vol, A_s, A_e, cfg) | floor_set
     aux = (pk, f, tg, bad, tangent, dropped_loading, lost)
     return _Increment(dsigma, deps, dslip, ddisp, dpath, dwp), aux
 
@@ -601,6 +604,28 @@ def _lost_control(tangent, elastic, vol, A_s, A_e, cfg: Config):
     size = jnp.maximum(jnp.max(jnp.abs(A_s)), jnp.max(jnp.abs(A_e)))
     stress_row = jnp.any(jnp.abs(on_sym) > STRESS_ROW_TOL * size)
     return stress_row & (det < 0)
+
+
+def _set_by_the_floor(deps, plastic_solve, w, plastic, tg, cfg: Config):
+    """Whether the step's strain is set by the floor on the plastic modulus (D15 of
+    docs/stability.md): the step solved again with the floored contacts' H doubled
+    (``contact.H_FLOOR``: their own modulus is below the floor, down to zero at
+    saturation) changes the strain by more than FLOOR_SET_TOL of it. A response that
+    follows the floor has no finite limit as the floor goes to zero: where the control
+    rows leave that contact's sliding free (a held stress it loads, at or past its
+    strength), the explicit step gives a strain of the floor's choosing, as large as
+    1 / H_FLOOR makes it (fuzz case 60 of seed 0: lateral strains of +-4986 % under
+    held stresses, with status 0). Where the rows fix it (a driven strain), the
+    contact's slip is the kinematics', and doubling H changes nothing."""
+    # (a test without a derivative: no tangent arithmetic for it)
+    deps, w, plastic = jax.lax.stop_gradient((deps, w, plastic))
+    floored = tg.floored & (w > 0)
+    H2 = jnp.where(floored, 2.0 * plastic[4], plastic[4])
+    deps2 = plastic_solve(w, *plastic[:4], H2)[1]
+    W = jnp.asarray(cfg.kinematics.W, deps.dtype)
+    change = jnp.sum(W * (deps2 - deps) ** 2)
+    size = jnp.sum(W * deps**2)
+    return jnp.any(floored) & (change > FLOOR_SET_TOL**2 * size)
 
 
 @functools.cache

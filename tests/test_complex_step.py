@@ -91,7 +91,7 @@ def _law(v):
     state = cl.ContactState(slip, jnp.zeros(3, v.dtype), jnp.zeros((), v.dtype), rho_max)
     sand = jax.tree_util.tree_map(lambda a: jnp.asarray(a, v.dtype), SAND)
     tg = cl.tangent(N3.astype(v.dtype), f, state, tan_p, sand, grout)
-    return {k: x for k, x in tg._asdict().items() if k != "free"}
+    return {k: x for k, x in tg._asdict().items() if k not in ("free", "floored")}
 
 
 # jitted once for the three points (run op by op, the first point took 10 s)

@@ -752,6 +752,51 @@ def test_a_held_shear_stress_past_its_strength_stops_and_never_reverses_its_stra
     assert np.all(np.diff(eps_12) > 0.0) and eps_12[-1] > 3.0
 
 
+SEED0_CASE60 = {
+    "d50_mm": 0.108141,
+    "k_n0": 146847.7,
+    "k_t0": 67653.97,
+    "k_p0": 36765.39,
+    "n_exp": 0.313731,
+    "g_grain_mpa": 37945.32,
+    "e_ref": 0.8640806,
+    "p_ref_kpa": 3.831678,
+    "lambda_csl": 0.06520195,
+    "phi_mu_deg": 41.96656,
+    "phi_0_deg": 38.10235,
+    "m": 0.609976,
+    "fad0_n": 0.000308197,
+    "xi": 18.1164,
+    "eta_b_mm": 0.0004089971,
+    "delta_b_mm": 0.0002999004,
+    "beta": 61.09733,
+}
+
+
+def test_a_held_stress_whose_strain_only_the_floor_on_h_sets_is_refused():
+    """Seed 0's fuzz case 60 (D15 of docs/stability.md): a bonded mixed path sheared by
+    eps_11 and eps_12 with the other stresses held, then eps_11 driven back and
+    sigma_33 lowered with sigma_22 and sigma_12 held. At extension failure the shear
+    strain and the lateral strains ran away under the held stresses (eps_12 1.08 to
+    297 %, eps_22 to +4986 %) and the run completed: the step's strain was set by the
+    floor on the contacts' plastic modulus (contact.H_FLOOR), which has no finite
+    limit. Now the step is refused (integrator._set_by_the_floor) and the run stops
+    as SINGULAR before any of it."""
+    scene = S.mixed_path(
+        68.74502,
+        [
+            {"steps": 400, "eps_11_pct": 2.790373, "eps_12_pct": 1.084059},
+            {"steps": 400, "eps_11_pct": -0.3361742, "sigma_33_kpa": 60.6711},
+        ],
+    )
+    mat = mm.from_public(SEED0_CASE60, mm.material("fontainebleau", "intra-j-0.175"))
+    res = mm.simulate(scene, mat, 0.8001535, refine=0)  # (simulate's rule: gauss-24x96)
+    assert res.status == itg.SINGULAR
+    for comp in ("11", "22", "33", "12"):  # (no strain ran away before the stop)
+        assert np.max(np.abs(res[f"eps_{comp}_pct"])) < 10.0
+    assert res.failed_step > 400  # (segment 1, strain-driven in eps_11 and eps_12, runs)
+
+
 def _strain_segment_then_stress(seg: dict, steps: int = 200):
     """A 3D strain-driven segment ``seg`` from 100 kPa, then a stress-driven one (sigma_33
     to 120 kPa), which gives the whole programme the checks of stress control."""
