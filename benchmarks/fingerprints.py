@@ -30,26 +30,11 @@ def scenes():
     grout = mm.material("fontainebleau", "intra-j-0.175")
     dense, grouted = 0.547, 0.5285
     stress = S.cyclic_triaxial(100.0, control="stress", q_amplitude_kpa=50.0, cycles=3, steps=400)
-    return {
+    runs = {
         "drained clean": (S.drained_triaxial(100.0, 20.0), clean, dense),
         "drained grouted": (S.drained_triaxial(100.0, 20.0), grout, grouted),
         "undrained clean": (S.undrained_triaxial(100.0, 20.0), clean, dense),
         "undrained grouted": (S.undrained_triaxial(100.0, 20.0), grout, grouted),
-        "strain cycles 10 x 200": (
-            S.cyclic_triaxial(100.0, 0.5, cycles=10, steps=200),
-            clean,
-            dense,
-        ),
-        "strain cycles 10 x 400": (
-            S.cyclic_triaxial(100.0, 0.5, cycles=10, steps=400),
-            clean,
-            dense,
-        ),
-        "strain cycles 10 x 410": (
-            S.cyclic_triaxial(100.0, 0.5, cycles=10, steps=410),
-            clean,
-            dense,
-        ),
         "grouted strain cycles 3 x 120": (
             S.cyclic_triaxial(100.0, 0.5, cycles=3, steps=120),
             grout,
@@ -57,6 +42,10 @@ def scenes():
         ),
         "stress cycles 3 x 400": (stress, clean, dense),
     }
+    for steps in (200, 400, 410):
+        scene = S.cyclic_triaxial(100.0, 0.5, cycles=10, steps=steps)
+        runs[f"strain cycles 10 x {steps}"] = (scene, clean, dense)
+    return runs
 
 
 def fingerprint(res) -> str:

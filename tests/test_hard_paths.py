@@ -724,6 +724,13 @@ SEED29_CASE145 = {
 }
 
 
+def _bonded_mixed_case(params, e0, sigma0_kpa, *segments):
+    """A fuzz case's mixed path with its parameters (to 6-7 digits), on simulate's rule
+    for it (gauss-24x96), float64, the steps as given (``refine=0``)."""
+    mat = mm.from_public(params, mm.material("fontainebleau", "intra-j-0.175"))
+    return mm.simulate(S.mixed_path(sigma0_kpa, list(segments)), mat, e0, refine=0)
+
+
 def test_a_held_shear_stress_past_its_strength_stops_and_never_reverses_its_strain():
     """Seed 29's fuzz case 145 (D13 of docs/stability.md): a mixed path whose shear
     stress is held at +217.8 kPa while the breaking bonds lower the strength. On
@@ -734,15 +741,13 @@ def test_a_held_shear_stress_past_its_strength_stops_and_never_reverses_its_stra
     strain has grown under the held stress."""
     # segment 1 shears to eps_12 1.03 % (sigma_12 then 217.8 kPa); segment 2 unloads
     # eps_11 and raises sigma_33 with sigma_22 and sigma_12 held
-    scene = S.mixed_path(
+    res = _bonded_mixed_case(
+        SEED29_CASE145,
+        0.713434,
         366.1651,
-        [
-            {"steps": 80, "eps_11_pct": 0.728914, "eps_12_pct": 1.029474},
-            {"steps": 80, "eps_11_pct": -0.144186, "sigma_33_kpa": 619.6464},
-        ],
+        {"steps": 80, "eps_11_pct": 0.728914, "eps_12_pct": 1.029474},
+        {"steps": 80, "eps_11_pct": -0.144186, "sigma_33_kpa": 619.6464},
     )
-    mat = mm.from_public(SEED29_CASE145, mm.material("fontainebleau", "intra-j-0.175"))
-    res = mm.simulate(scene, mat, 0.713434, refine=0)  # (simulate's rule: gauss-24x96)
     held = np.asarray(res["sigma_12_kPa"][80:], float)
     assert np.allclose(held, held[0]) and held[0] > 200.0  # (the shear stress is held)
     assert res.status == itg.SINGULAR
@@ -782,15 +787,13 @@ def test_a_held_stress_whose_strain_only_the_floor_on_h_sets_is_refused():
     floor on the contacts' plastic modulus (contact.H_FLOOR), which has no finite
     limit. Now the step is refused (integrator._set_by_the_floor) and the run stops
     as SINGULAR before any of it."""
-    scene = S.mixed_path(
+    res = _bonded_mixed_case(
+        SEED0_CASE60,
+        0.8001535,
         68.74502,
-        [
-            {"steps": 400, "eps_11_pct": 2.790373, "eps_12_pct": 1.084059},
-            {"steps": 400, "eps_11_pct": -0.3361742, "sigma_33_kpa": 60.6711},
-        ],
+        {"steps": 400, "eps_11_pct": 2.790373, "eps_12_pct": 1.084059},
+        {"steps": 400, "eps_11_pct": -0.3361742, "sigma_33_kpa": 60.6711},
     )
-    mat = mm.from_public(SEED0_CASE60, mm.material("fontainebleau", "intra-j-0.175"))
-    res = mm.simulate(scene, mat, 0.8001535, refine=0)  # (simulate's rule: gauss-24x96)
     assert res.status == itg.SINGULAR
     for comp in ("11", "22", "33", "12"):  # (no strain ran away before the stop)
         assert np.max(np.abs(res[f"eps_{comp}_pct"])) < 10.0
