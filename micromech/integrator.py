@@ -620,12 +620,17 @@ def _set_by_the_floor(deps, plastic_solve, w, plastic, tg, cfg: Config):
     # (a test without a derivative: no tangent arithmetic for it)
     deps, w, plastic = jax.lax.stop_gradient((deps, w, plastic))
     floored = tg.floored & (w > 0)
-    H2 = jnp.where(floored, 2.0 * plastic[4], plastic[4])
-    deps2 = plastic_solve(w, *plastic[:4], H2)[1]
     W = jnp.asarray(cfg.kinematics.W, deps.dtype)
-    change = jnp.sum(W * (deps2 - deps) ** 2)
-    size = jnp.sum(W * deps**2)
-    return jnp.any(floored) & (change > FLOOR_SET_TOL**2 * size)
+
+    def changed(_):
+        H2 = jnp.where(floored, 2.0 * plastic[4], plastic[4])
+        deps2 = plastic_solve(w, *plastic[:4], H2)[1]
+        change = jnp.sum(W * (deps2 - deps) ** 2)
+        return change > FLOOR_SET_TOL**2 * jnp.sum(W * deps**2)
+
+    # (solved again only where a floored contact slides: in a single run the other
+    # steps skip it; under vmap, a batch, both branches are computed)
+    return jax.lax.cond(jnp.any(floored), changed, lambda _: jnp.zeros((), bool), None)
 
 
 @functools.cache
