@@ -35,7 +35,7 @@ import numpy as np
 from . import contact as cl
 from . import symmetry
 from ._linalg import bordered_control, contract, det_small, solve_mixed
-from ._safe import clip
+from ._safe import clip, real_part
 from .homogenisation import (
     AXISYM,
     VOIGT,
@@ -625,8 +625,9 @@ def _set_by_the_floor(deps, plastic_solve, w, plastic, tg, cfg: Config):
     def changed(_):
         H2 = jnp.where(floored, 2.0 * plastic[4], plastic[4])
         deps2 = plastic_solve(w, *plastic[:4], H2)[1]
-        change = jnp.sum(W * (deps2 - deps) ** 2)
-        return change > FLOOR_SET_TOL**2 * jnp.sum(W * deps**2)
+        # (the real parts: a complex step, micromech.complex_step, perturbs them by i h)
+        change, size = (real_part(jnp.sum(W * x**2)) for x in (deps2 - deps, deps))
+        return change > FLOOR_SET_TOL**2 * size
 
     # (solved again only where a floored contact slides: in a single run the other
     # steps skip it; under vmap, a batch, both branches are computed)
