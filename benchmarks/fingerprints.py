@@ -1,12 +1,16 @@
 """Fingerprints of the results of common scenes, to tell whether a change of the
 integrator or the model moves them (compare the output of two checkouts).
 
-    python benchmarks/fingerprints.py [--reversal]
+    python benchmarks/fingerprints.py [--coarse] [--reversal]
 
 Prints one line per scene: its status, the first 12 hex digits of the SHA-1 of its q,
-eps_v and G columns (float64, bit for bit) and its last q. ``--reversal`` also prints
-D14's table (docs/stability.md): a dense clean sand compressed to 5 %, then driven back
-2 % in n steps, and q at the end of the reversal for each n.
+eps_v and G columns (float64, bit for bit) and its last q. ``--coarse`` adds the
+drained and undrained triaxials of clean and grouted sand at 10, 20, 25 and 50 steps
+(the benchmarks' coarse settings) and the grout twin's three tests
+(calibrate.twin: 100, 300 and 800 kPa to 10.3 %, at its truth) at 100, 200 and 400
+steps. ``--reversal`` also prints D14's table (docs/stability.md): a dense clean sand
+compressed to 5 %, then driven back 2 % in n steps, and q at the end of the reversal
+for each n.
 
 To compare with an earlier commit: ``git worktree add /tmp/old <rev>``, then run this
 file with ``PYTHONPATH=/tmp/old`` from a directory outside the checkout (``python -m``
@@ -25,7 +29,7 @@ import micromech as mm
 from micromech import scenes as S
 
 
-def scenes():
+def scenes(coarse: bool = False):
     clean = mm.material()
     grout = mm.material("fontainebleau", "intra-j-0.175")
     dense, grouted = 0.547, 0.5285
@@ -45,6 +49,22 @@ def scenes():
     for steps in (200, 400, 410):
         scene = S.cyclic_triaxial(100.0, 0.5, cycles=10, steps=steps)
         runs[f"strain cycles 10 x {steps}"] = (scene, clean, dense)
+    if coarse:
+        from calibrate import twin
+
+        for steps in (10, 20, 25, 50):
+            for kind, build in (
+                ("drained", S.drained_triaxial),
+                ("undrained", S.undrained_triaxial),
+            ):
+                scene = build(100.0, 20.0, steps=steps)
+                runs[f"{kind} clean {steps} steps"] = (scene, clean, dense)
+                runs[f"{kind} grouted {steps} steps"] = (scene, grout, grouted)
+        truth = mm.with_public(grout, dict(twin.TRUTH))
+        for steps in (100, 200, 400):
+            for p0 in twin.P0_KPA:
+                scene = S.drained_triaxial(p0, 10.3, steps=steps)
+                runs[f"twin {p0:g} kPa {steps} steps"] = (scene, truth, twin.E0)
     return runs
 
 
@@ -64,12 +84,13 @@ def reversal(steps: int):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--coarse", action="store_true", help="also coarse triaxials and the twin")
     ap.add_argument("--reversal", action="store_true", help="also print D14's reversal table")
     args = ap.parse_args(argv)
     with jax.enable_x64(True):
         print(mm.__file__)
-        for name, (scene, mat, e0) in scenes().items():
-            res = mm.simulate(scene, mat, e0)
+        for name, (scene, mat, e0) in scenes(args.coarse).items():
+            res = mm.simulate(scene, mat, e0, refine=0)
             q_end = float(res["q_kPa"][-1])
             print(
                 f"{name:32s} status {res.status} sha1 {fingerprint(res)} q_end {q_end:.6f}",
