@@ -135,9 +135,9 @@ def test_outcome_agrees_with_simulate_on_reversals_and_stress_control(sample):
     simulate stops as SINGULAR at step 7 ran to a contact lost at step 18, and strain
     cycles that lose a contact at step 12 lost it at step 21. Their status and failing
     step are now simulate's (``refine=0``: the fuzzer runs the steps it is given), on
-    the sample's programs. (The strain cycles are case 190, which loses a contact at
-    step 8, since session 31: case 170's contact lost at step 12 came from the coarse
-    reversal of D14, docs/stability.md, and it now completes, with q far from the
+    the sample's programs. (Since session 31 the strain cycles are case 190, which
+    loses a contact at step 8. Case 170's contact lost at step 12 came from the coarse
+    reversal of D14, docs/stability.md; it now completes, with q far from the
     converged cycles at two steps per quarter cycle: about 215 kPa, against +27 and
     -9 kPa at 64 times the steps.)"""
     pool = fuzzing.sample_cases(200, SEED, **SAMPLE)
