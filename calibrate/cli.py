@@ -39,7 +39,7 @@ from .model import BatchedModel, TestSpec
 from .objective import Objective, Series
 from .optimise import OptimiseOptions, Tracker, optimise, stationary
 from .profile import profile, rebase
-from .result import _clean, build_result, read_json, write_json
+from .result import _clean, build_result, parameter_table, read_json, write_json
 from .transforms import Transform
 from .uncertainty import analyse
 
@@ -569,6 +569,8 @@ def run_config(
         )
         if not doc["at_optimum"]:
             say(f"not at an optimum: {doc['at_optimum_reason']}")
+        for line in parameter_table(doc):
+            say(line)
         say(f"residuals: {doc['residual_check']['summary']}")
         say(f"identifiability: {doc['identifiability']['summary']}")
         for text in doc["identifiability"]["weak_combinations"]:

@@ -34,7 +34,7 @@ from micromech.params import to_public
 from .profile import describe, widen
 from .uncertainty import RESIDUAL_SDS, analyse, residual_check, summarise  # noqa: F401
 
-__all__ = ["FORMAT", "build_result", "read_json", "write_json"]
+__all__ = ["FORMAT", "build_result", "parameter_table", "read_json", "write_json"]
 
 FORMAT = "micromech-calibration/1"
 
@@ -225,3 +225,47 @@ def build_result(
             else:
                 doc[k] = v
     return _clean(doc)
+
+
+def parameter_table(doc: dict) -> list[str]:
+    """The fitted parameters of a result document as lines of a table: name, value, one
+    standard error (``std``), status and ``interval`` (one sigma, ``theta(z -+ std_z)``,
+    or a profile's 95 % bounds for a profiled parameter), in public units.
+
+    What ``micromech calibrate`` prints after its fit: the numbers an engineer looks for
+    first, which are otherwise only in the JSON."""
+    names = list(doc.get("fitted", []))
+    if not names:
+        return ["no fitted parameters"]
+    profiled = {p["name"] for p in doc.get("profiles") or []}
+
+    def num(x, digits):
+        return "-" if x is None else f"{x:.{digits}g}"
+
+    rows = []
+    for n in names:
+        value = doc["values"][n]
+        std = doc["std"].get(n)
+        lo, hi = (doc.get("interval") or {}).get(n) or (None, None)
+        if n in profiled:
+            if lo is None and hi is None:
+                where = "profile: no bound"
+            elif lo is None:
+                where = f"profile (95 %): below {num(hi, 3)}"
+            elif hi is None:
+                where = f"profile (95 %): above {num(lo, 3)}"
+            else:
+                where = f"profile (95 %): {num(lo, 3)} to {num(hi, 3)}"
+        elif lo is None or hi is None:
+            where = ""
+        else:
+            where = f"1 sigma: {num(lo, 4)} to {num(hi, 4)}"
+        rows.append(
+            (n, num(value, 6), "" if std is None else f"+- {num(std, 2)}", doc["status"][n], where)
+        )
+    widths = [max(len(r[i]) for r in rows) for i in range(4)]
+    lines = ["fitted parameters (value, one standard error, status, interval):"]
+    for r in rows:
+        cells = [r[i].ljust(widths[i]) for i in range(4)] + [r[4]]
+        lines.append("  " + "  ".join(cells).rstrip())
+    return lines

@@ -75,6 +75,43 @@ def test_the_settings_say_what_grout_and_material_the_fit_started_from(tmp_path)
     assert doc["params"]["xi"] == pytest.approx(20.0)  # the preset's
 
 
+def test_the_command_prints_each_fitted_value_with_its_standard_error(tmp_path):
+    """The README says the command reports each fitted parameter with its standard
+    error; its lines had the loss and the identifiability, and the values only in the
+    JSON."""
+    config = write_config(tmp_path / "cfg")
+    lines = []
+    doc = run(str(config), str(tmp_path / "r.json"), max_iter=3, progress=lines.append)
+    (head,) = [i for i, ln in enumerate(lines) if ln.startswith("fitted parameters")]
+    rows = lines[head + 1 : head + 1 + len(doc["fitted"])]
+    for name, row in zip(doc["fitted"], rows, strict=True):
+        cells = row.split()
+        assert cells[0] == name
+        assert float(cells[1]) == pytest.approx(doc["values"][name], rel=1e-5)
+        assert cells[2] == "+-" and doc["std"][name] is not None
+        assert float(cells[3]) == pytest.approx(doc["std"][name], rel=0.05)
+        assert cells[4] == doc["status"][name]
+        lo, hi = doc["interval"][name]
+        assert f"1 sigma: {lo:.4g} to {hi:.4g}" in row
+
+
+def test_the_table_gives_a_profiled_parameter_its_bounds_and_no_error():
+    from calibrate.result import parameter_table
+
+    doc = {
+        "fitted": ["a", "b"],
+        "values": {"a": 1.5, "b": 2e-5},
+        "std": {"a": 0.25, "b": None},
+        "status": {"a": "weak", "b": "unidentifiable"},
+        "interval": {"a": [1.3, 1.8], "b": [None, 3.81e-4]},
+        "profiles": [{"name": "b"}],
+    }
+    _, a, b = parameter_table(doc)
+    assert a.split()[:5] == ["a", "1.5", "+-", "0.25", "weak"]
+    assert b.split()[:3] == ["b", "2e-05", "unidentifiable"] and "+-" not in b
+    assert b.endswith("profile (95 %): below 0.000381")
+
+
 def test_a_resume_from_another_configuration_is_said(tmp_path):
     """--resume takes any result that fits the same names as its start; one written by a
     run with other tests or settings was taken without a word, its loss quoted as if it
