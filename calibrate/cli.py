@@ -174,9 +174,10 @@ def _resume_point(
     """(start values, description) from the result or checkpoint at ``out_path``.
 
     The file holds the best point of the earlier run (it is rewritten after every
-    improvement and on Ctrl-C), so resuming restarts from its best. A missing file, or
-    one that fits other parameters, means a fresh start (said in a progress line); a file
-    that is not a calibration result is refused."""
+    improvement and on Ctrl-C), so resuming restarts from its best. A missing file means
+    a fresh start (said in a progress line); a file that is not a calibration result, or
+    the result of a fit of other parameters, which a fresh start would write over, is
+    refused."""
     if not out_path.exists():
         say(f"not resuming: {out_path} does not exist yet; starting from the configuration")
         return None, None
@@ -196,8 +197,13 @@ def _resume_point(
             "remove it or write the result elsewhere"
         ) from None
     if values is None:
-        say(f"not resuming: {out_path} fits {fitted}, not {fit}; starting from the configuration")
-        return None, None
+        # (a fresh start would write its checkpoints over another fit's result: a
+        # mistyped --out lost a finished calibration without a word under --quiet)
+        raise ConfigError(
+            f"--resume: {out_path} is the result of a fit of {fitted}, not of this "
+            f"configuration's {fit}; a fit from the configuration would write over it: "
+            "give another --out, or remove the file (or leave out --resume) to replace it"
+        )
     try:  # (a start the fit cannot take: out of range or of the [bounds], or not finite)
         Transform.for_names(fit, bounds).to_z([values[n] for n in fit])
     except ValueError as exc:

@@ -133,6 +133,27 @@ def test_a_resume_from_another_configuration_is_said(tmp_path):
     assert other["start"] == {n: same["params"][n] for n in same["fitted"]}
 
 
+def test_a_resume_onto_the_result_of_another_fit_is_refused_and_leaves_it(tmp_path):
+    """--resume onto a result that fits other parameters started from the configuration
+    and wrote its checkpoints over that result (a first-use audit: a finished
+    calibration lost to a mistyped --out, without a word under --quiet)."""
+    from calibrate.config import ConfigError
+
+    config = write_config(tmp_path / "cfg")
+    out = tmp_path / "r.json"
+    run(str(config), str(out), max_iter=1, progress=None)
+    before = out.read_bytes()
+    config.write_text(config.read_text().replace('fit = ["phi_0_deg", "k_p0"]', 'fit = ["k_p0"]'))
+    with pytest.raises(ConfigError) as err:
+        run(str(config), str(out), max_iter=1, progress=None, resume=True)
+    text = str(err.value)
+    assert "--resume: " in text and "['phi_0_deg', 'k_p0']" in text and "['k_p0']" in text
+    assert "give another --out" in text
+    assert out.read_bytes() == before
+    # without --resume the same --out is replaced, as any output is
+    assert run(str(config), str(out), max_iter=1, progress=None)["fitted"] == ["k_p0"]
+
+
 @pytest.mark.parametrize(
     "edit, key",
     [
