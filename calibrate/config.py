@@ -96,6 +96,18 @@ UNDRAINED_STRESS_KPA = 1e4
 # ... and a confining p0_kpa below P0_LOW (MPa: 0.1 for 100 kPa) in a shearing scene
 # (isotropic and oedometer tests start from a seating stress, often below 1 kPa)
 P0_LOW = 1.0
+# ... and, in a drained shear test reaching FRACTION_BAND's lower end, a volumetric strain
+# whose largest magnitude is below VOLUME_SHARE of the axial strain's (fractions in the
+# percent column: the shipped data read 0.046-2.6 x, as fractions 0.00046-0.026 x) ...
+VOLUME_SHARE = 0.01
+# ... or, in a drained compression, a volumetric strain that falls from the start: the
+# slope of eps_vol on eps_axial (least squares through the origin) over the readings up to
+# EARLY_STRAIN_PCT (or a quarter of the data's reach) below 0 by more than EARLY_T of its
+# standard errors (a sand contracts first in compression, compression positive: the
+# shipped data's slopes are +0.31 to +0.74 at 14-106 standard errors, the noisy grouted
+# twin's -0.74 to +0.29 within 1.9 of them; dilation-positive data read the other way)
+EARLY_STRAIN_PCT = 0.5
+EARLY_T = 3.0
 _P0_CONFINING = (
     "drained-triaxial",
     "undrained-triaxial",
@@ -134,6 +146,7 @@ _FIRST_QUARTER = (
     "(the first quarter cycle, from the start to the first reversal)"
 )
 _MONOTONIC_SHEAR = ("drained-triaxial", "undrained-triaxial", "constant-p")
+_DRAINED_SHEAR = ("drained-triaxial", "constant-p", "cyclic-triaxial")  # (eps_vol moves)
 # scenes the objective cannot compare with data, and why (the loaded test ran, and failed
 # in its first evaluation with "the simulation stops at 2.4e-15 %; raise
 # axial_strain_pct", a key simple shear does not take)
@@ -546,6 +559,7 @@ def _check_units(
             "for 20 %) in this percent column read like this: if so, multiply the column by "
             "100; if the test stopped there, a smaller axial_strain_pct saves the rest",
         )
+    _check_volume(ctx, key, name, scene, raw, reach)
     if scene in _MONOTONIC_SHEAR and _largest(raw, "q_kPa") and _largest(raw, "G_MPa"):
         q_strain, q = raw.readings("q_kPa")
         g_max = float(np.max(raw.readings("G_MPa")[1]))
@@ -562,6 +576,46 @@ def _check_units(
                 "sample, and a secant to the peak is far below it). Strains given as fractions "
                 "(0.2 for 20 %) in the percent column, or G_MPa in GPa, read like this",
             )
+
+
+def _check_volume(ctx, key, name, scene, raw: LabTest, reach: float) -> None:
+    """Warn about a drained test's eps_vol_pct that reads as a fraction, or with dilation
+    positive (:data:`VOLUME_SHARE`, :data:`EARLY_T`; docs/calibration.md, "Units that look
+    wrong")."""
+    if scene not in _DRAINED_SHEAR or "eps_vol_pct" not in raw.columns:
+        return
+    s, v = raw.readings("eps_vol_pct")
+    if s.size == 0:
+        return
+    top = float(np.max(np.abs(v)))
+    if reach >= FRACTION_BAND[0] and top < VOLUME_SHARE * reach:
+        ctx.warn(
+            key,
+            f"{name}, column 'eps_vol_pct': the largest volumetric strain is {top:.3g} %, "
+            f"{top / reach:.2g} x the largest axial strain ({reach:.3g} %); expected at "
+            f"least {VOLUME_SHARE:g} x it in a drained test (a sand contracts or dilates by "
+            "a good part of its axial strain). Volumetric strains given as fractions (0.01 "
+            "for 1 %) in this percent column read like this: if so, multiply the column by 100",
+        )
+        return
+    if scene != "drained-triaxial" or float(np.max(raw.strain)) <= 0.0:
+        return  # (an extension dilates first: its mean stress falls)
+    early = (s > 0) & (s <= min(EARLY_STRAIN_PCT, 0.25 * reach))
+    if early.sum() < 3:
+        return
+    x, y = s[early], v[early]
+    slope = float(np.sum(x * y) / np.sum(x * x))
+    sd = float(np.sqrt(np.sum((y - slope * x) ** 2) / (x.size - 1)))
+    if slope < 0 and (sd == 0 or slope * np.sqrt(np.sum(x * x)) / sd < -EARLY_T):
+        ctx.warn(
+            key,
+            f"{name}, column 'eps_vol_pct': the volumetric strain falls from the start of "
+            f"the compression, by {-slope:.2g} x the axial strain over its first "
+            f"{float(np.max(x)):.3g} % ({int(early.sum())} readings); a sand contracts "
+            "first in compression, and micromech's strains are compression positive "
+            "(contraction > 0, dilation < 0). Data with dilation positive read like this: "
+            "if so, change the column's sign",
+        )
 
 
 def _first_loading(ctx, where, args, data: LabTest, data_path: Path) -> None:

@@ -420,6 +420,47 @@ def test_strains_given_as_fractions_are_warned_about(folder):
     assert triaxial(folder, fraction, Q, G_MPa=g).warnings == []  # a loose sand: not seen
 
 
+VSTRAIN = np.concatenate([np.linspace(0.02, 0.5, 10), np.linspace(0.6, 20.0, 40)])
+
+
+def volume_test(folder, eps_vol, strain=VSTRAIN, scene="drained-triaxial"):
+    """A config comparing q and eps_vol_pct of one drained test of ``strain``."""
+    q = 250.0 * strain / (1.0 + strain)
+    cols = {"eps_axial_pct": strain, "q_kPa": q, "eps_vol_pct": eps_vol}
+    write_csv(folder / "tx.csv", LabTest("tx", cols, {"p0_kpa": 100.0, "e0": 0.55}))
+    text = BASE.replace('["q_kPa", "G_MPa"]', '["q_kPa", "eps_vol_pct"]')
+    return load_config(write(folder, text.replace('"drained-triaxial"', f'"{scene}"')))
+
+
+# a dense sand: contraction to about 0.4 % by 1 %, then dilation to about -6 % at 20 %
+DENSE_EV = 0.8 * VSTRAIN * np.exp(-VSTRAIN) - 0.3 * VSTRAIN * (1.0 - np.exp(-VSTRAIN / 2.0))
+LOOSE_EV = 2.0 * VSTRAIN / (1.0 + VSTRAIN)  # contraction to about 1.9 %
+
+
+@pytest.mark.parametrize("ev", [DENSE_EV, LOOSE_EV], ids=["dense", "loose"])
+def test_volumetric_strains_given_as_fractions_are_warned_about(folder, ev):
+    assert volume_test(folder, ev).warnings == []
+    (line,) = volume_test(folder, ev / 100).warnings
+    assert "key 'tests[1].data'" in line and "tx.csv, column 'eps_vol_pct'" in line, line
+    top = float(np.max(np.abs(ev))) / 100
+    assert f"the largest volumetric strain is {top:.3g} %, {top / 20:.2g} x the largest " in line
+    assert "multiply the column by 100" in line
+    assert volume_test(folder, ev / 100, scene="constant-p").warnings == [line]
+
+
+@pytest.mark.parametrize("ev", [DENSE_EV, LOOSE_EV], ids=["dense", "loose"])
+def test_volumetric_strains_with_dilation_positive_are_warned_about(folder, ev):
+    (line,) = volume_test(folder, -ev).warnings
+    assert "tx.csv, column 'eps_vol_pct': the volumetric strain falls from the start" in line
+    assert "compression positive (contraction > 0, dilation < 0)" in line
+    assert "change the column's sign" in line
+    # noise of 1 % of the largest magnitude, as the twin's: the contraction still shows
+    noisy = ev + 0.01 * np.max(np.abs(ev)) * np.random.default_rng(0).standard_normal(ev.size)
+    assert volume_test(folder, noisy).warnings == []
+    # an extension dilates first (its mean stress falls): not judged
+    assert volume_test(folder, -ev, strain=-VSTRAIN).warnings == []
+
+
 def test_the_warnings_are_said_before_the_run(folder):
     from calibrate.cli import run_config
 
