@@ -162,6 +162,26 @@ class Prepared:
         return self._value
 
 
+def _settings_step(J, change, s: float, unidentifiable: float):
+    """The Gauss-Newton step ``-J^+ change`` of the residuals' ``change`` at the finer
+    settings, in the directions the data determine: those of standard deviation ``s / S``
+    below ``unidentifiable`` (the directions :func:`calibrate.uncertainty.analyse` keeps).
+
+    The change is the reference's residuals less the fit's own, so the step is what the
+    settings move, not what is left of the fit's convergence. Both were in the step
+    before session 32 (``lstsq(J, -r_ref)``, cut only at 1e-6 of the largest singular
+    value): along an unidentified direction (the twin's delta_b at 2e-4 of it) the fit's
+    own gradient, which its tolerances leave, became a large step, and a parameter with a
+    share of that direction moved with it: at two optima 0.0013 apart in loss, fad0_n
+    moved +0.1 and +3.9 standard errors (a first-use audit)."""
+    U, S, Vt = np.linalg.svd(np.asarray(J, float), full_matrices=False)
+    with np.errstate(divide="ignore"):
+        dir_std = np.where(S > 0, s / np.where(S > 0, S, 1.0), np.inf)
+    keep = (S > 0) & (dir_std < unidentifiable) if np.isfinite(s) else S > 0
+    coef = (U[:, keep].T @ -np.asarray(change, float)) / S[keep]
+    return Vt[keep].T @ coef
+
+
 def prepare(cfg, problem) -> Prepared:
     """Start compiling the check's reference residuals in a background thread (nothing
     is started where the check would not run); give the result to :func:`check`."""
@@ -196,7 +216,7 @@ def check(cfg, problem, best, doc: dict, prepared: Prepared | None = None) -> di
     r_ref_w = w * r_ref
     s = float(np.sqrt(doc["residual_variance"])) if doc["residual_variance"] else float("nan")
     diff = float(np.sqrt(np.mean((r_ref_w - r) ** 2)))
-    dz = np.linalg.lstsq(J, -r_ref_w, rcond=1e-6)[0]
+    dz = _settings_step(J, r_ref_w - r, s, cfg.options["unidentifiable_std"])
     names = list(problem.transform.names)
     theta = np.asarray(problem.transform.to_theta(best.z), float)
     theta_ref = np.asarray(problem.transform.to_theta(np.asarray(best.z) + dz), float)

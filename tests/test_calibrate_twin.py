@@ -322,6 +322,36 @@ def test_the_fit_is_checked_at_the_simulate_defaults(twin):
     assert at_moved - twin.doc["loss"] < 0.5 * excess
 
 
+def test_the_check_s_verdict_does_not_follow_the_unidentified_direction(twin):
+    """Two points of the fit 0.1 apart along its unidentified direction (delta_b) fit
+    the data as well (0.012 apart in loss). The check's step (what the finer settings
+    move) must be the same at both. It followed the fit's own gradient along that
+    direction (a first-use audit: fad0_n +0.1 and +3.9 standard errors at two optima
+    0.0013 apart in loss; here measured +0.11 and -4.6 before, +0.30 and +0.29 after)."""
+    from calibrate import discretisation
+
+    cfg = load_config(twin.path)
+    obj = twin.problem.objective
+    names = list(obj.transform.names)
+    z = np.asarray(obj.transform.to_z([twin.doc["values"][n] for n in names]), float)
+    weak = twin.doc["identifiability"]["directions"][-1]["vector"]
+    assert abs(weak["delta_b_mm"]) > 0.99
+    dz = 0.1 * np.array([weak[n] for n in names])
+    with jax.enable_x64(True):
+        at, beside = obj.evaluate(z), obj.evaluate(z + dz)
+        assert abs(beside.loss - at.loss) < 0.05 * twin.doc["residual_variance"]
+        prepared = discretisation.prepare(cfg, twin.problem)
+        one, two = (
+            discretisation.check(cfg, twin.problem, e, twin.doc, prepared) for e in (at, beside)
+        )
+    assert one["limits_fit"] == two["limits_fit"]
+    for n in names:
+        if n == "delta_b_mm":
+            assert one["shift_std"][n] is None and two["shift_std"][n] is None
+        else:
+            assert abs(one["shift_std"][n] - two["shift_std"][n]) < 0.3, (n, one, two)
+
+
 def test_the_check_is_skipped_at_the_defaults_or_finer(twin):
     from calibrate import discretisation
 
