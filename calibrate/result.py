@@ -8,7 +8,9 @@ each improving iteration (``converged`` false, ``message`` saying so).
 
 Keys: ``params`` (every model parameter under its public name: what
 ``micromech simulate --params result.json`` reads), ``fitted``, ``std`` (None where
-unidentifiable), ``std_z``, ``interval``, ``status``, ``correlation``, ``identifiability``,
+unidentifiable), ``std_z``, ``std_serial`` and ``serial_correlation`` (errors that allow
+for residuals correlated along each series: :mod:`calibrate.uncertainty`), ``interval``,
+``status``, ``correlation``, ``identifiability``,
 ``loss``, ``iterations``, ``evaluations``, ``wall_s``, ``compile_s``, ``program_loaded``,
 ``converged``,
 ``message``, ``at_optimum`` and ``at_optimum_reason`` (false, and why, where the point is
@@ -146,7 +148,11 @@ def build_result(
     mat = model.material_for(theta)
     params = to_public(mat)
     r, J = ev.weighted(objective.robust, objective.robust_scale)
-    unc = analyse(J, r, tr, ev.z, weak=weak, unidentifiable=unidentifiable)
+    lengths = [len(s) for s in objective.series]
+    unc = analyse(J, r, tr, ev.z, weak=weak, unidentifiable=unidentifiable, series=lengths)
+    serial = unc["serial_correlation"]
+    for row, s in zip(serial["series"], objective.series, strict=True):
+        row["test"], row["quantity"] = model.specs[s.test].name, s.quantity
     if profiles:
         unc = widen(unc, profiles, tr, ev.z, weak=weak, unidentifiable=unidentifiable)
         words = [describe(p) for p in profiles]
@@ -156,6 +162,10 @@ def build_result(
             + "; profiles of the unidentifiable parameter(s) widen the others' errors: "
             + "; ".join(words)
         )
+        if serial["material"]:  # (conditional errors, as std_conditional)
+            unc["identifiability"]["summary"] += (
+                "; " + serial["summary"] + " (before the profiles' widening)"
+            )
     doc = {
         "format": FORMAT,
         "params": params,
@@ -164,13 +174,17 @@ def build_result(
         "std": unc["std"],
         "std_z": unc["std_z"],
         "std_conditional": unc.get("std_conditional", unc["std"]),
+        "std_serial": unc["std_serial"],
+        "serial_correlation": serial,
         "interval": unc["interval"],
         "status": unc["status"],
         "correlation": unc["correlation"],
         "identifiability": unc["identifiability"],
         "residual_variance": unc["residual_variance"],
         "dof": unc["dof"],
-        "residual_check": residual_check(unc["residual_variance"], unc["dof"], start_losses),
+        "residual_check": residual_check(
+            unc["residual_variance"], unc["dof"], start_losses, serial
+        ),
         "loss": ev.loss,
         "rms_residual": float(np.sqrt(np.mean(ev.r**2))),
         "residuals": int(ev.r.size),

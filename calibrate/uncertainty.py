@@ -21,6 +21,45 @@ then conditional on the unidentified combinations (the summary says so; see
 standard error in public units is ``|dtheta/dz| std_z`` (delta method) and the one-sigma
 interval ``theta(z -+ std_z)`` is given as well (it is the honest one for log-mapped
 parameters with large errors).
+
+**Serially correlated residuals** (:func:`serial_correlation`). ``s^2 (J^T J)^-1`` holds
+for independent residuals. A model that cannot follow the data leaves a smooth misfit
+along each series (the Karlsruhe fit: lag-1 autocorrelation 0.99 and more), and then it
+understates the errors by a large factor. Beside it, :func:`analyse` computes a
+sandwich (heteroskedasticity and autocorrelation consistent, Newey-West) covariance
+
+    C_serial = m / (m - P) * A^+ S A^+,   S = sum over series of
+        sum_{|l| < b} (1 - |l| / b) sum_t g_t g_{t-l}^T,   g_t = r_t J_t,
+
+with ``A^+`` the same truncated pseudo-inverse of ``J^T J`` as above (the same
+unidentifiable directions left out) and lags taken within one series only: a series is
+one compared quantity of one test, readings in the order of its strains, and the
+residuals of different series or tests are never paired. The Bartlett weights keep
+``S`` positive semi-definite. The bandwidth ``b`` of each series is Andrews' (1991)
+AR(1) plug-in for the Bartlett kernel, ``b = 1.1447 (alpha n)^(1/3)``, ``alpha = 4
+rho^2 / ((1 - rho)^2 (1 + rho)^2)``, with ``rho`` the series' lag-1 autocorrelation of
+the residuals (about 0, not their mean: a bias is part of the misfit) and ``n`` its
+readings; the residuals' rho stands for that of the scores ``g_t`` because the Jacobian
+varies slowly along a series. It is capped at half the series (:data:`BANDWIDTH_CAP`):
+for rho near 1 (a smooth misfit) the rule asks for more lags than the series has, and
+beyond half of it the lagged products rest on fewer than half the readings. With no
+correlation (rho about 0) ``b`` is about 1 and ``S`` is White's ``sum r_t^2 J_t J_t^T``,
+which agrees with ``s^2 J^T J`` within sampling for independent residuals of one level;
+the factor m / (m - P) is the same degrees-of-freedom correction as s^2's. The Bartlett
+estimator is biased low for strong correlation: measured on AR(1) residuals along
+smooth regressors, five series of 200 readings, 400 draws
+(tests/test_calibrate_uncertainty.py), its standard errors are 0.91, 0.85 and 0.79 of
+the estimates' true scatter at rho = 0.5, 0.8 and 0.95, where the Gauss-Newton ones are
+0.59, 0.35 and 0.19 of it (and 1.0 both at rho = 0). So they are a lower bound rather
+than exact there; for a model's error (not a random process at all) they are the honest
+order of magnitude, not a coverage guarantee.
+
+The result reports, per parameter, ``std_serial`` (public units; None where ``std`` is),
+and a block with the lag-1 autocorrelations (pooled and per series), the bandwidths,
+the inflation ``std_serial / std`` per parameter and a one-line summary, which says
+plainly when the inflation exceeds :data:`SERIAL_MATERIAL` for some parameter with a
+standard error. The other fields keep their meaning: ``std``, ``interval``,
+``correlation`` and ``status`` are the Gauss-Newton ones.
 """
 
 from __future__ import annotations
@@ -33,11 +72,21 @@ import numpy as np
 from . import _checks
 from .transforms import Transform
 
-__all__ = ["analyse", "describe_direction", "residual_check", "summarise"]
+__all__ = [
+    "analyse",
+    "describe_direction",
+    "residual_check",
+    "serial_correlation",
+    "summarise",
+]
 
 WEAK = 0.1
 UNIDENTIFIABLE = 1.0
 SIGNIFICANT = 0.2  # |component| of a unit direction for a parameter to be named in it
+#: the largest bandwidth of a series, as a fraction of its readings (module docstring)
+BANDWIDTH_CAP = 0.5
+#: an inflation std_serial / std above this, for some parameter, is said plainly
+SERIAL_MATERIAL = 1.5
 
 
 def _num(x) -> float | None:
@@ -92,6 +141,7 @@ def analyse(
     weak: float = WEAK,
     unidentifiable: float = UNIDENTIFIABLE,
     dof: int | None = None,
+    series: Sequence[int] | None = None,
 ) -> dict:
     """Uncertainty and identifiability at the optimum.
 
@@ -111,6 +161,11 @@ def analyse(
         Degrees of freedom of the residual variance, 1 to m; default ``m - P`` (at most
         0 where there are no more residuals than parameters: every parameter is then
         unidentifiable).
+    series : sequence of int, optional
+        The lengths of the series the residuals are made of, in their order (one per
+        compared quantity of each test: :class:`calibrate.objective.Objective`'s
+        order), summing to m; the serial correlation is taken within each only.
+        Default one series of all m residuals.
 
     Raises
     ------
@@ -126,10 +181,15 @@ def analyse(
         (one-sigma, public units), ``status`` per parameter (``identified``, ``weak``,
         ``unidentifiable``), ``correlation`` (names, matrix; None entries where
         undefined), ``identifiability`` (singular values, their ratio to the largest,
-        directions with their std, weak combinations in words, summary) and
-        ``residual_variance``.
+        directions with their std, weak combinations in words, summary),
+        ``residual_variance``, ``std_serial`` (public units, allowing for serially
+        correlated residuals; None where ``std`` is) and ``serial_correlation`` (see
+        the module docstring: ``method``, ``lag1``, ``series`` with each one's
+        ``readings``, ``lag1`` and ``bandwidth``, ``std_z``, ``inflation``,
+        ``largest_inflation``, ``material``, ``threshold``, ``summary``).
     """
     J, r, z, dof = _arguments(J, r, transform, z, weak, unidentifiable, dof)
+    lengths = _series(series, J.shape[0])
     m, P = J.shape
     names = list(transform.names)
     s2 = float(r @ r) / dof if dof > 0 else math.inf
@@ -158,6 +218,14 @@ def analyse(
     corr[~np.isfinite(corr)] = np.nan
     np.fill_diagonal(corr, 1.0)
     dtheta = transform.dtheta_dz(z)
+    # the sandwich A^+ S A^+ with the same truncated pseudo-inverse A^+ of J^T J
+    inv = np.zeros(S.shape)
+    inv[~free] = 1.0 / S[~free] ** 2
+    a_plus = (Vt.T * inv) @ Vt
+    serial = serial_correlation(J, r, lengths)
+    # (no degrees of freedom: every direction is left out above, a_plus is 0)
+    cov_serial = (m / dof if dof > 0 else 1.0) * (a_plus @ serial.pop("meat") @ a_plus)
+    std_z_serial = np.where(lost, np.inf, np.sqrt(np.maximum(np.diag(cov_serial), 0.0)))
     status, std, interval = {}, {}, {}
     for i, n in enumerate(names):
         sz = std_z[i]
@@ -190,8 +258,28 @@ def analyse(
             entry["words"] = text
             words.append(text)
         directions.append(entry)
+    std_serial = {
+        n: None if std[n] is None else float(abs(dtheta[i]) * std_z_serial[i])
+        for i, n in enumerate(names)
+    }
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ratio = std_z_serial / std_z
+    inflation = {
+        n: _num(ratio[i]) if std[n] is not None and std_z[i] > 0 else None
+        for i, n in enumerate(names)
+    }
+    serial.update(
+        std_z={n: _num(std_z_serial[i]) for i, n in enumerate(names)},
+        inflation=inflation,
+    )
+    serial = _serial_verdict(serial, std, std_serial)
+    summary = summarise(status, conditional=bool(free.any()))
+    if serial["material"]:
+        summary += "; " + serial["summary"]
     return {
         "std": std,
+        "std_serial": std_serial,
+        "serial_correlation": serial,
         "std_z": {n: _num(std_z[i]) for i, n in enumerate(names)},
         "interval": interval,
         "status": status,
@@ -208,9 +296,124 @@ def analyse(
                 "unidentifiable": unidentifiable,
                 "coordinates": [transform.coordinate_label(i) for i in range(P)],
             },
-            "summary": summarise(status, conditional=bool(free.any())),
+            "summary": summary,
         },
     }
+
+
+def _series(series, m: int) -> list[int]:
+    """The lengths of the residuals' series, checked: whole numbers >= 1 summing to m."""
+    if series is None:
+        return [m]
+    if isinstance(series, (str, bytes)) or not hasattr(series, "__len__"):
+        raise TypeError(f"series={series!r} must be a sequence of lengths, e.g. [{m}]")
+    out = [_checks.whole(f"series[{k}]", n, 1, m) for k, n in enumerate(series)]
+    if sum(out) != m:
+        raise ValueError(
+            f"series has lengths summing to {sum(out)}; they must sum to {m}, the number "
+            "of residuals (one length per series, in the residuals' order)"
+        )
+    return out
+
+
+def andrews_bandwidth(rho: float, n: int, *, cap: float = BANDWIDTH_CAP) -> float:
+    """Andrews' (1991) AR(1) plug-in bandwidth of the Bartlett kernel for a series of
+    ``n`` readings with lag-1 autocorrelation ``rho``: ``1.1447 (alpha n)^(1/3)``,
+    ``alpha = 4 rho^2 / ((1 - rho)^2 (1 + rho)^2)``, at least 1 (lag 0 only) and at
+    most ``max(1, cap * n)``; ``|rho| >= 1`` takes the cap."""
+    most = max(1.0, cap * n)
+    if not abs(rho) < 1.0:
+        return most
+    alpha = 4.0 * rho**2 / ((1.0 - rho) ** 2 * (1.0 + rho) ** 2)
+    return float(min(most, max(1.0, 1.1447 * (alpha * n) ** (1.0 / 3.0))))
+
+
+def serial_correlation(J, r, series: Sequence[int]) -> dict:
+    """The serial correlation of the residuals ``r`` along each of the consecutive
+    series of the given lengths, and the sandwich's middle matrix (the module
+    docstring): ``meat`` (P, P), the sum over series of the Bartlett-weighted lagged
+    cross products of ``g_t = r_t J_t`` (lags within a series only), ``lag1`` pooled
+    (``sum r_t r_(t-1) / sum r_t^2`` over every series; None where every residual is 0)
+    and ``series``, each one's ``readings``, ``lag1`` (None with fewer than 2 readings
+    or all residuals 0) and ``bandwidth``."""
+    J = np.asarray(J, float)
+    r = np.asarray(r, float)
+    P = J.shape[1]
+    meat = np.zeros((P, P))
+    rows, num, den = [], 0.0, 0.0
+    start = 0
+    for n in series:
+        rr, jj = r[start : start + n], J[start : start + n]
+        start += n
+        lagged = float(rr[1:] @ rr[:-1])
+        power = float(rr @ rr)
+        num, den = num + lagged, den + power
+        rho = lagged / power if n > 1 and power > 0 else None
+        b = andrews_bandwidth(rho, n) if rho is not None else 1.0
+        g = jj * rr[:, None]
+        part = g.T @ g
+        for lag in range(1, min(n, math.ceil(b))):
+            w = 1.0 - lag / b
+            cross = g[lag:].T @ g[:-lag]
+            part += w * (cross + cross.T)
+        meat += part
+        rows.append({"readings": int(n), "lag1": rho, "bandwidth": float(b)})
+    return {
+        "method": "Newey-West (Bartlett kernel) within each series; bandwidth Andrews' "
+        f"AR(1) plug-in, at most {BANDWIDTH_CAP:g} of the series' readings",
+        "lag1": num / den if den > 0 else None,
+        "series": rows,
+        "meat": meat,
+    }
+
+
+def _r(x: float) -> str:
+    """A correlation with three decimals (0.000, not -0.000)."""
+    text = f"{x:.3f}"
+    return "0.000" if text == "-0.000" else text
+
+
+def _serial_verdict(serial: dict, std: dict, std_serial: dict) -> dict:
+    """``serial`` with ``largest_inflation``, ``material``, ``threshold`` and its
+    ``summary`` line."""
+    rho = serial["lag1"]
+    said = "lag-1 r unknown" if rho is None else f"lag-1 r = {_r(rho)}"
+    by = [s["lag1"] for s in serial["series"] if s["lag1"] is not None]
+    if len(by) > 1:
+        said += f" pooled, {_r(min(by))} to {_r(max(by))} by series"
+    ratios = {n: v for n, v in serial["inflation"].items() if v is not None}
+    largest = max(ratios.values()) if ratios else None
+    material = largest is not None and largest > SERIAL_MATERIAL
+    serial = {
+        **serial,
+        "largest_inflation": largest,
+        "material": bool(material),
+        "threshold": SERIAL_MATERIAL,
+    }
+    if largest is None:
+        serial["summary"] = (
+            f"residuals along the series: {said}; no standard errors to compare "
+            "(no parameter has one)"
+        )
+    elif material:
+        worst = sorted(ratios, key=lambda n: -ratios[n])
+        what = ", ".join(
+            f"{n} {std[n]:.3g} -> {std_serial[n]:.3g} (x{ratios[n]:.1f})" for n in worst
+        )
+        serial["summary"] = (
+            f"the residuals are serially correlated along the series ({said}); standard "
+            f"errors that allow for it (std_serial) are up to {largest:.1f} times larger: "
+            f"{what}; the Gauss-Newton std assumes independent residuals and understates "
+            "the uncertainty"
+        )
+    else:
+        low = min(ratios.values())
+        serial["summary"] = (
+            f"no material serial correlation of the residuals along the series ({said}); "
+            f"standard errors that allow for it (std_serial) are {low:.2f} to {largest:.2f} "
+            "times std"
+        )
+    return serial
 
 
 def _arguments(J, r, transform, z, weak, unidentifiable, dof):
@@ -286,7 +489,7 @@ def summarise(status: dict, *, conditional: bool) -> str:
 RESIDUAL_SDS = 4.0
 
 
-def residual_check(s2, dof, start_losses=()) -> dict:
+def residual_check(s2, dof, start_losses=(), serial: dict | None = None) -> dict:
     """Whether the residuals are at the noise level of the configuration: the residual
     variance ``s2`` (normalised residuals: about 1 there) against its sampling SD
     ``sqrt(2 / dof)``. A fit that "converged" at a far local minimum says so by nothing
@@ -297,7 +500,11 @@ def residual_check(s2, dof, start_losses=()) -> dict:
     how many ended no lower, or, where they all ended within one unit of chi-square
     (``2 (max - min) / s2 <= 1``: one standard error's worth) of each other, that they
     found one minimum: then the misfit is the model's or the noise levels', as far as
-    the starts can tell."""
+    the starts can tell. Scaling the standard errors by ``s2`` is right for noise levels
+    set too small (independent scatter), not for a model's error, which is smooth along
+    each series: ``serial`` (:func:`analyse`'s ``serial_correlation``) gives the lag-1
+    autocorrelation and the inflation of the errors that allow for it, and the summary
+    quotes them."""
     losses = [float(v) for v in start_losses if v is not None and math.isfinite(v)]
     out = {
         "residual_variance": s2,
@@ -317,7 +524,6 @@ def residual_check(s2, dof, start_losses=()) -> dict:
     # (what tells a far local minimum: more starts, or those that ended no lower)
     n = len(losses)
     spread = 2.0 * (max(losses) - min(losses)) / s2 if n > 1 and s2 > 0 else None
-    which = "the last two only"
     out["starts_chi2_spread"] = spread
     if n <= 1:
         cause = "a local minimum (a multistart tells), "
@@ -326,20 +532,26 @@ def residual_check(s2, dof, start_losses=()) -> dict:
             f"not a far local minimum as far as {n} starts tell (they ended within "
             f"{spread:.2g} of chi-square of each other), so "
         )
-        which = "both"
     else:
         cause = f"a local minimum ({n} starts ended no lower), "
     said = f"residual variance {s2:.3g}, {abs(k):.1f} sampling SDs {side} 1"
     if abs(k) <= RESIDUAL_SDS:
         out["level"] = "noise"
         out["summary"] = f"the residuals are at the noise level of the configuration ({said})"
+        if serial and serial.get("material"):  # (correlated all the same: a misfit's sign)
+            out["summary"] += (
+                ", but correlated along the series: the standard errors are scaled by it, "
+                "which is right for independent scatter only" + _serial_clause(serial)
+            )
     elif k > 0:
         out["level"] = "above"
         out["summary"] = (
             f"the residuals exceed the noise level of the configuration ({said}): {cause}"
             "a model that cannot follow the data, or noise levels set too small (given, or "
             "1 % of each series' largest magnitude by default); the standard errors are "
-            f"scaled by it, which is right for {which}"
+            "scaled by it, which is right for noise levels set too small (independent "
+            "scatter), not for a model's error, which is correlated along each series"
+            + _serial_clause(serial)
         )
     else:
         out["level"] = "below"
@@ -348,4 +560,24 @@ def residual_check(s2, dof, start_losses=()) -> dict:
             "noise levels are larger than the data's scatter (the standard errors are "
             "scaled by the residual variance, not by them)"
         )
+        if serial and serial.get("material"):
+            out["summary"] += "; but they are correlated along the series" + _serial_clause(serial)
     return out
+
+
+def _serial_clause(serial: dict | None) -> str:
+    """What the serial correlation says, for :func:`residual_check`'s summary."""
+    if not serial or serial.get("lag1") is None:
+        return ""
+    rho, most = serial["lag1"], serial.get("largest_inflation")
+    if most is None:
+        return f" (lag-1 autocorrelation {_r(rho)})"
+    if serial.get("material"):
+        return (
+            f": here the lag-1 autocorrelation is {_r(rho)} and standard errors that allow "
+            f"for it (std_serial) are up to {most:.1f} times larger"
+        )
+    return (
+        f": here the lag-1 autocorrelation is {_r(rho)} and standard errors that allow "
+        f"for it (std_serial) are at most {most:.2f} times std, so the scaling holds"
+    )

@@ -1,6 +1,7 @@
 """Standard errors and identifiability on linear least squares, where they are known."""
 
 import dataclasses
+import math
 import warnings
 
 import numpy as np
@@ -510,11 +511,14 @@ def test_the_residual_check_says_whether_the_starts_found_one_minimum():
     assert one["level"] == "above" and one["starts"] == 4
     assert one["starts_chi2_spread"] == pytest.approx(2 * 0.34 / 82.4)
     assert "not a far local minimum as far as 4 starts tell" in one["summary"]
-    assert "a local minimum (" not in one["summary"] and "right for both" in one["summary"]
+    assert "a local minimum (" not in one["summary"]
+    # s^2 scaling is not claimed right for a model's error (correlated along the series)
+    assert "right for both" not in one["summary"]
+    assert "not for a model's error, which is correlated along each series" in one["summary"]
     apart = residual_check(1.39, 895, [622.0, 475.1, 475.1, 622.0])
     assert apart["starts_chi2_spread"] == pytest.approx(2 * 146.9 / 1.39)
     assert "a local minimum (4 starts ended no lower)" in apart["summary"]
-    assert "right for the last two only" in apart["summary"]
+    assert "right for noise levels set too small (independent scatter)" in apart["summary"]
     alone = residual_check(1.39, 895, [622.0])
     assert alone["starts"] == 1 and alone["starts_chi2_spread"] is None
     assert "a local minimum (a multistart tells)" in alone["summary"]
@@ -687,3 +691,200 @@ def test_a_profile_bound_where_the_model_fails_is_not_called_a_likelihood_bound(
     both = profile(obj0, best, 0, s2, step=sd, max_steps=5, max_iter=20)
     assert both["bound_kind"] == {"lower": "profile", "upper": "profile"}
     assert describe(both).endswith("(profile, 95 %)")
+
+
+# --- serially correlated residuals (uncertainty.serial_correlation) -------------------
+
+
+def smooth_series_design(n, k, seed=0):
+    """``k`` series of ``n`` readings each, regressors smooth along each series (1, x,
+    x^2 of the position: what a Jacobian along a loading path looks like)."""
+    x = np.linspace(0.0, 1.0, n)
+    block = np.column_stack([np.ones(n), x, x**2])
+    rng = np.random.default_rng(seed)
+    return np.concatenate([block * (1.0 + 0.2 * rng.random(3)) for _ in range(k)])
+
+
+def ar1(rng, rho, n, k):
+    """``k`` independent AR(1) series of ``n`` readings, unit innovation variance, each
+    started in its stationary distribution."""
+    out = []
+    for _ in range(k):
+        e = rng.standard_normal(n)
+        u = np.empty(n)
+        u[0] = e[0] / math.sqrt(1.0 - rho**2)
+        for t in range(1, n):
+            u[t] = rho * u[t - 1] + e[t]
+        out.append(u)
+    return np.concatenate(out)
+
+
+def fits(X, noise, seeds, lengths):
+    """Linear least squares on ``X`` with the noise ``noise(rng)``, one fit per seed:
+    the estimates, the Gauss-Newton std_z and the serial std_z."""
+    tr = Transform.for_names(NAMES)
+    z_true = np.array([0.2, -0.4, 1.0])
+    est, gn, hac, blocks = [], [], [], []
+    for seed in seeds:
+        rng = np.random.default_rng(seed)
+        y = X @ z_true + noise(rng)
+        z = np.linalg.lstsq(X, y, rcond=None)[0]
+        out = analyse(X, X @ z - y, tr, z, series=lengths)
+        est.append(z)
+        gn.append([out["std_z"][n] for n in NAMES])
+        hac.append([out["serial_correlation"]["std_z"][n] for n in NAMES])
+        blocks.append(out)
+    return np.array(est), np.array(gn), np.array(hac), blocks
+
+
+def test_serial_errors_agree_with_gauss_newton_for_independent_residuals():
+    """iid Gaussian residuals: no lag-1 correlation, bandwidths about 1, and the serial
+    (sandwich) standard errors within sampling of the Gauss-Newton ones: not material."""
+    n, k = 250, 4
+    X = smooth_series_design(n, k)
+    est, gn, hac, blocks = fits(
+        X, lambda rng: 0.05 * rng.standard_normal(n * k), range(200), [n] * k
+    )
+    ratio = hac / gn
+    # a sandwich's own scatter: a few % of the std at m = 1000 (and a bandwidth of ~1-2)
+    np.testing.assert_allclose(ratio.mean(axis=0), 1.0, atol=0.04)
+    assert 0.75 < ratio.min() and ratio.max() < 1.3, (ratio.min(), ratio.max())
+    # and both the size of the fits' scatter (sampling error of an SD over 200: 5 %)
+    np.testing.assert_allclose(hac.mean(axis=0) / est.std(axis=0), 1.0, atol=0.15)
+    lag1 = np.array([b["serial_correlation"]["lag1"] for b in blocks])
+    assert abs(lag1.mean()) < 0.01 and np.abs(lag1).max() < 4.0 / math.sqrt(n * k)
+    widths = [s["bandwidth"] for b in blocks for s in b["serial_correlation"]["series"]]
+    assert max(widths) < 5.0
+    assert sum(b["serial_correlation"]["material"] for b in blocks) == 0
+    assert "no material serial correlation" in blocks[0]["serial_correlation"]["summary"]
+    assert blocks[0]["std_serial"]["xi"] == pytest.approx(
+        math.exp(est[0][2]) * hac[0][2], rel=1e-12
+    )
+
+
+@pytest.mark.parametrize("rho", [0.5, 0.8])
+def test_serial_errors_hold_the_sampling_scatter_of_ar1_residuals(rho):
+    """AR(1) residuals along smooth regressors: the Gauss-Newton std is too small by
+    about sqrt((1 + rho) / (1 - rho)) against the fits' true scatter (400 seeds), the
+    serial std is close to that scatter, a little low (the Bartlett estimator's known
+    bias with Andrews' bandwidth: about 9 % at rho 0.5 and 15 % at 0.8 over 200
+    readings)."""
+    n, k = 200, 5
+    X = smooth_series_design(n, k, seed=1)
+    est, gn, hac, blocks = fits(X, lambda rng: 0.05 * ar1(rng, rho, n, k), range(400), [n] * k)
+    true = est.std(axis=0)  # the sampling SD of the estimates (sampling error ~3.5 %)
+    factor = math.sqrt((1.0 + rho) / (1.0 - rho))  # 1.73 and 3.0
+    np.testing.assert_allclose(true / gn.mean(axis=0), factor, rtol=0.15)
+    # measured (these seeds): 0.90-0.92 at rho 0.5, 0.85 at 0.8; the Gauss-Newton 0.59, 0.35
+    low = {0.5: 0.86, 0.8: 0.80}[rho]
+    ratio = hac.mean(axis=0) / true
+    assert np.all((low < ratio) & (ratio < 1.03)), ratio
+    lag1 = np.mean([b["serial_correlation"]["lag1"] for b in blocks])
+    assert lag1 == pytest.approx(rho, abs=0.03)
+    for b in blocks:  # "material": an inflation above 1.5 (about 1.55 at rho 0.5)
+        serial = b["serial_correlation"]
+        assert serial["material"] == (serial["largest_inflation"] > 1.5)
+        said = "serially correlated along the series" in b["identifiability"]["summary"]
+        assert said == serial["material"]
+    assert all(b["serial_correlation"]["material"] for b in blocks) == (rho == 0.8)
+
+
+def reference_meat(J, r, lengths, widths, *, across=False):
+    """The sandwich's middle matrix by brute force over all pairs of readings (s, t):
+    weight 1 - |s - t| / b where |s - t| < b, b the bandwidth of s's series, and only
+    pairs within one series unless ``across``."""
+    which = np.repeat(np.arange(len(lengths)), lengths)
+    b = np.repeat(widths, lengths)
+    lag = np.abs(np.subtract.outer(np.arange(r.size), np.arange(r.size)))
+    w = np.where(lag < b[:, None], 1.0 - lag / b[:, None], 0.0)
+    if not across:
+        w = np.where(which[:, None] == which[None, :], w, 0.0)
+    g = J * r[:, None]
+    return g.T @ w @ g
+
+
+def test_serial_lags_never_cross_series():
+    """Two series, each strongly correlated within, the second the first read backwards:
+    their concatenation runs on smoothly across the join, so pairing readings across it
+    would add to the sandwich. It does not: the errors are those of the pairs within
+    each series (brute force), unchanged when the series swap places; every series a
+    single reading leaves White's estimator."""
+    from calibrate.uncertainty import serial_correlation
+
+    n = 120
+    rng = np.random.default_rng(5)
+    a = 0.01 * ar1(rng, 0.95, n, 1)
+    r = np.concatenate([a, a[::-1]])
+    x = np.linspace(0.0, 1.0, n)
+    J = np.concatenate([np.column_stack([np.ones(n), x, x**2])] * 2)
+    J[n:] = J[n:][::-1]  # (the same regressors, read backwards with the residuals)
+    got = serial_correlation(J, r, [n, n])
+    widths = [s["bandwidth"] for s in got["series"]]
+    assert widths[0] == widths[1] > 10  # (rho 0.95: Andrews' rule gives ~25 lags)
+    np.testing.assert_allclose(got["meat"], reference_meat(J, r, [n, n], widths), rtol=1e-12)
+    across = reference_meat(J, r, [n, n], widths, across=True)
+    assert np.abs(across - got["meat"]).max() > 0.05 * np.abs(got["meat"]).max()
+    # through analyse: std_serial is the sandwich of those pairs only
+    tr = Transform.for_names(NAMES)
+    z = np.zeros(3)
+    out = analyse(J, r, tr, z, series=[n, n])
+    a_plus = np.linalg.inv(J.T @ J)
+    cov = (2 * n) / (2 * n - 3) * a_plus @ reference_meat(J, r, [n, n], widths) @ a_plus
+    np.testing.assert_allclose(
+        [out["serial_correlation"]["std_z"][k] for k in NAMES], np.sqrt(np.diag(cov)), rtol=1e-10
+    )
+    rows = out["serial_correlation"]["series"]
+    assert [s["readings"] for s in rows] == [n, n] and rows[0]["lag1"] > 0.8
+    # the other order of the series: the same
+    swapped = analyse(
+        np.concatenate([J[n:], J[:n]]), np.concatenate([r[n:], r[:n]]), tr, z, series=[n, n]
+    )
+    assert swapped["serial_correlation"]["std_z"] == pytest.approx(
+        out["serial_correlation"]["std_z"], rel=1e-12
+    )
+    # one series of both: the join's pairs counted, another answer
+    joined = analyse(J, r, tr, z, series=[2 * n])
+    assert joined["serial_correlation"]["std_z"] != pytest.approx(
+        out["serial_correlation"]["std_z"], rel=0.02
+    )
+    # a reading per series: no lags at all (White's heteroskedasticity-robust estimator)
+    alone = analyse(J, r, tr, z, series=[1] * (2 * n))
+    white = (2 * n) / (2 * n - 3) * a_plus @ ((J * r[:, None] ** 2).T @ J) @ a_plus
+    np.testing.assert_allclose(
+        [alone["serial_correlation"]["std_z"][k] for k in NAMES],
+        np.sqrt(np.diag(white)),
+        rtol=1e-10,
+    )
+    assert all(s["lag1"] is None for s in alone["serial_correlation"]["series"])
+
+
+def test_serial_series_lengths_are_checked():
+    X = smooth_series_design(10, 2)
+    tr = Transform.for_names(NAMES)
+    r = np.ones(20)
+    with pytest.raises(ValueError, match="sum to 20"):
+        analyse(X, r, tr, np.zeros(3), series=[10, 9])
+    with pytest.raises(ValueError, match="series\\[1\\]"):
+        analyse(X, r, tr, np.zeros(3), series=[20, 0])
+    with pytest.raises(TypeError, match="sequence of lengths"):
+        analyse(X, r, tr, np.zeros(3), series=20)
+
+
+def test_the_residual_check_quotes_the_serial_correlation():
+    """Above the noise level the residual check says s^2 scaling is right for too small
+    noise levels only, and quotes the serial correlation: the Karlsruhe fit's numbers
+    (docs/calibration.md section 3, "Serially correlated residuals")."""
+    from calibrate.result import residual_check
+
+    kfs = {"lag1": 0.998, "largest_inflation": 11.8, "material": True}
+    above = residual_check(82.4, 5761, [237461.69, 237461.38], kfs)["summary"]
+    assert "here the lag-1 autocorrelation is 0.998" in above
+    assert "(std_serial) are up to 11.8 times larger" in above
+    quiet = {"lag1": 0.02, "largest_inflation": 1.04, "material": False}
+    said = residual_check(1.5, 895, [], quiet)["summary"]
+    assert "at most 1.04 times std, so the scaling holds" in said
+    # at the noise level: quiet residuals say nothing more, correlated ones say so
+    assert "correlated" not in residual_check(1.0, 895, [], quiet)["summary"]
+    noisy = residual_check(1.0, 895, [], {**kfs, "lag1": 0.6, "largest_inflation": 1.9})
+    assert "but correlated along the series" in noisy["summary"]
+    assert "up to 1.9 times larger" in noisy["summary"]
