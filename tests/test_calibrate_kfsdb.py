@@ -58,6 +58,32 @@ def test_a_tiny_karlsruhe_calibration_runs_and_reports(tmp_path):
     assert set(doc["tests"][0]["rms"]) == {"q_kPa", "eps_vol_pct"}
     assert set(doc["status"]) == set(cfg.fit)
     assert doc["identifiability"]["summary"]
+    # the misfit is the model's, smooth along each series: the errors that allow for it
+    # are several times the Gauss-Newton ones, and the result says so
+    serial = doc["serial_correlation"]
+    rows = serial["series"]
+    assert [(s["test"], s["quantity"]) for s in rows] == [
+        (t, q) for t in ("TMD2", "TMD22") for q in ("q_kPa", "eps_vol_pct")
+    ]
+    assert [s["readings"] for s in rows] == [
+        doc["tests"][i // 2]["points"][s["quantity"]] for i, s in enumerate(rows)
+    ]
+    assert serial["lag1"] > 0.9 and all(s["lag1"] > 0.9 for s in rows)
+    assert all(1.0 <= s["bandwidth"] <= s["readings"] / 2 for s in rows)
+    for n in cfg.fit:
+        if doc["std"][n] is None:  # (two tests at 40 steps leave some unidentifiable)
+            assert doc["std_serial"][n] is None and serial["inflation"][n] is None
+            continue
+        assert doc["std_serial"][n] == pytest.approx(serial["inflation"][n] * doc["std"][n])
+        assert doc["std_serial"][n] == pytest.approx(
+            serial["std_z"][n] * doc["std"][n] / doc["std_z"][n]
+        )
+    assert any(v is not None for v in serial["inflation"].values())
+    assert serial["material"] and serial["largest_inflation"] > 3.0
+    assert serial["largest_inflation"] == max(v for v in serial["inflation"].values() if v)
+    assert "serially correlated along the series" in doc["identifiability"]["summary"]
+    assert "std_serial" in check["summary"] and "right for both" not in check["summary"]
+    assert f"identifiability: {doc['identifiability']['summary']}" in lines
     # every field of the result is documented (docs/calibration.md, "The result")
     text = (ROOT / "docs" / "calibration.md").read_text()
     start = text.index("**The result**")

@@ -84,6 +84,24 @@ def test_the_residuals_end_at_the_noise_level(twin):
             assert 0.7 < pct < 1.3, (t["name"], q, pct)
 
 
+def test_independent_noise_leaves_the_serial_errors_at_the_gauss_newton_ones(twin):
+    """The twin's noise is independent: the residuals' lag-1 autocorrelation is within
+    sampling of 0 (9 series of 100), the serial (Newey-West) standard errors within
+    sampling of the conditional Gauss-Newton ones, and nothing is said of it."""
+    doc = twin.doc
+    serial = doc["serial_correlation"]
+    assert len(serial["series"]) == 9 and abs(serial["lag1"]) < 4.0 / math.sqrt(900)
+    for n, s in doc["std_serial"].items():
+        if doc["std"][n] is None:
+            assert s is None and serial["inflation"][n] is None
+        else:
+            assert 0.8 < serial["inflation"][n] < 1.25, (n, serial["inflation"][n])
+            assert s == pytest.approx(serial["inflation"][n] * doc["std_conditional"][n])
+    assert serial["material"] is False
+    assert "serially correlated" not in doc["identifiability"]["summary"]
+    assert "no material serial correlation" in serial["summary"]
+
+
 def test_unidentifiable_parameters_are_reported_as_such(twin):
     doc = twin.doc
     ident = doc["identifiability"]
