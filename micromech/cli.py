@@ -231,7 +231,8 @@ def _add_simulate(sub) -> None:
         "--scene",
         required=True,
         choices=_scene_names(),
-        help="the loading programme ('micromech info' lists them)",
+        help="the loading programme ('micromech info' lists them; simple-shear is at "
+        "constant volume: eps_11, eps_22 and eps_33 held, so the normal stresses move)",
     )
     p.add_argument(
         "--out",
@@ -327,7 +328,8 @@ def _add_simulate(sub) -> None:
     s.add_argument(
         "--shear-strain-pct",
         type=_finite_float,
-        help="simple shear: final engineering shear strain (%%)",
+        help="simple shear (constant volume: every normal strain held): final engineering "
+        "shear strain (%%)",
     )
     s.add_argument("--cycles", type=_positive_int, help="cyclic-triaxial: number of cycles")
     s.add_argument(
@@ -947,6 +949,11 @@ def _cmd_info(args) -> int:
     print(
         f"  cyclic-triaxial: {CYCLIC_STEPS_PER_QUARTER} steps per quarter cycle "
         f"({DEFAULT_STEPS['cyclic-triaxial']} for the default 3 cycles)"
+    )
+    print(
+        "  simple-shear: at constant volume (eps_11, eps_22 and eps_33 held, sigma_23 and "
+        "sigma_13 zero), so the normal stresses move: dense sand that would dilate is "
+        "pressed harder (e0 0.57: p' from 100 to 2523 kPa at 5 % shear strain)"
     )
     print(
         "  isotropic, oedometer: the steps are per segment, so with --unload-to-kpa the "

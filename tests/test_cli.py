@@ -345,6 +345,24 @@ def test_info_lists_presets_scenes_and_ranges(capsys):
     assert "deg" in line and "(0, 90)" in line
 
 
+def test_info_and_help_say_simple_shear_is_at_constant_volume(capsys):
+    """simple-shear holds eps_11, eps_22 and eps_33 (its p' went 100 -> 2523 kPa at 5 %
+    shear strain), but --help, info and the README said only "simple shear"."""
+    code, out, _ = cli(["info"], capsys)
+    line = next(ln for ln in out.splitlines() if ln.startswith("  simple-shear:"))
+    assert code == 0 and "constant volume" in line and "eps_22" in line
+    code, out, _ = cli(["simulate", "--help"], capsys)
+    assert code == 0 and out.count("constant volume") >= 2  # --scene, --shear-strain-pct
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    assert "simple shear (at constant volume" in readme
+    # the documented numbers are the model's (ten steps: the run holds the strains)
+    scene = mm.scenes.simple_shear(100.0, 5.0, steps=10)
+    res = mm.simulate(scene, mm.material(), 0.57, rule="gauss-6x12")
+    for k in ("eps_11_pct", "eps_22_pct", "eps_33_pct"):
+        assert np.max(np.abs(res[k])) < 1e-9
+    assert res["p_kPa"][-1] > 10 * res["p_kPa"][0]
+
+
 def test_info_shows_each_loading_flag_with_the_value_a_run_takes_without_it(capsys, tmp_path):
     """The loading flags' defaults were nowhere to be read (neither --help nor info): a
     drained triaxial run without --p0-kpa and --axial-strain-pct ran at 100 kPa to 20 %
