@@ -318,7 +318,8 @@ def _add_simulate(sub) -> None:
     s.add_argument(
         "--stress-end-kpa",
         type=_finite_float,
-        help="end of loading: mean stress (isotropic) or axial stress (oedometer) (kPa)",
+        help="end of loading, above --p0-kpa: mean stress (isotropic) or axial stress "
+        "(oedometer) (kPa)",
     )
     s.add_argument(
         "--unload-to-kpa",

@@ -448,6 +448,17 @@ def _below(name, value, v, other, other_value, w):
         )
 
 
+def _above_start(stress_end_kpa, s1, p0_kpa, p0):
+    """Refuse a loading that does not load: ``stress_end_kpa`` not above ``p0_kpa`` (it ran
+    an unloading, unsaid, where the scene's unloading is ``unload_to_kpa``)."""
+    if not s1 > p0:
+        raise ValueError(
+            f"stress_end_kpa={stress_end_kpa!r} is not allowed; the loading must end above "
+            f"p0_kpa={p0_kpa!r}, where it starts (to unload, load above it first and then "
+            "give unload_to_kpa=STRESS, below the end of the loading)"
+        )
+
+
 def _nonzero_strain(axial_strain_pct):
     ea = _float("axial_strain_pct", axial_strain_pct) / 100
     if ea == 0 or not np.isfinite(ea):
@@ -531,9 +542,11 @@ def constant_p(p0_kpa=100.0, axial_strain_pct=20.0, steps=None) -> Scene:
 
 @_marks_default_steps
 def isotropic(p0_kpa=10.0, stress_end_kpa=1000.0, unload_to_kpa=None, steps=None) -> Scene:
-    """Isotropic compression from p0 to stress_end (and unloading to unload_to)."""
+    """Isotropic compression from p0 to stress_end, above it (and unloading to unload_to,
+    below stress_end)."""
     p0 = _stress("p0_kpa", p0_kpa) / 1000
     p1 = _stress("stress_end_kpa", stress_end_kpa) / 1000
+    _above_start(stress_end_kpa, p1, p0_kpa, p0)
     n = _steps("isotropic", steps)
 
     # graded as monotonic shearing is, with the small steps where p' is low (first when
@@ -554,10 +567,11 @@ def isotropic(p0_kpa=10.0, stress_end_kpa=1000.0, unload_to_kpa=None, steps=None
 
 @_marks_default_steps
 def oedometer(p0_kpa=10.0, stress_end_kpa=400.0, unload_to_kpa=None, steps=None) -> Scene:
-    """Oedometric (K0) loading in axial stress to stress_end, zero radial strain, and
-    optional unloading to unload_to."""
+    """Oedometric (K0) loading in axial stress from p0 to stress_end, above it, at zero
+    radial strain, and optional unloading to unload_to, below stress_end."""
     p0 = _stress("p0_kpa", p0_kpa) / 1000
     s1 = _stress("stress_end_kpa", stress_end_kpa) / 1000
+    _above_start(stress_end_kpa, s1, p0_kpa, p0)
     n = _steps("oedometer", steps)
     segs = [Segment((Row("sig_a", s1, True), Row("eps_r", 0.0)), n)]
     if unload_to_kpa is not None:

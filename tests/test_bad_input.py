@@ -433,6 +433,14 @@ SCENE_CASES = [
     (S.isotropic, {"stress_end_kpa": -5.0}, "stress_end_kpa", "stress_end_kpa=-5.0 is not allowed"),
     (S.isotropic, {"unload_to_kpa": 0.0}, "unload_to_kpa", "unload_to_kpa=0.0 is not allowed"),
     (S.oedometer, {"stress_end_kpa": 0.0}, "stress_end_kpa", "must be finite and > 0"),
+    # an end stress not above the start ran an unloading (peak q -23 kPa), unsaid
+    (
+        S.oedometer,
+        {"p0_kpa": 100.0, "stress_end_kpa": 50.0},
+        "stress_end_kpa",
+        "stress_end_kpa=50.0 is not allowed; the loading must end above p0_kpa=100.0",
+    ),
+    (S.isotropic, {"p0_kpa": 100.0, "stress_end_kpa": 100.0}, "stress_end_kpa", "unload_to_kpa="),
     (
         S.unconfined,
         {"axial_strain_pct": -1.0},
@@ -899,6 +907,16 @@ CLI_CHECK_CASES = [  # the command's checks: exit 2 with "micromech: error: ..."
         "error: --shear-strain-pct=0.0 is not allowed",
     ),
     (["--scene", "isotropic", "--stress-end-kpa", "0"], "error: --stress-end-kpa=0.0 is not"),
+    (
+        ["--scene", "isotropic", "--p0-kpa", "100", "--stress-end-kpa", "50"],
+        "error: --stress-end-kpa=50.0 is not allowed; the loading must end above "
+        "--p0-kpa=100.0, where it starts (to unload, load above it first and then give "
+        "--unload-to-kpa=STRESS",
+    ),
+    (
+        ["--scene", "oedometer", "--p0-kpa", "400", "--stress-end-kpa", "400"],
+        "error: --stress-end-kpa=400.0 is not allowed; the loading must end above",
+    ),
     (
         ["--scene", "oedometer", "--stress-end-kpa", "100", "--unload-to-kpa", "200"],
         "error: --unload-to-kpa=200.0 is not allowed; an unloading must end below "
