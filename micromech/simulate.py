@@ -636,6 +636,36 @@ def _further(fine: Result, coarse: Result) -> bool:
     return fine.failed_step / n_fine > (coarse.failed_step + 1) / n_coarse
 
 
+#: the stops whose checked state is itself one the model does not admit (a contact in
+#: tension beyond its adhesion, a void ratio out of the packing relation's range); a
+#: SINGULAR stop refuses a step from a state that passed the check
+INADMISSIBLE = (itg.CONTACT_LOST, itg.VOID_RATIO)
+
+
+def admitted_rows(cols: dict, failed: int, status: int) -> int:
+    """How many rows of a stopped run to write (``failed``: the first frame with a
+    nonzero status; ``status``: the run's): those up to the last state the model admits.
+
+    A step whose start state fails its check leaves the state as it was, so frame
+    ``failed`` is a copy of frame ``failed - 1``, the state checked, and is not written
+    (the last frame may instead be a new state: the one the check after the last step
+    was made on). The checked state is written where a step was refused from it
+    (SINGULAR: no finite response there); where it is itself inadmissible
+    (:data:`INADMISSIBLE`: a contact in tension, or the void ratio of -1 and q of 1e32
+    kPa after a step that overshot) it is not, and the rows end with the state before
+    it, the last one the check admitted. No row with a value that is not finite is
+    written either (the check does not see NaN)."""
+    values = [v for k, v in cols.items() if k != "step"]
+    # (a copy is the same bit for bit, NaN included)
+    same = failed > 0 and all(
+        np.array_equal(v[failed], v[failed - 1], equal_nan=True) for v in values
+    )
+    checked = failed - 1 if same else failed
+    rows = checked if status in INADMISSIBLE else checked + 1
+    finite = np.all([np.isfinite(v[:rows]) for v in values], axis=0)
+    return rows if finite.all() else int(np.argmin(finite))
+
+
 def _simulate(scene, material, e0, cfg, scheme, history, dtype) -> Result:
     dtype = jnp.result_type(float) if dtype is None else dtype
     sigma0, controls = _arrays(scene, cfg, dtype)
@@ -649,14 +679,7 @@ def _simulate(scene, material, e0, cfg, scheme, history, dtype) -> Result:
     msg = itg.STATUS_TEXT[final]
     if failed is not None:
         msg = f"stopped at step {failed}: {msg}"
-        # the rows up to the state the stopped step started from: a refused step (or
-        # one whose start state fails its check) leaves the state as it was, and the
-        # row of its frame, a copy of the one before it, is not written. (The last
-        # frame may also be a new state that fails the check made after the last step.)
-        same = failed > 0 and all(
-            np.array_equal(v[failed], v[failed - 1]) for k, v in cols.items() if k != "step"
-        )
-        rows = failed if same else failed + 1
+        rows = admitted_rows(cols, failed, final)
         for k in cols:
             cols[k] = cols[k][:rows]
     settings = {

@@ -261,6 +261,24 @@ def test_mixed_path_from_toml(tmp_path):
     assert abs(cols["q_kPa"][-1]) < 0.2 * cols["q_kPa"][10]  # and unloaded toward q = 0
 
 
+def test_a_stopped_run_writes_no_row_of_a_state_the_model_refuses(tmp_path, capsys):
+    """A dense packing (e0 0.2) pressed isotropically to 1 GPa leaves the packing
+    relation's range (e < 0.16) at step 5: the check of that state stops the run
+    (status 3). Its row was written, the CSV's last (and with --rule gauss-2x2 a
+    drained triaxial's step 1, e = -1 and q = 8e32 kPa, was the summary's peak q); the
+    rows now end with the state before it, and the summary speaks of those."""
+    out = tmp_path / "dense.csv"
+    args = ["simulate", "--scene", "isotropic", "--e0", "0.2", "--p0-kpa", "100"]
+    args += ["--stress-end-kpa", "1000000", "--steps", "20", "--refine", "0"]
+    code, stdout, err = cli([*args, "--out", out], capsys)
+    assert code == 3 and "status 3 (void ratio), stopped at step 6" in stdout
+    cols = read(out)
+    assert len(cols["q_kPa"]) == 5 and cols["step"][-1] == 4  # states 0-4; 5 refused
+    assert np.all(cols["void_ratio"] >= 0.16) and np.all(np.diff(cols["p_kPa"]) > 0)
+    assert f"{len(cols['q_kPa'])} rows, to step 4" in stdout
+    assert f"final eps_vol {cols['eps_vol_pct'][-1]:.4g} %" in stdout
+
+
 def test_stopped_run_writes_rows_and_exits_3(tmp_path, capsys):
     """Drained extension of grouted sand goes into real tension at -0.05 % axial strain
     (a documented refusal, status 2): the CLI writes the rows computed and exits 3.
@@ -288,10 +306,11 @@ def test_stopped_run_writes_rows_and_exits_3(tmp_path, capsys):
     assert 1 <= len(cols["q_kPa"]) < 61
     assert cols["q_kPa"][-1] < 0  # it stopped in extension
     # how it ended, as key = value lines for a script (session 25: only the first line's
-    # words said it): the step refused, whose start state is the last row
+    # words said it): the step refused, whose start state, a contact in tension, is not
+    # written: the last row is the state before it
     meta = dict(ln[2:].split(" = ", 1) for ln in out.read_text().splitlines()[1:3])
     assert meta["status"] == "contact lost"
-    assert int(meta["failed_step"]) == int(cols["step"][-1]) + 1
+    assert int(meta["failed_step"]) == int(cols["step"][-1]) + 2
     assert f"stopped at step {meta['failed_step']}:" in out.read_text().splitlines()[0]
     ok = ["simulate", "--scene", "drained-triaxial", "--e0", "0.6", "--p0-kpa", "100", *STEPS]
     code, _, _ = cli([*ok, "--out", out], capsys)
@@ -1629,8 +1648,9 @@ def test_a_stopped_run_draws_the_rows_computed(tmp_path, capsys, monkeypatch):
     (line,) = fig.axes[0].lines
     np.testing.assert_allclose(line.get_xdata(), cols["eps_axial_pct"], rtol=1e-9)
     np.testing.assert_allclose(line.get_ydata(), cols["q_kPa"], rtol=1e-9)
+    # (the step refused started from a state with a contact in tension, not written)
     assert fig.get_suptitle().endswith(
-        f"stopped at step {int(cols['step'][-1]) + 1}: the {rows} rows computed"
+        f"stopped at step {int(cols['step'][-1]) + 2}: the {rows} rows computed"
     )
 
 

@@ -14,6 +14,7 @@ import pytest
 import micromech as mm
 from micromech import integrator as itg
 from micromech import scenes as S
+from micromech.packing import E_MIN_PACKING
 from micromech.simulate import bonded_default_steps
 
 DENSE = mm.void_ratio_from_density_index(0.9)  # 0.547
@@ -522,25 +523,38 @@ def test_soft_contacts_follow_the_converged_path_at_coarse_steps():
         )
 
 
-@pytest.mark.parametrize("case", ["contact lost", "singular"])
-def test_a_stopped_run_ends_with_the_state_it_stopped_at(case):
-    """A stopped run's rows end with the state its refused step started from, row
-    failed_step - 1. The refused step leaves the state as it was, and its frame, a copy
-    of that row, used to be written after it: the CSV's last two rows were the same
-    state under two step numbers (found in session 16's review)."""
+@pytest.mark.parametrize("case", ["contact lost", "singular", "void ratio"])
+def test_a_stopped_run_ends_with_the_last_state_the_model_admits(case):
+    """A stopped run's rows end with the last state the model admits. A refused step
+    leaves the state as it was, and its frame, a copy of that row, used to be written
+    after it: the CSV's last two rows were the same state under two step numbers (found
+    in session 16's review). Where the step was refused (singular: the stress cycles
+    past the extension strength) its start state is the last row, failed_step - 1;
+    where its start state failed the check itself (a contact in tension, a void ratio
+    out of range) that state was the last row (sigma_a < 0 of clean sand; e = -1 and q
+    = 8e32 kPa after an overshooting step, the summary's peak q): now the one before
+    it, failed_step - 2."""
     if case == "contact lost":  # the coarse cycles of the next test: tension at step 4
         scene = S.cyclic_triaxial(100.0, 0.5, cycles=10, steps=100)
         status = itg.CONTACT_LOST
-    else:  # stress cycles past the extension strength
+    elif case == "singular":  # stress cycles past the extension strength
         scene = S.cyclic_triaxial(
             100.0, control="stress", q_amplitude_kpa=90.0, cycles=1, steps=400
         )
         status = itg.SINGULAR
-    res = mm.simulate(scene, mm.material(), DENSE, refine=0)
-    assert res.status == status and res.failed_step > 1
+    else:  # a dense packing pressed to 1 GPa: e below 0.16 at step 5
+        scene = S.isotropic(100.0, 1e6, steps=20)
+        status = itg.VOID_RATIO
+    e0 = 0.2 if case == "void ratio" else DENSE
+    res = mm.simulate(scene, mm.material(), e0, refine=0)
+    assert res.status == status and res.failed_step > 2
+    kept = res.failed_step - (1 if status == itg.SINGULAR else 2)
     rows = np.column_stack([res[k] for k in res.columns if k != "step"])
-    assert len(rows) == res.failed_step and np.all(res["step"] == np.arange(res.failed_step))
-    assert np.any(rows[-1] != rows[-2])
+    assert len(rows) == kept + 1 and np.all(res["step"] == np.arange(kept + 1))
+    assert np.any(rows[-1] != rows[-2]) and np.all(np.isfinite(rows))
+    # every row a state the model admits (clean sand: no principal stress in tension)
+    assert np.all(res["void_ratio"] >= E_MIN_PACKING)
+    assert np.all(res["sigma_axial_kPa"] > 0) and np.all(res["sigma_radial_kPa"] > 0)
 
 
 def test_an_overshooting_coarse_step_is_refined_by_simulate():
@@ -552,7 +566,8 @@ def test_an_overshooting_coarse_step_is_refined_by_simulate():
     n = sum(seg.steps for seg in scene.segments)
     coarse = mm.simulate(scene, mm.material(), DENSE, refine=0)
     assert coarse.status == itg.CONTACT_LOST and coarse.failed_step == 4
-    assert coarse["sigma_axial_kPa"][-1] < 0 < coarse["sigma_axial_kPa"][0]
+    # (its rows end before the state in tension)
+    assert len(coarse["q_kPa"]) == 3 and np.all(coarse["sigma_axial_kPa"] > 0)
     res = mm.simulate(scene, mm.material(), DENSE)
     assert res.ok and res.settings["steps"] == 2 * n and res.settings["refined_from"] == n
     assert f"{n} stopped at step 4" in res.message and "doubled" in res.message
@@ -697,7 +712,9 @@ def test_compression_stops_where_a_grain_would_have_more_than_12_contacts():
     res = mm.simulate(S.isotropic(100.0, 1e6), soft, DENSE)
     assert res.status == itg.VOID_RATIO and "[0.16, 1.66)" in res.message
     e = res["void_ratio"]
-    assert np.all(e[:-1] >= 0.16) and 0.15 < e[-1] < 0.16  # the last row: the state refused
+    # the rows end before the state refused (e < 0.16, whose row used to be the last),
+    # with the last state the model admits
+    assert np.all(e >= 0.16) and e[-1] < 0.17 and len(e) == res.failed_step - 1
     ok = mm.simulate(S.isotropic(100.0, 1e6), mm.material(), DENSE)
     assert ok.status == 0 and ok["void_ratio"].min() == pytest.approx(0.321, abs=1e-3)
 
