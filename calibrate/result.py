@@ -246,6 +246,11 @@ def parameter_table(doc: dict) -> list[str]:
     standard error (``std``), status and ``interval`` (one sigma, ``theta(z -+ std_z)``,
     or a profile's 95 % bounds for a profiled parameter), in public units.
 
+    Where the residuals are materially serially correlated (``serial_correlation``'s
+    ``material``), a column after ``std`` gives ``std_serial``, the error that allows for
+    it: the Gauss-Newton one understates the uncertainty there (9 to 12 times on the
+    Karlsruhe tests), and a table of it alone would hide that.
+
     What ``micromech calibrate`` prints after its fit: the numbers an engineer looks for
     first, which are otherwise only in the JSON."""
     names = list(doc.get("fitted", []))
@@ -254,8 +259,11 @@ def parameter_table(doc: dict) -> list[str]:
     profiled = {p["name"] for p in doc.get("profiles") or []}
 
     def num(x, digits):
-        return "-" if x is None else f"{x:.{digits}g}"
+        text = "-" if x is None else f"{x:.{digits}g}"
+        # (103 at two digits is '1e+02': whole numbers as they are)
+        return f"{x:.0f}" if "e+" in text and abs(x) < 1e6 else text
 
+    serial = bool((doc.get("serial_correlation") or {}).get("material"))
     rows = []
     for n in names:
         value = doc["values"][n]
@@ -274,12 +282,18 @@ def parameter_table(doc: dict) -> list[str]:
             where = ""
         else:
             where = f"1 sigma: {num(lo, 4)} to {num(hi, 4)}"
-        rows.append(
-            (n, num(value, 6), "" if std is None else f"+- {num(std, 2)}", doc["status"][n], where)
-        )
-    widths = [max(len(r[i]) for r in rows) for i in range(4)]
-    lines = ["fitted parameters (value, one standard error, status, interval):"]
+        row = [n, num(value, 6), "" if std is None else f"+- {num(std, 2)}"]
+        if serial:
+            s_std = (doc.get("std_serial") or {}).get(n)
+            row.append("" if s_std is None else f"serial +- {num(s_std, 2)}")
+        rows.append((*row, doc["status"][n], where))
+    columns = len(rows[0]) - 1
+    widths = [max(len(r[i]) for r in rows) for i in range(columns)]
+    what = "value, one standard error, "
+    if serial:
+        what += "one allowing for the residuals' serial correlation, "
+    lines = [f"fitted parameters ({what}status, interval):"]
     for r in rows:
-        cells = [r[i].ljust(widths[i]) for i in range(4)] + [r[4]]
+        cells = [r[i].ljust(widths[i]) for i in range(columns)] + [r[columns]]
         lines.append("  " + "  ".join(cells).rstrip())
     return lines

@@ -84,6 +84,15 @@ def test_a_tiny_karlsruhe_calibration_runs_and_reports(tmp_path):
     assert "serially correlated along the series" in doc["identifiability"]["summary"]
     assert "std_serial" in check["summary"] and "right for both" not in check["summary"]
     assert f"identifiability: {doc['identifiability']['summary']}" in lines
+    # and the printed table gives those errors beside the Gauss-Newton ones
+    (head,) = [i for i, ln in enumerate(lines) if ln.startswith("fitted parameters")]
+    assert "serial correlation" in lines[head]
+    for n, row in zip(doc["fitted"], lines[head + 1 :], strict=False):
+        assert row.split()[0] == n
+        if doc["std_serial"][n] is not None:
+            at = row.split().index("serial")
+            assert row.split()[at + 1] == "+-"
+            assert float(row.split()[at + 2]) == pytest.approx(doc["std_serial"][n], rel=0.05)
     # every field of the result is documented (docs/calibration.md, "The result")
     text = (ROOT / "docs" / "calibration.md").read_text()
     start = text.index("**The result**")

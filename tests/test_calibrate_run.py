@@ -112,6 +112,36 @@ def test_the_table_gives_a_profiled_parameter_its_bounds_and_no_error():
     assert b.endswith("profile (95 %): below 0.000381")
 
 
+def test_the_table_gives_the_serial_errors_where_the_residuals_are_correlated():
+    """Where the residuals are serially correlated (the Karlsruhe tests: 9 to 12 times),
+    the Gauss-Newton error alone understates the uncertainty: the table gives std_serial
+    beside it; where they are not (the twin), the table is as it was."""
+    from calibrate.result import parameter_table
+
+    doc = {
+        "fitted": ["a", "b"],
+        "values": {"a": 1.5, "b": 2e-5},
+        "std": {"a": 0.25, "b": None},
+        "std_serial": {"a": 2.5, "b": None},
+        "status": {"a": "weak", "b": "unidentifiable"},
+        "interval": {"a": [1.3, 1.8], "b": [None, 3.81e-4]},
+        "profiles": [{"name": "b"}],
+        "serial_correlation": {"material": True},
+    }
+    head, a, b = parameter_table(doc)
+    assert "serial correlation" in head
+    assert a.split()[:8] == ["a", "1.5", "+-", "0.25", "serial", "+-", "2.5", "weak"]
+    assert "serial" not in b and b.split()[2] == "unidentifiable"
+    # the status column lines up with and without the serial cell
+    assert a.index("weak") == b.index("unidentifiable")
+    # (a whole number of three digits as it is, not 1e+02)
+    doc["std_serial"]["a"] = 103.4
+    assert parameter_table(doc)[1].split()[4:7] == ["serial", "+-", "103"]
+    doc["serial_correlation"]["material"] = False
+    head, a, _ = parameter_table(doc)
+    assert "serial" not in head + a and a.split()[:5] == ["a", "1.5", "+-", "0.25", "weak"]
+
+
 def test_a_resume_from_another_configuration_is_said(tmp_path):
     """--resume takes any result that fits the same names as its start; one written by a
     run with other tests or settings was taken without a word, its loss quoted as if it
