@@ -366,6 +366,9 @@ def _param_table(ctx, where, table, names, presets, kind):
             values[k] = P.check_value(k, v)
         except ValueError as exc:
             ctx.fail(f"{where}.{k}", str(exc))
+        said = P.radian_like(k, values[k])
+        if said:
+            ctx.warn(f"{where}.{k}", said)
     return preset, values
 
 

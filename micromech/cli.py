@@ -238,7 +238,8 @@ def _add_simulate(sub) -> None:
         "--out",
         required=True,
         metavar="FILE.csv",
-        help="output CSV (its directory must exist and be writable)",
+        help="output CSV (its directory must exist and be writable; a name ending in "
+        ".png, .pdf, .svg or .json is refused: the figure is --plot's)",
     )
     p.add_argument(
         "--plot",
@@ -643,7 +644,7 @@ def read_path_file(path: str):
 
 def build_material(args):
     """Presets, then --params, then grout flags, then --set (later layers win)."""
-    from .params import check_value, from_public, material, to_public
+    from .params import check_value, from_public, material, radian_like, to_public
 
     # (an empty --material, --grout or --params, from an unset variable, is refused by
     # its name, not read as the default)
@@ -682,6 +683,10 @@ def build_material(args):
                 f"to the {GROUT_FLAG_DEFAULTS} values), a --grout preset, or --set them all"
             )
     values.update(sets)
+    for name, v in values.items():  # (the presets' angles are in degrees)
+        said = radian_like(name, v)
+        if said:
+            print(f"micromech simulate: warning: {said}", file=sys.stderr, flush=True)
     return from_public(values, base)
 
 
@@ -772,6 +777,7 @@ def _cmd_simulate(args) -> int:
 
     check_output_file(args.out)
     check_not_an_input(args.out, {"--params": args.params, "--path": args.path})
+    check_csv_name(args.out)
     if args.plot is not None:
         check_plot_file(args.plot, args.out)
         check_not_an_input(args.plot, {"--params": args.params, "--path": args.path}, "--plot")
@@ -841,6 +847,29 @@ def _cmd_simulate(args) -> int:
         print(f"micromech: simulation {res.message}; {held} the rows computed", file=sys.stderr)
         return EXIT_STOPPED
     return EXIT_OK
+
+
+#: endings of files --out of simulate is not (the CSV written there would carry them)
+NOT_CSV_ENDINGS = ("json", "toml")
+
+
+def check_csv_name(path: str) -> None:
+    """Refuse a simulate --out whose name ends in a figure's format or another file
+    type the command reads or writes: the CSV was written under that name (a first-use
+    audit: ``--out res.png`` gave a CSV called res.png, and no figure)."""
+    from .plotting import FIGURE_FORMATS
+
+    ending = os.path.splitext(path)[1].lower().lstrip(".")
+    if ending in FIGURE_FORMATS:
+        raise UsageError(
+            f"--out {path!r} ends in '.{ending}', a figure's; --out is the CSV of the run "
+            f"(e.g. run.csv); draw the figure with --plot {path}"
+        )
+    if ending in NOT_CSV_ENDINGS:
+        raise UsageError(
+            f"--out {path!r} ends in '.{ending}'; --out is the CSV of the run (e.g. "
+            "run.csv: one row per output step)"
+        )
 
 
 def check_plot_file(path: str, out: str) -> None:

@@ -136,6 +136,26 @@ RANGES = {
 }
 
 
+#: the angles of the public parameters (degrees), and the value at or below which one
+#: reads as given in radians (pi/2: no sand's friction or dilatancy angle is under 1.6
+#: degrees, and every angle of radians is)
+ANGLE_NAMES = ("phi_mu_deg", "phi_0_deg")
+RADIAN_LIKE_DEG = math.pi / 2
+
+
+def radian_like(name: str, value: float) -> str | None:
+    """A warning where the angle ``name`` = ``value`` (degrees) reads as given in
+    radians, else None: it is allowed (above 0) and used in degrees, silently, though
+    ``phi_mu_deg = 0.6`` is a sand without friction (a first-use audit)."""
+    if name not in ANGLE_NAMES or not 0.0 < value <= RADIAN_LIKE_DEG:
+        return None
+    return (
+        f"{name} = {value:g} is in degrees, and used as {value:g} degrees; it reads as "
+        f"radians ({math.degrees(value):.1f} degrees): give {name} = {math.degrees(value):.4g} "
+        "if that was meant"
+    )
+
+
 def range_text(name: str) -> str:
     """The admissible range of a public parameter as an interval, e.g. ``(0, 89.9]``."""
     lo, hi, lo_open, hi_open = RANGES[name]

@@ -461,6 +461,21 @@ def test_volumetric_strains_with_dilation_positive_are_warned_about(folder, ev):
     assert volume_test(folder, -ev, strain=-VSTRAIN).warnings == []
 
 
+@pytest.mark.parametrize(("name", "value"), [("phi_mu_deg", 0.6), ("phi_0_deg", 1.5)])
+def test_an_angle_that_reads_as_radians_is_warned_about(folder, name, value):
+    """Angles are in degrees; phi_mu_deg = 0.6 is allowed (above 0) and was used as a sand
+    of 0.6 degrees' friction without a word (a first-use audit)."""
+    table = f'material = {{ preset = "fontainebleau", {name} = {value} }}'
+    cfg = load_config(write(folder, BASE.replace('material = "fontainebleau"', table)))
+    (line,) = cfg.warnings
+    assert f"key 'material.{name}': {name} = {value:g} is in degrees" in line, line
+    assert f"give {name} = {np.degrees(value):.4g} if that was meant" in line
+    assert cfg.material_values[name] == value  # (used as given)
+    table = f'material = {{ preset = "fontainebleau", {name} = 31.0 }}'
+    cfg = load_config(write(folder, BASE.replace('material = "fontainebleau"', table)))
+    assert cfg.warnings == []
+
+
 def test_the_warnings_are_said_before_the_run(folder):
     from calibrate.cli import run_config
 

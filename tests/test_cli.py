@@ -1608,7 +1608,8 @@ def test_plot_draws_the_rows_written_to_the_csv(tmp_path, capsys, monkeypatch):
         ("r", "has no ending; the name must end in .png, .pdf or .svg"),
         ("r.PNG/", "ends with a separator"),
         ("", "--plot is empty"),
-        ("out.png", "is the --out file; it must name another file"),
+        # (through a link: an --out ending in .png is refused itself, below)
+        ("link.png", "is the --out file; it must name another file"),
         ("./link.png", "is the --out file; it must name another file"),
         ("fitted.svg", "is the --params file; it must name another file"),
     ],
@@ -1622,13 +1623,53 @@ def test_a_plot_that_cannot_be_written_is_refused_before_the_run(
     monkeypatch.setattr(sys.modules["micromech.simulate"], "simulate", never)
     monkeypatch.chdir(tmp_path)
     (tmp_path / "fitted.svg").write_text('{"params": {"k_p0": 5000}}')
-    (tmp_path / "link.png").symlink_to(tmp_path / "out.png")
+    (tmp_path / "link.png").symlink_to(tmp_path / "out.csv")
     before = sorted(os.listdir(tmp_path))
-    argv = [*EXAMPLE, *STEPS, "--params", "fitted.svg", "--out", "out.png", "--plot", plot]
+    argv = [*EXAMPLE, *STEPS, "--params", "fitted.svg", "--out", "out.csv", "--plot", plot]
     code, stdout, err = cli(argv, capsys)
     assert code == 2 and stdout == "" and err.count("\n") == 1, err
     assert err.startswith("micromech: error: --plot") and fragment in err, err
     assert sorted(os.listdir(tmp_path)) == before
+
+
+@pytest.mark.parametrize(
+    ("out", "fragment"),
+    [
+        ("res.png", "ends in '.png', a figure's; --out is the CSV of the run (e.g. run.csv); "
+         "draw the figure with --plot res.png"),
+        ("res.SVG", "ends in '.svg', a figure's"),
+        ("fig.pdf", "draw the figure with --plot fig.pdf"),
+        ("res.json", "ends in '.json'; --out is the CSV of the run"),
+    ],
+)  # fmt: skip
+def test_an_out_named_as_another_kind_of_file_is_refused(
+    out, fragment, tmp_path, capsys, monkeypatch
+):
+    """A first-use audit: --out res.png wrote the run's CSV under the name res.png, exit 0,
+    and no figure."""
+
+    def never(*args, **kwargs):
+        raise AssertionError("the simulation ran")
+
+    monkeypatch.setattr(sys.modules["micromech.simulate"], "simulate", never)
+    monkeypatch.chdir(tmp_path)
+    code, stdout, err = cli([*EXAMPLE, *STEPS, "--out", out], capsys)
+    assert code == 2 and stdout == "" and err.count("\n") == 1, err
+    assert err.startswith(f"micromech: error: --out {out!r}") and fragment in err, err
+    assert os.listdir(tmp_path) == []
+
+
+def test_an_angle_that_reads_as_radians_is_warned_about(tmp_path, capsys):
+    """--set phi_mu_deg=0.6 (radians meant) ran a sand of 0.6 degrees' friction, exit 0,
+    without a word (a first-use audit): it runs, and says so on stderr."""
+    out = tmp_path / "r.csv"
+    code, _, err = cli([*EXAMPLE, *STEPS, "--set", "phi_mu_deg=0.6", "--out", out], capsys)
+    assert code == 0 and out.exists()
+    (line,) = [ln for ln in err.splitlines() if "warning" in ln]
+    assert line.startswith("micromech simulate: warning: phi_mu_deg = 0.6 is in degrees")
+    assert "reads as radians (34.4 degrees): give phi_mu_deg = 34.38 if that was meant" in line
+    code, _, err = cli([*EXAMPLE, *STEPS, "--set", "phi_mu_deg=30", "--out", out], capsys)
+    assert code == 0 and "warning" not in err
 
 
 def test_a_stopped_run_draws_the_rows_computed(tmp_path, capsys, monkeypatch):
