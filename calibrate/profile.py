@@ -35,6 +35,7 @@ from . import _checks
 from ._threads import Watched, cause, in_caller_mode, one_at_a_time, run_all
 from .objective import Evaluation
 from .optimise import OptimiseOptions, Tracker, optimise
+from .uncertainty import INTERVAL_PROFILE, INTERVAL_WIDENED
 
 __all__ = ["THRESHOLD", "describe", "profile", "rebase", "widen"]
 
@@ -318,6 +319,7 @@ def widen(
         "std_z": dict(unc["std_z"]),
         "status": dict(unc["status"]),
         "interval": dict(unc["interval"]),
+        "interval_kind": dict(unc["interval_kind"]),
     }
     was = dict(unc["status"])
     profiled = {prof["name"] for prof in profiles}
@@ -347,6 +349,8 @@ def widen(
         if n in profiled:
             continue
         vals = [float(np.asarray(transform.to_theta(zz))[i]) for zz in ok]
+        if vals:
+            unc["interval_kind"][n] = INTERVAL_WIDENED
         lo, hi = unc["interval"][n]
         unc["interval"][n] = [
             min([lo] + vals) if lo is not None else None,
@@ -355,6 +359,7 @@ def widen(
     for prof in profiles:
         n = prof["name"]
         unc["interval"][n] = [prof["lower"], prof["upper"]]
+        unc["interval_kind"][n] = INTERVAL_PROFILE
         if prof["lower"] is None or prof["upper"] is None:
             # a profile that does not rise past its threshold on a side bounds the
             # parameter on the other side at most: no standard error, whatever the

@@ -34,7 +34,15 @@ from micromech._checks import NotFiniteJSON, loads_finite
 from micromech.params import to_public
 
 from .profile import describe, widen
-from .uncertainty import RESIDUAL_SDS, analyse, residual_check, summarise  # noqa: F401
+from .uncertainty import (  # noqa: F401
+    INTERVAL_ONE_SIGMA,
+    INTERVAL_PROFILE,
+    INTERVAL_WIDENED,
+    RESIDUAL_SDS,
+    analyse,
+    residual_check,
+    summarise,
+)
 
 __all__ = ["FORMAT", "build_result", "parameter_table", "read_json", "write_json"]
 
@@ -177,6 +185,7 @@ def build_result(
         "std_serial": unc["std_serial"],
         "serial_correlation": serial,
         "interval": unc["interval"],
+        "interval_kind": unc["interval_kind"],
         "status": unc["status"],
         "correlation": unc["correlation"],
         "identifiability": unc["identifiability"],
@@ -243,8 +252,9 @@ def build_result(
 
 def parameter_table(doc: dict) -> list[str]:
     """The fitted parameters of a result document as lines of a table: name, value, one
-    standard error (``std``), status and ``interval`` (one sigma, ``theta(z -+ std_z)``,
-    or a profile's 95 % bounds for a profiled parameter), in public units.
+    standard error (``std``), status and ``interval`` (by its ``interval_kind``: one
+    sigma, ``theta(z -+ std_z)``; that joined with the profiles' compatible points; or a
+    profile's 95 % bounds for a profiled parameter), in public units.
 
     Where the residuals are materially serially correlated (``serial_correlation``'s
     ``material``), a column after ``std`` gives ``std_serial``, the error that allows for
@@ -257,6 +267,11 @@ def parameter_table(doc: dict) -> list[str]:
     if not names:
         return ["no fitted parameters"]
     profiled = {p["name"] for p in doc.get("profiles") or []}
+    # (results written before session 32 have no interval_kind: a profiled parameter's
+    # interval is its profile's, the others' one sigma)
+    kinds = doc.get("interval_kind") or {
+        n: INTERVAL_PROFILE if n in profiled else INTERVAL_ONE_SIGMA for n in names
+    }
 
     def num(x, digits):
         text = "-" if x is None else f"{x:.{digits}g}"
@@ -269,7 +284,7 @@ def parameter_table(doc: dict) -> list[str]:
         value = doc["values"][n]
         std = doc["std"].get(n)
         lo, hi = (doc.get("interval") or {}).get(n) or (None, None)
-        if n in profiled:
+        if kinds.get(n) == INTERVAL_PROFILE:
             if lo is None and hi is None:
                 where = "profile: no bound"
             elif lo is None:
@@ -281,7 +296,8 @@ def parameter_table(doc: dict) -> list[str]:
         elif lo is None or hi is None:
             where = ""
         else:
-            where = f"1 sigma: {num(lo, 4)} to {num(hi, 4)}"
+            label = "1 sigma and profiles" if kinds.get(n) == INTERVAL_WIDENED else "1 sigma"
+            where = f"{label}: {num(lo, 4)} to {num(hi, 4)}"
         row = [n, num(value, 6), "" if std is None else f"+- {num(std, 2)}"]
         if serial:
             s_std = (doc.get("std_serial") or {}).get(n)

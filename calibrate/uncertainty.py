@@ -85,6 +85,14 @@ UNIDENTIFIABLE = 1.0
 SIGNIFICANT = 0.2  # |component| of a unit direction for a parameter to be named in it
 #: the largest bandwidth of a series, as a fraction of its readings (module docstring)
 BANDWIDTH_CAP = 0.5
+#: what an ``interval`` is (the result's ``interval_kind``): theta(z -+ std_z); that
+#: joined with the parameter's values at the profile-compatible points of the other
+#: parameters' profiles (:func:`calibrate.profile.widen`); a profiled parameter's own 95 %
+#: profile bounds
+INTERVAL_ONE_SIGMA = "one-sigma"
+INTERVAL_WIDENED = "one-sigma-and-profiles"
+INTERVAL_PROFILE = "profile-95"
+
 #: an inflation std_serial / std above this, for some parameter, is said plainly
 SERIAL_MATERIAL = 1.5
 
@@ -227,6 +235,8 @@ def analyse(
     cov_serial = (m / dof if dof > 0 else 1.0) * (a_plus @ serial.pop("meat") @ a_plus)
     std_z_serial = np.where(lost, np.inf, np.sqrt(np.maximum(np.diag(cov_serial), 0.0)))
     status, std, interval = {}, {}, {}
+    # (what each interval is; calibrate.profile.widen changes it)
+    interval_kind = dict.fromkeys(names, INTERVAL_ONE_SIGMA)
     for i, n in enumerate(names):
         sz = std_z[i]
         if not sz < unidentifiable:
@@ -282,6 +292,7 @@ def analyse(
         "serial_correlation": serial,
         "std_z": {n: _num(std_z[i]) for i, n in enumerate(names)},
         "interval": interval,
+        "interval_kind": interval_kind,
         "status": status,
         "correlation": {"names": names, "matrix": [[_num(c) for c in row] for row in corr]},
         "residual_variance": _num(s2),

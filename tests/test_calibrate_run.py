@@ -90,8 +90,13 @@ def test_the_command_prints_each_fitted_value_with_its_standard_error(tmp_path):
         assert float(cells[1]) == pytest.approx(doc["values"][name], rel=1e-5)
         assert cells[2] == "+-" and doc["std"][name] is not None
         assert float(cells[3]) == pytest.approx(doc["std"][name], rel=0.05)
+        if doc["serial_correlation"]["material"]:  # (then the serial error follows)
+            assert cells[4:6] == ["serial", "+-"]
+            assert float(cells[6]) == pytest.approx(doc["std_serial"][name], rel=0.05)
+            cells = cells[3:]
         assert cells[4] == doc["status"][name]
         lo, hi = doc["interval"][name]
+        assert doc["interval_kind"][name] == "one-sigma"  # (no profiles here)
         assert f"1 sigma: {lo:.4g} to {hi:.4g}" in row
 
 
@@ -108,7 +113,13 @@ def test_the_table_gives_a_profiled_parameter_its_bounds_and_no_error():
     }
     _, a, b = parameter_table(doc)
     assert a.split()[:5] == ["a", "1.5", "+-", "0.25", "weak"]
+    assert a.endswith("1 sigma: 1.3 to 1.8")  # (a result without interval_kind)
     assert b.split()[:3] == ["b", "2e-05", "unidentifiable"] and "+-" not in b
+    assert b.endswith("profile (95 %): below 0.000381")
+    # the kind of each interval, where the result gives it: a's joined with b's profile
+    doc["interval_kind"] = {"a": "one-sigma-and-profiles", "b": "profile-95"}
+    _, a, b = parameter_table(doc)
+    assert a.endswith("1 sigma and profiles: 1.3 to 1.8")
     assert b.endswith("profile (95 %): below 0.000381")
 
 

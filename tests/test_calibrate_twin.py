@@ -114,6 +114,12 @@ def test_unidentifiable_parameters_are_reported_as_such(twin):
             assert doc["std"][n] > 0
     assert len(ident["singular_values"]) == 5
     assert ident["singular_values"] == sorted(ident["singular_values"], reverse=True)
+    # each interval says what it is: the profiled parameter's its profile's bounds
+    profiled = {p["name"] for p in doc["profiles"]}
+    for n, kind in doc["interval_kind"].items():
+        assert (kind == "profile-95") == (n in profiled), (n, kind)
+        if n not in profiled:
+            assert kind == ("one-sigma-and-profiles" if profiled else "one-sigma")
     # delta_b_mm is the weakest: never reported as precise (std of log above 0.1, about
     # 10 %), and profiled when the linearised analysis cannot bound it at all
     assert doc["status"]["delta_b_mm"] != "identified"

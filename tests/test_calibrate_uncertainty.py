@@ -108,6 +108,7 @@ def test_a_weak_parameter_keeps_a_number_and_is_flagged():
     assert 0.1 <= out["std_z"]["k_n0"] < 1.0
     assert out["std"]["k_n0"] == pytest.approx(out["std_z"]["k_n0"])  # theta = exp(0) = 1
     lo, hi = out["interval"]["k_n0"]
+    assert out["interval_kind"] == dict.fromkeys(NAMES, "one-sigma")
     assert lo == pytest.approx(np.exp(-out["std_z"]["k_n0"]))
     assert hi == pytest.approx(np.exp(out["std_z"]["k_n0"]))
 
@@ -579,6 +580,10 @@ def test_a_parameter_whose_profile_stays_flat_on_a_side_is_not_called_identified
     assert wide["status"]["xi"] == "unidentifiable"
     assert wide["std"]["xi"] is None and wide["std_z"]["xi"] is None
     assert wide["interval"]["xi"] == [prof["lower"], None]
+    # (what each interval is: xi's the profile's bounds; k_p0's its one sigma joined with
+    # the values of xi's compatible profile points; the input's left as it was)
+    assert wide["interval_kind"] == {"k_p0": "one-sigma-and-profiles", "xi": "profile-95"}
+    assert unc["interval_kind"] == {"k_p0": "one-sigma", "xi": "one-sigma"}
     assert wide["std_conditional"]["xi"] == unc["std"]["xi"]  # (the Jacobian's, kept)
     assert describe(prof).startswith(f"xi > {np.exp(-1.0):.3g} (profile, 95 %); no upper")
 
@@ -623,6 +628,7 @@ def test_a_profiled_parameter_is_widened_by_the_other_profiles_points():
     assert wide["status"]["phi_mu_deg"] != "identified"
     assert wide["std_z"]["phi_mu_deg"] >= 0.5 * np.ptp(phi)
     assert wide["interval"]["phi_mu_deg"] == [profs[0]["lower"], profs[0]["upper"]]
+    assert wide["interval_kind"] == dict.fromkeys(["phi_mu_deg", "e_ref"], "profile-95")
     assert wide["status"]["e_ref"] == "unidentifiable" and wide["std"]["e_ref"] is None
 
 
