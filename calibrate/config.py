@@ -684,9 +684,14 @@ def _stress_end(ctx, where, scene, args, data: LabTest, data_path: Path) -> None
     scene_end = float(_scene_defaults(scene)["stress_end_kpa"])
     given = args.get("stress_end_kpa")
     # far above (STRESS_EXCESS times): the units look wrong, which _check_units says; the
-    # scene's default (or the value given) is kept then, not a stress of tens of MPa
-    if given is None and top <= STRESS_EXCESS * scene_end:
-        args["stress_end_kpa"] = top * (1.0 + STRAIN_MARGIN)
+    # scene's default (or the value given) is kept then, not a stress of tens of MPa. Not
+    # above the start either (MPa under a kPa header): the loading must end above p0_kpa
+    # (micromech.scenes refuses it since session 32), so the default is kept and the
+    # units are said as well
+    p0 = float(args.get("p0_kpa", _scene_defaults(scene)["p0_kpa"]))
+    derived = top * (1.0 + STRAIN_MARGIN)
+    if given is None and top <= STRESS_EXCESS * scene_end and derived > p0:
+        args["stress_end_kpa"] = derived
     elif given is not None and given * (1 + 1e-9) < top <= STRESS_EXCESS * given:
         ctx.fail(
             f"{where}stress_end_kpa",

@@ -383,8 +383,12 @@ def test_a_stress_end_below_the_data_is_refused_and_left_out_is_the_data_s(folde
     assert "stress_end_kpa" not in cfg.tests[0].scene_args
     (line,) = cfg.warnings
     assert f"x stress_end_kpa = {default:g} kPa; expected at most 100 x stress_end_kpa" in line
-    # in MPa, left out: said against the scene's default (the simulated end is the data's)
-    (line,) = load(factor=1e-3).warnings
+    # in MPa, left out: said against the scene's default, which is simulated (the data's
+    # 0.824 kPa lies below p0_kpa = 10, where the loading starts: it ran an unloading
+    # before session 32, and is refused as an end since)
+    cfg = load(factor=1e-3)
+    assert "stress_end_kpa" not in cfg.tests[0].scene_args
+    (line,) = cfg.warnings
     assert f"the largest value is 0.8 kPa, {0.8 / default:.2g} x stress_end_kpa" in line, line
     assert "(the scene's default stress_end_kpa, about where such a test loads to; left " in line
 
