@@ -121,12 +121,79 @@ def _sizes(name: str) -> tuple[int, int | None] | None:
         parts, most = [name[len("axisym-") :]], 1
     else:
         return None
-    if len(parts) > most or not all(p.isdecimal() and int(p) >= 1 for p in parts):
+    # (0 is a size, refused as below the minimum, MIN_NODES, with the minimum named)
+    if len(parts) > most or not all(p.isdecimal() for p in parts):
         return None
     nt = int(parts[0])
     if most == 1:
         return nt, None
     return nt, int(parts[1]) if len(parts) > 1 else 2 * nt
+
+
+#: The least N of axisym-N and gauss-NxM, and M of gauss-NxM, that integrate exactly the
+#: moments of the contact normal the model is built from: the homogenisation's
+#: <n_i n_j> = delta_ij / 3 and, for the elastic compliance (the static hypothesis:
+#: strain from contact forces along n, twice), the degree-4 moments <n_i n_j n_k n_l> =
+#: (d_ij d_kl + d_ik d_jl + d_il d_jk) / 15. Gauss-Legendre with 2 N nodes in cos(theta)
+#: is exact to degree 4 N - 1 (N = 1: <n_3^4> = 1/9, not 1/5); M azimuths integrate
+#: cos(k phi) for k < M, and the degree-4 monomials hold k up to 4 (M = 4: <n_1^4> is
+#: 2/15, not 1/5; M = 3 misses the k = 3 of n_1^3 n_3). On the meridian (axisym-N, the
+#: azimuth in closed form) the same moments are <cos^2> = 1/3 and <cos^4> = 1/5.
+#: Before this check gauss-1x1 ran a drained triaxial of dense sand (e0 0.57) to a peak q
+#: of 13,750 kPa at p0 = 100 kPa (axisym-32: 324 kPa).
+MIN_NODES = 2
+MIN_AZIMUTHS = 5
+#: the moments every rule is checked against, and the tolerance (round-off of the
+#: largest rules' sums)
+MOMENT_TOL = 1e-9
+
+
+def _minimum_text() -> str:
+    return (
+        f"allowed: gauss-NxM with N >= {MIN_NODES} and M >= {MIN_AZIMUTHS} (gauss-N is "
+        f"gauss-Nx2N, so N >= {max(MIN_NODES, (MIN_AZIMUTHS + 1) // 2)}), axisym-N with "
+        f"N >= {MIN_NODES}, or bazant-oh-74"
+    )
+
+
+def moment_error(rule: Rule) -> float:
+    """The largest error of ``rule`` on the moments of the unit normal up to degree 4
+    (:data:`MIN_NODES`): <n_i n_j> = delta_ij / 3 and <n_i n_j n_k n_l> = (d_ij d_kl +
+    d_ik d_jl + d_il d_jk) / 15, or for a meridian rule <cos^2> = 1/3 and <cos^4> = 1/5;
+    and of the weights' sum, 1."""
+    n, w = np.asarray(rule.normals, float), np.asarray(rule.weights, float)
+    errors = [abs(w.sum() - 1.0)]
+    if rule.axisymmetric:
+        c2 = n[:, 0] ** 2
+        errors += [abs(w @ c2 - 1 / 3), abs(w @ c2**2 - 1 / 5)]
+        return max(errors)
+    eye = np.eye(3)
+    m2 = np.einsum("a,ai,aj->ij", w, n, n)
+    errors.append(np.max(np.abs(m2 - eye / 3)))
+    exact4 = (
+        np.einsum("ij,kl->ijkl", eye, eye)
+        + np.einsum("ik,jl->ijkl", eye, eye)
+        + np.einsum("il,jk->ijkl", eye, eye)
+    ) / 15
+    # (by pairs: n_i n_j once per orientation, then their products)
+    nn = np.einsum("ai,aj->aij", n, n).reshape(len(n), 9)
+    m4 = np.einsum("a,ap,aq->pq", w, nn, nn).reshape(3, 3, 3, 3)
+    errors.append(np.max(np.abs(m4 - exact4)))
+    return float(max(errors))
+
+
+def _check_moments(rule: Rule) -> Rule:
+    """``rule`` if it integrates the moments of :func:`moment_error` exactly (to
+    :data:`MOMENT_TOL`); otherwise refused, naming the least rules that do."""
+    err = moment_error(rule)
+    if not err <= MOMENT_TOL:
+        raise ValueError(
+            f"orientation rule {rule.name!r} is too coarse: it integrates the moments of "
+            "the contact normal the model is built from (<n_i n_j> = delta_ij/3 and the "
+            f"degree-4 moments of the elastic compliance) with an error of {err:.3g}; "
+            + _minimum_text()
+        )
+    return rule
 
 
 def _parse(name: str) -> Rule:
@@ -136,7 +203,7 @@ def _parse(name: str) -> Rule:
             "'bazant-oh-74', 'gauss-8x16' or 'axisym-12'"
         )
     if name in ("bazant-oh-74", "paper-74", "74"):
-        return bazant_oh_74()
+        return _check_moments(bazant_oh_74())
     sizes = _sizes(name)
     if sizes is None:
         raise ValueError(
@@ -145,6 +212,14 @@ def _parse(name: str) -> Rule:
             "scenes only, e.g. axisym-12)"
         )
     nt, nphi = sizes
+    if nt < MIN_NODES or (nphi is not None and nphi < MIN_AZIMUTHS):
+        given = f"N = {nt}" + (f", M = {nphi}" if nphi is not None else "")
+        raise ValueError(
+            f"orientation rule {name!r} is too coarse ({given}): it does not integrate "
+            "exactly the moments of the contact normal the model is built from "
+            "(<n_i n_j> = delta_ij/3 and the degree-4 moments of the elastic compliance); "
+            + _minimum_text()
+        )
     if nt > MAX_NODES or (
         nphi is not None and (nphi > MAX_AZIMUTHS or nt * nphi > MAX_ORIENTATIONS)
     ):
@@ -156,12 +231,15 @@ def _parse(name: str) -> Rule:
             "within 0.02 % of axisym-2048, the suite's reference; the nodes of such rules "
             "take tens of seconds, and memory grows as N squared)"
         )
-    return axisymmetric(nt) if nphi is None else gauss_product(nt, nphi)
+    return _check_moments(axisymmetric(nt) if nphi is None else gauss_product(nt, nphi))
 
 
 @functools.lru_cache(maxsize=64)
 def get_rule(name: str) -> Rule:
-    """Look a rule up by name: 'bazant-oh-74', 'gauss-NxM', 'axisym-N'."""
+    """Look a rule up by name: 'bazant-oh-74', 'gauss-NxM', 'axisym-N'. A rule too
+    coarse to integrate the degree-4 moments of the normal exactly (:data:`MIN_NODES`,
+    :data:`MIN_AZIMUTHS`) is refused; :func:`gauss_product` and :func:`axisymmetric`
+    build any size."""
     return _parse(name)
 
 
@@ -231,4 +309,4 @@ def _find(n, index: dict, v) -> int | None:
     return j if dist[j] <= 1e-9 else None
 
 
-RULE_NAMES_HELP = "bazant-oh-74, gauss-NxM, axisym-N"
+RULE_NAMES_HELP = "bazant-oh-74, gauss-NxM (N >= 2, M >= 5), axisym-N (N >= 2)"

@@ -596,7 +596,8 @@ STATE_CASES = [
     ),
     ("e0", 0.159, "e0=0.159 is not allowed"),
     ("rule", "lebedev-74", "unknown orientation rule 'lebedev-74'; allowed:"),
-    ("rule", "gauss-0x3", "unknown orientation rule 'gauss-0x3'"),
+    ("rule", "gauss-0x3", "orientation rule 'gauss-0x3' is too coarse (N = 0, M = 3)"),
+    ("rule", "gauss-1x1", "allowed: gauss-NxM with N >= 2 and M >= 5"),
     ("rule", "", "unknown orientation rule ''"),  # (was the scene's default, unsaid)
     # a huge rule: was a numpy MemoryError (a traceback from the command line)
     ("rule", "axisym-100000000", "'axisym-100000000' is too large; allowed: N <= 4096"),

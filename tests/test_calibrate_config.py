@@ -527,6 +527,18 @@ def test_the_warnings_are_said_before_the_run(folder):
         ),
         (lambda s: s + "\n[options]\nrobust = 'l1'\n", "options.robust", "huber"),
         (lambda s: s + "\n[options]\nrule = 'gauss-0'\n", "options.rule", "rule"),
+        (  # too coarse for the degree-4 moments of the normal (accepted, and run, before)
+            lambda s: s + "\n[options]\nrule = 'gauss-2x4'\n",
+            "options.rule",
+            "orientation rule 'gauss-2x4' is too coarse (N = 2, M = 4): it does not integrate "
+            "exactly the moments of the contact normal",
+        ),
+        (
+            lambda s: s + "\n[options]\nrule = 'axisym-1'\n",
+            "options.rule",
+            "allowed: gauss-NxM with N >= 2 and M >= 5 (gauss-N is gauss-Nx2N, so N >= 3), "
+            "axisym-N with N >= 2, or bazant-oh-74",
+        ),
         (
             lambda s: s.replace('data = "tx.csv"', 'data = "tx.csv"\ne0 = 2.5'),
             "tests[1].e0",

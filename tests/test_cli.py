@@ -264,8 +264,9 @@ def test_mixed_path_from_toml(tmp_path):
 def test_a_stopped_run_writes_no_row_of_a_state_the_model_refuses(tmp_path, capsys):
     """A dense packing (e0 0.2) pressed isotropically to 1 GPa leaves the packing
     relation's range (e < 0.16) at step 5: the check of that state stops the run
-    (status 3). Its row was written, the CSV's last (and with --rule gauss-2x2 a
-    drained triaxial's step 1, e = -1 and q = 8e32 kPa, was the summary's peak q); the
+    (status 3). Its row was written, the CSV's last (and with --rule gauss-2x2, a
+    rule refused since, a drained triaxial's step 1, e = -1 and q = 8e32 kPa, was the
+    summary's peak q); the
     rows now end with the state before it, and the summary speaks of those."""
     out = tmp_path / "dense.csv"
     args = ["simulate", "--scene", "isotropic", "--e0", "0.2", "--p0-kpa", "100"]
@@ -1096,6 +1097,18 @@ def one_triaxial_config(folder, toml: str, strain_pct_per_pct: float = 1.0):
     return config
 
 
+def test_calibrate_refuses_a_rule_too_coarse_with_exit_2(tmp_path, capsys):
+    # options.rule = "gauss-2x4" (or gauss-2, the same rule) ran the fit before: it misses
+    # the degree-4 moments of the normal that the elastic compliance is built from
+    config = one_triaxial_config(tmp_path, FIT_KP0 + '[options]\nrule = "gauss-2"\n')
+    argv = ["calibrate", config, "--out", tmp_path / "r.json", "--no-compile-cache"]
+    code, out, err = cli(argv, capsys)
+    assert code == 2 and out == "" and "Traceback" not in err, err
+    assert "key 'options.rule': orientation rule 'gauss-2' is too coarse (N = 2, M = 4)" in err
+    assert "allowed: gauss-NxM with N >= 2 and M >= 5" in err and "axisym-N with N >= 2" in err
+    assert not (tmp_path / "r.json").exists()
+
+
 def test_a_p0_in_mpa_is_refused_with_exit_2(tmp_path, capsys):
     # a sand without grout whose q (kPa) is 2381 x p0_kpa = 0.1: p0 given in MPa
     config = one_triaxial_config(
@@ -1388,8 +1401,16 @@ def test_ctrl_c_in_reproduce_paper_after_it_removed_the_earlier_summary(
     [
         ("drained-triaxial", "foo", "unknown orientation rule 'foo'; allowed: 'bazant-oh-74'"),
         ("simple-shear", "foo", "unknown orientation rule 'foo'; allowed: 'bazant-oh-74'"),
-        ("simple-shear", "gauss-0x4", "unknown orientation rule 'gauss-0x4'; allowed: "),
-        ("drained-triaxial", "axisym-0", "unknown orientation rule 'axisym-0'; allowed: "),
+        ("simple-shear", "gauss-0x4", "orientation rule 'gauss-0x4' is too coarse (N = 0, M"),
+        (
+            "drained-triaxial",
+            "axisym-0",
+            "orientation rule 'axisym-0' is too coarse (N = 0): it does not integrate exactly "
+            "the moments of the contact normal",
+        ),
+        # (before: peak q 13,750 kPa at p0 = 100 kPa, exit 0)
+        ("drained-triaxial", "gauss-1x1", "orientation rule 'gauss-1x1' is too coarse (N = 1, M"),
+        ("drained-triaxial", "axisym-1", "orientation rule 'axisym-1' is too coarse (N = 1): "),
         ("simple-shear", "axisym-32", "rule 'axisym-32' is axisymmetric but scene 'simple-shear'"),
         ("mixed", "axisym-32", "rule 'axisym-32' is axisymmetric but scene 'mixed'"),
         ("mixed", "foo", "unknown orientation rule 'foo'; allowed: 'bazant-oh-74'"),
@@ -1403,6 +1424,8 @@ def test_a_bad_rule_names_the_flag(tmp_path, capsys, scene, rule, fragment):
     code, stdout, err = cli([*argv, "--out", tmp_path / "r.csv"], capsys)
     assert code == 2 and stdout == "" and "Traceback" not in err
     assert err.strip().startswith(f"micromech: error: --rule: {fragment}"), err
+    if "too coarse" in fragment:  # the least sizes are said
+        assert "allowed: gauss-NxM with N >= 2 and M >= 5" in err and "axisym-N with N >= 2" in err
     assert not (tmp_path / "r.csv").exists()
 
 

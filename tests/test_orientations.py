@@ -11,7 +11,15 @@ import numpy as np
 import pytest
 
 import micromech as mm
-from micromech.orientations import get_rule
+from micromech.orientations import (
+    MIN_AZIMUTHS,
+    MIN_NODES,
+    axisymmetric,
+    bazant_oh_74,
+    gauss_product,
+    get_rule,
+    moment_error,
+)
 
 
 def _dfact(n):
@@ -25,7 +33,7 @@ def sphere_mean(a, b, c):
     return _dfact(a - 1) * _dfact(b - 1) * _dfact(c - 1) / _dfact(a + b + c + 1)
 
 
-GAUSS_RULES = ["gauss-2x4", "gauss-3x6", "gauss-4x8", "gauss-6x12", "gauss-8x16"]
+GAUSS_RULES = ["gauss-2x5", "gauss-3x6", "gauss-4x8", "gauss-6x12", "gauss-8x16"]
 
 
 def monomial_error(rule, degree):
@@ -78,7 +86,7 @@ def test_bazant_oh_74_degree_claim_is_tight():
 
 
 @pytest.mark.parametrize(
-    "name", ["gauss-2x4", "gauss-3x6", "gauss-4x8", "gauss-6x12", "gauss-8x16"]
+    "name", ["gauss-2x5", "gauss-3x6", "gauss-4x8", "gauss-6x12", "gauss-8x16"]
 )
 def test_gauss_product_weights_and_normals(name):
     rule = get_rule(name)
@@ -95,7 +103,7 @@ def test_gauss_product_weights_and_normals(name):
 
 
 @pytest.mark.parametrize(
-    "name", ["gauss-2x4", "gauss-3x6", "gauss-4x8", "gauss-6x12", "gauss-8x16"]
+    "name", ["gauss-2x5", "gauss-3x6", "gauss-4x8", "gauss-6x12", "gauss-8x16"]
 )
 def test_gauss_product_exact_to_its_claimed_degree(name):
     rule = get_rule(name)
@@ -106,7 +114,7 @@ def test_gauss_product_exact_to_its_claimed_degree(name):
 def test_gauss_product_degree_claim():
     # the degree attribute follows the rule's construction: 2 nt Gauss-Legendre points in z
     # (exact to 4 nt - 1) and n_phi azimuths
-    for nt, nphi in [(2, 4), (3, 6), (6, 12), (6, 5), (8, 16)]:
+    for nt, nphi in [(2, 5), (3, 6), (6, 12), (6, 5), (8, 16)]:
         rule = get_rule(f"gauss-{nt}x{nphi}")
         assert rule.degree <= 4 * nt - 1
         assert rule.name == f"gauss-{nt}x{nphi}"
@@ -115,7 +123,8 @@ def test_gauss_product_degree_claim():
 
 @pytest.mark.parametrize("nt", [1, 2, 4, 8, 12])
 def test_axisym_rule_integrates_cos_powers(nt):
-    rule = get_rule(f"axisym-{nt}")
+    # (axisym-1 by its builder: get_rule refuses it, below)
+    rule = axisymmetric(nt) if nt < MIN_NODES else get_rule(f"axisym-{nt}")
     c, s = np.asarray(rule.normals).T
     w = np.asarray(rule.weights)
     assert rule.axisymmetric
@@ -150,7 +159,7 @@ def test_axisym_rule_with_azimuthal_average_reproduces_sphere_moments():
 @pytest.mark.parametrize(
     "name",
     [
-        "lebedev-74", "gauss-0x4", "gauss-3x0", "gauss-ax4", "gauss-", "axisym-0", "axisym-x",
+        "lebedev-74", "gauss-ax4", "gauss-", "axisym-x",
         "74x", "gauss-6x12x3", "gauss-6x", "gauss- 6x12", "axisym-+8",
     ],
 )  # fmt: skip
@@ -160,6 +169,63 @@ def test_unknown_rule_names_raise_naming_the_rule(name):
     msg = str(err.value)
     assert repr(name) in msg
     assert "bazant-oh-74" in msg and "gauss-NxM" in msg and "axisym-N" in msg
+
+
+def test_the_minimum_rules_are_the_least_that_integrate_the_degree_4_moments():
+    """The elastic compliance is a degree-4 moment of the normal and the homogenisation a
+    degree-2 one: gauss-NxM integrates both exactly from N = 2 and M = 5, axisym-N (the
+    meridian's <cos^2> = 1/3, <cos^4> = 1/5) from N = 2; a smaller one misses them by
+    more than 0.05. Every smaller rule is below the minimum, every other size above it."""
+    assert (MIN_NODES, MIN_AZIMUTHS) == (2, 5)
+    for nt in (1, 2, 3, 8):
+        for nphi in (1, 2, 3, 4, 5, 6, 7, 16):
+            err = moment_error(gauss_product(nt, nphi))
+            assert (err < 1e-12) == (nt >= MIN_NODES and nphi >= MIN_AZIMUTHS), (nt, nphi)
+            if err >= 1e-12:
+                assert err > 0.05
+        assert (moment_error(axisymmetric(nt)) < 1e-12) == (nt >= MIN_NODES)
+    assert moment_error(bazant_oh_74()) < 1e-12
+    # (the sphere's moments themselves, as the monomial test writes them)
+    assert monomial_error(gauss_product(2, 5), 4) < 1e-12
+    assert monomial_error(gauss_product(2, 4), 4) > 0.05
+
+
+@pytest.mark.parametrize(
+    ("name", "given"),
+    [
+        ("gauss-1x1", "N = 1, M = 1"),  # ran a drained triaxial to peak q 13,750 kPa
+        ("gauss-2x4", "N = 2, M = 4"),
+        ("gauss-2", "N = 2, M = 4"),
+        ("gauss-0x4", "N = 0, M = 4"),
+        ("gauss-3x0", "N = 3, M = 0"),
+        ("gauss-8x3", "N = 8, M = 3"),
+        ("axisym-1", "N = 1"),
+        ("axisym-0", "N = 0"),
+    ],
+)
+def test_a_rule_too_coarse_for_the_model_is_refused_with_the_minimum(name, given):
+    with pytest.raises(ValueError) as err:
+        get_rule(name)
+    msg = str(err.value)
+    assert msg.startswith(f"orientation rule {name!r} is too coarse ({given}): ")
+    assert "degree-4 moments" in msg
+    assert "gauss-NxM with N >= 2 and M >= 5" in msg and "axisym-N with N >= 2" in msg
+
+
+# every rule the project names (its defaults, references, docs, benchmarks and tests)
+# passes, to round-off
+SHIPPED = [
+    "bazant-oh-74", "74", "paper-74", "axisym-2", "axisym-4", "axisym-8", "axisym-32",
+    "axisym-128", "axisym-512", "axisym-1024", "gauss-2x5", "gauss-3x6", "gauss-4x8",
+    "gauss-5x9", "gauss-6", "gauss-6x12", "gauss-7", "gauss-8x8", "gauss-8x16",
+    "gauss-12x24", "gauss-12x30", "gauss-12x128", "gauss-16x128", "gauss-24x96",
+    "gauss-32x256", "gauss-48x512",
+]  # fmt: skip
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_every_rule_the_project_uses_integrates_the_degree_4_moments(name):
+    assert moment_error(get_rule(name)) < 1e-12
 
 
 def test_unknown_rule_rejected_by_config_and_simulate():

@@ -446,7 +446,7 @@ def test_a_later_command_loads_a_program_that_calls_lapack(tmp_path):
     # jaxlib looks up when the program is lowered: the process that loaded the program
     # (lowering nothing) died of SIGSEGV, exit 139, on every run after the first
     argv = [sys.executable, "-m", "micromech", "simulate", "--scene", "drained-triaxial"]
-    argv += ["--e0", "0.6", "--axial-strain-pct", "2", "--steps", "4", "--rule", "gauss-2x4"]
+    argv += ["--e0", "0.6", "--axial-strain-pct", "2", "--steps", "4", "--rule", "gauss-2x6"]
     argv += ["--compile-cache", str(tmp_path / "c")]
     rows = []
     for i in (1, 2):
