@@ -725,18 +725,20 @@ def mixed_path(sigma0_kpa, segments) -> Scene:
     segs = []
     for i, seg in enumerate(segments):
         seg = dict(seg)
+        # (counted from 1, as [[segments]] tables are read, and as calibrate's tests[N])
+        at = f"segment {i + 1} of {len(segments)}"
         steps = seg.pop("steps", DEFAULT_STEPS["mixed"])
         try:
             steps = _count("steps", steps, MAX_STEPS)
         except ValueError as exc:
-            raise ValueError(f"segment {i}: {exc}") from None
+            raise ValueError(f"{at}: {exc}") from None
         rows = []
         for comp in ("11", "22", "33", "23", "13", "12"):
             s_key, e_key = f"sigma_{comp}_kpa", f"eps_{comp}_pct"
             if s_key in seg and e_key in seg:
-                raise ValueError(f"segment {i}: give {s_key} or {e_key}, not both")
+                raise ValueError(f"{at}: give {s_key} or {e_key}, not both")
             if e_key in seg:
-                name, value = f"segment {i}: {e_key}", seg.pop(e_key)
+                name, value = f"{at}: {e_key}", seg.pop(e_key)
                 eps = _number(name, value)
                 if not abs(eps) < MAX_AXIAL_STRAIN_PCT:
                     raise ValueError(
@@ -745,7 +747,7 @@ def mixed_path(sigma0_kpa, segments) -> Scene:
                     )
                 rows.append(Row(f"eps_{comp}", eps / 100, True))
             elif s_key in seg:
-                name, value = f"segment {i}: {s_key}", seg.pop(s_key)
+                name, value = f"{at}: {s_key}", seg.pop(s_key)
                 sig = _number(name, value)
                 _at_most_max_stress(name, value, sig)
                 rows.append(Row(f"sig_{comp}", sig / 1000, True))
@@ -753,7 +755,7 @@ def mixed_path(sigma0_kpa, segments) -> Scene:
                 rows.append(Row(f"sig_{comp}", 0.0))
         if seg:
             raise ValueError(
-                f"segment {i}: unknown keys {sorted(seg)}; allowed: steps, sigma_IJ_kpa, "
+                f"{at}: unknown keys {sorted(seg)}; allowed: steps, sigma_IJ_kpa, "
                 "eps_IJ_pct with IJ in 11, 22, 33, 23, 13, 12"
             )
         segs.append(Segment(tuple(rows), steps))

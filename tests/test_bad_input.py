@@ -503,7 +503,7 @@ SCENE_CASES = [
         S.mixed_path,
         {"sigma0_kpa": 100, "segments": [{"steps": 0, "eps_11_pct": 1}]},
         "segments",
-        "segment 0: steps=0 is not allowed",
+        "segment 1 of 1: steps=0 is not allowed",
     ),
     # counts and values too large for a float: were a TypeError of np.isfinite and an
     # OverflowError

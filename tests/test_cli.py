@@ -660,7 +660,7 @@ def test_a_stress_far_beyond_grain_crushing_is_refused_by_its_flag(tmp_path, cap
     [
         # a traceback (OverflowError), and np.isfinite's message in place of the rule
         ("sigma0_kpa = 1" + "0" * 400, "sigma0_kpa=1" + "0" * 400 + " is not allowed; it must be"),
-        ("sigma0_kpa = 100\n[[segments]]\nsteps = " + "9" * 20, "segment 0: steps=99999"),
+        ("sigma0_kpa = 100\n[[segments]]\nsteps = " + "9" * 20, "segment 1 of 1: steps=99999"),
         # said without the file, by simulate()
         (
             "sigma0_kpa = 100\n" + "[[segments]]\nsteps = 600000\neps_11_pct = 1\n" * 2,

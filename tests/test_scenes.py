@@ -295,11 +295,11 @@ def test_bad_scene_arguments_name_the_field(builder, kwargs, field):
 @pytest.mark.parametrize(
     "sigma0,segment,fragment",
     [
-        (100, {"steps": "fifty", "eps_11_pct": 1}, "segment 0: steps='fifty'"),
-        (100, {"steps": 2.7, "eps_11_pct": 1}, "segment 0: steps=2.7"),
-        (100, {"steps": True, "eps_11_pct": 1}, "segment 0: steps=True"),
-        (100, {"steps": 5, "eps_11_pct": "x"}, "segment 0: eps_11_pct='x' is not allowed"),
-        (100, {"steps": 5, "sigma_22_kpa": False}, "segment 0: sigma_22_kpa=False"),
+        (100, {"steps": "fifty", "eps_11_pct": 1}, "segment 1 of 1: steps='fifty'"),
+        (100, {"steps": 2.7, "eps_11_pct": 1}, "segment 1 of 1: steps=2.7"),
+        (100, {"steps": True, "eps_11_pct": 1}, "segment 1 of 1: steps=True"),
+        (100, {"steps": 5, "eps_11_pct": "x"}, "segment 1 of 1: eps_11_pct='x' is not allowed"),
+        (100, {"steps": 5, "sigma_22_kpa": False}, "segment 1 of 1: sigma_22_kpa=False"),
         ("100", {"steps": 5, "eps_11_pct": 1}, "sigma0_kpa='100' is not allowed"),
         (-100, {"steps": 5, "eps_11_pct": 1}, "sigma0_kpa=-100 is not allowed"),
     ],
@@ -309,6 +309,15 @@ def test_mixed_path_takes_numbers_only(sigma0, segment, fragment):
     with pytest.raises(ValueError) as info:
         scenes.mixed_path(sigma0, [segment])
     assert fragment in str(info.value)
+
+
+def test_a_bad_segment_is_counted_from_1_as_the_path_file_s_tables():
+    """A path file's third [[segments]] table was "segment 2" (from 0), while calibrate
+    counts its [[tests]] from 1 (a first-use audit)."""
+    good = {"steps": 5, "eps_11_pct": 1}
+    with pytest.raises(ValueError) as info:
+        scenes.mixed_path(100, [good, good, {"steps": 0, "eps_11_pct": 2}])
+    assert str(info.value).startswith("segment 3 of 3: steps=0 is not allowed")
 
 
 @pytest.mark.parametrize(
@@ -341,8 +350,8 @@ def test_stresses_and_strains_beyond_what_a_sample_takes_are_refused(builder, kw
     "sigma0,segment,fragment",
     [
         ([100, 100, 100, 0, 0, -2e6], {"steps": 5, "eps_11_pct": 1}, "sigma0_kpa=[100"),
-        (100, {"steps": 5, "sigma_11_kpa": -1.5e6}, "segment 0: sigma_11_kpa=-1500000.0"),
-        (100, {"steps": 5, "eps_22_pct": -100.0}, "segment 0: eps_22_pct=-100.0"),
+        (100, {"steps": 5, "sigma_11_kpa": -1.5e6}, "segment 1 of 1: sigma_11_kpa=-1500000.0"),
+        (100, {"steps": 5, "eps_22_pct": -100.0}, "segment 1 of 1: eps_22_pct=-100.0"),
     ],
 )
 def test_a_mixed_path_beyond_what_a_sample_takes_is_refused(sigma0, segment, fragment):
