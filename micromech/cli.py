@@ -363,8 +363,8 @@ def _add_simulate(sub) -> None:
     n.add_argument(
         "--rule",
         metavar="NAME",
-        help="orientation rule: axisym-N (N >= 2), bazant-oh-74, gauss-NxM (N >= 2, M >= 5) "
-        "(default: the scene's, "
+        help="orientation rule: axisym-N (N >= 2), bazant-oh-74 (or paper-74, 74), "
+        "gauss-NxM (N >= 2, M >= 5; gauss-N is gauss-Nx2N) (default: the scene's, "
         "chosen for 0.5 %% accuracy and listed by 'micromech info': axisym-32 for most "
         "axisymmetric scenes, finer for some grouted ones, gauss-6x12 or finer otherwise)",
     )

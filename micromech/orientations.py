@@ -309,4 +309,7 @@ def _find(n, index: dict, v) -> int | None:
     return j if dist[j] <= 1e-9 else None
 
 
-RULE_NAMES_HELP = "bazant-oh-74, gauss-NxM (N >= 2, M >= 5), axisym-N (N >= 2)"
+RULE_NAMES_HELP = (
+    "bazant-oh-74 (or paper-74, 74), gauss-NxM (N >= 2, M >= 5; gauss-N is gauss-Nx2N), "
+    "axisym-N (N >= 2)"
+)
