@@ -742,9 +742,30 @@ def build_scene(args, steps: bool = True):
 
 
 def _peak_text(res) -> str:
-    """The summary's quantities: for simple shear the shear stress, the normal stress on
-    the shear plane and the shear strain gamma = 2 eps_12 (its axial strain is held at
-    zero); otherwise the peak of q with its axial strain, and the final eps_vol."""
+    """The summary's quantities, those of the scene: for simple shear the shear stress,
+    the normal stress on the shear plane and the shear strain gamma = 2 eps_12 (its axial
+    strain is held at zero); for an undrained test the peak of q and the final p' and
+    excess pore pressure (its eps_vol is 0); for the stress-controlled compressions
+    (isotropic, oedometer: q is 0 or follows from K0) the final stress, strain and void
+    ratio; otherwise the peak of q with its axial strain, and the final eps_vol."""
+    if res.scene == "isotropic":
+        return (
+            f"final p' {res['p_kPa'][-1]:.4g} kPa, eps_vol {res['eps_vol_pct'][-1]:.4g} %, "
+            f"void ratio {res['void_ratio'][-1]:.4g}"
+        )
+    if res.scene == "oedometer":
+        sa, sr = res["sigma_axial_kPa"][-1], res["sigma_radial_kPa"][-1]
+        k0 = f"{sr / sa:.3g}" if sa != 0 else "-"
+        return (
+            f"final sigma_axial {sa:.4g} kPa at eps_axial {res['eps_axial_pct'][-1]:.4g} % "
+            f"(K0 = sigma_radial / sigma_axial {k0}), void ratio {res['void_ratio'][-1]:.4g}"
+        )
+    if res.scene == "undrained-triaxial":
+        pk = res.peak()
+        return (
+            f"peak q {pk['q_kPa']:.4g} kPa at eps_axial {pk['eps_axial_pct']:.4g} %; "
+            f"final p' {res['p_kPa'][-1]:.4g} kPa, u {res['u_kPa'][-1]:.4g} kPa"
+        )
     if res.scene == "simple-shear":
         tau, gamma = res["sigma_12_kPa"], 2.0 * res["eps_12_pct"]
         i = int(np.nanargmax(np.abs(tau)))

@@ -261,6 +261,35 @@ def test_mixed_path_from_toml(tmp_path):
     assert abs(cols["q_kPa"][-1]) < 0.2 * cols["q_kPa"][10]  # and unloaded toward q = 0
 
 
+@pytest.mark.parametrize(
+    ("scene", "flags", "said", "unsaid"),
+    [
+        ("isotropic", [], ["final p' {p_kPa}", "eps_vol {eps_vol_pct}", "void ratio {void_ratio}"],
+         "peak q"),
+        ("oedometer", [], ["final sigma_axial {sigma_axial_kPa} kPa at eps_axial {eps_axial_pct}",
+         "(K0 = sigma_radial / sigma_axial {K0})", "void ratio {void_ratio}"], "peak q"),
+        ("undrained-triaxial", ["--axial-strain-pct", "2"],
+         ["peak q", "final p' {p_kPa} kPa, u {u_kPa} kPa"], "eps_vol"),
+    ],
+)  # fmt: skip
+def test_the_summary_gives_the_quantities_of_the_scene(
+    scene, flags, said, unsaid, tmp_path, capsys
+):
+    """A first-use audit: the summary said "peak q 0 kPa at eps_axial 0 %" of an
+    isotropic test, the peak q of an oedometer's K0 loading, and "final eps_vol 8.6e-14 %"
+    of an undrained one; each now gives what its test measures, at the CSV's last row."""
+    out = tmp_path / "r.csv"
+    argv = ["simulate", "--scene", scene, "--e0", "0.6", *STEPS, *flags, "--out", out]
+    code, stdout, _ = cli(argv, capsys)
+    assert code == 0
+    cols = read(out)
+    last = {k: f"{v[-1]:.4g}" for k, v in cols.items()}
+    last["K0"] = f"{cols['sigma_radial_kPa'][-1] / cols['sigma_axial_kPa'][-1]:.3g}"
+    for text in said:
+        assert text.format(**last) in stdout, (text, stdout)
+    assert unsaid not in stdout
+
+
 def test_a_stopped_run_writes_no_row_of_a_state_the_model_refuses(tmp_path, capsys):
     """A dense packing (e0 0.2) pressed isotropically to 1 GPa leaves the packing
     relation's range (e < 0.16) at step 5: the check of that state stops the run
@@ -277,7 +306,8 @@ def test_a_stopped_run_writes_no_row_of_a_state_the_model_refuses(tmp_path, caps
     assert len(cols["q_kPa"]) == 5 and cols["step"][-1] == 4  # states 0-4; 5 refused
     assert np.all(cols["void_ratio"] >= 0.16) and np.all(np.diff(cols["p_kPa"]) > 0)
     assert f"{len(cols['q_kPa'])} rows, to step 4" in stdout
-    assert f"final eps_vol {cols['eps_vol_pct'][-1]:.4g} %" in stdout
+    assert f"eps_vol {cols['eps_vol_pct'][-1]:.4g} %" in stdout
+    assert f"void ratio {cols['void_ratio'][-1]:.4g};" in stdout
 
 
 def test_stopped_run_writes_rows_and_exits_3(tmp_path, capsys):
