@@ -55,6 +55,7 @@ FILE_SECONDS = {
     "test_contact.py": 10,
     "test_analysis.py": 10,
     "test_calibrate_threads.py": 9,
+    "test_readme.py": 16,
 }
 
 
