@@ -13,6 +13,8 @@ from pathlib import Path
 
 import numpy as np
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.patches import Patch
 
 from micromech._atomic import atomic_write
 
@@ -72,6 +74,9 @@ def _array(name: str, values, shape: tuple) -> np.ndarray:
 def plot_fit(tests: list[dict], quantities: list[str], *, title: str = "") -> Figure:
     """Data (points) and model (lines) of several tests, one panel per quantity.
 
+    One colour per test; the legend (first panel) says which marks are data and which
+    model, then names each test's colour.
+
     Parameters
     ----------
     tests : list of dict
@@ -107,6 +112,7 @@ def plot_fit(tests: list[dict], quantities: list[str], *, title: str = "") -> Fi
     fig = Figure(figsize=(4.2 * n, 3.4), layout="constrained")
     axes = fig.subplots(1, n, squeeze=False)[0]
     colours = [f"C{i % 10}" for i in range(len(tests))]
+    has_data = has_model = False
     for ax, q in zip(axes, quantities, strict=True):
         for t, c in zip(tests, colours, strict=True):
             d, m = t.get("data", {}), t.get("model", {})
@@ -118,12 +124,23 @@ def plot_fit(tests: list[dict], quantities: list[str], *, title: str = "") -> Fi
                 else:
                     style = {"marker": ".", "ms": 2.5, "alpha": 0.6}
                 ax.plot(d["eps_axial_pct"], d[q], ls="none", color=c, **style)
+                has_data = True
             if q in m:
-                ax.plot(m["eps_axial_pct"], m[q], "-", lw=1.4, color=c, label=t["name"])
+                ax.plot(m["eps_axial_pct"], m[q], "-", lw=1.4, color=c)
+                has_model = True
         ax.set_xlabel("axial strain (%)")
         ax.set_ylabel(_label(q))
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=7, frameon=False)
+    # the legend: what is data (markers) and what model (lines), in grey, then the colour
+    # of each test (a test's dots and line share it: one entry per test named neither)
+    grey = "0.35"
+    handles = []
+    if has_data:
+        handles.append(Line2D([], [], ls="none", marker="o", ms=4, color=grey, label="data"))
+    if has_model:
+        handles.append(Line2D([], [], ls="-", lw=1.4, color=grey, label="model"))
+    handles += [Patch(color=c, label=t["name"]) for t, c in zip(tests, colours, strict=True)]
+    axes[0].legend(handles=handles, fontsize=7, frameon=False)
     if title:
         fig.suptitle(title)
     return fig

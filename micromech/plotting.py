@@ -439,7 +439,13 @@ def injection_figure(
     axes[1, 1].set(ylabel=r"small-strain $G_0$ (MPa)", xlabel=distance_label)
     axes[1, 1].legend(loc="best")
     for ax in axes.flat:
-        ax.set_ylim(bottom=0)
+        # from 0, with room above the largest value: autoscaling's margin is 5 % of the
+        # data's range, which on an axis from 0 is a sliver (phi from 40 to 41 deg put the
+        # top point on the frame, its marker cut in half)
+        ys = np.concatenate([np.asarray(line.get_ydata(), float) for line in ax.get_lines()])
+        ys = ys[np.isfinite(ys)]
+        top = float(ys.max()) if ys.size else 0.0
+        ax.set_ylim(bottom=0, top=1.08 * top if top > 0 else None)
     if title:
         fig.suptitle(title)
     return fig

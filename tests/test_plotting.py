@@ -79,6 +79,30 @@ def test_stiffness_decay_figure_draws_G_over_G0_on_positive_strains():
     assert ox.tolist() == [0.05] and oy[0] == pytest.approx(1.0 - 0.25 * 0.5)
 
 
+def test_injection_figure_leaves_room_above_the_largest_value():
+    # phi from 40 to 41 deg on an axis from 0: autoscaling's 5 % of the data's range put
+    # the top point on the frame, its marker cut in half
+    n = 4
+    props = an.GroutProperties(
+        zeta=np.linspace(0.2, 0.1, n),
+        fad0_n=np.linspace(0.02, 0.01, n),
+        pressures_kpa=np.array([100.0, 300.0]),
+        peak_q_kpa=np.ones((n, 2)),
+        sigma1_kpa=np.ones((n, 2)),
+        peak_strain_pct=np.ones((n, 2)),
+        G0_mpa=np.array([[900.0, 1200.0]] * n),
+        c_kpa=np.linspace(300.0, 100.0, n),
+        phi_deg=np.linspace(40.0, 41.0, n),
+        r2=np.ones(n),
+        status=np.zeros((n, 2), int),
+    )
+    fig = pl.injection_figure(an.InjectionProfile(np.linspace(0.0, 1.5, n), props))
+    for ax in fig.axes:
+        top = max(np.max(ln.get_ydata()) for ln in ax.lines)
+        bottom, upper = ax.get_ylim()
+        assert bottom == 0 and upper >= 1.05 * top, (ax.get_ylabel(), upper, top)
+
+
 def test_figures_are_written_whole_by_save_figure(tmp_path):
     path = tmp_path / "a" / "b" / "fig.png"
     assert pl.save_figure(pl.triaxial_figure([pl.curve(COMPRESSION, "c")]), path) == str(path)
@@ -244,6 +268,20 @@ def test_plot_fit_draws_data_and_model():
     (xd, yd), (xm, ym) = drawn(fig.axes[0])
     assert xd.tolist() == STRAIN.tolist() and yd.tolist() == (10.0 * STRAIN).tolist()
     assert ym.tolist() == (9.0 * STRAIN).tolist()
+
+
+def test_plot_fit_legend_tells_data_from_model():
+    # the legend listed one line per test, the model's: the data dots, in the same colour,
+    # were not in it, so which marks were measured and which computed was left to guess
+    other = dict(TEST, name="tx2")
+    fig = plots.plot_fit([TEST, other], ["q_kPa"])
+    legend = fig.axes[0].get_legend()
+    assert [t.get_text() for t in legend.get_texts()] == ["data", "model", "tx", "tx2"]
+    data, model = legend.legend_handles[:2]
+    assert data.get_linestyle() == "None" and data.get_marker() == "o"
+    assert model.get_linestyle() == "-" and model.get_marker() in ("None", "", None)
+    # the proxies are not drawn: the panel holds each test's data and model only
+    assert len(fig.axes[0].lines) == 4
 
 
 def test_plot_fit_draws_a_few_readings_over_the_model_line():
