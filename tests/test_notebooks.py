@@ -76,6 +76,9 @@ for label, std in table.items():
     assert np.all(std <= table["base"] * (1 + 1e-6)), label
     assert np.all(table["all"] <= std * (1 + 1e-6)), label
 assert single[best_label] < 0.75 * base_db
+# the table's interval column: the identified parameters' intervals are one sigma wide
+for n in ("fad0_n", "xi", "eta_b_mm", "beta"):
+    assert doc["interval_kind"][n].startswith("one-sigma"), doc["interval_kind"]
 """,
     "03_kfsdb_calibration.ipynb": """
 assert doc["loss"] < 0.1 * doc["start_loss"], (doc["loss"], doc["start_loss"])
@@ -86,6 +89,10 @@ for t in doc["tests"]:
 assert doc["residual_variance"] > 10.0, doc["residual_variance"]
 assert "exceed the noise level" in doc["residual_check"]["summary"], doc["residual_check"]
 assert all(min(t["rms_pct_of_max"].values()) > 2.0 for t in doc["tests"]), doc["tests"]
+# which error to use: the residuals are serially correlated, std_serial several times std
+assert doc["serial_correlation"]["material"], doc["serial_correlation"]
+serial_x = [doc["std_serial"][n] / doc["std"][n] for n in doc["fitted"] if doc["std"][n]]
+assert serial_x and min(serial_x) > 3.0, (doc["std"], doc["std_serial"])
 """,
     "04_sensitivity.ipynb": """
 m = smap["map"]  # tests x (fad0_n, xi, eta_b_mm, delta_b_mm, beta)
