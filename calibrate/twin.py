@@ -154,6 +154,12 @@ def _strains(strains_pct) -> np.ndarray:
     return strains
 
 
+def _toml_float(x: float) -> str:
+    """``x`` for the TOML file, at 12 significant digits: the start 1.4 x 0.01 is written
+    0.014, not 0.013999999999999999 (the float's repr); 12 digits keep it within 1e-12."""
+    return repr(float(f"{float(x):.12g}"))
+
+
 def write_twin(
     directory: str | os.PathLike,
     *,
@@ -188,7 +194,7 @@ def write_twin(
         f"fit = [{', '.join(repr(n).replace(chr(39), chr(34)) for n in fit)}]",
         "",
         "[grout]",
-        *[f"{n} = {v!r}" for n, v in start.items()],
+        *[f"{n} = {_toml_float(v)}" for n, v in start.items()],
         "",
         "[options]",
         'optimiser = "lm"',
@@ -202,8 +208,8 @@ def write_twin(
             "",
             "[[tests]]",
             'scene = "drained-triaxial"',
-            f"p0_kpa = {t.meta['p0_kpa']!r}",
-            f"e0 = {t.meta['e0']!r}",
+            f"p0_kpa = {_toml_float(t.meta['p0_kpa'])}",
+            f"e0 = {_toml_float(t.meta['e0'])}",
             f'data = "{t.name}.csv"',
             f"columns = {list(COLUMNS)!r}".replace("'", '"'),
             f"steps = {steps}",

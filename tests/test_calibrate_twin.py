@@ -523,3 +523,15 @@ def test_read_json_names_the_file_it_cannot_read(tmp_path, content, fragment):
         read_json(path)
     assert str(info.value).startswith(f"{str(path)!r}: ")
     assert fragment in str(info.value)
+
+
+def test_write_twin_writes_short_decimals(tmp_path):
+    """The start 1.4 x 0.01 was written fad0_n = 0.013999999999999999 (the float's repr),
+    which the notebook printed; at 12 significant digits it reads 0.014, within 1e-12 of
+    twin_start's value."""
+    path = write_twin(tmp_path / "twin", steps=20, points=3)
+    text = path.read_text()
+    assert "fad0_n = 0.014\n" in text and "9999" not in text, text
+    cfg = load_config(path)
+    for n, v in twin_start().items():
+        assert cfg.grout_values[n] == pytest.approx(v, rel=1e-12), n
