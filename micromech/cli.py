@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import errno
 import inspect
 import json
 import math
@@ -1050,6 +1051,7 @@ def _cmd_reproduce_paper(args) -> int:
         from .paper import reproduce_paper
     except ModuleNotFoundError as exc:
         _missing_module(exc, ("micromech.paper",), "reproduce-paper")
+    _check_paper_targets(args.out)
     try:
         os.makedirs(args.out, exist_ok=True)
     except OSError as exc:  # (a name too long, say: the checks above create nothing)
@@ -1060,6 +1062,29 @@ def _cmd_reproduce_paper(args) -> int:
     reproduce_paper(args.out, quick=args.quick, progress=_say)
     print(f"micromech reproduce-paper: results in {args.out}")
     return EXIT_OK
+
+
+def _check_paper_targets(out: str) -> None:
+    """Refuse an --out where a file of the run cannot be written (micromech.paper's
+    ``check_targets``: ``tests`` not a directory, a file name held by a directory, a
+    device or a pipe), before the run: found when its files were published, such a
+    conflict cost the whole run and the earlier summary.json."""
+    try:
+        from .paper import check_targets
+    except ImportError:  # (a stand-in module without it: nothing to check)
+        return
+    try:
+        check_targets(out)
+    except OSError as exc:
+        folder = exc.errno == errno.EEXIST and exc.filename == os.path.join(out, "tests")
+        writes = "its CSVs in that folder" if folder else "a file of that name there"
+        raise UsageError(
+            f"--out {out!r}: {exc.filename!r} {exc.strerror}; reproduce-paper writes "
+            f"{writes} (nothing was written; move it away or choose another --out)"
+        ) from None
+    tests = os.path.join(out, "tests")
+    if os.path.isdir(tests):
+        _check_writable_dir(tests, f"--out {out!r}: {tests!r}")
 
 
 def _say(*args, **kwargs) -> None:

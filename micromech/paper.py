@@ -25,6 +25,7 @@ is always that of the files beside it.
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import math
 import os
@@ -56,6 +57,41 @@ RULE = None
 STEPS = 400
 QUICK_STEPS = 120
 G_ONSET_TOL = 0.01  # damage onset: G below (1 - tol) G0
+#: the figures written to ``out_dir``, in the order they are made (:func:`_figures`)
+FIGURES = (
+    "fig1_clean_sand.png",
+    "fig2_intra-j-0175.png",
+    "fig3_intra-j-023.png",
+    "fig5_cement_content.png",
+    "fig_stiffness_decay.png",
+    "fig5_stiffness_decay.png",
+    "fig_envelopes.png",
+    "fig_cohesion_vs_zeta.png",
+    "fig_critical_state.png",
+)
+SUMMARY = "summary.json"
+TESTS_DIR = "tests"
+
+
+def output_names() -> list[str]:
+    """Every file :func:`reproduce_paper` writes, relative to ``out_dir``: one CSV per
+    test in ``tests/``, the figures, and ``summary.json`` (last)."""
+    csvs = [os.path.join(TESTS_DIR, f"{t['name']}.csv") for t in programme()]
+    return [*csvs, *FIGURES, SUMMARY]
+
+
+def check_targets(out_dir) -> None:
+    """Raise an OSError naming the path where a file that :func:`reproduce_paper` writes
+    cannot be, before the run: ``tests`` there that is not a directory, or a file name
+    held by a directory, a device, a pipe, or a link that leads back to itself (each is
+    replaced by a regular file, micromech._atomic). Found at the end, such a conflict
+    cost the whole run, after the earlier ``summary.json`` had been removed."""
+    out_dir = os.fspath(out_dir)
+    tests = os.path.join(out_dir, TESTS_DIR)
+    if os.path.lexists(tests) and not os.path.isdir(tests):
+        raise FileExistsError(errno.EEXIST, "exists and is not a directory", tests)
+    for name in output_names():
+        write_target(os.path.join(out_dir, name))
 
 
 def _zeta_material(zeta: float) -> Material:
@@ -323,10 +359,16 @@ def reproduce_paper(out_dir: str, quick: bool = False, progress=print) -> dict:
         against zeta fit, the section 9 checks, settings and timings. A number that is
         not finite (a damage onset never reached: NaN here) is null in the file, with
         ``<key>_reason`` beside it saying why (:func:`strict_json`): strict JSON.
+
+    Raises
+    ------
+    OSError
+        Before the run, where one of its files cannot be written (:func:`check_targets`).
     """
     say = progress if progress is not None else (lambda _msg: None)
     out_dir = os.fspath(out_dir)
-    os.makedirs(os.path.join(out_dir, "tests"), exist_ok=True)
+    check_targets(out_dir)  # (before the run, not when its files are published)
+    os.makedirs(os.path.join(out_dir, TESTS_DIR), exist_ok=True)
     # every file is made in a folder inside out_dir and published once the run is done
     # (_publish): a run that fails or is interrupted before then leaves out_dir as it was
     stage = tempfile.mkdtemp(prefix=".reproduce-paper-", dir=out_dir)

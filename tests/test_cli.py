@@ -962,6 +962,48 @@ def test_reproduce_paper_hook(tmp_path, capsys, monkeypatch):
     assert code == 2 and "--compile-cache" in err and len(calls) == 3
 
 
+@pytest.mark.parametrize(
+    ("blocked", "what"),
+    [
+        ("fig_envelopes.png", "exists and is not a regular file"),
+        ("summary.json", "exists and is not a regular file"),
+        ("tests/clean-p100.csv", "exists and is not a regular file"),
+        ("tests", "exists and is not a directory"),
+    ],
+    ids=["figure", "summary", "csv", "tests-a-file"],
+)
+def test_reproduce_paper_refuses_a_blocked_file_before_the_run(
+    blocked, what, tmp_path, capsys, monkeypatch
+):
+    # a directory where a figure goes was found when the files were published: the whole
+    # run, then exit 2 with the earlier summary.json deleted and some files replaced; a
+    # file 'tests' gave "File exists '.../tests'", without the flag
+    from micromech import paper
+
+    ran = []
+    monkeypatch.setattr(paper, "_reproduce", lambda *a: ran.append(a) or {})
+    target = tmp_path / "paper"
+    (target / "tests").mkdir(parents=True)
+    if blocked == "tests":
+        (target / "tests").rmdir()
+        (target / "tests").write_text("a file\n")
+    else:
+        (target / blocked).mkdir()
+    if blocked != "summary.json":
+        (target / "summary.json").write_text("{}")
+    before = sorted(str(p.relative_to(target)) for p in target.rglob("*"))
+    code, stdout, err = cli(["reproduce-paper", "--out", target, "--quick"], capsys)
+    assert code == 2 and stdout == "" and ran == [] and "Traceback" not in err
+    path = os.path.join(target, blocked)
+    assert err.startswith(f"micromech: error: --out {str(target)!r}: {path!r} {what}"), err
+    assert sorted(str(p.relative_to(target)) for p in target.rglob("*")) == before
+    if blocked != "summary.json":
+        assert (target / "summary.json").read_text() == "{}"
+    with pytest.raises(FileExistsError, match=what):  # (the library refuses it too)
+        paper.reproduce_paper(target, quick=True, progress=None)
+    assert ran == []
+
+
 def test_missing_hook_module_is_a_clear_error(tmp_path, capsys, monkeypatch):
     monkeypatch.setitem(sys.modules, "micromech.paper", None)
     code, _, err = cli(["reproduce-paper", "--out", tmp_path / "p"], capsys)

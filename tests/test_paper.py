@@ -49,6 +49,10 @@ def test_outputs_written(run):
             assert fh.read(8) == b"\x89PNG\r\n\x1a\n"
     assert {t["name"] for t in tests} == set(summary["tests"])
     assert all(t["status"] == 0 for t in summary["tests"].values())
+    # the names checked before a run (paper.check_targets) are those it writes
+    assert summary["figures"] == list(paper.FIGURES)
+    written = sorted(str(p.relative_to(out)) for p in out.rglob("*") if p.is_file())
+    assert written == sorted(paper.output_names())
 
 
 def strict_loads(text):
