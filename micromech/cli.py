@@ -6,8 +6,9 @@ positive; every parameter carries its unit in its name (``micromech info`` lists
 
 Exit codes: 0 success; 2 bad input (a message ``micromech: error: ...`` names the flag,
 or the file and its field, and what is allowed, no traceback); 3 the simulation stopped
-early (the rows computed so far are written, the reason is printed); 130 a calibration
-interrupted by Ctrl-C (its best result so far is on disk; ``--resume`` continues from it).
+early (the rows computed so far are written, the reason is printed); 130 a command
+interrupted by Ctrl-C (a calibration's best result so far is on disk; ``--resume``
+continues from it), 143 by SIGTERM, handled as Ctrl-C (main's :func:`_taking_interrupts`).
 """
 
 from __future__ import annotations
@@ -844,6 +845,7 @@ def _cmd_simulate(args) -> int:
         unroll=UNROLL,
     )
     wall = time.perf_counter() - t0
+    _raise_if_interrupted()  # (an interrupt whose KeyboardInterrupt was lost: no CSV)
     res.to_csv(args.out)
     wrote = args.out
     if args.plot is not None:
@@ -852,11 +854,13 @@ def _cmd_simulate(args) -> int:
         title = result_title(res, _material_text(args, res))
         save_figure(result_figure(res, title=title), args.plot)
         wrote = f"{args.out} and {args.plot}"
-    print(
+    line = (
         f"{res.scene}: status {res.status} ({STATUS_NAME.get(res.status, '?')}), "
         f"{res.message}; {len(res['q_kPa'])} rows, to step {int(res['step'][-1])}; "
         f"{_peak_text(res)}; wall {wall:.1f} s; wrote {wrote}"
     )
+    _raise_if_interrupted()
+    print(line)
     default = _default_steps(args, mat) if args.steps is not None else None
     if default is not None and args.steps < default / COARSE_FRACTION:
         print(
@@ -1060,6 +1064,7 @@ def _cmd_reproduce_paper(args) -> int:
         ) from None
     _use_compile_cache(args)
     reproduce_paper(args.out, quick=args.quick, progress=_say)
+    _raise_if_interrupted()  # (an interrupt whose KeyboardInterrupt was lost)
     print(f"micromech reproduce-paper: results in {args.out}")
     return EXIT_OK
 
@@ -1208,6 +1213,7 @@ def _cmd_calibrate(args) -> int:
             resume=args.resume,
             warn=_warn,  # (data that look wrong: on stderr, --quiet or not)
         )
+        _raise_if_interrupted()  # (an interrupt whose KeyboardInterrupt was lost)
     except KeyboardInterrupt:
         if _file_stamp(args.out) == before:  # stopped before the first result was written
             kept = " (the file there is an earlier one, unchanged)" if before else ""
@@ -1264,6 +1270,63 @@ def leave_interrupted(code: int = EXIT_INTERRUPTED) -> None:
     os._exit(code)
 
 
+#: the signals the command line takes as an interrupt: SIGINT (Ctrl-C) and SIGTERM (as
+#: Ctrl-C, so that a run stopped by ``kill`` or a job scheduler removes its hidden folder
+#: and leaves its outputs as documented); an interrupted command exits 128 + the signal
+INTERRUPT_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+#: the interrupts received during the command run by main, in order
+_received: list[int] = []
+
+
+def _interrupt(signum, frame):
+    """The command line's handler of :data:`INTERRUPT_SIGNALS`: Python's own for SIGINT
+    (raise KeyboardInterrupt), and the signal recorded, since a KeyboardInterrupt raised
+    where Python ignores exceptions (JAX's gc callback) is lost: the run went on to the
+    end and exited 0, after ``Exception ignored in: <function _xla_gc_callback ...>``."""
+    _received.append(signum)
+    raise KeyboardInterrupt
+
+
+def _raise_if_interrupted() -> None:
+    """Raise KeyboardInterrupt where an interrupt was received (its own may have been
+    lost); the safe points of the library (micromech._interrupts) call it."""
+    if _received:
+        raise KeyboardInterrupt
+
+
+def _interrupted_code() -> int:
+    """The exit code of an interrupted command: 128 + the first signal received (130,
+    also for a KeyboardInterrupt raised otherwise)."""
+    return 128 + int(_received[0]) if _received else EXIT_INTERRUPTED
+
+
+@contextlib.contextmanager
+def _taking_interrupts():
+    """Within it, :data:`INTERRUPT_SIGNALS` are handled by :func:`_interrupt` (those the
+    process does not ignore) and the library's safe points raise a recorded one; both
+    are put back as they were after it. Only in the main thread, where Python runs its
+    signal handlers (elsewhere the block runs as it is)."""
+    _received.clear()
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    from . import _interrupts
+
+    previous = {}
+    checkpoint = _interrupts.checkpoint
+    try:
+        for signum in INTERRUPT_SIGNALS:
+            if signal.getsignal(signum) is not signal.SIG_IGN:
+                previous[signum] = signal.signal(signum, _interrupt)
+        _interrupts.checkpoint = _raise_if_interrupted
+        yield
+    finally:
+        _interrupts.checkpoint = checkpoint
+        for signum, handler in previous.items():
+            # (None: a handler not installed from Python, which cannot be put back)
+            signal.signal(signum, signal.SIG_DFL if handler is None else handler)
+
+
 #: what the command line says when it holds a Ctrl-C until a compile returns
 HELD_CTRL_C = (
     "micromech: Ctrl-C: stopping when XLA's compile returns, in a few seconds (a compile "
@@ -1286,17 +1349,24 @@ def _held_ctrl_c():
     held = []
 
     def hold(signum, frame):
+        _received.append(signum)  # (for main, as :func:`_interrupt` records it)
         if held:  # (asked twice: the user's choice)
             raise KeyboardInterrupt
         held.append(signum)
-        print(HELD_CTRL_C, file=sys.stderr, flush=True)
+        if signum == signal.SIGINT:
+            print(HELD_CTRL_C, file=sys.stderr, flush=True)
 
-    previous = signal.signal(signal.SIGINT, hold)
+    # (SIGTERM too where the command line takes it as an interrupt, main's _interrupt)
+    signums = [signal.SIGINT]
+    if signal.getsignal(signal.SIGTERM) is _interrupt:
+        signums.append(signal.SIGTERM)
+    previous = {signum: signal.signal(signum, hold) for signum in signums}
     try:
         yield
     finally:
-        # (None: a handler not installed from Python, which cannot be put back)
-        signal.signal(signal.SIGINT, signal.SIG_DFL if previous is None else previous)
+        for signum, handler in previous.items():
+            # (None: a handler not installed from Python, which cannot be put back)
+            signal.signal(signum, signal.SIG_DFL if handler is None else handler)
     if held:
         raise KeyboardInterrupt
 
@@ -1326,27 +1396,46 @@ def main(argv: list[str] | None = None) -> int:
     process: an interrupted command (Ctrl-C) then ends it with :func:`leave_interrupted`
     (exit 130) instead of returning. With ``argv`` (from Python, the tests) it returns.
     """
-    # The CLI owns the process, so it may choose float64; the library never does.
-    jax.config.update("jax_enable_x64", True)
-    parser = _parser()
-    args = parser.parse_args(argv)
-    if getattr(args, "handler", None) is None:
-        parser.print_help(sys.stderr)
-        return EXIT_BAD_INPUT
-    before = _output_stamps(args)
-    try:
-        with ctrl_c_after_compiles():
-            code = args.handler(args)
-    except (ValueError, OSError, KeyError) as exc:  # DataError is a ValueError
-        print(f"micromech: error: {_message(exc)}", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    except KeyboardInterrupt:  # (calibrate reports its own)
-        print(
-            f"micromech {args.command}: interrupted{_interrupted_text(args, before)}",
-            file=sys.stderr,
-        )
-        code = EXIT_INTERRUPTED
-    if code == EXIT_INTERRUPTED and argv is None:
+    with _taking_interrupts():
+        try:
+            # The CLI owns the process, so it may choose float64; the library never does.
+            jax.config.update("jax_enable_x64", True)
+            parser = _parser()
+            args = parser.parse_args(argv)
+            if getattr(args, "handler", None) is None:
+                parser.print_help(sys.stderr)
+                return EXIT_BAD_INPUT
+            before = _output_stamps(args)
+        except KeyboardInterrupt:
+            print(
+                "micromech: interrupted before the command began; nothing was written",
+                file=sys.stderr,
+            )
+            return _end_interrupted(argv)
+        try:
+            with ctrl_c_after_compiles():
+                code = args.handler(args)
+                if code != EXIT_INTERRUPTED:  # (calibrate reports its own)
+                    _raise_if_interrupted()  # (its KeyboardInterrupt was lost)
+        except (ValueError, OSError, KeyError) as exc:  # DataError is a ValueError
+            print(f"micromech: error: {_message(exc)}", file=sys.stderr)
+            return EXIT_BAD_INPUT
+        except KeyboardInterrupt:  # (calibrate reports its own)
+            print(
+                f"micromech {args.command}: interrupted{_interrupted_text(args, before)}",
+                file=sys.stderr,
+            )
+            code = EXIT_INTERRUPTED
+        if code == EXIT_INTERRUPTED:
+            return _end_interrupted(argv)
+        return code
+
+
+def _end_interrupted(argv) -> int:
+    """The exit code of an interrupted command (:func:`_interrupted_code`); without
+    ``argv`` (main owns the process) the process ends here (:func:`leave_interrupted`)."""
+    code = _interrupted_code()
+    if argv is None:
         leave_interrupted(code)
     return code
 

@@ -35,9 +35,9 @@ import time
 
 import numpy as np
 
+from . import _interrupts, scenes
 from . import analysis as an
 from . import plotting as pl
-from . import scenes
 from ._atomic import atomic_write, write_target
 from .params import INTRA_J, Material, material, to_public, void_ratio_from_density_index
 from .simulate import simulate
@@ -391,6 +391,7 @@ def _publish(stage: str, out_dir: str, names: list[str], summary: dict) -> None:
         with open(os.path.join(stage, name), "rb") as fh:
             content = fh.read()
         atomic_write(os.path.join(out_dir, name), lambda out, c=content: out.write(c), binary=True)
+    _interrupts.checkpoint()  # (an interrupt whose KeyboardInterrupt was lost: no summary)
     _write_json(final, summary)
 
 
@@ -406,6 +407,7 @@ def _reproduce(out_dir: str, stage: str, quick: bool, say) -> dict:
         res = _run(test, steps)
         res.to_csv(os.path.join(stage, "tests", f"{test['name']}.csv"))
         results[test["name"]] = res
+        _interrupts.checkpoint()  # (stop at an interrupt whose KeyboardInterrupt was lost)
         described[test["name"]] = d = _describe(test, res)
         pk = d["peak"]
         say(
@@ -481,6 +483,7 @@ def _reproduce(out_dir: str, stage: str, quick: bool, say) -> dict:
         "total": time.perf_counter() - t_start,
     }
     csvs = [os.path.join("tests", f"{t['name']}.csv") for t in tests]
+    _interrupts.checkpoint()  # (before anything of this run is published)
     _publish(stage, out_dir, csvs + figures, summary)
     say(
         f"summary {os.path.join(out_dir, 'summary.json')} "

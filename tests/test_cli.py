@@ -1468,6 +1468,114 @@ def test_ctrl_c_in_reproduce_paper_after_it_removed_the_earlier_summary(
     )
 
 
+def lost_interrupt():
+    """A SIGINT whose KeyboardInterrupt is lost, as one raised in JAX's gc callback is
+    (Python prints it as 'Exception ignored in: ...' and goes on)."""
+    import signal
+
+    try:
+        signal.raise_signal(signal.SIGINT)
+        sum(range(100))  # (the handler runs at the latest here)
+    except KeyboardInterrupt:
+        pass
+
+
+def test_a_lost_ctrl_c_still_ends_the_command_as_interrupted(tmp_path, capsys, monkeypatch):
+    # a Ctrl-C raised in JAX's gc callback was lost: the run went on, exit 0
+    import signal
+
+    from micromech import _interrupts
+
+    target = tmp_path / "paper"
+    fake = types.ModuleType("micromech.paper")
+    fake.reproduce_paper = lambda out_dir, quick=False, progress=print: lost_interrupt() or {}
+    monkeypatch.setitem(sys.modules, "micromech.paper", fake)
+    handler = signal.getsignal(signal.SIGINT)
+    code, stdout, err = cli(["reproduce-paper", "--out", target], capsys)
+    assert code == 130 and "Traceback" not in err and "results in" not in stdout
+    assert err.strip() == f"micromech reproduce-paper: interrupted; no file was written to {target}"
+    # the handlers and the library's safe point are as they were
+    assert signal.getsignal(signal.SIGINT) is handler
+    assert _interrupts.checkpoint is _interrupts._nothing
+
+    # simulate: the CSV was written, and the message says so
+    monkeypatch.setattr(sys.modules["micromech.cli"], "_peak_text", lambda r: lost_interrupt())
+    out = tmp_path / "r.csv"
+    code, stdout, err = cli([*TRIAX, "--e0", "0.57", *STEPS, "--out", out], capsys)
+    assert code == 130 and stdout == ""
+    assert (
+        err.strip()
+        == f"micromech simulate: interrupted after the run; its CSV was written to {out}"
+    )
+
+    # calibrate: its own message, once
+    fake_cal = types.ModuleType("calibrate.cli")
+
+    def run(cfg, out, plots, max_iter, progress=print, resume=False, warn=None):
+        Path(out).write_text(json.dumps({"at_optimum": True}))
+        lost_interrupt()
+
+    fake_cal.run_config = run
+    monkeypatch.setitem(sys.modules, "calibrate.cli", fake_cal)
+    monkeypatch.setattr(program_cache, "enable_compile_cache", lambda d=None: None)
+    done = tmp_path / "r.json"
+    code, _, err = cli(["calibrate", TWIN, "--out", done, "--quiet"], capsys)
+    assert code == 130 and err.count("interrupted") == 1, err
+    assert err.startswith(
+        f"micromech calibrate: interrupted after the fit; its result is in {done}"
+    )
+
+
+def test_a_lost_ctrl_c_in_reproduce_paper_publishes_nothing(tmp_path, capsys, monkeypatch):
+    # the run stops at the next test (micromech._interrupts.checkpoint), before anything
+    # of it is published: the earlier files are as they were
+    from micromech import paper
+
+    target = tmp_path / "paper"
+    (target / "tests").mkdir(parents=True)
+    (target / "summary.json").write_text("{}")
+    calls = []
+    run_one = paper._run
+
+    def run(test, steps):
+        calls.append(test["name"])
+        if len(calls) == 2:
+            lost_interrupt()
+        return run_one(test, steps)
+
+    monkeypatch.setattr(paper, "_run", run)
+    monkeypatch.setattr(program_cache, "enable_compile_cache", lambda d=None: None)
+    code, _, err = cli(["reproduce-paper", "--out", target, "--quick"], capsys)
+    assert code == 130 and len(calls) == 2 and "Traceback" not in err
+    assert err.strip() == (
+        f"micromech reproduce-paper: interrupted; no file was written to {target} "
+        "(the summary.json there is an earlier run's)"
+    )
+    assert sorted(os.listdir(target)) == ["summary.json", "tests"]
+    assert os.listdir(target / "tests") == []
+
+
+def test_sigterm_ends_the_command_as_an_interrupt(tmp_path):
+    # SIGTERM killed the process at once (a reproduce-paper left its hidden folder); it
+    # is now handled as Ctrl-C, with 128 + 15
+    code = (
+        "import os, signal, sys, types\n"
+        "fake = types.ModuleType('micromech.paper')\n"
+        "fake.reproduce_paper = lambda *a, **k: os.kill(os.getpid(), signal.SIGTERM)\n"
+        "sys.modules['micromech.paper'] = fake\n"
+        "from micromech.cli import main\n"
+        "sys.exit(main(['reproduce-paper', '--out', 'paper']))\n"
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, timeout=300
+    )
+    assert proc.returncode == 143, proc.stderr
+    assert (
+        proc.stderr.strip()
+        == "micromech reproduce-paper: interrupted; no file was written to paper"
+    )
+
+
 @pytest.mark.parametrize(
     ("scene", "rule", "fragment"),
     [
