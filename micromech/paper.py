@@ -19,7 +19,8 @@ and writes PNG figures, one CSV per test (``tests/``) and ``summary.json`` to
 are made in a hidden folder inside ``out_dir`` and written there once the run is done,
 ``summary.json`` last and an earlier one removed first: a run that fails or is
 interrupted leaves the earlier files as they were, and a ``summary.json`` in ``out_dir``
-is always that of the files beside it.
+is always that of the files beside it. A hidden folder that a run killed outright
+(SIGKILL) left is removed by the next run in ``out_dir`` (:func:`remove_stale_stages`).
 """
 
 from __future__ import annotations
@@ -29,7 +30,9 @@ import errno
 import json
 import math
 import os
+import re
 import shutil
+import socket
 import tempfile
 import time
 
@@ -371,12 +374,59 @@ def reproduce_paper(out_dir: str, quick: bool = False, progress=print) -> dict:
     os.makedirs(os.path.join(out_dir, TESTS_DIR), exist_ok=True)
     # every file is made in a folder inside out_dir and published once the run is done
     # (_publish): a run that fails or is interrupted before then leaves out_dir as it was
-    stage = tempfile.mkdtemp(prefix=".reproduce-paper-", dir=out_dir)
+    remove_stale_stages(out_dir)  # (left by a run killed outright, SIGKILL)
+    stage = tempfile.mkdtemp(prefix=f"{STAGE_PREFIX}{_host()}-{os.getpid()}-", dir=out_dir)
     try:
         os.mkdir(os.path.join(stage, "tests"))
         return _reproduce(out_dir, stage, quick, say)
     finally:
         shutil.rmtree(stage, ignore_errors=True)
+
+
+#: the hidden folder a run makes its files in, inside ``out_dir``: the prefix, then the
+#: host and the process that owns it, then mkdtemp's random letters (no "-" in them)
+STAGE_PREFIX = ".reproduce-paper-"
+
+
+def _host() -> str:
+    return re.sub(r"[^A-Za-z0-9.]", "_", socket.gethostname())[:64] or "host"
+
+
+def _alive(pid: int) -> bool:
+    """Whether the process ``pid`` of this host runs (one of another user counts)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:  # (PermissionError: another user's)
+        return True
+    return True
+
+
+def remove_stale_stages(out_dir) -> list[str]:
+    """Remove the hidden folders (:data:`STAGE_PREFIX`) in ``out_dir`` that no running
+    run owns: those a run stopped by SIGKILL (or a crash) left, which nothing else
+    removes. A folder is stale where its name says it was made on this host by a process
+    that no longer runs, or where it has no owner in its name (made before the owner was
+    written there); one of another host (an ``out_dir`` shared over the network), or of
+    a process still running, is kept. Only on POSIX (elsewhere ``os.kill`` cannot ask).
+    Returns the names removed."""
+    if os.name != "posix":
+        return []
+    host, removed = _host(), []
+    with contextlib.suppress(OSError), os.scandir(out_dir) as entries:
+        for entry in entries:
+            if not entry.name.startswith(STAGE_PREFIX):
+                continue
+            if not entry.is_dir(follow_symlinks=False):
+                continue
+            owner = entry.name[len(STAGE_PREFIX) :].rsplit("-", 2)
+            if len(owner) == 3 and owner[1].isdigit():
+                if owner[0] != host or _alive(int(owner[1])):
+                    continue
+            shutil.rmtree(entry.path, ignore_errors=True)
+            removed.append(entry.name)
+    return removed
 
 
 def _publish(stage: str, out_dir: str, names: list[str], summary: dict) -> None:

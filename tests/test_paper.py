@@ -175,6 +175,39 @@ def test_a_run_that_fails_leaves_the_earlier_results_as_they_were(run, tmp_path,
     )
 
 
+def test_a_later_run_removes_the_hidden_folders_of_killed_runs(tmp_path, monkeypatch):
+    # a run killed by SIGKILL left its hidden folder in --out, which no later run removed
+    import socket
+    import subprocess
+    import sys
+
+    gone = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    dead = int(gone.stdout)
+    host = paper._host()
+    names = {
+        "old": ".reproduce-paper-k3j_x9ab",  # (made before the owner was in the name)
+        "dead": f".reproduce-paper-{host}-{dead}-a1b2c3d4",
+        "running": f".reproduce-paper-{host}-{os.getpid()}-a1b2c3d4",
+        "other-host": f".reproduce-paper-not{socket.gethostname()}x-{dead}-a1b2c3d4",
+    }
+    for name in names.values():
+        (tmp_path / name / "tests").mkdir(parents=True)
+        (tmp_path / name / "tests" / "a.csv").write_text("x")
+    stages = []
+    monkeypatch.setattr(paper, "_reproduce", lambda out, stage, quick, say: stages.append(stage))
+    paper.reproduce_paper(tmp_path, quick=True, progress=None)
+    left = sorted(p.name for p in tmp_path.iterdir())
+    assert left == sorted(["tests", names["running"], names["other-host"]])
+    # this run's folder names its owner, and is removed when it ends
+    assert os.path.basename(stages[0]).startswith(f".reproduce-paper-{host}-{os.getpid()}-")
+    assert not os.path.exists(stages[0])
+
+
 # ---------------------------------------------------------------- section 9, point 1
 
 
