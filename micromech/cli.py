@@ -427,13 +427,27 @@ def _parser() -> argparse.ArgumentParser:
     p = sub.add_parser("info", help="list presets, scenes, rules and parameters")
     p.set_defaults(handler=_cmd_info)
 
+    from ._paper_steps import QUICK_STEPS, STEPS
+
     p = sub.add_parser(
-        "reproduce-paper", help="rerun the paper's figures and tables on the bundled data"
+        "reproduce-paper",
+        help="rerun the paper's figures and tables on the bundled data",
+        description="Run the paper's programme (docs/paper.md): drained and undrained "
+        "triaxial tests of clean and grouted Fontainebleau sand (Figs. 1-3 and 5, the "
+        "stiffness decay, the peak envelopes, loose sand), and write summary.json, one CSV "
+        "per test in tests/ and the PNG figures to --out once the run is done (they are "
+        "made in a hidden folder there until then). Every file it will write is checked "
+        "first: a directory, a device or a pipe where one goes is refused before the run. "
+        f"Each test takes {STEPS} load steps ({QUICK_STEPS} with --quick).",
     )
     p.add_argument(
         "--out", required=True, metavar="DIR", help="output directory (created if missing)"
     )
-    p.add_argument("--quick", action="store_true", help="fewer steps, for a smoke run")
+    p.add_argument(
+        "--quick",
+        action="store_true",
+        help=f"{QUICK_STEPS} load steps a test instead of {STEPS}, for a smoke run",
+    )
     _add_cache_flags(p)
     p.set_defaults(handler=_cmd_reproduce_paper)
 

@@ -38,7 +38,7 @@ import time
 
 import numpy as np
 
-from . import _interrupts, scenes
+from . import _interrupts, _paper_steps, scenes
 from . import analysis as an
 from . import plotting as pl
 from ._atomic import atomic_write, write_target
@@ -57,8 +57,11 @@ AXIAL_STRAIN_PCT = 15.0
 # Orientation rule and load steps: the project default for axisymmetric scenes
 # (simulate.DEFAULT_AXISYM_RULE, axisym-32) and 400 graded steps (docs/paper.md).
 RULE = None
-STEPS = 400
-QUICK_STEPS = 120
+STEPS = _paper_steps.STEPS
+QUICK_STEPS = _paper_steps.QUICK_STEPS
+#: significant digits of the parameters written in summary.json's settings (their
+#: round trip through radians made phi_0_deg 29.000000000000004)
+PARAM_DIGITS = 12
 G_ONSET_TOL = 0.01  # damage onset: G below (1 - tol) G0
 #: the figures written to ``out_dir``, in the order they are made (:func:`_figures`)
 FIGURES = (
@@ -445,6 +448,12 @@ def _publish(stage: str, out_dir: str, names: list[str], summary: dict) -> None:
     _write_json(final, summary)
 
 
+def _public(mat: Material) -> dict:
+    """The public parameters of ``mat`` (:func:`to_public`) to :data:`PARAM_DIGITS`
+    significant digits, as they were given (29 deg, not 29.000000000000004)."""
+    return {k: float(f"{float(v):.{PARAM_DIGITS}g}") for k, v in to_public(mat).items()}
+
+
 def _reproduce(out_dir: str, stage: str, quick: bool, say) -> dict:
     """:func:`reproduce_paper`, its files made in ``stage`` and published to
     ``out_dir`` at the end."""
@@ -498,8 +507,8 @@ def _reproduce(out_dir: str, stage: str, quick: bool, say) -> dict:
             "loose_I_D": LOOSE_I_D,
             "zeta_grout": f"{ZETA_GROUT} constants with f_ad0 = 0.15 zeta (eq. 18)",
             "G_onset_tol": G_ONSET_TOL,
-            "sand": to_public(material()),
-            "grouts": {g: to_public(material("fontainebleau", g)) for g in INTRA_J},
+            "sand": _public(material()),
+            "grouts": {g: _public(material("fontainebleau", g)) for g in INTRA_J},
         },
         "tests": described,
         "envelopes": {m: _envelope_dict(e) for m, e in envelopes.items()},

@@ -1004,6 +1004,16 @@ def test_reproduce_paper_refuses_a_blocked_file_before_the_run(
     assert ran == []
 
 
+def test_reproduce_paper_help_says_what_it_does_and_the_steps(capsys):
+    # it had no description, and --quick said only "fewer steps, for a smoke run"
+    from micromech import paper
+
+    code, out, _ = cli(["reproduce-paper", "--help"], capsys)
+    text = " ".join(out.split())
+    assert code == 0 and "Run the paper's programme (docs/paper.md)" in text
+    assert f"--quick {paper.QUICK_STEPS} load steps a test instead of {paper.STEPS}" in text
+
+
 def test_missing_hook_module_is_a_clear_error(tmp_path, capsys, monkeypatch):
     monkeypatch.setitem(sys.modules, "micromech.paper", None)
     code, _, err = cli(["reproduce-paper", "--out", tmp_path / "p"], capsys)

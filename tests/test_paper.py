@@ -49,6 +49,12 @@ def test_outputs_written(run):
             assert fh.read(8) == b"\x89PNG\r\n\x1a\n"
     assert {t["name"] for t in tests} == set(summary["tests"])
     assert all(t["status"] == 0 for t in summary["tests"].values())
+    # the parameters as given, not their round trip through radians (29.000000000000004)
+    sand = on_disk["settings"]["sand"]
+    assert sand["phi_0_deg"] == 29.0 and sand["phi_mu_deg"] == 33.0
+    for params in [sand, *on_disk["settings"]["grouts"].values()]:
+        assert all(v == float(f"{v:.12g}") for v in params.values())
+    assert sand == pytest.approx(mm.to_public(mm.material()), rel=1e-12)
     # the names checked before a run (paper.check_targets) are those it writes
     assert summary["figures"] == list(paper.FIGURES)
     written = sorted(str(p.relative_to(out)) for p in out.rglob("*") if p.is_file())
