@@ -1317,9 +1317,11 @@ def _interrupted_code() -> int:
 @contextlib.contextmanager
 def _taking_interrupts():
     """Within it, :data:`INTERRUPT_SIGNALS` are handled by :func:`_interrupt` (those the
-    process does not ignore) and the library's safe points raise a recorded one; both
-    are put back as they were after it. Only in the main thread, where Python runs its
-    signal handlers (elsewhere the block runs as it is)."""
+    process does not ignore), the library's safe points raise a recorded one, and
+    Python's report of a KeyboardInterrupt it dropped (``Exception ignored in: ...``, a
+    traceback) is not printed; all are put back as they were after it. Only in the
+    main thread, where Python runs its signal handlers (elsewhere the block runs as it
+    is)."""
     _received.clear()
     if threading.current_thread() is not threading.main_thread():
         yield
@@ -1328,13 +1330,21 @@ def _taking_interrupts():
 
     previous = {}
     checkpoint = _interrupts.checkpoint
+    unraisable = sys.unraisablehook
+
+    def quiet(info):  # (a lost KeyboardInterrupt of ours: recorded, so not printed)
+        if not (_received and isinstance(info.exc_value, KeyboardInterrupt)):
+            unraisable(info)
+
     try:
         for signum in INTERRUPT_SIGNALS:
             if signal.getsignal(signum) is not signal.SIG_IGN:
                 previous[signum] = signal.signal(signum, _interrupt)
         _interrupts.checkpoint = _raise_if_interrupted
+        sys.unraisablehook = quiet
         yield
     finally:
+        sys.unraisablehook = unraisable
         _interrupts.checkpoint = checkpoint
         for signum, handler in previous.items():
             # (None: a handler not installed from Python, which cannot be put back)

@@ -1486,8 +1486,17 @@ def lost_interrupt():
     try:
         signal.raise_signal(signal.SIGINT)
         sum(range(100))  # (the handler runs at the latest here)
-    except KeyboardInterrupt:
-        pass
+    except KeyboardInterrupt as exc:
+        # (Python reports it so: 'Exception ignored in: ...' and a traceback)
+        sys.unraisablehook(
+            types.SimpleNamespace(
+                exc_type=type(exc),
+                exc_value=exc,
+                exc_traceback=exc.__traceback__,
+                err_msg=None,
+                object=lost_interrupt,
+            )
+        )
 
 
 def test_a_lost_ctrl_c_still_ends_the_command_as_interrupted(tmp_path, capsys, monkeypatch):
@@ -1500,12 +1509,12 @@ def test_a_lost_ctrl_c_still_ends_the_command_as_interrupted(tmp_path, capsys, m
     fake = types.ModuleType("micromech.paper")
     fake.reproduce_paper = lambda out_dir, quick=False, progress=print: lost_interrupt() or {}
     monkeypatch.setitem(sys.modules, "micromech.paper", fake)
-    handler = signal.getsignal(signal.SIGINT)
+    handler, unraisable = signal.getsignal(signal.SIGINT), sys.unraisablehook
     code, stdout, err = cli(["reproduce-paper", "--out", target], capsys)
     assert code == 130 and "Traceback" not in err and "results in" not in stdout
     assert err.strip() == f"micromech reproduce-paper: interrupted; no file was written to {target}"
     # the handlers and the library's safe point are as they were
-    assert signal.getsignal(signal.SIGINT) is handler
+    assert signal.getsignal(signal.SIGINT) is handler and sys.unraisablehook is unraisable
     assert _interrupts.checkpoint is _interrupts._nothing
 
     # simulate: the CSV was written, and the message says so
