@@ -8,9 +8,9 @@ eps_v and G columns (float64, bit for bit) and its last q. ``--coarse`` adds the
 drained and undrained triaxials of clean and grouted sand at 10, 20, 25 and 50 steps
 (the benchmarks' coarse settings) and the grout twin's three tests
 (calibrate.twin: 100, 300 and 800 kPa to 10.3 %, at its truth) at 100, 200 and 400
-steps. ``--reversal`` also prints D14's table (docs/stability.md): a dense clean sand
-compressed to 5 %, then driven back 2 % in n steps, and q at the end of the reversal
-for each n.
+steps, on axisym-32 (a scene given its steps runs the cheapest rule here). ``--reversal``
+also prints D14's table (docs/stability.md): a dense clean sand compressed to 5 %, then
+driven back 2 % in n steps, and q at the end of the reversal for each n.
 
 To compare with an earlier commit: ``git worktree add /tmp/old <rev>``, then run this
 file with ``PYTHONPATH=/tmp/old`` from a directory outside the checkout (``python -m``
@@ -27,6 +27,7 @@ import numpy as np
 
 import micromech as mm
 from micromech import scenes as S
+from micromech.simulate import DEFAULT_AXISYM_RULE
 
 
 def scenes(coarse: bool = False):
@@ -90,7 +91,10 @@ def main(argv=None):
     with jax.enable_x64(True):
         print(mm.__file__)
         for name, (scene, mat, e0) in scenes(args.coarse).items():
-            res = mm.simulate(scene, mat, e0, refine=0)
+            # a scene given its steps on the cheapest rule (the grout twin's, as
+            # calibrate runs it; simulate's default for grouted sand is finer)
+            cheap = scene.axisymmetric and not scene.default_steps
+            res = mm.simulate(scene, mat, e0, rule=DEFAULT_AXISYM_RULE if cheap else None, refine=0)
             q_end = float(res["q_kPa"][-1])
             print(
                 f"{name:32s} status {res.status} sha1 {fingerprint(res)} q_end {q_end:.6f}",

@@ -6,7 +6,7 @@ axial strain. The readings are q, eps_v and the bender-element G at ``points`` s
 evenly spaced from 0.1 % to 10 % (a usual laboratory record), each with Gaussian noise of
 standard deviation ``noise`` times the series' largest magnitude (1 % by default, which
 is also the default noise level of the objective). The data are simulated with the
-settings of the fit (``steps``, Heun, the scene's default rule axisym-32), so the
+settings of the fit (``steps``, Heun, the calibration's default rule axisym-32), so the
 experiment tests the estimator and its uncertainty, not the time discretisation.
 
 ``write_twin(directory)`` writes ``tx100.csv``, ``tx300.csv``, ``tx800.csv`` and

@@ -34,7 +34,7 @@ from .params import (
     validate,
     void_ratio_from_density_index,
 )
-from .simulate import check_state, config_for, make_simulator
+from .simulate import DEFAULT_AXISYM_RULE, check_state, config_for, make_simulator
 
 # --------------------------------------------------------------------------- envelopes
 
@@ -449,6 +449,10 @@ def grout_properties(
         samples).
     pressures_kpa : sequence of float
         Confining stresses (kPa), at least 2.
+    steps, rule : int, str, optional
+        Steps of each triaxial and its orientation rule (None: axisym-32, the cheapest,
+        not :func:`micromech.simulate`'s default for grouted sand, axisym-512 with 1600
+        steps; docs/numerics.md section 2.2 has the error of each).
     """
 
     z = _finite_1d("zeta", zeta)
@@ -485,10 +489,11 @@ def grout_properties(
     ea = np.zeros((n, k))
     G0 = np.zeros((n, k))
     status = np.zeros((n, k), int)
+    cheap = DEFAULT_AXISYM_RULE
     for j, p in enumerate(press):
         scene = scenes.drained_triaxial(float(p), axial_strain_pct, steps=steps)
         check_state(scene, mats[0], e0)
-        cfg = config_for(scene, mats[0], rule=rule, bonded=True)
+        cfg = config_for(scene, mats[0], rule=cheap if rule is None else rule, bonded=True)
         sim = make_simulator(scene, cfg)
         obs = jax.vmap(sim)(stacked, e0s)
         qq = np.asarray(obs["q"]) * 1000.0

@@ -214,8 +214,8 @@ def simulate_batch(
         arithmetic where any member is grouted. A given ``cfg`` without it
         (``bonded=False``) refuses a grouted member. One configuration serves the whole
         batch: in a batch with a grouted member the clean ones run with the grouted
-        defaults too (a scene on its default steps: those of grouted sand, and the
-        grouted rule), which are finer than their own.
+        defaults too (the grouted rule, whatever the steps, and for a scene on its
+        default steps those of grouted sand), which are finer than their own.
     shard : bool
         Split the batch across ``jax.devices()`` when there are several (padding it to a
         multiple of the device count); the result does not depend on it.

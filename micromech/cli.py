@@ -368,7 +368,8 @@ def _add_simulate(sub) -> None:
         help="orientation rule: axisym-N (N >= 2), bazant-oh-74 (or paper-74, 74), "
         "gauss-NxM (N >= 2, M >= 5; gauss-N is gauss-Nx2N) (default: the scene's, "
         "chosen for 0.5 %% accuracy and listed by 'micromech info': axisym-32 for most "
-        "axisymmetric scenes, finer for some grouted ones, gauss-6x12 or finer otherwise)",
+        "axisymmetric scenes, finer for some grouted ones whatever --steps, gauss-6x12 or "
+        "finer otherwise; the summary line says which ran)",
     )
     n.add_argument(
         "--scheme",
@@ -868,8 +869,10 @@ def _cmd_simulate(args) -> int:
         title = result_title(res, _material_text(args, res))
         save_figure(result_figure(res, title=title), args.plot)
         wrote = f"{args.out} and {args.plot}"
+    ran = res.settings
     line = (
-        f"{res.scene}: status {res.status} ({STATUS_NAME.get(res.status, '?')}), "
+        f"{res.scene}, {ran['steps']} steps on {ran['rule']} ({ran['scheme']}): "
+        f"status {res.status} ({STATUS_NAME.get(res.status, '?')}), "
         f"{res.message}; {len(res['q_kPa'])} rows, to step {int(res['step'][-1])}; "
         f"{_peak_text(res)}; wall {wall:.1f} s; wrote {wrote}"
     )
@@ -1038,7 +1041,8 @@ def _cmd_info(args) -> int:
         f"  grouted (f_ad0 > 0) with the default steps: {BONDED_STEP_FACTOR}x the steps"
         + "".join(f" ({n} {k}x)" for n, k in BONDED_STEP_FACTORS.items())
         + "; "
-        f"{bonded} (measured below 0.5 % error, docs/numerics.md)"
+        f"{bonded} (measured below 0.5 % error, docs/numerics.md); the rule also "
+        "with --steps, unless --rule is given"
     )
     print(
         f"\nOrientation rules (--rule): {RULE_NAMES_HELP}; default {DEFAULT_AXISYM_RULE} "

@@ -281,8 +281,10 @@ def case_config(case: Case, scene: sc.Scene | None = None) -> itg.Config:
     of a stress-controlled step past the strength for one with stress-driven steps,
     ``Scene.stress_controlled``; bond arithmetic for a bonded case), with two choices of
     the study that make one program serve many scenes: the cheapest rule of the
-    kinematics (axisym-32, and gauss-6x12 for every 3D scene, where simulate runs simple
-    shear on gauss-16x128), and no reduction by the scene's symmetries."""
+    kinematics (axisym-32, where simulate runs a bonded drained triaxial on axisym-512
+    and a bonded unconfined test on axisym-128, and gauss-6x12 for every 3D scene,
+    where simulate runs simple shear on gauss-16x128), and no reduction by the scene's
+    symmetries."""
     scene = build_scene(case) if scene is None else scene
     rule = default_rule(scene, case.bonded, cheap=True)
     cfg = config_for(scene, base_material(case.bonded), bonded=case.bonded, rule=rule)
@@ -571,8 +573,9 @@ def step_study(case: Case, multiples=(1, 4, 16), rule: str | None = None) -> lis
 # ------------------------------------------------------------------ hard paths
 def hard_path_report() -> list[str]:
     """The numbers quoted for the hard paths in docs/stability.md (the same calls as
-    tests/test_hard_paths.py, float64, default rule and scheme), one line per path."""
-    from .simulate import simulate
+    tests/test_hard_paths.py, float64, default rule and scheme; the grouted triaxials
+    at 200 and 410 steps on axisym-32, where the default is finer), one line per path."""
+    from .simulate import DEFAULT_AXISYM_RULE, simulate
 
     clean, grout = material(), material("fontainebleau", "intra-j-0.175")
     dense, grouted = 0.547, 0.5285
@@ -598,8 +601,12 @@ def hard_path_report() -> list[str]:
             ("clean", clean, dense, r),
             ("grouted", grout, grouted, None),
         ):
-            coarse = coarse or simulate(sc.drained_triaxial(100.0, 20.0, steps=200), mat, e0)
-            fine = simulate(sc.drained_triaxial(100.0, 20.0, steps=410), mat, e0)
+            # (axisym-32: the rule these steps were chosen with, BONDED_DEFAULT_RULES finer)
+            cheap = DEFAULT_AXISYM_RULE
+            coarse = coarse or simulate(
+                sc.drained_triaxial(100.0, 20.0, steps=200), mat, e0, rule=cheap
+            )
+            fine = simulate(sc.drained_triaxial(100.0, 20.0, steps=410), mat, e0, rule=cheap)
             out.append(
                 f"continuity {name} 200 -> 410 steps: q "
                 f"{jump(coarse['q_kPa'], coarse['q_kPa'].max()):.4f} -> "

@@ -43,7 +43,7 @@ from . import analysis as an
 from . import plotting as pl
 from ._atomic import atomic_write, write_target
 from .params import INTRA_J, Material, material, to_public, void_ratio_from_density_index
-from .simulate import simulate
+from .simulate import DEFAULT_AXISYM_RULE, simulate
 
 PRESSURES_KPA = (100.0, 300.0, 800.0)
 CLEAN_I_D = 0.9
@@ -54,9 +54,11 @@ ZETAS = (0.22, 0.18375, 0.1475, 0.11125, 0.075)  # specimens 1 to 5 of Fig. 5
 ZETA_GROUT = "intra-j-0.175"
 ZETA_PRESSURE_KPA = 800.0
 AXIAL_STRAIN_PCT = 15.0
-# Orientation rule and load steps: the project default for axisymmetric scenes
-# (simulate.DEFAULT_AXISYM_RULE, axisym-32) and 400 graded steps (docs/paper.md).
-RULE = None
+# Orientation rule and load steps: the cheapest axisymmetric rule
+# (simulate.DEFAULT_AXISYM_RULE, axisym-32) for every test, grouted ones included (the
+# default rule of a grouted drained triaxial is finer: simulate.BONDED_DEFAULT_RULES),
+# and 400 graded steps (docs/paper.md).
+RULE = DEFAULT_AXISYM_RULE
 STEPS = _paper_steps.STEPS
 QUICK_STEPS = _paper_steps.QUICK_STEPS
 #: significant digits of the parameters written in summary.json's settings (their

@@ -24,9 +24,12 @@ import numpy as np
 from . import analysis as an
 from . import scenes
 from .params import SAND_PRESETS, material, void_ratio_from_density_index
-from .simulate import simulate
+from .simulate import DEFAULT_AXISYM_RULE, simulate
 
 STEPS = 200
+# the cheapest rule, grouted sand too (simulate's default for a grouted drained triaxial
+# is finer, simulate.BONDED_DEFAULT_RULES): the tables the presets were chosen by
+RULE = DEFAULT_AXISYM_RULE
 AXIAL_STRAIN_PCT = 15.0
 PRESSURES_KPA = (100.0, 300.0, 800.0)
 
@@ -39,6 +42,7 @@ def clean_row(sand, i_d: float, p_kpa: float = 100.0) -> dict:
         scenes.drained_triaxial(p_kpa, AXIAL_STRAIN_PCT, steps=STEPS),
         mat,
         void_ratio_from_density_index(i_d),
+        rule=RULE,
     )
     q, ea = res["q_kPa"], res["eps_axial_pct"]
     pk = an.peak_state(res)
@@ -66,6 +70,7 @@ def grouted_table(sand) -> dict:
                 scenes.drained_triaxial(p, AXIAL_STRAIN_PCT, steps=STEPS),
                 mat,
                 void_ratio_from_density_index(i_d),
+                rule=RULE,
             )
             peaks.append(an.peak_state(res))
         out[name] = {"peaks": peaks, "envelope": an.envelope_of(peaks)}

@@ -74,8 +74,12 @@ SCENE_DEFAULT_RULES = {"simple-shear": "gauss-16x128", "mixed": "gauss-24x96"}
 # measured to keep the error below 0.5 %: 0.40 % at 100 kPa against axisym-2048
 # extrapolated in the steps (axisym-256 with 1600 steps: 0.68 %; axisym-32 with 200, the
 # old default, 2.46 %), 0.33 and 0.27 % at 300 and 800 kPa, where the steps dominate.
-# The rule applies when both are left to their defaults: a caller who sets the steps
-# chooses the accuracy, and keeps the cheap rule (calibration, the paper's figures).
+# The rule applies whenever the rule is left to its default, whatever the steps: a
+# caller who gives the default steps explicitly runs what the default runs (the rule
+# once followed only the default steps, so --steps 1600 ran axisym-32, 2.5 % off). A
+# caller who wants the cheap rule names it: calibration (default_rule(cheap=True) or
+# its options.rule), the paper's figures (paper.RULE), analysis.grout_properties,
+# presets_check, the fuzz study and its hard-paths report, benchmarks/fingerprints.py.
 BONDED_STEP_FACTOR = 2
 # The unconfined compression (bonded only) is the rule's too: axisym-32 is 1.1-1.2 % off
 # at 800-3200 steps, axisym-128 with 800 steps 0.32 % (benchmarks/scene_defaults.py).
@@ -103,15 +107,15 @@ def resolve_steps(scene: Scene, cfg: itg.Config) -> Scene:
 
 def default_rule(scene: Scene, bonded: bool = False, *, cheap: bool = False) -> str:
     """The rule a scene runs with when none is given: the cheapest its symmetry allows,
-    or the one of :data:`SCENE_DEFAULT_RULES` (simple shear, mixed paths), or, for a bonded material
-    on a scene built with its default steps, the one of :data:`BONDED_DEFAULT_RULES`
-    (measured with those steps, see above). ``cheap``: the cheapest, whatever the scene
-    (calibration's choice: docs/calibration.md)."""
+    or the one of :data:`SCENE_DEFAULT_RULES` (simple shear, mixed paths), or, for a bonded
+    material, the one of :data:`BONDED_DEFAULT_RULES` (measured with the scene's bonded
+    default steps, see above), whatever steps the scene was built with. ``cheap``: the
+    cheapest, whatever the scene (calibration's choice: docs/calibration.md)."""
     if cheap:
         return DEFAULT_AXISYM_RULE if scene.axisymmetric else DEFAULT_GENERAL_RULE
     if not scene.axisymmetric:
         return SCENE_DEFAULT_RULES.get(scene.name, DEFAULT_GENERAL_RULE)
-    if bonded and scene.default_steps:
+    if bonded:
         return BONDED_DEFAULT_RULES.get(scene.name, DEFAULT_AXISYM_RULE)
     return DEFAULT_AXISYM_RULE
 
@@ -487,7 +491,8 @@ def simulate(
     contact states, in model units; without it ``frames`` is None). ``steps``: the
     number of steps, in place of the scene's (None: the scene's own, which a bonded
     material refines where the scene was built with its default steps,
-    :func:`bonded_default_steps`, with the rule of :data:`BONDED_DEFAULT_RULES`).
+    :func:`bonded_default_steps`). A bonded material runs the rule of
+    :data:`BONDED_DEFAULT_RULES` where ``rule`` is None, whatever the steps.
 
     ``refine``: a run that stops with a contact in tension (``CONTACT_LOST``) or with no
     stable response to a stress-driven step (``SINGULAR``) is run again with twice the

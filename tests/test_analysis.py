@@ -117,8 +117,9 @@ def test_injection_profile_checks_lengths():
 
 
 def test_grout_properties_batched_equals_a_loop_and_grows_with_zeta():
-    """The vmapped batch gives the same peaks as one simulate() per test, and more
-    cement gives more cohesion and a stiffer start (xi f_ad0 in f_n*)."""
+    """The vmapped batch gives the same peaks as one simulate() per test on its rule
+    (axisym-32, not simulate's finer default for grouted sand), and more cement gives
+    more cohesion and a stiffer start (xi f_ad0 in f_n*)."""
     steps, strain = 40, 6.0
     props = an.grout_properties(
         [0.08, 0.2], pressures_kpa=(100.0, 400.0), steps=steps, axial_strain_pct=strain
@@ -127,7 +128,8 @@ def test_grout_properties_batched_equals_a_loop_and_grows_with_zeta():
     e0 = mm.void_ratio_from_density_index(0.95)
     base = mm.material("fontainebleau", "intra-j-0.175")
     mat = mm.Material(base.sand, base.grout._replace(fad0=0.15 * 0.2))
-    res = mm.simulate(scenes.drained_triaxial(400.0, strain, steps=steps), mat, e0)
+    scene = scenes.drained_triaxial(400.0, strain, steps=steps)
+    res = mm.simulate(scene, mat, e0, rule="axisym-32")
     assert props.peak_q_kpa[1, 1] == pytest.approx(res.peak()["q_kPa"], rel=1e-9)
     assert props.G0_mpa[1, 1] == pytest.approx(res["G_MPa"][0], rel=1e-9)
     assert props.c_kpa[1] > props.c_kpa[0] > 0

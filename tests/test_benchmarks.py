@@ -184,13 +184,16 @@ def test_a_batch_runs_a_scene_on_its_default_steps_as_make_simulator_does():
 def test_a_batch_of_clean_and_grouted_members_keeps_the_bonds():
     """A batch whose first member is clean took its configuration, without bond
     arithmetic, for every member: the grouted one ran as clean sand (q 301 kPa for its
-    865 kPa). Without ``cfg`` each member now equals its own run; a ``cfg`` without
-    bonds refuses a grouted member, as make_simulator's function does."""
+    865 kPa). Without ``cfg`` each member now equals its own run on the batch's rule
+    (the grouted one, axisym-512, whatever the steps); a ``cfg`` without bonds refuses a
+    grouted member, as make_simulator's function does."""
     scene = scenes.drained_triaxial(100.0, 2.0, steps=10)
     clean, grouted = mm.material(), mm.material("fontainebleau", "intra-j-0.175")
     out = batch.simulate_batch(scene, batch.stack([clean, grouted]), 0.6, shard=False)
+    rule = mm.config_for(scene, grouted).rule
+    assert rule == "axisym-512"
     for i, mat in enumerate((clean, grouted)):
-        one = mm.make_simulator(scene, mm.config_for(scene, mat))(mat, 0.6)
+        one = mm.make_simulator(scene, mm.config_for(scene, mat, rule=rule))(mat, 0.6)
         np.testing.assert_allclose(np.asarray(out["q"][i]), np.asarray(one["q"]), rtol=1e-12)
     q = np.asarray(out["q"])[:, -1]
     assert q[1] > 2.0 * q[0]  # the bonds carry load

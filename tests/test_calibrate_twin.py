@@ -163,7 +163,8 @@ def test_the_params_reproduce_the_fit_through_simulate(twin):
     doc = twin.doc
     mat = mm.from_public(doc["params"])
     test = twin.problem.config.tests[2]
-    res = mm.simulate(test.build_scene(), mat, test.e0)
+    # (on the calibration's rule: simulate's default for grouted sand is finer)
+    res = mm.simulate(test.build_scene(), mat, test.e0, rule="axisym-32")
     data = test.data
     model = np.interp(data.strain, res["eps_axial_pct"], res["q_kPa"])
     rms = float(np.sqrt(np.mean((model - data.columns["q_kPa"]) ** 2)))

@@ -88,6 +88,7 @@ def test_example_writes_required_columns_and_summary(tmp_path, capsys):
     assert np.all(cols["bond_ratio"] == 0)  # clean sand
     line = stdout.strip().splitlines()
     assert len(line) == 1
+    assert line[0].startswith("drained-triaxial, 60 steps on axisym-32 (heun): status 0")
     assert "status 0" in line[0] and f"peak q {q.max():.4g} kPa" in line[0]
     assert f"final eps_vol {cols['eps_vol_pct'][-1]:.4g} %" in line[0] and "wall" in line[0]
 
@@ -110,6 +111,31 @@ def test_grout_raises_peak(example, grouted):
     # a large part of the bonds
     assert np.all(np.diff(grouted["bond_ratio"]) <= 1e-12)
     assert grouted["bond_ratio"][-1] < 0.8
+
+
+def test_steps_given_as_the_grouted_default_run_as_the_default(tmp_path, capsys):
+    """--steps 1600 on a grouted drained triaxial, the default count, ran axisym-32
+    (2.5 % off its converged path) where the same command without it ran axisym-512
+    (0.40 %): both now run the default rule, give the same CSV, and say which rule ran.
+    --rule still picks another."""
+    args = [*TRIAX, "--grout", "intra-j-0.175", "--e0", "0.57", "--axial-strain-pct", "2"]
+    runs = {}
+    for label, extra in (("default", []), ("given", ["--steps", "1600"])):
+        out = tmp_path / f"{label}.csv"
+        code, stdout, err = cli([*args, *extra, "--out", out], capsys)
+        assert code == 0, err
+        assert "drained-triaxial, 1600 steps on axisym-512 (heun): status 0" in stdout
+        runs[label] = out.read_text()
+    assert runs["given"] == runs["default"]
+    code, stdout, err = cli(
+        [*args, "--steps", "1600", "--rule", "axisym-32", "--out", tmp_path / "cheap.csv"], capsys
+    )
+    assert code == 0, err
+    assert "1600 steps on axisym-32 (heun)" in stdout
+    assert (
+        read(tmp_path / "cheap.csv")["eps_vol_pct"][-1]
+        != read(tmp_path / "given.csv")["eps_vol_pct"][-1]
+    )
 
 
 def test_grout_flags_default_to_intra_j_and_override_preset(grouted, tmp_path):
@@ -393,6 +419,9 @@ def test_info_lists_presets_scenes_and_ranges(capsys):
         assert name in out
     line = next(ln for ln in out.splitlines() if ln.strip().startswith("phi_mu_deg"))
     assert "deg" in line and "(0, 90)" in line
+    line = next(ln for ln in out.splitlines() if "grouted (f_ad0 > 0)" in ln)
+    assert "drained-triaxial 1600 with axisym-512" in line
+    assert "the rule also with --steps, unless --rule is given" in line
 
 
 def test_info_and_help_say_simple_shear_is_at_constant_volume(capsys):

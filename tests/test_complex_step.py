@@ -223,7 +223,7 @@ def scene_jacobians(case):
     """(theta, the Jacobians by jax.jacfwd and by complex steps, the real and complex
     paths, the status) of ``SCENE_CASES[case]`` through micromech.make_simulator."""
     scene = SCENE_CASES[case]
-    cfg = mm.config_for(scene, BASE, bonded=True)
+    cfg = mm.config_for(scene, BASE, bonded=True, rule="axisym-32")  # (not unconfined's 128)
     sim = mm.make_simulator(scene, cfg)
     # (the step's looped program in complex: the unrolled one takes twice its compile)
     csim = mm.make_simulator(scene, replace(cfg, unroll=False), dtype=jnp.complex128)

@@ -110,13 +110,15 @@ def test_each_case_runs_with_the_configuration_simulate_uses(sample):
     (``config_for``: the reloading step for reversals, the checks of stress control for
     stress-driven steps, bond arithmetic); the fuzzer ran every case of a configuration
     on the Config of one strain-controlled triaxial probe, without either, and, bonded,
-    on the rule of a bonded triaxial with its default steps (axisym-512). 3D cases keep
+    on the rule of a bonded triaxial with its default steps (axisym-512). The study's
+    rule is axisym-32, for bonded cases too (where simulate's default for a grouted
+    drained triaxial or unconfined test is finer, BONDED_DEFAULT_RULES). 3D cases keep
     the study's two choices: the general default rule, and no symmetry reduction."""
     cases, _ = sample
     for case in cases:
         scene, mat = fuzzing.build_scene(case), fuzzing.build_material(case)
         _, cfg = fuzzing._COMPILED[(fuzzing.case_config(case), case.steps, case.dtype)]
-        assert cfg == config_for(scene, mat), case.index
+        assert cfg == config_for(scene, mat, rule="axisym-32"), case.index
     general = [c for c in fuzzing.sample_cases(200, 0) if not c.axisymmetric]
     assert {c.scene for c in general} == set(fuzzing.GENERAL_SCENES)
     flags = set()

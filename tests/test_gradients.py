@@ -29,7 +29,7 @@ def _objective(base, bonded):
     """(public params, e0, p0 [MPa], axial strain end) -> scalar, aux; p0 enters through
     the initial stress, which make_simulator closes over, so _run is called directly."""
     scene = scenes.drained_triaxial(100.0, 20.0).with_steps(GRAD_STEPS)
-    cfg = mm.config_for(scene, base, bonded=bonded)
+    cfg = mm.config_for(scene, base, bonded=bonded, rule="axisym-32")  # (grouted: not axisym-512)
     kin = cfg.kinematics
     A_s, A_e, target, absolute, share, fraction = (
         jnp.asarray(c) for c in build_controls(scene, kin)

@@ -21,6 +21,9 @@ DENSE = mm.void_ratio_from_density_index(0.9)  # 0.547
 GROUTED = mm.void_ratio_from_density_index(0.95)  # 0.5285
 N = 200  # default steps of the triaxial scenes
 N2 = 410  # a bit more than twice as fine; also 10 strain cycles of cyclic_triaxial(steps=410)
+# the grouted triaxials' rule: these steps were chosen with it (simulate's default for a
+# grouted drained triaxial is axisym-512, BONDED_DEFAULT_RULES), as fuzzing.hard_path_report
+CHEAP = "axisym-32"
 
 
 @pytest.fixture(scope="module")
@@ -40,7 +43,7 @@ def dense_triaxial(clean):
 
 @pytest.fixture(scope="module")
 def grouted_triaxial(grout):
-    return mm.simulate(S.drained_triaxial(100.0, 20.0, steps=N), grout, GROUTED)
+    return mm.simulate(S.drained_triaxial(100.0, 20.0, steps=N), grout, GROUTED, rule=CHEAP)
 
 
 def _max_step(x, scale):
@@ -85,7 +88,7 @@ def test_no_spurious_jumps_q_and_G_continuous(
     mat, e0, coarse = (
         (clean, DENSE, dense_triaxial) if which == "clean" else (grout, GROUTED, grouted_triaxial)
     )
-    fine = mm.simulate(S.drained_triaxial(100.0, 20.0, steps=N2), mat, e0)
+    fine = mm.simulate(S.drained_triaxial(100.0, 20.0, steps=N2), mat, e0, rule=CHEAP)
     assert fine.status == 0
     for col, limit in (("G_MPa", 0.2), ("q_kPa", 0.08)):
         jumps = []
@@ -429,12 +432,12 @@ def test_float32_agrees_with_float64(case, clean, grout, dense_triaxial, grouted
         "loose-undrained": (S.undrained_triaxial(100.0, 20.0), clean, 0.85, None),
         "oedometer-unload": (S.oedometer(10.0, 400.0, 50.0, steps=N // 2), clean, 0.7, None),
     }[case]
-    ref = ref or mm.simulate(scene, mat, e0)
+    ref = ref or mm.simulate(scene, mat, e0, rule=CHEAP)
     if mat.grout.fad0 > 0:  # (float32 past a grouted peak is not reliable: it says so)
         with pytest.warns(UserWarning, match="float32 is not reliable for grouted sand"):
-            single = mm.simulate(scene, mat, e0, dtype=jnp.float32)
+            single = mm.simulate(scene, mat, e0, dtype=jnp.float32, rule=CHEAP)
     else:
-        single = mm.simulate(scene, mat, e0, dtype=jnp.float32)
+        single = mm.simulate(scene, mat, e0, dtype=jnp.float32, rule=CHEAP)
     assert single.status == ref.status == 0
     assert single["q_kPa"].dtype == np.float64  # user columns are float64 either way
     floors = {"eps_vol_pct": 1e-2, "eps_axial_pct": 1e-2, "bond_ratio": 1e-2}

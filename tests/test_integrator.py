@@ -285,8 +285,9 @@ def test_unrolled_and_looped_steps_are_one_computation(scene, mat, e0, scheme, j
     """integrator.step: the value from the unrolled program, the derivatives from the
     looped one. Both programs give the same path to round-off, and the derivative of
     the unrolled configuration is the looped one's (the same jvp; checked on the
-    grouted case, whose jvp programs are the slowest compiles of this test)."""
-    cfg = mm.config_for(scene, mat, scheme=scheme)
+    grouted case, whose jvp programs are the slowest compiles of this test; on
+    axisym-32, not the grouted drained triaxial's default axisym-512)."""
+    cfg = mm.config_for(scene, mat, scheme=scheme, rule="axisym-32")
     runs = {}
     for unroll in (True, False):
         c = dataclasses.replace(cfg, unroll=unroll)
@@ -361,6 +362,32 @@ def test_default_steps_refined_only_for_bonded_materials():
     assert bonded.settings["steps"] == m
     assert len(bonded["q_kPa"]) == m + 1
     assert mm.simulate(given, GROUTED, E_GROUTED).settings["steps"] == 60
+
+
+@pytest.mark.parametrize("name", sorted(SIM.BONDED_DEFAULT_RULES))
+def test_a_grouted_scene_given_its_default_steps_runs_as_its_default(name):
+    """The rule of BONDED_DEFAULT_RULES applies whenever the rule is left to its
+    default, whatever the steps: the grouted drained triaxial given its default 1600
+    steps ran axisym-32 (2.5 % off its converged path), the same scene without them
+    axisym-512 (0.40 %). Given the default steps, in the builder or to simulate, a
+    scene runs the rule and the path of its defaults; the cheap rule is asked for."""
+    default = scenes.SCENES[name]()
+    n = SIM.bonded_default_steps(default)
+    want = SIM.BONDED_DEFAULT_RULES[name]
+    ref = mm.simulate(default, GROUTED, E_GROUTED)
+    for res in (
+        mm.simulate(scenes.SCENES[name](steps=n), GROUTED, E_GROUTED),
+        mm.simulate(default, GROUTED, E_GROUTED, steps=n),
+    ):
+        assert res.settings == ref.settings and res.settings["rule"] == want
+        assert res.settings["steps"] == n and res.status == ref.status
+        for k in ref.columns:
+            np.testing.assert_array_equal(res[k], ref[k], err_msg=k)
+    other = scenes.SCENES[name](steps=60)  # any other count: the same rule
+    assert mm.config_for(other, GROUTED).rule == want
+    assert mm.config_for(other, GROUTED, rule="axisym-32").rule == "axisym-32"
+    assert SIM.default_rule(other, True, cheap=True) == SIM.DEFAULT_AXISYM_RULE
+    assert mm.config_for(other, CLEAN).rule == SIM.DEFAULT_AXISYM_RULE
 
 
 # ---------------------------------------------------------------------- reversals
