@@ -19,7 +19,7 @@ def python_example() -> str:
 
 
 def test_the_python_example_prints_what_its_comments_say(tmp_path, monkeypatch):
-    """It printed a peak q 3.8 % off its converged path (60 steps) and took 39 s for its
+    """It printed a peak q 3.7-3.8 % off its converged path (60 steps) and took 39 s for its
     first reverse-mode derivative (a first-use walkthrough); each printed number is now
     the one its comment gives, to the digits given."""
     code = python_example()
