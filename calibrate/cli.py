@@ -48,6 +48,7 @@ __all__ = [
     "build_problem",
     "compile_cache_dir",
     "enable_compile_cache",
+    "evaluate_result",
     "run",
     "run_config",
 ]
@@ -115,6 +116,24 @@ def build_problem(cfg: CalibrationConfig, *, start: dict | None = None) -> Probl
         fast_compile=cfg.options["fast_compile"],
     )
     return Problem(cfg, obj, tr, tr.to_z([values[n] for n in cfg.fit]), values)
+
+
+def evaluate_result(problem: Problem, doc: dict):
+    """The objective of ``problem`` evaluated at the fitted values of the result ``doc``
+    (what :func:`run` returns, or its JSON read back with
+    :func:`calibrate.result.read_json`): an :class:`~calibrate.objective.Evaluation`
+    with the loss, the residuals and, in ``paths``, each test's simulated path, for
+    :func:`calibrate.plots.fit_tests`. The result must fit the problem's parameters.
+    Call it with 64-bit floats enabled, as :func:`build_problem`."""
+    names = list(problem.transform.names)
+    fitted = list(doc.get("fitted", [])) if isinstance(doc, dict) else None
+    if fitted != names:
+        raise ValueError(
+            f"the result fits {fitted}, the configuration {names}: evaluate a result of "
+            "this configuration's fit"
+        )
+    z = problem.transform.to_z([doc["values"][n] for n in names])
+    return problem.objective.evaluate(z)
 
 
 def _from_result(path: str | os.PathLike, out: Path) -> str:

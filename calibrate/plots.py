@@ -19,6 +19,7 @@ from matplotlib.patches import Patch
 from micromech._atomic import atomic_write
 
 __all__ = [
+    "fit_tests",
     "plot_correlation",
     "plot_fit",
     "plot_path_sensitivity",
@@ -255,6 +256,18 @@ def _png(fig: Figure, dpi: int) -> bytes:
     return buf.getvalue()
 
 
+def fit_tests(problem, ev) -> list[dict]:
+    """The ``tests`` of :func:`plot_fit` for a calibration: each test of
+    ``problem.config`` (:func:`calibrate.cli.build_problem`) with its data, the columns it
+    compares, and the model's path at the evaluation ``ev`` (of ``problem.objective``,
+    e.g. :func:`calibrate.cli.evaluate_result` of a result document)."""
+    tests = []
+    for i, t in enumerate(problem.config.tests):
+        data = {"eps_axial_pct": t.data.strain, **{c: t.data.columns[c] for c in t.columns}}
+        tests.append({"name": t.name, "data": data, "model": ev.paths[i]})
+    return tests
+
+
 def save_calibration_plots(problem, ev, doc: dict, directory: str | os.PathLike) -> list[Path]:
     """Write fit (all tests), correlation and singular-value figures to ``directory``;
     each file whole or not at all. Every figure is drawn before the first is written, so
@@ -262,12 +275,10 @@ def save_calibration_plots(problem, ev, doc: dict, directory: str | os.PathLike)
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     cfg = problem.config
-    tests = []
+    tests = fit_tests(problem, ev)
     quantities: list[str] = []
-    for i, t in enumerate(cfg.tests):
+    for t in cfg.tests:
         quantities += [c for c in t.columns if c not in quantities]
-        data = {"eps_axial_pct": t.data.strain, **{c: t.data.columns[c] for c in t.columns}}
-        tests.append({"name": t.name, "data": data, "model": ev.paths[i]})
     figures = [("fit.png", plot_fit(tests, quantities, title=f"loss {doc['loss']:.4g}"), 120)]
     # (each test's figure its own columns: a test without one of the others' had no data
     # or model to draw)

@@ -100,6 +100,34 @@ def test_the_command_prints_each_fitted_value_with_its_standard_error(tmp_path):
         assert f"1 sigma: {lo:.4g} to {hi:.4g}" in row
 
 
+def test_a_result_is_evaluated_and_drawn_through_the_public_helpers(tmp_path):
+    """The notebooks drew their fits through internals (``problem.objective.evaluate(
+    problem.transform.to_z(...))`` and a list built by hand, a first-use audit):
+    evaluate_result gives the fit's own loss from the result read back, fit_tests each
+    test's data and its path there; a result of another fit is refused."""
+    import jax
+
+    from calibrate.cli import build_problem, evaluate_result
+    from calibrate.config import load_config
+    from calibrate.plots import fit_tests
+
+    config = write_config(tmp_path / "cfg")
+    out = tmp_path / "r.json"
+    run(str(config), str(out), max_iter=3, progress=None)
+    doc = read_json(out)
+    cfg = load_config(config)
+    with jax.enable_x64(True):
+        problem = build_problem(cfg)
+        ev = evaluate_result(problem, doc)
+        assert ev.loss == pytest.approx(doc["loss"], rel=1e-9)
+        (test,) = fit_tests(problem, ev)
+        assert test["name"] == "tx" and test["model"] is ev.paths[0]
+        assert set(test["data"]) == {"eps_axial_pct", "q_kPa", "eps_vol_pct"}
+        np.testing.assert_array_equal(test["data"]["q_kPa"], cfg.tests[0].data.columns["q_kPa"])
+        with pytest.raises(ValueError, match=r"the result fits \['k_p0'\], the configuration"):
+            evaluate_result(problem, doc | {"fitted": ["k_p0"]})
+
+
 def test_the_table_gives_a_profiled_parameter_its_bounds_and_no_error():
     from calibrate.result import parameter_table
 
