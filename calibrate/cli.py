@@ -38,6 +38,7 @@ from .config import CalibrationConfig, ConfigError, load_config, refuse_input_as
 from .model import BatchedModel, TestSpec
 from .objective import Objective, Series
 from .optimise import OptimiseOptions, Tracker, optimise, stationary
+from .profile import THRESHOLD as PROFILE_THRESHOLD
 from .profile import profile, rebase
 from .result import _clean, build_result, parameter_table, read_json, write_json
 from .transforms import Transform
@@ -269,7 +270,9 @@ def _profiles(obj, best, cfg, say, tracker) -> list[dict]:
             continue
         say(
             f"profiling {name} (unidentifiable at the optimum): refitting the others with "
-            f"{name} moved by factors of e**{o['profile_step']:g}"
+            f"{name} moved by factors of e**{o['profile_step']:g}; each point's rise in "
+            f"loss is in units of s^2, the residual variance, and a point above "
+            f"{PROFILE_THRESHOLD:g} s^2 is excluded (95 %)"
         )
         out.append(
             profile(

@@ -114,6 +114,10 @@ def test_unidentifiable_parameters_are_reported_as_such(twin):
             assert doc["std"][n] > 0
     assert len(ident["singular_values"]) == 5
     assert ident["singular_values"] == sorted(ident["singular_values"], reverse=True)
+    # the profiles' progress says what the rises in loss are measured in
+    (said,) = {ln for ln in twin.lines if ln.startswith("profiling delta_b_mm")}
+    assert "rise in loss is in units of s^2, the residual variance" in said
+    assert "a point above 1.92 s^2 is excluded (95 %)" in said
     # each interval says what it is: the profiled parameter's its profile's bounds
     profiled = {p["name"] for p in doc["profiles"]}
     for n, kind in doc["interval_kind"].items():
