@@ -37,6 +37,8 @@ from micromech.orientations import get_rule
 from micromech.scenes import SCENES
 from micromech.simulate import config_for, default_rule, resolve_steps
 
+from .uncertainty import singular_directions
+
 #: a shift beyond this many standard errors is reported as the settings limiting the fit
 SHIFT_LIMIT = 1.0
 #: compiled reference residuals by the reference objective's static key (a calibration
@@ -174,11 +176,11 @@ def _settings_step(J, change, s: float, unidentifiable: float):
     own gradient, which its tolerances leave, became a large step, and a parameter with a
     share of that direction moved with it: at two optima 0.0013 apart in loss, fad0_n
     moved +0.1 and +3.9 standard errors (a first-use audit)."""
-    U, S, Vt = np.linalg.svd(np.asarray(J, float), full_matrices=False)
-    with np.errstate(divide="ignore"):
-        dir_std = np.where(S > 0, s / np.where(S > 0, S, 1.0), np.inf)
-    keep = (S > 0) & (dir_std < unidentifiable) if np.isfinite(s) else S > 0
-    coef = (U[:, keep].T @ -np.asarray(change, float)) / S[keep]
+    change = np.asarray(change, float)
+    # (no residual variance: every direction above round-off, as s = 0 makes them)
+    U, S, Vt, dir_std = singular_directions(J, s if np.isfinite(s) else 0.0)
+    keep = dir_std < unidentifiable
+    coef = (U[: change.size, keep].T @ -change) / S[keep]
     return Vt[keep].T @ coef
 
 

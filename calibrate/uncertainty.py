@@ -202,14 +202,7 @@ def analyse(
     names = list(transform.names)
     s2 = float(r @ r) / dof if dof > 0 else math.inf
     s = math.sqrt(s2)
-    # fewer residuals than parameters: the zero rows added give J^T J unchanged and the
-    # P - m directions of its null space their singular value 0 (the reduced SVD of the
-    # m x P matrix has m only: the others were missing, so not reported as undetermined)
-    padded = np.concatenate([J, np.zeros((max(P - m, 0), P))])
-    U, S, Vt = np.linalg.svd(padded, full_matrices=False)
-    tol = (S[0] if S.size else 0.0) * max(m, P) * np.finfo(float).eps
-    dir_std = np.full(S.shape, np.inf)  # (s / S where S > tol: never 0 * inf)
-    dir_std[S > tol] = s / S[S > tol]
+    _, S, Vt, dir_std = singular_directions(J, s)
     # Directions the data do not determine are left out of the covariance: the standard
     # errors of the other parameters are then conditional on those combinations.
     free = ~(dir_std < unidentifiable)
@@ -310,6 +303,26 @@ def analyse(
             "summary": summary,
         },
     }
+
+
+def singular_directions(J, s: float):
+    """``(U, S, Vt, dir_std)``: the SVD of ``J`` (m x P) and each right singular
+    direction's standard deviation ``s / S`` (inf where S is at round-off: never 0 * inf).
+
+    With fewer residuals than parameters, zero rows are added first: they leave J^T J
+    unchanged and give the P - m directions of its null space their singular value 0
+    (the reduced SVD of the m x P matrix has m only: the others were missing, so not
+    reported as undetermined); U then has P rows, the first m those of J's residuals.
+    The directions the data determine are those of ``dir_std`` below the unidentifiable
+    threshold (:func:`analyse`, calibrate.discretisation)."""
+    J = np.asarray(J, float)
+    m, P = J.shape
+    padded = np.concatenate([J, np.zeros((max(P - m, 0), P))])
+    U, S, Vt = np.linalg.svd(padded, full_matrices=False)
+    tol = (S[0] if S.size else 0.0) * max(m, P) * np.finfo(float).eps
+    dir_std = np.full(S.shape, np.inf)
+    dir_std[S > tol] = s / S[S > tol]
+    return U, S, Vt, dir_std
 
 
 def _series(series, m: int) -> list[int]:

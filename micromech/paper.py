@@ -84,8 +84,12 @@ TESTS_DIR = "tests"
 def output_names() -> list[str]:
     """Every file :func:`reproduce_paper` writes, relative to ``out_dir``: one CSV per
     test in ``tests/``, the figures, and ``summary.json`` (last)."""
-    csvs = [os.path.join(TESTS_DIR, f"{t['name']}.csv") for t in programme()]
-    return [*csvs, *FIGURES, SUMMARY]
+    return [*(_csv_name(t) for t in programme()), *FIGURES, SUMMARY]
+
+
+def _csv_name(test: dict) -> str:
+    """A test's CSV, relative to ``out_dir`` (or the stage)."""
+    return os.path.join(TESTS_DIR, f"{test['name']}.csv")
 
 
 def check_targets(out_dir) -> None:
@@ -382,7 +386,7 @@ def reproduce_paper(out_dir: str, quick: bool = False, progress=print) -> dict:
     remove_stale_stages(out_dir)  # (left by a run killed outright, SIGKILL)
     stage = tempfile.mkdtemp(prefix=f"{STAGE_PREFIX}{_host()}-{os.getpid()}-", dir=out_dir)
     try:
-        os.mkdir(os.path.join(stage, "tests"))
+        os.mkdir(os.path.join(stage, TESTS_DIR))
         return _reproduce(out_dir, stage, quick, say)
     finally:
         shutil.rmtree(stage, ignore_errors=True)
@@ -439,7 +443,7 @@ def _publish(stage: str, out_dir: str, names: list[str], summary: dict) -> None:
     :func:`atomic_write`), then ``summary.json``. An earlier ``summary.json`` is removed
     first, so the one in ``out_dir`` is always that of the files beside it: where the
     copies stop half way (Ctrl-C, a full disk), there is none."""
-    final = os.path.join(out_dir, "summary.json")
+    final = os.path.join(out_dir, SUMMARY)
     with contextlib.suppress(FileNotFoundError):
         os.unlink(write_target(final))  # (through a link, as the write below goes)
     for name in names:
@@ -466,7 +470,7 @@ def _reproduce(out_dir: str, stage: str, quick: bool, say) -> dict:
     for i, test in enumerate(tests, 1):
         t0 = time.perf_counter()
         res = _run(test, steps)
-        res.to_csv(os.path.join(stage, "tests", f"{test['name']}.csv"))
+        res.to_csv(os.path.join(stage, _csv_name(test)))
         results[test["name"]] = res
         _interrupts.checkpoint()  # (stop at an interrupt whose KeyboardInterrupt was lost)
         described[test["name"]] = d = _describe(test, res)
@@ -543,13 +547,10 @@ def _reproduce(out_dir: str, stage: str, quick: bool, say) -> dict:
         "figures": time.perf_counter() - t_fig,
         "total": time.perf_counter() - t_start,
     }
-    csvs = [os.path.join("tests", f"{t['name']}.csv") for t in tests]
+    csvs = [_csv_name(t) for t in tests]
     _interrupts.checkpoint()  # (before anything of this run is published)
     _publish(stage, out_dir, csvs + figures, summary)
-    say(
-        f"summary {os.path.join(out_dir, 'summary.json')} "
-        f"({summary['timing_s']['total']:.1f} s in all)"
-    )
+    say(f"summary {os.path.join(out_dir, SUMMARY)} ({summary['timing_s']['total']:.1f} s in all)")
     for key, val in summary["section9"].items():
         say(f"section 9 point {key}: {'holds' if val['holds'] else 'DOES NOT HOLD'}")
     return summary
