@@ -37,7 +37,7 @@ from micromech.params import (
     validate,
     with_public,
 )
-from micromech.scenes import Scene, build_controls, sigma0_reduced
+from micromech.scenes import Scene, build_cavitation, build_controls, sigma0_reduced
 from micromech.simulate import check_dtype, check_scene, config_for, default_rule
 
 __all__ = ["ADJOINTS", "FORWARD_ADJOINT_MAX", "BatchedModel", "TestSpec"]
@@ -194,13 +194,15 @@ class BatchedModel:
                 bender=bender,
             )
             ctrl = build_controls(spec.scene, cfg.kinematics)
-            key = (cfg, spec.scene.drained, ctrl[0].shape)
+            cav = build_cavitation(spec.scene, cfg.kinematics)
+            ctrl = ctrl if cav is None else (*ctrl, *cav)
+            key = (cfg, spec.scene.drained, ctrl[0].shape, len(ctrl))
             groups.setdefault(key, []).append(i)
             cfgs[i] = (cfg, ctrl)
         self.groups = []
-        for (cfg, drained, _), idx in groups.items():
+        for (cfg, drained, _, fields), idx in groups.items():
             ctrls = [cfgs[i][1] for i in idx]
-            controls = tuple(np.stack([c[j] for c in ctrls]) for j in range(6))
+            controls = tuple(np.stack([c[j] for c in ctrls]) for j in range(fields))
             sigma0 = np.stack([sigma0_reduced(self.specs[i].scene, cfg.kinematics) for i in idx])
             e0 = np.array([self.specs[i].e0 for i in idx], float)
             self.groups.append(_Group(tuple(idx), cfg, drained, sigma0, controls, e0))
@@ -245,7 +247,10 @@ class BatchedModel:
             self.names,
             self._tie_ratio,
             str(np.dtype(self.dtype)),
-            tuple((g.cfg, g.drained, g.indices, g.controls[0].shape) for g in self.groups),
+            tuple(
+                (g.cfg, g.drained, g.indices, g.controls[0].shape, len(g.controls))
+                for g in self.groups
+            ),
         )
 
     def ties_in_range(self, theta):
@@ -420,7 +425,7 @@ def _run_group(group: _Group, mat: Material, sigma0, controls, e0, dtype, unroll
 
     def one(sigma0, controls, e0):
         y0 = _anchored(itg.initial_state(sigma0, e0, mat, cfg, dtype=dtype), mat, e0)
-        _, frames = itg.integrate(y0, itg.Controls(*controls), e0, mat, cfg)
+        _, frames = itg.integrate(y0, itg.controls_of(controls), e0, mat, cfg)
         obs = derive(frames, kin, sigma0, group.drained)
         obs["status"] = frames.status
         return obs

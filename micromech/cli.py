@@ -58,6 +58,7 @@ SCENE_FLAGS = {
     "cycles": "--cycles",
     "amplitude_pct": "--amplitude-pct",
     "q_amplitude_kpa": "--q-amplitude-kpa",
+    "cavitation_kpa": "--cavitation-kpa",
 }
 
 # Public parameter -> (unit, meaning), for `micromech info`.
@@ -345,6 +346,15 @@ def _add_simulate(sub) -> None:
         help="cyclic-triaxial under stress control: deviator amplitude, q between +- it "
         "(kPa); beyond the strength in compression or extension the run stops there "
         "(exit code 3)",
+    )
+    s.add_argument(
+        "--cavitation-kpa",
+        type=_finite_float,
+        metavar="U",
+        help="undrained-triaxial: the pore water cavitates where u falls to -U (kPa; about "
+        "the test's back pressure + 100 kPa), and the sample then drains at that u while "
+        "it dilates (default: no limit on u, and a dense sand's suction grows without "
+        "bound)",
     )
     n = p.add_argument_group("numerics")
     n.add_argument(
@@ -782,6 +792,7 @@ def _peak_text(res) -> str:
         return (
             f"peak q {pk['q_kPa']:.4g} kPa at eps_axial {pk['eps_axial_pct']:.4g} %; "
             f"final p' {res['p_kPa'][-1]:.4g} kPa, u {res['u_kPa'][-1]:.4g} kPa"
+            + _cavitation_text(res)
         )
     if res.scene == "simple-shear":
         tau, gamma = res["sigma_12_kPa"], 2.0 * res["eps_12_pct"]
@@ -794,6 +805,37 @@ def _peak_text(res) -> str:
     return (
         f"peak q {pk['q_kPa']:.4g} kPa at eps_axial {pk['eps_axial_pct']:.4g} %; "
         f"final eps_vol {res['eps_vol_pct'][-1]:.4g} %"
+    )
+
+
+#: an undrained run without a cavitation limit whose u falls below this (kPa) is told
+#: that its pore water would have cavitated under a back pressure of less
+SUCTION_NOTE_KPA = -1000.0
+
+
+def _cavitation_text(res) -> str:
+    """For an undrained test: where its pore water cavitated (``--cavitation-kpa``), or,
+    without a limit, a note where its suction went past what a laboratory's back
+    pressure holds."""
+    u = res["u_kPa"]
+    if not len(u):
+        return ""
+    limit = res.settings.get("cavitation_kpa")
+    if limit is None:
+        if np.nanmin(u) >= SUCTION_NOTE_KPA:
+            return ""
+        return (
+            f" (u reached {np.nanmin(u):.4g} kPa: the pore water of a test under a back "
+            f"pressure below about {-np.nanmin(u) - 100.0:.4g} kPa would have cavitated "
+            "first; --cavitation-kpa U bounds u at -U)"
+        )
+    at = np.flatnonzero(u <= -limit * (1.0 - 1e-6))
+    if not at.size:
+        return f"; u stayed above the cavitation limit -{limit:.4g} kPa"
+    i = int(at[0])
+    return (
+        f"; the pore water cavitated at eps_axial {res['eps_axial_pct'][i]:.4g} % "
+        f"(u = -{limit:.4g} kPa), then drained: final eps_vol {res['eps_vol_pct'][-1]:.4g} %"
     )
 
 

@@ -192,6 +192,60 @@ class Controls(NamedTuple):
     absolute: jnp.ndarray  # (N, k) bool
     share: jnp.ndarray  # (N,) this step's share of its segment
     fraction: jnp.ndarray  # (N,) this step's share of what is left of its segment
+    # the rows of an undrained programme once its pore water has cavitated (not per step)
+    cavitation: Cavitation | None = None
+
+
+class Cavitation(NamedTuple):
+    """Where the pore water of an undrained programme cavitates (``scenes.Scene``'s
+    ``cavitation``, :func:`scenes.build_cavitation`): a step that starts with the pore
+    pressure at its floor u = -U, sigma'_r at ``level`` = p0 + U, runs the drained rows
+    ``A_sigma``, ``A_eps`` (sigma'_r held there) while the sample has expanded (the
+    cavities are open, eps_v < 0) or where the undrained step before went past the
+    floor; the rows ``held`` aim at ``level`` from wherever the state is (the overshoot
+    of the step that crossed it is taken back at once), the others are the step's own.
+    Once the sample has contracted back to its volume the undrained rows hold again."""
+
+    A_sigma: jnp.ndarray  # (k, k)
+    A_eps: jnp.ndarray  # (k, k)
+    held: jnp.ndarray  # (k,) bool
+    level: jnp.ndarray  # () sigma'_r where u = -U (MPa)
+    radial: jnp.ndarray  # (k,): radial . sigma = sigma'_r
+
+
+#: relative tolerance on sigma'_r at the floor of u (:class:`Cavitation`): the held rows
+#: leave it there to round-off
+CAVITY_TOL = 1e-9
+
+
+def controls_of(arrays) -> Controls:
+    """:class:`Controls` from the tuple of arrays that ``scenes.build_controls`` gives,
+    followed by those of ``scenes.build_cavitation`` where the scene has them."""
+    arrays = tuple(arrays)
+    cav = Cavitation(*arrays[6:]) if len(arrays) > 6 else None
+    return Controls(*arrays[:6], cav)
+
+
+def cavitated_rows(y: State, ctrl_row, cav: Cavitation | None, crossing, cfg: Config):
+    """The control rows (A_sigma, A_eps) and right-hand side r of the step that starts at
+    ``y``: ``ctrl_row``'s, or the drained rows of ``cav`` where the pore water has
+    cavitated (:class:`Cavitation`) or where ``crossing`` (the step is expected to take
+    u past its floor, :func:`integrate`)."""
+    r = control_increment(y, ctrl_row)
+    A_s, A_e = ctrl_row[0], ctrl_row[1]
+    if cav is None:
+        return A_s, A_e, r
+    s_r = jnp.sum(cav.radial * y.sigma)
+    eps_v = jnp.sum(jnp.asarray(cfg.kinematics.vol, y.eps.dtype) * y.eps)
+    floor = cav.level * (1.0 - CAVITY_TOL)
+    cavitated = ((s_r >= floor) & (eps_v < 0)) | (s_r > cav.level * (1.0 + CAVITY_TOL)) | crossing
+    value = contract("ij,j->i", cav.A_sigma, y.sigma)
+    r_cav = jnp.where(cav.held, cav.level - value, r)
+    return (
+        jnp.where(cavitated, cav.A_sigma, A_s),
+        jnp.where(cavitated, cav.A_eps, A_e),
+        jnp.where(cavitated, r_cav, r),
+    )
 
 
 class State(NamedTuple):
@@ -859,8 +913,9 @@ def _step(y: State, ctrl_row, e0, mat: Material, geo: _Geometry, cfg: Config, lo
     an Euler step, and the next step's check decides on the state actually reached
     (defect D3 of docs/stability.md)."""
     # r is fixed at the start of the step: both stages of Heun's scheme aim at it
-    A_s, A_e = ctrl_row[0], ctrl_row[1]
-    r = control_increment(y, ctrl_row)
+    cav, crossing = ctrl_row[6] if len(ctrl_row) > 6 else (None, None)
+    A_s, A_e, r = cavitated_rows(y, ctrl_row[:6], cav, crossing, cfg)
+    ctrl_row = (A_s, A_e, *ctrl_row[2:6])
     if cfg.scheme == "heun":
         # both stages in a loop of two (with ``loops``), so that _increment is compiled once
         def stage(y_in, _):
@@ -956,6 +1011,9 @@ def integrate(y0: State, controls: Controls, e0, mat: Material, cfg: Config):
     dtype = y0.sigma.dtype
     geo = geometry(cfg.orientations, cfg.kinematics, dtype)
     rows, last = scan_rows(controls)
+    cav = controls.cavitation if isinstance(controls, Controls) else None
+    if cav is not None:
+        return _integrate_cavitation(y0, rows, last, cav, e0, mat, geo, cfg)
 
     def body(y, xs):
         row, is_last = xs[:-1], xs[-1]
@@ -967,10 +1025,39 @@ def integrate(y0: State, controls: Controls, e0, mat: Material, cfg: Config):
     return y_end, frames
 
 
+def _integrate_cavitation(y0, rows, last, cav: Cavitation, e0, mat, geo, cfg: Config):
+    """:func:`integrate` of a programme whose pore water can cavitate (:class:`Cavitation`).
+
+    The step that would take u past its floor is run on the drained rows from its start
+    (sigma'_r aimed at the floor), so that u never goes below -U: an undrained step that
+    crossed it would overshoot by its own increment (-341 kPa at U = 300 kPa, a dense
+    sand's default 100 steps). Whether it will is predicted from the step before, its
+    change of sigma'_r scaled by the ratio of their shares; a step whose rate grew past
+    the prediction still crosses, and the next one takes the overshoot back."""
+
+    def s_r(y):
+        return jnp.sum(cav.radial * y.sigma)
+
+    def body(carry, xs):
+        y, ds_before, share_before = carry
+        row, is_last = xs[:-1], xs[-1]
+        share = row[4]
+        had = share_before > 0
+        ahead = jnp.where(had, share / jnp.where(had, share_before, 1.0), 0.0)
+        crossing = s_r(y) + ahead * ds_before > cav.level * (1.0 + CAVITY_TOL)
+        new, frame = step(y, (*row, (cav, crossing)), e0, mat, geo, cfg)
+        frame = frame._replace(status=jnp.where(is_last, new.status, frame.status))
+        return (new, s_r(new) - s_r(y), share), frame
+
+    zero = jnp.zeros((), y0.sigma.dtype)
+    (y_end, _, _), frames = jax.lax.scan(body, (y0, zero, zero), (*rows, last))
+    return y_end, frames
+
+
 def scan_rows(controls: Controls):
     """The control rows :func:`integrate` scans: ``controls`` and the null final step
     (the last row again, with zero shares), and a mask (N + 1,) true at that step."""
-    rows = tuple(controls)
+    rows = tuple(controls)[:6]
     null = tuple(c[-1:] for c in rows[:4]) + tuple(jnp.zeros_like(c[-1:]) for c in rows[4:])
     rows = tuple(jnp.concatenate([c, z]) for c, z in zip(rows, null, strict=True))
     return rows, jnp.arange(rows[0].shape[0]) == rows[0].shape[0] - 1

@@ -66,6 +66,7 @@ class Scene:
     # built with the default number of steps (the driver may refine it for a material
     # that needs it: BONDED_STEP_FACTOR in micromech.simulate)
     default_steps: bool = field(default=False, compare=False)
+    cavitation: float | None = None
 
     @property
     def steps(self) -> int:
@@ -83,9 +84,12 @@ class Scene:
                 return f"{r.name} to {value}"
             return f"{r.name} held" if r.value == 0 else f"{r.name} by {value}"
 
-        return "; ".join(
+        text = "; ".join(
             f"{seg.steps} steps: " + ", ".join(row(r) for r in seg.rows) for seg in self.segments
         )
+        if self.cavitation is not None:
+            text += f"; the pore water cavitates at u = -{self.cavitation * 1000.0:.6g} kPa"
+        return text
 
     @property
     def reverses(self) -> bool:
@@ -170,15 +174,7 @@ class Scene:
             new[i] -= 1
             new[-1] += 1
         segs = tuple(Segment(s.rows, n, s.grading) for s, n in zip(self.segments, new, strict=True))
-        return Scene(
-            self.name,
-            self.axisymmetric,
-            self.sigma0,
-            segs,
-            self.drained,
-            self.needs_bonds,
-            self.info,
-        )
+        return dataclasses.replace(self, segments=segs, default_steps=False)
 
 
 @functools.lru_cache(maxsize=256)
@@ -520,14 +516,62 @@ def drained_triaxial(p0_kpa=100.0, axial_strain_pct=20.0, steps=None) -> Scene:
 
 
 @_marks_default_steps
-def undrained_triaxial(p0_kpa=100.0, axial_strain_pct=20.0, steps=None) -> Scene:
+def undrained_triaxial(
+    p0_kpa=100.0, axial_strain_pct=20.0, steps=None, cavitation_kpa=None
+) -> Scene:
     """Undrained (constant volume) triaxial compression or extension; total radial
-    stress constant, so u = p0 - sigma'_r."""
+    stress constant, so u = p0 - sigma'_r.
+
+    ``cavitation_kpa`` U: the pore water cavitates where u falls to -U (kPa, > 0; for a
+    test under a back pressure BP, about BP + 100 kPa: water cavitates near zero
+    absolute pressure). From there the sample takes in the volume its dilatancy asks
+    for at that u, sigma'_r held at p0 + U, as a drained test does, until it has
+    contracted back to its volume (:func:`build_cavitation`). None: no limit on u, a
+    dense sand's suction grows without bound (MODEL.md section 6: saturated,
+    incompressible grains and water)."""
     p0 = _stress("p0_kpa", p0_kpa) / 1000
     ea = _nonzero_strain(axial_strain_pct)
     n = _steps("undrained-triaxial", steps)
+    cav = None if cavitation_kpa is None else _stress("cavitation_kpa", cavitation_kpa) / 1000
     seg = Segment((Row("eps_a", ea, True), Row("vol", 0.0)), n, MONOTONIC_GRADING)
-    return Scene("undrained-triaxial", True, (p0, p0), (seg,), drained=False)
+    return Scene("undrained-triaxial", True, (p0, p0), (seg,), drained=False, cavitation=cav)
+
+
+def build_cavitation(scene: Scene, kin: Kinematics):
+    """The arrays of ``integrator.Cavitation`` for a scene with ``cavitation`` (None for
+    one without): (A_sigma, A_eps, held, level, radial).
+
+    While the pore water has cavitated, each step runs the drained rows: the 'vol' row
+    of the undrained segments replaced by sig_r held at ``level`` = p0 + U, where
+    u = p0 - sigma'_r = -U (``held`` marks the rows that hold it: sig_r on the
+    axisymmetric kinematics, sig_22 and sig_33 on a 3D rule); the other rows are the
+    segment's own, and ``radial`` . sigma is sigma'_r."""
+    if scene.cavitation is None:
+        return None
+    if scene.drained or not scene.axisymmetric:
+        raise ValueError(
+            f"cavitation is not allowed for scene {scene.name!r}: it needs an undrained "
+            "axisymmetric programme (a pore pressure u = p0 - sigma'_r)"
+        )
+    if scene.sigma0[0] != scene.sigma0[1]:
+        raise ValueError("cavitation needs an isotropic start (u = p0 - sigma'_r)")
+    first = scene.segments[0].rows
+    if any(s.rows[0].name != first[0].name or s.rows[1] != Row("vol") for s in scene.segments):
+        raise ValueError(
+            "cavitation needs segments of one axial row each with the volume held ('vol')"
+        )
+    level = scene.sigma0[1] + scene.cavitation
+    base = segment_rows(scene, scene.segments[0], kin)
+    alt = segment_rows(scene, Segment((first[0], Row("sig_r", level, True)), 1), kin)
+    A_s = np.stack([r[0] for r in alt])
+    A_e = np.stack([r[1] for r in alt])
+    same = [
+        np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+        for a, b in zip(alt, base, strict=True)
+    ]
+    held = ~np.array(same)
+    radial = np.array([0.0, 1.0]) if kin.name == "axisym" else np.array([0, 0.5, 0.5, 0, 0, 0])
+    return A_s, A_e, held, np.asarray(level, float), radial
 
 
 @_marks_default_steps

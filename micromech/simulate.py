@@ -28,7 +28,7 @@ from .params import (
     traced_field,
     validate,
 )
-from .scenes import MAX_STEPS, Scene, build_controls, sigma0_reduced
+from .scenes import MAX_STEPS, Scene, build_cavitation, build_controls, sigma0_reduced
 
 DEFAULT_AXISYM_RULE = "axisym-32"
 DEFAULT_GENERAL_RULE = "gauss-6x12"
@@ -193,14 +193,14 @@ def cast_material(material: Material, dtype) -> Material:
 def _run(sigma0, controls, e0, material, cfg):
     material = cast_material(material, sigma0.dtype)
     y0 = itg.initial_state(sigma0, e0, material, cfg, dtype=sigma0.dtype)
-    _, frames = itg.integrate(y0, itg.Controls(*controls), e0, material, cfg)
+    _, frames = itg.integrate(y0, itg.controls_of(controls), e0, material, cfg)
     return frames
 
 
 def _observe_impl(sigma0, controls, e0, material, drained, cfg):
     material = cast_material(material, sigma0.dtype)
     y0 = itg.initial_state(sigma0, e0, material, cfg, dtype=sigma0.dtype)
-    _, frames = itg.integrate(y0, itg.Controls(*controls), e0, material, cfg)
+    _, frames = itg.integrate(y0, itg.controls_of(controls), e0, material, cfg)
     obs = derive(frames, cfg.kinematics, sigma0, drained)
     obs["status"] = frames.status
     return obs, (frames if cfg.history else None)
@@ -258,6 +258,8 @@ def _arrays(scene: Scene, cfg: itg.Config, dtype):
     check_symmetries(scene, cfg)
     kin = cfg.kinematics
     ctrl = build_controls(scene, kin)
+    cav = build_cavitation(scene, kin)
+    ctrl = ctrl if cav is None else (*ctrl, *cav)
     # host arrays of the right type, then one transfer each: jnp.asarray(x, dtype) would
     # compile a small conversion program per shape and type on first use (some 60 ms of
     # a first call)
@@ -697,6 +699,8 @@ def _simulate(scene, material, e0, cfg, scheme, history, dtype) -> Result:
         "drained": scene.drained,
         "programme": scene.describe(),
     }
+    if scene.cavitation is not None:
+        settings["cavitation_kpa"] = 1000.0 * scene.cavitation
     names = cfg.averaged_over
     if names:  # the path kept symmetric under these maps, on this many orientations
         settings["symmetric"] = ", ".join(names)
