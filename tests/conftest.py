@@ -45,6 +45,7 @@ FILE_SECONDS = {
     "test_calibrate_run.py": 50,
     "test_homogenisation.py": 33,
     "test_calibrate_interp.py": 31,
+    "test_cavitation.py": 30,
     "test_bad_input.py": 22,
     "test_paper.py": 20,
     "test_calibrate_optimise.py": 20,

@@ -517,6 +517,7 @@ BAD_SCENE_VALUES = {
     "cycles": ["20000"],
     "amplitude_pct": ["0"],
     "q_amplitude_kpa": ["-5"],
+    "cavitation_kpa": ["-3"],
 }
 FLAG_CASES = [
     (scene, keyword)
