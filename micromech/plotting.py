@@ -586,12 +586,15 @@ def _start_text(settings: dict) -> str:
 
 def result_title(result, material: str | None = None) -> str:
     """A result's title: its scene, the ``material`` (a text, e.g. ``fontainebleau
-    sand, clean``) if given, e0 and the initial stress."""
+    sand, clean``) if given, e0 and the initial stress (and the pore pressure where an
+    undrained test's water cavitates, ``cavitation_kpa``)."""
     if not isinstance(result, Result):
         raise TypeError(f"result must be a micromech Result, got a {type(result).__name__}")
     start = _start_text(result.settings)
     head = f"{result.scene}: {material}" if material else result.scene
-    return f"{head}; {start}" if start else head
+    text = f"{head}; {start}" if start else head
+    cav = result.settings.get("cavitation_kpa")
+    return text if cav is None else f"{text}; water cavitates at u = -{cav:g} kPa"
 
 
 def _bonded(result) -> bool:
@@ -652,6 +655,10 @@ def _result_panels(result) -> list[tuple]:
             panels.append((x, col("eps_vol_pct"), x_label, EPS_V, False, False))
         else:
             panels.append((x, col("u_kPa"), x_label, U_KPA, False, False))
+            # its pore water cavitated (cavitation_kpa), and it drained from there
+            ev = col("eps_vol_pct")
+            if "cavitation_kpa" in result.settings and np.nanmax(np.abs(ev), initial=0) > 1e-9:
+                panels.append((x, ev, x_label, EPS_V, False, False))
         panels.append((col("p_kPa"), q, P_KPA, Q_KPA, False, False))
     # on the log axis, the first loading (to the first reversal of the strain)
     n = _first_loading(x)
@@ -675,7 +682,8 @@ def result_figure(result, title: str | None = None) -> Figure:
       volume) or volumetric strain against gamma, and the stress path tau against
       sigma_22';
     - every other scene (triaxial, constant p', unconfined, cyclic, mixed): q against
-      axial strain, volumetric strain (drained) or excess pore pressure (undrained)
+      axial strain, volumetric strain (drained) or excess pore pressure (undrained;
+      and the volumetric strain where its pore water cavitated, ``cavitation_kpa``)
       against it, and the stress path q against p';
 
     then, but for isotropic and oedometer, the shear modulus G against |strain| (log

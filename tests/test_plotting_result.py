@@ -96,6 +96,20 @@ def test_an_undrained_clean_test_shows_the_pore_pressure_and_no_bond_ratio():
     assert not any("bond" in y for _, y in labels(fig))
 
 
+def test_an_undrained_test_whose_water_cavitated_also_shows_its_volume():
+    res = shearing("undrained-triaxial", drained=False, fad0=0.0)
+    res.settings["cavitation_kpa"] = 300.0
+    fig = pl.result_figure(res)
+    assert len(fig.axes) == 5
+    assert "pore pressure" in fig.axes[1].get_ylabel()
+    assert "volumetric" in fig.axes[2].get_ylabel()
+    assert np.array_equal(lines(fig.axes[2])[1], res["eps_vol_pct"])
+    assert fig.get_suptitle().endswith("; water cavitates at u = -300 kPa")
+    # a limit the test did not reach: its volume held, no panel of it
+    res.columns["eps_vol_pct"] = np.zeros_like(res["eps_vol_pct"])
+    assert len(pl.result_figure(res).axes) == 4
+
+
 def test_no_G_no_stiffness_panel():
     fig = pl.result_figure(shearing(G=False, fad0=0.0))
     assert len(fig.axes) == 3 and not any("G" in y for _, y in labels(fig))
