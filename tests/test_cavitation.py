@@ -88,10 +88,11 @@ def test_it_converges_with_the_steps():
     grid = np.linspace(0.0, 20.0, 201)
     q = {n: np.interp(grid, r["eps_axial_pct"], r["q_kPa"]) for n, r in runs.items()}
     ev = {n: np.interp(grid, r["eps_axial_pct"], r["eps_vol_pct"]) for n, r in runs.items()}
-    # the default steps within 0.5 % of the path (measured 0.13 % in q, 0.19 % of strain
-    # in eps_vol, against 1600 steps)
+    # the default steps within 0.5 % of the path, relative to the column's largest
+    # magnitude (docs/numerics.md section 2.4, against 1600 steps: 0.12 % in q, 0.024 %
+    # in eps_vol)
     assert np.sqrt(np.mean((q[100] - q[800]) ** 2)) < 5e-3 * q[800].max()
-    assert np.sqrt(np.mean((ev[100] - ev[800]) ** 2)) < 0.5
+    assert np.sqrt(np.mean((ev[100] - ev[800]) ** 2)) < 5e-3 * np.abs(ev[800]).max()
 
 
 def test_the_switch_of_rows():
@@ -122,17 +123,24 @@ def test_the_switch_of_rows():
     np.testing.assert_allclose(r[0], rows(0.3, 0.0)[1][0])  # the axial row its own
 
 
-def test_derivatives_through_a_cavitated_path_match_finite_differences():
+@pytest.mark.parametrize(
+    ("mat", "names", "x"),
+    [
+        (SAND, ("k_p0", "phi_0_deg"), (13500.0, 29.0)),
+        (mm.material("fontainebleau", "intra-j-0.175"), ("fad0_n", "xi"), (0.01, 20.0)),
+    ],
+    ids=["clean", "grouted"],
+)
+def test_derivatives_through_a_cavitated_path_match_finite_differences(mat, names, x):
     scene = scenes.undrained_triaxial(P0, 10.0, steps=60, cavitation_kpa=U)
-    cfg = mm.config_for(scene, SAND)
+    cfg = mm.config_for(scene, mat, rule="axisym-32")
     sim = mm.make_simulator(scene, cfg)
 
-    def misfit(k_p0, phi0):
-        obs = sim(mm.with_public(SAND, {"k_p0": k_p0, "phi_0_deg": phi0}), E_DENSE)
+    def misfit(*theta):
+        obs = sim(mm.with_public(mat, dict(zip(names, theta, strict=True))), E_DENSE)
         return jnp.sum(obs["q"]) + 100.0 * jnp.sum(obs["eps_vol"])
 
-    x = (13500.0, 29.0)
-    obs = sim(mm.with_public(SAND, {"k_p0": x[0], "phi_0_deg": x[1]}), E_DENSE)
+    obs = sim(mm.with_public(mat, dict(zip(names, x, strict=True))), E_DENSE)
     assert float(jnp.min(obs["eps_vol"])) < -0.01  # the path has cavitated
     grads = jax.jacfwd(misfit, argnums=(0, 1))(*x)
     for i, g in enumerate(grads):
@@ -141,8 +149,43 @@ def test_derivatives_through_a_cavitated_path_match_finite_differences():
         up[i] += h
         down[i] -= h
         fd = (misfit(*up) - misfit(*down)) / (2 * h)
-        assert float(g) == pytest.approx(float(fd), rel=1e-5), i
+        # (measured: 3e-9 clean and grouted)
+        assert float(g) == pytest.approx(float(fd), rel=1e-6), names[i]
         assert abs(float(g)) > 0
+
+
+def test_random_tests_keep_the_floor_and_their_volume():
+    """Random materials (micromech.fuzzing's ranges, clean and grouted), void ratios,
+    confinements, limits and strains (a quarter in extension): every row finite, u never
+    below -U, held there while the cavities are open, and the sample never smaller than
+    its volume (but for the step whose contraction closes them)."""
+    from micromech import fuzzing
+
+    rng = np.random.default_rng(3)
+    reached = 0
+    for i in range(24):
+        bonded = i % 2 == 1
+        pub = fuzzing.sample_material(rng, bonded)
+        mat = mm.with_public(fuzzing.base_material(bonded), pub)
+        e0 = rng.uniform(0.5, 0.95)
+        p0 = float(np.exp(rng.uniform(np.log(10.0), np.log(2000.0))))
+        cav = float(np.exp(rng.uniform(np.log(10.0), np.log(3000.0))))
+        ea = rng.uniform(1.0, 20.0) * (1.0 if rng.uniform() < 0.75 else -0.5)
+        scene = scenes.undrained_triaxial(p0, ea, steps=100, cavitation_kpa=cav)
+        res = mm.simulate(scene, mat, e0, rule="axisym-32", refine=0)
+        case = f"case {i}: {res.message}"
+        for col in ("q_kPa", "u_kPa", "eps_vol_pct", "p_kPa"):
+            assert np.all(np.isfinite(res[col])), (case, col)
+        u, ev = res["u_kPa"], res["eps_vol_pct"]
+        assert u.min() >= -cav * (1 + 1e-9), case
+        opened = ev < -1e-9
+        if opened.any():
+            reached += 1
+            np.testing.assert_allclose(u[opened], -cav, rtol=1e-9, err_msg=case)
+        # (measured: 4e-13 %; a case of the same draws beyond these 24 closed its
+        # cavities with a contraction 0.0031 % past its volume)
+        assert ev.max() < 1e-2, case
+    assert reached >= 6  # (measured: 8 of 24 cavitate)
 
 
 def test_a_3d_rule_holds_both_radial_stresses():
