@@ -152,6 +152,17 @@ def test_derivatives_through_a_cavitated_path_match_finite_differences(mat, name
         # (measured: 3e-9 clean and grouted)
         assert float(g) == pytest.approx(float(fd), rel=1e-6), names[i]
         assert abs(float(g)) > 0
+    if mat is SAND:  # and complex steps, which take none of JAX's rules (1e-13)
+        from micromech import complex_step
+
+        sim_c = mm.make_simulator(scene, cfg, dtype=jnp.complex128)
+
+        def misfit_c(theta):
+            obs = sim_c(mm.with_public(mat, dict(zip(names, theta, strict=True))), E_DENSE)
+            return jnp.sum(obs["q"]) + 100.0 * jnp.sum(obs["eps_vol"])
+
+        _, jac = complex_step.jacobian(misfit_c, np.array(x))
+        np.testing.assert_allclose(jac, np.array([float(g) for g in grads]), rtol=1e-10)
 
 
 def test_random_tests_keep_the_floor_and_their_volume():
