@@ -940,7 +940,44 @@ def _test(ctx, i, table, options, grouted: bool) -> TestConfig:
     # against the scene's default then, as before the default was the data's)
     given = {k: v for k, v in args.items() if k != "stress_end_kpa" or k in table}
     _check_units(ctx, where, scene, given, raw, data_path, target, grouted, p0_given)
+    _check_cavitation(ctx, where, scene, args, raw, data_path)
     return test
+
+
+# An undrained test's u_kPa that stays within CAVITATION_BAND of its minimum (below
+# -CAVITATION_MIN_KPA) over at least CAVITATION_SHARE of the readings' axial strain, in
+# CAVITATION_READINGS readings or more, is held as a cavitated test's is
+CAVITATION_BAND = 0.02
+CAVITATION_MIN_KPA = 20.0
+CAVITATION_SHARE = 0.25
+CAVITATION_READINGS = 5
+
+
+def _check_cavitation(ctx, where, scene, args, raw: LabTest, data_path: Path) -> None:
+    """Warn where an undrained test's pore pressure levels off at a suction, as a test
+    whose pore water cavitated does, and the configuration gives no ``cavitation_kpa``:
+    the model's u would fall on without bound (docs/numerics.md section 2.4)."""
+    if scene != "undrained-triaxial" or "cavitation_kpa" in args or "u_kPa" not in raw.columns:
+        return
+    s, u = raw.readings("u_kPa")
+    if s.size < CAVITATION_READINGS:
+        return
+    low = float(np.min(u))
+    if not low < -CAVITATION_MIN_KPA:
+        return
+    flat = u <= low * (1.0 - CAVITATION_BAND)
+    span = float(np.ptp(np.abs(s)))
+    first = int(np.argmax(flat))
+    share = float(np.max(np.abs(s[first:])) - abs(s[first])) / span if span > 0 else 0.0
+    if flat[first:].all() and flat.sum() >= CAVITATION_READINGS and share >= CAVITATION_SHARE:
+        ctx.warn(
+            f"{where}data",
+            f"{data_path.name}, column 'u_kPa': the pore pressure levels off at {low:.4g} kPa "
+            f"over the last {100 * share:.2g} % of the readings' axial strain, as a test whose "
+            "pore water cavitated does; without cavitation_kpa the model's u falls on without "
+            f"bound. If it cavitated, give cavitation_kpa = {-low:.4g} (about the back "
+            "pressure + 100 kPa)",
+        )
 
 
 def _options(ctx, table) -> dict:

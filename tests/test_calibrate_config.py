@@ -288,6 +288,26 @@ def test_a_dense_undrained_test_at_a_low_p0_reaching_100_x_p0_is_not_a_unit_warn
     assert "expected at most 100 x p0_kpa for scene 'undrained-triaxial'" in line, line
 
 
+def test_an_undrained_pore_pressure_that_levels_off_suggests_cavitation_kpa(folder):
+    """A dense undrained test whose u levels off at a suction, as its pore water
+    cavitated (docs/numerics.md section 2.4): without cavitation_kpa the model's u falls
+    on without bound, and the configuration is told so; with it, or where u keeps
+    falling, nothing is said."""
+    undrained = CLEAN.replace("drained-triaxial", "undrained-triaxial")
+    q = 1500.0 * STRAIN / (0.5 + STRAIN)
+    cavitated = np.maximum(-400.0 * STRAIN / 1.5, -400.0) + 0.5 * np.sin(STRAIN)
+    falling = -400.0 * STRAIN / 1.5
+    cols = {"eps_axial_pct": STRAIN, "q_kPa": q, "u_kPa": cavitated}
+    (line,) = one_test(folder, cols, 100.0, text=undrained).warnings
+    assert "key 'tests[1].data': tx.csv, column 'u_kPa'" in line, line
+    assert "levels off at -400.5 kPa over the last 92 % of the readings' axial strain" in line
+    assert line.endswith("give cavitation_kpa = 400.5 (about the back pressure + 100 kPa)")
+    given = one_test(folder, cols, 100.0, text=undrained, extra="cavitation_kpa = 400.0\n")
+    assert given.warnings == [] and given.tests[0].build_scene().cavitation == 0.4
+    cols["u_kPa"] = falling
+    assert one_test(folder, cols, 100.0, text=undrained).warnings == []
+
+
 def test_a_p0_below_1_kpa_is_a_warning(folder):
     # no stress far above it (q at small strains only): p0 alone is judged; sand is
     # sheared below 1 kPa only in rare low-pressure or microgravity tests
