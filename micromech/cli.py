@@ -59,6 +59,7 @@ SCENE_FLAGS = {
     "amplitude_pct": "--amplitude-pct",
     "q_amplitude_kpa": "--q-amplitude-kpa",
     "cavitation_kpa": "--cavitation-kpa",
+    "k0": "--k0",
 }
 
 # Public parameter -> (unit, meaning), for `micromech info`.
@@ -313,7 +314,19 @@ def _add_simulate(sub) -> None:
         "each flag applies to the scenes that take it; without it a scene takes its own "
         "default (micromech info lists them: drained-triaxial 100 kPa to 20 %, ...)",
     )
-    s.add_argument("--p0-kpa", type=_finite_float, help="initial isotropic stress p0' (kPa)")
+    s.add_argument(
+        "--p0-kpa",
+        type=_finite_float,
+        help="initial isotropic stress p0' (kPa); with --k0, the axial stress (simple "
+        "shear: the normal one)",
+    )
+    s.add_argument(
+        "--k0",
+        type=_finite_float,
+        help="drained-triaxial, undrained-triaxial: start from sigma'_a = p0, sigma'_r = "
+        "k0 p0 (anisotropic consolidation; default 1, isotropic); simple-shear: sigma_11 "
+        "= sigma_33 = k0 p0",
+    )
     s.add_argument(
         "--axial-strain-pct",
         type=_finite_float,

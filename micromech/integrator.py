@@ -199,7 +199,7 @@ class Controls(NamedTuple):
 class Cavitation(NamedTuple):
     """Where the pore water of an undrained programme cavitates (``scenes.Scene``'s
     ``cavitation``, :func:`scenes.build_cavitation`): a step that starts with the pore
-    pressure at its floor u = -U, sigma'_r at ``level`` = p0 + U, runs the drained rows
+    pressure at its floor u = -U, sigma'_r at ``level`` = sigma'_r0 + U, runs the drained rows
     ``A_sigma``, ``A_eps`` (sigma'_r held there) while the sample has expanded (the
     cavities are open, eps_v < 0) or where the undrained step before went past the
     floor; the rows ``held`` aim at ``level`` from wherever the state is (the overshoot

@@ -455,6 +455,18 @@ def _above_start(stress_end_kpa, s1, p0_kpa, p0):
         )
 
 
+def _k0(k0, p0_kpa, p0) -> float:
+    """The ratio k0 of the initial radial (or in-plane) to the axial (or normal) effective
+    stress: > 0, finite, and k0 * p0 at most :data:`MAX_STRESS_KPA`."""
+    k0_in, k0 = k0, _pos("k0", k0)
+    if k0 * p0 * 1000 > MAX_STRESS_KPA:
+        raise ValueError(
+            f"k0={k0_in!r} with p0_kpa={p0_kpa!r} is not allowed; k0 * p0_kpa, the initial "
+            f"radial stress, must be at most {MAX_STRESS_KPA:g} kPa"
+        )
+    return k0
+
+
 def _nonzero_strain(axial_strain_pct):
     ea = _float("axial_strain_pct", axial_strain_pct) / 100
     if ea == 0 or not np.isfinite(ea):
@@ -505,36 +517,41 @@ def _number(name, value):
 
 
 @_marks_default_steps
-def drained_triaxial(p0_kpa=100.0, axial_strain_pct=20.0, steps=None) -> Scene:
-    """Drained triaxial compression (axial strain > 0) or extension (< 0) from an
-    isotropic state, radial stress held at p0."""
+def drained_triaxial(p0_kpa=100.0, axial_strain_pct=20.0, steps=None, k0=1.0) -> Scene:
+    """Drained triaxial compression (axial strain > 0) or extension (< 0), radial stress
+    held, from an isotropic state p0 (``k0`` = 1) or from sigma'_a = p0, sigma'_r = k0 p0
+    (an anisotropically consolidated sample: every contact placed on its yield surface
+    at that stress, as :func:`micromech.integrator.initial_state` does)."""
     p0 = _stress("p0_kpa", p0_kpa) / 1000
+    k0 = _k0(k0, p0_kpa, p0)
     ea = _nonzero_strain(axial_strain_pct)
     n = _steps("drained-triaxial", steps)
     seg = Segment((Row("eps_a", ea, True), Row("sig_r", 0.0)), n, MONOTONIC_GRADING)
-    return Scene("drained-triaxial", True, (p0, p0), (seg,))
+    return Scene("drained-triaxial", True, (p0, k0 * p0), (seg,))
 
 
 @_marks_default_steps
 def undrained_triaxial(
-    p0_kpa=100.0, axial_strain_pct=20.0, steps=None, cavitation_kpa=None
+    p0_kpa=100.0, axial_strain_pct=20.0, steps=None, cavitation_kpa=None, k0=1.0
 ) -> Scene:
     """Undrained (constant volume) triaxial compression or extension; total radial
-    stress constant, so u = p0 - sigma'_r.
+    stress constant, so u = k0 p0 - sigma'_r. It starts from p0 (``k0`` = 1) or from
+    sigma'_a = p0, sigma'_r = k0 p0, as :func:`drained_triaxial` does.
 
     ``cavitation_kpa`` U: the pore water cavitates where u falls to -U (kPa, > 0; for a
     test under a back pressure BP, about BP + 100 kPa: water cavitates near zero
     absolute pressure). From there the sample takes in the volume its dilatancy asks
-    for at that u, sigma'_r held at p0 + U, as a drained test does, until it has
+    for at that u, sigma'_r held at k0 p0 + U, as a drained test does, until it has
     contracted back to its volume (:func:`build_cavitation`). None: no limit on u, a
     dense sand's suction grows without bound (MODEL.md section 6: saturated,
     incompressible grains and water)."""
     p0 = _stress("p0_kpa", p0_kpa) / 1000
+    k0 = _k0(k0, p0_kpa, p0)
     ea = _nonzero_strain(axial_strain_pct)
     n = _steps("undrained-triaxial", steps)
     cav = None if cavitation_kpa is None else _stress("cavitation_kpa", cavitation_kpa) / 1000
     seg = Segment((Row("eps_a", ea, True), Row("vol", 0.0)), n, MONOTONIC_GRADING)
-    return Scene("undrained-triaxial", True, (p0, p0), (seg,), drained=False, cavitation=cav)
+    return Scene("undrained-triaxial", True, (p0, k0 * p0), (seg,), drained=False, cavitation=cav)
 
 
 def build_cavitation(scene: Scene, kin: Kinematics):
@@ -542,19 +559,17 @@ def build_cavitation(scene: Scene, kin: Kinematics):
     one without): (A_sigma, A_eps, held, level, radial).
 
     While the pore water has cavitated, each step runs the drained rows: the 'vol' row
-    of the undrained segments replaced by sig_r held at ``level`` = p0 + U, where
-    u = p0 - sigma'_r = -U (``held`` marks the rows that hold it: sig_r on the
-    axisymmetric kinematics, sig_22 and sig_33 on a 3D rule); the other rows are the
-    segment's own, and ``radial`` . sigma is sigma'_r."""
+    of the undrained segments replaced by sig_r held at ``level`` = sigma'_r0 + U, where
+    u = sigma'_r0 - sigma'_r = -U (sigma'_r0 the initial radial stress; ``held`` marks
+    the rows that hold it: sig_r on the axisymmetric kinematics, sig_22 and sig_33 on a
+    3D rule); the other rows are the segment's own, and ``radial`` . sigma is sigma'_r."""
     if scene.cavitation is None:
         return None
     if scene.drained or not scene.axisymmetric:
         raise ValueError(
             f"cavitation is not allowed for scene {scene.name!r}: it needs an undrained "
-            "axisymmetric programme (a pore pressure u = p0 - sigma'_r)"
+            "axisymmetric programme (a pore pressure u = sigma'_r0 - sigma'_r)"
         )
-    if scene.sigma0[0] != scene.sigma0[1]:
-        raise ValueError("cavitation needs an isotropic start (u = p0 - sigma'_r)")
     first = scene.segments[0].rows
     if any(s.rows[0].name != first[0].name or s.rows[1] != Row("vol") for s in scene.segments):
         raise ValueError(
@@ -712,12 +727,7 @@ def simple_shear(
             f"shear_strain_pct={shear_strain_pct!r} is not allowed; it must be below "
             f"{MAX_AXIAL_STRAIN_PCT:g} % (a simple shear test ends at 10-30 %)"
         )
-    k0_in, k0 = k0, _pos("k0", k0)
-    if k0 * p0 * 1000 > MAX_STRESS_KPA:
-        raise ValueError(
-            f"k0={k0_in!r} with p0_kpa={p0_kpa!r} is not allowed; k0 * p0_kpa, the initial "
-            f"sigma_11 and sigma_33, must be at most {MAX_STRESS_KPA:g} kPa"
-        )
+    k0 = _k0(k0, p0_kpa, p0)
     n = _steps("simple-shear", steps)
     normal = Row("eps_22", 0.0) if constant_volume else Row("sig_22", 0.0)
     rows = (

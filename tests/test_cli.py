@@ -458,7 +458,7 @@ def test_info_shows_each_loading_flag_with_the_value_a_run_takes_without_it(caps
         for flag, value in want.items():
             text = "(none)" if value is None else f"{value:g}"
             assert shown[name][flag] == text, (name, flag)
-    assert shown["drained-triaxial"] == {"--p0-kpa": "100", "--axial-strain-pct": "20"}
+    assert shown["drained-triaxial"] == {"--p0-kpa": "100", "--axial-strain-pct": "20", "--k0": "1"}
     path = tmp_path / "tx.csv"
     argv = ["simulate", "--scene", "drained-triaxial", "--e0", "0.6", "--steps", "10"]
     assert cli([*argv, "--out", path], capsys)[0] == 0
@@ -518,6 +518,7 @@ BAD_SCENE_VALUES = {
     "amplitude_pct": ["0"],
     "q_amplitude_kpa": ["-5"],
     "cavitation_kpa": ["-3"],
+    "k0": ["0"],
 }
 FLAG_CASES = [
     (scene, keyword)

@@ -155,3 +155,40 @@ def test_undrained_loose_sand_ends_below_p0(undrained_loose):
     p_cs = 10.0 * np.exp((0.95 - E_LOOSE) / 0.03)
     assert p_cs == pytest.approx(73.9, abs=0.1)
     assert undrained_loose["p_kPa"][-1] < 100.0
+
+
+# --------------------------------------------------------------------------- a K0 start
+def test_k0_one_is_the_isotropic_start(dense, undrained_loose):
+    for res, build in (
+        (dense, scenes.drained_triaxial(100.0, 20.0, k0=1.0)),
+        (undrained_loose, scenes.undrained_triaxial(100.0, 20.0, k0=1.0)),
+    ):
+        again = mm.simulate(build, SAND, E_DENSE if res is dense else E_LOOSE)
+        for col in ("q_kPa", "eps_vol_pct", "u_kPa", "G_MPa"):
+            np.testing.assert_array_equal(again[col], res[col], err_msg=col)
+
+
+def test_a_k0_start_holds_its_radial_stress_and_reaches_the_same_strength():
+    """sigma'_a = p0, sigma'_r = k0 p0 (an anisotropically consolidated sample): drained,
+    the radial stress stays at k0 p0 and the peak friction angle is that of the
+    isotropic test at the same radial stress (37.88 against 37.89 deg, e0 0.6);
+    undrained, the volume is held and u = k0 p0 - sigma'_r."""
+    e0 = 0.6
+    k0 = mm.simulate(scenes.drained_triaxial(100.0, 20.0, k0=0.5), SAND, e0)
+    iso = mm.simulate(scenes.drained_triaxial(50.0, 20.0), SAND, e0)
+    assert k0.status == iso.status == 0
+    np.testing.assert_allclose(k0["sigma_radial_kPa"], 50.0, rtol=1e-9)
+    assert k0["q_kPa"][0] == pytest.approx(50.0) and k0["p_kPa"][0] == pytest.approx(200 / 3)
+    assert k0["phi_mob_deg"].max() == pytest.approx(iso["phi_mob_deg"].max(), abs=0.3)
+    und = mm.simulate(scenes.undrained_triaxial(100.0, 5.0, k0=0.5), SAND, e0)
+    assert np.max(np.abs(und["eps_vol_pct"])) < 1e-10
+    np.testing.assert_allclose(und["u_kPa"], 50.0 - und["sigma_radial_kPa"], atol=1e-9)
+    assert und["u_kPa"][0] == 0.0
+
+
+def test_a_k0_past_the_strength_is_refused():
+    with pytest.raises(ValueError, match=r"past the strength of this sample at e0=0.6"):
+        mm.simulate(scenes.drained_triaxial(100.0, 20.0, k0=0.2), SAND, 0.6)
+    for bad in (0.0, -0.5, float("inf"), "0.5"):
+        with pytest.raises(ValueError, match="k0="):
+            scenes.undrained_triaxial(100.0, k0=bad)
