@@ -192,3 +192,28 @@ def test_a_k0_past_the_strength_is_refused():
     for bad in (0.0, -0.5, float("inf"), "0.5"):
         with pytest.raises(ValueError, match="k0="):
             scenes.undrained_triaxial(100.0, k0=bad)
+
+
+def test_a_calibration_test_takes_k0(tmp_path):
+    from calibrate.cli import build_problem
+    from calibrate.config import load_config
+
+    truth = mm.simulate(scenes.drained_triaxial(100.0, 20.0, steps=50, k0=0.5), SAND, 0.6)
+    truth.to_csv(tmp_path / "d.csv")
+    (tmp_path / "cal.toml").write_text(
+        'material = "fontainebleau"\nfit = ["k_p0"]\n[options]\nprofile = false\n'
+        'discretisation_check = false\n[[tests]]\nscene = "drained-triaxial"\n'
+        'p0_kpa = 100.0\nk0 = 0.5\ne0 = 0.6\ndata = "d.csv"\naxial_strain_pct = 20.0\n'
+        'steps = 50\ncolumns = ["q_kPa", "eps_vol_pct"]\n'
+    )
+    cfg = load_config(tmp_path / "cal.toml")
+    assert cfg.warnings == [] and cfg.tests[0].build_scene().sigma0 == (0.1, 0.05)
+    problem = build_problem(cfg)
+
+    def rms(k_p0):
+        ev = problem.objective.evaluate(problem.transform.to_z(np.array([k_p0])))
+        return float(np.sqrt(np.mean(ev.r**2)))
+
+    # the data are the model's at k0 0.5: at the truth only the CSV's rounding is left
+    # (measured 1.2e-8, against 0.80 at k_p0 11000)
+    assert rms(13500.0) < 1e-4 * rms(11000.0)
