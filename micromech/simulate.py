@@ -432,11 +432,17 @@ def check_start(scene: Scene, material: Material, e0, cfg: itg.Config) -> None:
             "cannot carry it"
         )
     if worst >= START_LIMIT:
+        ratio = s0[1] / s0[0] if scene.axisymmetric and s0[0] > 0 else None
+        closer = (
+            f"; k0 = {ratio:.4g} (sigma'_r / sigma'_a) is too far from 1 for it: give one "
+            "closer to 1, or start isotropic and load to it"
+            if ratio is not None and scene.name != "mixed"
+            else "; start from a smaller deviator and load to it"
+        )
         raise ValueError(
             f"{given}={kpa} is not allowed: it is past the strength of this sample at "
             f"e0={float(e0):g} (the shear force on the most loaded contact plane is "
-            f"{worst:.3g} times its friction, tan(phi_p) = {tan_p:.4g}); start from a "
-            "smaller deviator and load to it"
+            f"{worst:.3g} times its friction, tan(phi_p) = {tan_p:.4g}){closer}"
         )
 
 

@@ -187,7 +187,8 @@ def test_a_k0_start_holds_its_radial_stress_and_reaches_the_same_strength():
 
 
 def test_a_k0_past_the_strength_is_refused():
-    with pytest.raises(ValueError, match=r"past the strength of this sample at e0=0.6"):
+    past = r"past the strength of this sample at e0=0.6.*k0 = 0.2 .*closer to 1"
+    with pytest.raises(ValueError, match=past):
         mm.simulate(scenes.drained_triaxial(100.0, 20.0, k0=0.2), SAND, 0.6)
     for bad in (0.0, -0.5, float("inf"), "0.5"):
         with pytest.raises(ValueError, match="k0="):
