@@ -129,11 +129,23 @@ def column_errors(run: dict, ref: dict, *, pointwise: bool = False) -> dict:
     return out
 
 
+#: scenes of ``scenes.SCENES`` with options beside their defaults (not in the default
+#: list): (builder's name, its keyword arguments)
+VARIANTS = {
+    "drained-triaxial-k0": ("drained-triaxial", {"k0": 0.5}),
+    "undrained-triaxial-k0": ("undrained-triaxial", {"k0": 0.5}),
+    "undrained-triaxial-cavitation": ("undrained-triaxial", {"cavitation_kpa": 300.0}),
+}
+
+
 def build(name: str):
-    """The scene ``name``: one of ``scenes.SCENES`` with its default arguments, or a
-    path of :data:`MIXED_PATHS`."""
+    """The scene ``name``: one of ``scenes.SCENES`` with its default arguments, a path
+    of :data:`MIXED_PATHS` or a variant of :data:`VARIANTS`."""
     if name in MIXED_PATHS:
         return scenes.mixed_path(*MIXED_PATHS[name])
+    if name in VARIANTS:
+        scene, kwargs = VARIANTS[name]
+        return scenes.SCENES[scene](**kwargs)
     return scenes.SCENES[name]()
 
 
@@ -232,7 +244,8 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--scenes",
         default=",".join([*scenes.SCENES, "mixed"]),
-        help="scenes.SCENES names and MIXED_PATHS names; 'mixed': every mixed path",
+        help="scenes.SCENES names, MIXED_PATHS names and VARIANTS names (k0 and cavitation "
+        "starts of the triaxials); 'mixed': every mixed path",
     )
     ap.add_argument("--materials", default="clean,grouted")
     ap.add_argument("--factor", type=int, default=4, help="reference steps / default steps")
@@ -257,10 +270,10 @@ def main(argv=None) -> int:
     for name in args.scenes.split(","):
         names.extend(MIXED_PATHS if name == "mixed" else [name])
     for name in names:
-        if name not in scenes.SCENES and name not in MIXED_PATHS:
+        if name not in scenes.SCENES and name not in MIXED_PATHS and name not in VARIANTS:
             ap.error(
                 f"--scenes: unknown scene {name!r}; allowed: "
-                f"{', '.join([*scenes.SCENES, 'mixed', *MIXED_PATHS])}"
+                f"{', '.join([*scenes.SCENES, 'mixed', *MIXED_PATHS, *VARIANTS])}"
             )
     rules = tuple(r for r in args.rules.split(",") if r)
     multiples = tuple(int(m) for m in args.multiples.split(","))

@@ -1049,10 +1049,12 @@ def _cmd_info(args) -> int:
     )
     from .scenes import CYCLIC_STEPS_PER_QUARTER, DEFAULT_STEPS, SCENES
     from .simulate import (
+        BONDED_ANISOTROPIC_RULES,
         BONDED_DEFAULT_RULES,
         BONDED_DEFAULT_STEPS,
         BONDED_STEP_FACTOR,
         BONDED_STEP_FACTORS,
+        CAVITATION_BONDED_STEPS,
         DEFAULT_AXISYM_RULE,
         DEFAULT_GENERAL_RULE,
         SCENE_DEFAULT_RULES,
@@ -1090,8 +1092,14 @@ def _cmd_info(args) -> int:
     )
     bonded = ", ".join(
         f"{name} {BONDED_DEFAULT_STEPS[name]} with {rule}"
+        + (
+            f" ({BONDED_ANISOTROPIC_RULES[name]} with --k0 other than 1)"
+            if name in BONDED_ANISOTROPIC_RULES
+            else ""
+        )
         for name, rule in BONDED_DEFAULT_RULES.items()
     )
+    bonded += f", undrained-triaxial with --cavitation-kpa {CAVITATION_BONDED_STEPS}"
     print(
         f"  grouted (f_ad0 > 0) with the default steps: {BONDED_STEP_FACTOR}x the steps"
         + "".join(f" ({n} {k}x)" for n, k in BONDED_STEP_FACTORS.items())

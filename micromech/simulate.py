@@ -90,12 +90,27 @@ BONDED_DEFAULT_STEPS = {"drained-triaxial": 1600, "unconfined": 800}
 # no factor on top.
 BONDED_STEP_FACTORS = {"cyclic-triaxial": 1}
 BONDED_DEFAULT_RULES = {"drained-triaxial": "axisym-512", "unconfined": "axisym-128"}
+# From an anisotropic start (k0 != 1) the grouted drained triaxial converges more slowly
+# in the rule: at its 1600 steps axisym-512 is 1.07 % off (eps_vol) and axisym-1024
+# 0.38 % (peak q), against axisym-2048 extrapolated in the steps, at k0 0.5
+# (benchmarks/scene_defaults.py --scenes drained-triaxial-k0 --materials grouted
+# --rules axisym-1024); the undrained one stays within 0.2 % on its default rule.
+BONDED_ANISOTROPIC_RULES = {"drained-triaxial": "axisym-1024"}
+# A grouted undrained triaxial whose pore water cavitates converges slowly in the steps
+# past the switch (the peak of q near it, and bond damage): against 12800 steps on
+# axisym-512, 1.44 % at its 200 steps, 0.83 % at 400, 0.42 % at 1600
+# (benchmarks/scene_defaults.py --scenes undrained-triaxial-cavitation --materials
+# grouted --no-extrapolate --factor 32 --multiples 1,2,8); clean, 0.24 % at 100
+CAVITATION_BONDED_STEPS = 1600
 
 
 def bonded_default_steps(scene: Scene) -> int:
     """The steps a scene built with its default steps runs with for a bonded material."""
     factor = BONDED_STEP_FACTORS.get(scene.name, BONDED_STEP_FACTOR)
-    return max(factor * scene.steps, BONDED_DEFAULT_STEPS.get(scene.name, 0))
+    least = BONDED_DEFAULT_STEPS.get(scene.name, 0)
+    if scene.cavitation is not None:
+        least = max(least, CAVITATION_BONDED_STEPS)
+    return max(factor * scene.steps, least)
 
 
 def resolve_steps(scene: Scene, cfg: itg.Config) -> Scene:
@@ -108,14 +123,17 @@ def resolve_steps(scene: Scene, cfg: itg.Config) -> Scene:
 def default_rule(scene: Scene, bonded: bool = False, *, cheap: bool = False) -> str:
     """The rule a scene runs with when none is given: the cheapest its symmetry allows,
     or the one of :data:`SCENE_DEFAULT_RULES` (simple shear, mixed paths), or, for a bonded
-    material, the one of :data:`BONDED_DEFAULT_RULES` (measured with the scene's bonded
-    default steps, see above), whatever steps the scene was built with. ``cheap``: the
+    material, the one of :data:`BONDED_DEFAULT_RULES` (:data:`BONDED_ANISOTROPIC_RULES`
+    from an anisotropic start; measured with the scene's bonded default steps, see
+    above), whatever steps the scene was built with. ``cheap``: the
     cheapest, whatever the scene (calibration's choice: docs/calibration.md)."""
     if cheap:
         return DEFAULT_AXISYM_RULE if scene.axisymmetric else DEFAULT_GENERAL_RULE
     if not scene.axisymmetric:
         return SCENE_DEFAULT_RULES.get(scene.name, DEFAULT_GENERAL_RULE)
     if bonded:
+        if scene.sigma0[0] != scene.sigma0[1] and scene.name in BONDED_ANISOTROPIC_RULES:
+            return BONDED_ANISOTROPIC_RULES[scene.name]
         return BONDED_DEFAULT_RULES.get(scene.name, DEFAULT_AXISYM_RULE)
     return DEFAULT_AXISYM_RULE
 

@@ -1,8 +1,10 @@
 """Cavitation of the pore water in undrained triaxial tests (``cavitation_kpa``,
-docs/parameters.md "Cavitation"): u never falls below -U, the path is the undrained one
+docs/numerics.md section 2.4): u never falls below -U, the path is the undrained one
 until it gets there, the sample then drains at that u and ends at the drained test's
 critical state at sigma'_r = p0 + U; the switch itself, its derivatives, a 3D rule, the
 command line and a calibration's test with the key."""
+
+import sys
 
 import jax
 import jax.numpy as jnp
@@ -300,3 +302,19 @@ def test_the_benchmark_script_prints_the_documented_quantities(capsys):
     assert float(q_end) == pytest.approx(float(q_drained), rel=5e-3)
     assert float(e_end) == pytest.approx(float(e_drained), abs=2e-3)
     assert 0 < float(err_q) < 0.5 and 0 < float(err_v) < 0.5  # (%)
+
+
+def test_a_grouted_test_with_a_limit_runs_finer_steps_by_default():
+    """Grouted, the switch converges slowly in the steps: 1.44 % off at the undrained
+    grouted default of 200, 0.42 % at 1600 (docs/numerics.md section 2.4); a scene on its
+    default steps runs 1600, one given its steps runs those."""
+    sim = sys.modules["micromech.simulate"]
+    grouted = mm.material("fontainebleau", "intra-j-0.175")
+    cfg = mm.config_for(scenes.undrained_triaxial(P0), grouted)
+    with_limit = scenes.undrained_triaxial(P0, cavitation_kpa=U)
+    assert sim.resolve_steps(with_limit, cfg).steps == 1600
+    assert sim.resolve_steps(scenes.undrained_triaxial(P0), cfg).steps == 200
+    given = scenes.undrained_triaxial(P0, steps=300, cavitation_kpa=U)
+    assert sim.resolve_steps(given, cfg).steps == 300
+    clean = mm.config_for(with_limit, SAND)
+    assert sim.resolve_steps(with_limit, clean).steps == 100

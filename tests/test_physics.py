@@ -218,3 +218,15 @@ def test_a_calibration_test_takes_k0(tmp_path):
     # the data are the model's at k0 0.5: at the truth only the CSV's rounding is left
     # (measured 1.2e-8, against 0.80 at k_p0 11000)
     assert rms(13500.0) < 1e-4 * rms(11000.0)
+
+
+def test_a_grouted_drained_k0_start_runs_a_finer_rule_by_default():
+    """From k0 0.5 the grouted drained triaxial is 1.07 % off on its axisym-512 and 0.38 %
+    on axisym-1024 (micromech.simulate.BONDED_ANISOTROPIC_RULES); isotropic, and
+    undrained, the rules are as before."""
+    grouted = mm.material("fontainebleau", "intra-j-0.175")
+    rule = lambda scene: mm.config_for(scene, grouted).rule  # noqa: E731
+    assert rule(scenes.drained_triaxial(100.0, k0=0.5)) == "axisym-1024"
+    assert rule(scenes.drained_triaxial(100.0, k0=1.0)) == "axisym-512"
+    assert rule(scenes.undrained_triaxial(100.0, k0=0.5)) == "axisym-32"
+    assert mm.config_for(scenes.drained_triaxial(100.0, k0=0.5), SAND).rule == "axisym-32"
