@@ -1,7 +1,7 @@
 """Cavitation of the pore water in undrained triaxial tests (``cavitation_kpa``,
 docs/numerics.md section 2.4): u never falls below -U, the path is the undrained one
 until it gets there, the sample then drains at that u and ends at the drained test's
-critical state at sigma'_r = p0 + U; the switch itself, its derivatives, a 3D rule, the
+large-strain state at sigma'_r = p0 + U; the switch itself, its derivatives, a 3D rule, the
 command line and a calibration's test with the key."""
 
 import sys
@@ -59,9 +59,9 @@ def test_the_path_is_undrained_until_the_water_cavitates(free, limited):
     assert ev[-1] < -3.0
 
 
-def test_it_ends_at_the_critical_state_of_the_drained_test_at_that_stress(limited):
+def test_it_ends_at_the_large_strain_state_of_the_drained_test_at_that_stress(limited):
     # once cavitated it is a drained test at sigma'_r = p0 + U: at 20 % both have reached
-    # the critical state, which does not depend on the way there
+    # the same large-strain state, which has forgotten the way there
     drained = mm.simulate(scenes.drained_triaxial(P0 + U), SAND, E_DENSE)
     assert limited["q_kPa"][-1] == pytest.approx(drained["q_kPa"][-1], rel=5e-3)
     assert limited["void_ratio"][-1] == pytest.approx(drained["void_ratio"][-1], abs=2e-3)
