@@ -462,7 +462,8 @@ def _k0(k0, p0_kpa, p0) -> float:
     if k0 * p0 * 1000 > MAX_STRESS_KPA:
         raise ValueError(
             f"k0={k0_in!r} with p0_kpa={p0_kpa!r} is not allowed; k0 * p0_kpa, the initial "
-            f"radial stress, must be at most {MAX_STRESS_KPA:g} kPa"
+            f"radial stress (simple shear: sigma_11 and sigma_33), must be at most "
+            f"{MAX_STRESS_KPA:g} kPa"
         )
     return k0
 

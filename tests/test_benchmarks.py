@@ -40,6 +40,23 @@ def _load(name):
     return mod
 
 
+def test_cavitation_script_prints_the_documented_quantities(capsys):
+    """benchmarks/cavitation.py (docs/numerics.md section 2.4's table), on one case and
+    a shorter reference: the floor reached and held, the drained end state, the error of
+    the default steps."""
+    mod = _load("cavitation")
+    args = ["--e0", "0.6", "--cavitation-kpa", "300", "--reference-steps", "400"]
+    assert mod.main(args) == 0
+    header, row = capsys.readouterr().out.strip().splitlines()
+    assert header.startswith("e0    U kPa  free u_min kPa")
+    e0, cav, free, u_min, at, q_end, q_drained, e_end, e_drained, err_q, _, err_v, _ = row.split()
+    assert (float(e0), float(cav), float(u_min)) == (0.6, 300.0, -300.0)
+    assert float(free) < -30_000 and 0.5 < float(at) < 5.0
+    assert float(q_end) == pytest.approx(float(q_drained), rel=5e-3)
+    assert float(e_end) == pytest.approx(float(e_drained), abs=2e-3)
+    assert 0 < float(err_q) < 0.5 and 0 < float(err_v) < 0.5  # (%)
+
+
 # --------------------------------------------------------------------------- baseline
 @pytest.mark.parametrize(
     "grout, drained, strain_pct",
